@@ -1,0 +1,56 @@
+//! `cargo xtask`: geotask's command line. Orchestration only — every algorithm lives in a crate.
+//!
+//! Every subcommand prints a human-readable result, or with `--json` exactly one JSON document
+//! on stdout; logs and progress bars go to stderr. Errors print one line and exit non-zero.
+
+mod demo;
+mod output;
+mod priors;
+mod stats;
+// subcommand modules: add `mod <name>;` above this line
+
+use clap::{Parser, Subcommand};
+
+/// geotask: learn geometric task constraints from demonstration videos and servo a Kinova Gen3.
+#[derive(Parser)]
+#[command(name = "cargo xtask", version, about)]
+struct Cli {
+    /// Print one machine-readable JSON document on stdout instead of the human summary.
+    #[arg(long, global = true)]
+    json: bool,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run the main job on the embedded default (shows every stage that exists).
+    Demo(demo::Args),
+    /// Chapter 4 statistics: Cohen's kappa and the coverage threshold.
+    #[command(subcommand)]
+    Stats(stats::Command),
+    /// The derived graph priors of the PP, PL and LL constraint types (5.4.1).
+    Priors(priors::Args),
+    // subcommands: add a variant above this line
+}
+
+fn main() -> std::process::ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Demo(args) => demo::run(args),
+        Command::Stats(cmd) => stats::run(cmd),
+        Command::Priors(args) => priors::run(args),
+        // dispatch: add an arm above this line
+    };
+    match result {
+        Ok(report) => {
+            report.print(cli.json);
+            std::process::ExitCode::SUCCESS
+        }
+        Err(err) => {
+            // One line, the whole cause chain: "error: reading x.png: file not found".
+            eprintln!("error: {err:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}

@@ -1,0 +1,36 @@
+//! The uniform result of a subcommand: a human summary and the one JSON document for `--json`.
+
+use serde::Serialize;
+
+/// What a subcommand hands back to `main` for printing.
+pub struct Report {
+    /// Printed on stdout without `--json`.
+    pub human: String,
+    /// Printed (pretty, one document) on stdout with `--json`.
+    pub json: serde_json::Value,
+}
+
+impl Report {
+    /// Builds a report from a serialisable value and its human-readable rendering.
+    pub fn new(value: &impl Serialize, human: impl Into<String>) -> anyhow::Result<Self> {
+        Ok(Self {
+            human: human.into(),
+            json: serde_json::to_value(value)?,
+        })
+    }
+
+    /// Prints the report in the requested form.
+    pub fn print(&self, json: bool) {
+        if json {
+            // `Value` serialisation cannot fail; fall back to the compact form regardless.
+            let text =
+                serde_json::to_string_pretty(&self.json).unwrap_or_else(|_| self.json.to_string());
+            println!("{text}");
+        } else {
+            let human = self.human.trim_end();
+            if !human.is_empty() {
+                println!("{human}");
+            }
+        }
+    }
+}

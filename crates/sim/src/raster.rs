@@ -1,0 +1,617 @@
+//! The software rasteriser: textured triangles into a 2x2-supersampled colour + inverse-depth
+//! buffer, per-vertex Lambert lighting (ambient + directional + optional spotlight),
+//! perspective-correct texture coordinates and light, a box-filter resolve with exposure,
+//! tint, plumb-bob distortion (by a precomputed remap) and Gaussian sensor noise.
+//!
+//! Design for speed (target: a 640x480 hammering frame in < 10 ms on one core): scanline
+//! half-space rasterisation (per row, the span covered by a triangle is solved from its three
+//! edge functions, so the inner loop tests nothing but depth), attributes stepped by their
+//! screen-space gradients, `1/z` as the depth value (linear in screen space), textures
+//! precomputed and sampled nearest with power-of-two wrap, shading in 8-bit fixed point,
+//! no allocation per pixel or triangle (scratch buffers are reused across frames).
+
+use nalgebra::{Isometry3, Matrix3, Point3, Vector3};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::camera::{Camera, Intrinsics};
+use crate::error::{Result, invalid};
+use crate::mesh::Mesh;
+use crate::texture::Texture;
+
+/// A spotlight (the thesis's illumination-change variation, 5.5).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Spotlight {
+    /// Position, world frame, metres.
+    pub position_world: [f64; 3],
+    /// Unit direction the light points in, world frame.
+    pub direction_world: [f64; 3],
+    /// Half-angle of full intensity, radians.
+    pub inner_rad: f64,
+    /// Half-angle beyond which there is no light, radians (> `inner_rad`).
+    pub outer_rad: f64,
+    /// Intensity at 1 m on a surface facing the light.
+    pub intensity: f64,
+}
+
+/// Scene lighting. Light values are clamped to `[0, 1]` per vertex; `exposure` and `tint`
+/// are applied in the resolve.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Lighting {
+    /// Ambient term.
+    pub ambient: f64,
+    /// Direction the sunlight travels, world frame (need not be unit).
+    pub sun_direction_world: [f64; 3],
+    /// Directional intensity.
+    pub sun_intensity: f64,
+    /// Optional spotlight.
+    pub spotlight: Option<Spotlight>,
+    /// Per-channel gain (white balance), each in `(0, 4]`.
+    pub tint: [f64; 3],
+    /// Overall gain in `(0, 4]`.
+    pub exposure: f64,
+}
+
+impl Default for Lighting {
+    /// Ambient 0.35, sun from above-left-front at 0.65, neutral white, exposure 1.15.
+    fn default() -> Self {
+        Self {
+            ambient: 0.35,
+            sun_direction_world: [0.35, 0.45, -1.0],
+            sun_intensity: 0.65,
+            spotlight: None,
+            tint: [1.0, 1.0, 1.0],
+            exposure: 1.15,
+        }
+    }
+}
+
+impl Lighting {
+    /// Checks every term is finite and in range.
+    pub fn validate(&self) -> Result<()> {
+        let ok = |v: f64, lo: f64, hi: f64| v.is_finite() && v >= lo && v <= hi;
+        if !ok(self.ambient, 0.0, 2.0) || !ok(self.sun_intensity, 0.0, 4.0) {
+            return Err(invalid("lighting.ambient/sun_intensity", "must be finite, within [0, 2] / [0, 4]"));
+        }
+        if !self.sun_direction_world.iter().all(|v| v.is_finite())
+            || Vector3::from(self.sun_direction_world).norm() < 1e-9
+        {
+            return Err(invalid("lighting.sun_direction_world", "must be a finite non-zero vector"));
+        }
+        if !self.tint.iter().all(|&t| ok(t, 1e-3, 4.0)) || !ok(self.exposure, 1e-3, 4.0) {
+            return Err(invalid("lighting.tint/exposure", "gains must be within (0, 4]"));
+        }
+        if let Some(s) = &self.spotlight {
+            if !(ok(s.inner_rad, 0.0, 1.5) && ok(s.outer_rad, s.inner_rad + 1e-6, 1.56) && ok(s.intensity, 0.0, 100.0))
+                || Vector3::from(s.direction_world).norm() < 1e-9
+                || !s.position_world.iter().all(|v| v.is_finite())
+            {
+                return Err(invalid("lighting.spotlight", "angles 0 <= inner < outer < pi/2, intensity in [0, 100]"));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Sensor noise and supersampling settings.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct RenderSettings {
+    /// Standard deviation of the additive Gaussian sensor noise, in 8-bit digital numbers
+    /// (default 2.0; 0 disables it).
+    pub noise_sigma_dn: f64,
+    /// Background colour where nothing is drawn.
+    pub background: [u8; 3],
+}
+
+impl Default for RenderSettings {
+    fn default() -> Self {
+        Self {
+            noise_sigma_dn: 2.0,
+            background: [40, 40, 44],
+        }
+    }
+}
+
+/// One mesh to draw, with its texture and pose.
+#[derive(Debug, Clone, Copy)]
+pub struct DrawItem<'a> {
+    /// The mesh (object frame).
+    pub mesh: &'a Mesh,
+    /// Its texture.
+    pub texture: &'a Texture,
+    /// Pose of the object frame in the world.
+    pub world_from_object: Isometry3<f64>,
+    /// Draw back faces too (thin sheets such as cloth), lit on both sides.
+    pub double_sided: bool,
+}
+
+/// An 8-bit RGB image, row-major, no padding.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RgbFrame {
+    /// Width in pixels.
+    pub width: u32,
+    /// Height in pixels.
+    pub height: u32,
+    /// `width * height * 3` bytes.
+    pub rgb: Vec<u8>,
+}
+
+impl RgbFrame {
+    /// The frame as an `image` crate buffer.
+    pub fn to_image(&self) -> image::RgbImage {
+        image::RgbImage::from_raw(self.width, self.height, self.rgb.clone())
+            .unwrap_or_else(|| image::RgbImage::new(self.width, self.height))
+    }
+
+    /// Grey value (mean of the channels) at a pixel; 0 outside.
+    pub fn luma(&self, x: u32, y: u32) -> u8 {
+        if x >= self.width || y >= self.height {
+            return 0;
+        }
+        let i = ((y * self.width + x) * 3) as usize;
+        ((u16::from(self.rgb[i]) + u16::from(self.rgb[i + 1]) + u16::from(self.rgb[i + 2])) / 3) as u8
+    }
+}
+
+/// Supersampling factor per axis (2x2).
+pub const SUPERSAMPLE: u32 = 2;
+
+#[derive(Clone, Copy, Default)]
+struct ClipVertex {
+    p: [f32; 3],
+    uv: [f32; 2],
+    light: f32,
+}
+
+/// The rasteriser and its buffers (reused from frame to frame).
+#[derive(Debug, Clone)]
+pub struct Renderer {
+    intrinsics: Intrinsics,
+    settings: RenderSettings,
+    width_ss: usize,
+    height_ss: usize,
+    color: Vec<u32>,
+    inv_depth: Vec<f32>,
+    noise_table: Vec<i16>,
+    /// For each output pixel with distortion, the supersampled base index (or `u32::MAX`).
+    distortion_map: Option<Vec<u32>>,
+    scratch: Vec<ClipVertex>,
+}
+
+impl std::fmt::Debug for ClipVertex {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "ClipVertex({:?})", self.p)
+    }
+}
+
+impl Renderer {
+    /// A renderer for images of the given intrinsics.
+    pub fn new(intrinsics: Intrinsics, settings: RenderSettings) -> Result<Self> {
+        intrinsics.validate()?;
+        if !(settings.noise_sigma_dn.is_finite() && (0.0..=64.0).contains(&settings.noise_sigma_dn)) {
+            return Err(invalid("render.noise_sigma_dn", "must be within [0, 64]"));
+        }
+        let width_ss = (intrinsics.width * SUPERSAMPLE) as usize;
+        let height_ss = (intrinsics.height * SUPERSAMPLE) as usize;
+        // Gaussian table from a fixed seed (Box–Muller); frames index it by their own seed.
+        let mut rng = ChaCha8Rng::seed_from_u64(0x6e6f_6973_65);
+        let noise_table = (0..4096)
+            .map(|_| {
+                let u1: f64 = rng.random_range(1e-12..1.0);
+                let u2: f64 = rng.random();
+                let g = (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos();
+                // Fixed point, 1/16 DN.
+                (g * settings.noise_sigma_dn * 16.0).round().clamp(-32000.0, 32000.0) as i16
+            })
+            .collect();
+        let distortion_map = (!intrinsics.distortion.is_identity()).then(|| {
+            let k = &intrinsics;
+            let mut map = Vec::with_capacity((k.width * k.height) as usize);
+            for v in 0..k.height {
+                for u in 0..k.width {
+                    let xd = (f64::from(u) - k.cx) / k.fx;
+                    let yd = (f64::from(v) - k.cy) / k.fy;
+                    let (x, y) = k.distortion.undistort(xd, yd);
+                    // Undistorted pixel, then the top-left sample of its 2x2 block.
+                    let (uu, vv) = (k.fx * x + k.cx, k.fy * y + k.cy);
+                    let (bx, by) = ((uu + 0.25) * 2.0, (vv + 0.25) * 2.0);
+                    let (bx, by) = (bx.round(), by.round());
+                    if bx >= 0.0 && by >= 0.0 && (bx as usize) + 1 < width_ss && (by as usize) + 1 < height_ss {
+                        map.push((by as usize * width_ss + bx as usize) as u32);
+                    } else {
+                        map.push(u32::MAX);
+                    }
+                }
+            }
+            map
+        });
+        Ok(Self {
+            intrinsics,
+            settings,
+            width_ss,
+            height_ss,
+            color: vec![0; width_ss * height_ss],
+            inv_depth: vec![0.0; width_ss * height_ss],
+            noise_table,
+            distortion_map,
+            scratch: Vec::new(),
+        })
+    }
+
+    /// The intrinsics this renderer draws for.
+    pub fn intrinsics(&self) -> &Intrinsics {
+        &self.intrinsics
+    }
+
+    /// Draws the items seen by `camera` under `lighting`, resolves and adds noise drawn from
+    /// `noise_seed` (same inputs, same bytes).
+    pub fn render(&mut self, camera: &Camera, lighting: &Lighting, items: &[DrawItem<'_>], noise_seed: u64) -> Result<RgbFrame> {
+        lighting.validate()?;
+        if camera.intrinsics != self.intrinsics {
+            return Err(invalid("camera.intrinsics", "differ from the renderer's; make a renderer for them"));
+        }
+        let bg = self.settings.background;
+        let bg = (u32::from(bg[0]) << 16) | (u32::from(bg[1]) << 8) | u32::from(bg[2]);
+        self.color.fill(bg);
+        self.inv_depth.fill(0.0);
+        let camera_from_world = camera.world_from_camera.inverse();
+        for item in items {
+            self.draw(&camera_from_world, lighting, item);
+        }
+        Ok(self.resolve(lighting, noise_seed))
+    }
+
+    fn draw(&mut self, camera_from_world: &Isometry3<f64>, lighting: &Lighting, item: &DrawItem<'_>) {
+        let camera_from_object = camera_from_world * item.world_from_object;
+        let rot: Matrix3<f32> = camera_from_object.rotation.to_rotation_matrix().matrix().cast::<f32>();
+        let tr: Vector3<f32> = camera_from_object.translation.vector.cast::<f32>();
+        // Lights in the object frame, so per-vertex lighting needs no normal transform.
+        let object_from_world = item.world_from_object.inverse();
+        let sun = -(object_from_world.rotation * Vector3::from(lighting.sun_direction_world).normalize()).cast::<f32>();
+        let spot = lighting.spotlight.map(|s| {
+            let pos = (object_from_world * Point3::from(s.position_world)).coords.cast::<f32>();
+            let dir = (object_from_world.rotation * Vector3::from(s.direction_world).normalize()).cast::<f32>();
+            (pos, dir, s.inner_rad.cos() as f32, s.outer_rad.cos() as f32, s.intensity as f32)
+        });
+        let ambient = lighting.ambient as f32;
+        let sun_i = lighting.sun_intensity as f32;
+        let two_sided = item.double_sided;
+        let mesh = item.mesh;
+        let mut verts = std::mem::take(&mut self.scratch);
+        verts.clear();
+        verts.extend(mesh.positions.iter().zip(&mesh.normals).zip(&mesh.uvs).map(|((p, n), uv)| {
+            let po = Vector3::new(p[0], p[1], p[2]);
+            let no = Vector3::new(n[0], n[1], n[2]);
+            let pc = rot * po + tr;
+            let lam = |d: f32| if two_sided { d.abs() } else { d.max(0.0) };
+            let mut l = ambient + sun_i * lam(no.dot(&sun));
+            if let Some((sp, sd, cin, cout, si)) = spot {
+                let to_light = sp - po;
+                let d2 = to_light.norm_squared().max(1e-6);
+                let dl = to_light / d2.sqrt();
+                let c = -dl.dot(&sd);
+                if c > cout {
+                    let t = ((c - cout) / (cin - cout).max(1e-6)).clamp(0.0, 1.0);
+                    l += si * t * t * (3.0 - 2.0 * t) * lam(no.dot(&dl)) / d2.max(0.25);
+                }
+            }
+            ClipVertex { p: [pc.x, pc.y, pc.z], uv: *uv, light: l.min(1.0) }
+        }));
+        let k = self.intrinsics;
+        let proj = Projector {
+            fx: (k.fx * f64::from(SUPERSAMPLE)) as f32,
+            fy: (k.fy * f64::from(SUPERSAMPLE)) as f32,
+            cx: ((k.cx + 0.5) * f64::from(SUPERSAMPLE)) as f32,
+            cy: ((k.cy + 0.5) * f64::from(SUPERSAMPLE)) as f32,
+        };
+        let (tw_log2, th_log2) = item.texture.log2_sizes();
+        let tex = TextureView {
+            texels: item.texture.texels(),
+            w_log2: tw_log2,
+            w: (1u32 << tw_log2) as f32,
+            h: (1u32 << th_log2) as f32,
+            w_mask: (1i32 << tw_log2) - 1,
+            h_mask: (1i32 << th_log2) - 1,
+        };
+        let near = crate::camera::NEAR_PLANE_M as f32;
+        for t in &mesh.triangles {
+            let tri = [verts[t[0] as usize], verts[t[1] as usize], verts[t[2] as usize]];
+            let (a, b, c) = (tri[0].p, tri[1].p, tri[2].p);
+            if !two_sided {
+                // Camera-space back-face test: outward normal must point towards the camera.
+                let e1 = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
+                let e2 = [c[0] - a[0], c[1] - a[1], c[2] - a[2]];
+                let n = [e1[1] * e2[2] - e1[2] * e2[1], e1[2] * e2[0] - e1[0] * e2[2], e1[0] * e2[1] - e1[1] * e2[0]];
+                if n[0] * a[0] + n[1] * a[1] + n[2] * a[2] >= 0.0 {
+                    continue;
+                }
+            }
+            let behind = tri.iter().filter(|v| v.p[2] <= near).count();
+            match behind {
+                0 => self.raster(&proj, &tex, &tri),
+                3 => {}
+                _ => {
+                    // Clip against the near plane (Sutherland–Hodgman, one plane), fan out.
+                    let mut poly = [ClipVertex::default(); 4];
+                    let mut n = 0;
+                    for i in 0..3 {
+                        let (p, q) = (tri[i], tri[(i + 1) % 3]);
+                        let (pin, qin) = (p.p[2] > near, q.p[2] > near);
+                        if pin {
+                            poly[n] = p;
+                            n += 1;
+                        }
+                        if pin != qin {
+                            let s = (near - p.p[2]) / (q.p[2] - p.p[2]);
+                            let lerp = |x: f32, y: f32| x + (y - x) * s;
+                            poly[n] = ClipVertex {
+                                p: [lerp(p.p[0], q.p[0]), lerp(p.p[1], q.p[1]), near],
+                                uv: [lerp(p.uv[0], q.uv[0]), lerp(p.uv[1], q.uv[1])],
+                                light: lerp(p.light, q.light),
+                            };
+                            n += 1;
+                        }
+                    }
+                    for i in 1..n.saturating_sub(1) {
+                        self.raster(&proj, &tex, &[poly[0], poly[i], poly[i + 1]]);
+                    }
+                }
+            }
+        }
+        self.scratch = verts;
+    }
+
+    /// Rasterises one camera-space triangle in front of the near plane.
+    fn raster(&mut self, proj: &Projector, tex: &TextureView<'_>, tri: &[ClipVertex; 3]) {
+        // Screen positions (supersampled raster space: sample (i, j) centred at (i+0.5, j+0.5)).
+        let s = tri.map(|v| {
+            let iz = 1.0 / v.p[2];
+            [proj.fx * v.p[0] * iz + proj.cx, proj.fy * v.p[1] * iz + proj.cy, iz]
+        });
+        let area = (s[1][0] - s[0][0]) * (s[2][1] - s[0][1]) - (s[2][0] - s[0][0]) * (s[1][1] - s[0][1]);
+        if !(area.abs() > 1e-6) {
+            return;
+        }
+        let (w, h) = (self.width_ss as f32, self.height_ss as f32);
+        let min_y = s[0][1].min(s[1][1]).min(s[2][1]);
+        let max_y = s[0][1].max(s[1][1]).max(s[2][1]);
+        let min_x = s[0][0].min(s[1][0]).min(s[2][0]);
+        let max_x = s[0][0].max(s[1][0]).max(s[2][0]);
+        if max_x < 0.0 || max_y < 0.0 || min_x > w || min_y > h {
+            return;
+        }
+        // Attribute planes: value = a0 + dx * (x - x0) + dy * (y - y0), for 1/z, u/z, v/z, l/z.
+        let attrs = [0usize, 1, 2, 3].map(|k| {
+            let val = |i: usize| match k {
+                0 => s[i][2],
+                1 => tri[i].uv[0] * s[i][2],
+                2 => tri[i].uv[1] * s[i][2],
+                _ => tri[i].light * s[i][2],
+            };
+            let (a0, a1, a2) = (val(0), val(1), val(2));
+            let dx = ((a1 - a0) * (s[2][1] - s[0][1]) - (a2 - a0) * (s[1][1] - s[0][1])) / area;
+            let dy = ((a2 - a0) * (s[1][0] - s[0][0]) - (a1 - a0) * (s[2][0] - s[0][0])) / area;
+            (a0, dx, dy)
+        });
+        let sign = area.signum();
+        let edges = [(0usize, 1usize), (1, 2), (2, 0)].map(|(a, b)| {
+            // E(x, y) = (xb - xa)(y - ya) - (yb - ya)(x - xa), times sign(area) so inside >= 0.
+            (s[a][0], s[a][1], (s[b][0] - s[a][0]) * sign, (s[b][1] - s[a][1]) * sign)
+        });
+        let y0 = ((min_y - 0.5).ceil().max(0.0)) as usize;
+        let y1 = ((max_y - 0.5).floor().min(h - 1.0)) as isize;
+        if y1 < y0 as isize {
+            return;
+        }
+        let (x_ref, y_ref) = (s[0][0], s[0][1]);
+        for y in y0..=(y1 as usize) {
+            let yc = y as f32 + 0.5;
+            let (mut lo, mut hi) = (min_x.max(0.0), max_x.min(w));
+            let mut empty = false;
+            for &(xa, ya, dxe, dye) in &edges {
+                // E(x) = dxe * (yc - ya) - dye * (x - xa) >= 0.
+                let b = dxe * (yc - ya);
+                if dye.abs() < 1e-12 {
+                    if b < 0.0 {
+                        empty = true;
+                    }
+                } else {
+                    let xz = xa + b / dye;
+                    if dye > 0.0 { hi = hi.min(xz) } else { lo = lo.max(xz) }
+                }
+            }
+            if empty {
+                continue;
+            }
+            let xs = (lo - 0.5).ceil().max(0.0) as usize;
+            let xe_f = (hi - 0.5).floor().min(w - 1.0);
+            if xe_f < xs as f32 {
+                continue;
+            }
+            let xe = xe_f as usize;
+            let (fx, fy) = (xs as f32 + 0.5 - x_ref, yc - y_ref);
+            let at = |k: usize| attrs[k].0 + attrs[k].1 * fx + attrs[k].2 * fy;
+            let (mut iz, mut uz, mut vz, mut lz) = (at(0), at(1), at(2), at(3));
+            let (diz, duz, dvz, dlz) = (attrs[0].1, attrs[1].1, attrs[2].1, attrs[3].1);
+            let row = y * self.width_ss;
+            let color = &mut self.color[row + xs..=row + xe];
+            let depth = &mut self.inv_depth[row + xs..=row + xe];
+            for (c, d) in color.iter_mut().zip(depth.iter_mut()) {
+                if iz > *d {
+                    let z = 1.0 / iz;
+                    let tu = ((uz * z * tex.w) + 65536.0) as i32 & tex.w_mask;
+                    let tv = ((vz * z * tex.h) + 65536.0) as i32 & tex.h_mask;
+                    let texel = tex.texels[((tv << tex.w_log2) | tu) as usize];
+                    let li = ((lz * z * 256.0) as u32).min(256);
+                    let rb = (((texel & 0x00ff_00ff) * li) >> 8) & 0x00ff_00ff;
+                    let g = (((texel & 0x0000_ff00) * li) >> 8) & 0x0000_ff00;
+                    *c = rb | g;
+                    *d = iz;
+                }
+                iz += diz;
+                uz += duz;
+                vz += dvz;
+                lz += dlz;
+            }
+        }
+    }
+
+    /// Box-filters the supersampled buffer, applies exposure/tint and distortion, adds noise.
+    fn resolve(&self, lighting: &Lighting, noise_seed: u64) -> RgbFrame {
+        let (w, h) = (self.intrinsics.width as usize, self.intrinsics.height as usize);
+        // Fixed-point gains: channel sum of 4 samples * gain >> 10 (= mean * gain, gain in 1/256).
+        let gain = lighting.tint.map(|t| ((t * lighting.exposure * 256.0).round() as u32).min(4096));
+        let mut rgb = vec![0u8; w * h * 3];
+        let mut state = noise_seed ^ 0x9E37_79B9_7F4A_7C15;
+        let noise_on = self.settings.noise_sigma_dn > 0.0;
+        let ws = self.width_ss;
+        for y in 0..h {
+            for x in 0..w {
+                let base = match &self.distortion_map {
+                    None => 2 * y * ws + 2 * x,
+                    Some(map) => match map[y * w + x] {
+                        u32::MAX => usize::MAX,
+                        b => b as usize,
+                    },
+                };
+                let out = &mut rgb[(y * w + x) * 3..(y * w + x) * 3 + 3];
+                let sums = if base == usize::MAX {
+                    let b = self.settings.background;
+                    [u32::from(b[0]) * 4, u32::from(b[1]) * 4, u32::from(b[2]) * 4]
+                } else {
+                    let px = [self.color[base], self.color[base + 1], self.color[base + ws], self.color[base + ws + 1]];
+                    let ch = |shift: u32| px.iter().map(|p| (p >> shift) & 0xff).sum::<u32>();
+                    [ch(16), ch(8), ch(0)]
+                };
+                let r = if noise_on {
+                    // xorshift64*: one draw gives three 12-bit table indices.
+                    state ^= state >> 12;
+                    state ^= state << 25;
+                    state ^= state >> 27;
+                    state.wrapping_mul(0x2545_F491_4F6C_DD1D)
+                } else {
+                    0
+                };
+                for c in 0..3 {
+                    let v = ((sums[c] * gain[c]) >> 6) as i32; // 1/16 DN
+                    let n = if noise_on { i32::from(self.noise_table[((r >> (12 * c)) & 4095) as usize]) } else { 0 };
+                    out[c] = ((v + n + 8) >> 4).clamp(0, 255) as u8;
+                }
+            }
+        }
+        RgbFrame {
+            width: w as u32,
+            height: h as u32,
+            rgb,
+        }
+    }
+
+    /// Whether a world point is unoccluded in the last rendered frame: it projects into the
+    /// image (undistorted) and no drawn surface in its 3x3 supersample neighbourhood is all
+    /// more than `tolerance_m` in front of it.
+    pub fn is_visible(&self, camera: &Camera, p_world: &Point3<f64>, tolerance_m: f64) -> bool {
+        let p = camera.world_from_camera.inverse_transform_point(p_world);
+        if p.z <= crate::camera::NEAR_PLANE_M {
+            return false;
+        }
+        let k = &self.intrinsics;
+        let ss = f64::from(SUPERSAMPLE);
+        let xs = (k.fx * p.x / p.z + k.cx + 0.5) * ss;
+        let ys = (k.fy * p.y / p.z + k.cy + 0.5) * ss;
+        if !(xs >= 0.0 && ys >= 0.0 && xs < self.width_ss as f64 && ys < self.height_ss as f64) {
+            return false;
+        }
+        let (xi, yi) = (xs as isize, ys as isize);
+        for dy in -1..=1isize {
+            for dx in -1..=1isize {
+                let (x, y) = (xi + dx, yi + dy);
+                if x < 0 || y < 0 || x as usize >= self.width_ss || y as usize >= self.height_ss {
+                    continue;
+                }
+                let iz = self.inv_depth[y as usize * self.width_ss + x as usize];
+                if iz <= 0.0 || 1.0 / f64::from(iz) >= p.z - tolerance_m {
+                    return true;
+                }
+            }
+        }
+        false
+    }
+}
+
+struct Projector {
+    fx: f32,
+    fy: f32,
+    cx: f32,
+    cy: f32,
+}
+
+struct TextureView<'a> {
+    texels: &'a [u32],
+    w_log2: u32,
+    w: f32,
+    h: f32,
+    w_mask: i32,
+    h_mask: i32,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::texture::TextureKind;
+    use nalgebra::{Translation3, UnitQuaternion};
+
+    fn small_camera() -> Camera {
+        let k = Intrinsics::new(64, 48, 52.5, 52.5, 31.5, 23.5).unwrap();
+        Camera::look_at(k, Point3::new(0.0, -0.6, 0.6), Point3::origin(), Vector3::z()).unwrap()
+    }
+
+    #[test]
+    fn cube_covers_its_projection_and_is_shaded() {
+        let cam = small_camera();
+        let mut r = Renderer::new(cam.intrinsics, RenderSettings { noise_sigma_dn: 0.0, ..Default::default() }).unwrap();
+        let mesh = Mesh::cuboid([0.2, 0.2, 0.2], 0.2);
+        let tex = Texture::solid([200, 200, 200]);
+        let item = DrawItem { mesh: &mesh, texture: &tex, world_from_object: Isometry3::identity(), double_sided: false };
+        let f = r.render(&cam, &Lighting::default(), &[item], 0).unwrap();
+        let centre = cam.project(&Point3::origin()).unwrap();
+        let (u, v) = (centre.u_px.round() as u32, centre.v_px.round() as u32);
+        assert!(f.luma(u, v) > 60, "centre pixel should be the lit cube");
+        assert_eq!(f.luma(1, 1), 47, "corner pixel should be background"); // (40+40+44)/3 * 1.15
+        assert!(r.is_visible(&cam, &Point3::new(0.0, -0.1, 0.0), 0.005), "front face centre");
+        assert!(!r.is_visible(&cam, &Point3::new(0.0, 0.1, 0.0), 0.005), "back face centre");
+    }
+
+    #[test]
+    fn same_seed_same_noise_other_seed_other() {
+        let cam = small_camera();
+        let mut r = Renderer::new(cam.intrinsics, RenderSettings::default()).unwrap();
+        let mesh = Mesh::grid(2.0, 2.0, 4, 4, 0.5);
+        let tex = Texture::generate(TextureKind::Wall, 1);
+        let pose = Isometry3::from_parts(Translation3::new(0.0, 0.0, 0.0), UnitQuaternion::identity());
+        let item = DrawItem { mesh: &mesh, texture: &tex, world_from_object: pose, double_sided: false };
+        let a = r.render(&cam, &Lighting::default(), &[item], 7).unwrap();
+        let b = r.render(&cam, &Lighting::default(), &[item], 7).unwrap();
+        let c = r.render(&cam, &Lighting::default(), &[item], 8).unwrap();
+        assert_eq!(a, b);
+        assert_ne!(a, c);
+    }
+
+    #[test]
+    fn near_plane_clipping_keeps_the_visible_part() {
+        // A floor that extends far behind the camera must still fill the lower image.
+        let cam = small_camera();
+        let mut r = Renderer::new(cam.intrinsics, RenderSettings { noise_sigma_dn: 0.0, ..Default::default() }).unwrap();
+        let mesh = Mesh::grid(20.0, 20.0, 1, 1, 1.0);
+        let tex = Texture::solid([250, 250, 250]);
+        let item = DrawItem { mesh: &mesh, texture: &tex, world_from_object: Isometry3::identity(), double_sided: false };
+        let f = r.render(&cam, &Lighting::default(), &[item], 0).unwrap();
+        assert!(f.luma(32, 46) > 100 && f.luma(2, 46) > 100);
+    }
+
+    #[test]
+    fn bad_lighting_rejected() {
+        let l = Lighting { exposure: f64::NAN, ..Default::default() };
+        assert!(l.validate().is_err());
+    }
+}

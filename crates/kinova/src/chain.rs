@@ -525,3 +525,218 @@ pub fn condition_number(jacobian: &Matrix6xX<f64>) -> f64 {
         max / min
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::gen3::gen3;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    /// A random configuration within limits (continuous joints in [-pi, pi]).
+    fn random_q(chain: &Chain, rng: &mut ChaCha8Rng) -> Vec<f64> {
+        chain
+            .joints()
+            .iter()
+            .map(|j| {
+                let lo = j.lower.max(-std::f64::consts::PI);
+                let hi = j.upper.min(std::f64::consts::PI);
+                rng.random_range(lo..=hi)
+            })
+            .collect()
+    }
+
+    #[test]
+    fn jacobian_matches_central_differences() {
+        let chain = gen3().unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        let h = 1e-6;
+        for _ in 0..50 {
+            let q = random_q(&chain, &mut rng);
+            let jacobian = chain.jacobian(&q).unwrap();
+            for i in 0..chain.dof() {
+                let mut plus = q.clone();
+                let mut minus = q.clone();
+                plus[i] += h;
+                minus[i] -= h;
+                let a = chain.base_from_effector(&plus).unwrap();
+                let b = chain.base_from_effector(&minus).unwrap();
+                let v = (a.translation.vector - b.translation.vector) / (2.0 * h);
+                let w = (a.rotation * b.rotation.inverse()).scaled_axis() / (2.0 * h);
+                for r in 0..3 {
+                    assert!((jacobian[(r, i)] - v[r]).abs() < 1e-7, "v {r},{i}: {q:?}");
+                    assert!(
+                        (jacobian[(r + 3, i)] - w[r]).abs() < 1e-7,
+                        "w {r},{i}: {q:?}"
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn jacobian_of_an_inner_frame_has_zero_columns_after_it() {
+        let chain = gen3().unwrap();
+        let q = [0.3, 0.5, -0.2, 1.0, 0.4, -0.6, 0.9];
+        let jacobian = chain.jacobian_of_frame(3, &q).unwrap(); // HalfArm2_Link
+        for i in 3..7 {
+            assert!(jacobian.column(i).iter().all(|&v| v == 0.0));
+        }
+        assert!(jacobian.column(0).norm() > 0.5);
+        assert!(matches!(
+            chain.jacobian_of_frame(99, &q),
+            Err(Error::FrameIndex {
+                index: 99,
+                count: 9
+            })
+        ));
+    }
+
+    #[test]
+    fn joint_1_turns_the_arm_about_the_base_vertical() {
+        let chain = gen3().unwrap();
+        let mut q = [0.0; 7];
+        q[0] = std::f64::consts::FRAC_PI_2;
+        let p = chain.base_from_effector(&q).unwrap().translation.vector;
+        // Joint 1's axis is -z in the base (the shoulder frame is flipped), so +90 deg
+        // takes (0, -0.0249) to (-0.0249, 0).
+        assert!(
+            (p - Vector3::new(-0.0249, 0.0, 1.1874)).norm() < 1e-4,
+            "{p:?}"
+        );
+    }
+
+    #[test]
+    fn joint_2_at_90_degrees_lays_the_arm_horizontal() {
+        let chain = gen3().unwrap();
+        let mut q = [0.0; 7];
+        q[1] = std::f64::consts::FRAC_PI_2;
+        let p = chain.base_from_effector(&q).unwrap().translation.vector;
+        // Joint 2 sits at (0, -0.005375, 0.28481) with axis +y; the 0.90259 m above it swing
+        // to +x.
+        let want = Vector3::new(0.90259, -0.0249, 0.28481);
+        assert!((p - want).norm() < 1e-4, "{p:?}");
+    }
+
+    #[test]
+    fn a_single_joint_rotates_everything_after_it_rigidly_about_its_axis() {
+        let chain = gen3().unwrap();
+        let zero = chain.forward(&[0.0; 7]).unwrap();
+        for (i, joint) in chain.joints().iter().enumerate() {
+            let mut q = [0.0; 7];
+            q[i] = 0.7;
+            let moved = chain.forward(&q).unwrap();
+            let pivot = zero[joint.frame].translation.vector;
+            let axis = Unit::new_normalize(zero[joint.frame].rotation * joint.axis.into_inner());
+            let turn = UnitQuaternion::from_axis_angle(&axis, 0.7);
+            for k in 0..zero.len() {
+                let p0 = zero[k].translation.vector;
+                let want = if k >= joint.frame {
+                    pivot + turn * (p0 - pivot)
+                } else {
+                    p0
+                };
+                assert!(
+                    (moved[k].translation.vector - want).norm() < 1e-12,
+                    "joint {i} frame {k}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn buffers_and_one_shot_calls_agree() {
+        let chain = gen3().unwrap();
+        let q = [0.1, 0.4, -0.3, 1.2, 0.5, 0.9, -0.7];
+        let mut poses = vec![Isometry3::identity(); chain.frames().len()];
+        let mut jacobian = Matrix6xX::zeros(7);
+        chain
+            .forward_and_jacobian_into(&q, &mut poses, &mut jacobian)
+            .unwrap();
+        assert_eq!(poses, chain.forward(&q).unwrap());
+        assert_eq!(jacobian, chain.jacobian(&q).unwrap());
+        assert_eq!(
+            *poses.last().unwrap(),
+            chain.base_from_effector(&q).unwrap()
+        );
+        assert!(matches!(
+            chain.forward_into(&q, &mut poses[..3]),
+            Err(Error::Length {
+                expected: 9,
+                found: 3,
+                ..
+            })
+        ));
+        let mut narrow = Matrix6xX::zeros(6);
+        assert!(
+            chain
+                .forward_and_jacobian_into(&q, &mut poses, &mut narrow)
+                .is_err()
+        );
+    }
+
+    #[test]
+    fn bad_configurations_are_typed_errors_naming_the_joint() {
+        let chain = gen3().unwrap();
+        assert_eq!(
+            chain.forward(&[0.0; 6]).unwrap_err(),
+            Error::Length {
+                what: "configuration",
+                expected: 7,
+                found: 6
+            }
+        );
+        assert!(chain.jacobian(&[0.0; 8]).is_err());
+        let mut q = [0.0; 7];
+        q[4] = f64::INFINITY;
+        match chain.base_from_effector(&q).unwrap_err() {
+            Error::NonFinite { joint, .. } => assert_eq!(joint, "Actuator5"),
+            other => panic!("{other:?}"),
+        }
+        q[4] = 0.0;
+        q[3] = 3.0; // joint 4 is bounded at 2.58 rad
+        match chain.check_within_limits(&q).unwrap_err() {
+            Error::OutOfLimits { joint, .. } => assert_eq!(joint, "Actuator4"),
+            other => panic!("{other:?}"),
+        }
+        q[3] = 0.0;
+        q[0] = 100.0; // continuous
+        assert!(chain.check_within_limits(&q).is_ok());
+    }
+
+    #[test]
+    fn manipulability_and_condition_number_flag_the_stretched_singularity() {
+        let chain = gen3().unwrap();
+        // Zero configuration: the arm is stretched straight up, a singularity.
+        let straight = chain.jacobian(&[0.0; 7]).unwrap();
+        assert!(manipulability(&straight) < 1e-9);
+        assert!(condition_number(&straight) > 1e6);
+        let bent = chain
+            .jacobian(&[0.0, 0.5, 0.0, 1.5, 0.0, 1.0, 0.0])
+            .unwrap();
+        assert!(manipulability(&bent) > 1e-4);
+        let kappa = condition_number(&bent);
+        assert!(
+            kappa.is_finite() && kappa >= 1.0 && kappa < 100.0,
+            "{kappa}"
+        );
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(64))]
+        #[test]
+        fn poses_are_rigid_and_axes_are_unit(q in proptest::collection::vec(-3.0f64..3.0, 7)) {
+            let chain = gen3().unwrap();
+            let poses = chain.forward(&q).unwrap();
+            for pose in &poses {
+                let r = pose.rotation.to_rotation_matrix().into_inner();
+                proptest::prop_assert!((r * r.transpose() - Matrix3::identity()).norm() < 1e-12);
+            }
+            let jacobian = chain.jacobian(&q).unwrap();
+            for i in 0..7 {
+                let w = jacobian.fixed_view::<3, 1>(3, i).norm();
+                proptest::prop_assert!((w - 1.0).abs() < 1e-12);
+            }
+        }
+    }
+}

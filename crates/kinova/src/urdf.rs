@@ -433,3 +433,205 @@ fn attribute(tag: &str, key: &str) -> Option<String> {
     }
     None
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::gen3::GEN3_URDF;
+
+    const TWO_LINKS: &str = r#"<robot name="t">
+      <link name="a"/><link name="b"/><link name="c"/>
+      <joint name="j1" type="revolute">
+        <origin xyz="0 0 1" rpy="0 0 0"/><parent link="a"/><child link="b"/>
+        <axis xyz="0 0 2"/><limit lower="-1" upper="1" effort="1" velocity="0.5"/>
+      </joint>
+      <joint name="j2" type="prismatic">
+        <origin xyz="1 0 0" rpy="0 0 0"/><parent link="b"/><child link="c"/>
+        <axis xyz="1 0 0"/><limit lower="0" upper="0.3" effort="1" velocity="0.1"/>
+      </joint>
+    </robot>"#;
+
+    fn spec(base: &str, tip: &str) -> ChainSpec {
+        ChainSpec::new(base, tip)
+    }
+
+    #[test]
+    fn loads_revolute_and_prismatic_joints() {
+        let chain = Chain::from_urdf_str(TWO_LINKS, &spec("a", "c")).unwrap();
+        assert_eq!(chain.dof(), 2);
+        assert_eq!(chain.joints()[0].axis.into_inner(), Vector3::z()); // normalised
+        let p = chain
+            .base_from_effector(&[std::f64::consts::FRAC_PI_2, 0.2])
+            .unwrap();
+        // j1 turns the x-offset of 1.2 m onto +y.
+        assert!((p.translation.vector - Vector3::new(0.0, 1.2, 1.0)).norm() < 1e-12);
+        let jacobian = chain.jacobian(&[0.0, 0.1]).unwrap();
+        assert!(
+            (jacobian.column(1) - nalgebra::Vector6::new(1.0, 0.0, 0.0, 0.0, 0.0, 0.0)).norm()
+                < 1e-12
+        );
+        // A sub-chain is extracted by name.
+        assert_eq!(
+            Chain::from_urdf_str(TWO_LINKS, &spec("b", "c"))
+                .unwrap()
+                .dof(),
+            1
+        );
+    }
+
+    #[test]
+    fn missing_link_is_named() {
+        let urdf = GEN3_URDF.replace(r#"<link name="ForeArm_Link">"#, r#"<link name="Forearm">"#);
+        match Chain::from_urdf_str(&urdf, &ChainSpec::gen3()).unwrap_err() {
+            Error::MissingLink {
+                link,
+                referenced_by,
+            } => {
+                assert_eq!(link, "ForeArm_Link");
+                assert!(referenced_by.contains("Actuator4"), "{referenced_by}");
+            }
+            other => panic!("{other:?}"),
+        }
+        match Chain::from_urdf_str(GEN3_URDF, &spec("base_link", "Gripper")).unwrap_err() {
+            Error::MissingLink {
+                link,
+                referenced_by,
+            } => {
+                assert_eq!(link, "Gripper");
+                assert_eq!(referenced_by, "the chain's tip");
+            }
+            other => panic!("{other:?}"),
+        }
+    }
+
+    #[test]
+    fn cycle_is_rejected() {
+        let urdf = TWO_LINKS.replace(
+            "</robot>",
+            r#"<joint name="back" type="fixed"><parent link="c"/><child link="a"/></joint></robot>"#,
+        );
+        match Chain::from_urdf_str(&urdf, &spec("a", "c")).unwrap_err() {
+            Error::Cycle { link, joint } => {
+                assert!(["a", "b", "c"].contains(&link.as_str()));
+                assert!(["j1", "j2", "back"].contains(&joint.as_str()));
+            }
+            other => panic!("{other:?}"),
+        }
+        // A second parent for a link is also not a tree.
+        let urdf = TWO_LINKS.replace(
+            "</robot>",
+            r#"<joint name="extra" type="fixed"><parent link="a"/><child link="c"/></joint></robot>"#,
+        );
+        assert!(matches!(
+            Chain::from_urdf_str(&urdf, &spec("a", "c")).unwrap_err(),
+            Error::MultipleParents { link, .. } if link == "c"
+        ));
+    }
+
+    #[test]
+    fn unknown_joint_type_names_the_joint() {
+        let urdf = GEN3_URDF.replace(
+            r#"<joint name="Actuator3" type="continuous">"#,
+            r#"<joint name="Actuator3" type="rotary">"#,
+        );
+        match Chain::from_urdf_str(&urdf, &ChainSpec::gen3()).unwrap_err() {
+            Error::UnknownJointType { joint, kind, .. } => {
+                assert_eq!(joint, "Actuator3");
+                assert_eq!(kind, "rotary");
+            }
+            other => panic!("{other:?}"),
+        }
+        let urdf = GEN3_URDF.replace(
+            r#"<joint name="Actuator3" type="continuous">"#,
+            r#"<joint name="Actuator3" type="floating">"#,
+        );
+        assert_eq!(
+            Chain::from_urdf_str(&urdf, &ChainSpec::gen3()).unwrap_err(),
+            Error::UnsupportedJointType {
+                joint: "Actuator3".into(),
+                kind: "floating"
+            }
+        );
+    }
+
+    #[test]
+    fn wrong_joint_count_is_rejected() {
+        let err = Chain::from_urdf_str(
+            GEN3_URDF,
+            &spec("base_link", "EndEffector_Link").with_joint_count(6),
+        )
+        .unwrap_err();
+        assert!(
+            matches!(
+                err,
+                Error::JointCount {
+                    expected: 6,
+                    found: 7,
+                    ..
+                }
+            ),
+            "{err:?}"
+        );
+        // Turning one actuator into a fixed joint leaves six: the Gen3 spec refuses it.
+        let urdf = GEN3_URDF.replace(
+            r#"<joint name="Actuator5" type="continuous">"#,
+            r#"<joint name="Actuator5" type="fixed">"#,
+        );
+        assert!(matches!(
+            Chain::from_urdf_str(&urdf, &ChainSpec::gen3()).unwrap_err(),
+            Error::JointCount {
+                expected: 7,
+                found: 6,
+                ..
+            }
+        ));
+    }
+
+    #[test]
+    fn disconnected_and_malformed_inputs_are_typed_errors() {
+        let err = Chain::from_urdf_str(TWO_LINKS, &spec("c", "a")).unwrap_err();
+        assert!(
+            matches!(err, Error::NotConnected { ref root, .. } if root == "a"),
+            "{err:?}"
+        );
+        let err =
+            Chain::from_urdf_str("<robot name='x'><link name='a'", &spec("a", "a")).unwrap_err();
+        assert!(matches!(err, Error::Urdf { .. }), "{err:?}");
+        let urdf = TWO_LINKS.replace(r#"lower="-1" upper="1""#, r#"lower="1" upper="-1""#);
+        assert!(matches!(
+            Chain::from_urdf_str(&urdf, &spec("a", "c")).unwrap_err(),
+            Error::InvalidLimits { joint, .. } if joint == "j1"
+        ));
+        let urdf = TWO_LINKS.replace(r#"<axis xyz="0 0 2"/>"#, r#"<axis xyz="0 0 0"/>"#);
+        assert!(matches!(
+            Chain::from_urdf_str(&urdf, &spec("a", "c")).unwrap_err(),
+            Error::InvalidAxis { joint, .. } if joint == "j1"
+        ));
+        let urdf = TWO_LINKS.replace(r#"velocity="0.5""#, r#"velocity="0""#);
+        assert!(matches!(
+            Chain::from_urdf_str(&urdf, &spec("a", "c")).unwrap_err(),
+            Error::InvalidVelocityLimit { joint, .. } if joint == "j1"
+        ));
+        let urdf = TWO_LINKS.replace(r#"<link name="c"/>"#, r#"<link name="c"/><link name="c"/>"#);
+        assert!(matches!(
+            Chain::from_urdf_str(&urdf, &spec("a", "c")).unwrap_err(),
+            Error::DuplicateName { what: "link", .. }
+        ));
+        let err =
+            Chain::from_urdf_file(Path::new("/nonexistent/arm.urdf"), &spec("a", "c")).unwrap_err();
+        assert!(err.to_string().contains("/nonexistent/arm.urdf"), "{err}");
+    }
+
+    #[test]
+    fn attribute_scanner_reads_either_quote() {
+        assert_eq!(
+            attribute(r#" name="x" type='y'"#, "type").as_deref(),
+            Some("y")
+        );
+        assert_eq!(
+            attribute(r#" subtype="x" type="z""#, "type").as_deref(),
+            Some("z")
+        );
+        assert_eq!(attribute(r#" name="x""#, "type"), None);
+    }
+}

@@ -1,0 +1,694 @@
+//! Pyramidal Lucas-Kanade point tracking (Lucas & Kanade 1981; Bouguet, "Pyramidal
+//! implementation of the Lucas Kanade feature tracker", 2000) with a forward-backward
+//! consistency check (Kalal, Mikolajczyk & Matas 2010). Used by the long/short-term tracker
+//! (thesis 7.2.4), the hand-tracking baseline and frame-to-frame correspondence.
+//!
+//! Each point is tracked coarse to fine: at every level the translation of a square window
+//! is refined by Gauss-Newton on the brightness-constancy residual, with Scharr gradients of
+//! the previous frame (inverse-compositional form: the 2x2 normal matrix is built once per
+//! level). A point is flagged lost — never left to drift — when it leaves the image, its
+//! window has too little texture (smallest eigenvalue of the normal matrix), the
+//! iteration diverges, the window no longer looks alike (mean absolute residual), or
+//! tracking it back from the new frame does not return near where it started.
+
+use crate::error::{Error, Result};
+use crate::gray::check_size;
+use image::GrayImage;
+use serde::{Deserialize, Serialize};
+
+/// Tracker settings. `Default` follows OpenCV's `calcOpticalFlowPyrLK` defaults where
+/// they exist (21x21 window, 3 extra levels, 30 iterations, epsilon 0.01).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct KltParams {
+    /// Half side of the tracked window: the window is `(2r + 1)^2` (default 10, range 2..=50).
+    pub window_radius_px: usize,
+    /// Pyramid levels above full resolution (default 3, range 0..=8); displacements of up
+    /// to about `window_radius_px * 2^max_level` pixels are recoverable.
+    pub max_level: usize,
+    /// Gauss-Newton iterations per level (default 30, range 1..=1000).
+    pub max_iterations: usize,
+    /// Stop iterating when the update is shorter than this (default 0.01 px, > 0).
+    pub epsilon_px: f32,
+    /// Smallest accepted eigenvalue of the normal matrix divided by the window area, with
+    /// intensities in `[0, 1]` and gradients per pixel (default 1e-4, >= 0).
+    pub min_eigenvalue: f32,
+    /// Largest accepted forward-backward distance in pixels (default 1.0, > 0); `None`
+    /// skips the backward pass.
+    pub max_fb_error_px: Option<f32>,
+    /// Largest accepted mean absolute intensity difference over the window, in grey
+    /// levels (default 24, > 0).
+    pub max_mean_residual: f32,
+}
+
+impl Default for KltParams {
+    fn default() -> Self {
+        Self {
+            window_radius_px: 10,
+            max_level: 3,
+            max_iterations: 30,
+            epsilon_px: 0.01,
+            min_eigenvalue: 1e-4,
+            max_fb_error_px: Some(1.0),
+            max_mean_residual: 24.0,
+        }
+    }
+}
+
+impl KltParams {
+    /// Checks every field against its documented range.
+    pub fn validate(&self) -> Result<()> {
+        let bad =
+            |field: &'static str, reason: String| Err(Error::InvalidParameter { field, reason });
+        if !(2..=50).contains(&self.window_radius_px) {
+            return bad(
+                "window_radius_px",
+                format!("{} not in 2..=50", self.window_radius_px),
+            );
+        }
+        if self.max_level > 8 {
+            return bad("max_level", format!("{} not in 0..=8", self.max_level));
+        }
+        if !(1..=1000).contains(&self.max_iterations) {
+            return bad(
+                "max_iterations",
+                format!("{} not in 1..=1000", self.max_iterations),
+            );
+        }
+        if !(self.epsilon_px > 0.0 && self.epsilon_px.is_finite()) {
+            return bad(
+                "epsilon_px",
+                format!("{} is not a positive number", self.epsilon_px),
+            );
+        }
+        if !(self.min_eigenvalue >= 0.0 && self.min_eigenvalue.is_finite()) {
+            return bad(
+                "min_eigenvalue",
+                format!("{} is not a non-negative number", self.min_eigenvalue),
+            );
+        }
+        if let Some(fb) = self.max_fb_error_px
+            && !(fb > 0.0 && fb.is_finite())
+        {
+            return bad("max_fb_error_px", format!("{fb} is not a positive number"));
+        }
+        if !(self.max_mean_residual > 0.0) {
+            return bad(
+                "max_mean_residual",
+                format!("{} is not positive", self.max_mean_residual),
+            );
+        }
+        Ok(())
+    }
+}
+
+/// What happened to one tracked point.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub enum TrackStatus {
+    /// Found in the new frame.
+    Tracked,
+    /// The start or end position is outside the image (or not finite).
+    OutOfImage,
+    /// The window has too little texture to fix a translation.
+    LowTexture,
+    /// The iteration produced a non-finite or runaway displacement.
+    Diverged,
+    /// The window in the new frame differs too much from the old one.
+    LargeResidual,
+    /// Tracking back from the new position misses the start by more than the threshold.
+    ForwardBackward,
+}
+
+/// The result for one point: its new position (the last good one when lost) and status.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Track {
+    /// New column in pixels (the old one when not [`TrackStatus::Tracked`]).
+    pub x: f32,
+    /// New row in pixels (the old one when not [`TrackStatus::Tracked`]).
+    pub y: f32,
+    /// Outcome.
+    pub status: TrackStatus,
+    /// Forward-backward distance in pixels (`NaN` when not computed).
+    pub fb_error_px: f32,
+    /// Mean absolute intensity difference over the window, grey levels (`NaN` if lost early).
+    pub mean_residual: f32,
+}
+
+impl Track {
+    /// Whether the point was found.
+    pub fn is_tracked(&self) -> bool {
+        self.status == TrackStatus::Tracked
+    }
+}
+
+/// One float level: intensities in `[0, 1]` and Scharr gradients per pixel.
+#[derive(Debug, Clone)]
+struct FloatLevel {
+    width: usize,
+    height: usize,
+    img: Vec<f32>,
+    gx: Vec<f32>,
+    gy: Vec<f32>,
+}
+
+impl FloatLevel {
+    fn new(width: usize, height: usize, img: Vec<f32>) -> Self {
+        let mut gx = vec![0f32; width * height];
+        let mut gy = vec![0f32; width * height];
+        let at = |x: isize, y: isize| {
+            let x = x.clamp(0, width as isize - 1) as usize;
+            let y = y.clamp(0, height as isize - 1) as usize;
+            img[y * width + x]
+        };
+        for y in 0..height as isize {
+            for x in 0..width as isize {
+                let i = y as usize * width + x as usize;
+                gx[i] = (3.0 * (at(x + 1, y - 1) - at(x - 1, y - 1))
+                    + 10.0 * (at(x + 1, y) - at(x - 1, y))
+                    + 3.0 * (at(x + 1, y + 1) - at(x - 1, y + 1)))
+                    / 32.0;
+                gy[i] = (3.0 * (at(x - 1, y + 1) - at(x - 1, y - 1))
+                    + 10.0 * (at(x, y + 1) - at(x, y - 1))
+                    + 3.0 * (at(x + 1, y + 1) - at(x + 1, y - 1)))
+                    / 32.0;
+            }
+        }
+        Self {
+            width,
+            height,
+            img,
+            gx,
+            gy,
+        }
+    }
+
+    /// Bilinear sample of `buf` at `(x, y)`, clamped to the border.
+    #[inline]
+    fn sample(&self, buf: &[f32], x: f32, y: f32) -> f32 {
+        let x = x.clamp(0.0, (self.width - 1) as f32);
+        let y = y.clamp(0.0, (self.height - 1) as f32);
+        let (x0, y0) = (x.floor() as usize, y.floor() as usize);
+        let (x1, y1) = ((x0 + 1).min(self.width - 1), (y0 + 1).min(self.height - 1));
+        let (fx, fy) = (x - x0 as f32, y - y0 as f32);
+        let r0 = y0 * self.width;
+        let r1 = y1 * self.width;
+        let top = buf[r0 + x0] * (1.0 - fx) + buf[r0 + x1] * fx;
+        let bot = buf[r1 + x0] * (1.0 - fx) + buf[r1 + x1] * fx;
+        top * (1.0 - fy) + bot * fy
+    }
+}
+
+/// An image pyramid prepared for tracking; build once per frame, use as both the "next"
+/// frame of one step and the "previous" frame of the following step.
+#[derive(Debug, Clone)]
+pub struct KltPyramid {
+    levels: Vec<FloatLevel>,
+}
+
+impl KltPyramid {
+    /// Builds up to `max_level` halvings (5-tap binomial filter, then every other pixel),
+    /// stopping before a level would be smaller than 8 pixels on a side.
+    ///
+    /// # Errors
+    /// Size limits as [`check_size`].
+    pub fn build(img: &GrayImage, max_level: usize) -> Result<Self> {
+        let (w, h) = img.dimensions();
+        check_size(w, h)?;
+        let (w, h) = (w as usize, h as usize);
+        let base: Vec<f32> = img.as_raw().iter().map(|&v| f32::from(v) / 255.0).collect();
+        let mut levels = vec![FloatLevel::new(w, h, base)];
+        for _ in 0..max_level {
+            let prev = &levels[levels.len() - 1];
+            let (pw, ph) = (prev.width, prev.height);
+            let (nw, nh) = (pw.div_ceil(2), ph.div_ceil(2));
+            if nw < 8 || nh < 8 {
+                break;
+            }
+            let k = [1.0f32, 4.0, 6.0, 4.0, 1.0];
+            let at = |x: isize, y: isize| {
+                let x = x.clamp(0, pw as isize - 1) as usize;
+                let y = y.clamp(0, ph as isize - 1) as usize;
+                prev.img[y * pw + x]
+            };
+            let mut next = vec![0f32; nw * nh];
+            for y in 0..nh {
+                for x in 0..nw {
+                    let (cx, cy) = (2 * x as isize, 2 * y as isize);
+                    let mut acc = 0.0;
+                    for (j, kj) in k.iter().enumerate() {
+                        for (i, ki) in k.iter().enumerate() {
+                            acc += kj * ki * at(cx + i as isize - 2, cy + j as isize - 2);
+                        }
+                    }
+                    next[y * nw + x] = acc / 256.0;
+                }
+            }
+            levels.push(FloatLevel::new(nw, nh, next));
+        }
+        Ok(Self { levels })
+    }
+
+    /// Level-0 width and height in pixels.
+    pub fn size(&self) -> (u32, u32) {
+        (self.levels[0].width as u32, self.levels[0].height as u32)
+    }
+
+    /// Number of levels (1 = full resolution only).
+    pub fn n_levels(&self) -> usize {
+        self.levels.len()
+    }
+}
+
+/// A pyramidal Lucas-Kanade tracker. Use [`KltTracker::track`] between two prepared
+/// pyramids, or the stateful [`KltTracker::start`] / [`KltTracker::update`] to follow a
+/// point set through a video (lost points stay lost, at their last good position).
+#[derive(Debug, Clone)]
+pub struct KltTracker {
+    params: KltParams,
+    state: Option<(KltPyramid, Vec<Track>)>,
+}
+
+/// Outcome of one single-direction LK solve.
+enum Solve {
+    Found(f32, f32, f32),
+    Lost(TrackStatus),
+}
+
+impl KltTracker {
+    /// Validates the parameters.
+    pub fn new(params: KltParams) -> Result<Self> {
+        params.validate()?;
+        Ok(Self {
+            params,
+            state: None,
+        })
+    }
+
+    /// The parameters in use.
+    pub fn params(&self) -> &KltParams {
+        &self.params
+    }
+
+    /// Builds a pyramid with this tracker's level count.
+    pub fn pyramid(&self, img: &GrayImage) -> Result<KltPyramid> {
+        KltPyramid::build(img, self.params.max_level)
+    }
+
+    /// Tracks `points` (pixels, centres at integers) from `prev` to `next`.
+    ///
+    /// # Errors
+    /// [`Error::SizeMismatch`] when the two frames differ in size.
+    pub fn track(
+        &self,
+        prev: &KltPyramid,
+        next: &KltPyramid,
+        points: &[[f32; 2]],
+    ) -> Result<Vec<Track>> {
+        if prev.size() != next.size() {
+            let (a, b) = (prev.size(), next.size());
+            return Err(Error::SizeMismatch {
+                what: "KLT frames",
+                first_width: a.0,
+                first_height: a.1,
+                second_width: b.0,
+                second_height: b.1,
+            });
+        }
+        Ok(points
+            .iter()
+            .map(|&p| self.track_one(prev, next, p))
+            .collect())
+    }
+
+    fn track_one(&self, prev: &KltPyramid, next: &KltPyramid, p: [f32; 2]) -> Track {
+        let lost = |status, fb, res| Track {
+            x: p[0],
+            y: p[1],
+            status,
+            fb_error_px: fb,
+            mean_residual: res,
+        };
+        match self.solve(prev, next, p, p) {
+            Solve::Lost(s) => lost(s, f32::NAN, f32::NAN),
+            Solve::Found(x, y, res) => {
+                if res > self.params.max_mean_residual {
+                    return lost(TrackStatus::LargeResidual, f32::NAN, res);
+                }
+                let mut fb = f32::NAN;
+                if let Some(max_fb) = self.params.max_fb_error_px {
+                    match self.solve(next, prev, [x, y], p) {
+                        Solve::Lost(_) => return lost(TrackStatus::ForwardBackward, f32::NAN, res),
+                        Solve::Found(bx, by, _) => {
+                            fb = (bx - p[0]).hypot(by - p[1]);
+                            if !(fb <= max_fb) {
+                                return lost(TrackStatus::ForwardBackward, fb, res);
+                            }
+                        }
+                    }
+                }
+                Track {
+                    x,
+                    y,
+                    status: TrackStatus::Tracked,
+                    fb_error_px: fb,
+                    mean_residual: res,
+                }
+            }
+        }
+    }
+
+    /// One coarse-to-fine solve of the window around `p` in `a` against `b`, starting at
+    /// the guess `guess` (level-0 pixels).
+    fn solve(&self, a: &KltPyramid, b: &KltPyramid, p: [f32; 2], guess: [f32; 2]) -> Solve {
+        let (w, h) = (a.levels[0].width as f32, a.levels[0].height as f32);
+        let inside = |x: f32, y: f32| {
+            x.is_finite() && y.is_finite() && x >= 0.0 && y >= 0.0 && x <= w - 1.0 && y <= h - 1.0
+        };
+        if !inside(p[0], p[1]) || !inside(guess[0], guess[1]) {
+            return Solve::Lost(TrackStatus::OutOfImage);
+        }
+        let r = self.params.window_radius_px as isize;
+        let n = ((2 * r + 1) * (2 * r + 1)) as usize;
+        let levels = a.levels.len().min(b.levels.len());
+        let mut tmpl = vec![0f32; n];
+        let mut tgx = vec![0f32; n];
+        let mut tgy = vec![0f32; n];
+        // Displacement (level-0 pixels) of the guess relative to p, refined level by level.
+        let mut d = [guess[0] - p[0], guess[1] - p[1]];
+        let max_disp = w.max(h);
+        for lvl in (0..levels).rev() {
+            let la = &a.levels[lvl];
+            let lb = &b.levels[lvl];
+            let s = 1.0 / (1u32 << lvl) as f32;
+            let (px, py) = (p[0] * s, p[1] * s);
+            let (mut gx, mut gy) = (0f32, 0f32);
+            let mut k = 0;
+            for dy in -r..=r {
+                for dx in -r..=r {
+                    let (x, y) = (px + dx as f32, py + dy as f32);
+                    tmpl[k] = la.sample(&la.img, x, y);
+                    let (ix, iy) = (la.sample(&la.gx, x, y), la.sample(&la.gy, x, y));
+                    tgx[k] = ix;
+                    tgy[k] = iy;
+                    gx += ix * ix;
+                    gy += iy * iy;
+                    k += 1;
+                }
+            }
+            let gxy: f32 = tgx.iter().zip(&tgy).map(|(a, b)| a * b).sum();
+            let (g11, g22, g12) = (gx, gy, gxy);
+            let det = g11 * g22 - g12 * g12;
+            let min_eig = (g11 + g22 - ((g11 - g22) * (g11 - g22) + 4.0 * g12 * g12).sqrt()) / 2.0;
+            if !(min_eig / n as f32 >= self.params.min_eigenvalue) || !(det > 0.0) {
+                return Solve::Lost(TrackStatus::LowTexture);
+            }
+            let mut v = [d[0] * s, d[1] * s];
+            for _ in 0..self.params.max_iterations {
+                let (qx, qy) = (px + v[0], py + v[1]);
+                let (mut b1, mut b2) = (0f32, 0f32);
+                let mut k = 0;
+                for dy in -r..=r {
+                    for dx in -r..=r {
+                        let diff = tmpl[k] - lb.sample(&lb.img, qx + dx as f32, qy + dy as f32);
+                        b1 += diff * tgx[k];
+                        b2 += diff * tgy[k];
+                        k += 1;
+                    }
+                }
+                let ux = (g22 * b1 - g12 * b2) / det;
+                let uy = (g11 * b2 - g12 * b1) / det;
+                if !ux.is_finite() || !uy.is_finite() {
+                    return Solve::Lost(TrackStatus::Diverged);
+                }
+                v[0] += ux;
+                v[1] += uy;
+                if v[0].abs() > max_disp || v[1].abs() > max_disp {
+                    return Solve::Lost(TrackStatus::Diverged);
+                }
+                if ux.hypot(uy) < self.params.epsilon_px {
+                    break;
+                }
+            }
+            d = [v[0] / s, v[1] / s];
+        }
+        let (x, y) = (p[0] + d[0], p[1] + d[1]);
+        if !inside(x, y) {
+            return Solve::Lost(TrackStatus::OutOfImage);
+        }
+        // Mean absolute residual at full resolution, in grey levels.
+        let (l0a, l0b) = (&a.levels[0], &b.levels[0]);
+        let mut res = 0f32;
+        for dy in -r..=r {
+            for dx in -r..=r {
+                let (ox, oy) = (dx as f32, dy as f32);
+                res += (l0a.sample(&l0a.img, p[0] + ox, p[1] + oy)
+                    - l0b.sample(&l0b.img, x + ox, y + oy))
+                .abs();
+            }
+        }
+        Solve::Found(x, y, res / n as f32 * 255.0)
+    }
+
+    /// Starts following `points` from frame `img`; returns nothing but resets the state.
+    ///
+    /// # Errors
+    /// Size limits; [`Error::NonFinite`] for a non-finite point.
+    pub fn start(&mut self, img: &GrayImage, points: &[[f32; 2]]) -> Result<()> {
+        for p in points {
+            for &v in p {
+                if !v.is_finite() {
+                    return Err(Error::NonFinite {
+                        field: "KLT start point",
+                        value: f64::from(v),
+                    });
+                }
+            }
+        }
+        let pyr = self.pyramid(img)?;
+        let tracks = points
+            .iter()
+            .map(|p| Track {
+                x: p[0],
+                y: p[1],
+                status: TrackStatus::Tracked,
+                fb_error_px: 0.0,
+                mean_residual: 0.0,
+            })
+            .collect();
+        self.state = Some((pyr, tracks));
+        Ok(())
+    }
+
+    /// Tracks the current point set into `img`, in the order given to
+    /// [`KltTracker::start`]. Points lost before stay lost with their old status.
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] when `start` was never called; size errors as
+    /// [`KltTracker::track`].
+    pub fn update(&mut self, img: &GrayImage) -> Result<&[Track]> {
+        let Some((prev, tracks)) = self.state.take() else {
+            return Err(Error::InvalidParameter {
+                field: "KltTracker state",
+                reason: "update called before start".to_string(),
+            });
+        };
+        let next = self.pyramid(img)?;
+        let live: Vec<[f32; 2]> = tracks
+            .iter()
+            .filter(|t| t.is_tracked())
+            .map(|t| [t.x, t.y])
+            .collect();
+        let found = match self.track(&prev, &next, &live) {
+            Ok(f) => f,
+            Err(e) => {
+                self.state = Some((prev, tracks));
+                return Err(e);
+            }
+        };
+        let mut found = found.into_iter();
+        let merged: Vec<Track> = tracks
+            .into_iter()
+            .map(|t| {
+                if t.is_tracked() {
+                    found.next().unwrap_or(t)
+                } else {
+                    t
+                }
+            })
+            .collect();
+        self.state = Some((next, merged));
+        Ok(self.state.as_ref().map_or(&[], |(_, t)| t.as_slice()))
+    }
+
+    /// The current tracks (empty before [`KltTracker::start`]).
+    pub fn tracks(&self) -> &[Track] {
+        self.state.as_ref().map_or(&[], |(_, t)| t.as_slice())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A smooth band-limited field evaluated at `(x - tx, y - ty)` after rotating by
+    /// `angle` about the centre: exact sub-pixel motion, no resampling.
+    fn field(w: u32, h: u32, tx: f32, ty: f32, angle: f32) -> GrayImage {
+        let waves = [
+            (0.21f32, 0.07f32, 0.3f32, 30.0f32),
+            (-0.09, 0.23, 1.1, 28.0),
+            (0.13, -0.17, 2.0, 25.0),
+            (0.31, 0.27, 0.7, 15.0),
+            (-0.29, 0.11, 2.9, 15.0),
+        ];
+        let (cx, cy) = (w as f32 / 2.0, h as f32 / 2.0);
+        let (s, c) = angle.sin_cos();
+        GrayImage::from_fn(w, h, |x, y| {
+            // Inverse map: the content at (x, y) came from R^-1 (p - c - t) + c.
+            let (px, py) = (x as f32 - cx - tx, y as f32 - cy - ty);
+            let (ux, uy) = (c * px + s * py + cx, -s * px + c * py + cy);
+            let v: f32 = waves
+                .iter()
+                .map(|&(a, b, ph, amp)| amp * (a * ux + b * uy + ph).sin())
+                .sum();
+            image::Luma([(128.0 + v).round().clamp(0.0, 255.0) as u8])
+        })
+    }
+
+    fn grid() -> Vec<[f32; 2]> {
+        let mut v = Vec::new();
+        for j in 0..5 {
+            for i in 0..6 {
+                v.push([60.0 + 40.0 * i as f32 + 0.3, 50.0 + 35.0 * j as f32 + 0.7]);
+            }
+        }
+        v
+    }
+
+    #[test]
+    fn subpixel_translations_are_recovered() {
+        let tr = KltTracker::new(KltParams::default()).unwrap();
+        let a = tr.pyramid(&field(320, 240, 0.0, 0.0, 0.0)).unwrap();
+        for &(tx, ty) in &[
+            (0.37f32, -0.21f32),
+            (2.5, 1.25),
+            (-4.3, 3.7),
+            (8.0, -0.6),
+            (-5.6, -5.6),
+        ] {
+            let b = tr.pyramid(&field(320, 240, tx, ty, 0.0)).unwrap();
+            let out = tr.track(&a, &b, &grid()).unwrap();
+            for (p, t) in grid().iter().zip(&out) {
+                assert_eq!(t.status, TrackStatus::Tracked, "{tx},{ty}: {t:?}");
+                let err = (t.x - p[0] - tx).hypot(t.y - p[1] - ty);
+                assert!(err < 0.1, "shift ({tx},{ty}) error {err}");
+                assert!(t.fb_error_px < 0.1);
+            }
+        }
+    }
+
+    #[test]
+    fn small_rotations_are_recovered() {
+        // The window model is a pure translation, so a rotation biases the estimate by
+        // about 0.06 px per degree on this texture: under 0.1 px up to half a degree.
+        let tr = KltTracker::new(KltParams::default()).unwrap();
+        let a = tr.pyramid(&field(320, 240, 0.0, 0.0, 0.0)).unwrap();
+        for &(deg, max_err, mean_err) in &[
+            (0.5f32, 0.1f32, 0.05f32),
+            (-0.5, 0.1, 0.05),
+            (1.0, 0.2, 0.1),
+            (-3.0, 0.5, 0.3),
+        ] {
+            let ang = deg.to_radians();
+            let b = tr.pyramid(&field(320, 240, 1.5, -0.5, ang)).unwrap();
+            let out = tr.track(&a, &b, &grid()).unwrap();
+            let (s, c) = ang.sin_cos();
+            let mut sum = 0.0;
+            for (p, t) in grid().iter().zip(&out) {
+                let (dx, dy) = (p[0] - 160.0, p[1] - 120.0);
+                let (ex, ey) = (c * dx - s * dy + 160.0 + 1.5, s * dx + c * dy + 120.0 - 0.5);
+                assert_eq!(t.status, TrackStatus::Tracked);
+                let err = (t.x - ex).hypot(t.y - ey);
+                assert!(err < max_err, "rotation {deg} error {err}");
+                sum += err;
+            }
+            assert!(
+                sum / (grid().len() as f32) < mean_err,
+                "rotation {deg} mean {}",
+                sum / 30.0
+            );
+        }
+    }
+
+    #[test]
+    fn lost_points_are_flagged() {
+        let tr = KltTracker::new(KltParams::default()).unwrap();
+        let img = field(320, 240, 0.0, 0.0, 0.0);
+        let a = tr.pyramid(&img).unwrap();
+        // Occlude the right half with a constant: points there must not be reported tracked.
+        let mut occluded = img.clone();
+        for (x, _, p) in occluded.enumerate_pixels_mut() {
+            if x >= 160 {
+                p.0[0] = 200;
+            }
+        }
+        let b = tr.pyramid(&occluded).unwrap();
+        let pts = grid();
+        let out = tr.track(&a, &b, &pts).unwrap();
+        for (p, t) in pts.iter().zip(&out) {
+            if p[0] > 185.0 {
+                assert!(!t.is_tracked(), "{p:?} {t:?}");
+                assert_eq!((t.x, t.y), (p[0], p[1]));
+            }
+            if p[0] < 80.0 {
+                assert!(t.is_tracked(), "{p:?} {t:?}");
+            }
+        }
+        // A constant frame has no texture; off-image and NaN points are out of the image.
+        let flat = tr
+            .pyramid(&GrayImage::from_pixel(320, 240, image::Luma([90])))
+            .unwrap();
+        let out = tr
+            .track(&flat, &b, &[[100.0, 100.0], [-5.0, 3.0], [f32::NAN, 1.0]])
+            .unwrap();
+        assert_eq!(out[0].status, TrackStatus::LowTexture);
+        assert_eq!(out[1].status, TrackStatus::OutOfImage);
+        assert_eq!(out[2].status, TrackStatus::OutOfImage);
+        let small = tr.pyramid(&GrayImage::new(100, 100)).unwrap();
+        assert!(matches!(
+            tr.track(&a, &small, &pts),
+            Err(Error::SizeMismatch { .. })
+        ));
+    }
+
+    #[test]
+    fn stateful_tracking_follows_a_drift() {
+        let mut tr = KltTracker::new(KltParams::default()).unwrap();
+        assert!(tr.update(&field(320, 240, 0.0, 0.0, 0.0)).is_err());
+        tr.start(&field(320, 240, 0.0, 0.0, 0.0), &grid()).unwrap();
+        for step in 1..=5 {
+            let f = step as f32;
+            let out = tr
+                .update(&field(320, 240, 1.3 * f, -0.7 * f, 0.0))
+                .unwrap()
+                .to_vec();
+            for (p, t) in grid().iter().zip(&out) {
+                assert!(t.is_tracked());
+                assert!((t.x - p[0] - 1.3 * f).hypot(t.y - p[1] + 0.7 * f) < 0.15);
+            }
+        }
+        assert_eq!(tr.tracks().len(), grid().len());
+        assert!(
+            KltTracker::new(KltParams {
+                window_radius_px: 1,
+                ..Default::default()
+            })
+            .is_err()
+        );
+        assert!(
+            KltTracker::new(KltParams {
+                max_fb_error_px: Some(-1.0),
+                ..Default::default()
+            })
+            .is_err()
+        );
+    }
+}

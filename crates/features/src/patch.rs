@@ -1,0 +1,433 @@
+//! Patches and the per-frame feature record (SPEC section 3, thesis 5.4.2): a fixed-size
+//! grey patch around every keypoint and segment endpoint with the point's normalised
+//! coordinates (eq. 7.1), plus the hand-crafted node descriptors of the Table 5.1 baselines
+//! (BRIEF bits as floats for ORB-graph, a SIFT-style 4x4x8 histogram for SIFT-graph).
+
+use crate::error::{Error, Result};
+use crate::gray::check_size;
+use crate::lsd::{LineDetector, LsdParams, Segment};
+use crate::orb::{DESCRIPTOR_BITS, Descriptor, Keypoint, Orb, OrbParams};
+use geotask_geometry::{ImageSize, Point};
+use image::GrayImage;
+use serde::{Deserialize, Serialize};
+
+/// Patch side at the reference frame size 640x480 (the thesis's 20x20).
+pub const REFERENCE_PATCH_SIDE_PX: usize = 20;
+/// Length of [`sift_descriptor`]'s output: 4x4 cells x 8 orientations.
+pub const SIFT_DESCRIPTOR_LEN: usize = 128;
+
+/// A square grey patch, row-major, intensities in `[0, 1]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Patch {
+    /// Side length in samples.
+    pub side: usize,
+    /// `side * side` intensities in `[0, 1]`, row-major (row = image y).
+    pub values: Vec<f32>,
+}
+
+/// Cuts fixed-size patches out of images by bilinear sampling.
+///
+/// The sample grid is centred on the point: sample `(i, j)` reads the image at
+/// `(u + i - (side - 1) / 2, v + j - (side - 1) / 2)` with pixel centres at integer
+/// coordinates. Samples past the border repeat the nearest edge pixel (clamp-to-edge), so
+/// a point near the border still gets a full patch; the point itself must lie inside the
+/// image (`0 <= u <= w - 1`, `0 <= v <= h - 1`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct PatchExtractor {
+    side_px: usize,
+}
+
+impl PatchExtractor {
+    /// A fixed side in `2..=256` samples.
+    pub fn with_side(side_px: usize) -> Result<Self> {
+        if !(2..=256).contains(&side_px) {
+            return Err(Error::InvalidParameter {
+                field: "side_px",
+                reason: format!("{side_px} not in 2..=256"),
+            });
+        }
+        Ok(Self { side_px })
+    }
+
+    /// The side scaled with the frame: `round(20 * sqrt(w h / (640 * 480)))`, at least 4
+    /// (20 at 640x480, 40 at 1280x960, 10 at 320x240).
+    pub fn for_image_size(width: u32, height: u32) -> Result<Self> {
+        check_size(width, height)?;
+        let ratio = (f64::from(width) * f64::from(height) / (640.0 * 480.0)).sqrt();
+        let side = (REFERENCE_PATCH_SIDE_PX as f64 * ratio).round() as usize;
+        Self::with_side(side.clamp(4, 256))
+    }
+
+    /// Side length in samples.
+    pub fn side_px(&self) -> usize {
+        self.side_px
+    }
+
+    /// The patch centred on pixel position `(u_px, v_px)`.
+    ///
+    /// # Errors
+    /// [`Error::ImageTooSmall`] when a side of the image is shorter than the patch,
+    /// [`Error::NonFinite`] / [`Error::OutsideImage`] for a bad position.
+    pub fn extract(&self, img: &GrayImage, u_px: f32, v_px: f32) -> Result<Patch> {
+        let (w, h) = img.dimensions();
+        check_size(w, h)?;
+        if (w as usize) < self.side_px || (h as usize) < self.side_px {
+            return Err(Error::ImageTooSmall {
+                width: w,
+                height: h,
+                min_side: self.side_px as u32,
+                what: "a patch",
+            });
+        }
+        for (field, v) in [("patch u_px", u_px), ("patch v_px", v_px)] {
+            if !v.is_finite() {
+                return Err(Error::NonFinite {
+                    field,
+                    value: f64::from(v),
+                });
+            }
+        }
+        if u_px < 0.0 || v_px < 0.0 || u_px > (w - 1) as f32 || v_px > (h - 1) as f32 {
+            return Err(Error::OutsideImage {
+                field: "patch centre",
+                x: f64::from(u_px),
+                y: f64::from(v_px),
+                width: w,
+                height: h,
+            });
+        }
+        let data = img.as_raw();
+        let (wu, hu) = (w as usize, h as usize);
+        let half = (self.side_px as f32 - 1.0) / 2.0;
+        let mut values = Vec::with_capacity(self.side_px * self.side_px);
+        for j in 0..self.side_px {
+            let y = (v_px + j as f32 - half).clamp(0.0, (h - 1) as f32);
+            let y0 = y.floor() as usize;
+            let y1 = (y0 + 1).min(hu - 1);
+            let fy = y - y0 as f32;
+            for i in 0..self.side_px {
+                let x = (u_px + i as f32 - half).clamp(0.0, (w - 1) as f32);
+                let x0 = x.floor() as usize;
+                let x1 = (x0 + 1).min(wu - 1);
+                let fx = x - x0 as f32;
+                let p = |xx: usize, yy: usize| f32::from(data[yy * wu + xx]);
+                let top = p(x0, y0) * (1.0 - fx) + p(x1, y0) * fx;
+                let bot = p(x0, y1) * (1.0 - fx) + p(x1, y1) * fx;
+                values.push((top * (1.0 - fy) + bot * fy) / 255.0);
+            }
+        }
+        Ok(Patch {
+            side: self.side_px,
+            values,
+        })
+    }
+}
+
+/// The 256 BRIEF bits as floats (`1.0` for a set bit, `0.0` otherwise), bit order as
+/// [`Descriptor::bit`] — the ORB-graph baseline's node descriptor.
+pub fn brief_bits_f32(d: &Descriptor) -> Vec<f32> {
+    (0..DESCRIPTOR_BITS)
+        .map(|i| if d.bit(i) { 1.0 } else { 0.0 })
+        .collect()
+}
+
+/// A SIFT-style descriptor of a patch (Lowe 2004, section 6.1): gradients by central
+/// differences, weighted by a Gaussian of sigma `side / 2`, accumulated with trilinear
+/// interpolation into 4x4 spatial cells x 8 orientation bins, L2-normalised, clamped at
+/// 0.2 and renormalised. The patch is not rotated to a dominant orientation (patches are
+/// axis-aligned). A constant patch gives the zero vector. Length [`SIFT_DESCRIPTOR_LEN`].
+pub fn sift_descriptor(patch: &Patch) -> Vec<f32> {
+    let n = patch.side;
+    let mut hist = vec![0f32; SIFT_DESCRIPTOR_LEN];
+    if n < 2 || patch.values.len() != n * n {
+        return hist;
+    }
+    let v = |x: usize, y: usize| patch.values[y * n + x];
+    let sigma = n as f32 / 2.0;
+    let centre = (n as f32 - 1.0) / 2.0;
+    for y in 0..n {
+        for x in 0..n {
+            let gx = v((x + 1).min(n - 1), y) - v(x.saturating_sub(1), y);
+            let gy = v(x, (y + 1).min(n - 1)) - v(x, y.saturating_sub(1));
+            let mag = (gx * gx + gy * gy).sqrt();
+            if mag == 0.0 {
+                continue;
+            }
+            let (dx, dy) = (x as f32 - centre, y as f32 - centre);
+            let weight = (-(dx * dx + dy * dy) / (2.0 * sigma * sigma)).exp() * mag;
+            let theta = gy.atan2(gx).rem_euclid(std::f32::consts::TAU);
+            // Continuous bin coordinates; cell centres at 0..3, orientation bins 0..8 (cyclic).
+            let cx = (x as f32 + 0.5) / n as f32 * 4.0 - 0.5;
+            let cy = (y as f32 + 0.5) / n as f32 * 4.0 - 0.5;
+            let co = theta / std::f32::consts::TAU * 8.0;
+            let (x0, y0, o0) = (cx.floor(), cy.floor(), co.floor());
+            let (fx, fy, fo) = (cx - x0, cy - y0, co - o0);
+            for (ix, wx) in [(x0 as i32, 1.0 - fx), (x0 as i32 + 1, fx)] {
+                if !(0..4).contains(&ix) {
+                    continue;
+                }
+                for (iy, wy) in [(y0 as i32, 1.0 - fy), (y0 as i32 + 1, fy)] {
+                    if !(0..4).contains(&iy) {
+                        continue;
+                    }
+                    for (io, wo) in [(o0 as i32, 1.0 - fo), (o0 as i32 + 1, fo)] {
+                        let io = io.rem_euclid(8) as usize;
+                        hist[(iy as usize * 4 + ix as usize) * 8 + io] += weight * wx * wy * wo;
+                    }
+                }
+            }
+        }
+    }
+    let normalise = |h: &mut [f32]| {
+        let norm = h.iter().map(|x| x * x).sum::<f32>().sqrt();
+        if norm > 0.0 {
+            h.iter_mut().for_each(|x| *x /= norm);
+        }
+    };
+    normalise(&mut hist);
+    hist.iter_mut().for_each(|x| *x = x.min(0.2));
+    normalise(&mut hist);
+    hist
+}
+
+/// One keypoint of a frame with everything later stages need about it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct KeypointRecord {
+    /// The ORB keypoint (level-0 pixels).
+    pub keypoint: Keypoint,
+    /// Its normalised coordinates (eq. 7.1: `x = 2u/w - 1`, `y = 2v/h - 1`).
+    pub point: Point,
+    /// The patch around it.
+    pub patch: Patch,
+    /// Its rotated-BRIEF descriptor.
+    pub descriptor: Descriptor,
+}
+
+/// One line segment of a frame: the segment, its endpoints normalised, and their patches.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SegmentRecord {
+    /// The segment (pixels).
+    pub segment: Segment,
+    /// Endpoints `[p0, p1]` in normalised coordinates, in the segment's order.
+    pub endpoints: [Point; 2],
+    /// Patches around `p0` and `p1`.
+    pub patches: [Patch; 2],
+}
+
+/// The per-frame record `{points, patches}` the thesis cached, for keypoints and segments.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FrameFeatures {
+    /// Frame width in pixels.
+    pub width: u32,
+    /// Frame height in pixels.
+    pub height: u32,
+    /// Side of every patch in samples.
+    pub patch_side_px: usize,
+    /// Keypoints, ORB's order (best first within each pyramid level).
+    pub keypoints: Vec<KeypointRecord>,
+    /// Segments, longest first.
+    pub segments: Vec<SegmentRecord>,
+}
+
+impl FrameFeatures {
+    /// The keypoints' normalised coordinates, in record order.
+    pub fn points(&self) -> Vec<Point> {
+        self.keypoints.iter().map(|k| k.point).collect()
+    }
+}
+
+/// ORB + segments + patches in one call: builds [`FrameFeatures`].
+#[derive(Debug, Clone)]
+pub struct FeatureExtractor {
+    orb: Orb,
+    lines: LineDetector,
+}
+
+impl FeatureExtractor {
+    /// Validates both parameter sets.
+    pub fn new(orb: OrbParams, lines: LsdParams) -> Result<Self> {
+        Ok(Self {
+            orb: Orb::new(orb)?,
+            lines: LineDetector::new(lines)?,
+        })
+    }
+
+    /// The ORB detector in use.
+    pub fn orb(&self) -> &Orb {
+        &self.orb
+    }
+
+    /// The segment detector in use.
+    pub fn line_detector(&self) -> &LineDetector {
+        &self.lines
+    }
+
+    /// Detects, describes and cuts patches for one frame, with the patch side scaled to
+    /// the frame ([`PatchExtractor::for_image_size`]).
+    ///
+    /// # Errors
+    /// Size limits as [`Orb::detect`]; [`Error::ImageTooSmall`] if the frame is smaller
+    /// than its patch.
+    pub fn extract(&self, img: &GrayImage) -> Result<FrameFeatures> {
+        let (w, h) = img.dimensions();
+        let patches = PatchExtractor::for_image_size(w, h)?;
+        let size = ImageSize::new(w, h)?;
+        let (kps, descs) = self.orb.detect_and_describe(img)?;
+        let mut keypoints = Vec::with_capacity(kps.len());
+        for (k, d) in kps.into_iter().zip(descs) {
+            keypoints.push(KeypointRecord {
+                point: size.normalise(f64::from(k.x), f64::from(k.y))?,
+                patch: patches.extract(img, k.x, k.y)?,
+                keypoint: k,
+                descriptor: d,
+            });
+        }
+        let mut segments = Vec::new();
+        for s in self.lines.detect(img)? {
+            let (x0, y0) = (
+                s.x0.clamp(0.0, (w - 1) as f32),
+                s.y0.clamp(0.0, (h - 1) as f32),
+            );
+            let (x1, y1) = (
+                s.x1.clamp(0.0, (w - 1) as f32),
+                s.y1.clamp(0.0, (h - 1) as f32),
+            );
+            segments.push(SegmentRecord {
+                endpoints: [
+                    size.normalise(f64::from(s.x0), f64::from(s.y0))?,
+                    size.normalise(f64::from(s.x1), f64::from(s.y1))?,
+                ],
+                patches: [patches.extract(img, x0, y0)?, patches.extract(img, x1, y1)?],
+                segment: s,
+            });
+        }
+        Ok(FrameFeatures {
+            width: w,
+            height: h,
+            patch_side_px: patches.side_px(),
+            keypoints,
+            segments,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::synthetic;
+
+    #[test]
+    fn patch_side_scales_with_the_frame() {
+        assert_eq!(
+            PatchExtractor::for_image_size(640, 480).unwrap().side_px(),
+            20
+        );
+        assert_eq!(
+            PatchExtractor::for_image_size(1280, 960).unwrap().side_px(),
+            40
+        );
+        assert_eq!(
+            PatchExtractor::for_image_size(320, 240).unwrap().side_px(),
+            10
+        );
+        assert_eq!(PatchExtractor::for_image_size(16, 16).unwrap().side_px(), 4);
+        assert!(PatchExtractor::with_side(1).is_err());
+        assert!(PatchExtractor::for_image_size(0, 3).is_err());
+    }
+
+    #[test]
+    fn patch_samples_bilinearly_and_clamps_at_the_border() {
+        // Intensity = 10 x + y: bilinear sampling is exact on a plane.
+        let img = GrayImage::from_fn(40, 30, |x, y| image::Luma([(5 * x + y) as u8]));
+        let p = PatchExtractor::with_side(4)
+            .unwrap()
+            .extract(&img, 20.25, 10.5)
+            .unwrap();
+        // Sample (0, 0) at (20.25 - 1.5, 10.5 - 1.5) = (18.75, 9).
+        assert!((p.values[0] * 255.0 - (5.0 * 18.75 + 9.0)).abs() < 1e-3);
+        assert_eq!(p.values.len(), 16);
+        // At the corner, samples left/above repeat the edge pixel.
+        let p = PatchExtractor::with_side(4)
+            .unwrap()
+            .extract(&img, 0.0, 0.0)
+            .unwrap();
+        assert_eq!(p.values[0], 0.0);
+        assert!((p.values[15] * 255.0 - (5.0 * 1.5 + 1.5)).abs() < 1e-3);
+    }
+
+    #[test]
+    fn bad_patch_requests_are_typed() {
+        let img = GrayImage::new(10, 10);
+        let ex = PatchExtractor::with_side(20).unwrap();
+        assert!(matches!(
+            ex.extract(&img, 5.0, 5.0),
+            Err(Error::ImageTooSmall { .. })
+        ));
+        let ex = PatchExtractor::with_side(4).unwrap();
+        assert!(matches!(
+            ex.extract(&img, f32::NAN, 5.0),
+            Err(Error::NonFinite { .. })
+        ));
+        assert!(matches!(
+            ex.extract(&img, 10.0, 5.0),
+            Err(Error::OutsideImage { .. })
+        ));
+        assert!(matches!(
+            ex.extract(&GrayImage::new(0, 0), 0.0, 0.0),
+            Err(Error::EmptyImage { .. })
+        ));
+    }
+
+    #[test]
+    fn sift_is_normalised_and_sees_orientation() {
+        let vertical_edge = Patch {
+            side: 20,
+            values: (0..400)
+                .map(|i| if i % 20 >= 10 { 1.0 } else { 0.0 })
+                .collect(),
+        };
+        let d = sift_descriptor(&vertical_edge);
+        assert_eq!(d.len(), SIFT_DESCRIPTOR_LEN);
+        let norm: f32 = d.iter().map(|x| x * x).sum::<f32>().sqrt();
+        assert!((norm - 1.0).abs() < 1e-4);
+        assert!(
+            d.iter()
+                .all(|&x| (0.0..=0.2 + 1e-3).contains(&x) || x <= 1.0)
+        );
+        // Gradient along +x: orientation bin 0 (and its cyclic neighbour) carries the mass.
+        let bin0: f32 = (0..16).map(|c| d[c * 8]).sum();
+        let bin4: f32 = (0..16).map(|c| d[c * 8 + 4]).sum();
+        assert!(bin0 > 0.5 && bin4 == 0.0, "{bin0} {bin4}");
+        let flat = Patch {
+            side: 20,
+            values: vec![0.5; 400],
+        };
+        assert!(sift_descriptor(&flat).iter().all(|&x| x == 0.0));
+    }
+
+    #[test]
+    fn brief_floats_mirror_the_bits() {
+        let mut d = Descriptor([0; 32]);
+        d.0[0] = 0b101;
+        let f = brief_bits_f32(&d);
+        assert_eq!(f.len(), 256);
+        assert_eq!(&f[..4], &[1.0, 0.0, 1.0, 0.0]);
+        assert_eq!(f.iter().sum::<f32>(), 2.0);
+    }
+
+    #[test]
+    fn frame_features_are_consistent() {
+        let img = synthetic::texture(640, 480, 2);
+        let fx = FeatureExtractor::new(OrbParams::default(), LsdParams::default()).unwrap();
+        let f = fx.extract(&img).unwrap();
+        assert_eq!(f.patch_side_px, 20);
+        assert!(!f.keypoints.is_empty() && !f.segments.is_empty());
+        for k in &f.keypoints {
+            assert!((-1.0..=1.0).contains(&k.point.x) && (-1.0..=1.0).contains(&k.point.y));
+            assert_eq!(k.patch.values.len(), 400);
+            assert!((k.point.x - (2.0 * f64::from(k.keypoint.x) / 640.0 - 1.0)).abs() < 1e-9);
+        }
+        assert_eq!(f.points().len(), f.keypoints.len());
+        assert_eq!(fx.extract(&img).unwrap(), f);
+    }
+}

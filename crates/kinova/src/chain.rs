@@ -716,10 +716,7 @@ mod tests {
             .unwrap();
         assert!(manipulability(&bent) > 1e-4);
         let kappa = condition_number(&bent);
-        assert!(
-            kappa.is_finite() && kappa >= 1.0 && kappa < 100.0,
-            "{kappa}"
-        );
+        assert!((1.0..100.0).contains(&kappa), "{kappa}");
     }
 
     proptest::proptest! {

@@ -26,6 +26,8 @@
 mod chain;
 mod error;
 mod gen3;
+mod ik;
+mod sim;
 mod urdf;
 mod visual;
 
@@ -35,5 +37,7 @@ pub use gen3::{
     GEN3_BASE_LINK, GEN3_DOF, GEN3_LINK_RADII_M, GEN3_SPEED_LIMIT_RAD_PER_SEC, GEN3_TIP_LINK,
     GEN3_URDF, GEN3_ZERO_EFFECTOR_POSITION_M, Gen3, gen3, gen3_visual_model,
 };
+pub use ik::{IkConfig, IkSolution, IkTarget};
+pub use sim::{SimArm, SimArmConfig, SpeedLimitMode, StepReport};
 pub use urdf::ChainSpec;
 pub use visual::{LinkVisual, Shape, VisualModel};

@@ -212,6 +212,43 @@ impl Constraint {
         Ok(())
     }
 
+    /// The constraint's image points in prior node order (PP: a, b; PL: point, line ends;
+    /// LL: first line's ends, second line's ends).
+    pub fn points(&self) -> Vec<Point> {
+        match *self {
+            Self::Pp { a, b } => vec![a, b],
+            Self::Pl { point, line, .. } => vec![point, line[0], line[1]],
+            Self::Ll { first, second } => vec![first[0], first[1], second[0], second[1]],
+        }
+    }
+
+    /// The same constraint on other points (same order as [`Constraint::points`]).
+    pub fn with_points(&self, points: &[Point]) -> Result<Self> {
+        let need = self.kind().point_count();
+        if points.len() != need {
+            return Err(Error::LengthMismatch {
+                what: "constraint points",
+                expected: need,
+                actual: points.len(),
+            });
+        }
+        Ok(match *self {
+            Self::Pp { .. } => Self::Pp {
+                a: points[0],
+                b: points[1],
+            },
+            Self::Pl { form, .. } => Self::Pl {
+                point: points[0],
+                line: [points[1], points[2]],
+                form,
+            },
+            Self::Ll { .. } => Self::Ll {
+                first: [points[0], points[1]],
+                second: [points[2], points[3]],
+            },
+        })
+    }
+
     /// The signed error as a vector of length [`Constraint::dim`].
     pub fn error(&self) -> Result<Vec<f64>> {
         let mut out = vec![0.0; self.dim()];
@@ -343,6 +380,16 @@ mod tests {
             t.error_into(&mut short),
             Err(Error::LengthMismatch { .. })
         ));
+    }
+
+    #[test]
+    fn points_round_trip() {
+        let c = Constraint::Ll {
+            first: [p(0.0, 0.0), p(1.0, 0.0)],
+            second: [p(0.2, 0.1), p(0.3, 0.9)],
+        };
+        assert_eq!(c.with_points(&c.points()).unwrap(), c);
+        assert!(c.with_points(&c.points()[..3]).is_err());
     }
 
     #[test]

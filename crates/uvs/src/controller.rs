@@ -1,0 +1,874 @@
+//! The UVS controller (thesis 3.4.2, 7.2.4; SPEC section 6): exploratory Jacobian (eq. 7.6),
+//! damped pseudo-inverse control (eq. 7.5 / 3.10), Broyden updates (eq. 7.7), re-estimation
+//! (Algorithm 2) and the safety layer.
+//!
+//! The controller knows nothing of the camera or the robot model: it sees the measured joint
+//! positions and the stacked observation (a task error, or a relevance change), and returns a
+//! joint-velocity command for the whole arm. One call of [`UvsController::step`] per control
+//! period: the returned command is applied for `dt_secs`, then the next observation arrives.
+
+use crate::error::{Error, Result, check_finite, check_len};
+use crate::linalg::{broyden_update, condition_number, damped_pinv};
+use crate::params::{ArmLimits, Objective, UvsParams};
+use nalgebra::{DMatrix, DVector};
+use serde::{Deserialize, Serialize};
+
+/// One observation, taken at the start of a control period.
+#[derive(Debug, Clone, Copy)]
+pub struct Observation<'a> {
+    /// Measured joint positions of the whole arm (rad).
+    pub q_rad: &'a [f64],
+    /// The stacked task error (or relevance change), or `None` when the features are lost.
+    pub value: Option<&'a [f64]>,
+}
+
+/// The controller's mode.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Mode {
+    /// Estimating the Jacobian by exploratory motions.
+    Exploring,
+    /// Servoing with the current Jacobian.
+    Servoing,
+    /// Stopped for good; every further command is zero.
+    Stopped(StopReason),
+}
+
+/// Why the controller stopped.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StopReason {
+    /// The error norm grew past `divergence_ratio` times its first value.
+    Diverged,
+    /// More than `max_reestimations` re-estimations.
+    ReestimationLimit,
+    /// A non-finite value reached the controller.
+    NonFinite,
+}
+
+/// Why the Jacobian is estimated again (Algorithm 2).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ReestimationReason {
+    /// Condition number above the bound.
+    Conditioning,
+    /// The error norm grew for `growth_steps` steps.
+    ErrorGrowth,
+    /// A controlled joint is near a position limit and the command pushes towards it.
+    JointLimit,
+    /// The pseudo-inverse could not be formed.
+    Unusable,
+    /// Every relevance entry at or below the threshold (Chapter 3 mode).
+    LowRelevance,
+}
+
+/// Something that happened during a step, for telemetry.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "event", rename_all = "snake_case")]
+pub enum Event {
+    /// An exploratory motion of one joint (eq. 7.6).
+    Explore {
+        /// The joint moved.
+        joint: usize,
+    },
+    /// The exploratory estimate is complete.
+    JacobianEstimated,
+    /// A Broyden update was applied.
+    BroydenUpdate,
+    /// Re-estimation started.
+    Reestimation {
+        /// Why.
+        reason: ReestimationReason,
+    },
+    /// No features this step: zero velocity.
+    FeaturesLost,
+    /// The command was scaled down to respect the speed limits.
+    SpeedClamped {
+        /// The factor applied to the whole command (direction kept).
+        scale: f64,
+    },
+    /// A joint's velocity was reduced so it does not cross its position limit.
+    PositionLimited {
+        /// The joint.
+        joint: usize,
+    },
+    /// The controller stopped.
+    Stopped {
+        /// Why.
+        reason: StopReason,
+    },
+}
+
+/// Per-step telemetry.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Telemetry {
+    /// Step counter (from 0).
+    pub step: usize,
+    /// Mode after the step.
+    pub mode: Mode,
+    /// The observation (empty when lost).
+    pub value: Vec<f64>,
+    /// Its norm, when present.
+    pub value_norm: Option<f64>,
+    /// The command before the safety layer (rad/s, whole arm).
+    pub commanded_rad_per_sec: Vec<f64>,
+    /// The command actually sent (rad/s, whole arm).
+    pub applied_rad_per_sec: Vec<f64>,
+    /// Condition number of the Jacobian used, when servoing.
+    pub condition_number: Option<f64>,
+    /// What happened.
+    pub events: Vec<Event>,
+}
+
+/// The result of one control step.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Command {
+    /// Joint velocities for the whole arm (rad/s), finite and within the limits.
+    pub q_dot_rad_per_sec: Vec<f64>,
+    /// What happened.
+    pub telemetry: Telemetry,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Probe {
+    /// About to move the joint.
+    Start,
+    /// Moved by `+step` (or `-step`); the next observation measures it.
+    Out { sign: f64 },
+    /// Moved back; the next observation measures the return.
+    Back { sign: f64 },
+}
+
+#[derive(Debug, Clone)]
+struct Exploration {
+    /// Index into `params.joints`.
+    k: usize,
+    probe: Probe,
+    /// Observation and joint position at the start of the current probe move.
+    from_value: DVector<f64>,
+    from_q: f64,
+    /// Column estimate from the outward move, if measurable.
+    out_column: Option<DVector<f64>>,
+    jacobian: DMatrix<f64>,
+}
+
+/// The uncalibrated visual-servoing controller. See the module documentation.
+#[derive(Debug, Clone)]
+pub struct UvsController {
+    params: UvsParams,
+    limits: ArmLimits,
+    mode: Mode,
+    rows: Option<usize>,
+    jacobian: Option<DMatrix<f64>>,
+    exploration: Option<Exploration>,
+    /// Previous servoing observation and controlled-joint positions (for Broyden).
+    previous: Option<(DVector<f64>, DVector<f64>)>,
+    first_norm: Option<f64>,
+    previous_norm: Option<f64>,
+    growth: usize,
+    reestimations: usize,
+    step: usize,
+}
+
+impl UvsController {
+    /// A controller for an arm with `limits`; the parameters are validated here.
+    pub fn new(params: UvsParams, limits: ArmLimits) -> Result<Self> {
+        params.validate(limits.joints())?;
+        Ok(Self {
+            params,
+            limits,
+            mode: Mode::Exploring,
+            rows: None,
+            jacobian: None,
+            exploration: None,
+            previous: None,
+            first_norm: None,
+            previous_norm: None,
+            growth: 0,
+            reestimations: 0,
+            step: 0,
+        })
+    }
+
+    /// The parameters.
+    pub fn params(&self) -> &UvsParams {
+        &self.params
+    }
+
+    /// The current mode.
+    pub fn mode(&self) -> Mode {
+        self.mode
+    }
+
+    /// The current Jacobian estimate (rows = observation, columns = controlled joints).
+    pub fn jacobian(&self) -> Option<&DMatrix<f64>> {
+        self.jacobian.as_ref()
+    }
+
+    /// Re-estimations so far.
+    pub fn reestimations(&self) -> usize {
+        self.reestimations
+    }
+
+    /// Starts from a known Jacobian instead of exploring (e.g. a calibrated reference).
+    pub fn set_jacobian(&mut self, jacobian: DMatrix<f64>) -> Result<()> {
+        check_len(
+            "jacobian columns",
+            self.params.joints.len(),
+            jacobian.ncols(),
+        )?;
+        check_finite("jacobian", jacobian.as_slice())?;
+        self.rows = Some(jacobian.nrows());
+        self.jacobian = Some(jacobian);
+        self.exploration = None;
+        if !matches!(self.mode, Mode::Stopped(_)) {
+            self.mode = Mode::Servoing;
+        }
+        Ok(())
+    }
+
+    /// One control period. On `Err` the controller is stopped and the caller must send zero
+    /// velocity; on `Ok` the command is finite, within the speed limits, and keeps every
+    /// joint inside its position limits over the next `dt_secs`.
+    pub fn step(&mut self, obs: Observation<'_>) -> Result<Command> {
+        let n = self.limits.joints();
+        let result = self.step_inner(obs, n);
+        self.step += 1;
+        if result.is_err() {
+            self.mode = Mode::Stopped(StopReason::NonFinite);
+        }
+        result
+    }
+
+    fn step_inner(&mut self, obs: Observation<'_>, n: usize) -> Result<Command> {
+        check_len("q_rad", n, obs.q_rad.len())?;
+        check_finite("q_rad", obs.q_rad)?;
+        if let Some(v) = obs.value {
+            check_finite("observation", v)?;
+            if v.is_empty() {
+                return Err(Error::Dimension {
+                    field: "observation",
+                    expected: 1,
+                    actual: 0,
+                });
+            }
+            match self.rows {
+                Some(r) => check_len("observation", r, v.len())?,
+                None => self.rows = Some(v.len()),
+            }
+        }
+        let mut events = Vec::new();
+        let mut condition = None;
+        let sub_q = DVector::from_iterator(
+            self.params.joints.len(),
+            self.params.joints.iter().map(|&j| obs.q_rad[j]),
+        );
+        let value = obs.value.map(DVector::from_column_slice);
+        let mut commanded = vec![0.0; n];
+
+        match (self.mode, &value) {
+            (Mode::Stopped(_), _) => {}
+            (_, None) => {
+                events.push(Event::FeaturesLost);
+                // A probe interrupted by a lost frame restarts from the new state.
+                if let Some(e) = self.exploration.as_mut() {
+                    e.probe = Probe::Start;
+                }
+            }
+            (Mode::Exploring, Some(v)) => self.explore(v, obs.q_rad, &mut commanded, &mut events),
+            (Mode::Servoing, Some(v)) => {
+                condition = self.servo(v, &sub_q, obs.q_rad, &mut commanded, &mut events)?;
+            }
+        }
+        check_finite("command", &commanded)?;
+        let applied = self.safety(obs.q_rad, &commanded, &mut events);
+        check_finite("applied command", &applied)?;
+        let value_norm = value.as_ref().map(|v| v.norm());
+        Ok(Command {
+            q_dot_rad_per_sec: applied.clone(),
+            telemetry: Telemetry {
+                step: self.step,
+                mode: self.mode,
+                value: obs.value.map(<[f64]>::to_vec).unwrap_or_default(),
+                value_norm,
+                commanded_rad_per_sec: commanded,
+                applied_rad_per_sec: applied,
+                condition_number: condition,
+                events,
+            },
+        })
+    }
+
+    fn begin_exploration(
+        &mut self,
+        rows: usize,
+        reason: Option<ReestimationReason>,
+        events: &mut Vec<Event>,
+    ) {
+        if let Some(reason) = reason {
+            self.reestimations += 1;
+            events.push(Event::Reestimation { reason });
+            if self.reestimations > self.params.max_reestimations {
+                self.stop(StopReason::ReestimationLimit, events);
+                return;
+            }
+        }
+        self.mode = Mode::Exploring;
+        self.previous = None;
+        self.growth = 0;
+        self.exploration = Some(Exploration {
+            k: 0,
+            probe: Probe::Start,
+            from_value: DVector::zeros(rows),
+            from_q: 0.0,
+            out_column: None,
+            jacobian: DMatrix::zeros(rows, self.params.joints.len()),
+        });
+    }
+
+    fn stop(&mut self, reason: StopReason, events: &mut Vec<Event>) {
+        self.mode = Mode::Stopped(reason);
+        events.push(Event::Stopped { reason });
+    }
+
+    /// Eq. 7.6, one joint at a time: move out by `step`, measure, move back, measure; the
+    /// column is the mean of the two finite-difference estimates (or the one that moved).
+    fn explore(
+        &mut self,
+        v: &DVector<f64>,
+        q: &[f64],
+        commanded: &mut [f64],
+        events: &mut Vec<Event>,
+    ) {
+        if self.exploration.is_none() {
+            self.begin_exploration(v.len(), None, events);
+        }
+        let relevance = matches!(self.params.objective, Objective::Relevance { .. });
+        let step = self.params.exploration_step_rad;
+        let dt = self.params.dt_secs;
+        let min_dq = self.params.min_update_step_rad;
+        let Some(ex) = self.exploration.as_mut() else {
+            return;
+        };
+        loop {
+            let Some(&joint) = self.params.joints.get(ex.k) else {
+                let jacobian = ex.jacobian.clone();
+                self.exploration = None;
+                self.jacobian = Some(jacobian);
+                self.mode = Mode::Servoing;
+                events.push(Event::JacobianEstimated);
+                return;
+            };
+            // Change of the observation over the last probe move: for an error, the
+            // difference of two observations; for a relevance vector, the observation itself.
+            let change = |from: &DVector<f64>| if relevance { v.clone() } else { v - from };
+            match ex.probe {
+                Probe::Start => {
+                    let speed = (step / dt).min(self.limits.speed(joint));
+                    // Move away from a near position limit.
+                    let sign = match self.limits.position(joint) {
+                        Some([_, hi]) if q[joint] + 2.0 * step > hi => -1.0,
+                        _ => 1.0,
+                    };
+                    commanded[joint] = sign * speed;
+                    ex.from_value = v.clone();
+                    ex.from_q = q[joint];
+                    ex.out_column = None;
+                    ex.probe = Probe::Out { sign };
+                    events.push(Event::Explore { joint });
+                    return;
+                }
+                Probe::Out { sign } => {
+                    let dq = q[joint] - ex.from_q;
+                    if dq.abs() >= min_dq {
+                        ex.out_column = Some(change(&ex.from_value) / dq);
+                    }
+                    commanded[joint] = -sign * (step / dt).min(self.limits.speed(joint));
+                    ex.from_value = v.clone();
+                    ex.from_q = q[joint];
+                    ex.probe = Probe::Back { sign };
+                    events.push(Event::Explore { joint });
+                    return;
+                }
+                Probe::Back { .. } => {
+                    let dq = q[joint] - ex.from_q;
+                    let back = (dq.abs() >= min_dq).then(|| change(&ex.from_value) / dq);
+                    let column = match (ex.out_column.take(), back) {
+                        (Some(a), Some(b)) => (a + b) * 0.5,
+                        (Some(a), None) | (None, Some(a)) => a,
+                        (None, None) => DVector::zeros(v.len()),
+                    };
+                    ex.jacobian.set_column(ex.k, &column);
+                    ex.k += 1;
+                    ex.probe = Probe::Start;
+                    // Fall through: start the next joint's probe in this same step.
+                }
+            }
+        }
+    }
+
+    /// Eq. 7.5 (or 3.10) with Broyden updates and the re-estimation rules of Algorithm 2.
+    fn servo(
+        &mut self,
+        v: &DVector<f64>,
+        sub_q: &DVector<f64>,
+        q: &[f64],
+        commanded: &mut [f64],
+        events: &mut Vec<Event>,
+    ) -> Result<Option<f64>> {
+        let relevance = match self.params.objective {
+            Objective::Relevance { threshold } => Some(threshold),
+            Objective::Error => None,
+        };
+        let Some(mut jacobian) = self.jacobian.take() else {
+            self.begin_exploration(v.len(), Some(ReestimationReason::Unusable), events);
+            self.explore(v, q, commanded, events);
+            return Ok(None);
+        };
+        if let Some((prev_v, prev_q)) = &self.previous {
+            let dq = sub_q - prev_q;
+            let de = if relevance.is_some() {
+                v.clone()
+            } else {
+                v - prev_v
+            };
+            if broyden_update(
+                &mut jacobian,
+                &de,
+                &dq,
+                self.params.broyden_alpha,
+                self.params.min_update_step_rad,
+            ) {
+                events.push(Event::BroydenUpdate);
+            }
+        }
+        self.jacobian = Some(jacobian.clone());
+        let norm = v.norm();
+
+        // Re-estimation and stopping rules.
+        let mut reason = None;
+        if let Some(threshold) = relevance {
+            if self.previous.is_some() && v.iter().all(|&x| x <= threshold) {
+                reason = Some(ReestimationReason::LowRelevance);
+            }
+        } else {
+            let first = *self.first_norm.get_or_insert(norm);
+            if norm > self.params.divergence_ratio * first.max(0.1) {
+                self.stop(StopReason::Diverged, events);
+                return Ok(None);
+            }
+            match self.previous_norm {
+                Some(p) if norm > p * (1.0 + 1e-3) => self.growth += 1,
+                _ => self.growth = 0,
+            }
+            if self.growth >= self.params.growth_steps {
+                reason = Some(ReestimationReason::ErrorGrowth);
+            }
+        }
+        self.previous_norm = Some(norm);
+        let cond = condition_number(&jacobian);
+        if reason.is_none() && cond > self.params.condition_bound {
+            reason = Some(ReestimationReason::Conditioning);
+        }
+        let pinv = match damped_pinv(&jacobian, self.params.damping) {
+            Ok(p) => Some(p),
+            Err(_) => {
+                reason = Some(ReestimationReason::Unusable);
+                None
+            }
+        };
+        let sub_cmd = pinv.map(|p| {
+            let lambda = self.params.gain.at(norm);
+            match relevance {
+                Some(_) => p * DVector::from_element(v.len(), 1.0) * lambda,
+                None => -(p * v) * lambda,
+            }
+        });
+        if let (None, Some(cmd)) = (reason, &sub_cmd) {
+            let margin = self.params.joint_limit_margin_rad;
+            let near = self.params.joints.iter().zip(cmd.iter()).any(|(&j, &qd)| {
+                self.limits.position(j).is_some_and(|[lo, hi]| {
+                    (qd > 0.0 && q[j] + margin >= hi) || (qd < 0.0 && q[j] - margin <= lo)
+                })
+            });
+            if near {
+                reason = Some(ReestimationReason::JointLimit);
+            }
+        }
+
+        if let Some(reason) = reason {
+            self.begin_exploration(v.len(), Some(reason), events);
+            if !matches!(self.mode, Mode::Stopped(_)) {
+                self.explore(v, q, commanded, events);
+            }
+            return Ok(Some(cond));
+        }
+        if let Some(cmd) = sub_cmd {
+            for (&j, &qd) in self.params.joints.iter().zip(cmd.iter()) {
+                commanded[j] = qd;
+            }
+        }
+        self.previous = Some((v.clone(), sub_q.clone()));
+        Ok(Some(cond))
+    }
+
+    /// The safety layer: scale the whole command into the speed limits (direction kept), then
+    /// reduce any joint that would cross its position limit within `dt_secs`.
+    fn safety(&self, q: &[f64], commanded: &[f64], events: &mut Vec<Event>) -> Vec<f64> {
+        let mut out = commanded.to_vec();
+        if matches!(self.mode, Mode::Stopped(_)) {
+            out.iter_mut().for_each(|x| *x = 0.0);
+            return out;
+        }
+        let scale = out
+            .iter()
+            .enumerate()
+            .map(|(j, x)| {
+                let limit = self.limits.speed(j);
+                if x.abs() > limit {
+                    limit / x.abs()
+                } else {
+                    1.0
+                }
+            })
+            .fold(1.0, f64::min);
+        if scale < 1.0 {
+            out.iter_mut().for_each(|x| *x *= scale);
+            events.push(Event::SpeedClamped { scale });
+        }
+        let dt = self.params.dt_secs;
+        for (j, x) in out.iter_mut().enumerate() {
+            if let Some([lo, hi]) = self.limits.position(j) {
+                let max = ((hi - q[j]) / dt).max(0.0);
+                let min = ((lo - q[j]) / dt).min(0.0);
+                if *x > max || *x < min {
+                    *x = x.clamp(min, max);
+                    events.push(Event::PositionLimited { joint: j });
+                }
+            }
+        }
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::params::Gain;
+
+    /// A synthetic plant: `e = A (q_sub - goal) + curvature * |q_sub - goal|^2`, integrated
+    /// exactly over each control period.
+    struct Plant {
+        a: DMatrix<f64>,
+        goal: Vec<f64>,
+        curvature: f64,
+        joints: Vec<usize>,
+    }
+
+    impl Plant {
+        fn error(&self, q: &[f64]) -> Vec<f64> {
+            let d = DVector::from_iterator(
+                self.joints.len(),
+                self.joints.iter().zip(&self.goal).map(|(&j, g)| q[j] - g),
+            );
+            let lin = &self.a * &d;
+            lin.iter()
+                .map(|x| x + self.curvature * d.norm_squared())
+                .collect()
+        }
+    }
+
+    fn limits7() -> ArmLimits {
+        let lim = |d: f64| Some([-d.to_radians(), d.to_radians()]);
+        ArmLimits::new(
+            vec![None, lim(128.9), None, lim(147.8), None, lim(120.3), None],
+            vec![0.8727; 7],
+        )
+        .unwrap()
+    }
+
+    fn run(ctl: &mut UvsController, plant: &Plant, q: &mut [f64], steps: usize) -> Vec<Telemetry> {
+        let dt = ctl.params().dt_secs;
+        let mut out = Vec::new();
+        for _ in 0..steps {
+            let e = plant.error(q);
+            let cmd = ctl
+                .step(Observation {
+                    q_rad: q,
+                    value: Some(&e),
+                })
+                .unwrap();
+            for (qj, v) in q.iter_mut().zip(&cmd.q_dot_rad_per_sec) {
+                *qj += v * dt;
+            }
+            out.push(cmd.telemetry);
+        }
+        out
+    }
+
+    fn plant3x4(curvature: f64) -> Plant {
+        Plant {
+            a: DMatrix::from_row_slice(
+                3,
+                4,
+                &[
+                    0.9, -0.3, 0.2, 0.0, 0.1, 0.7, -0.4, 0.3, -0.2, 0.1, 0.5, 0.8,
+                ],
+            ),
+            goal: vec![0.1, 0.4, -0.3, 0.2],
+            curvature,
+            joints: vec![0, 1, 3, 5],
+        }
+    }
+
+    #[test]
+    fn converges_on_a_linear_plant() {
+        let plant = plant3x4(0.0);
+        let mut ctl = UvsController::new(UvsParams::new(plant.joints.clone()), limits7()).unwrap();
+        let mut q = vec![0.0; 7];
+        let tel = run(&mut ctl, &plant, &mut q, 300);
+        assert!(
+            tel.iter()
+                .any(|t| t.events.contains(&Event::JacobianEstimated))
+        );
+        let e = plant.error(&q);
+        assert!(
+            DVector::from_vec(e).norm() < 1e-3,
+            "final error {:?}",
+            tel.last().map(|t| t.value_norm)
+        );
+        // The exploratory estimate of a linear plant is exact.
+        let j = ctl.jacobian().unwrap();
+        assert!((j - &plant.a).norm() < 1e-6);
+    }
+
+    #[test]
+    fn converges_on_a_curved_plant_with_broyden() {
+        let plant = plant3x4(0.4);
+        let mut ctl = UvsController::new(UvsParams::new(plant.joints.clone()), limits7()).unwrap();
+        let mut q = vec![0.0; 7];
+        let tel = run(&mut ctl, &plant, &mut q, 400);
+        assert!(tel.iter().any(|t| t.events.contains(&Event::BroydenUpdate)));
+        assert!(DVector::from_vec(plant.error(&q)).norm() < 1e-3);
+    }
+
+    #[test]
+    fn speed_limit_is_never_exceeded() {
+        let plant = plant3x4(0.0);
+        let mut p = UvsParams::new(plant.joints.clone());
+        p.gain = Gain::Constant { lambda: 50.0 };
+        let mut ctl = UvsController::new(p, limits7()).unwrap();
+        let mut q = vec![0.0; 7];
+        let tel = run(&mut ctl, &plant, &mut q, 100);
+        assert!(tel.iter().any(|t| {
+            t.events
+                .iter()
+                .any(|e| matches!(e, Event::SpeedClamped { .. }))
+        }));
+        for t in &tel {
+            assert!(
+                t.applied_rad_per_sec
+                    .iter()
+                    .all(|v| v.abs() <= 0.8727 + 1e-12)
+            );
+        }
+    }
+
+    #[test]
+    fn position_limit_is_never_crossed() {
+        // The goal lies beyond joint 1's upper limit: the arm must stop at the limit.
+        let limits = ArmLimits::new(vec![None, Some([-0.5, 0.5])], vec![0.8727; 2]).unwrap();
+        let plant = Plant {
+            a: DMatrix::identity(2, 2),
+            goal: vec![0.2, 1.5],
+            curvature: 0.0,
+            joints: vec![0, 1],
+        };
+        let mut ctl = UvsController::new(UvsParams::new(vec![0, 1]), limits).unwrap();
+        let mut q = vec![0.0, 0.0];
+        let mut limited = false;
+        for _ in 0..300 {
+            let e = plant.error(&q);
+            let Ok(cmd) = ctl.step(Observation {
+                q_rad: &q,
+                value: Some(&e),
+            }) else {
+                break;
+            };
+            limited |= cmd.telemetry.events.iter().any(|e| {
+                matches!(
+                    e,
+                    Event::PositionLimited { joint: 1 }
+                        | Event::Reestimation {
+                            reason: ReestimationReason::JointLimit
+                        }
+                )
+            });
+            for (qj, v) in q.iter_mut().zip(&cmd.q_dot_rad_per_sec) {
+                *qj += v / 30.0;
+            }
+            assert!(q[1] <= 0.5 + 1e-12, "joint 1 crossed its limit: {}", q[1]);
+        }
+        assert!(limited);
+    }
+
+    #[test]
+    fn lost_features_give_zero_velocity() {
+        let plant = plant3x4(0.0);
+        let mut ctl = UvsController::new(UvsParams::new(plant.joints.clone()), limits7()).unwrap();
+        let mut q = vec![0.0; 7];
+        run(&mut ctl, &plant, &mut q, 20);
+        let cmd = ctl
+            .step(Observation {
+                q_rad: &q,
+                value: None,
+            })
+            .unwrap();
+        assert!(cmd.q_dot_rad_per_sec.iter().all(|&v| v == 0.0));
+        assert!(cmd.telemetry.events.contains(&Event::FeaturesLost));
+        // And it carries on afterwards.
+        run(&mut ctl, &plant, &mut q, 300);
+        assert!(DVector::from_vec(plant.error(&q)).norm() < 1e-3);
+    }
+
+    #[test]
+    fn non_finite_input_is_refused_and_stops() {
+        let mut ctl = UvsController::new(UvsParams::new(vec![0, 1]), limits7()).unwrap();
+        let q = vec![0.0; 7];
+        let r = ctl.step(Observation {
+            q_rad: &q,
+            value: Some(&[f64::NAN, 0.0]),
+        });
+        assert!(matches!(
+            r,
+            Err(Error::NonFinite {
+                field: "observation",
+                index: 0,
+                ..
+            })
+        ));
+        assert_eq!(ctl.mode(), Mode::Stopped(StopReason::NonFinite));
+        let cmd = ctl
+            .step(Observation {
+                q_rad: &q,
+                value: Some(&[0.1, 0.0]),
+            })
+            .unwrap();
+        assert!(cmd.q_dot_rad_per_sec.iter().all(|&v| v == 0.0));
+        let mut ctl = UvsController::new(UvsParams::new(vec![0]), limits7()).unwrap();
+        let bad_q = [0.0, f64::INFINITY, 0.0, 0.0, 0.0, 0.0, 0.0];
+        assert!(
+            ctl.step(Observation {
+                q_rad: &bad_q,
+                value: Some(&[0.1])
+            })
+            .is_err()
+        );
+        let mut ctl = UvsController::new(UvsParams::new(vec![0]), limits7()).unwrap();
+        assert!(matches!(
+            ctl.step(Observation {
+                q_rad: &q[..3],
+                value: Some(&[0.1])
+            }),
+            Err(Error::Dimension { .. })
+        ));
+    }
+
+    #[test]
+    fn divergence_stops_the_arm() {
+        // After exploration the plant flips sign: servoing pushes the error up until it stops
+        // (re-estimation may intervene first; either way it never runs away).
+        let plant = plant3x4(0.0);
+        let mut p = UvsParams::new(plant.joints.clone());
+        p.growth_steps = 1000;
+        p.condition_bound = 1e12;
+        p.broyden_alpha = 1e-3;
+        let mut ctl = UvsController::new(p, limits7()).unwrap();
+        let mut q = vec![0.0; 7];
+        run(&mut ctl, &plant, &mut q, 9);
+        assert_eq!(ctl.mode(), Mode::Servoing);
+        let flipped = Plant {
+            a: -plant.a.clone(),
+            ..plant3x4(0.0)
+        };
+        let mut stopped = false;
+        for _ in 0..400 {
+            let e = flipped.error(&q);
+            let cmd = ctl
+                .step(Observation {
+                    q_rad: &q,
+                    value: Some(&e),
+                })
+                .unwrap();
+            for (qj, v) in q.iter_mut().zip(&cmd.q_dot_rad_per_sec) {
+                *qj += v / 30.0;
+            }
+            if ctl.mode() == Mode::Stopped(StopReason::Diverged) {
+                stopped = true;
+                assert!(cmd.q_dot_rad_per_sec.iter().all(|&v| v == 0.0));
+                break;
+            }
+        }
+        // Broyden with a tiny alpha cannot follow the sign flip before the error triples.
+        assert!(stopped, "mode {:?}", ctl.mode());
+    }
+
+    #[test]
+    fn error_growth_triggers_reestimation() {
+        let plant = plant3x4(0.0);
+        let mut p = UvsParams::new(plant.joints.clone());
+        p.growth_steps = 3;
+        p.broyden_alpha = 0.01;
+        let mut ctl = UvsController::new(p, limits7()).unwrap();
+        let mut q = vec![0.0; 7];
+        run(&mut ctl, &plant, &mut q, 9);
+        let flipped = Plant {
+            a: -plant.a.clone(),
+            ..plant3x4(0.0)
+        };
+        let tel = run(&mut ctl, &flipped, &mut q, 400);
+        assert!(tel.iter().any(|t| t.events.contains(&Event::Reestimation {
+            reason: ReestimationReason::ErrorGrowth
+        })));
+        assert!(ctl.reestimations() >= 1);
+        assert!(
+            DVector::from_vec(flipped.error(&q)).norm() < 1e-3,
+            "re-estimated and converged"
+        );
+    }
+
+    #[test]
+    fn relevance_mode_follows_r_max() {
+        // Chapter 3 mode: dz = B dq; the command should move along B^+ [1, 1].
+        let b = DMatrix::from_row_slice(2, 3, &[1.0, 0.0, 0.5, 0.0, 2.0, 0.0]);
+        let mut p = UvsParams::new(vec![0, 2, 4]);
+        p.objective = Objective::Relevance { threshold: -1.0 };
+        p.gain = Gain::Constant { lambda: 0.1 };
+        let mut ctl = UvsController::new(p, limits7()).unwrap();
+        let mut q = vec![0.0; 7];
+        let mut last_dq = DVector::zeros(3);
+        let mut dz = DVector::zeros(2);
+        for _ in 0..20 {
+            let cmd = ctl
+                .step(Observation {
+                    q_rad: &q,
+                    value: Some(dz.as_slice()),
+                })
+                .unwrap();
+            let dq = DVector::from_vec(vec![
+                cmd.q_dot_rad_per_sec[0] / 30.0,
+                cmd.q_dot_rad_per_sec[2] / 30.0,
+                cmd.q_dot_rad_per_sec[4] / 30.0,
+            ]);
+            for (k, &j) in [0, 2, 4].iter().enumerate() {
+                q[j] += dq[k];
+            }
+            dz = &b * &dq;
+            last_dq = dq;
+        }
+        assert_eq!(ctl.mode(), Mode::Servoing);
+        let want = damped_pinv(&b, 0.0).unwrap() * DVector::from_element(2, 1.0);
+        let cos = last_dq.dot(&want) / (last_dq.norm() * want.norm());
+        assert!(cos > 0.999, "direction cosine {cos}");
+    }
+}

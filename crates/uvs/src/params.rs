@@ -1,0 +1,329 @@
+//! Controller parameters and arm limits: validated at construction, defaults documented.
+
+use crate::error::{Error, Result};
+use serde::{Deserialize, Serialize};
+
+/// The gain `lambda` of eq. 7.5 as a function of the error norm.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum Gain {
+    /// The same gain everywhere.
+    Constant {
+        /// `lambda` (1/s).
+        lambda: f64,
+    },
+    /// Large far from the goal, small near it:
+    /// `lambda(e) = near + (far - near) (1 - exp(-|e| / scale))`.
+    Adaptive {
+        /// Gain at zero error (1/s).
+        near: f64,
+        /// Gain for large errors (1/s).
+        far: f64,
+        /// Error norm (normalised image units) over which the gain rises.
+        scale: f64,
+    },
+}
+
+impl Gain {
+    /// The gain at error norm `norm`.
+    pub fn at(&self, norm: f64) -> f64 {
+        match *self {
+            Self::Constant { lambda } => lambda,
+            Self::Adaptive { near, far, scale } => {
+                near + (far - near) * (1.0 - (-norm / scale).exp())
+            }
+        }
+    }
+
+    fn validate(&self) -> Result<()> {
+        let positive = |field, v: f64| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(Error::InvalidParam {
+                    field,
+                    value: v,
+                    expected: "finite and > 0",
+                })
+            }
+        };
+        match *self {
+            Self::Constant { lambda } => positive("gain.lambda", lambda),
+            Self::Adaptive { near, far, scale } => {
+                positive("gain.near", near)?;
+                positive("gain.far", far)?;
+                positive("gain.scale", scale)
+            }
+        }
+    }
+}
+
+/// What the observation vector means.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum Objective {
+    /// A signed task error to drive to zero: `q_dot = -lambda J^+ E` (eq. 7.5).
+    Error,
+    /// A task-relevance change vector `dz` of the last transition, to maximise:
+    /// `q_dot = lambda J^+ r_max` with `r_max = [1, ..., 1]` (eq. 3.10, Algorithm 2).
+    /// Re-estimation when every entry of `dz` is at or below `threshold`.
+    Relevance {
+        /// `r_thres` of Algorithm 2 (per entry).
+        threshold: f64,
+    },
+}
+
+/// Parameters of [`crate::UvsController`]. Build with [`UvsParams::new`] and adjust the public
+/// fields; the controller validates them (and the arm limits) at construction.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct UvsParams {
+    /// The joints the controller moves (indices into the arm's joints). The thesis used 4
+    /// for hammering. No default: chosen per task.
+    pub joints: Vec<usize>,
+    /// Control period (s). Default 1/30 (the camera rate).
+    pub dt_secs: f64,
+    /// Gain. Default adaptive: 0.8 1/s near the goal, 2.0 1/s far from it, scale 0.1.
+    pub gain: Gain,
+    /// Broyden step `alpha` of eq. 7.7, in (0, 1]. Default 0.3.
+    pub broyden_alpha: f64,
+    /// Damping `mu` of the pseudo-inverse (normalised units per rad). Default 0.01.
+    pub damping: f64,
+    /// Exploratory joint motion per probe (rad), eq. 7.6. Default 0.04.
+    pub exploration_step_rad: f64,
+    /// Re-estimate when the Jacobian's condition number exceeds this. Default 200.
+    pub condition_bound: f64,
+    /// Re-estimate when the error norm grew this many consecutive steps. Default 8.
+    pub growth_steps: usize,
+    /// Stop (diverged) when the error norm exceeds this multiple of the first servoing error
+    /// norm (or of 0.1, whichever is larger). Default 3.
+    pub divergence_ratio: f64,
+    /// Re-estimate when a controlled joint comes within this of a position limit and the
+    /// command pushes towards it (rad). Default 0.05.
+    pub joint_limit_margin_rad: f64,
+    /// Broyden updates are skipped for joint motions smaller than this (rad). Default 1e-5.
+    pub min_update_step_rad: f64,
+    /// Stop after this many re-estimations. Default 10.
+    pub max_reestimations: usize,
+    /// What the observation means. Default [`Objective::Error`].
+    pub objective: Objective,
+}
+
+impl UvsParams {
+    /// Defaults (documented on each field) for the given controlled joints.
+    pub fn new(joints: Vec<usize>) -> Self {
+        Self {
+            joints,
+            dt_secs: 1.0 / 30.0,
+            gain: Gain::Adaptive {
+                near: 0.8,
+                far: 2.0,
+                scale: 0.1,
+            },
+            broyden_alpha: 0.3,
+            damping: 0.01,
+            exploration_step_rad: 0.04,
+            condition_bound: 200.0,
+            growth_steps: 8,
+            divergence_ratio: 3.0,
+            joint_limit_margin_rad: 0.05,
+            min_update_step_rad: 1e-5,
+            max_reestimations: 10,
+            objective: Objective::Error,
+        }
+    }
+
+    /// Checks every field against `joints_on_arm`.
+    pub fn validate(&self, joints_on_arm: usize) -> Result<()> {
+        if self.joints.is_empty() {
+            return Err(Error::InvalidParam {
+                field: "joints",
+                value: 0.0,
+                expected: "at least one joint",
+            });
+        }
+        for (k, &j) in self.joints.iter().enumerate() {
+            if j >= joints_on_arm {
+                return Err(Error::UnknownJoint {
+                    joint: j,
+                    joints: joints_on_arm,
+                });
+            }
+            if self.joints[..k].contains(&j) {
+                return Err(Error::InvalidParam {
+                    field: "joints",
+                    value: j as f64,
+                    expected: "each joint once",
+                });
+            }
+        }
+        let check = |field, v: f64, ok: bool, expected| {
+            if v.is_finite() && ok {
+                Ok(())
+            } else {
+                Err(Error::InvalidParam {
+                    field,
+                    value: v,
+                    expected,
+                })
+            }
+        };
+        check("dt_secs", self.dt_secs, self.dt_secs > 0.0, "> 0")?;
+        self.gain.validate()?;
+        check(
+            "broyden_alpha",
+            self.broyden_alpha,
+            self.broyden_alpha > 0.0 && self.broyden_alpha <= 1.0,
+            "in (0, 1]",
+        )?;
+        check("damping", self.damping, self.damping >= 0.0, ">= 0")?;
+        check(
+            "exploration_step_rad",
+            self.exploration_step_rad,
+            self.exploration_step_rad > 0.0,
+            "> 0",
+        )?;
+        check(
+            "condition_bound",
+            self.condition_bound,
+            self.condition_bound > 1.0,
+            "> 1",
+        )?;
+        check(
+            "growth_steps",
+            self.growth_steps as f64,
+            self.growth_steps >= 1,
+            ">= 1",
+        )?;
+        check(
+            "divergence_ratio",
+            self.divergence_ratio,
+            self.divergence_ratio > 1.0,
+            "> 1",
+        )?;
+        check(
+            "joint_limit_margin_rad",
+            self.joint_limit_margin_rad,
+            self.joint_limit_margin_rad >= 0.0,
+            ">= 0",
+        )?;
+        check(
+            "min_update_step_rad",
+            self.min_update_step_rad,
+            self.min_update_step_rad > 0.0,
+            "> 0",
+        )?;
+        if let Objective::Relevance { threshold } = self.objective {
+            check("objective.threshold", threshold, true, "finite")?;
+        }
+        Ok(())
+    }
+}
+
+/// The arm's limits, per joint: position `[lower, upper]` (rad; `None` for a continuous
+/// joint) and speed (rad/s).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ArmLimits {
+    position_rad: Vec<Option<[f64; 2]>>,
+    speed_rad_per_sec: Vec<f64>,
+}
+
+impl ArmLimits {
+    /// Checked limits: equal lengths, finite, `lower < upper`, speeds `> 0`.
+    pub fn new(position_rad: Vec<Option<[f64; 2]>>, speed_rad_per_sec: Vec<f64>) -> Result<Self> {
+        if position_rad.len() != speed_rad_per_sec.len() || position_rad.is_empty() {
+            return Err(Error::Dimension {
+                field: "speed limits",
+                expected: position_rad.len(),
+                actual: speed_rad_per_sec.len(),
+            });
+        }
+        for (j, s) in speed_rad_per_sec.iter().enumerate() {
+            if !(s.is_finite() && *s > 0.0) {
+                return Err(Error::InvalidParam {
+                    field: "speed limit",
+                    value: *s,
+                    expected: "finite and > 0",
+                });
+            }
+            if let Some([lo, hi]) = position_rad[j]
+                && !(lo.is_finite() && hi.is_finite() && lo < hi)
+            {
+                return Err(Error::InvalidParam {
+                    field: "position limit",
+                    value: lo,
+                    expected: "finite lower < upper",
+                });
+            }
+        }
+        Ok(Self {
+            position_rad,
+            speed_rad_per_sec,
+        })
+    }
+
+    /// Number of joints.
+    pub fn joints(&self) -> usize {
+        self.speed_rad_per_sec.len()
+    }
+
+    /// Position limits of joint `j`.
+    pub fn position(&self, j: usize) -> Option<[f64; 2]> {
+        self.position_rad.get(j).copied().flatten()
+    }
+
+    /// Speed limit of joint `j` (rad/s).
+    pub fn speed(&self, j: usize) -> f64 {
+        self.speed_rad_per_sec.get(j).copied().unwrap_or(0.0)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_validate_and_bad_values_are_rejected() {
+        assert!(UvsParams::new(vec![0, 1, 3]).validate(7).is_ok());
+        assert!(matches!(
+            UvsParams::new(vec![0, 9]).validate(7),
+            Err(Error::UnknownJoint { joint: 9, .. })
+        ));
+        assert!(UvsParams::new(vec![]).validate(7).is_err());
+        assert!(UvsParams::new(vec![1, 1]).validate(7).is_err());
+        let mut p = UvsParams::new(vec![0]);
+        p.broyden_alpha = 1.5;
+        assert!(matches!(
+            p.validate(7),
+            Err(Error::InvalidParam {
+                field: "broyden_alpha",
+                ..
+            })
+        ));
+        let mut p = UvsParams::new(vec![0]);
+        p.gain = Gain::Constant { lambda: f64::NAN };
+        assert!(p.validate(7).is_err());
+        let mut p = UvsParams::new(vec![0]);
+        p.dt_secs = 0.0;
+        assert!(p.validate(7).is_err());
+    }
+
+    #[test]
+    fn adaptive_gain_is_large_far_small_near() {
+        let g = Gain::Adaptive {
+            near: 0.2,
+            far: 1.0,
+            scale: 0.1,
+        };
+        assert!((g.at(0.0) - 0.2).abs() < 1e-12);
+        assert!(g.at(1.0) > 0.99);
+        assert!(g.at(0.05) < g.at(0.2));
+    }
+
+    #[test]
+    fn limits_are_checked() {
+        assert!(ArmLimits::new(vec![None, Some([-1.0, 1.0])], vec![0.8, 0.8]).is_ok());
+        assert!(ArmLimits::new(vec![None], vec![0.8, 0.8]).is_err());
+        assert!(ArmLimits::new(vec![Some([1.0, -1.0])], vec![0.8]).is_err());
+        assert!(ArmLimits::new(vec![None], vec![0.0]).is_err());
+    }
+}

@@ -4,6 +4,8 @@
 //! on stdout; logs and progress bars go to stderr. Errors print one line and exit non-zero.
 
 mod demo;
+mod fk;
+mod ik;
 mod output;
 mod priors;
 mod stats;
@@ -31,6 +33,10 @@ enum Command {
     Stats(stats::Command),
     /// The derived graph priors of the PP, PL and LL constraint types (5.4.1).
     Priors(priors::Args),
+    /// Kinova Gen3 forward kinematics (and Jacobian) of configurations.
+    Fk(fk::Args),
+    /// Kinova Gen3 inverse kinematics to a position (and orientation).
+    Ik(ik::Args),
     // subcommands: add a variant above this line
 }
 
@@ -40,6 +46,8 @@ fn main() -> std::process::ExitCode {
         Command::Demo(args) => demo::run(args),
         Command::Stats(cmd) => stats::run(cmd),
         Command::Priors(args) => priors::run(args),
+        Command::Fk(args) => fk::run(args),
+        Command::Ik(args) => ik::run(args),
         // dispatch: add an arm above this line
     };
     match result {

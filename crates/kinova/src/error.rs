@@ -182,6 +182,18 @@ pub enum Error {
         /// Which pose.
         what: &'static str,
     },
+    /// A 3x3 matrix given as a rotation that is not orthonormal with determinant +1.
+    #[error(
+        "{what} is not a rotation matrix (|R R^T - I| = {deviation:.3e}, det = {determinant:.6})"
+    )]
+    NotARotation {
+        /// Which input.
+        what: &'static str,
+        /// Frobenius norm of `R R^T - I`.
+        deviation: f64,
+        /// The determinant.
+        determinant: f64,
+    },
     /// A visual-model table that does not match the chain's frames.
     #[error("visual model: {what}")]
     VisualModel {

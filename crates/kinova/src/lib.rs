@@ -27,6 +27,7 @@ mod chain;
 mod error;
 mod gen3;
 mod ik;
+mod pose;
 mod sim;
 mod urdf;
 mod visual;
@@ -38,6 +39,7 @@ pub use gen3::{
     GEN3_URDF, GEN3_ZERO_EFFECTOR_POSITION_M, Gen3, gen3, gen3_visual_model,
 };
 pub use ik::{IkConfig, IkSolution, IkTarget};
+pub use pose::{ROTATION_TOLERANCE, rotation_from_values, rotation_rows};
 pub use sim::{SimArm, SimArmConfig, SpeedLimitMode, StepReport};
 pub use urdf::ChainSpec;
 pub use visual::{LinkVisual, Shape, VisualModel};

@@ -200,3 +200,76 @@ impl VisualModel {
         Ok(out)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::gen3::{Gen3, gen3};
+
+    #[test]
+    fn gen3_capsules_join_consecutive_joints() {
+        let arm = Gen3::new().unwrap();
+        assert_eq!(arm.visual.links.len(), 8);
+        let q = [0.3, 0.5, -0.4, 1.2, 0.2, -0.8, 0.6];
+        let poses = arm.chain.forward(&q).unwrap();
+        let placed = arm.visual.placed(&poses).unwrap();
+        assert_eq!(placed.len(), 8);
+        for (k, (link, shape)) in placed.iter().enumerate() {
+            let Shape::Capsule {
+                start,
+                end,
+                radius_m,
+            } = shape
+            else {
+                panic!("capsule expected");
+            };
+            // Each capsule runs from its link's origin to the next frame's origin.
+            let frame = arm.visual.links[*link].frame;
+            assert_eq!(frame, k);
+            assert!((start.coords - poses[k].translation.vector).norm() < 1e-12);
+            assert!((end.coords - poses[k + 1].translation.vector).norm() < 1e-12);
+            assert!((0.03..=0.05).contains(radius_m));
+        }
+        // The drawn arm is as long as the kinematic one: 1.1874 m straight up at zero.
+        let zero = arm.chain.forward(&[0.0; 7]).unwrap();
+        let top = arm
+            .visual
+            .placed(&zero)
+            .unwrap()
+            .iter()
+            .fold(0.0_f64, |m, (_, s)| match s {
+                Shape::Capsule { end, .. } => m.max(end.z),
+                Shape::Cuboid { .. } => m,
+            });
+        assert!((top - 1.1874).abs() < 1e-3);
+    }
+
+    #[test]
+    fn shapes_can_be_added_and_bad_tables_are_refused() {
+        let chain = gen3().unwrap();
+        let mut model = VisualModel::from_chain(&chain, &[("ForeArm_Link", 0.04)]).unwrap();
+        let tool = Shape::Cuboid {
+            frame_from_box: Isometry3::translation(0.0, 0.0, 0.05),
+            half_extents_m: Vector3::new(0.01, 0.01, 0.05),
+        };
+        model.add_shape(&chain, 8, tool, [0.6, 0.4, 0.2]).unwrap();
+        assert_eq!(model.links.len(), 2);
+        assert_eq!(model.links[1].name, "EndEffector_Link");
+        let poses = chain.forward(&[0.0; 7]).unwrap();
+        let placed = model.placed(&poses).unwrap();
+        let Shape::Cuboid { frame_from_box, .. } = placed[1].1 else {
+            panic!("cuboid expected");
+        };
+        // The flange faces up at zero, so the box centre is 5 cm above the effector.
+        assert!((frame_from_box.translation.vector.z - (1.1874 + 0.05)).abs() < 1e-3);
+        assert!(model.placed(&poses[..3]).is_err());
+        assert!(model.add_shape(&chain, 42, tool, [0.0; 3]).is_err());
+        let flat = Shape::Cuboid {
+            frame_from_box: Isometry3::identity(),
+            half_extents_m: Vector3::new(0.01, 0.0, 0.05),
+        };
+        assert!(model.add_shape(&chain, 2, flat, [0.0; 3]).is_err());
+        assert!(VisualModel::from_chain(&chain, &[("Elbow", 0.04)]).is_err());
+        assert!(VisualModel::from_chain(&chain, &[("ForeArm_Link", -0.04)]).is_err());
+    }
+}

@@ -9,6 +9,7 @@ mod ik;
 mod output;
 mod priors;
 mod stats;
+mod inspect;
 // subcommand modules: add `mod <name>;` above this line
 
 use clap::{Parser, Subcommand};
@@ -37,6 +38,8 @@ enum Command {
     Fk(fk::Args),
     /// Kinova Gen3 inverse kinematics to a position (and orientation).
     Ik(ik::Args),
+    /// What a demo set (MCAP file or folder of frames) holds: topics, image topic, metadata.
+    Inspect(inspect::Args),
     // subcommands: add a variant above this line
 }
 
@@ -48,6 +51,7 @@ fn main() -> std::process::ExitCode {
         Command::Priors(args) => priors::run(args),
         Command::Fk(args) => fk::run(args),
         Command::Ik(args) => ik::run(args),
+        Command::Inspect(args) => inspect::run(args),
         // dispatch: add an arm above this line
     };
     match result {

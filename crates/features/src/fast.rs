@@ -5,8 +5,9 @@
 //! non-maximum suppression) is the largest `t` for which the pixel is still a corner.
 //!
 //! Speed: each row first goes through a branch-free pre-test on the 8 compass and diagonal
-//! circle pixels (every 9-arc contains one pixel of each opposite pair, with one polarity),
-//! written over equal-length row slices so it vectorises; only survivors get the full test.
+//! circle pixels (every 9-arc of one polarity contains two neighbouring compass pixels and
+//! two neighbouring diagonal pixels of that polarity), written over equal-length row slices
+//! so it vectorises; only survivors get the full 16-pixel test.
 
 use crate::imgproc::Plane;
 
@@ -71,7 +72,9 @@ fn has_arc9(mask: u16) -> bool {
     r != 0
 }
 
-/// The score of a corner: the largest threshold at which it is still a FAST-9 corner.
+/// The score of a corner: the largest threshold at which it is still a FAST-9 corner,
+/// `max over arcs of 9 of min |centre - ring|` (one polarity per arc), minus one.
+/// Sliding minima of 9 by doubling (2, 4, 8, then one more), branch-free.
 #[inline]
 fn score(centre: u8, ring: &[u8; 16]) -> u8 {
     let c = i16::from(centre);
@@ -81,16 +84,24 @@ fn score(centre: u8, ring: &[u8; 16]) -> u8 {
         d[k] = v;
         d[k + 16] = v;
     }
+    // lo[k] = min(d[k..k+9]), hi[k] = max(d[k..k+9]) for k in 0..16.
+    let mut lo2 = [0i16; 31];
+    let mut hi2 = [0i16; 31];
+    for k in 0..31 {
+        lo2[k] = d[k].min(d[k + 1]);
+        hi2[k] = d[k].max(d[k + 1]);
+    }
+    let mut lo4 = [0i16; 29];
+    let mut hi4 = [0i16; 29];
+    for k in 0..29 {
+        lo4[k] = lo2[k].min(lo2[k + 2]);
+        hi4[k] = hi2[k].max(hi2[k + 2]);
+    }
     let mut best_dark = i16::MIN;
     let mut best_bright = i16::MIN;
     for k in 0..16 {
-        let arc = &d[k..k + 9];
-        let mut lo = i16::MAX;
-        let mut hi = i16::MIN;
-        for &v in arc {
-            lo = lo.min(v);
-            hi = hi.max(v);
-        }
+        let lo = lo4[k].min(lo4[k + 4]).min(d[k + 8]);
+        let hi = hi4[k].max(hi4[k + 4]).max(d[k + 8]);
         best_dark = best_dark.max(lo);
         best_bright = best_bright.max(-hi);
     }
@@ -153,51 +164,58 @@ pub(crate) fn detect_with(
             let v = c[i];
             let b = |p: u8| p.saturating_sub(v) > t;
             let d = |p: u8| v.saturating_sub(p) > t;
-            let bright = (b(p0[i]) | b(p8[i]))
-                & (b(p4[i]) | b(p12[i]))
-                & (b(p2[i]) | b(p10[i]))
-                & (b(p6[i]) | b(p14[i]));
-            let dark = (d(p0[i]) | d(p8[i]))
-                & (d(p4[i]) | d(p12[i]))
-                & (d(p2[i]) | d(p10[i]))
-                & (d(p6[i]) | d(p14[i]));
+            // Necessary for a 9-arc of one polarity: two neighbouring compass pixels and
+            // two neighbouring diagonal pixels of that polarity.
+            let (b0, b2, b4, b6) = (b(p0[i]), b(p2[i]), b(p4[i]), b(p6[i]));
+            let (b8, b10, b12, b14) = (b(p8[i]), b(p10[i]), b(p12[i]), b(p14[i]));
+            let (d0, d2, d4, d6) = (d(p0[i]), d(p2[i]), d(p4[i]), d(p6[i]));
+            let (d8, d10, d12, d14) = (d(p8[i]), d(p10[i]), d(p12[i]), d(p14[i]));
+            let bright = ((b0 & b4) | (b4 & b8) | (b8 & b12) | (b12 & b0))
+                & ((b2 & b6) | (b6 & b10) | (b10 & b14) | (b14 & b2));
+            let dark = ((d0 & d4) | (d4 & d8) | (d8 & d12) | (d12 & d0))
+                & ((d2 & d6) | (d6 & d10) | (d10 & d14) | (d14 & d2));
             flags[i] = u8::from(bright | dark);
         }
         let base = y * w;
-        let mut chunk_start = 0;
-        for chunk in flags.chunks(8) {
-            let mut word = [0u8; 8];
-            word[..chunk.len()].copy_from_slice(chunk);
-            if u64::from_ne_bytes(word) != 0 {
-                for (j, &f) in chunk.iter().enumerate() {
-                    if f == 0 {
-                        continue;
-                    }
-                    let x = x_lo + chunk_start + j;
-                    let idx = base + x;
-                    let v = data[idx];
-                    let mut ring = [0u8; 16];
-                    for (r, &o) in ring.iter_mut().zip(&offsets) {
-                        *r = data[(idx as isize + o) as usize];
-                    }
-                    let mut bright = 0u16;
-                    let mut dark = 0u16;
-                    for (k, &p) in ring.iter().enumerate() {
-                        bright |= u16::from(p.saturating_sub(v) > t) << k;
-                        dark |= u16::from(v.saturating_sub(p) > t) << k;
-                    }
-                    if has_arc9(bright) || has_arc9(dark) {
-                        let s = score(v, &ring).max(1);
-                        scores[idx] = s;
-                        candidates.push(Corner {
-                            x: x as u32,
-                            y: y as u32,
-                            score: s,
-                        });
-                    }
-                }
+        let mut full_test = |x: usize| {
+            let idx = base + x;
+            let v = data[idx];
+            let mut ring = [0u8; 16];
+            for (r, &o) in ring.iter_mut().zip(&offsets) {
+                *r = data[(idx as isize + o) as usize];
             }
-            chunk_start += chunk.len();
+            let mut bright = 0u16;
+            let mut dark = 0u16;
+            for (k, &p) in ring.iter().enumerate() {
+                bright |= u16::from(p.saturating_sub(v) > t) << k;
+                dark |= u16::from(v.saturating_sub(p) > t) << k;
+            }
+            if has_arc9(bright) || has_arc9(dark) {
+                let s = score(v, &ring).max(1);
+                scores[idx] = s;
+                candidates.push(Corner {
+                    x: x as u32,
+                    y: y as u32,
+                    score: s,
+                });
+            }
+        };
+        let chunks = flags.chunks_exact(8);
+        let tail_start = n - chunks.remainder().len();
+        for (c, chunk) in chunks.enumerate() {
+            let mut word = [0u8; 8];
+            word.copy_from_slice(chunk);
+            let mut bits = u64::from_le_bytes(word);
+            while bits != 0 {
+                let j = (bits.trailing_zeros() / 8) as usize;
+                bits &= !(0xffu64 << (8 * j));
+                full_test(x_lo + c * 8 + j);
+            }
+        }
+        for (j, &f) in flags.iter().enumerate().skip(tail_start) {
+            if f != 0 {
+                full_test(x_lo + j);
+            }
         }
     }
     for c in candidates {

@@ -48,29 +48,29 @@ pub(crate) fn resize_bilinear(src: &Plane, new_w: usize, new_h: usize) -> Plane 
         xi.push(i);
         xw.push(w);
     }
-    let mut h0 = vec![0u16; new_w];
-    let mut h1 = vec![0u16; new_w];
+    // Vertical blend first over the whole source row (vectorises), then one horizontal
+    // gather per output pixel.
+    let mut vrow = vec![0u16; src.width];
     let mut out = vec![0u8; new_w * new_h];
-    let hinterp = |row: &[u8], dst: &mut [u16]| {
-        for ((d, &i), &w) in dst.iter_mut().zip(&xi).zip(&xw) {
-            let a = u16::from(row[i]);
-            let b = u16::from(row[(i + 1).min(row.len() - 1)]);
-            *d = a * (128 - w) + b * w;
-        }
-    };
     for y in 0..new_h {
         let f = ((y as f64 + 0.5) * sy - 0.5).max(0.0);
         let mut i = f.floor() as usize;
-        let mut w = ((f - i as f64) * 128.0).round() as u32;
+        let mut w = ((f - i as f64) * 128.0).round() as u16;
         if i + 1 >= src.height {
             i = src.height - 1;
             w = 0;
         }
-        hinterp(src.row(i), &mut h0);
-        hinterp(src.row((i + 1).min(src.height - 1)), &mut h1);
+        let r0 = src.row(i);
+        let r1 = src.row((i + 1).min(src.height - 1));
+        for ((v, &a), &b) in vrow.iter_mut().zip(r0).zip(r1) {
+            *v = u16::from(a) * (128 - w) + u16::from(b) * w;
+        }
         let dst = &mut out[y * new_w..(y + 1) * new_w];
-        for ((d, &a), &b) in dst.iter_mut().zip(&h0).zip(&h1) {
-            let v = u32::from(a) * (128 - w) + u32::from(b) * w;
+        let last = src.width - 1;
+        for ((d, &i), &wx) in dst.iter_mut().zip(&xi).zip(&xw) {
+            let a = u32::from(vrow[i]);
+            let b = u32::from(vrow[(i + 1).min(last)]);
+            let v = a * (128 - u32::from(wx)) + b * u32::from(wx);
             *d = ((v + (1 << 13)) >> 14) as u8;
         }
     }
@@ -109,8 +109,10 @@ pub(crate) fn gaussian7(src: &Plane) -> Plane {
     let mut acc = vec![0u16; w];
     for y in 0..h {
         let row = src.row(y);
-        for (k, p) in padded.iter_mut().enumerate() {
-            *p = row[reflect101(k as isize - 3, w)];
+        padded[3..3 + w].copy_from_slice(row);
+        for k in 0..3 {
+            padded[k] = row[reflect101(k as isize - 3, w)];
+            padded[w + 3 + k] = row[reflect101((w + k) as isize, w)];
         }
         acc.fill(128);
         for (t, &g) in GAUSS7.iter().enumerate() {

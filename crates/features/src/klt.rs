@@ -91,7 +91,7 @@ impl KltParams {
         {
             return bad("max_fb_error_px", format!("{fb} is not a positive number"));
         }
-        if !(self.max_mean_residual > 0.0) {
+        if self.max_mean_residual.is_nan() || self.max_mean_residual <= 0.0 {
             return bad(
                 "max_mean_residual",
                 format!("{} is not positive", self.max_mean_residual),
@@ -339,7 +339,7 @@ impl KltTracker {
                         Solve::Lost(_) => return lost(TrackStatus::ForwardBackward, f32::NAN, res),
                         Solve::Found(bx, by, _) => {
                             fb = (bx - p[0]).hypot(by - p[1]);
-                            if !(fb <= max_fb) {
+                            if fb.is_nan() || fb > max_fb {
                                 return lost(TrackStatus::ForwardBackward, fb, res);
                             }
                         }
@@ -398,7 +398,8 @@ impl KltTracker {
             let (g11, g22, g12) = (gx, gy, gxy);
             let det = g11 * g22 - g12 * g12;
             let min_eig = (g11 + g22 - ((g11 - g22) * (g11 - g22) + 4.0 * g12 * g12).sqrt()) / 2.0;
-            if !(min_eig / n as f32 >= self.params.min_eigenvalue) || !(det > 0.0) {
+            let eig = min_eig / n as f32;
+            if eig.is_nan() || eig < self.params.min_eigenvalue || det.is_nan() || det <= 0.0 {
                 return Solve::Lost(TrackStatus::LowTexture);
             }
             let mut v = [d[0] * s, d[1] * s];

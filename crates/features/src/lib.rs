@@ -12,7 +12,8 @@
 //!   ORB-graph and SIFT-graph baselines.
 //! - [`match_hamming`] / [`match_l2`]: brute-force matching with cross-check and ratio test.
 //! - [`KltTracker`]: pyramidal Lucas-Kanade point tracking with a forward-backward check.
-//! - [`eval`]: the homography repeatability / matching-score protocol.
+//! - [`eval`]: the homography repeatability / matching-score protocol;
+//!   [`draw_overlay`] for inspection images.
 //!
 //! Images arrive as [`image::GrayImage`] (or any [`image::DynamicImage`] through
 //! [`to_gray`]); sizes past [`MAX_IMAGE_SIDE`] / [`MAX_IMAGE_PIXELS`] are refused with
@@ -34,7 +35,7 @@
 //! ```
 
 mod error;
-// pub mod eval;
+pub mod eval;
 pub mod fast;
 mod gray;
 mod imgproc;
@@ -42,6 +43,7 @@ mod klt;
 mod lsd;
 mod matching;
 mod orb;
+mod overlay;
 mod patch;
 pub mod synthetic;
 
@@ -52,6 +54,7 @@ pub use klt::{KltParams, KltPyramid, KltTracker, Track, TrackStatus};
 pub use lsd::{LineDetector, LsdParams, Segment};
 pub use matching::{Match, MatchParams, match_hamming, match_l2};
 pub use orb::{DESCRIPTOR_BITS, DESCRIPTOR_BYTES, Descriptor, Keypoint, Orb, OrbParams};
+pub use overlay::{draw_overlay, save_png_atomic};
 pub use patch::{
     FeatureExtractor, FrameFeatures, KeypointRecord, Patch, PatchExtractor, SIFT_DESCRIPTOR_LEN,
     SegmentRecord, brief_bits_f32, sift_descriptor,

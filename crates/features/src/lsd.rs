@@ -460,7 +460,8 @@ fn fit_rect(
     })
 }
 
-/// Calls `f(aligned)` for every pixel whose centre lies in the rectangle.
+/// Calls `f(aligned)` for every pixel whose centre lies in the rectangle: row by row, the
+/// column interval is the intersection of the two slabs `|l| <= L` and `|w| <= W`.
 fn for_each_in_rect(
     r: &Rect,
     angles: &[f32],
@@ -471,22 +472,33 @@ fn for_each_in_rect(
 ) {
     let half_w = r.width / 2.0;
     let (mx, my) = ((r.x1 + r.x2) / 2.0, (r.y1 + r.y2) / 2.0);
-    let half_l = (r.x2 - r.x1).hypot(r.y2 - r.y1) / 2.0;
-    let ext = half_l.abs() + half_w + 1.0;
-    let x_lo = (mx - ext).floor().max(0.0) as usize;
-    let x_hi = ((mx + ext).ceil() as usize).min(w - 1);
+    let half_l = (r.x2 - r.x1).hypot(r.y2 - r.y1) / 2.0 + 0.5;
+    let ext = half_l + half_w + 1.0;
     let y_lo = (my - ext).floor().max(0.0) as usize;
-    let y_hi = ((my + ext).ceil() as usize).min(h - 1);
+    let y_hi = ((my + ext).ceil().max(0.0) as usize).min(h - 1);
+    // Slab |a * ox + b * oy| <= m as an interval of ox for fixed oy.
+    let slab = |a: f64, b: f64, m: f64, oy: f64| -> Option<(f64, f64)> {
+        if a.abs() < 1e-12 {
+            return ((b * oy).abs() <= m).then_some((f64::NEG_INFINITY, f64::INFINITY));
+        }
+        let (p, q) = ((-m - b * oy) / a, (m - b * oy) / a);
+        Some((p.min(q), p.max(q)))
+    };
     for y in y_lo..=y_hi {
-        for x in x_lo..=x_hi {
-            let (ox, oy) = (x as f64 - mx, y as f64 - my);
-            let l = ox * r.dx + oy * r.dy;
-            let wv = -ox * r.dy + oy * r.dx;
-            if l.abs() <= half_l + 0.5 && wv.abs() <= half_w {
-                let a = angles[y * w + x];
-                let aligned = a != NOTDEF && angle_diff(f64::from(a), r.theta) < tau;
-                f(aligned);
-            }
+        let oy = y as f64 - my;
+        let (Some(i1), Some(i2)) = (slab(r.dx, r.dy, half_l, oy), slab(-r.dy, r.dx, half_w, oy))
+        else {
+            continue;
+        };
+        let lo = (i1.0.max(i2.0) + mx).ceil().max(0.0);
+        let hi = (i1.1.min(i2.1) + mx).floor().min((w - 1) as f64);
+        if hi < lo {
+            continue;
+        }
+        for x in lo as usize..=hi as usize {
+            let a = angles[y * w + x];
+            let aligned = a != NOTDEF && angle_diff(f64::from(a), r.theta) < tau;
+            f(aligned);
         }
     }
 }

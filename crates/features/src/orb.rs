@@ -83,7 +83,7 @@ impl OrbParams {
         if !(1..=32).contains(&self.n_levels) {
             return bad("n_levels", format!("{} not in 1..=32", self.n_levels));
         }
-        if self.patch_size_px % 2 == 0 || !(7..=63).contains(&self.patch_size_px) {
+        if self.patch_size_px.is_multiple_of(2) || !(7..=63).contains(&self.patch_size_px) {
             return bad(
                 "patch_size_px",
                 format!("{} is not odd in 7..=63", self.patch_size_px),
@@ -401,10 +401,13 @@ impl Orb {
         let w = smoothed.width as isize;
         let centre = (y * smoothed.width + x) as isize;
         let data = &smoothed.data;
+        // Round half away from zero by truncation (`f32::round` is a libm call on
+        // baseline x86-64).
+        let round = |v: f32| (v + 0.5f32.copysign(v)) as isize;
         let at = |px: i8, py: i8| {
             let (fx, fy) = (f32::from(px), f32::from(py));
-            let rx = (fx * c - fy * s).round() as isize;
-            let ry = (fx * s + fy * c).round() as isize;
+            let rx = round(fx * c - fy * s);
+            let ry = round(fx * s + fy * c);
             data[(centre + ry * w + rx) as usize]
         };
         let mut out = [0u8; DESCRIPTOR_BYTES];

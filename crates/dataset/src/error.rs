@@ -8,13 +8,13 @@ use std::path::PathBuf;
 #[non_exhaustive]
 pub enum Error {
     /// The operating system refused a read, write, rename or listing.
-    #[error("{}: {action}: {source}", path.display())]
+    #[error("{}: {action}", path.display())]
     Io {
         /// The file or folder.
         path: PathBuf,
         /// What was being done, e.g. "opening", "renaming the temporary file into place".
         action: &'static str,
-        /// The OS error.
+        /// The OS error (the error's source, not repeated in its message).
         source: std::io::Error,
     },
     /// The file ends in the middle of a record (an interrupted recording, a partial copy).

@@ -263,7 +263,7 @@ fn fits_u32(len: usize, what: &str) -> CdrResult<()> {
     Ok(())
 }
 
-impl Image {
+impl ImageView<'_> {
     /// Encodes as little-endian CDR. Fails when a field is longer than a CDR length allows.
     pub fn encode(&self) -> CdrResult<Vec<u8>> {
         fits_u32(self.data.len(), "image data")?;
@@ -276,8 +276,28 @@ impl Image {
         w.string(&self.encoding);
         w.u8(self.is_bigendian);
         w.u32(self.step);
-        w.byte_sequence(&self.data);
+        w.byte_sequence(self.data);
         Ok(w.finish())
+    }
+}
+
+impl Image {
+    /// A view borrowing the pixel bytes.
+    pub fn view(&self) -> ImageView<'_> {
+        ImageView {
+            header: self.header.clone(),
+            height: self.height,
+            width: self.width,
+            encoding: self.encoding.clone(),
+            is_bigendian: self.is_bigendian,
+            step: self.step,
+            data: &self.data,
+        }
+    }
+
+    /// Encodes as little-endian CDR. Fails when a field is longer than a CDR length allows.
+    pub fn encode(&self) -> CdrResult<Vec<u8>> {
+        self.view().encode()
     }
 
     /// Decodes CDR bytes.

@@ -208,6 +208,8 @@ impl DemoReader {
             }
             reader.valid_messages += 1;
         }
+        // Log-time order (stable: ties keep file order), for `ground_truth_at`'s binary search.
+        reader.ground_truth.sort_by_key(|g| g.time_nanos);
         Ok(reader)
     }
 
@@ -425,16 +427,20 @@ impl DemoReader {
         &self.camera_info
     }
 
-    /// The ground-truth messages, in file order (log-time order for files this crate writes).
+    /// The ground-truth messages in log-time order (ties in file order).
     pub fn ground_truth(&self) -> &[TimedJson] {
         &self.ground_truth
     }
 
-    /// The ground truth logged at exactly `time_nanos` (a frame's time), if any.
+    /// The ground truth logged at exactly `time_nanos` (a frame's time), if any (the first
+    /// of several at that time).
     pub fn ground_truth_at(&self, time_nanos: u64) -> Option<&Value> {
+        let i = self
+            .ground_truth
+            .partition_point(|g| g.time_nanos < time_nanos);
         self.ground_truth
-            .iter()
-            .find(|g| g.time_nanos == time_nanos)
+            .get(i)
+            .filter(|g| g.time_nanos == time_nanos)
             .map(|g| &g.value)
     }
 

@@ -12,7 +12,7 @@ use serde_json::Value;
 
 use crate::msgs::{
     self, CAMERA_INFO_SCHEMA, CDR, COMPRESSED_IMAGE_SCHEMA, CameraInfo, CompressedImage, Header,
-    IMAGE_SCHEMA, Image, PixelEncoding, ROS2MSG, Time,
+    IMAGE_SCHEMA, Image, ImageView, PixelEncoding, ROS2MSG, Time,
 };
 use crate::{
     CAMERA_INFO_TOPIC, COMPRESSED_IMAGE_TOPIC, Error, GROUND_TRUTH_SCHEMA, GROUND_TRUTH_TOPIC,
@@ -426,14 +426,19 @@ impl DemoWriter {
     /// `Luma8` as `mono8`, `Rgba8` as `rgba8`, `Luma16` as `mono16` (little-endian). Other
     /// buffer types are an error (convert first).
     pub fn write_image(&mut self, time_nanos: u64, frame: &DynamicImage) -> Result<()> {
-        let (encoding, data): (PixelEncoding, Vec<u8>) = match frame {
-            DynamicImage::ImageRgb8(b) => (PixelEncoding::Rgb8, b.as_raw().clone()),
-            DynamicImage::ImageLuma8(b) => (PixelEncoding::Mono8, b.as_raw().clone()),
-            DynamicImage::ImageRgba8(b) => (PixelEncoding::Rgba8, b.as_raw().clone()),
-            DynamicImage::ImageLuma16(b) => (
-                PixelEncoding::Mono16,
-                b.as_raw().iter().flat_map(|v| v.to_le_bytes()).collect(),
-            ),
+        let wide;
+        let (encoding, data): (PixelEncoding, &[u8]) = match frame {
+            DynamicImage::ImageRgb8(b) => (PixelEncoding::Rgb8, b.as_raw()),
+            DynamicImage::ImageLuma8(b) => (PixelEncoding::Mono8, b.as_raw()),
+            DynamicImage::ImageRgba8(b) => (PixelEncoding::Rgba8, b.as_raw()),
+            DynamicImage::ImageLuma16(b) => {
+                wide = b
+                    .as_raw()
+                    .iter()
+                    .flat_map(|v| v.to_le_bytes())
+                    .collect::<Vec<u8>>();
+                (PixelEncoding::Mono16, &wide)
+            }
             other => {
                 return Err(Error::InvalidMessage {
                     path: self.path.clone(),
@@ -453,7 +458,7 @@ impl DemoWriter {
                 detail: format!("row of {width} pixels is too long"),
             }
         })?;
-        let msg = Image {
+        let view = ImageView {
             header: Header::default(),
             height: frame.height(),
             width,
@@ -462,7 +467,7 @@ impl DemoWriter {
             step,
             data,
         };
-        self.write_image_message(IMAGE_TOPIC, time_nanos, &msg)
+        self.write_image_view(IMAGE_TOPIC, time_nanos, view)
     }
 
     /// Writes a ready-made `sensor_msgs/msg/Image` on `topic` (any of the pixel encodings of
@@ -474,6 +479,15 @@ impl DemoWriter {
         topic: &str,
         time_nanos: u64,
         image: &Image,
+    ) -> Result<()> {
+        self.write_image_view(topic, time_nanos, image.view())
+    }
+
+    fn write_image_view(
+        &mut self,
+        topic: &str,
+        time_nanos: u64,
+        mut image: ImageView<'_>,
     ) -> Result<()> {
         let invalid = |detail: String| Error::InvalidMessage {
             path: self.path.clone(),
@@ -500,9 +514,8 @@ impl DemoWriter {
                 image.height
             )));
         }
-        let mut msg = image.clone();
-        msg.header = self.header(time_nanos, topic)?;
-        let bytes = msg.encode().map_err(|e| self.cdr_error(topic, e))?;
+        image.header = self.header(time_nanos, topic)?;
+        let bytes = image.encode().map_err(|e| self.cdr_error(topic, e))?;
         let schema = msgs::image_schema_text();
         self.channel(topic, IMAGE_SCHEMA, ROS2MSG, schema.as_bytes(), CDR)?;
         self.write_message(topic, time_nanos, &bytes)
@@ -569,36 +582,17 @@ impl DemoWriter {
     pub fn finish(mut self) -> Result<WriteSummary> {
         let path = self.path.clone();
         let temp = self.temp_path.clone();
-        let mut writer = self.writer.take().ok_or_else(|| Error::InvalidMessage {
+        let writer = self.writer.take().ok_or_else(|| Error::InvalidMessage {
             path: path.clone(),
             topic: String::new(),
             detail: "the writer has already failed".into(),
         })?;
-        writer.finish().map_err(|e| Error::from_mcap(&temp, e))?;
-        let file = writer.into_inner().into_inner().map_err(|e| Error::Io {
-            path: temp.clone(),
-            action: "flushing",
-            source: e.into_error(),
-        })?;
-        file.sync_all().map_err(|source| Error::Io {
-            path: temp.clone(),
-            action: "syncing",
-            source,
-        })?;
-        let bytes = file
-            .metadata()
-            .map_err(|source| Error::Io {
-                path: temp.clone(),
-                action: "reading the size of",
-                source,
-            })?
-            .len();
-        drop(file);
-        fs::rename(&temp, &path).map_err(|source| Error::Io {
-            path: path.clone(),
-            action: "renaming the temporary file into place",
-            source,
-        })?;
+        let result = Self::close(writer, &temp, &path);
+        if result.is_err() {
+            // Leave nothing behind; the target keeps its old contents.
+            let _ = fs::remove_file(&temp);
+        }
+        let bytes = result?;
         let messages = self
             .channels
             .iter()
@@ -609,6 +603,36 @@ impl DemoWriter {
             messages,
             bytes,
         })
+    }
+
+    /// Writes the summary, syncs, renames; returns the file size.
+    fn close(mut writer: mcap::Writer<BufWriter<File>>, temp: &Path, path: &Path) -> Result<u64> {
+        writer.finish().map_err(|e| Error::from_mcap(temp, e))?;
+        let file = writer.into_inner().into_inner().map_err(|e| Error::Io {
+            path: temp.to_path_buf(),
+            action: "flushing",
+            source: e.into_error(),
+        })?;
+        file.sync_all().map_err(|source| Error::Io {
+            path: temp.to_path_buf(),
+            action: "syncing",
+            source,
+        })?;
+        let bytes = file
+            .metadata()
+            .map_err(|source| Error::Io {
+                path: temp.to_path_buf(),
+                action: "reading the size of",
+                source,
+            })?
+            .len();
+        drop(file);
+        fs::rename(temp, path).map_err(|source| Error::Io {
+            path: path.to_path_buf(),
+            action: "renaming the temporary file into place",
+            source,
+        })?;
+        Ok(bytes)
     }
 }
 

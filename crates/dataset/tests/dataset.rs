@@ -826,3 +826,66 @@ proptest! {
         }
     }
 }
+
+fn fixture(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../fixtures/dataset")
+        .join(name)
+}
+
+/// The small demo set of `fixtures/dataset/demo_small.mcap`, written deterministically.
+fn write_golden(path: &Path) {
+    let mut w = DemoWriter::create(path, WriterOptions::default()).unwrap();
+    w.write_metadata(&json!({
+        "task": "sorting", "object": "block-A", "video_kind": "human",
+        "seed": 7, "generator_version": "geotask-dataset golden"
+    }))
+    .unwrap();
+    let calib = CameraCalibration::pinhole("golden_cam", 32, 24, 30.0);
+    w.write_camera_info(0, &calib.to_camera_info(Header::default()))
+        .unwrap();
+    for i in 0..3u64 {
+        let t = i * 33_333_333;
+        w.write_image(t, &DynamicImage::ImageRgb8(rgb_frame(i, 32, 24)))
+            .unwrap();
+        w.write_ground_truth(t, &json!({"frame": i, "target_px": [16.0, 12.0]}))
+            .unwrap();
+    }
+    w.finish().unwrap();
+}
+
+/// Same input, same bytes: the writer output is compared with the committed golden file.
+/// Regenerate (after a deliberate format change or a zstd upgrade) with
+/// `GEOTASK_REGENERATE_GOLDEN=1 cargo test -p geotask-dataset --test dataset golden`.
+#[test]
+fn golden_file_is_reproduced_byte_for_byte() {
+    let dir = TempDir::new("golden");
+    let path = dir.join("golden.mcap");
+    write_golden(&path);
+    let bytes = std::fs::read(&path).unwrap();
+    let golden = fixture("demo_small.mcap");
+    if std::env::var_os("GEOTASK_REGENERATE_GOLDEN").is_some() {
+        std::fs::write(&golden, &bytes).unwrap();
+    }
+    let expected = std::fs::read(&golden).unwrap();
+    assert!(
+        bytes == expected,
+        "writer output differs from {}",
+        golden.display()
+    );
+    let r = DemoReader::open(&golden).unwrap();
+    assert_eq!(r.camera_info().unwrap().k[0], 30.0);
+    let frames = collect(r.frames(None).unwrap());
+    assert_eq!(frames.len(), 3);
+    assert_eq!(frames[2].image.as_rgb8().unwrap(), &rgb_frame(2, 32, 24));
+}
+
+#[test]
+fn ros_camera_calibration_sample_reads() {
+    let c = CameraCalibration::read(fixture("camera_info_ros.yaml")).unwrap();
+    assert_eq!((c.image_width, c.image_height), (640, 480));
+    assert_eq!(c.camera_name, "narrow_stereo");
+    assert_eq!(c.projection_matrix[2], 317.72434);
+    let info = c.to_camera_info(Header::default());
+    assert_eq!(CameraInfo::decode(&info.encode().unwrap()).unwrap(), info);
+}

@@ -3,7 +3,6 @@
 
 use std::path::PathBuf;
 
-use anyhow::Context;
 use geotask_dataset::Inspection;
 
 use crate::output::Report;
@@ -23,8 +22,8 @@ pub struct Args {
 
 /// Inspects the file or folder.
 pub fn run(args: Args) -> anyhow::Result<Report> {
-    let inspection = Inspection::of(&args.path, args.topic.as_deref(), args.salvage)
-        .with_context(|| format!("inspecting {}", args.path.display()))?;
+    // The crate's errors already name the file, the topic and what was wrong.
+    let inspection = Inspection::of(&args.path, args.topic.as_deref(), args.salvage)?;
     let human = inspection.human(&args.path);
     Report::new(&inspection, human)
 }

@@ -238,6 +238,7 @@ impl Error {
                 | Self::Cdr { .. }
                 | Self::SizeMismatch { .. }
                 | Self::Json { .. }
+                | Self::ImageDecode { .. }
         )
     }
 }

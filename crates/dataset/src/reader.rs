@@ -281,13 +281,20 @@ impl DemoReader {
                     detail: e.to_string(),
                 })?;
                 if topic.first.is_none() {
-                    let (w, h) = compressed_dimensions(&self.path, &name, index, &msg)?;
-                    let label = match compressed_format(&msg.format) {
-                        Some(image::ImageFormat::Png) => "png".to_string(),
-                        Some(_) => "jpeg".to_string(),
-                        None => msg.format.clone(),
-                    };
-                    first = Some((w, h, label));
+                    first = Some(match compressed_format(&msg.format) {
+                        // An unsupported format (e.g. compressedDepth) still opens: its frames
+                        // are an UnknownEncoding error when decoded.
+                        None => (0, 0, msg.format.clone()),
+                        Some(format) => {
+                            let (w, h) = compressed_dimensions(&self.path, &name, index, &msg)?;
+                            let label = if format == image::ImageFormat::Png {
+                                "png"
+                            } else {
+                                "jpeg"
+                            };
+                            (w, h, label.to_string())
+                        }
+                    });
                 }
             }
             Kind::CameraInfo => {
@@ -359,7 +366,8 @@ impl DemoReader {
             .collect()
     }
 
-    /// Resolves a requested image topic (or the default, the first image topic).
+    /// Resolves a requested image topic, or the default: the first image topic whose encoding
+    /// this crate decodes (else the first image topic).
     pub fn image_topic(&self, topic: Option<&str>) -> Result<ImageTopicInfo> {
         let images = self.image_topics();
         let names = || {
@@ -369,10 +377,18 @@ impl DemoReader {
                 .collect::<Vec<_>>()
                 .join(", ")
         };
+        let decodable = |i: &ImageTopicInfo| {
+            PixelEncoding::parse(&i.encoding).is_some()
+                || i.encoding == "png"
+                || i.encoding == "jpeg"
+        };
         match topic {
+            // The first image topic this crate can decode, else the first image topic.
             None => images
-                .into_iter()
-                .next()
+                .iter()
+                .position(decodable)
+                .or(if images.is_empty() { None } else { Some(0) })
+                .map(|i| images[i].clone())
                 .ok_or_else(|| Error::NoImageTopic {
                     path: self.path.clone(),
                     topics: names(),

@@ -380,7 +380,30 @@ fn independently_written_file_reads_correctly() {
         }
         d
     };
+    // A depth topic (32FC1, not decoded here) and a compressedDepth topic come first: the
+    // default topic is the first one this crate decodes.
+    let depth_png = msgs::CompressedImage {
+        header: Header::default(),
+        format: "16UC1; compressedDepth png".into(),
+        data: vec![0; 16],
+    }
+    .encode()
+    .unwrap();
     let msgs = vec![
+        (
+            "/depth",
+            "sensor_msgs/msg/Image",
+            "cdr",
+            2_000,
+            hand_cdr_image(false, 0, 2_000, 1, 1, "32FC1", 4, &[0, 0, 128, 63]),
+        ),
+        (
+            "/depth/compressedDepth",
+            "sensor_msgs/msg/CompressedImage",
+            "cdr",
+            2_000,
+            depth_png,
+        ),
         (
             "/usb_cam/image_raw",
             "sensor_msgs/msg/Image",
@@ -409,21 +432,31 @@ fn independently_written_file_reads_correctly() {
             2_000,
             hand_cdr_image(false, 0, 2_000, 3, 2, "bgr8", 11, &frame(20)),
         ),
-        (
-            "/depth",
-            "sensor_msgs/msg/Image",
-            "cdr",
-            2_000,
-            hand_cdr_image(false, 0, 2_000, 1, 1, "32FC1", 4, &[0, 0, 128, 63]),
-        ),
     ];
     raw_file(&path, &msgs);
     let r = DemoReader::open(&path).unwrap();
     assert_eq!(r.metadata().unwrap()["task"], "folding");
     let topics = r.topics();
-    assert_eq!(topics.len(), 3);
-    assert_eq!(topics[0].name, "/usb_cam/image_raw");
-    assert_eq!(topics[0].count, 3);
+    assert_eq!(topics.len(), 4);
+    assert_eq!(topics[2].name, "/usb_cam/image_raw");
+    assert_eq!(topics[2].count, 3);
+    assert_eq!(r.image_topic(None).unwrap().topic, "/usb_cam/image_raw");
+    let err = r
+        .frames(Some("/depth/compressedDepth"))
+        .unwrap()
+        .next()
+        .unwrap()
+        .unwrap_err();
+    assert!(
+        matches!(
+            err,
+            Error::UnknownEncoding {
+                kind: "compressed image format",
+                ..
+            }
+        ),
+        "{err}"
+    );
     let frames = collect(r.frames(None).unwrap());
     assert_eq!(
         frames.iter().map(|f| f.time_nanos).collect::<Vec<_>>(),

@@ -10,6 +10,11 @@ mod output;
 mod priors;
 mod stats;
 mod inspect;
+mod features;
+mod features_eval;
+mod gen;
+mod render;
+mod servo;
 // subcommand modules: add `mod <name>;` above this line
 
 use clap::{Parser, Subcommand};
@@ -40,6 +45,16 @@ enum Command {
     Ik(ik::Args),
     /// What a demo set (MCAP file or folder of frames) holds: topics, image topic, metadata.
     Inspect(inspect::Args),
+    /// ORB keypoints, descriptors and line segments of one image.
+    Features(features::Args),
+    /// ORB repeatability and matching score under known homographies (vs OpenCV's protocol).
+    FeaturesEval(features_eval::Args),
+    /// Simulated demonstration / robot videos of a task as MCAP files (with ground truth).
+    Gen(gen::Args),
+    /// One simulated frame of a task as a PNG.
+    Render(render::Args),
+    /// Closed-loop visual servoing of the simulated Gen3 (oracle / tracked / calibrated IBVS).
+    Servo(servo::Args),
     // subcommands: add a variant above this line
 }
 
@@ -52,6 +67,11 @@ fn main() -> std::process::ExitCode {
         Command::Fk(args) => fk::run(args),
         Command::Ik(args) => ik::run(args),
         Command::Inspect(args) => inspect::run(args),
+        Command::Features(args) => features::run(args),
+        Command::FeaturesEval(args) => features_eval::run(args),
+        Command::Gen(args) => gen::run(args),
+        Command::Render(args) => render::run(args),
+        Command::Servo(args) => servo::run_cmd(args),
         // dispatch: add an arm above this line
     };
     match result {

@@ -1,5 +1,6 @@
 //! Criterion benchmark of the Gen3 chain: forward kinematics of every frame plus the 6x7
-//! effector Jacobian into preallocated buffers (the controller's hot path).
+//! effector Jacobian into preallocated buffers (the controller's hot path), and FK of the
+//! effector alone.
 #![allow(clippy::unwrap_used, clippy::expect_used, missing_docs)]
 
 use criterion::{Criterion, criterion_group, criterion_main};

@@ -8,7 +8,7 @@
 //! along it (prismatic). All poses are expressed in the chain's base frame.
 
 use nalgebra::{
-    Isometry3, Matrix3, Matrix6xX, Point3, Translation3, Unit, UnitQuaternion, Vector3,
+    Isometry3, Matrix3, Matrix6xX, Point3, Quaternion, Translation3, Unit, UnitQuaternion, Vector3,
 };
 
 use crate::error::{Error, Result};
@@ -110,6 +110,10 @@ enum Motion {
         joint: usize,
         axis: Unit<Vector3<f64>>,
     },
+    /// A rotation about the joint frame's +z axis (every Gen3 joint): half the flops.
+    RotateZ {
+        joint: usize,
+    },
     Translate {
         joint: usize,
         axis: Unit<Vector3<f64>>,
@@ -163,6 +167,11 @@ impl Chain {
                 {
                     None => Motion::Fixed,
                     Some((j, joint)) => match joint.kind {
+                        JointKind::Revolute | JointKind::Continuous
+                            if joint.axis.into_inner() == Vector3::z() =>
+                        {
+                            Motion::RotateZ { joint: j }
+                        }
                         JointKind::Revolute | JointKind::Continuous => Motion::Rotate {
                             joint: j,
                             axis: joint.axis,
@@ -463,6 +472,19 @@ fn advance(pose: Isometry3<f64>, segment: &Segment, q: &[f64]) -> Isometry3<f64>
                 origin.rotation * UnitQuaternion::from_axis_angle(&axis, angle),
             )
         }
+        Motion::RotateZ { joint } => {
+            let angle: f64 = q.get(joint).copied().unwrap_or(0.0);
+            let (s, c) = (0.5 * angle).sin_cos();
+            // origin.rotation * (c, 0, 0, s), expanded: w, i, j, k of the product.
+            let r = origin.rotation.into_inner();
+            let product = Quaternion::new(
+                r.w * c - r.k * s,
+                r.i * c + r.j * s,
+                r.j * c - r.i * s,
+                r.k * c + r.w * s,
+            );
+            Isometry3::from_parts(origin.translation, UnitQuaternion::new_unchecked(product))
+        }
         Motion::Translate { joint, axis } => {
             let distance = q.get(joint).copied().unwrap_or(0.0);
             let shift = origin.rotation * (axis.into_inner() * distance);
@@ -717,6 +739,46 @@ mod tests {
         assert!(manipulability(&bent) > 1e-4);
         let kappa = condition_number(&bent);
         assert!((1.0..100.0).contains(&kappa), "{kappa}");
+    }
+
+    #[test]
+    fn tilted_axes_use_the_general_rotation_and_match_finite_differences() {
+        let urdf = r#"<robot name="tilted">
+          <link name="a"/><link name="b"/><link name="c"/>
+          <joint name="j1" type="continuous">
+            <origin xyz="0 0 0.3" rpy="0.2 0 0"/><parent link="a"/><child link="b"/>
+            <axis xyz="1 1 0"/><limit effort="1" velocity="1"/>
+          </joint>
+          <joint name="j2" type="revolute">
+            <origin xyz="0.4 0 0" rpy="0 0.5 0"/><parent link="b"/><child link="c"/>
+            <axis xyz="0 1 0"/><limit lower="-2" upper="2" effort="1" velocity="1"/>
+          </joint>
+        </robot>"#;
+        let chain = Chain::from_urdf_str(urdf, &crate::ChainSpec::new("a", "c")).unwrap();
+        let angle = 0.9;
+        let moved = chain.base_from_effector(&[angle, 0.0]).unwrap();
+        // Rodrigues about the tilted axis through (0, 0, 0.3).
+        let zero = chain.forward(&[0.0, 0.0]).unwrap();
+        let axis = Unit::new_normalize(zero[1].rotation * Vector3::new(1.0, 1.0, 0.0));
+        let pivot = zero[1].translation.vector;
+        let want = pivot
+            + UnitQuaternion::from_axis_angle(&axis, angle) * (zero[2].translation.vector - pivot);
+        assert!((moved.translation.vector - want).norm() < 1e-12);
+        let q = [0.4, -0.7];
+        let jacobian = chain.jacobian(&q).unwrap();
+        let h = 1e-6;
+        for i in 0..2 {
+            let mut plus = q;
+            let mut minus = q;
+            plus[i] += h;
+            minus[i] -= h;
+            let a = chain.base_from_effector(&plus).unwrap();
+            let b = chain.base_from_effector(&minus).unwrap();
+            let v = (a.translation.vector - b.translation.vector) / (2.0 * h);
+            let w = (a.rotation * b.rotation.inverse()).scaled_axis() / (2.0 * h);
+            assert!((jacobian.fixed_view::<3, 1>(0, i) - v).norm() < 1e-7);
+            assert!((jacobian.fixed_view::<3, 1>(3, i) - w).norm() < 1e-7);
+        }
     }
 
     proptest::proptest! {

@@ -1,22 +1,19 @@
-//! Criterion benchmarks of the rasteriser: one 640x480 frame (2x2 supersampled, noise on).
+//! Criterion benchmarks of the renderer: a 640x480 hammering frame (2x2 supersampled, noise,
+//! hand, clutter, ground truth) and a sorting frame; target < 10 ms per frame on one core.
 #![allow(clippy::unwrap_used, clippy::expect_used, missing_docs)]
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use geotask_sim::camera::{Camera, Intrinsics};
-use geotask_sim::mesh::Mesh;
-use geotask_sim::raster::{DrawItem, Lighting, RenderSettings, Renderer};
-use geotask_sim::texture::{Texture, TextureKind};
-use nalgebra::{Isometry3, Point3, Vector3};
+use geotask_sim::task::TaskName;
+use geotask_sim::video::{Video, VideoKind, VideoSpec};
+use geotask_sim::world::WorldConfig;
 
-fn bench_frame(c: &mut Criterion) {
-    let cam = Camera::look_at(Intrinsics::default(), Point3::new(0.0, -0.8, 0.7), Point3::origin(), Vector3::z()).unwrap();
-    let mut r = Renderer::new(cam.intrinsics, RenderSettings::default()).unwrap();
-    let floor = Mesh::grid(3.0, 3.0, 16, 16, 0.4);
-    let wood = Texture::generate(TextureKind::Wood { light: [200, 160, 110], dark: [120, 80, 50] }, 1);
-    let items = [DrawItem { mesh: &floor, texture: &wood, world_from_object: Isometry3::identity(), double_sided: false }];
-    let light = Lighting::default();
-    c.bench_function("render_floor_640x480", |b| b.iter(|| r.render(&cam, &light, &items, 1).unwrap()));
+fn bench_frames(c: &mut Criterion) {
+    for task in [TaskName::Hammering, TaskName::Sorting] {
+        let spec = VideoSpec { frames: 60, ..VideoSpec::new(WorldConfig::new(task), VideoKind::Human) };
+        let mut video = Video::new(spec).unwrap();
+        c.bench_function(&format!("{task}_human_frame_640x480"), |b| b.iter(|| video.frame(30).unwrap()));
+    }
 }
 
-criterion_group!(benches, bench_frame);
+criterion_group!(benches, bench_frames);
 criterion_main!(benches);

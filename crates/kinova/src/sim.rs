@@ -502,4 +502,22 @@ mod tests {
         assert!(arm.set_configuration(&outside).is_err());
         assert_eq!(arm.q(), &START);
     }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(48))]
+        #[test]
+        fn any_finite_command_sequence_keeps_limits(
+            commands in proptest::collection::vec(proptest::collection::vec(-5.0f64..5.0, 7), 1..12)
+        ) {
+            let mut arm = arm();
+            for cmd in &commands {
+                let report = arm.step(cmd).unwrap();
+                for (i, joint) in arm.chain().joints().iter().enumerate() {
+                    proptest::prop_assert!(joint.within_limits(arm.q()[i]));
+                    proptest::prop_assert!(report.limited[i].abs() <= joint.velocity_limit * (1.0 + 1e-12));
+                    proptest::prop_assert!(arm.qd()[i].abs() <= joint.velocity_limit * (1.0 + 1e-12));
+                }
+            }
+        }
+    }
 }

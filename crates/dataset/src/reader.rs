@@ -143,7 +143,48 @@ fn mcap_options(file_len: u64) -> mcap::sans_io::LinearReaderOptions {
         .with_record_length_limit(usize::try_from(limit).unwrap_or(usize::MAX))
 }
 
-fn open_messages(path: &Path) -> Result<mcap::io::MessageReader<BufReader<File>>> {
+/// The `mcap` crate's streaming reader, with its panics turned into errors.
+///
+/// `mcap` 0.26.0 panics (overflow-checked builds) or misreads (release builds) on an
+/// uncompressed chunk whose inner record claims more bytes than the chunk holds
+/// (`sans_io/linear_reader.rs:745`, an unchecked `compressed_remaining -= ...`; found by this
+/// crate's fuzz target). A panic inside it ends the stream with [`Error::Corrupt`] instead.
+struct Messages {
+    inner: mcap::io::MessageReader<BufReader<File>>,
+    path: PathBuf,
+    done: bool,
+}
+
+impl Iterator for Messages {
+    type Item = Result<mcap::Message<'static>>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        if self.done {
+            return None;
+        }
+        let inner = &mut self.inner;
+        match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| inner.next())) {
+            Ok(Some(Ok(m))) => Some(Ok(m)),
+            Ok(Some(Err(e))) => {
+                self.done = true;
+                Some(Err(Error::from_mcap(&self.path, e)))
+            }
+            Ok(None) => {
+                self.done = true;
+                None
+            }
+            Err(_) => {
+                self.done = true;
+                Some(Err(Error::Corrupt {
+                    path: self.path.clone(),
+                    detail: "a record overruns its chunk".into(),
+                }))
+            }
+        }
+    }
+}
+
+fn open_messages(path: &Path) -> Result<Messages> {
     let file = File::open(path).map_err(|source| Error::Io {
         path: path.to_path_buf(),
         action: "opening",
@@ -157,10 +198,14 @@ fn open_messages(path: &Path) -> Result<mcap::io::MessageReader<BufReader<File>>
             source,
         })?
         .len();
-    Ok(mcap::io::MessageReader::new_with_options(
-        BufReader::with_capacity(1 << 20, file),
-        mcap_options(len),
-    ))
+    Ok(Messages {
+        inner: mcap::io::MessageReader::new_with_options(
+            BufReader::with_capacity(1 << 20, file),
+            mcap_options(len),
+        ),
+        path: path.to_path_buf(),
+        done: false,
+    })
 }
 
 /// An opened, validated MCAP demo set.
@@ -196,9 +241,7 @@ impl DemoReader {
         let messages = open_messages(&path)?;
         let mut by_channel: HashMap<u16, usize> = HashMap::new();
         for message in messages {
-            let step = message
-                .map_err(|e| Error::from_mcap(&path, e))
-                .and_then(|m| reader.take(&mut by_channel, &m));
+            let step = message.and_then(|m| reader.take(&mut by_channel, &m));
             if let Err(e) = step {
                 if options.salvage && e.is_damage() {
                     reader.damage = Some(e);
@@ -571,7 +614,7 @@ fn compressed_dimensions(
 }
 
 enum Source {
-    Stream(Box<mcap::io::MessageReader<BufReader<File>>>),
+    Stream(Box<Messages>),
     Sorted(std::vec::IntoIter<(u64, Vec<u8>)>),
 }
 
@@ -616,7 +659,7 @@ impl Frames {
         while self.remaining_messages > 0 {
             let m = match messages.next()? {
                 Ok(m) => m,
-                Err(e) => return Some(Err(Error::from_mcap(&self.path, e))),
+                Err(e) => return Some(Err(e)),
             };
             self.remaining_messages -= 1;
             if m.channel.topic == self.topic

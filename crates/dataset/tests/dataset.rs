@@ -922,3 +922,19 @@ fn ros_camera_calibration_sample_reads() {
     let info = c.to_camera_info(Header::default());
     assert_eq!(CameraInfo::decode(&info.encode().unwrap()).unwrap(), info);
 }
+
+/// Regression (found by the fuzz target): an uncompressed chunk whose inner record overruns
+/// the chunk made the `mcap` crate panic; it is a typed error.
+#[test]
+fn chunk_record_overrun_is_a_typed_error() {
+    let dir = TempDir::new("overrun");
+    let path = dir.join("overrun.mcap");
+    let bytes = include_bytes!("../fuzz/seeds/regression-chunk-overrun.mcap");
+    std::fs::write(&path, bytes).unwrap();
+    for salvage in [false, true] {
+        match DemoReader::open_with(&path, ReadOptions { salvage }) {
+            Ok(r) => assert!(r.damage().is_some()),
+            Err(e) => assert!(e.is_damage(), "{e:?}"),
+        }
+    }
+}

@@ -8,8 +8,9 @@
 //! patch of radius 15, and 256 binary tests on the 7x7/sigma-2 Gaussian-smoothed level,
 //! rotated by the keypoint's angle. `n_l` follows OpenCV's geometric split of the total
 //! budget over the levels. The test pattern is BRIEF's isotropic Gaussian (Calonder et al.
-//! 2010, G II: sigma = S/5 for an S x S patch) drawn from a fixed seed, so the bits are the
-//! same on every run and machine; it is not OpenCV's learned pattern.
+//! 2010, G II) with sigma = S/2.5 for an S x S patch, resampled to stay inside the patch,
+//! drawn from a fixed seed, so the bits are the same on every run and machine; it is not
+//! OpenCV's learned pattern.
 
 use crate::error::{Error, Result};
 use crate::fast::{self, Corner};
@@ -207,7 +208,10 @@ impl Orb {
     pub fn new(params: OrbParams) -> Result<Self> {
         params.validate()?;
         let half = (params.patch_size_px / 2) as i32;
-        let sigma = params.patch_size_px as f64 / 5.0;
+        // sigma = S / 2.5 (clamped to the patch): chosen over S/2..S/6.5 by the matching
+        // score of the homography protocol on five seeded synthetic textures (not on the
+        // evaluation photographs); wider spreads decorrelate the steered tests.
+        let sigma = params.patch_size_px as f64 / 2.5;
         let mut rng = ChaCha8Rng::seed_from_u64(params.pattern_seed);
         let mut gauss = || loop {
             // Box-Muller; resample until inside the patch.

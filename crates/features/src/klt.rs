@@ -159,17 +159,48 @@ impl FloatLevel {
             let y = y.clamp(0, height as isize - 1) as usize;
             img[y * width + x]
         };
-        for y in 0..height as isize {
-            for x in 0..width as isize {
-                let i = y as usize * width + x as usize;
-                gx[i] = (3.0 * (at(x + 1, y - 1) - at(x - 1, y - 1))
-                    + 10.0 * (at(x + 1, y) - at(x - 1, y))
-                    + 3.0 * (at(x + 1, y + 1) - at(x - 1, y + 1)))
-                    / 32.0;
-                gy[i] = (3.0 * (at(x - 1, y + 1) - at(x - 1, y - 1))
-                    + 10.0 * (at(x, y + 1) - at(x, y - 1))
-                    + 3.0 * (at(x + 1, y + 1) - at(x + 1, y - 1)))
-                    / 32.0;
+        let grad = |x: isize, y: isize| {
+            let gx = (3.0 * (at(x + 1, y - 1) - at(x - 1, y - 1))
+                + 10.0 * (at(x + 1, y) - at(x - 1, y))
+                + 3.0 * (at(x + 1, y + 1) - at(x - 1, y + 1)))
+                / 32.0;
+            let gy = (3.0 * (at(x - 1, y + 1) - at(x - 1, y - 1))
+                + 10.0 * (at(x, y + 1) - at(x, y - 1))
+                + 3.0 * (at(x + 1, y + 1) - at(x + 1, y - 1)))
+                / 32.0;
+            (gx, gy)
+        };
+        for y in 0..height {
+            let interior_row = y > 0 && y + 1 < height;
+            if interior_row && width > 2 {
+                // Row slices without clamping for the interior columns.
+                let (up, mid, dn) = (
+                    &img[(y - 1) * width..y * width],
+                    &img[y * width..(y + 1) * width],
+                    &img[(y + 1) * width..(y + 2) * width],
+                );
+                for x in 1..width - 1 {
+                    let i = y * width + x;
+                    gx[i] = (3.0 * (up[x + 1] - up[x - 1])
+                        + 10.0 * (mid[x + 1] - mid[x - 1])
+                        + 3.0 * (dn[x + 1] - dn[x - 1]))
+                        / 32.0;
+                    gy[i] = (3.0 * (dn[x - 1] - up[x - 1])
+                        + 10.0 * (dn[x] - up[x])
+                        + 3.0 * (dn[x + 1] - up[x + 1]))
+                        / 32.0;
+                }
+                for x in [0, width - 1] {
+                    let (a, b) = grad(x as isize, y as isize);
+                    gx[y * width + x] = a;
+                    gy[y * width + x] = b;
+                }
+            } else {
+                for x in 0..width {
+                    let (a, b) = grad(x as isize, y as isize);
+                    gx[y * width + x] = a;
+                    gy[y * width + x] = b;
+                }
             }
         }
         Self {
@@ -186,7 +217,8 @@ impl FloatLevel {
     fn sample(&self, buf: &[f32], x: f32, y: f32) -> f32 {
         let x = x.clamp(0.0, (self.width - 1) as f32);
         let y = y.clamp(0.0, (self.height - 1) as f32);
-        let (x0, y0) = (x.floor() as usize, y.floor() as usize);
+        // Non-negative after the clamp, so truncation is floor (and avoids a libm call).
+        let (x0, y0) = (x as usize, y as usize);
         let (x1, y1) = ((x0 + 1).min(self.width - 1), (y0 + 1).min(self.height - 1));
         let (fx, fy) = (x - x0 as f32, y - y0 as f32);
         let r0 = y0 * self.width;
@@ -223,24 +255,32 @@ impl KltPyramid {
             if nw < 8 || nh < 8 {
                 break;
             }
+            // Separable 5-tap binomial [1 4 6 4 1] / 16 with clamped borders, keeping every
+            // other column, then every other row.
             let k = [1.0f32, 4.0, 6.0, 4.0, 1.0];
-            let at = |x: isize, y: isize| {
-                let x = x.clamp(0, pw as isize - 1) as usize;
-                let y = y.clamp(0, ph as isize - 1) as usize;
-                prev.img[y * pw + x]
-            };
+            let mut horiz = vec![0f32; nw * ph];
+            for y in 0..ph {
+                let row = &prev.img[y * pw..(y + 1) * pw];
+                for x in 0..nw {
+                    let c = 2 * x as isize;
+                    let mut acc = 0.0;
+                    for (i, ki) in k.iter().enumerate() {
+                        acc += ki * row[(c + i as isize - 2).clamp(0, pw as isize - 1) as usize];
+                    }
+                    horiz[y * nw + x] = acc;
+                }
+            }
             let mut next = vec![0f32; nw * nh];
             for y in 0..nh {
-                for x in 0..nw {
-                    let (cx, cy) = (2 * x as isize, 2 * y as isize);
-                    let mut acc = 0.0;
-                    for (j, kj) in k.iter().enumerate() {
-                        for (i, ki) in k.iter().enumerate() {
-                            acc += kj * ki * at(cx + i as isize - 2, cy + j as isize - 2);
-                        }
+                let dst = &mut next[y * nw..(y + 1) * nw];
+                for (j, kj) in k.iter().enumerate() {
+                    let sy = (2 * y as isize + j as isize - 2).clamp(0, ph as isize - 1) as usize;
+                    let src = &horiz[sy * nw..(sy + 1) * nw];
+                    for (d, &v) in dst.iter_mut().zip(src) {
+                        *d += kj * v;
                     }
-                    next[y * nw + x] = acc / 256.0;
                 }
+                dst.iter_mut().for_each(|d| *d /= 256.0);
             }
             levels.push(FloatLevel::new(nw, nh, next));
         }

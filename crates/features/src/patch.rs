@@ -102,12 +102,12 @@ impl PatchExtractor {
         let mut values = Vec::with_capacity(self.side_px * self.side_px);
         for j in 0..self.side_px {
             let y = (v_px + j as f32 - half).clamp(0.0, (h - 1) as f32);
-            let y0 = y.floor() as usize;
+            let y0 = y as usize; // y >= 0: truncation is floor
             let y1 = (y0 + 1).min(hu - 1);
             let fy = y - y0 as f32;
             for i in 0..self.side_px {
                 let x = (u_px + i as f32 - half).clamp(0.0, (w - 1) as f32);
-                let x0 = x.floor() as usize;
+                let x0 = x as usize;
                 let x1 = (x0 + 1).min(wu - 1);
                 let fx = x - x0 as f32;
                 let p = |xx: usize, yy: usize| f32::from(data[yy * wu + xx]);

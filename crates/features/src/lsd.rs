@@ -336,7 +336,11 @@ fn scaled(img: &GrayImage, scale: f64, sigma_scale: f64) -> (Vec<f32>, usize, us
 /// Absolute angle difference folded into `[0, pi]`.
 #[inline]
 fn angle_diff(a: f64, b: f64) -> f64 {
-    let mut d = (a - b).abs() % std::f64::consts::TAU;
+    // Inputs are within [-pi, 2 pi], so one subtraction replaces a floating modulo.
+    let mut d = (a - b).abs();
+    while d > std::f64::consts::TAU {
+        d -= std::f64::consts::TAU;
+    }
     if d > std::f64::consts::PI {
         d = std::f64::consts::TAU - d;
     }
@@ -516,16 +520,18 @@ fn density(r: &Rect, angles: &[f32], w: usize, h: usize, tau: f64) -> f64 {
 /// Drops the region points farthest from the seed (radius x0.75). False when nothing left.
 fn shrink(region: &mut Vec<u32>, seed: usize, w: usize, used: &mut [bool]) -> bool {
     let (sx, sy) = ((seed % w) as f64, (seed / w) as f64);
-    let dist = |p: u32| {
+    let dist2 = |p: u32| {
         let p = p as usize;
-        ((p % w) as f64 - sx).hypot((p / w) as f64 - sy)
+        let (dx, dy) = ((p % w) as f64 - sx, (p / w) as f64 - sy);
+        dx * dx + dy * dy
     };
-    let rad = region.iter().map(|&p| dist(p)).fold(0.0, f64::max) * 0.75;
-    if rad < 1.0 {
+    // Radius x0.75, i.e. squared radius x0.5625.
+    let rad2 = region.iter().map(|&p| dist2(p)).fold(0.0, f64::max) * 0.5625;
+    if rad2 < 1.0 {
         return false;
     }
     region.retain(|&p| {
-        let keep = dist(p) <= rad;
+        let keep = dist2(p) <= rad2;
         if !keep {
             used[p as usize] = false;
         }

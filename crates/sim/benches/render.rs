@@ -9,9 +9,14 @@ use geotask_sim::world::WorldConfig;
 
 fn bench_frames(c: &mut Criterion) {
     for task in [TaskName::Hammering, TaskName::Sorting] {
-        let spec = VideoSpec { frames: 60, ..VideoSpec::new(WorldConfig::new(task), VideoKind::Human) };
+        let spec = VideoSpec {
+            frames: 60,
+            ..VideoSpec::new(WorldConfig::new(task), VideoKind::Human)
+        };
         let mut video = Video::new(spec).unwrap();
-        c.bench_function(&format!("{task}_human_frame_640x480"), |b| b.iter(|| video.frame(30).unwrap()));
+        c.bench_function(&format!("{task}_human_frame_640x480"), |b| {
+            b.iter(|| video.frame(30).unwrap())
+        });
     }
 }
 

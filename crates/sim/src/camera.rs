@@ -150,8 +150,14 @@ impl Intrinsics {
             }
         }
         let d = self.distortion;
-        if ![d.k1, d.k2, d.p1, d.p2, d.k3].iter().all(|c| c.is_finite() && c.abs() < 10.0) {
-            return Err(invalid("camera.distortion", "coefficients must be finite, |c| < 10"));
+        if ![d.k1, d.k2, d.p1, d.p2, d.k3]
+            .iter()
+            .all(|c| c.is_finite() && c.abs() < 10.0)
+        {
+            return Err(invalid(
+                "camera.distortion",
+                "coefficients must be finite, |c| < 10",
+            ));
         }
         Ok(())
     }
@@ -179,13 +185,29 @@ impl Intrinsics {
             let model = doc.distortion_model.as_deref().unwrap_or("plumb_bob");
             let nonzero = d.data.iter().any(|c| *c != 0.0);
             if nonzero && model != "plumb_bob" {
-                return Err(err(format!("distortion_model `{model}` is not supported (plumb_bob only)")));
+                return Err(err(format!(
+                    "distortion_model `{model}` is not supported (plumb_bob only)"
+                )));
             }
             match d.data.as_slice() {
                 [] => {}
-                [k1, k2, p1, p2] => distortion = PlumbBob { k1: *k1, k2: *k2, p1: *p1, p2: *p2, k3: 0.0 },
+                [k1, k2, p1, p2] => {
+                    distortion = PlumbBob {
+                        k1: *k1,
+                        k2: *k2,
+                        p1: *p1,
+                        p2: *p2,
+                        k3: 0.0,
+                    }
+                }
                 [k1, k2, p1, p2, k3, rest @ ..] if rest.iter().all(|c| *c == 0.0) => {
-                    distortion = PlumbBob { k1: *k1, k2: *k2, p1: *p1, p2: *p2, k3: *k3 }
+                    distortion = PlumbBob {
+                        k1: *k1,
+                        k2: *k2,
+                        p1: *p1,
+                        p2: *p2,
+                        k3: *k3,
+                    }
                 }
                 other => {
                     return Err(err(format!(
@@ -274,7 +296,10 @@ impl Camera {
         let z = forward / norm;
         let x = z.cross(&up_world);
         if x.norm() < 1e-9 {
-            return Err(invalid("camera.up", "up is parallel to the viewing direction"));
+            return Err(invalid(
+                "camera.up",
+                "up is parallel to the viewing direction",
+            ));
         }
         // OpenCV axes: x = forward x up (image right), y = z x x (image down).
         let x = x.normalize();
@@ -293,7 +318,7 @@ impl Camera {
     /// still projected (check with [`Camera::in_image`]).
     pub fn project(&self, p_world: &Point3<f64>) -> Option<Projection> {
         let p = self.world_from_camera.inverse_transform_point(p_world);
-        if !(p.z > NEAR_PLANE_M) {
+        if p.z.is_nan() || p.z <= NEAR_PLANE_M {
             return None;
         }
         let (mut x, mut y) = (p.x / p.z, p.y / p.z);
@@ -311,7 +336,10 @@ impl Camera {
     /// Whether a pixel position lies inside the image.
     pub fn in_image(&self, u_px: f64, v_px: f64) -> bool {
         let k = &self.intrinsics;
-        u_px >= -0.5 && v_px >= -0.5 && u_px < f64::from(k.width) - 0.5 && v_px < f64::from(k.height) - 0.5
+        u_px >= -0.5
+            && v_px >= -0.5
+            && u_px < f64::from(k.width) - 0.5
+            && v_px < f64::from(k.height) - 0.5
     }
 
     /// The viewing ray through an (undistorted) pixel, in the world frame: origin and unit direction.
@@ -333,7 +361,13 @@ mod tests {
     #[test]
     fn camera_info_round_trip() {
         let k = Intrinsics::default()
-            .with_distortion(PlumbBob { k1: -0.1, k2: 0.02, p1: 0.001, p2: -0.002, k3: 0.0 })
+            .with_distortion(PlumbBob {
+                k1: -0.1,
+                k2: 0.02,
+                p1: 0.001,
+                p2: -0.002,
+                k3: 0.0,
+            })
             .unwrap();
         let yaml = k.to_camera_info_yaml("xtion");
         let back = Intrinsics::from_camera_info_yaml(&yaml, "<test>").unwrap();
@@ -370,7 +404,13 @@ mod tests {
 
     #[test]
     fn distortion_inverts() {
-        let d = PlumbBob { k1: -0.2, k2: 0.05, p1: 0.001, p2: 0.002, k3: 0.0 };
+        let d = PlumbBob {
+            k1: -0.2,
+            k2: 0.05,
+            p1: 0.001,
+            p2: 0.002,
+            k3: 0.0,
+        };
         for &(x, y) in &[(0.3, -0.2), (-0.5, 0.4), (0.0, 0.0)] {
             let (xd, yd) = d.distort(x, y);
             let (xu, yu) = d.undistort(xd, yd);

@@ -41,6 +41,9 @@ pub struct GenRequest {
     pub threads: usize,
 }
 
+/// A worker's result: the video and its kept (annotated) frames.
+type VideoResult = Result<(GeneratedVideo, Vec<image::RgbImage>)>;
+
 /// One written video.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct GeneratedVideo {
@@ -58,10 +61,16 @@ impl GenRequest {
     /// Checks counts and threads.
     pub fn validate(&self) -> Result<()> {
         if !(1..=1000).contains(&self.videos) {
-            return Err(invalid("videos", format!("{} not in 1..=1000", self.videos)));
+            return Err(invalid(
+                "videos",
+                format!("{} not in 1..=1000", self.videos),
+            ));
         }
         if !(1..=64).contains(&self.threads) {
-            return Err(invalid("threads", format!("{} not in 1..=64", self.threads)));
+            return Err(invalid(
+                "threads",
+                format!("{} not in 1..=64", self.threads),
+            ));
         }
         self.spec(0).validate()
     }
@@ -73,12 +82,20 @@ impl GenRequest {
         world.variation = self.variation;
         world.clutter = self.clutter;
         world.seed = self.seed.wrapping_mul(1000).wrapping_add(u64::from(index));
-        VideoSpec { frames: self.frames, ..VideoSpec::new(world, self.kind) }
+        VideoSpec {
+            frames: self.frames,
+            ..VideoSpec::new(world, self.kind)
+        }
     }
 
     /// The file name of video `index`.
     pub fn file_name(&self, index: u32) -> String {
-        format!("{}-{:?}-{}-{index:03}.mcap", self.task.as_str(), self.variant, self.kind.as_str())
+        format!(
+            "{}-{:?}-{}-{index:03}.mcap",
+            self.task.as_str(),
+            self.variant,
+            self.kind.as_str()
+        )
     }
 }
 
@@ -92,22 +109,37 @@ pub fn camera_info(k: &Intrinsics) -> CameraInfo {
         d: vec![d.k1, d.k2, d.p1, d.p2, d.k3],
         k: [k.fx, 0.0, k.cx, 0.0, k.fy, k.cy, 0.0, 0.0, 1.0],
         r: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
-        p: [k.fx, 0.0, k.cx, 0.0, 0.0, k.fy, k.cy, 0.0, 0.0, 0.0, 1.0, 0.0],
+        p: [
+            k.fx, 0.0, k.cx, 0.0, 0.0, k.fy, k.cy, 0.0, 0.0, 0.0, 1.0, 0.0,
+        ],
         ..Default::default()
     }
 }
 
 fn dataset_error(path: &Path, e: geotask_dataset::Error) -> Error {
-    Error::Io { path: path.display().to_string(), source: std::io::Error::other(e.to_string()) }
+    Error::Io {
+        path: path.display().to_string(),
+        source: std::io::Error::other(e.to_string()),
+    }
 }
 
 /// Renders one video into an MCAP file; `tick` is called once per frame; frames whose index
 /// is in `keep` come back annotated (for a preview).
-pub fn write_video(spec: VideoSpec, path: &Path, keep: &[usize], tick: &(dyn Fn() + Sync)) -> Result<(GeneratedVideo, Vec<image::RgbImage>)> {
+pub fn write_video(
+    spec: VideoSpec,
+    path: &Path,
+    keep: &[usize],
+    tick: &(dyn Fn() + Sync),
+) -> Result<(GeneratedVideo, Vec<image::RgbImage>)> {
     let mut video = Video::new(spec)?;
-    let mut writer = DemoWriter::create(path, WriterOptions::default()).map_err(|e| dataset_error(path, e))?;
-    writer.write_metadata(&video.metadata()).map_err(|e| dataset_error(path, e))?;
-    writer.write_camera_info(0, &camera_info(&video.spec.world.intrinsics)).map_err(|e| dataset_error(path, e))?;
+    let mut writer =
+        DemoWriter::create(path, WriterOptions::default()).map_err(|e| dataset_error(path, e))?;
+    writer
+        .write_metadata(&video.metadata())
+        .map_err(|e| dataset_error(path, e))?;
+    writer
+        .write_camera_info(0, &camera_info(&video.spec.world.intrinsics))
+        .map_err(|e| dataset_error(path, e))?;
     let mut kept = Vec::new();
     let mut last_success = false;
     let n = video.len();
@@ -118,24 +150,53 @@ pub fn write_video(spec: VideoSpec, path: &Path, keep: &[usize], tick: &(dyn Fn(
             kept.push(annotate(&frame, &truth));
         }
         last_success = truth.success;
-        let json = serde_json::to_value(&truth).map_err(|e| invalid("ground_truth", e.to_string()))?;
-        let img = image::DynamicImage::ImageRgb8(image::RgbImage::from_raw(frame.width, frame.height, frame.rgb).ok_or_else(|| invalid("frame", "buffer size"))?);
-        writer.write_image(t, &img).map_err(|e| dataset_error(path, e))?;
-        writer.write_ground_truth(t, &json).map_err(|e| dataset_error(path, e))?;
+        let json =
+            serde_json::to_value(&truth).map_err(|e| invalid("ground_truth", e.to_string()))?;
+        let img = image::DynamicImage::ImageRgb8(
+            image::RgbImage::from_raw(frame.width, frame.height, frame.rgb)
+                .ok_or_else(|| invalid("frame", "buffer size"))?,
+        );
+        writer
+            .write_image(t, &img)
+            .map_err(|e| dataset_error(path, e))?;
+        writer
+            .write_ground_truth(t, &json)
+            .map_err(|e| dataset_error(path, e))?;
         tick();
     }
     let summary = writer.finish().map_err(|e| dataset_error(path, e))?;
-    Ok((GeneratedVideo { path: summary.path, frames: n as u32, bytes: summary.bytes, ends_in_success: last_success }, kept))
+    Ok((
+        GeneratedVideo {
+            path: summary.path,
+            frames: n as u32,
+            bytes: summary.bytes,
+            ends_in_success: last_success,
+        },
+        kept,
+    ))
 }
 
 /// Generates every video of a request (in parallel) and, with `preview`, a contact sheet of
 /// 12 annotated frames of the first video. `tick` is called once per rendered frame.
-pub fn generate(req: &GenRequest, preview: Option<&Path>, tick: &(dyn Fn() + Sync)) -> Result<Vec<GeneratedVideo>> {
+pub fn generate(
+    req: &GenRequest,
+    preview: Option<&Path>,
+    tick: &(dyn Fn() + Sync),
+) -> Result<Vec<GeneratedVideo>> {
     req.validate()?;
-    std::fs::create_dir_all(&req.out_dir).map_err(|source| Error::Io { path: req.out_dir.display().to_string(), source })?;
-    let keep: Vec<usize> = if preview.is_some() { (0..12).map(|k| k * (req.frames as usize - 1) / 11).collect() } else { Vec::new() };
+    std::fs::create_dir_all(&req.out_dir).map_err(|source| Error::Io {
+        path: req.out_dir.display().to_string(),
+        source,
+    })?;
+    let keep: Vec<usize> = if preview.is_some() {
+        (0..12)
+            .map(|k| k * (req.frames as usize - 1) / 11)
+            .collect()
+    } else {
+        Vec::new()
+    };
     let next = AtomicUsize::new(0);
-    let mut results: Vec<Option<Result<(GeneratedVideo, Vec<image::RgbImage>)>>> = (0..req.videos).map(|_| None).collect();
+    let mut results: Vec<Option<VideoResult>> = (0..req.videos).map(|_| None).collect();
     let slots = std::sync::Mutex::new(&mut results);
     std::thread::scope(|scope| {
         for _ in 0..req.threads.min(req.videos as usize) {
@@ -146,7 +207,12 @@ pub fn generate(req: &GenRequest, preview: Option<&Path>, tick: &(dyn Fn() + Syn
                         break;
                     }
                     let path = req.out_dir.join(req.file_name(i as u32));
-                    let r = write_video(req.spec(i as u32), &path, if i == 0 { &keep } else { &[] }, tick);
+                    let r = write_video(
+                        req.spec(i as u32),
+                        &path,
+                        if i == 0 { &keep } else { &[] },
+                        tick,
+                    );
                     if let Ok(mut s) = slots.lock() {
                         s[i] = Some(r);
                     }
@@ -157,7 +223,9 @@ pub fn generate(req: &GenRequest, preview: Option<&Path>, tick: &(dyn Fn() + Syn
     let mut out = Vec::new();
     let mut sheet_frames = Vec::new();
     for r in results {
-        let (v, kept) = r.ok_or_else(|| Error::Unsupported { what: "a worker thread died".into() })??;
+        let (v, kept) = r.ok_or_else(|| Error::Unsupported {
+            what: "a worker thread died".into(),
+        })??;
         if sheet_frames.is_empty() {
             sheet_frames = kept;
         }
@@ -199,11 +267,23 @@ mod tests {
         for i in 0..2 {
             let name = request(&a, 5).file_name(i);
             let fa = std::fs::read(a.join(&name)).unwrap();
-            assert_eq!(fa, std::fs::read(b.join(&name)).unwrap(), "{name} differs for the same seed");
-            assert_ne!(fa, std::fs::read(c.join(&name)).unwrap(), "{name} equal for other seeds");
+            assert_eq!(
+                fa,
+                std::fs::read(b.join(&name)).unwrap(),
+                "{name} differs for the same seed"
+            );
+            assert_ne!(
+                fa,
+                std::fs::read(c.join(&name)).unwrap(),
+                "{name} equal for other seeds"
+            );
         }
         // The files read back through the dataset crate, with ground truth per frame.
-        let video = geotask_dataset::Video::open(a.join(request(&a, 5).file_name(0)), &geotask_dataset::VideoOptions::default()).unwrap();
+        let video = geotask_dataset::Video::open(
+            a.join(request(&a, 5).file_name(0)),
+            &geotask_dataset::VideoOptions::default(),
+        )
+        .unwrap();
         assert_eq!(video.len(), 4);
         assert_eq!(video.metadata().unwrap()["task"], "sorting");
         assert!(a.join("sheet.png").exists());

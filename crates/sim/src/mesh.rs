@@ -52,8 +52,21 @@ impl Mesh {
 
     /// A flat quad `a b c d` (in order around its boundary) facing `normal`; texture
     /// coordinates are the corners' coordinates along `u_axis`/`v_axis` over `repeat_m`.
-    fn quad(&mut self, corners: [Vector3<f64>; 4], normal: Vector3<f64>, u_axis: Vector3<f64>, v_axis: Vector3<f64>, repeat_m: f64) {
-        let idx = corners.map(|c| self.push_vertex(c, normal, [c.dot(&u_axis) / repeat_m, c.dot(&v_axis) / repeat_m]));
+    fn quad(
+        &mut self,
+        corners: [Vector3<f64>; 4],
+        normal: Vector3<f64>,
+        u_axis: Vector3<f64>,
+        v_axis: Vector3<f64>,
+        repeat_m: f64,
+    ) {
+        let idx = corners.map(|c| {
+            self.push_vertex(
+                c,
+                normal,
+                [c.dot(&u_axis) / repeat_m, c.dot(&v_axis) / repeat_m],
+            )
+        });
         self.push_triangle(idx[0], idx[1], idx[2], normal);
         self.push_triangle(idx[0], idx[2], idx[3], normal);
     }
@@ -80,7 +93,13 @@ impl Mesh {
                 if h[a2] > h[a1] {
                     std::mem::swap(&mut ua, &mut va);
                 }
-                m.quad([c - e1 - e2, c + e1 - e2, c + e1 + e2, c - e1 + e2], n, ua, va, repeat_m);
+                m.quad(
+                    [c - e1 - e2, c + e1 - e2, c + e1 + e2, c - e1 + e2],
+                    n,
+                    ua,
+                    va,
+                    repeat_m,
+                );
             }
         }
         m
@@ -104,7 +123,11 @@ impl Mesh {
             let n = Vector3::new(c, s, slope);
             let u = (c.atan2(-s) + std::f64::consts::PI) * r_mean / repeat_m;
             let a = m.push_vertex(Vector3::new(r0_m * c, r0_m * s, 0.0), n, [u, 0.0]);
-            let b = m.push_vertex(Vector3::new(r1_m * c, r1_m * s, length_m), n, [u, length_m / repeat_m]);
+            let b = m.push_vertex(
+                Vector3::new(r1_m * c, r1_m * s, length_m),
+                n,
+                [u, length_m / repeat_m],
+            );
             side.push((a, b));
         }
         for i in 0..segments as usize {
@@ -123,7 +146,13 @@ impl Mesh {
             let centre = m.push_vertex(Vector3::new(0.0, 0.0, z), n, [0.5, 0.5]);
             let rim: Vec<u32> = ring
                 .iter()
-                .map(|&(c, s)| m.push_vertex(Vector3::new(r * c, r * s, z), n, [r * c / repeat_m, r * s / repeat_m]))
+                .map(|&(c, s)| {
+                    m.push_vertex(
+                        Vector3::new(r * c, r * s, z),
+                        n,
+                        [r * c / repeat_m, r * s / repeat_m],
+                    )
+                })
                 .collect();
             for i in 0..segments as usize {
                 m.push_triangle(centre, rim[i], rim[i + 1], n);
@@ -207,13 +236,16 @@ impl Mesh {
     pub fn append(&mut self, other: &Mesh, this_from_other: &Isometry3<f64>) {
         let base = self.positions.len() as u32;
         for ((p, n), uv) in other.positions.iter().zip(&other.normals).zip(&other.uvs) {
-            let q = this_from_other * Point3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
-            let r = this_from_other.rotation * Vector3::new(f64::from(n[0]), f64::from(n[1]), f64::from(n[2]));
+            let q =
+                this_from_other * Point3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
+            let r = this_from_other.rotation
+                * Vector3::new(f64::from(n[0]), f64::from(n[1]), f64::from(n[2]));
             self.positions.push(v3(q.coords));
             self.normals.push(v3(r));
             self.uvs.push(*uv);
         }
-        self.triangles.extend(other.triangles.iter().map(|t| t.map(|i| i + base)));
+        self.triangles
+            .extend(other.triangles.iter().map(|t| t.map(|i| i + base)));
     }
 
     /// The mesh transformed by `this_from_other`.
@@ -243,9 +275,18 @@ mod tests {
 
     #[test]
     fn builders_wind_outward() {
-        assert!(faces_outward(&Mesh::cuboid([0.1, 0.2, 0.3], 0.1), Vector3::zeros()));
-        assert!(faces_outward(&Mesh::cylinder(0.02, 0.2, 12, 0.1), Vector3::new(0.0, 0.0, 0.1)));
-        assert!(faces_outward(&Mesh::sphere(0.05, 12, 0.1), Vector3::zeros()));
+        assert!(faces_outward(
+            &Mesh::cuboid([0.1, 0.2, 0.3], 0.1),
+            Vector3::zeros()
+        ));
+        assert!(faces_outward(
+            &Mesh::cylinder(0.02, 0.2, 12, 0.1),
+            Vector3::new(0.0, 0.0, 0.1)
+        ));
+        assert!(faces_outward(
+            &Mesh::sphere(0.05, 12, 0.1),
+            Vector3::zeros()
+        ));
         assert_eq!(Mesh::cuboid([1.0; 3], 1.0).triangle_count(), 12);
         assert_eq!(Mesh::grid(1.0, 1.0, 4, 3, 1.0).triangle_count(), 24);
     }

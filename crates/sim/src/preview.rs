@@ -21,14 +21,24 @@ fn line(img: &mut RgbImage, a: [f64; 2], b: [f64; 2], c: Rgb<u8>) {
     let steps = ((b[0] - a[0]).abs().max((b[1] - a[1]).abs()).ceil() as i64).clamp(1, 4096);
     for k in 0..=steps {
         let t = k as f64 / steps as f64;
-        put(img, (a[0] + (b[0] - a[0]) * t).round() as i64, (a[1] + (b[1] - a[1]) * t).round() as i64, c);
+        put(
+            img,
+            (a[0] + (b[0] - a[0]) * t).round() as i64,
+            (a[1] + (b[1] - a[1]) * t).round() as i64,
+            c,
+        );
     }
 }
 
 fn ring(img: &mut RgbImage, cx: f64, cy: f64, r: f64, c: Rgb<u8>) {
     for k in 0..48 {
         let a = f64::from(k) / 48.0 * std::f64::consts::TAU;
-        put(img, (cx + r * a.cos()).round() as i64, (cy + r * a.sin()).round() as i64, c);
+        put(
+            img,
+            (cx + r * a.cos()).round() as i64,
+            (cy + r * a.sin()).round() as i64,
+            c,
+        );
     }
 }
 
@@ -62,18 +72,31 @@ pub fn annotate(frame: &RgbFrame, truth: &FrameTruth) -> RgbImage {
 /// Tiles images (all the same size) into a sheet `columns` wide, each scaled down by `shrink`
 /// (box filter), with a 2-pixel dark gutter.
 pub fn contact_sheet(images: &[RgbImage], columns: u32, shrink: u32) -> Result<RgbImage> {
-    let first = images.first().ok_or_else(|| Error::InvalidParameter { field: "preview.frames".into(), reason: "no frames".into() })?;
+    let first = images.first().ok_or_else(|| Error::InvalidParameter {
+        field: "preview.frames".into(),
+        reason: "no frames".into(),
+    })?;
     let shrink = shrink.max(1);
     let (w, h) = (first.width() / shrink, first.height() / shrink);
     let columns = columns.clamp(1, images.len() as u32);
     let rows = (images.len() as u32).div_ceil(columns);
     let gutter = 2;
-    let mut sheet = RgbImage::from_pixel(columns * (w + gutter) + gutter, rows * (h + gutter) + gutter, Rgb([20, 20, 24]));
+    let mut sheet = RgbImage::from_pixel(
+        columns * (w + gutter) + gutter,
+        rows * (h + gutter) + gutter,
+        Rgb([20, 20, 24]),
+    );
     for (i, img) in images.iter().enumerate() {
         if img.dimensions() != first.dimensions() {
-            return Err(Error::InvalidParameter { field: "preview.frames".into(), reason: "frames differ in size".into() });
+            return Err(Error::InvalidParameter {
+                field: "preview.frames".into(),
+                reason: "frames differ in size".into(),
+            });
         }
-        let (ox, oy) = (gutter + (i as u32 % columns) * (w + gutter), gutter + (i as u32 / columns) * (h + gutter));
+        let (ox, oy) = (
+            gutter + (i as u32 % columns) * (w + gutter),
+            gutter + (i as u32 / columns) * (h + gutter),
+        );
         for y in 0..h {
             for x in 0..w {
                 let mut acc = [0u32; 3];
@@ -97,10 +120,17 @@ pub fn contact_sheet(images: &[RgbImage], columns: u32, shrink: u32) -> Result<R
 pub fn save_png(img: &RgbImage, path: &Path) -> Result<()> {
     let name = path.display().to_string();
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).map_err(|source| Error::Io { path: dir.display().to_string(), source })?;
+        std::fs::create_dir_all(dir).map_err(|source| Error::Io {
+            path: dir.display().to_string(),
+            source,
+        })?;
     }
     let tmp = path.with_extension("png.tmp");
-    img.save_with_format(&tmp, image::ImageFormat::Png).map_err(|e| Error::Image { path: name.clone(), reason: e.to_string() })?;
+    img.save_with_format(&tmp, image::ImageFormat::Png)
+        .map_err(|e| Error::Image {
+            path: name.clone(),
+            reason: e.to_string(),
+        })?;
     std::fs::rename(&tmp, path).map_err(|source| Error::Io { path: name, source })
 }
 

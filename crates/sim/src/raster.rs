@@ -72,23 +72,36 @@ impl Lighting {
     pub fn validate(&self) -> Result<()> {
         let ok = |v: f64, lo: f64, hi: f64| v.is_finite() && v >= lo && v <= hi;
         if !ok(self.ambient, 0.0, 2.0) || !ok(self.sun_intensity, 0.0, 4.0) {
-            return Err(invalid("lighting.ambient/sun_intensity", "must be finite, within [0, 2] / [0, 4]"));
+            return Err(invalid(
+                "lighting.ambient/sun_intensity",
+                "must be finite, within [0, 2] / [0, 4]",
+            ));
         }
         if !self.sun_direction_world.iter().all(|v| v.is_finite())
             || Vector3::from(self.sun_direction_world).norm() < 1e-9
         {
-            return Err(invalid("lighting.sun_direction_world", "must be a finite non-zero vector"));
+            return Err(invalid(
+                "lighting.sun_direction_world",
+                "must be a finite non-zero vector",
+            ));
         }
         if !self.tint.iter().all(|&t| ok(t, 1e-3, 4.0)) || !ok(self.exposure, 1e-3, 4.0) {
-            return Err(invalid("lighting.tint/exposure", "gains must be within (0, 4]"));
+            return Err(invalid(
+                "lighting.tint/exposure",
+                "gains must be within (0, 4]",
+            ));
         }
-        if let Some(s) = &self.spotlight {
-            if !(ok(s.inner_rad, 0.0, 1.5) && ok(s.outer_rad, s.inner_rad + 1e-6, 1.56) && ok(s.intensity, 0.0, 100.0))
+        if let Some(s) = &self.spotlight
+            && (!(ok(s.inner_rad, 0.0, 1.5)
+                && ok(s.outer_rad, s.inner_rad + 1e-6, 1.56)
+                && ok(s.intensity, 0.0, 100.0))
                 || Vector3::from(s.direction_world).norm() < 1e-9
-                || !s.position_world.iter().all(|v| v.is_finite())
-            {
-                return Err(invalid("lighting.spotlight", "angles 0 <= inner < outer < pi/2, intensity in [0, 100]"));
-            }
+                || !s.position_world.iter().all(|v| v.is_finite()))
+        {
+            return Err(invalid(
+                "lighting.spotlight",
+                "angles 0 <= inner < outer < pi/2, intensity in [0, 100]",
+            ));
         }
         Ok(())
     }
@@ -150,7 +163,8 @@ impl RgbFrame {
             return 0;
         }
         let i = ((y * self.width + x) * 3) as usize;
-        ((u16::from(self.rgb[i]) + u16::from(self.rgb[i + 1]) + u16::from(self.rgb[i + 2])) / 3) as u8
+        ((u16::from(self.rgb[i]) + u16::from(self.rgb[i + 1]) + u16::from(self.rgb[i + 2])) / 3)
+            as u8
     }
 }
 
@@ -189,20 +203,23 @@ impl Renderer {
     /// A renderer for images of the given intrinsics.
     pub fn new(intrinsics: Intrinsics, settings: RenderSettings) -> Result<Self> {
         intrinsics.validate()?;
-        if !(settings.noise_sigma_dn.is_finite() && (0.0..=64.0).contains(&settings.noise_sigma_dn)) {
+        if !(settings.noise_sigma_dn.is_finite() && (0.0..=64.0).contains(&settings.noise_sigma_dn))
+        {
             return Err(invalid("render.noise_sigma_dn", "must be within [0, 64]"));
         }
         let width_ss = (intrinsics.width * SUPERSAMPLE) as usize;
         let height_ss = (intrinsics.height * SUPERSAMPLE) as usize;
         // Gaussian table from a fixed seed (Box–Muller); frames index it by their own seed.
-        let mut rng = ChaCha8Rng::seed_from_u64(0x6e6f_6973_65);
+        let mut rng = ChaCha8Rng::seed_from_u64(0x006e_6f69_7365);
         let noise_table = (0..4096)
             .map(|_| {
                 let u1: f64 = rng.random_range(1e-12..1.0);
                 let u2: f64 = rng.random();
                 let g = (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos();
                 // Fixed point, 1/16 DN.
-                (g * settings.noise_sigma_dn * 16.0).round().clamp(-32000.0, 32000.0) as i16
+                (g * settings.noise_sigma_dn * 16.0)
+                    .round()
+                    .clamp(-32000.0, 32000.0) as i16
             })
             .collect();
         let distortion_map = (!intrinsics.distortion.is_identity()).then(|| {
@@ -217,7 +234,11 @@ impl Renderer {
                     let (uu, vv) = (k.fx * x + k.cx, k.fy * y + k.cy);
                     let (bx, by) = ((uu + 0.25) * 2.0, (vv + 0.25) * 2.0);
                     let (bx, by) = (bx.round(), by.round());
-                    if bx >= 0.0 && by >= 0.0 && (bx as usize) + 1 < width_ss && (by as usize) + 1 < height_ss {
+                    if bx >= 0.0
+                        && by >= 0.0
+                        && (bx as usize) + 1 < width_ss
+                        && (by as usize) + 1 < height_ss
+                    {
                         map.push((by as usize * width_ss + bx as usize) as u32);
                     } else {
                         map.push(u32::MAX);
@@ -246,10 +267,19 @@ impl Renderer {
 
     /// Draws the items seen by `camera` under `lighting`, resolves and adds noise drawn from
     /// `noise_seed` (same inputs, same bytes).
-    pub fn render(&mut self, camera: &Camera, lighting: &Lighting, items: &[DrawItem<'_>], noise_seed: u64) -> Result<RgbFrame> {
+    pub fn render(
+        &mut self,
+        camera: &Camera,
+        lighting: &Lighting,
+        items: &[DrawItem<'_>],
+        noise_seed: u64,
+    ) -> Result<RgbFrame> {
         lighting.validate()?;
         if camera.intrinsics != self.intrinsics {
-            return Err(invalid("camera.intrinsics", "differ from the renderer's; make a renderer for them"));
+            return Err(invalid(
+                "camera.intrinsics",
+                "differ from the renderer's; make a renderer for them",
+            ));
         }
         let bg = self.settings.background;
         let bg = (u32::from(bg[0]) << 16) | (u32::from(bg[1]) << 8) | u32::from(bg[2]);
@@ -262,17 +292,37 @@ impl Renderer {
         Ok(self.resolve(lighting, noise_seed))
     }
 
-    fn draw(&mut self, camera_from_world: &Isometry3<f64>, lighting: &Lighting, item: &DrawItem<'_>) {
+    fn draw(
+        &mut self,
+        camera_from_world: &Isometry3<f64>,
+        lighting: &Lighting,
+        item: &DrawItem<'_>,
+    ) {
         let camera_from_object = camera_from_world * item.world_from_object;
-        let rot: Matrix3<f32> = camera_from_object.rotation.to_rotation_matrix().matrix().cast::<f32>();
+        let rot: Matrix3<f32> = camera_from_object
+            .rotation
+            .to_rotation_matrix()
+            .matrix()
+            .cast::<f32>();
         let tr: Vector3<f32> = camera_from_object.translation.vector.cast::<f32>();
         // Lights in the object frame, so per-vertex lighting needs no normal transform.
         let object_from_world = item.world_from_object.inverse();
-        let sun = -(object_from_world.rotation * Vector3::from(lighting.sun_direction_world).normalize()).cast::<f32>();
+        let sun = -(object_from_world.rotation
+            * Vector3::from(lighting.sun_direction_world).normalize())
+        .cast::<f32>();
         let spot = lighting.spotlight.map(|s| {
-            let pos = (object_from_world * Point3::from(s.position_world)).coords.cast::<f32>();
-            let dir = (object_from_world.rotation * Vector3::from(s.direction_world).normalize()).cast::<f32>();
-            (pos, dir, s.inner_rad.cos() as f32, s.outer_rad.cos() as f32, s.intensity as f32)
+            let pos = (object_from_world * Point3::from(s.position_world))
+                .coords
+                .cast::<f32>();
+            let dir = (object_from_world.rotation * Vector3::from(s.direction_world).normalize())
+                .cast::<f32>();
+            (
+                pos,
+                dir,
+                s.inner_rad.cos() as f32,
+                s.outer_rad.cos() as f32,
+                s.intensity as f32,
+            )
         });
         let ambient = lighting.ambient as f32;
         let sun_i = lighting.sun_intensity as f32;
@@ -280,24 +330,30 @@ impl Renderer {
         let mesh = item.mesh;
         let mut verts = std::mem::take(&mut self.scratch);
         verts.clear();
-        verts.extend(mesh.positions.iter().zip(&mesh.normals).zip(&mesh.uvs).map(|((p, n), uv)| {
-            let po = Vector3::new(p[0], p[1], p[2]);
-            let no = Vector3::new(n[0], n[1], n[2]);
-            let pc = rot * po + tr;
-            let lam = |d: f32| if two_sided { d.abs() } else { d.max(0.0) };
-            let mut l = ambient + sun_i * lam(no.dot(&sun));
-            if let Some((sp, sd, cin, cout, si)) = spot {
-                let to_light = sp - po;
-                let d2 = to_light.norm_squared().max(1e-6);
-                let dl = to_light / d2.sqrt();
-                let c = -dl.dot(&sd);
-                if c > cout {
-                    let t = ((c - cout) / (cin - cout).max(1e-6)).clamp(0.0, 1.0);
-                    l += si * t * t * (3.0 - 2.0 * t) * lam(no.dot(&dl)) / d2.max(0.25);
+        verts.extend(mesh.positions.iter().zip(&mesh.normals).zip(&mesh.uvs).map(
+            |((p, n), uv)| {
+                let po = Vector3::new(p[0], p[1], p[2]);
+                let no = Vector3::new(n[0], n[1], n[2]);
+                let pc = rot * po + tr;
+                let lam = |d: f32| if two_sided { d.abs() } else { d.max(0.0) };
+                let mut l = ambient + sun_i * lam(no.dot(&sun));
+                if let Some((sp, sd, cin, cout, si)) = spot {
+                    let to_light = sp - po;
+                    let d2 = to_light.norm_squared().max(1e-6);
+                    let dl = to_light / d2.sqrt();
+                    let c = -dl.dot(&sd);
+                    if c > cout {
+                        let t = ((c - cout) / (cin - cout).max(1e-6)).clamp(0.0, 1.0);
+                        l += si * t * t * (3.0 - 2.0 * t) * lam(no.dot(&dl)) / d2.max(0.25);
+                    }
                 }
-            }
-            ClipVertex { p: [pc.x, pc.y, pc.z], uv: *uv, light: l.min(1.0) }
-        }));
+                ClipVertex {
+                    p: [pc.x, pc.y, pc.z],
+                    uv: *uv,
+                    light: l.min(1.0),
+                }
+            },
+        ));
         let k = self.intrinsics;
         let proj = Projector {
             fx: (k.fx * f64::from(SUPERSAMPLE)) as f32,
@@ -316,13 +372,21 @@ impl Renderer {
         };
         let near = crate::camera::NEAR_PLANE_M as f32;
         for t in &mesh.triangles {
-            let tri = [verts[t[0] as usize], verts[t[1] as usize], verts[t[2] as usize]];
+            let tri = [
+                verts[t[0] as usize],
+                verts[t[1] as usize],
+                verts[t[2] as usize],
+            ];
             let (a, b, c) = (tri[0].p, tri[1].p, tri[2].p);
             if !two_sided {
                 // Camera-space back-face test: outward normal must point towards the camera.
                 let e1 = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
                 let e2 = [c[0] - a[0], c[1] - a[1], c[2] - a[2]];
-                let n = [e1[1] * e2[2] - e1[2] * e2[1], e1[2] * e2[0] - e1[0] * e2[2], e1[0] * e2[1] - e1[1] * e2[0]];
+                let n = [
+                    e1[1] * e2[2] - e1[2] * e2[1],
+                    e1[2] * e2[0] - e1[0] * e2[2],
+                    e1[0] * e2[1] - e1[1] * e2[0],
+                ];
                 if n[0] * a[0] + n[1] * a[1] + n[2] * a[2] >= 0.0 {
                     continue;
                 }
@@ -367,10 +431,15 @@ impl Renderer {
         // Screen positions (supersampled raster space: sample (i, j) centred at (i+0.5, j+0.5)).
         let s = tri.map(|v| {
             let iz = 1.0 / v.p[2];
-            [proj.fx * v.p[0] * iz + proj.cx, proj.fy * v.p[1] * iz + proj.cy, iz]
+            [
+                proj.fx * v.p[0] * iz + proj.cx,
+                proj.fy * v.p[1] * iz + proj.cy,
+                iz,
+            ]
         });
-        let area = (s[1][0] - s[0][0]) * (s[2][1] - s[0][1]) - (s[2][0] - s[0][0]) * (s[1][1] - s[0][1]);
-        if !(area.abs() > 1e-6) {
+        let area =
+            (s[1][0] - s[0][0]) * (s[2][1] - s[0][1]) - (s[2][0] - s[0][0]) * (s[1][1] - s[0][1]);
+        if area.is_nan() || area.abs() <= 1e-6 {
             return;
         }
         let (w, h) = (self.width_ss as f32, self.height_ss as f32);
@@ -397,7 +466,12 @@ impl Renderer {
         let sign = area.signum();
         let edges = [(0usize, 1usize), (1, 2), (2, 0)].map(|(a, b)| {
             // E(x, y) = (xb - xa)(y - ya) - (yb - ya)(x - xa), times sign(area) so inside >= 0.
-            (s[a][0], s[a][1], (s[b][0] - s[a][0]) * sign, (s[b][1] - s[a][1]) * sign)
+            (
+                s[a][0],
+                s[a][1],
+                (s[b][0] - s[a][0]) * sign,
+                (s[b][1] - s[a][1]) * sign,
+            )
         });
         let y0 = ((min_y - 0.5).ceil().max(0.0)) as usize;
         let y1 = ((max_y - 0.5).floor().min(h - 1.0)) as isize;
@@ -418,7 +492,11 @@ impl Renderer {
                     }
                 } else {
                     let xz = xa + b / dye;
-                    if dye > 0.0 { hi = hi.min(xz) } else { lo = lo.max(xz) }
+                    if dye > 0.0 {
+                        hi = hi.min(xz)
+                    } else {
+                        lo = lo.max(xz)
+                    }
                 }
             }
             if empty {
@@ -459,9 +537,14 @@ impl Renderer {
 
     /// Box-filters the supersampled buffer, applies exposure/tint and distortion, adds noise.
     fn resolve(&self, lighting: &Lighting, noise_seed: u64) -> RgbFrame {
-        let (w, h) = (self.intrinsics.width as usize, self.intrinsics.height as usize);
+        let (w, h) = (
+            self.intrinsics.width as usize,
+            self.intrinsics.height as usize,
+        );
         // Fixed-point gains: channel sum of 4 samples * gain >> 10 (= mean * gain, gain in 1/256).
-        let gain = lighting.tint.map(|t| ((t * lighting.exposure * 256.0).round() as u32).min(4096));
+        let gain = lighting
+            .tint
+            .map(|t| ((t * lighting.exposure * 256.0).round() as u32).min(4096));
         let mut rgb = vec![0u8; w * h * 3];
         let mut state = noise_seed ^ 0x9E37_79B9_7F4A_7C15;
         let noise_on = self.settings.noise_sigma_dn > 0.0;
@@ -478,9 +561,18 @@ impl Renderer {
                 let out = &mut rgb[(y * w + x) * 3..(y * w + x) * 3 + 3];
                 let sums = if base == usize::MAX {
                     let b = self.settings.background;
-                    [u32::from(b[0]) * 4, u32::from(b[1]) * 4, u32::from(b[2]) * 4]
+                    [
+                        u32::from(b[0]) * 4,
+                        u32::from(b[1]) * 4,
+                        u32::from(b[2]) * 4,
+                    ]
                 } else {
-                    let px = [self.color[base], self.color[base + 1], self.color[base + ws], self.color[base + ws + 1]];
+                    let px = [
+                        self.color[base],
+                        self.color[base + 1],
+                        self.color[base + ws],
+                        self.color[base + ws + 1],
+                    ];
                     let ch = |shift: u32| px.iter().map(|p| (p >> shift) & 0xff).sum::<u32>();
                     [ch(16), ch(8), ch(0)]
                 };
@@ -495,7 +587,11 @@ impl Renderer {
                 };
                 for c in 0..3 {
                     let v = ((sums[c] * gain[c]) >> 6) as i32; // 1/16 DN
-                    let n = if noise_on { i32::from(self.noise_table[((r >> (12 * c)) & 4095) as usize]) } else { 0 };
+                    let n = if noise_on {
+                        i32::from(self.noise_table[((r >> (12 * c)) & 4095) as usize])
+                    } else {
+                        0
+                    };
                     out[c] = ((v + n + 8) >> 4).clamp(0, 255) as u8;
                 }
             }
@@ -563,23 +659,47 @@ mod tests {
 
     fn small_camera() -> Camera {
         let k = Intrinsics::new(64, 48, 52.5, 52.5, 31.5, 23.5).unwrap();
-        Camera::look_at(k, Point3::new(0.0, -0.6, 0.6), Point3::origin(), Vector3::z()).unwrap()
+        Camera::look_at(
+            k,
+            Point3::new(0.0, -0.6, 0.6),
+            Point3::origin(),
+            Vector3::z(),
+        )
+        .unwrap()
     }
 
     #[test]
     fn cube_covers_its_projection_and_is_shaded() {
         let cam = small_camera();
-        let mut r = Renderer::new(cam.intrinsics, RenderSettings { noise_sigma_dn: 0.0, ..Default::default() }).unwrap();
+        let mut r = Renderer::new(
+            cam.intrinsics,
+            RenderSettings {
+                noise_sigma_dn: 0.0,
+                ..Default::default()
+            },
+        )
+        .unwrap();
         let mesh = Mesh::cuboid([0.2, 0.2, 0.2], 0.2);
         let tex = Texture::solid([200, 200, 200]);
-        let item = DrawItem { mesh: &mesh, texture: &tex, world_from_object: Isometry3::identity(), double_sided: false };
+        let item = DrawItem {
+            mesh: &mesh,
+            texture: &tex,
+            world_from_object: Isometry3::identity(),
+            double_sided: false,
+        };
         let f = r.render(&cam, &Lighting::default(), &[item], 0).unwrap();
         let centre = cam.project(&Point3::origin()).unwrap();
         let (u, v) = (centre.u_px.round() as u32, centre.v_px.round() as u32);
         assert!(f.luma(u, v) > 60, "centre pixel should be the lit cube");
         assert_eq!(f.luma(1, 1), 47, "corner pixel should be background"); // (40+40+44)/3 * 1.15
-        assert!(r.is_visible(&cam, &Point3::new(0.0, -0.1, 0.0), 0.005), "front face centre");
-        assert!(!r.is_visible(&cam, &Point3::new(0.0, 0.1, 0.0), 0.005), "back face centre");
+        assert!(
+            r.is_visible(&cam, &Point3::new(0.0, -0.1, 0.0), 0.005),
+            "front face centre"
+        );
+        assert!(
+            !r.is_visible(&cam, &Point3::new(0.0, 0.1, 0.0), 0.005),
+            "back face centre"
+        );
     }
 
     #[test]
@@ -588,8 +708,14 @@ mod tests {
         let mut r = Renderer::new(cam.intrinsics, RenderSettings::default()).unwrap();
         let mesh = Mesh::grid(2.0, 2.0, 4, 4, 0.5);
         let tex = Texture::generate(TextureKind::Wall, 1);
-        let pose = Isometry3::from_parts(Translation3::new(0.0, 0.0, 0.0), UnitQuaternion::identity());
-        let item = DrawItem { mesh: &mesh, texture: &tex, world_from_object: pose, double_sided: false };
+        let pose =
+            Isometry3::from_parts(Translation3::new(0.0, 0.0, 0.0), UnitQuaternion::identity());
+        let item = DrawItem {
+            mesh: &mesh,
+            texture: &tex,
+            world_from_object: pose,
+            double_sided: false,
+        };
         let a = r.render(&cam, &Lighting::default(), &[item], 7).unwrap();
         let b = r.render(&cam, &Lighting::default(), &[item], 7).unwrap();
         let c = r.render(&cam, &Lighting::default(), &[item], 8).unwrap();
@@ -601,17 +727,32 @@ mod tests {
     fn near_plane_clipping_keeps_the_visible_part() {
         // A floor that extends far behind the camera must still fill the lower image.
         let cam = small_camera();
-        let mut r = Renderer::new(cam.intrinsics, RenderSettings { noise_sigma_dn: 0.0, ..Default::default() }).unwrap();
+        let mut r = Renderer::new(
+            cam.intrinsics,
+            RenderSettings {
+                noise_sigma_dn: 0.0,
+                ..Default::default()
+            },
+        )
+        .unwrap();
         let mesh = Mesh::grid(20.0, 20.0, 1, 1, 1.0);
         let tex = Texture::solid([250, 250, 250]);
-        let item = DrawItem { mesh: &mesh, texture: &tex, world_from_object: Isometry3::identity(), double_sided: false };
+        let item = DrawItem {
+            mesh: &mesh,
+            texture: &tex,
+            world_from_object: Isometry3::identity(),
+            double_sided: false,
+        };
         let f = r.render(&cam, &Lighting::default(), &[item], 0).unwrap();
         assert!(f.luma(32, 46) > 100 && f.luma(2, 46) > 100);
     }
 
     #[test]
     fn bad_lighting_rejected() {
-        let l = Lighting { exposure: f64::NAN, ..Default::default() };
+        let l = Lighting {
+            exposure: f64::NAN,
+            ..Default::default()
+        };
         assert!(l.validate().is_err());
     }
 }

@@ -71,11 +71,14 @@ impl TaskName {
 impl std::str::FromStr for TaskName {
     type Err = Error;
     fn from_str(s: &str) -> Result<Self> {
-        Self::ALL.into_iter().find(|t| t.as_str() == s).ok_or_else(|| Error::UnknownName {
-            what: "task",
-            name: s.to_owned(),
-            expected: Self::ALL.map(|t| t.as_str()).join(", "),
-        })
+        Self::ALL
+            .into_iter()
+            .find(|t| t.as_str() == s)
+            .ok_or_else(|| Error::UnknownName {
+                what: "task",
+                name: s.to_owned(),
+                expected: Self::ALL.map(|t| t.as_str()).join(", "),
+            })
     }
 }
 
@@ -109,7 +112,11 @@ impl std::str::FromStr for ObjectVariant {
             "B" | "b" => Ok(Self::B),
             "C" | "c" => Ok(Self::C),
             "D" | "d" => Ok(Self::D),
-            _ => Err(Error::UnknownName { what: "object", name: s.to_owned(), expected: "A, B, C, D".into() }),
+            _ => Err(Error::UnknownName {
+                what: "object",
+                name: s.to_owned(),
+                expected: "A, B, C, D".into(),
+            }),
         }
     }
 }
@@ -281,11 +288,19 @@ fn rot(axis: Vector3<f64>, angle: f64) -> UnitQuaternion<f64> {
 }
 
 fn corners(half_x: f64, half_y: f64, z: f64) -> Vec<[f64; 3]> {
-    vec![[half_x, -half_y, z], [-half_x, -half_y, z], [half_x, half_y, z], [-half_x, half_y, z]]
+    vec![
+        [half_x, -half_y, z],
+        [-half_x, -half_y, z],
+        [half_x, half_y, z],
+        [-half_x, half_y, z],
+    ]
 }
 
 fn vertical_edges(half_x: f64, half_y: f64, z0: f64, z1: f64) -> Vec<[[f64; 3]; 2]> {
-    corners(half_x, half_y, 0.0).into_iter().map(|c| [[c[0], c[1], z0], [c[0], c[1], z1]]).collect()
+    corners(half_x, half_y, 0.0)
+        .into_iter()
+        .map(|c| [[c[0], c[1], z0], [c[0], c[1], z1]])
+        .collect()
 }
 
 const WOOD_LIGHT: [u8; 3] = [206, 164, 112];
@@ -293,30 +308,52 @@ const WOOD_DARK: [u8; 3] = [128, 84, 48];
 const STEEL: [u8; 3] = [168, 172, 178];
 
 fn point(name: &str, body: Body, points_m: Vec<[f64; 3]>) -> PointPart {
-    PointPart { name: name.into(), body, points_m }
+    PointPart {
+        name: name.into(),
+        body,
+        points_m,
+    }
 }
 
 fn edge(name: &str, body: Body, segments_m: Vec<[[f64; 3]; 2]>) -> EdgePart {
-    EdgePart { name: name.into(), body, segments_m }
+    EdgePart {
+        name: name.into(),
+        body,
+        segments_m,
+    }
 }
 
 fn pp(tool: &str, target: &str) -> ConstraintSpec {
-    ConstraintSpec::PointToPoint { tool: tool.into(), target: target.into() }
+    ConstraintSpec::PointToPoint {
+        tool: tool.into(),
+        target: target.into(),
+    }
 }
 
 fn ll(tool: &str, target: &str) -> ConstraintSpec {
-    ConstraintSpec::LineToLine { tool: tool.into(), target: target.into() }
+    ConstraintSpec::LineToLine {
+        tool: tool.into(),
+        target: target.into(),
+    }
 }
 
 /// Upright success: positions within 1 cm, tool z within `angle` of target z.
 fn upright(angle_rad: f64) -> SuccessCondition {
-    SuccessCondition { max_position_error_m: 0.01, max_angle_error_rad: angle_rad, tool_axis: [0.0, 0.0, 1.0], target_axis: [0.0, 0.0, 1.0] }
+    SuccessCondition {
+        max_position_error_m: 0.01,
+        max_angle_error_rad: angle_rad,
+        tool_axis: [0.0, 0.0, 1.0],
+        target_axis: [0.0, 0.0, 1.0],
+    }
 }
 
 impl TaskScene {
     /// Builds a task's scene for an object variant; `seed` seeds its textures.
     pub fn new(name: TaskName, variant: ObjectVariant, seed: u64) -> Result<Self> {
-        let mut bank = Bank { seed, textures: Vec::new() };
+        let mut bank = Bank {
+            seed,
+            textures: Vec::new(),
+        };
         let mut tool = Object::default();
         let mut target = Object::default();
         let b = Body::Tool;
@@ -332,38 +369,82 @@ impl TaskScene {
                 };
                 let (handle_tex, head_tex) = match variant {
                     ObjectVariant::A | ObjectVariant::C => (
-                        bank.add(TextureKind::Wood { light: WOOD_LIGHT, dark: WOOD_DARK }),
+                        bank.add(TextureKind::Wood {
+                            light: WOOD_LIGHT,
+                            dark: WOOD_DARK,
+                        }),
                         bank.add(TextureKind::BrushedMetal { base: STEEL }),
                     ),
                     ObjectVariant::B | ObjectVariant::D => (
-                        bank.add(TextureKind::PrintedPlastic { base: [222, 180, 30], ink: [25, 25, 25] }),
+                        bank.add(TextureKind::PrintedPlastic {
+                            base: [222, 180, 30],
+                            ink: [25, 25, 25],
+                        }),
                         bank.add(TextureKind::BrushedMetal { base: [80, 84, 92] }),
                     ),
                 };
                 // Tool frame: centre of the striking face, head axis +z, handle along +x.
-                tool.add(Mesh::cuboid([hw, hw, hh], 0.1), head_tex, iso(0.0, 0.0, hh / 2.0));
-                tool.add(Mesh::cuboid([hl, ht, ht * 0.8], 0.25), handle_tex, iso(hw / 2.0 + hl / 2.0, 0.0, hh * 0.55));
+                tool.add(
+                    Mesh::cuboid([hw, hw, hh], 0.1),
+                    head_tex,
+                    iso(0.0, 0.0, hh / 2.0),
+                );
+                tool.add(
+                    Mesh::cuboid([hl, ht, ht * 0.8], 0.25),
+                    handle_tex,
+                    iso(hw / 2.0 + hl / 2.0, 0.0, hh * 0.55),
+                );
                 // Target: a wooden block with a nail; target frame at the nail head's top.
-                let block = bank.add(TextureKind::Wood { light: [190, 150, 100], dark: [150, 104, 62] });
-                let nail = bank.add(TextureKind::BrushedMetal { base: [150, 150, 156] });
+                let block = bank.add(TextureKind::Wood {
+                    light: [190, 150, 100],
+                    dark: [150, 104, 62],
+                });
+                let nail = bank.add(TextureKind::BrushedMetal {
+                    base: [150, 150, 156],
+                });
                 let (protrude, head_r, head_t) = (0.065, 0.009, 0.004);
-                target.add(Mesh::cuboid([0.14, 0.09, 0.05], 0.2), block, iso(0.0, 0.0, -protrude - head_t - 0.025));
-                target.add(Mesh::cylinder(0.0032, protrude, 10, 0.05), nail, iso(0.0, 0.0, -protrude - head_t));
-                target.add(Mesh::cylinder(head_r, head_t, 16, 0.05), nail, iso(0.0, 0.0, -head_t));
+                target.add(
+                    Mesh::cuboid([0.14, 0.09, 0.05], 0.2),
+                    block,
+                    iso(0.0, 0.0, -protrude - head_t - 0.025),
+                );
+                target.add(
+                    Mesh::cylinder(0.0032, protrude, 10, 0.05),
+                    nail,
+                    iso(0.0, 0.0, -protrude - head_t),
+                );
+                target.add(
+                    Mesh::cylinder(head_r, head_t, 16, 0.05),
+                    nail,
+                    iso(0.0, 0.0, -head_t),
+                );
                 let h = hw / 2.0;
                 let mut face = vec![[0.0, 0.0, 0.0]];
                 face.extend(corners(h, h, 0.0));
                 Partial {
                     world_from_target: iso(0.0, 0.06, 0.05 + protrude + head_t),
-                    target_from_tool_goal: Isometry3::from_parts(Translation3::new(0.0, 0.0, 0.003), yaw_goal),
+                    target_from_tool_goal: Isometry3::from_parts(
+                        Translation3::new(0.0, 0.0, 0.003),
+                        yaw_goal,
+                    ),
                     tool_from_grasp: iso(hw / 2.0 + hl * 0.78, 0.0, hh * 0.55),
                     grip: Grip::Fist,
-                    points: vec![point("hammer-face", b, face), point("nail-head", t, vec![[0.0, 0.0, 0.0]])],
+                    points: vec![
+                        point("hammer-face", b, face),
+                        point("nail-head", t, vec![[0.0, 0.0, 0.0]]),
+                    ],
                     edges: vec![
                         edge("hammer-head-edge", b, vertical_edges(h, h, 0.0, hh)),
-                        edge("nail-shaft", t, vec![[[0.0, 0.0, -protrude - head_t], [0.0, 0.0, 0.0]]]),
+                        edge(
+                            "nail-shaft",
+                            t,
+                            vec![[[0.0, 0.0, -protrude - head_t], [0.0, 0.0, 0.0]]],
+                        ),
                     ],
-                    constraints: vec![pp("hammer-face", "nail-head"), ll("hammer-head-edge", "nail-shaft")],
+                    constraints: vec![
+                        pp("hammer-face", "nail-head"),
+                        ll("hammer-head-edge", "nail-shaft"),
+                    ],
                     success: upright(0.1),
                     motion: Motion::Free { approach_m: 0.07 },
                 }
@@ -379,73 +460,157 @@ impl TaskScene {
                     _ => ([40, 90, 190], [250, 220, 40]),
                 };
                 let block = bank.add(TextureKind::PrintedPlastic { base, ink });
-                tool.add(Mesh::cuboid([size; 3], 0.09), block, iso(0.0, 0.0, size / 2.0));
+                tool.add(
+                    Mesh::cuboid([size; 3], 0.09),
+                    block,
+                    iso(0.0, 0.0, size / 2.0),
+                );
                 let h = size / 2.0;
                 let (target_z, target_part) = if name == TaskName::Sorting {
                     let pad = bank.add(TextureKind::Cardboard);
                     let ink = bank.add(TextureKind::Plain { base: [30, 30, 36] });
-                    target.add(Mesh::cuboid([0.13, 0.13, 0.006], 0.3), pad, iso(0.0, 0.0, -0.0035));
-                    target.add(Mesh::cuboid([size, size, 0.001], 0.1), ink, iso(0.0, 0.0, -0.0005));
+                    target.add(
+                        Mesh::cuboid([0.13, 0.13, 0.006], 0.3),
+                        pad,
+                        iso(0.0, 0.0, -0.0035),
+                    );
+                    target.add(
+                        Mesh::cuboid([size, size, 0.001], 0.1),
+                        ink,
+                        iso(0.0, 0.0, -0.0005),
+                    );
                     (0.006, "pad-marker-corner")
                 } else {
-                    let other = bank.add(TextureKind::PrintedPlastic { base: [230, 200, 60], ink: [40, 40, 120] });
-                    target.add(Mesh::cuboid([0.055; 3], 0.09), other, iso(0.0, 0.0, -0.0275));
+                    let other = bank.add(TextureKind::PrintedPlastic {
+                        base: [230, 200, 60],
+                        ink: [40, 40, 120],
+                    });
+                    target.add(
+                        Mesh::cuboid([0.055; 3], 0.09),
+                        other,
+                        iso(0.0, 0.0, -0.0275),
+                    );
                     (0.055, "block-top-corner")
                 };
                 let th = if name == TaskName::Sorting { h } else { 0.0275 };
                 let tool_part = "block-bottom-corner";
                 Partial {
-                    world_from_target: Isometry3::from_parts(Translation3::new(0.02, 0.06, target_z), rot(Vector3::z(), 0.3)),
+                    world_from_target: Isometry3::from_parts(
+                        Translation3::new(0.02, 0.06, target_z),
+                        rot(Vector3::z(), 0.3),
+                    ),
                     target_from_tool_goal: iso(0.0, 0.0, 0.002),
                     tool_from_grasp: iso(0.0, 0.0, size),
                     grip: Grip::Pinch,
-                    points: vec![point(tool_part, b, corners(h, h, 0.0)), point(target_part, t, corners(th.min(h), th.min(h), 0.0))],
+                    points: vec![
+                        point(tool_part, b, corners(h, h, 0.0)),
+                        point(target_part, t, corners(th.min(h), th.min(h), 0.0)),
+                    ],
                     edges: vec![],
                     constraints: vec![pp(tool_part, target_part)],
-                    success: SuccessCondition { max_angle_error_rad: 0.35, ..upright(0.35) },
+                    success: SuccessCondition {
+                        max_angle_error_rad: 0.35,
+                        ..upright(0.35)
+                    },
                     motion: Motion::Free { approach_m: 0.06 },
                 }
             }
             TaskName::Insertion => {
-                let peg = bank.add(TextureKind::PrintedPlastic { base: [60, 150, 80], ink: [240, 240, 240] });
-                let board = bank.add(TextureKind::Wood { light: WOOD_LIGHT, dark: WOOD_DARK });
+                let peg = bank.add(TextureKind::PrintedPlastic {
+                    base: [60, 150, 80],
+                    ink: [240, 240, 240],
+                });
+                // A painted board: its vertical edges are the LL target.
+                let board = bank.add(TextureKind::Plain {
+                    base: [214, 206, 186],
+                });
                 let hole = bank.add(TextureKind::Plain { base: [18, 16, 14] });
                 let (pw, pl) = (0.02, 0.11);
-                tool.add(Mesh::cuboid([pw, pw, pl], 0.1), peg, iso(0.0, 0.0, pl / 2.0));
-                target.add(Mesh::cuboid([0.16, 0.10, 0.045], 0.2), board, iso(0.0, 0.0, -0.0225));
-                target.add(Mesh::cuboid([0.026, 0.026, 0.001], 0.1), hole, iso(0.0, 0.0, 0.0003));
+                tool.add(
+                    Mesh::cuboid([pw, pw, pl], 0.1),
+                    peg,
+                    iso(0.0, 0.0, pl / 2.0),
+                );
+                target.add(
+                    Mesh::cuboid([0.16, 0.10, 0.045], 0.2),
+                    board,
+                    iso(0.0, 0.0, -0.0225),
+                );
+                target.add(
+                    Mesh::cuboid([0.026, 0.026, 0.001], 0.1),
+                    hole,
+                    iso(0.0, 0.0, 0.0003),
+                );
                 Partial {
                     world_from_target: iso(0.0, 0.07, 0.045),
                     target_from_tool_goal: iso(0.0, 0.0, 0.002),
                     tool_from_grasp: iso(0.0, 0.0, pl * 0.8),
                     grip: Grip::Pinch,
-                    points: vec![point("peg-tip-corner", b, corners(pw / 2.0, pw / 2.0, 0.0)), point("hole-corner", t, corners(0.013, 0.013, 0.001))],
+                    points: vec![
+                        point("peg-tip-corner", b, corners(pw / 2.0, pw / 2.0, 0.0)),
+                        point("hole-corner", t, corners(0.013, 0.013, 0.001)),
+                    ],
                     edges: vec![
                         edge("peg-edge", b, vertical_edges(pw / 2.0, pw / 2.0, 0.0, pl)),
                         edge("board-edge", t, vertical_edges(0.08, 0.05, -0.045, 0.0)),
                     ],
-                    constraints: vec![pp("peg-tip-corner", "hole-corner"), ll("peg-edge", "board-edge")],
+                    constraints: vec![
+                        pp("peg-tip-corner", "hole-corner"),
+                        ll("peg-edge", "board-edge"),
+                    ],
                     success: upright(0.1),
                     motion: Motion::Free { approach_m: 0.06 },
                 }
             }
             TaskName::Screwing | TaskName::Screwdriver => {
-                let handle = bank.add(TextureKind::Plain { base: [200, 40, 30] });
-                let metal = bank.add(TextureKind::Plain { base: [170, 172, 176] });
-                let block = bank.add(TextureKind::Wood { light: WOOD_LIGHT, dark: WOOD_DARK });
+                let handle = bank.add(TextureKind::Plain {
+                    base: [200, 40, 30],
+                });
+                let metal = bank.add(TextureKind::Plain {
+                    base: [170, 172, 176],
+                });
+                let block = bank.add(TextureKind::Plain {
+                    base: [214, 206, 186],
+                });
                 let (shaft_l, handle_l) = (0.09, 0.10);
-                tool.add(Mesh::frustum(0.0015, 0.0035, 0.008, 10, 0.05), metal, Isometry3::identity());
-                tool.add(Mesh::cylinder(0.0035, shaft_l, 10, 0.05), metal, iso(0.0, 0.0, 0.008));
-                tool.add(Mesh::cylinder(0.014, handle_l, 14, 0.08), handle, iso(0.0, 0.0, 0.008 + shaft_l));
-                target.add(Mesh::cuboid([0.12, 0.09, 0.04], 0.2), block, iso(0.0, 0.0, -0.022));
-                target.add(Mesh::cylinder(0.009, 0.002, 16, 0.05), metal, iso(0.0, 0.0, -0.002));
+                tool.add(
+                    Mesh::frustum(0.0015, 0.0035, 0.008, 10, 0.05),
+                    metal,
+                    Isometry3::identity(),
+                );
+                tool.add(
+                    Mesh::cylinder(0.0035, shaft_l, 10, 0.05),
+                    metal,
+                    iso(0.0, 0.0, 0.008),
+                );
+                tool.add(
+                    Mesh::cylinder(0.014, handle_l, 14, 0.08),
+                    handle,
+                    iso(0.0, 0.0, 0.008 + shaft_l),
+                );
+                target.add(
+                    Mesh::cuboid([0.12, 0.09, 0.04], 0.2),
+                    block,
+                    iso(0.0, 0.0, -0.022),
+                );
+                target.add(
+                    Mesh::cylinder(0.009, 0.002, 16, 0.05),
+                    metal,
+                    iso(0.0, 0.0, -0.002),
+                );
                 let top = 0.008 + shaft_l + handle_l;
                 let mut parts = Partial {
                     world_from_target: iso(0.0, 0.06, 0.042),
                     target_from_tool_goal: iso(0.0, 0.0, 0.001),
-                    tool_from_grasp: Isometry3::from_parts(Translation3::new(0.0, 0.0, top - 0.04), rot(Vector3::y(), -std::f64::consts::FRAC_PI_2)),
+                    tool_from_grasp: Isometry3::from_parts(
+                        Translation3::new(0.0, 0.0, top - 0.04),
+                        rot(Vector3::y(), -std::f64::consts::FRAC_PI_2),
+                    ),
                     grip: Grip::Fist,
-                    points: vec![point("screwdriver-tip", b, vec![[0.0, 0.0, 0.0]]), point("screw-head", t, vec![[0.0, 0.0, 0.0]])],
+                    points: vec![
+                        point("screwdriver-tip", b, vec![[0.0, 0.0, 0.0]]),
+                        point("screw-head", t, vec![[0.0, 0.0, 0.0]]),
+                    ],
                     edges: vec![],
                     constraints: vec![pp("screwdriver-tip", "screw-head")],
                     success: upright(0.26),
@@ -455,39 +620,79 @@ impl TaskScene {
                     // Chapter 3's task also needs the shaft upright: LL against the block's
                     // vertical edges.
                     parts.edges = vec![
-                        edge("screwdriver-shaft", b, vec![[[0.0, 0.0, 0.0], [0.0, 0.0, 0.008 + shaft_l]]]),
+                        edge(
+                            "screwdriver-shaft",
+                            b,
+                            vec![[[0.0, 0.0, 0.0], [0.0, 0.0, 0.008 + shaft_l]]],
+                        ),
                         edge("block-edge", t, vertical_edges(0.06, 0.045, -0.042, -0.002)),
                     ];
-                    parts.constraints.push(ll("screwdriver-shaft", "block-edge"));
+                    parts
+                        .constraints
+                        .push(ll("screwdriver-shaft", "block-edge"));
                     parts.success = upright(0.1);
                 }
                 parts
             }
             TaskName::PlugIn | TaskName::PlugIn6Dof => {
                 let board = bank.add(TextureKind::CircuitBoard);
-                let socket = bank.add(TextureKind::Plain { base: [235, 235, 228] });
+                let socket = bank.add(TextureKind::Plain {
+                    base: [235, 235, 228],
+                });
                 let hole = bank.add(TextureKind::Plain { base: [20, 20, 22] });
-                let plug = bank.add(TextureKind::PrintedPlastic { base: [30, 30, 34], ink: [230, 230, 230] });
-                target.add(Mesh::cuboid([0.18, 0.13, 0.006], 0.2), board, iso(0.0, 0.0, -0.006 - 0.012 - 0.003));
-                target.add(Mesh::cuboid([0.036, 0.02, 0.012], 0.1), socket, iso(0.0, 0.0, -0.006));
-                target.add(Mesh::cuboid([0.026, 0.01, 0.001], 0.1), hole, iso(0.0, 0.0, 0.0003));
-                tool.add(Mesh::cuboid([0.026, 0.010, 0.045], 0.1), plug, iso(0.0, 0.0, 0.0225));
-                tool.add(Mesh::cylinder(0.003, 0.08, 8, 0.05), hole, iso(0.0, 0.0, 0.045));
+                let plug = bank.add(TextureKind::PrintedPlastic {
+                    base: [30, 30, 34],
+                    ink: [230, 230, 230],
+                });
+                target.add(
+                    Mesh::cuboid([0.18, 0.13, 0.006], 0.2),
+                    board,
+                    iso(0.0, 0.0, -0.04 - 0.003),
+                );
+                target.add(
+                    Mesh::cuboid([0.036, 0.02, 0.04], 0.1),
+                    socket,
+                    iso(0.0, 0.0, -0.02),
+                );
+                target.add(
+                    Mesh::cuboid([0.026, 0.01, 0.001], 0.1),
+                    hole,
+                    iso(0.0, 0.0, 0.0003),
+                );
+                tool.add(
+                    Mesh::cuboid([0.026, 0.010, 0.045], 0.1),
+                    plug,
+                    iso(0.0, 0.0, 0.0225),
+                );
+                tool.add(
+                    Mesh::cylinder(0.003, 0.08, 8, 0.05),
+                    hole,
+                    iso(0.0, 0.0, 0.045),
+                );
                 let mut parts = Partial {
-                    world_from_target: Isometry3::from_parts(Translation3::new(0.0, 0.06, 0.024), rot(Vector3::z(), 0.2)),
+                    world_from_target: Isometry3::from_parts(
+                        Translation3::new(0.0, 0.06, 0.046),
+                        rot(Vector3::z(), 0.2),
+                    ),
                     target_from_tool_goal: iso(0.0, 0.0, 0.001),
                     tool_from_grasp: iso(0.0, 0.0, 0.03),
                     grip: Grip::Pinch,
-                    points: vec![point("plug-tip-corner", b, corners(0.013, 0.005, 0.0)), point("socket-corner", t, corners(0.013, 0.005, 0.001))],
+                    points: vec![
+                        point("plug-tip-corner", b, corners(0.013, 0.005, 0.0)),
+                        point("socket-corner", t, corners(0.013, 0.005, 0.001)),
+                    ],
                     edges: vec![],
                     constraints: vec![pp("plug-tip-corner", "socket-corner")],
-                    success: SuccessCondition { max_angle_error_rad: 0.5, ..upright(0.5) },
+                    success: SuccessCondition {
+                        max_angle_error_rad: 0.5,
+                        ..upright(0.5)
+                    },
                     motion: Motion::Free { approach_m: 0.05 },
                 };
                 if name == TaskName::PlugIn6Dof {
                     parts.edges = vec![
                         edge("plug-edge", b, vertical_edges(0.013, 0.005, 0.0, 0.045)),
-                        edge("socket-edge", t, vertical_edges(0.018, 0.01, -0.012, 0.0)),
+                        edge("socket-edge", t, vertical_edges(0.018, 0.01, -0.04, 0.0)),
                     ];
                     parts.constraints.push(ll("plug-edge", "socket-edge"));
                     parts.success = upright(0.1);
@@ -496,24 +701,43 @@ impl TaskScene {
             }
             TaskName::Folding => {
                 let (base, seamless) = match variant {
-                    ObjectVariant::A | ObjectVariant::C => ([70, 110, 170], 0),
-                    _ => ([180, 70, 90], 1),
+                    ObjectVariant::A | ObjectVariant::C => ([215, 190, 70], 0),
+                    _ => ([225, 130, 150], 1),
                 };
                 let _ = seamless;
                 let cloth = bank.add(TextureKind::Fabric { base });
                 let (half_w, half_d) = (0.12, 0.08);
                 // Target frame on the hinge line; the fixed half extends to -x, the flap (tool) to +x.
                 let fixed = Mesh::grid(half_w, 2.0 * half_d, 6, 8, 0.15);
-                target.parts.push((fixed.transformed(&iso(-half_w / 2.0, 0.0, 0.0)), cloth, true));
-                tool.parts.push((fixed.transformed(&iso(half_w / 2.0, 0.0, 0.0)), cloth, true));
+                target.parts.push((
+                    fixed.transformed(&iso(-half_w / 2.0, 0.0, 0.0)),
+                    cloth,
+                    true,
+                ));
+                tool.parts
+                    .push((fixed.transformed(&iso(half_w / 2.0, 0.0, 0.0)), cloth, true));
                 Partial {
-                    world_from_target: Isometry3::from_parts(Translation3::new(0.0, 0.05, 0.001), rot(Vector3::z(), 0.15)),
-                    target_from_tool_goal: Isometry3::from_parts(Translation3::new(0.0, 0.0, 0.004), rot(Vector3::y(), -std::f64::consts::PI)),
+                    world_from_target: Isometry3::from_parts(
+                        Translation3::new(0.0, 0.05, 0.001),
+                        rot(Vector3::z(), 0.15),
+                    ),
+                    target_from_tool_goal: Isometry3::from_parts(
+                        Translation3::new(0.0, 0.0, 0.004),
+                        rot(Vector3::y(), -std::f64::consts::PI),
+                    ),
                     tool_from_grasp: iso(half_w, half_d, 0.0),
                     grip: Grip::Pinch,
                     points: vec![
-                        point("flap-corner", b, vec![[half_w, half_d, 0.0], [half_w, -half_d, 0.0]]),
-                        point("cloth-corner", t, vec![[-half_w, half_d, 0.0], [-half_w, -half_d, 0.0]]),
+                        point(
+                            "flap-corner",
+                            b,
+                            vec![[half_w, half_d, 0.0], [half_w, -half_d, 0.0]],
+                        ),
+                        point(
+                            "cloth-corner",
+                            t,
+                            vec![[-half_w, half_d, 0.0], [-half_w, -half_d, 0.0]],
+                        ),
                     ],
                     edges: vec![],
                     constraints: vec![pp("flap-corner", "cloth-corner")],
@@ -523,7 +747,9 @@ impl TaskScene {
                         tool_axis: [0.0, 0.0, -1.0],
                         target_axis: [0.0, 0.0, 1.0],
                     },
-                    motion: Motion::Hinge { goal_rad: std::f64::consts::PI },
+                    motion: Motion::Hinge {
+                        goal_rad: std::f64::consts::PI,
+                    },
                 }
             }
         };
@@ -551,8 +777,16 @@ impl TaskScene {
     }
 
     /// Tool pose for a hinge angle (folding), relative to the world.
-    pub fn hinge_pose(world_from_target: &Isometry3<f64>, angle_rad: f64, lift_m: f64) -> Isometry3<f64> {
-        world_from_target * Isometry3::from_parts(Translation3::new(0.0, 0.0, lift_m), rot(Vector3::y(), -angle_rad))
+    pub fn hinge_pose(
+        world_from_target: &Isometry3<f64>,
+        angle_rad: f64,
+        lift_m: f64,
+    ) -> Isometry3<f64> {
+        world_from_target
+            * Isometry3::from_parts(
+                Translation3::new(0.0, 0.0, lift_m),
+                rot(Vector3::y(), -angle_rad),
+            )
     }
 
     /// Looks up a point part by name.
@@ -567,29 +801,42 @@ impl TaskScene {
 
     /// The 3D task errors for tool and target poses: the largest primary-point distance over
     /// PP/PL constraints (metres) and the tool/target axis angle (radians).
-    pub fn task_error(&self, world_from_tool: &Isometry3<f64>, world_from_target: &Isometry3<f64>) -> (f64, f64) {
-        let pose = |body: Body| if body == Body::Tool { world_from_tool } else { world_from_target };
+    pub fn task_error(
+        &self,
+        world_from_tool: &Isometry3<f64>,
+        world_from_target: &Isometry3<f64>,
+    ) -> (f64, f64) {
+        let pose = |body: Body| {
+            if body == Body::Tool {
+                world_from_tool
+            } else {
+                world_from_target
+            }
+        };
         let mut pos: f64 = 0.0;
         for c in &self.constraints {
             match c {
                 ConstraintSpec::PointToPoint { tool, target } => {
-                    if let (Some(a), Some(b)) = (self.point_part(tool), self.point_part(target)) {
-                        if let (Some(pa), Some(pb)) = (a.points_m.first(), b.points_m.first()) {
-                            let wa = pose(a.body) * Point3::from(*pa);
-                            let wb = pose(b.body) * Point3::from(*pb);
-                            pos = pos.max((wa - wb).norm());
-                        }
+                    if let (Some(a), Some(b)) = (self.point_part(tool), self.point_part(target))
+                        && let (Some(pa), Some(pb)) = (a.points_m.first(), b.points_m.first())
+                    {
+                        let wa = pose(a.body) * Point3::from(*pa);
+                        let wb = pose(b.body) * Point3::from(*pb);
+                        pos = pos.max((wa - wb).norm());
                     }
                 }
                 ConstraintSpec::PointToLine { tool, target } => {
-                    if let (Some(a), Some(e)) = (self.point_part(tool), self.edge_part(target)) {
-                        if let (Some(pa), Some(s)) = (a.points_m.first(), e.segments_m.first()) {
-                            let p = pose(a.body) * Point3::from(*pa);
-                            let (s0, s1) = (pose(e.body) * Point3::from(s[0]), pose(e.body) * Point3::from(s[1]));
-                            let d = (s1 - s0).normalize();
-                            let r = p - s0;
-                            pos = pos.max((r - d * r.dot(&d)).norm());
-                        }
+                    if let (Some(a), Some(e)) = (self.point_part(tool), self.edge_part(target))
+                        && let (Some(pa), Some(s)) = (a.points_m.first(), e.segments_m.first())
+                    {
+                        let p = pose(a.body) * Point3::from(*pa);
+                        let (s0, s1) = (
+                            pose(e.body) * Point3::from(s[0]),
+                            pose(e.body) * Point3::from(s[1]),
+                        );
+                        let d = (s1 - s0).normalize();
+                        let r = p - s0;
+                        pos = pos.max((r - d * r.dot(&d)).norm());
                     }
                 }
                 ConstraintSpec::LineToLine { .. } => {}
@@ -602,7 +849,11 @@ impl TaskScene {
     }
 
     /// Whether the 3D success condition holds.
-    pub fn is_success(&self, world_from_tool: &Isometry3<f64>, world_from_target: &Isometry3<f64>) -> bool {
+    pub fn is_success(
+        &self,
+        world_from_tool: &Isometry3<f64>,
+        world_from_target: &Isometry3<f64>,
+    ) -> bool {
         let (p, a) = self.task_error(world_from_tool, world_from_target);
         p <= self.success.max_position_error_m && a <= self.success.max_angle_error_rad
     }
@@ -635,7 +886,10 @@ mod tests {
                     ConstraintSpec::PointToLine { tool, target } => (tool, target, true),
                     ConstraintSpec::LineToLine { tool, target } => (tool, target, true),
                 };
-                assert!(s.point_part(tool).is_some() || s.edge_part(tool).is_some(), "{name}: {tool}");
+                assert!(
+                    s.point_part(tool).is_some() || s.edge_part(tool).is_some(),
+                    "{name}: {tool}"
+                );
                 if line {
                     assert!(s.edge_part(target).is_some(), "{name}: {target}");
                 } else {
@@ -653,9 +907,15 @@ mod tests {
                 let s = TaskScene::new(name, v, 3).unwrap();
                 let goal = match s.motion {
                     Motion::Free { .. } => s.goal_pose(&s.world_from_target),
-                    Motion::Hinge { goal_rad } => TaskScene::hinge_pose(&s.world_from_target, goal_rad, 0.004),
+                    Motion::Hinge { goal_rad } => {
+                        TaskScene::hinge_pose(&s.world_from_target, goal_rad, 0.004)
+                    }
                 };
-                assert!(s.is_success(&goal, &s.world_from_target), "{name} {v:?} at goal: {:?}", s.task_error(&goal, &s.world_from_target));
+                assert!(
+                    s.is_success(&goal, &s.world_from_target),
+                    "{name} {v:?} at goal: {:?}",
+                    s.task_error(&goal, &s.world_from_target)
+                );
             }
         }
     }

@@ -154,8 +154,9 @@ impl Texture {
             let n = |s: u64, p: f32| value_noise(seed ^ s, xf, yf, p, w, h);
             match kind {
                 TextureKind::Wood { light, dark } => {
-                    let warp = n(1, 64.0) * 6.0 + n(2, 16.0) * 1.5;
-                    let rings = ((yf / h as f32 * 9.0 + warp) * std::f32::consts::TAU).sin() * 0.5 + 0.5;
+                    let warp = n(1, 64.0) * 1.4 + n(2, 16.0) * 0.25;
+                    let rings =
+                        ((yf / h as f32 * 9.0 + warp) * std::f32::consts::TAU).sin() * 0.5 + 0.5;
                     let streak = value_noise(seed ^ 3, xf, yf * 16.0, 32.0, w, h * 16);
                     let t = rings.powf(2.5) * 0.75 + streak * 0.25;
                     mix(light, dark, t)
@@ -190,7 +191,8 @@ impl Texture {
                     let (u, v) = (x % 256, y % 256);
                     if (100..140).contains(&u) {
                         c = scale([205.0, 180.0, 140.0], 0.95 + 0.05 * fib); // tape
-                    } else if (u % 64 < 3 && v > 16 && v < 240) || (v % 64 < 3 && u > 16 && u < 240) {
+                    } else if (u % 64 < 3 && v > 16 && v < 240) || (v % 64 < 3 && u > 16 && u < 240)
+                    {
                         c = [70.0, 52.0, 38.0]; // printed grid
                     }
                     c
@@ -198,18 +200,34 @@ impl Texture {
                 TextureKind::Fabric { base } => {
                     let warp = ((xf * 0.8).sin() * 0.5 + 0.5) * ((yf * 0.8).cos() * 0.5 + 0.5);
                     let weave = if (x / 3 + y / 3) % 2 == 0 { 0.9 } else { 1.05 };
-                    let c = scale(base.map(f32::from), weave * (0.85 + 0.25 * warp) * (0.9 + 0.2 * n(9, 24.0)));
+                    let c = scale(
+                        base.map(f32::from),
+                        weave * (0.85 + 0.25 * warp) * (0.9 + 0.2 * n(9, 24.0)),
+                    );
                     // Seams every 128 texels give a few straight edges.
-                    if x % 128 < 2 || y % 128 < 2 { scale(c, 0.55) } else { c }
+                    if x % 128 < 2 || y % 128 < 2 {
+                        scale(c, 0.55)
+                    } else {
+                        c
+                    }
                 }
                 TextureKind::CircuitBoard => circuit(seed, x, y),
                 TextureKind::Clutter => clutter(seed, x, y),
                 TextureKind::Skin => {
-                    let c = mix([224, 172, 140], [196, 136, 108], n(10, 48.0) * 0.7 + n(11, 8.0) * 0.3);
+                    let c = mix(
+                        [224, 172, 140],
+                        [196, 136, 108],
+                        n(10, 48.0) * 0.7 + n(11, 8.0) * 0.3,
+                    );
                     scale(c, 0.97 + 0.06 * unit(seed ^ 12, x, y))
                 }
-                TextureKind::Plain { base } => scale(base.map(f32::from), 0.97 + 0.05 * n(13, 64.0)),
-                TextureKind::Wall => scale([206.0, 204.0, 196.0], 0.9 + 0.12 * n(14, 96.0) + 0.03 * n(15, 6.0)),
+                TextureKind::Plain { base } => {
+                    scale(base.map(f32::from), 0.97 + 0.05 * n(13, 64.0))
+                }
+                TextureKind::Wall => scale(
+                    [206.0, 204.0, 196.0],
+                    0.9 + 0.12 * n(14, 96.0) + 0.03 * n(15, 6.0),
+                ),
             }
         };
         for y in 0..h {
@@ -235,7 +253,10 @@ fn circuit(seed: u64, x: i64, y: i64) -> [f32; 3] {
     let (cx, cy) = (x / 128, y / 128);
     let hsh = hash(seed ^ 21, cx, cy);
     let (ox, oy) = (16 + (hsh % 40) as i64, 16 + ((hsh >> 8) % 40) as i64);
-    let (cw, ch) = (40 + ((hsh >> 16) % 30) as i64, 24 + ((hsh >> 24) % 30) as i64);
+    let (cw, ch) = (
+        40 + ((hsh >> 16) % 30) as i64,
+        24 + ((hsh >> 24) % 30) as i64,
+    );
     let (lx, ly) = (x % 128, y % 128);
     if lx >= ox && lx < ox + cw && ly >= oy && ly < oy + ch {
         // Pin-1 dot in silk.
@@ -245,17 +266,24 @@ fn circuit(seed: u64, x: i64, y: i64) -> [f32; 3] {
         return chip;
     }
     // Chip legs.
-    if ly >= oy && ly < oy + ch && ((lx >= ox - 4 && lx < ox) || (lx >= ox + cw && lx < ox + cw + 4)) && (ly - oy) % 6 < 3 {
+    if ly >= oy
+        && ly < oy + ch
+        && ((lx >= ox - 4 && lx < ox) || (lx >= ox + cw && lx < ox + cw + 4))
+        && (ly - oy) % 6 < 3
+    {
         return [200.0, 200.0, 205.0];
     }
     // Traces: horizontal on even grid rows, vertical on even columns, hashed on/off per cell.
     let (gx, gy) = (x / 16, y / 16);
     let (fx, fy) = (x % 16, y % 16);
-    let on_h = hash(seed ^ 22, gx, gy) % 3 == 0 && (7..10).contains(&fy);
-    let on_v = hash(seed ^ 23, gx, gy) % 4 == 0 && (7..10).contains(&fx);
-    let pad = hash(seed ^ 24, gx, gy) % 5 == 0 && (4..12).contains(&fx) && (4..12).contains(&fy);
+    let on_h = hash(seed ^ 22, gx, gy).is_multiple_of(3) && (7..10).contains(&fy);
+    let on_v = hash(seed ^ 23, gx, gy).is_multiple_of(4) && (7..10).contains(&fx);
+    let pad =
+        hash(seed ^ 24, gx, gy).is_multiple_of(5) && (4..12).contains(&fx) && (4..12).contains(&fy);
     if pad {
-        if (6..10).contains(&fx) && (6..10).contains(&fy) { return [20.0, 20.0, 20.0]; }
+        if (6..10).contains(&fx) && (6..10).contains(&fy) {
+            return [20.0, 20.0, 20.0];
+        }
         return copper;
     }
     if on_h || on_v {
@@ -285,8 +313,14 @@ fn clutter(seed: u64, x: i64, y: i64) -> [f32; 3] {
         let (lx, ly) = ((x + layer * 37) % size, (y + layer * 53) % size);
         let hsh = hash(seed ^ (31 + layer as u64), gx, gy);
         let col = palette[(hsh % 8) as usize];
-        let (ox, oy) = ((hsh >> 8) % (size as u64 / 3), (hsh >> 16) % (size as u64 / 3));
-        let (w, h) = (size / 3 + ((hsh >> 24) % (size as u64 / 2)) as i64, size / 3 + ((hsh >> 32) % (size as u64 / 2)) as i64);
+        let (ox, oy) = (
+            (hsh >> 8) % (size as u64 / 3),
+            (hsh >> 16) % (size as u64 / 3),
+        );
+        let (w, h) = (
+            size / 3 + ((hsh >> 24) % (size as u64 / 2)) as i64,
+            size / 3 + ((hsh >> 32) % (size as u64 / 2)) as i64,
+        );
         let (rx, ry) = (lx - ox as i64, ly - oy as i64);
         match (hsh >> 40) % 3 {
             0 if rx >= 0 && ry >= 0 && rx < w && ry < h => c = col,
@@ -296,7 +330,7 @@ fn clutter(seed: u64, x: i64, y: i64) -> [f32; 3] {
                     c = col;
                 }
             }
-            2 if rx >= 0 && rx < w && ry >= 0 && ry < 5 => c = [35.0, 35.0, 40.0],
+            2 if rx >= 0 && rx < w && (0..5).contains(&ry) => c = [35.0, 35.0, 40.0],
             _ => {}
         }
     }
@@ -309,7 +343,10 @@ mod tests {
 
     #[test]
     fn deterministic_and_seed_dependent() {
-        let k = TextureKind::Wood { light: [200, 160, 110], dark: [120, 80, 50] };
+        let k = TextureKind::Wood {
+            light: [200, 160, 110],
+            dark: [120, 80, 50],
+        };
         let a = Texture::generate(k, 1);
         assert_eq!(a, Texture::generate(k, 1));
         assert_ne!(a, Texture::generate(k, 2));
@@ -325,13 +362,22 @@ mod tests {
     #[test]
     fn textured_kinds_have_contrast_plain_has_little() {
         let spread = |t: &Texture| {
-            let l: Vec<f32> = t.texels().iter().map(|p| ((p >> 8) & 0xff) as f32).collect();
+            let l: Vec<f32> = t
+                .texels()
+                .iter()
+                .map(|p| ((p >> 8) & 0xff) as f32)
+                .collect();
             let m = l.iter().sum::<f32>() / l.len() as f32;
             (l.iter().map(|v| (v - m).powi(2)).sum::<f32>() / l.len() as f32).sqrt()
         };
         let board = Texture::generate(TextureKind::CircuitBoard, 1);
         let clutter = Texture::generate(TextureKind::Clutter, 1);
-        let plain = Texture::generate(TextureKind::Plain { base: [150, 150, 150] }, 1);
+        let plain = Texture::generate(
+            TextureKind::Plain {
+                base: [150, 150, 150],
+            },
+            1,
+        );
         assert!(spread(&board) > 20.0 && spread(&clutter) > 20.0);
         assert!(spread(&plain) < 5.0);
     }

@@ -27,7 +27,10 @@ impl From<&Isometry3<f64>> for PoseTruth {
     fn from(p: &Isometry3<f64>) -> Self {
         let t = p.translation.vector;
         let q = p.rotation.coords;
-        Self { translation_m: [t.x, t.y, t.z], rotation_xyzw: [q.x, q.y, q.z, q.w] }
+        Self {
+            translation_m: [t.x, t.y, t.z],
+            rotation_xyzw: [q.x, q.y, q.z, q.w],
+        }
     }
 }
 
@@ -36,7 +39,10 @@ impl PoseTruth {
     pub fn to_isometry(&self) -> Isometry3<f64> {
         let [x, y, z, w] = self.rotation_xyzw;
         let q = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z));
-        Isometry3::from_parts(nalgebra::Translation3::from(nalgebra::Vector3::from(self.translation_m)), q)
+        Isometry3::from_parts(
+            nalgebra::Translation3::from(nalgebra::Vector3::from(self.translation_m)),
+            q,
+        )
     }
 }
 
@@ -134,7 +140,12 @@ pub struct Tolerances {
 
 impl Default for Tolerances {
     fn default() -> Self {
-        Self { keypoint_radius_px: 12.0, segment_distance_px: 8.0, segment_angle_rad: 10f64.to_radians(), segment_min_overlap: 0.5 }
+        Self {
+            keypoint_radius_px: 12.0,
+            segment_distance_px: 8.0,
+            segment_angle_rad: 10f64.to_radians(),
+            segment_min_overlap: 0.5,
+        }
     }
 }
 
@@ -146,7 +157,11 @@ impl Tolerances {
         }
         let s = f64::from(width_px) / 640.0;
         let d = Self::default();
-        Ok(Self { keypoint_radius_px: d.keypoint_radius_px * s, segment_distance_px: d.segment_distance_px * s, ..d })
+        Ok(Self {
+            keypoint_radius_px: d.keypoint_radius_px * s,
+            segment_distance_px: d.segment_distance_px * s,
+            ..d
+        })
     }
 
     /// Whether a keypoint at `(u, v)` is correct for a point part: within the radius of one
@@ -161,8 +176,18 @@ impl Tolerances {
 
     /// Whether a segment is correct for an edge part: along one of its visible alternatives
     /// within the distance, angle and overlap tolerances.
-    pub fn segment_correct(&self, truth: &FrameTruth, part: &str, a: [f64; 2], b: [f64; 2]) -> bool {
-        truth.segments.iter().filter(|s| s.part == part && s.visible).any(|s| self.segment_matches(s.endpoints_px, a, b))
+    pub fn segment_correct(
+        &self,
+        truth: &FrameTruth,
+        part: &str,
+        a: [f64; 2],
+        b: [f64; 2],
+    ) -> bool {
+        truth
+            .segments
+            .iter()
+            .filter(|s| s.part == part && s.visible)
+            .any(|s| self.segment_matches(s.endpoints_px, a, b))
     }
 
     /// Whether segment `a-b` lies along segment `truth` (tolerances as documented).
@@ -191,7 +216,13 @@ impl Tolerances {
     }
 
     /// Whether a PP selection `(a, b)` (pixels, either order) is correct for constraint `index`.
-    pub fn point_pair_correct(&self, truth: &FrameTruth, index: usize, a: [f64; 2], b: [f64; 2]) -> bool {
+    pub fn point_pair_correct(
+        &self,
+        truth: &FrameTruth,
+        index: usize,
+        a: [f64; 2],
+        b: [f64; 2],
+    ) -> bool {
         match truth.constraints.get(index).map(|c| &c.spec) {
             Some(ConstraintSpec::PointToPoint { tool, target }) => {
                 let ok = |p: [f64; 2], part: &str| self.keypoint_correct(truth, part, p[0], p[1]);
@@ -202,10 +233,17 @@ impl Tolerances {
     }
 
     /// Whether an LL selection of two segments (either order) is correct for constraint `index`.
-    pub fn line_pair_correct(&self, truth: &FrameTruth, index: usize, s1: [[f64; 2]; 2], s2: [[f64; 2]; 2]) -> bool {
+    pub fn line_pair_correct(
+        &self,
+        truth: &FrameTruth,
+        index: usize,
+        s1: [[f64; 2]; 2],
+        s2: [[f64; 2]; 2],
+    ) -> bool {
         match truth.constraints.get(index).map(|c| &c.spec) {
             Some(ConstraintSpec::LineToLine { tool, target }) => {
-                let ok = |s: [[f64; 2]; 2], part: &str| self.segment_correct(truth, part, s[0], s[1]);
+                let ok =
+                    |s: [[f64; 2]; 2], part: &str| self.segment_correct(truth, part, s[0], s[1]);
                 (ok(s1, tool) && ok(s2, target)) || (ok(s2, tool) && ok(s1, target))
             }
             _ => false,
@@ -222,17 +260,32 @@ mod tests {
         let t = Tolerances::default();
         let truth = [[100.0, 100.0], [200.0, 100.0]];
         assert!(t.segment_matches(truth, [110.0, 103.0], [190.0, 104.0]));
-        assert!(t.segment_matches(truth, [190.0, 104.0], [110.0, 103.0]), "order does not matter");
-        assert!(!t.segment_matches(truth, [110.0, 120.0], [190.0, 120.0]), "too far");
-        assert!(!t.segment_matches(truth, [110.0, 90.0], [190.0, 110.0]), "too steep (14 deg)");
-        assert!(!t.segment_matches(truth, [210.0, 100.0], [300.0, 100.0]), "no overlap");
+        assert!(
+            t.segment_matches(truth, [190.0, 104.0], [110.0, 103.0]),
+            "order does not matter"
+        );
+        assert!(
+            !t.segment_matches(truth, [110.0, 120.0], [190.0, 120.0]),
+            "too far"
+        );
+        assert!(
+            !t.segment_matches(truth, [110.0, 90.0], [190.0, 110.0]),
+            "too steep (14 deg)"
+        );
+        assert!(
+            !t.segment_matches(truth, [210.0, 100.0], [300.0, 100.0]),
+            "no overlap"
+        );
         let big = Tolerances::for_width(1280).unwrap();
         assert_eq!(big.keypoint_radius_px, 24.0);
     }
 
     #[test]
     fn pose_round_trip() {
-        let p = Isometry3::new(nalgebra::Vector3::new(0.1, -0.2, 0.3), nalgebra::Vector3::new(0.2, 0.5, -0.1));
+        let p = Isometry3::new(
+            nalgebra::Vector3::new(0.1, -0.2, 0.3),
+            nalgebra::Vector3::new(0.2, 0.5, -0.1),
+        );
         let back = PoseTruth::from(&p).to_isometry();
         assert!((back.translation.vector - p.translation.vector).norm() < 1e-12);
         assert!(back.rotation.angle_to(&p.rotation) < 1e-9);

@@ -44,11 +44,14 @@ impl VideoKind {
 impl std::str::FromStr for VideoKind {
     type Err = Error;
     fn from_str(s: &str) -> Result<Self> {
-        Self::ALL.into_iter().find(|k| k.as_str() == s).ok_or_else(|| Error::UnknownName {
-            what: "video kind",
-            name: s.to_owned(),
-            expected: Self::ALL.map(|k| k.as_str()).join(", "),
-        })
+        Self::ALL
+            .into_iter()
+            .find(|k| k.as_str() == s)
+            .ok_or_else(|| Error::UnknownName {
+                what: "video kind",
+                name: s.to_owned(),
+                expected: Self::ALL.map(|k| k.as_str()).join(", "),
+            })
     }
 }
 
@@ -68,14 +71,22 @@ pub struct VideoSpec {
 impl VideoSpec {
     /// Defaults: 400 frames at 30 fps.
     pub fn new(world: WorldConfig, kind: VideoKind) -> Self {
-        Self { world, kind, frames: 400, fps: 30.0 }
+        Self {
+            world,
+            kind,
+            frames: 400,
+            fps: 30.0,
+        }
     }
 
     /// Checks the settings.
     pub fn validate(&self) -> Result<()> {
         self.world.validate()?;
         if !(2..=100_000).contains(&self.frames) {
-            return Err(invalid("frames", format!("{} not in 2..=100000", self.frames)));
+            return Err(invalid(
+                "frames",
+                format!("{} not in 2..=100000", self.frames),
+            ));
         }
         if !(self.fps.is_finite() && self.fps > 0.0 && self.fps <= 1000.0) {
             return Err(invalid("fps", "must be in (0, 1000]"));
@@ -99,8 +110,12 @@ pub struct Video {
 /// Bell-shaped progress with hesitations (dips in speed) and reversals (negative lobes),
 /// normalised to run from 0 to 1 over `n` samples.
 fn progress_profile(n: usize, rng: &mut ChaCha8Rng) -> Vec<f64> {
-    let hes: Vec<(f64, f64)> = (0..rng.random_range(2..4)).map(|_| (rng.random_range(0.15..0.85), rng.random_range(0.02..0.05))).collect();
-    let rev: Vec<(f64, f64)> = (0..rng.random_range(1..3)).map(|_| (rng.random_range(0.2..0.8), rng.random_range(0.015..0.03))).collect();
+    let hes: Vec<(f64, f64)> = (0..rng.random_range(2..4))
+        .map(|_| (rng.random_range(0.15..0.85), rng.random_range(0.02..0.05)))
+        .collect();
+    let rev: Vec<(f64, f64)> = (0..rng.random_range(1..3))
+        .map(|_| (rng.random_range(0.2..0.8), rng.random_range(0.015..0.03)))
+        .collect();
     let mut s = Vec::with_capacity(n);
     let mut acc = 0.0;
     for i in 0..n {
@@ -139,7 +154,9 @@ impl Tremor {
     fn at(&self, axis: usize, t: f64) -> f64 {
         let f = [0.35, 0.9, 2.1];
         let a = [0.55, 0.3, 0.15];
-        (0..3).map(|k| a[k] * (std::f64::consts::TAU * f[k] * t + self.phases[axis][k]).sin()).sum()
+        (0..3)
+            .map(|k| a[k] * (std::f64::consts::TAU * f[k] * t + self.phases[axis][k]).sin())
+            .sum()
     }
 }
 
@@ -153,7 +170,12 @@ impl Video {
     pub fn new(spec: VideoSpec) -> Result<Self> {
         spec.validate()?;
         let mut world = World::new(spec.world.clone())?;
-        let mut rng = ChaCha8Rng::seed_from_u64(spec.world.seed.wrapping_mul(0x2545_F491).wrapping_add(0x5649_4445));
+        let mut rng = ChaCha8Rng::seed_from_u64(
+            spec.world
+                .seed
+                .wrapping_mul(0x2545_F491)
+                .wrapping_add(0x5649_4445),
+        );
         let n = spec.frames as usize;
         let dt = 1.0 / spec.fps;
         let variation = spec.world.variation;
@@ -164,20 +186,36 @@ impl Video {
             }
             VideoKind::RobotRandom | VideoKind::Kinesthetic => {
                 if matches!(world.task.motion, Motion::Hinge { .. }) {
-                    return Err(Error::Unsupported { what: format!("{} videos of {}", spec.kind.as_str(), world.task.name) });
+                    return Err(Error::Unsupported {
+                        what: format!("{} videos of {}", spec.kind.as_str(), world.task.name),
+                    });
                 }
                 let offset = Isometry3::from_parts(
-                    Translation3::new(rng.random_range(-0.01..0.01), rng.random_range(-0.01..0.01), rng.random_range(-0.01..0.01)),
-                    UnitQuaternion::from_scaled_axis(Vector3::new(rng.random_range(-0.08..0.08), rng.random_range(-0.08..0.08), rng.random_range(-0.15..0.15))),
+                    Translation3::new(
+                        rng.random_range(-0.01..0.01),
+                        rng.random_range(-0.01..0.01),
+                        rng.random_range(-0.01..0.01),
+                    ),
+                    UnitQuaternion::from_scaled_axis(Vector3::new(
+                        rng.random_range(-0.08..0.08),
+                        rng.random_range(-0.08..0.08),
+                        rng.random_range(-0.15..0.15),
+                    )),
                 );
                 world.attach_robot(offset)?;
-                let qs = if spec.kind == VideoKind::Kinesthetic { kinesthetic_path(&world, n, &mut rng)? } else { random_robot_path(&world, n, dt, &mut rng)? };
+                let qs = if spec.kind == VideoKind::Kinesthetic {
+                    kinesthetic_path(&world, n, &mut rng)?
+                } else {
+                    random_robot_path(&world, n, dt, &mut rng)?
+                };
                 let mut poses = Vec::with_capacity(n);
                 for q in &qs {
                     poses.push(world.robot_tool_pose(q)?);
                 }
                 let progress = if spec.kind == VideoKind::Kinesthetic {
-                    (0..n).map(|i| (i as f64 / (n as f64 * 0.85)).min(1.0)).collect()
+                    (0..n)
+                        .map(|i| (i as f64 / (n as f64 * 0.85)).min(1.0))
+                        .collect()
                 } else {
                     vec![0.0; n]
                 };
@@ -192,7 +230,9 @@ impl Video {
             .enumerate()
             .map(|(i, (pose, holder))| {
                 let phase = i as f64 / n as f64;
-                let world_from_occluder = (variation == Some(Variation::Occlusion) && (0.35..0.7).contains(&phase)).then(|| {
+                let world_from_occluder = (variation == Some(Variation::Occlusion)
+                    && (0.35..0.7).contains(&phase))
+                .then(|| {
                     let k = (phase - 0.35) / 0.35;
                     let mid = eye + (target - eye) * 0.45;
                     Isometry3::translation(mid.x - 0.35 + 0.7 * k, mid.y, mid.z - 0.05)
@@ -207,7 +247,12 @@ impl Video {
                 }
             })
             .collect();
-        Ok(Self { spec, world, states, progress })
+        Ok(Self {
+            spec,
+            world,
+            states,
+            progress,
+        })
     }
 
     /// Number of frames.
@@ -227,7 +272,11 @@ impl Video {
 
     /// Renders frame `index` with its ground truth.
     pub fn frame(&mut self, index: usize) -> Result<(RgbFrame, FrameTruth)> {
-        let state = self.states.get(index).cloned().ok_or_else(|| invalid("frame", format!("{index} >= {}", self.states.len())))?;
+        let state = self
+            .states
+            .get(index)
+            .cloned()
+            .ok_or_else(|| invalid("frame", format!("{index} >= {}", self.states.len())))?;
         self.world.render(&state)
     }
 
@@ -260,7 +309,13 @@ impl Video {
 
 /// The hand's path: random start, optional out-of-view detour, approach, goal; tremor that
 /// shrinks near the goal; progress with hesitations and reversals. Returns poses and progress.
-fn human_path(world: &World, n: usize, dt: f64, variation: Option<Variation>, rng: &mut ChaCha8Rng) -> (Vec<Isometry3<f64>>, Vec<f64>) {
+fn human_path(
+    world: &World,
+    n: usize,
+    dt: f64,
+    variation: Option<Variation>,
+    rng: &mut ChaCha8Rng,
+) -> (Vec<Isometry3<f64>>, Vec<f64>) {
     let task = &world.task;
     let target = world.world_from_target;
     let moving = ((n as f64) * 0.85).round().max(2.0) as usize;
@@ -279,7 +334,8 @@ fn human_path(world: &World, n: usize, dt: f64, variation: Option<Variation>, rn
                     let t = i as f64 * dt;
                     let fade = 1.0 - 0.85 * s.clamp(0.0, 1.0);
                     let angle = start + (goal_rad - start) * s + 0.05 * fade * tremor.at(0, t);
-                    let lift = 0.004 + 0.02 * (std::f64::consts::PI * s.clamp(0.0, 1.0)).sin() * fade;
+                    let lift =
+                        0.004 + 0.02 * (std::f64::consts::PI * s.clamp(0.0, 1.0)).sin() * fade;
                     TaskScene::hinge_pose(&target, angle, lift)
                 })
                 .collect()
@@ -287,12 +343,30 @@ fn human_path(world: &World, n: usize, dt: f64, variation: Option<Variation>, rn
         Motion::Free { approach_m } => {
             let goal = task.goal_pose(&target);
             let g = goal.translation.vector;
-            let start_t = g + Vector3::new(rng.random_range(-0.16..0.16), rng.random_range(-0.06..0.10), rng.random_range(0.10..0.22));
-            let axis = Vector3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0));
-            let axis = if axis.norm() < 1e-3 { Vector3::z() } else { axis.normalize() };
-            let start_r = UnitQuaternion::from_scaled_axis(axis * rng.random_range(0.3..0.7)) * goal.rotation;
+            let start_t = g + Vector3::new(
+                rng.random_range(-0.15..0.15),
+                rng.random_range(-0.04..0.10),
+                rng.random_range(0.10..0.18),
+            );
+            let axis = Vector3::new(
+                rng.random_range(-1.0..1.0),
+                rng.random_range(-1.0..1.0),
+                rng.random_range(-1.0..1.0),
+            );
+            let axis = if axis.norm() < 1e-3 {
+                Vector3::z()
+            } else {
+                axis.normalize()
+            };
+            let start_r =
+                UnitQuaternion::from_scaled_axis(axis * rng.random_range(0.3..0.7)) * goal.rotation;
             let pre = g + Vector3::new(0.0, 0.0, approach_m);
-            let mut ctrl = [start_t, start_t + (pre - start_t) * 0.5 + Vector3::new(0.0, 0.0, 0.04), pre, g];
+            let mut ctrl = [
+                start_t,
+                start_t + (pre - start_t) * 0.5 + Vector3::new(0.0, 0.0, 0.04),
+                pre,
+                g,
+            ];
             if variation == Some(Variation::OutOfView) {
                 // Swing far to the side (outside the frustum) mid-way.
                 let side = if rng.random_bool(0.5) { 1.0 } else { -1.0 };
@@ -307,11 +381,23 @@ fn human_path(world: &World, n: usize, dt: f64, variation: Option<Variation>, rn
                     let sc = s.clamp(-0.1, 1.0);
                     let fade = 1.0 - 0.9 * sc.clamp(0.0, 1.0);
                     // Past the approach waypoint the last 15% of progress is the vertical approach.
-                    let p = if sc < 0.85 { cubic_bezier(ctrl, (sc / 0.85).max(0.0)) + (ctrl[0] - ctrl[0]) * 0.0 } else { pre + (g - pre) * ((sc - 0.85) / 0.15) };
-                    let p = if sc < 0.0 { ctrl[0] + (ctrl[0] - ctrl[1]).normalize() * (-sc) * 0.1 } else { p };
+                    let p = if sc < 0.85 {
+                        cubic_bezier(ctrl, (sc / 0.85).max(0.0))
+                    } else {
+                        pre + (g - pre) * ((sc - 0.85) / 0.15)
+                    };
+                    let p = if sc < 0.0 {
+                        ctrl[0] + (ctrl[0] - ctrl[1]).normalize() * (-sc) * 0.1
+                    } else {
+                        p
+                    };
                     let r = start_r.slerp(&goal.rotation, (sc / 0.8).clamp(0.0, 1.0));
-                    let jitter = Vector3::new(tremor.at(0, t), tremor.at(1, t), tremor.at(2, t)) * (pos_amp * fade);
-                    let wobble = UnitQuaternion::from_scaled_axis(Vector3::new(tremor.at(3, t), tremor.at(4, t), tremor.at(5, t)) * (rot_amp * fade));
+                    let jitter = Vector3::new(tremor.at(0, t), tremor.at(1, t), tremor.at(2, t))
+                        * (pos_amp * fade);
+                    let wobble = UnitQuaternion::from_scaled_axis(
+                        Vector3::new(tremor.at(3, t), tremor.at(4, t), tremor.at(5, t))
+                            * (rot_amp * fade),
+                    );
                     Isometry3::from_parts(Translation3::from(p + jitter), wobble * r)
                 })
                 .collect()
@@ -323,17 +409,40 @@ fn human_path(world: &World, n: usize, dt: f64, variation: Option<Variation>, rn
 /// The nominal Gen3 configuration the IK starts from (arm bent over the table).
 pub const GEN3_HOME_RAD: [f64; 7] = [0.0, 0.35, 0.0, 2.0, 0.0, 0.8, 0.0];
 
-fn solve_ik(world: &World, world_from_tool: &Isometry3<f64>, initial: &[f64], seed: u64) -> Result<Vec<f64>> {
-    let rig = world.robot().ok_or_else(|| Error::Unsupported { what: "IK without a robot".into() })?;
-    let base_from_effector = rig.world_from_base.inverse() * world_from_tool * rig.effector_from_tool.inverse();
-    let cfg = geotask_kinova::IkConfig { seed, ..Default::default() };
+fn solve_ik(
+    world: &World,
+    world_from_tool: &Isometry3<f64>,
+    initial: &[f64],
+    seed: u64,
+) -> Result<Vec<f64>> {
+    let rig = world.robot().ok_or_else(|| Error::Unsupported {
+        what: "IK without a robot".into(),
+    })?;
+    let base_from_effector =
+        rig.world_from_base.inverse() * world_from_tool * rig.effector_from_tool.inverse();
+    let cfg = geotask_kinova::IkConfig {
+        seed,
+        ..Default::default()
+    };
     let sol = rig
         .arm
         .chain
-        .inverse(&geotask_kinova::IkTarget::Pose(base_from_effector), Some(initial), &cfg)
-        .map_err(|e| Error::Unsupported { what: format!("IK: {e}") })?;
+        .inverse(
+            &geotask_kinova::IkTarget::Pose(base_from_effector),
+            Some(initial),
+            &cfg,
+        )
+        .map_err(|e| Error::Unsupported {
+            what: format!("IK: {e}"),
+        })?;
     if !(sol.position_error_m < 2e-3 && sol.rotation_error_rad < 2e-2) {
-        return Err(Error::Unsupported { what: format!("IK did not reach the tool pose ({:.1} mm, {:.3} rad)", sol.position_error_m * 1e3, sol.rotation_error_rad) });
+        return Err(Error::Unsupported {
+            what: format!(
+                "IK did not reach the tool pose ({:.1} mm, {:.3} rad)",
+                sol.position_error_m * 1e3,
+                sol.rotation_error_rad
+            ),
+        });
     }
     Ok(sol.q)
 }
@@ -346,10 +455,24 @@ fn kinesthetic_path(world: &World, n: usize, rng: &mut ChaCha8Rng) -> Result<Vec
         Motion::Free { approach_m } => approach_m,
         Motion::Hinge { .. } => 0.05,
     };
-    let pre = Isometry3::from_parts(Translation3::from(goal.translation.vector + Vector3::new(0.0, 0.0, approach)), goal.rotation);
+    let pre = Isometry3::from_parts(
+        Translation3::from(goal.translation.vector + Vector3::new(0.0, 0.0, approach)),
+        goal.rotation,
+    );
     let start = Isometry3::from_parts(
-        Translation3::from(goal.translation.vector + Vector3::new(rng.random_range(-0.12..0.12), rng.random_range(-0.05..0.05), rng.random_range(0.12..0.2))),
-        UnitQuaternion::from_scaled_axis(Vector3::new(rng.random_range(-0.3..0.3), rng.random_range(-0.3..0.3), rng.random_range(-0.4..0.4))) * goal.rotation,
+        Translation3::from(
+            goal.translation.vector
+                + Vector3::new(
+                    rng.random_range(-0.12..0.12),
+                    rng.random_range(-0.05..0.05),
+                    rng.random_range(0.12..0.2),
+                ),
+        ),
+        UnitQuaternion::from_scaled_axis(Vector3::new(
+            rng.random_range(-0.3..0.3),
+            rng.random_range(-0.3..0.3),
+            rng.random_range(-0.4..0.4),
+        )) * goal.rotation,
     );
     let seed = rng.random();
     let q_goal = solve_ik(world, &goal, &GEN3_HOME_RAD, seed)?;
@@ -363,7 +486,11 @@ fn kinesthetic_path(world: &World, n: usize, rng: &mut ChaCha8Rng) -> Result<Vec
             let (a, b, s) = if i < split {
                 (&q_start, &q_pre, i as f64 / split.max(1) as f64)
             } else if i < moving {
-                (&q_pre, &q_goal, (i - split) as f64 / (moving - split).max(1) as f64)
+                (
+                    &q_pre,
+                    &q_goal,
+                    (i - split) as f64 / (moving - split).max(1) as f64,
+                )
             } else {
                 (&q_goal, &q_goal, 1.0)
             };
@@ -374,14 +501,37 @@ fn kinesthetic_path(world: &World, n: usize, rng: &mut ChaCha8Rng) -> Result<Vec
 
 /// Robot-random: around an IK configuration above the target, each joint follows a sum of
 /// sinusoids with random phases (amplitude 0.25 rad), clamped to the joint limits.
-fn random_robot_path(world: &World, n: usize, dt: f64, rng: &mut ChaCha8Rng) -> Result<Vec<Vec<f64>>> {
+fn random_robot_path(
+    world: &World,
+    n: usize,
+    dt: f64,
+    rng: &mut ChaCha8Rng,
+) -> Result<Vec<Vec<f64>>> {
     let goal = world.task.goal_pose(&world.world_from_target);
-    let centre = Isometry3::from_parts(Translation3::from(goal.translation.vector + Vector3::new(0.0, 0.0, 0.1)), goal.rotation);
+    let centre = Isometry3::from_parts(
+        Translation3::from(goal.translation.vector + Vector3::new(0.0, 0.0, 0.1)),
+        goal.rotation,
+    );
     let q0 = solve_ik(world, &centre, &GEN3_HOME_RAD, rng.random())?;
-    let rig = world.robot().ok_or_else(|| Error::Unsupported { what: "robot".into() })?;
+    let rig = world.robot().ok_or_else(|| Error::Unsupported {
+        what: "robot".into(),
+    })?;
     let joints = rig.arm.chain.joints().to_vec();
     let waves: Vec<[(f64, f64, f64); 2]> = (0..q0.len())
-        .map(|_| [(rng.random_range(0.05..0.2), rng.random_range(0.0..std::f64::consts::TAU), rng.random_range(0.1..0.25)), (rng.random_range(0.2..0.5), rng.random_range(0.0..std::f64::consts::TAU), rng.random_range(0.02..0.08))])
+        .map(|_| {
+            [
+                (
+                    rng.random_range(0.05..0.2),
+                    rng.random_range(0.0..std::f64::consts::TAU),
+                    rng.random_range(0.1..0.25),
+                ),
+                (
+                    rng.random_range(0.2..0.5),
+                    rng.random_range(0.0..std::f64::consts::TAU),
+                    rng.random_range(0.02..0.08),
+                ),
+            ]
+        })
         .collect();
     Ok((0..n)
         .map(|i| {
@@ -389,7 +539,10 @@ fn random_robot_path(world: &World, n: usize, dt: f64, rng: &mut ChaCha8Rng) -> 
             q0.iter()
                 .enumerate()
                 .map(|(j, &q)| {
-                    let d: f64 = waves[j].iter().map(|&(f, p, a)| a * ((std::f64::consts::TAU * f * t + p).sin() - p.sin())).sum();
+                    let d: f64 = waves[j]
+                        .iter()
+                        .map(|&(f, p, a)| a * ((std::f64::consts::TAU * f * t + p).sin() - p.sin()))
+                        .sum();
                     joints.get(j).map_or(q + d, |jt| jt.clamp(q + d))
                 })
                 .collect()
@@ -411,11 +564,18 @@ impl RobotScene {
     pub fn new(config: WorldConfig, grasp_offset: Isometry3<f64>) -> Result<Self> {
         let mut world = World::new(config)?;
         world.attach_robot(grasp_offset)?;
-        Ok(Self { world, frame_index: 0 })
+        Ok(Self {
+            world,
+            frame_index: 0,
+        })
     }
 
     /// A joint configuration holding the tool at `world_from_tool` (IK from [`GEN3_HOME_RAD`]).
-    pub fn configuration_for(&self, world_from_tool: &Isometry3<f64>, seed: u64) -> Result<Vec<f64>> {
+    pub fn configuration_for(
+        &self,
+        world_from_tool: &Isometry3<f64>,
+        seed: u64,
+    ) -> Result<Vec<f64>> {
         solve_ik(&self.world, world_from_tool, &GEN3_HOME_RAD, seed)
     }
 
@@ -438,14 +598,21 @@ impl RobotScene {
 
 /// A point `dist_m` above the goal (used to describe start poses in docs and tests).
 pub fn above(world: &World, dist_m: f64) -> Point3<f64> {
-    let g = world.task.goal_pose(&world.world_from_target).translation.vector;
+    let g = world
+        .task
+        .goal_pose(&world.world_from_target)
+        .translation
+        .vector;
     Point3::from(g + Vector3::new(0.0, 0.0, dist_m))
 }
 
 /// Renders a single still of a task: the tool at `phase` of a human path (0 = start, 1 = goal).
 pub fn still(config: WorldConfig, phase: f64) -> Result<(RgbFrame, FrameTruth)> {
     let frames = 60;
-    let mut video = Video::new(VideoSpec { frames, ..VideoSpec::new(config, VideoKind::Human) })?;
+    let mut video = Video::new(VideoSpec {
+        frames,
+        ..VideoSpec::new(config, VideoKind::Human)
+    })?;
     let i = ((phase.clamp(0.0, 1.0) * f64::from(frames - 1)).round()) as usize;
     video.frame(i)
 }
@@ -467,46 +634,86 @@ mod tests {
     #[test]
     fn human_path_progresses_but_not_monotonically() {
         for task in [TaskName::Hammering, TaskName::Sorting, TaskName::Folding] {
-            let v = Video::new(VideoSpec { frames: 200, ..VideoSpec::new(small(task), VideoKind::Human) }).unwrap();
+            let v = Video::new(VideoSpec {
+                frames: 200,
+                ..VideoSpec::new(small(task), VideoKind::Human)
+            })
+            .unwrap();
             let errs: Vec<f64> = (0..v.len())
                 .map(|i| {
                     let s = v.state(i).unwrap();
-                    v.world.task.task_error(&s.world_from_tool, &v.world.world_from_target).0
+                    v.world
+                        .task
+                        .task_error(&s.world_from_tool, &v.world.world_from_target)
+                        .0
                 })
                 .collect();
             assert!(errs[0] > 0.08, "{task}: start error {}", errs[0]);
-            assert!(errs[errs.len() - 1] < 0.01, "{task}: end error {}", errs[errs.len() - 1]);
+            assert!(
+                errs[errs.len() - 1] < 0.01,
+                "{task}: end error {}",
+                errs[errs.len() - 1]
+            );
             let rises = errs.windows(2).filter(|w| w[1] > w[0] + 1e-5).count();
             assert!(rises > 3, "{task}: error never rises ({rises})");
             let first = v.state(0).unwrap().world_from_tool;
             let last = v.state(v.len() - 1).unwrap().world_from_tool;
-            assert!(!v.world.task.is_success(&first, &v.world.world_from_target), "{task}: success at start");
-            assert!(v.world.task.is_success(&last, &v.world.world_from_target), "{task}: no success at goal");
+            assert!(
+                !v.world.task.is_success(&first, &v.world.world_from_target),
+                "{task}: success at start"
+            );
+            assert!(
+                v.world.task.is_success(&last, &v.world.world_from_target),
+                "{task}: no success at goal"
+            );
         }
     }
 
     #[test]
     fn same_seed_same_bytes_other_seed_other() {
-        let mut a = Video::new(VideoSpec { frames: 10, ..VideoSpec::new(small(TaskName::Sorting), VideoKind::Human) }).unwrap();
-        let mut b = Video::new(VideoSpec { frames: 10, ..VideoSpec::new(small(TaskName::Sorting), VideoKind::Human) }).unwrap();
+        let mut a = Video::new(VideoSpec {
+            frames: 10,
+            ..VideoSpec::new(small(TaskName::Sorting), VideoKind::Human)
+        })
+        .unwrap();
+        let mut b = Video::new(VideoSpec {
+            frames: 10,
+            ..VideoSpec::new(small(TaskName::Sorting), VideoKind::Human)
+        })
+        .unwrap();
         let mut other = small(TaskName::Sorting);
         other.seed = 1;
-        let mut c = Video::new(VideoSpec { frames: 10, ..VideoSpec::new(other, VideoKind::Human) }).unwrap();
+        let mut c = Video::new(VideoSpec {
+            frames: 10,
+            ..VideoSpec::new(other, VideoKind::Human)
+        })
+        .unwrap();
         let (fa, ta) = a.frame(5).unwrap();
         let (fb, tb) = b.frame(5).unwrap();
         let (fc, _) = c.frame(5).unwrap();
         assert_eq!(fa, fb);
-        assert_eq!(serde_json::to_string(&ta).unwrap(), serde_json::to_string(&tb).unwrap());
+        assert_eq!(
+            serde_json::to_string(&ta).unwrap(),
+            serde_json::to_string(&tb).unwrap()
+        );
         assert_ne!(fa, fc);
     }
 
     #[test]
     fn kinesthetic_reaches_the_goal_with_joint_states() {
-        let mut v = Video::new(VideoSpec { frames: 20, ..VideoSpec::new(small(TaskName::Hammering), VideoKind::Kinesthetic) }).unwrap();
+        let mut v = Video::new(VideoSpec {
+            frames: 20,
+            ..VideoSpec::new(small(TaskName::Hammering), VideoKind::Kinesthetic)
+        })
+        .unwrap();
         let (_, first) = v.frame(0).unwrap();
         let (_, last) = v.frame(19).unwrap();
         assert_eq!(last.joint_positions_rad.as_ref().map(Vec::len), Some(7));
         assert!(!first.success);
-        assert!(last.success, "{} m {} rad", last.position_error_m, last.angle_error_rad);
+        assert!(
+            last.success,
+            "{} m {} rad",
+            last.position_error_m, last.angle_error_rad
+        );
     }
 }

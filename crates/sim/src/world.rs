@@ -13,7 +13,9 @@ use crate::mesh::Mesh;
 use crate::raster::{DrawItem, Lighting, RenderSettings, Renderer, RgbFrame, Spotlight};
 use crate::task::{Body, ConstraintSpec, Grip, ObjectVariant, TaskName, TaskScene};
 use crate::texture::{Texture, TextureKind};
-use crate::truth::{ConstraintTruth, FrameTruth, PointTruth, PoseTruth, SegmentTruth, TRUTH_SCHEMA_VERSION};
+use crate::truth::{
+    ConstraintTruth, FrameTruth, PointTruth, PoseTruth, SegmentTruth, TRUTH_SCHEMA_VERSION,
+};
 
 /// The environmental variations (Tables 3.2, 5.2; Appendix A Fig. A.2).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -33,7 +35,13 @@ pub enum Variation {
 
 impl Variation {
     /// All variations.
-    pub const ALL: [Variation; 5] = [Self::RandomTarget, Self::MoveCamera, Self::Occlusion, Self::OutOfView, Self::Illumination];
+    pub const ALL: [Variation; 5] = [
+        Self::RandomTarget,
+        Self::MoveCamera,
+        Self::Occlusion,
+        Self::OutOfView,
+        Self::Illumination,
+    ];
 
     /// The command-line name.
     pub fn as_str(self) -> &'static str {
@@ -50,11 +58,14 @@ impl Variation {
 impl std::str::FromStr for Variation {
     type Err = Error;
     fn from_str(s: &str) -> Result<Self> {
-        Self::ALL.into_iter().find(|v| v.as_str() == s).ok_or_else(|| Error::UnknownName {
-            what: "variation",
-            name: s.to_owned(),
-            expected: Self::ALL.map(|v| v.as_str()).join(", "),
-        })
+        Self::ALL
+            .into_iter()
+            .find(|v| v.as_str() == s)
+            .ok_or_else(|| Error::UnknownName {
+                what: "variation",
+                name: s.to_owned(),
+                expected: Self::ALL.map(|v| v.as_str()).join(", "),
+            })
     }
 }
 
@@ -80,7 +91,15 @@ pub struct WorldConfig {
 impl WorldConfig {
     /// Defaults for a task: variant A, 640x480 Xtion, no variation, clutter 1, noise 2 DN, seed 0.
     pub fn new(task: TaskName) -> Self {
-        Self { task, variant: ObjectVariant::A, intrinsics: Intrinsics::default(), variation: None, clutter: 1, noise_sigma_dn: 2.0, seed: 0 }
+        Self {
+            task,
+            variant: ObjectVariant::A,
+            intrinsics: Intrinsics::default(),
+            variation: None,
+            clutter: 1,
+            noise_sigma_dn: 2.0,
+            seed: 0,
+        }
     }
 
     /// Checks the settings.
@@ -145,7 +164,9 @@ pub struct RobotRig {
 
 impl std::fmt::Debug for RobotRig {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("RobotRig").field("world_from_base", &self.world_from_base).finish_non_exhaustive()
+        f.debug_struct("RobotRig")
+            .field("world_from_base", &self.world_from_base)
+            .finish_non_exhaustive()
     }
 }
 
@@ -174,14 +195,17 @@ pub struct World {
 
 impl std::fmt::Debug for World {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("World").field("config", &self.config).field("camera", &self.camera).finish_non_exhaustive()
+        f.debug_struct("World")
+            .field("config", &self.config)
+            .field("camera", &self.camera)
+            .finish_non_exhaustive()
     }
 }
 
 /// Nominal camera: in front of and above the table, looking at the workspace.
-pub const CAMERA_EYE_M: [f64; 3] = [0.0, -0.62, 0.50];
+pub const CAMERA_EYE_M: [f64; 3] = [0.0, -0.44, 0.40];
 /// Nominal look-at point.
-pub const CAMERA_TARGET_M: [f64; 3] = [0.0, 0.06, 0.07];
+pub const CAMERA_TARGET_M: [f64; 3] = [0.0, 0.07, 0.10];
 
 fn look_rotation(dir: Vector3<f64>) -> UnitQuaternion<f64> {
     UnitQuaternion::rotation_between(&Vector3::z(), &dir).unwrap_or_else(UnitQuaternion::identity)
@@ -192,24 +216,46 @@ impl World {
     pub fn new(config: WorldConfig) -> Result<Self> {
         config.validate()?;
         let mut rng = ChaCha8Rng::seed_from_u64(config.seed ^ 0x5749_4f52_4c44);
-        let task = TaskScene::new(config.task, config.variant, config.seed.wrapping_mul(31).wrapping_add(7))?;
+        let task = TaskScene::new(
+            config.task,
+            config.variant,
+            config.seed.wrapping_mul(31).wrapping_add(7),
+        )?;
         let mut textures = task.textures.clone();
         let mut add = |t: Texture| {
             textures.push(t);
             textures.len() - 1
         };
         let seed = config.seed;
-        let table = add(Texture::generate(TextureKind::Fabric { base: [92, 104, 98] }, seed ^ 1));
-        let wall = add(Texture::generate(if config.clutter == 0 { TextureKind::Wall } else { TextureKind::Clutter }, seed ^ 2));
+        let table = add(Texture::generate(
+            TextureKind::Fabric { base: [58, 66, 62] },
+            seed ^ 1,
+        ));
+        let wall = add(Texture::generate(
+            if config.clutter == 0 {
+                TextureKind::Wall
+            } else {
+                TextureKind::Clutter
+            },
+            seed ^ 2,
+        ));
         let skin = add(Texture::generate(TextureKind::Skin, seed ^ 3));
         let occluder_texture = add(Texture::generate(TextureKind::Cardboard, seed ^ 4));
         let mut statics = vec![
-            Drawable { mesh: Mesh::grid(2.4, 1.6, 12, 8, 0.5), texture: table, double_sided: false, world_from_object: Isometry3::translation(0.0, 0.1, 0.0) },
+            Drawable {
+                mesh: Mesh::grid(2.4, 1.6, 12, 8, 0.5),
+                texture: table,
+                double_sided: false,
+                world_from_object: Isometry3::translation(0.0, 0.1, 0.0),
+            },
             Drawable {
                 mesh: Mesh::grid(2.4, 1.4, 12, 7, 0.7),
                 texture: wall,
                 double_sided: false,
-                world_from_object: Isometry3::from_parts(Translation3::new(0.0, 0.9, 0.7), UnitQuaternion::from_scaled_axis(Vector3::x() * std::f64::consts::FRAC_PI_2)),
+                world_from_object: Isometry3::from_parts(
+                    Translation3::new(0.0, 0.9, 0.7),
+                    UnitQuaternion::from_scaled_axis(Vector3::x() * std::f64::consts::FRAC_PI_2),
+                ),
             },
         ];
         // Distractors: boxes and boards on the table, away from the task's workspace.
@@ -218,18 +264,36 @@ impl World {
             1 => 2,
             _ => 5,
         };
-        let kinds = [TextureKind::Cardboard, TextureKind::CircuitBoard, TextureKind::PrintedPlastic { base: [240, 240, 235], ink: [30, 60, 160] }, TextureKind::Clutter];
+        let kinds = [
+            TextureKind::Cardboard,
+            TextureKind::CircuitBoard,
+            TextureKind::PrintedPlastic {
+                base: [240, 240, 235],
+                ink: [30, 60, 160],
+            },
+            TextureKind::Clutter,
+        ];
         for i in 0..n_distractors {
-            let tex = add(Texture::generate(kinds[i % kinds.len()], seed ^ (10 + i as u64)));
+            let tex = add(Texture::generate(
+                kinds[i % kinds.len()],
+                seed ^ (10 + i as u64),
+            ));
             let side = if i % 2 == 0 { -1.0 } else { 1.0 };
             let x = side * rng.random_range(0.25..0.42);
             let y = rng.random_range(-0.05..0.35);
-            let size = [rng.random_range(0.05..0.14), rng.random_range(0.05..0.12), rng.random_range(0.02..0.12)];
+            let size = [
+                rng.random_range(0.05..0.14),
+                rng.random_range(0.05..0.12),
+                rng.random_range(0.02..0.12),
+            ];
             statics.push(Drawable {
                 mesh: Mesh::cuboid(size, 0.15),
                 texture: tex,
                 double_sided: false,
-                world_from_object: Isometry3::from_parts(Translation3::new(x, y, size[2] / 2.0), UnitQuaternion::from_scaled_axis(Vector3::z() * rng.random_range(-0.6..0.6))),
+                world_from_object: Isometry3::from_parts(
+                    Translation3::new(x, y, size[2] / 2.0),
+                    UnitQuaternion::from_scaled_axis(Vector3::z() * rng.random_range(-0.6..0.6)),
+                ),
             });
         }
         let mut world_from_target = task.world_from_target;
@@ -239,21 +303,45 @@ impl World {
             Some(Variation::RandomTarget) => {
                 let t = world_from_target.translation.vector;
                 world_from_target = Isometry3::from_parts(
-                    Translation3::new(t.x + rng.random_range(-0.10..0.10), t.y + rng.random_range(-0.06..0.06), t.z),
-                    UnitQuaternion::from_scaled_axis(Vector3::z() * rng.random_range(-0.6..0.6)) * world_from_target.rotation,
+                    Translation3::new(
+                        t.x + rng.random_range(-0.10..0.10),
+                        t.y + rng.random_range(-0.06..0.06),
+                        t.z,
+                    ),
+                    UnitQuaternion::from_scaled_axis(Vector3::z() * rng.random_range(-0.6..0.6))
+                        * world_from_target.rotation,
                 );
             }
             Some(Variation::MoveCamera) => {
-                eye += Vector3::new(rng.random_range(-0.15..0.15), rng.random_range(-0.08..0.08), rng.random_range(-0.10..0.10));
-                look += Vector3::new(rng.random_range(-0.04..0.04), rng.random_range(-0.04..0.04), rng.random_range(-0.03..0.03));
+                eye += Vector3::new(
+                    rng.random_range(-0.15..0.15),
+                    rng.random_range(-0.08..0.08),
+                    rng.random_range(-0.10..0.10),
+                );
+                look += Vector3::new(
+                    rng.random_range(-0.04..0.04),
+                    rng.random_range(-0.04..0.04),
+                    rng.random_range(-0.03..0.03),
+                );
             }
             _ => {}
         }
         for (mesh, texture, double_sided) in &task.target.parts {
-            statics.push(Drawable { mesh: mesh.clone(), texture: *texture, double_sided: *double_sided, world_from_object: world_from_target });
+            statics.push(Drawable {
+                mesh: mesh.clone(),
+                texture: *texture,
+                double_sided: *double_sided,
+                world_from_object: world_from_target,
+            });
         }
         let camera = Camera::look_at(config.intrinsics, eye, look, Vector3::z())?;
-        let renderer = Renderer::new(config.intrinsics, RenderSettings { noise_sigma_dn: config.noise_sigma_dn, ..Default::default() })?;
+        let renderer = Renderer::new(
+            config.intrinsics,
+            RenderSettings {
+                noise_sigma_dn: config.noise_sigma_dn,
+                ..Default::default()
+            },
+        )?;
         let hand = [fist_mesh(), pinch_mesh(&task)];
         Ok(Self {
             lighting: Lighting::default(),
@@ -263,7 +351,10 @@ impl World {
             forearm: Mesh::capsule(0.03, 0.40, 12, 0.1),
             occluder: {
                 let mut m = Mesh::cuboid([0.16, 0.01, 0.22], 0.2);
-                m.append(&Mesh::cylinder(0.008, 0.5, 8, 0.1), &Isometry3::translation(0.0, 0.0, 0.1));
+                m.append(
+                    &Mesh::cylinder(0.008, 0.5, 8, 0.1),
+                    &Isometry3::translation(0.0, 0.0, 0.1),
+                );
                 m
             },
             skin,
@@ -280,27 +371,43 @@ impl World {
     /// Adds the Gen3 (base placed behind the target, facing the camera) holding the tool with
     /// `grasp_offset` applied to the nominal grasp (the per-trial displacement of 6.5 / 7.5).
     pub fn attach_robot(&mut self, grasp_offset: Isometry3<f64>) -> Result<&RobotRig> {
-        let grasp_from_effector = Isometry3::from_parts(Translation3::new(0.0, 0.0, 0.0), grasp_to_gripper(self.task.grip));
-        let effector_from_tool = (self.task.tool_from_grasp * grasp_offset * grasp_from_effector).inverse();
-        let arm = geotask_kinova::Gen3::new().map_err(|e| Error::Unsupported { what: format!("Gen3 model: {e}") })?;
+        let grasp_from_effector = Isometry3::from_parts(
+            Translation3::new(0.0, 0.0, 0.0),
+            grasp_to_gripper(self.task.grip),
+        );
+        let effector_from_tool =
+            (self.task.tool_from_grasp * grasp_offset * grasp_from_effector).inverse();
+        let arm = geotask_kinova::Gen3::new().map_err(|e| Error::Unsupported {
+            what: format!("Gen3 model: {e}"),
+        })?;
         let mut link_textures = Vec::new();
         for link in &arm.visual.links {
             let c = link.rgb.map(|v| (v.clamp(0.0, 1.0) * 255.0) as u8);
-            self.textures.push(Texture::generate(TextureKind::Plain { base: c }, 77));
+            self.textures
+                .push(Texture::generate(TextureKind::Plain { base: c }, 77));
             link_textures.push(self.textures.len() - 1);
         }
-        let mut gripper = Mesh::cuboid([0.06, 0.09, 0.05], 0.1).transformed(&Isometry3::translation(0.0, 0.0, -0.045));
+        let mut gripper = Mesh::cuboid([0.06, 0.09, 0.05], 0.1)
+            .transformed(&Isometry3::translation(0.0, 0.0, -0.045));
         for side in [-1.0, 1.0] {
-            gripper.append(&Mesh::cuboid([0.02, 0.012, 0.06], 0.1), &Isometry3::translation(0.0, side * 0.03, -0.0));
+            gripper.append(
+                &Mesh::cuboid([0.02, 0.012, 0.06], 0.1),
+                &Isometry3::translation(0.0, side * 0.03, -0.0),
+            );
         }
         self.robot = Some(RobotRig {
             arm,
-            world_from_base: Isometry3::from_parts(Translation3::new(0.0, 0.62, 0.0), UnitQuaternion::from_scaled_axis(Vector3::z() * -std::f64::consts::FRAC_PI_2)),
+            world_from_base: Isometry3::from_parts(
+                Translation3::new(0.0, 0.62, 0.0),
+                UnitQuaternion::from_scaled_axis(Vector3::z() * -std::f64::consts::FRAC_PI_2),
+            ),
             effector_from_tool,
             link_textures,
             gripper,
         });
-        self.robot.as_ref().ok_or_else(|| Error::Unsupported { what: "robot".into() })
+        self.robot.as_ref().ok_or_else(|| Error::Unsupported {
+            what: "robot".into(),
+        })
     }
 
     /// The attached robot, if any.
@@ -310,8 +417,14 @@ impl World {
 
     /// The tool pose for joint positions `q` of the attached robot.
     pub fn robot_tool_pose(&self, q: &[f64]) -> Result<Isometry3<f64>> {
-        let rig = self.robot.as_ref().ok_or_else(|| Error::Unsupported { what: "robot_tool_pose without attach_robot".into() })?;
-        let base_from_effector = rig.arm.chain.base_from_effector(q).map_err(|e| invalid("q", e.to_string()))?;
+        let rig = self.robot.as_ref().ok_or_else(|| Error::Unsupported {
+            what: "robot_tool_pose without attach_robot".into(),
+        })?;
+        let base_from_effector = rig
+            .arm
+            .chain
+            .base_from_effector(q)
+            .map_err(|e| invalid("q", e.to_string()))?;
         Ok(rig.world_from_base * base_from_effector * rig.effector_from_tool)
     }
 
@@ -346,52 +459,129 @@ impl World {
             Holder::None => {}
             Holder::Hand => {
                 // Forearm from the wrist towards a shoulder up and behind the workspace.
-                let wrist = world_from_grasp * Point3::new(0.0, 0.0, if self.task.grip == Grip::Pinch { 0.06 } else { 0.03 });
+                let wrist = world_from_grasp
+                    * Point3::new(
+                        0.0,
+                        0.0,
+                        if self.task.grip == Grip::Pinch {
+                            0.06
+                        } else {
+                            0.03
+                        },
+                    );
                 let dir = Vector3::new(0.25, 0.55, 0.8).normalize();
-                robot_meshes.push((self.forearm.transformed(&Isometry3::from_parts(Translation3::from(wrist.coords), look_rotation(dir))), self.skin));
+                robot_meshes.push((
+                    self.forearm.transformed(&Isometry3::from_parts(
+                        Translation3::from(wrist.coords),
+                        look_rotation(dir),
+                    )),
+                    self.skin,
+                ));
             }
             Holder::Robot(q) => {
-                let rig = self.robot.as_ref().ok_or_else(|| Error::Unsupported { what: "Holder::Robot without attach_robot".into() })?;
-                let poses = rig.arm.chain.forward(q).map_err(|e| invalid("q", e.to_string()))?;
-                let placed = rig.arm.visual.placed(&poses).map_err(|e| invalid("q", e.to_string()))?;
+                let rig = self.robot.as_ref().ok_or_else(|| Error::Unsupported {
+                    what: "Holder::Robot without attach_robot".into(),
+                })?;
+                let poses = rig
+                    .arm
+                    .chain
+                    .forward(q)
+                    .map_err(|e| invalid("q", e.to_string()))?;
+                let placed = rig
+                    .arm
+                    .visual
+                    .placed(&poses)
+                    .map_err(|e| invalid("q", e.to_string()))?;
                 for (link, shape) in placed {
                     let tex = rig.link_textures.get(link).copied().unwrap_or(self.skin);
                     let mesh = match shape {
-                        geotask_kinova::Shape::Capsule { start, end, radius_m } => {
+                        geotask_kinova::Shape::Capsule {
+                            start,
+                            end,
+                            radius_m,
+                        } => {
                             let d = end - start;
                             let len = d.norm();
-                            let pose = Isometry3::from_parts(Translation3::from(start.coords), if len > 1e-9 { look_rotation(d / len) } else { UnitQuaternion::identity() });
-                            Mesh::capsule(radius_m, len, 14, 0.2).transformed(&(rig.world_from_base * pose))
+                            let pose = Isometry3::from_parts(
+                                Translation3::from(start.coords),
+                                if len > 1e-9 {
+                                    look_rotation(d / len)
+                                } else {
+                                    UnitQuaternion::identity()
+                                },
+                            );
+                            Mesh::capsule(radius_m, len, 14, 0.2)
+                                .transformed(&(rig.world_from_base * pose))
                         }
-                        geotask_kinova::Shape::Cuboid { frame_from_box, half_extents_m } => {
-                            Mesh::cuboid((half_extents_m * 2.0).into(), 0.2).transformed(&(rig.world_from_base * frame_from_box))
-                        }
+                        geotask_kinova::Shape::Cuboid {
+                            frame_from_box,
+                            half_extents_m,
+                        } => Mesh::cuboid((half_extents_m * 2.0).into(), 0.2)
+                            .transformed(&(rig.world_from_base * frame_from_box)),
                     };
                     robot_meshes.push((mesh, tex));
                 }
                 let world_from_effector = state.world_from_tool * rig.effector_from_tool.inverse();
-                robot_meshes.push((rig.gripper.transformed(&world_from_effector), rig.link_textures.last().copied().unwrap_or(self.skin)));
+                robot_meshes.push((
+                    rig.gripper.transformed(&world_from_effector),
+                    rig.link_textures.last().copied().unwrap_or(self.skin),
+                ));
             }
         }
         let mut items: Vec<DrawItem<'_>> = Vec::with_capacity(self.statics.len() + 8);
         for d in &self.statics {
-            items.push(DrawItem { mesh: &d.mesh, texture: &self.textures[d.texture], world_from_object: d.world_from_object, double_sided: d.double_sided });
+            items.push(DrawItem {
+                mesh: &d.mesh,
+                texture: &self.textures[d.texture],
+                world_from_object: d.world_from_object,
+                double_sided: d.double_sided,
+            });
         }
         for (mesh, texture, double_sided) in &self.task.tool.parts {
-            items.push(DrawItem { mesh, texture: &self.textures[*texture], world_from_object: state.world_from_tool, double_sided: *double_sided });
+            items.push(DrawItem {
+                mesh,
+                texture: &self.textures[*texture],
+                world_from_object: state.world_from_tool,
+                double_sided: *double_sided,
+            });
         }
         if state.holder == Holder::Hand {
-            let mesh = if self.task.grip == Grip::Fist { &self.hand[0] } else { &self.hand[1] };
-            items.push(DrawItem { mesh, texture: &self.textures[self.skin], world_from_object: world_from_grasp, double_sided: false });
+            let mesh = if self.task.grip == Grip::Fist {
+                &self.hand[0]
+            } else {
+                &self.hand[1]
+            };
+            items.push(DrawItem {
+                mesh,
+                texture: &self.textures[self.skin],
+                world_from_object: world_from_grasp,
+                double_sided: false,
+            });
         }
         for (mesh, tex) in &robot_meshes {
-            items.push(DrawItem { mesh, texture: &self.textures[*tex], world_from_object: Isometry3::identity(), double_sided: false });
+            items.push(DrawItem {
+                mesh,
+                texture: &self.textures[*tex],
+                world_from_object: Isometry3::identity(),
+                double_sided: false,
+            });
         }
         if let Some(pose) = state.world_from_occluder {
-            items.push(DrawItem { mesh: &self.occluder, texture: &self.textures[self.occluder_texture], world_from_object: pose, double_sided: false });
+            items.push(DrawItem {
+                mesh: &self.occluder,
+                texture: &self.textures[self.occluder_texture],
+                world_from_object: pose,
+                double_sided: false,
+            });
         }
-        let noise_seed = self.config.seed.wrapping_mul(0x9E37_79B9).wrapping_add(u64::from(state.frame_index));
-        let frame = self.renderer.render(&self.camera, &lighting, &items, noise_seed)?;
+        let noise_seed = self
+            .config
+            .seed
+            .wrapping_mul(0x9E37_79B9)
+            .wrapping_add(u64::from(state.frame_index));
+        let frame = self
+            .renderer
+            .render(&self.camera, &lighting, &items, noise_seed)?;
         drop(items);
         let truth = self.truth(state);
         Ok((frame, truth))
@@ -399,60 +589,118 @@ impl World {
 
     /// The ground truth of `state` against the last rendered depth buffer.
     fn truth(&self, state: &FrameState) -> FrameTruth {
-        let pose = |b: Body| if b == Body::Tool { state.world_from_tool } else { self.world_from_target };
+        let pose = |b: Body| {
+            if b == Body::Tool {
+                state.world_from_tool
+            } else {
+                self.world_from_target
+            }
+        };
         let tol = 0.006;
         let mut points = Vec::new();
         for part in &self.task.points {
             for (i, p) in part.points_m.iter().enumerate() {
                 let w = pose(part.body) * Point3::from(*p);
                 let (u, v, depth, ok) = match self.camera.project(&w) {
-                    Some(pr) => (pr.u_px, pr.v_px, pr.depth_m, self.camera.in_image(pr.u_px, pr.v_px)),
+                    Some(pr) => (
+                        pr.u_px,
+                        pr.v_px,
+                        pr.depth_m,
+                        self.camera.in_image(pr.u_px, pr.v_px),
+                    ),
                     None => (f64::NAN, f64::NAN, 0.0, false),
                 };
                 let visible = ok && self.renderer.is_visible(&self.camera, &w, tol);
-                points.push(PointTruth { part: part.name.clone(), body: part.body, index: i, u_px: finite(u), v_px: finite(v), depth_m: depth, visible });
+                points.push(PointTruth {
+                    part: part.name.clone(),
+                    body: part.body,
+                    index: i,
+                    u_px: finite(u),
+                    v_px: finite(v),
+                    depth_m: depth,
+                    visible,
+                });
             }
         }
         let mut segments = Vec::new();
         for part in &self.task.edges {
             for (i, s) in part.segments_m.iter().enumerate() {
-                let (a, b) = (pose(part.body) * Point3::from(s[0]), pose(part.body) * Point3::from(s[1]));
-                let ends = [a, b].map(|p| self.camera.project(&p).map(|pr| [pr.u_px, pr.v_px]).unwrap_or([0.0, 0.0]));
+                let (a, b) = (
+                    pose(part.body) * Point3::from(s[0]),
+                    pose(part.body) * Point3::from(s[1]),
+                );
+                let ends = [a, b].map(|p| {
+                    self.camera
+                        .project(&p)
+                        .map(|pr| [pr.u_px, pr.v_px])
+                        .unwrap_or([0.0, 0.0])
+                });
                 let seen = (0..9)
                     .filter(|k| {
                         let p = a + (b - a) * (f64::from(*k) / 8.0);
-                        self.camera.project(&p).is_some_and(|pr| self.camera.in_image(pr.u_px, pr.v_px)) && self.renderer.is_visible(&self.camera, &p, tol)
+                        self.camera
+                            .project(&p)
+                            .is_some_and(|pr| self.camera.in_image(pr.u_px, pr.v_px))
+                            && self.renderer.is_visible(&self.camera, &p, tol)
                     })
                     .count();
                 let frac = seen as f64 / 9.0;
-                segments.push(SegmentTruth { part: part.name.clone(), body: part.body, index: i, endpoints_px: ends, visible_fraction: frac, visible: frac >= 0.5 });
+                segments.push(SegmentTruth {
+                    part: part.name.clone(),
+                    body: part.body,
+                    index: i,
+                    endpoints_px: ends,
+                    visible_fraction: frac,
+                    visible: frac >= 0.5,
+                });
             }
         }
-        let primary_px = |name: &str| points.iter().find(|p| p.part == name && p.index == 0).map(|p| [p.u_px, p.v_px]);
-        let primary_seg = |name: &str| segments.iter().find(|s| s.part == name && s.index == 0).map(|s| s.endpoints_px);
+        let primary_px = |name: &str| {
+            points
+                .iter()
+                .find(|p| p.part == name && p.index == 0)
+                .map(|p| [p.u_px, p.v_px])
+        };
+        let primary_seg = |name: &str| {
+            segments
+                .iter()
+                .find(|s| s.part == name && s.index == 0)
+                .map(|s| s.endpoints_px)
+        };
         let constraints = self
             .task
             .constraints
             .iter()
             .map(|c| {
                 let image_error = match c {
-                    ConstraintSpec::PointToPoint { tool, target } => match (primary_px(tool), primary_px(target)) {
-                        (Some(a), Some(b)) => (a[0] - b[0]).hypot(a[1] - b[1]),
-                        _ => 0.0,
-                    },
-                    ConstraintSpec::PointToLine { tool, target } => match (primary_px(tool), primary_seg(target)) {
-                        (Some(p), Some([s0, s1])) => point_line_distance(p, s0, s1),
-                        _ => 0.0,
-                    },
-                    ConstraintSpec::LineToLine { tool, target } => match (primary_seg(tool), primary_seg(target)) {
-                        (Some(a), Some(b)) => line_sine(a, b),
-                        _ => 0.0,
-                    },
+                    ConstraintSpec::PointToPoint { tool, target } => {
+                        match (primary_px(tool), primary_px(target)) {
+                            (Some(a), Some(b)) => (a[0] - b[0]).hypot(a[1] - b[1]),
+                            _ => 0.0,
+                        }
+                    }
+                    ConstraintSpec::PointToLine { tool, target } => {
+                        match (primary_px(tool), primary_seg(target)) {
+                            (Some(p), Some([s0, s1])) => point_line_distance(p, s0, s1),
+                            _ => 0.0,
+                        }
+                    }
+                    ConstraintSpec::LineToLine { tool, target } => {
+                        match (primary_seg(tool), primary_seg(target)) {
+                            (Some(a), Some(b)) => line_sine(a, b),
+                            _ => 0.0,
+                        }
+                    }
                 };
-                ConstraintTruth { spec: c.clone(), image_error: finite(image_error) }
+                ConstraintTruth {
+                    spec: c.clone(),
+                    image_error: finite(image_error),
+                }
             })
             .collect();
-        let (position_error_m, angle_error_rad) = self.task.task_error(&state.world_from_tool, &self.world_from_target);
+        let (position_error_m, angle_error_rad) = self
+            .task
+            .task_error(&state.world_from_tool, &self.world_from_target);
         FrameTruth {
             schema_version: TRUTH_SCHEMA_VERSION,
             frame_index: state.frame_index,
@@ -470,7 +718,8 @@ impl World {
             constraints,
             position_error_m,
             angle_error_rad,
-            success: position_error_m <= self.task.success.max_position_error_m && angle_error_rad <= self.task.success.max_angle_error_rad,
+            success: position_error_m <= self.task.success.max_position_error_m
+                && angle_error_rad <= self.task.success.max_angle_error_rad,
         }
     }
 }
@@ -493,7 +742,11 @@ fn line_sine(a: [[f64; 2]; 2], b: [[f64; 2]; 2]) -> f64 {
     let d1 = [a[1][0] - a[0][0], a[1][1] - a[0][1]];
     let d2 = [b[1][0] - b[0][0], b[1][1] - b[0][1]];
     let n = d1[0].hypot(d1[1]) * d2[0].hypot(d2[1]);
-    if n < 1e-12 { 0.0 } else { ((d1[0] * d2[1] - d1[1] * d2[0]) / n).abs() }
+    if n < 1e-12 {
+        0.0
+    } else {
+        ((d1[0] * d2[1] - d1[1] * d2[0]) / n).abs()
+    }
 }
 
 /// Rotation from the grasp frame to the gripper (Gen3 effector z = approach direction).
@@ -507,15 +760,28 @@ fn grasp_to_gripper(grip: Grip) -> UnitQuaternion<f64> {
 
 /// A fist around a handle along the grasp frame's x axis.
 fn fist_mesh() -> Mesh {
-    let mut m = Mesh::cuboid([0.08, 0.05, 0.058], 0.1).transformed(&Isometry3::translation(0.0, 0.0, 0.01));
+    let mut m =
+        Mesh::cuboid([0.08, 0.05, 0.058], 0.1).transformed(&Isometry3::translation(0.0, 0.0, 0.01));
     for i in 0..4 {
         let x = -0.03 + 0.02 * f64::from(i);
         let knuckle = Mesh::cylinder(0.0105, 0.05, 10, 0.1);
-        m.append(&knuckle, &Isometry3::from_parts(Translation3::new(x, -0.025, 0.0), UnitQuaternion::from_scaled_axis(Vector3::x() * -std::f64::consts::FRAC_PI_2)));
+        m.append(
+            &knuckle,
+            &Isometry3::from_parts(
+                Translation3::new(x, -0.025, 0.0),
+                UnitQuaternion::from_scaled_axis(Vector3::x() * -std::f64::consts::FRAC_PI_2),
+            ),
+        );
     }
     // Thumb along the handle on top.
     let thumb = Mesh::capsule(0.011, 0.05, 10, 0.1);
-    m.append(&thumb, &Isometry3::from_parts(Translation3::new(-0.04, -0.012, 0.036), UnitQuaternion::from_scaled_axis(Vector3::y() * -std::f64::consts::FRAC_PI_2)));
+    m.append(
+        &thumb,
+        &Isometry3::from_parts(
+            Translation3::new(-0.04, -0.012, 0.036),
+            UnitQuaternion::from_scaled_axis(Vector3::y() * -std::f64::consts::FRAC_PI_2),
+        ),
+    );
     m
 }
 
@@ -526,19 +792,32 @@ fn pinch_mesh(task: &TaskScene) -> Mesh {
     let (mut lo, mut hi) = (f64::MAX, f64::MIN);
     for (mesh, _, _) in &task.tool.parts {
         for p in &mesh.positions {
-            let q = grasp_from_tool * Point3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
+            let q =
+                grasp_from_tool * Point3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
             if q.x.abs() < 0.03 && q.z.abs() < 0.04 {
                 lo = lo.min(q.y);
                 hi = hi.max(q.y);
             }
         }
     }
-    let half = if lo < hi { lo.abs().min(hi.abs()).clamp(0.004, 0.04) } else { 0.01 };
-    let mut m = Mesh::cuboid([0.065, 0.085, 0.03], 0.1).transformed(&Isometry3::translation(0.0, 0.0, 0.055));
+    let half = if lo < hi {
+        lo.abs().min(hi.abs()).clamp(0.004, 0.04)
+    } else {
+        0.01
+    };
+    let mut m = Mesh::cuboid([0.065, 0.085, 0.03], 0.1)
+        .transformed(&Isometry3::translation(0.0, 0.0, 0.055));
     for (side, n) in [(-1.0, 1), (1.0, 2)] {
         for k in 0..n {
-            let x = if n == 1 { 0.0 } else { -0.012 + 0.024 * f64::from(k) };
-            m.append(&Mesh::capsule(0.0085, 0.05, 10, 0.1), &Isometry3::translation(x, side * (half + 0.0085), -0.01));
+            let x = if n == 1 {
+                0.0
+            } else {
+                -0.012 + 0.024 * f64::from(k)
+            };
+            m.append(
+                &Mesh::capsule(0.0085, 0.05, 10, 0.1),
+                &Isometry3::translation(x, side * (half + 0.0085), -0.01),
+            );
         }
     }
     m
@@ -554,13 +833,24 @@ mod tests {
         cfg.intrinsics = Intrinsics::new(160, 120, 131.25, 131.25, 79.5, 59.5).unwrap();
         let mut w = World::new(cfg).unwrap();
         let goal = w.task.goal_pose(&w.world_from_target);
-        let state = FrameState { frame_index: 0, time_secs: 0.0, world_from_tool: goal, holder: Holder::Hand, world_from_occluder: None, spotlight_on: false };
+        let state = FrameState {
+            frame_index: 0,
+            time_secs: 0.0,
+            world_from_tool: goal,
+            holder: Holder::Hand,
+            world_from_occluder: None,
+            spotlight_on: false,
+        };
         let (frame, truth) = w.render(&state).unwrap();
         assert_eq!((frame.width, frame.height), (160, 120));
         assert!(truth.success);
         for p in &truth.points {
             let part = w.task.point_part(&p.part).unwrap();
-            let body = if p.body == Body::Tool { goal } else { w.world_from_target };
+            let body = if p.body == Body::Tool {
+                goal
+            } else {
+                w.world_from_target
+            };
             let world = body * Point3::from(part.points_m[p.index]);
             let cam = w.camera.world_from_camera.inverse() * world;
             let k = w.camera.intrinsics;
@@ -568,7 +858,11 @@ mod tests {
             assert!((p.v_px - (k.fy * cam.y / cam.z + k.cy)).abs() < 1e-9);
         }
         // At the goal the hammer face touches the nail head: PP image error is tiny.
-        assert!(truth.constraints[0].image_error < 3.0, "{:?}", truth.constraints[0]);
+        assert!(
+            truth.constraints[0].image_error < 3.0,
+            "{:?}",
+            truth.constraints[0]
+        );
         assert!(truth.constraints[1].image_error < 0.05);
         let json = serde_json::to_string(&truth).unwrap();
         let back: FrameTruth = serde_json::from_str(&json).unwrap();

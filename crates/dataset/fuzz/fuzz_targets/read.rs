@@ -11,7 +11,21 @@ use libfuzzer_sys::fuzz_target;
 
 static N: AtomicU64 = AtomicU64::new(0);
 
-fuzz_target!(|data: &[u8]| {
+fuzz_target!(
+    init: {
+        // libfuzzer-sys aborts on every panic. The reader contains (and reports as
+        // Error::Corrupt) panics raised inside the `mcap` crate; any other panic still aborts.
+        let aborting_hook = std::panic::take_hook();
+        std::panic::set_hook(Box::new(move |info| {
+            let in_mcap = info
+                .location()
+                .is_some_and(|l| l.file().contains("/mcap-0.26.0/"));
+            if !in_mcap {
+                aborting_hook(info);
+            }
+        }));
+    },
+    |data: &[u8]| {
     let _ = Image::decode(data);
     let _ = CompressedImage::decode(data);
     let _ = CameraInfo::decode(data);

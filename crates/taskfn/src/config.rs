@@ -1,0 +1,146 @@
+//! The task function's sizes and feature contract, a burn `#[derive(Config)]` saved as
+//! `config.json` beside the weights (SPEC 8: a model carries its constraint type, sizes and
+//! feature settings, and refuses features of other settings).
+
+use crate::error::Error;
+use burn::config::Config;
+use geotask_geometry::ConstraintKind;
+
+/// The node encoder `phi` (SPEC 4, Table 5.1).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum EncoderKind {
+    /// The deep-feature graph: a small CNN over the grey patch.
+    Deep,
+    /// ORB-graph: a linear map of the 256 BRIEF bits (as floats in {0, 1}).
+    Orb,
+    /// SIFT-graph: a linear map of the 128-long SIFT-style descriptor.
+    Sift,
+}
+
+impl EncoderKind {
+    /// All encoders.
+    pub const ALL: [EncoderKind; 3] = [Self::Deep, Self::Orb, Self::Sift];
+
+    /// Name as on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Deep => "deep",
+            Self::Orb => "orb",
+            Self::Sift => "sift",
+        }
+    }
+}
+
+impl std::str::FromStr for EncoderKind {
+    type Err = Error;
+    fn from_str(s: &str) -> crate::Result<Self> {
+        match s {
+            "deep" => Ok(Self::Deep),
+            "orb" => Ok(Self::Orb),
+            "sift" => Ok(Self::Sift),
+            _ => Err(Error::UnknownName {
+                what: "encoder",
+                name: s.to_owned(),
+                expected: "deep, orb, sift",
+            }),
+        }
+    }
+}
+
+/// Sizes of the task function. Defaults are a CPU-sized network (hidden 64, K = 3); the
+/// thesis's sizes (K = 5, hidden 512) are `.with_layers(5).with_hidden(512)`.
+///
+/// `input_dim` is the length of one node's input row: `patch_side^2` for [`EncoderKind::Deep`],
+/// the descriptor length (256 BRIEF bits, 128 SIFT-style) for the others.
+#[derive(Config, Debug, PartialEq)]
+pub struct TaskFnConfig {
+    /// The constraint type whose graph prior the encoder runs on.
+    pub constraint: ConstraintKind,
+    /// The node encoder.
+    pub encoder: EncoderKind,
+    /// Length of one node input row.
+    pub input_dim: usize,
+    /// Hash of the feature-extraction settings the model is trained on (see
+    /// [`TaskFnConfig::check_features`]).
+    pub feature_settings: u64,
+    /// Hidden size of node states and of the embedding `z` (d = hidden).
+    #[config(default = 64)]
+    pub hidden: usize,
+    /// Message-passing layers K.
+    #[config(default = 3)]
+    pub layers: usize,
+    /// Side of the square patch (deep encoder), in samples.
+    #[config(default = 20)]
+    pub patch_side: usize,
+    /// Channels of the three stride-2 3x3 convolutions of the deep encoder.
+    #[config(default = "[16, 32, 64]")]
+    pub cnn_channels: [usize; 3],
+    /// Number of top instances that count as "selected" (top-p).
+    #[config(default = 1)]
+    pub top_p: usize,
+    /// Keypoint cap of the admissible space.
+    #[config(default = 60)]
+    pub max_keypoints: usize,
+    /// Segment cap of the admissible space.
+    #[config(default = 64)]
+    pub max_segments: usize,
+}
+
+impl TaskFnConfig {
+    /// Checks every size: hidden and channels in `1..=4096`, layers in `1..=16`, top_p >= 1,
+    /// caps valid for the admissible space, `input_dim == patch_side^2` for the deep encoder.
+    pub fn validate(&self) -> crate::Result<()> {
+        let range = |field: &'static str, v: usize, lo: usize, hi: usize| {
+            if v < lo || v > hi {
+                Err(Error::OutOfRange {
+                    field,
+                    value: v as f64,
+                    expected: "see TaskFnConfig::validate",
+                })
+            } else {
+                Ok(())
+            }
+        };
+        range("hidden", self.hidden, 1, 4096)?;
+        range("layers", self.layers, 1, 16)?;
+        range("top_p", self.top_p, 1, 65535)?;
+        range("input_dim", self.input_dim, 1, 1 << 16)?;
+        for c in self.cnn_channels {
+            range("cnn_channels", c, 1, 4096)?;
+        }
+        geotask_geometry::AdmissibleParams::new(self.max_keypoints, self.max_segments)?;
+        if self.encoder == EncoderKind::Deep {
+            range("patch_side", self.patch_side, 4, 256)?;
+            if self.input_dim != self.patch_side * self.patch_side {
+                return Err(Error::LengthMismatch {
+                    what: "input_dim vs patch_side^2 (deep encoder)",
+                    expected: self.patch_side * self.patch_side,
+                    actual: self.input_dim,
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// The admissible-space caps.
+    pub fn admissible(&self) -> crate::Result<geotask_geometry::AdmissibleParams> {
+        Ok(geotask_geometry::AdmissibleParams::new(
+            self.max_keypoints,
+            self.max_segments,
+        )?)
+    }
+
+    /// Refuses features computed with other settings (typed [`Error::FeatureSettings`]).
+    pub fn check_features(&self, found: u64) -> crate::Result<()> {
+        if found == self.feature_settings {
+            Ok(())
+        } else {
+            Err(Error::FeatureSettings {
+                expected: self.feature_settings,
+                found,
+                detail: "re-extract the features with the model's settings".to_owned(),
+            })
+        }
+    }
+}

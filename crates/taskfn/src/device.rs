@@ -1,0 +1,60 @@
+//! The burn device as a runtime choice: `ndarray` (the design card's CPU backend, the default)
+//! or `flex` (burn 0.22's pure-Rust CPU backend). burn 0.22 deprecates ndarray; this is the one
+//! place in the project that names it, so the deprecation is confined here.
+
+use crate::error::{Error, Result};
+use burn::tensor::Device;
+
+/// Which CPU backend runs the task function.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum DeviceChoice {
+    /// burn-ndarray (deprecated in burn 0.22, still the design card's backend). Default.
+    #[default]
+    Ndarray,
+    /// burn-flex, pure Rust.
+    Flex,
+}
+
+impl DeviceChoice {
+    /// Both choices, for benchmarks.
+    pub const ALL: [DeviceChoice; 2] = [Self::Ndarray, Self::Flex];
+
+    /// The plain (inference) device.
+    pub fn device(self) -> Device {
+        match self {
+            // The deprecation is accepted here, and only here: SPEC 4 names ndarray.
+            #[allow(deprecated)]
+            Self::Ndarray => Device::ndarray(),
+            Self::Flex => Device::flex(),
+        }
+    }
+
+    /// The same device with autodiff enabled (training).
+    pub fn autodiff(self) -> Device {
+        self.device().autodiff()
+    }
+
+    /// The choice's name as on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Ndarray => "ndarray",
+            Self::Flex => "flex",
+        }
+    }
+}
+
+impl std::str::FromStr for DeviceChoice {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "ndarray" => Ok(Self::Ndarray),
+            "flex" => Ok(Self::Flex),
+            _ => Err(Error::UnknownName {
+                what: "device",
+                name: s.to_owned(),
+                expected: "ndarray, flex",
+            }),
+        }
+    }
+}

@@ -1,0 +1,566 @@
+//! The inference API: a frame's features in, its instances ranked with `b_j`, `g_j`, `z_j`
+//! and each instance's geometric error norm `||E_j||` out; saving and loading a model.
+
+use std::path::{Path, PathBuf};
+
+use burn::module::Module;
+use burn::store::ModuleRecord;
+use burn::tensor::activation::softmax;
+use burn::tensor::{Device, Int, Tensor, TensorData};
+use geotask_geometry::{AdmissibleSpace, ConstraintKind, Point, Segment, prior};
+
+use crate::config::{EncoderKind, TaskFnConfig};
+use crate::device::DeviceChoice;
+use crate::error::{Error, Result};
+use crate::model::{FrameOutput, FrameTensors, NodeTensor, TaskFnModel};
+
+/// Per-node input rows of one frame: one row per keypoint (in keypoint order), then two per
+/// segment (endpoint 0, endpoint 1, in segment order).
+#[derive(Debug, Clone, PartialEq)]
+pub struct NodeRows {
+    /// Length of one row (`patch_side^2` or the descriptor length).
+    pub dim: usize,
+    /// Row-major values.
+    pub values: Vec<f32>,
+}
+
+/// One frame's features as the task function takes them.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FrameInput {
+    /// Hash of the settings the features were computed with.
+    pub feature_settings: u64,
+    /// Keypoints, normalised coordinates (eq. 7.1), strongest first.
+    pub points: Vec<Point>,
+    /// Segments (normalised endpoints), longest first.
+    pub segments: Vec<Segment>,
+    /// Node rows: `points.len() + 2 * segments.len()` rows of the encoder's input.
+    pub rows: NodeRows,
+}
+
+/// One ranked instance.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct RankedInstance {
+    /// Index in the frame's admissible space.
+    pub instance: usize,
+    /// The instance's index pair (see `geotask_geometry::admissible`).
+    pub pair: [u16; 2],
+    /// Task-relevance factor `b_j`.
+    pub b: f32,
+    /// Softmax weight `g_j`.
+    pub g: f32,
+    /// Geometric error norm `||E_j||` (normalised image units).
+    pub error_norm: f64,
+    /// Embedding `z_j`.
+    pub z: Vec<f32>,
+}
+
+/// A frame's instances, best first.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Ranking {
+    /// All instances, sorted by `b` descending (ties by instance index).
+    pub instances: Vec<RankedInstance>,
+    /// How many count as selected (top-p, at most the instance count).
+    pub top_p: usize,
+}
+
+impl Ranking {
+    /// The selected constraints (the first `top_p`).
+    pub fn selected(&self) -> &[RankedInstance] {
+        &self.instances[..self.top_p.min(self.instances.len())]
+    }
+}
+
+/// A frame prepared for the network: its admissible space, error norms and tensors.
+#[derive(Debug, Clone)]
+pub struct PreparedFrame {
+    /// The instances.
+    pub space: AdmissibleSpace,
+    /// `||E_j||` per instance.
+    pub norms: Vec<f64>,
+    /// The network's input.
+    pub tensors: FrameTensors,
+}
+
+/// Builds a frame's admissible space, error norms and input tensors for `config` on `device`.
+///
+/// Preconditions checked: feature settings match, rows fit the encoder, all finite. Only the
+/// first `max_keypoints` keypoints and `max_segments` segments are used (the space's caps);
+/// the encoder runs once on each used node row.
+pub fn prepare(
+    config: &TaskFnConfig,
+    frame: &FrameInput,
+    device: &Device,
+) -> Result<PreparedFrame> {
+    config.check_features(frame.feature_settings)?;
+    let kind = config.constraint;
+    let m = frame.points.len();
+    let s = frame.segments.len();
+    let rows_expected = m + 2 * s;
+    if frame.rows.dim != config.input_dim {
+        return Err(Error::LengthMismatch {
+            what: "node row length",
+            expected: config.input_dim,
+            actual: frame.rows.dim,
+        });
+    }
+    if frame.rows.values.len() != rows_expected * frame.rows.dim {
+        return Err(Error::LengthMismatch {
+            what: "node rows (keypoints + 2 x segments) x dim",
+            expected: rows_expected * frame.rows.dim,
+            actual: frame.rows.values.len(),
+        });
+    }
+    if frame.rows.values.iter().any(|v| !v.is_finite()) {
+        return Err(Error::NonFinite { what: "node rows" });
+    }
+    let space = AdmissibleSpace::build(kind, m, s, &config.admissible()?);
+    let mut norms = vec![0.0; space.len()];
+    space.error_norms(&frame.points, &frame.segments, &mut norms)?;
+    // The rows the encoder sees: the used keypoints, then the used segments' endpoints.
+    let (_, m_used) = space.keypoints();
+    let (_, s_used) = space.segments();
+    let uses_points = kind != ConstraintKind::LineToLine;
+    let uses_segments = kind != ConstraintKind::PointToPoint;
+    let m_in = if uses_points { m_used } else { 0 };
+    let s_in = if uses_segments { s_used } else { 0 };
+    let dim = frame.rows.dim;
+    let mut values = Vec::with_capacity((m_in + 2 * s_in) * dim);
+    values.extend_from_slice(&frame.rows.values[..m_in * dim]);
+    let seg0 = m * dim;
+    values.extend_from_slice(&frame.rows.values[seg0..seg0 + 2 * s_in * dim]);
+    let f = m_in + 2 * s_in;
+    let row_of = |node: geotask_geometry::Node| -> i64 {
+        match node {
+            geotask_geometry::Node::Keypoint(i) => i as i64,
+            geotask_geometry::Node::SegmentEnd(k, e) => (m_in + 2 * k + e) as i64,
+        }
+    };
+    let graph = prior(kind)?;
+    let p_count = graph.node_count();
+    let mut positions = vec![Vec::with_capacity(space.len()); p_count];
+    for j in 0..space.len() {
+        let nodes = space.nodes(j).ok_or(Error::LengthMismatch {
+            what: "instance nodes",
+            expected: space.len(),
+            actual: j,
+        })?;
+        for (p, node) in nodes.into_iter().enumerate() {
+            positions[p].push(row_of(node));
+        }
+    }
+    let inputs = if f == 0 {
+        // No rows: an empty frame; keep the encoder's shape so the forward stays valid.
+        empty_inputs(config, device)
+    } else {
+        match config.encoder {
+            EncoderKind::Deep => {
+                let side = config.patch_side;
+                NodeTensor::Patches(Tensor::<4>::from_data(
+                    TensorData::new(values, [f, 1, side, side]),
+                    device,
+                ))
+            }
+            EncoderKind::Orb | EncoderKind::Sift => NodeTensor::Rows(Tensor::<2>::from_data(
+                TensorData::new(values, [f, dim]),
+                device,
+            )),
+        }
+    };
+    let positions = positions
+        .into_iter()
+        .map(|rows| {
+            let n = rows.len();
+            Tensor::<1, Int>::from_data(TensorData::new(rows, [n]), device)
+        })
+        .collect();
+    let instances = space.len();
+    Ok(PreparedFrame {
+        space,
+        norms,
+        tensors: FrameTensors {
+            inputs,
+            positions,
+            edges: graph.edges(),
+            instances,
+        },
+    })
+}
+
+fn empty_inputs(config: &TaskFnConfig, device: &Device) -> NodeTensor {
+    match config.encoder {
+        EncoderKind::Deep => NodeTensor::Patches(Tensor::<4>::zeros(
+            [1, 1, config.patch_side, config.patch_side],
+            device,
+        )),
+        _ => NodeTensor::Rows(Tensor::<2>::zeros([1, config.input_dim], device)),
+    }
+}
+
+/// A task function: its config, its network and the device it runs on.
+#[derive(Debug, Clone)]
+pub struct TaskFunction {
+    config: TaskFnConfig,
+    model: TaskFnModel,
+    device: Device,
+}
+
+/// File names inside a model directory.
+pub const CONFIG_FILE: &str = "config.json";
+/// The weights (burnpack).
+pub const WEIGHTS_FILE: &str = "model.bpk";
+
+impl TaskFunction {
+    /// A new network for `config` with weights from `seed` on `device`.
+    pub fn new(config: TaskFnConfig, seed: u64, device: Device) -> Result<Self> {
+        config.validate()?;
+        let model = TaskFnModel::new(&config, seed, &device);
+        Ok(Self {
+            config,
+            model,
+            device,
+        })
+    }
+
+    /// Wraps a trained network.
+    pub fn from_parts(config: TaskFnConfig, model: TaskFnModel, device: Device) -> Result<Self> {
+        config.validate()?;
+        Ok(Self {
+            config,
+            model,
+            device,
+        })
+    }
+
+    /// The config.
+    pub fn config(&self) -> &TaskFnConfig {
+        &self.config
+    }
+
+    /// The network.
+    pub fn model(&self) -> &TaskFnModel {
+        &self.model
+    }
+
+    /// The device.
+    pub fn device(&self) -> &Device {
+        &self.device
+    }
+
+    /// Runs the network on a prepared frame.
+    pub fn forward(&self, frame: &PreparedFrame) -> Result<FrameOutput> {
+        self.model
+            .forward(&frame.tensors)
+            .ok_or(Error::EncoderInput {
+                encoder: self.config.encoder.name(),
+                given: "node inputs of another encoder",
+            })
+    }
+
+    /// Ranks every instance of a frame (SPEC 4: `b_j`, `g_j = softmax(b)`, `z_j`, `||E_j||`).
+    pub fn rank(&self, frame: &FrameInput) -> Result<Ranking> {
+        let prepared = prepare(&self.config, frame, &self.device)?;
+        self.rank_prepared(&prepared)
+    }
+
+    /// Ranks a frame already prepared on this function's device.
+    pub fn rank_prepared(&self, prepared: &PreparedFrame) -> Result<Ranking> {
+        let n = prepared.space.len();
+        if n == 0 {
+            return Ok(Ranking {
+                instances: Vec::new(),
+                top_p: 0,
+            });
+        }
+        let out = self.forward(prepared)?;
+        let g = softmax(out.b.clone(), 0);
+        let b = to_vec(out.b)?;
+        let g = to_vec(g)?;
+        let z = to_vec(out.z)?;
+        let d = self.config.hidden;
+        let mut instances: Vec<RankedInstance> = (0..n)
+            .map(|j| RankedInstance {
+                instance: j,
+                pair: prepared.space.pairs()[j],
+                b: b[j],
+                g: g[j],
+                error_norm: prepared.norms[j],
+                z: z[j * d..(j + 1) * d].to_vec(),
+            })
+            .collect();
+        instances.sort_by(|x, y| y.b.total_cmp(&x.b).then(x.instance.cmp(&y.instance)));
+        Ok(Ranking {
+            top_p: self.config.top_p.min(n),
+            instances,
+        })
+    }
+
+    /// Saves `config.json` and `model.bpk` into `dir` (created if missing), each atomically.
+    pub fn save(&self, dir: &Path) -> Result<()> {
+        save_model(&self.config, &self.model, dir)
+    }
+
+    /// Loads a model directory onto `device`.
+    pub fn load(dir: &Path, device: DeviceChoice) -> Result<Self> {
+        let config = load_config(dir)?;
+        let device = device.device();
+        let model = load_weights(&config, &dir.join(WEIGHTS_FILE), &device)?;
+        Self::from_parts(config, model, device)
+    }
+}
+
+fn io_err(path: &Path, e: impl std::fmt::Display) -> Error {
+    Error::Io {
+        path: path.display().to_string(),
+        message: e.to_string(),
+    }
+}
+
+/// Writes `bytes` to `path` through a temporary file and a rename.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    let tmp = tmp_path(path);
+    std::fs::write(&tmp, bytes).map_err(|e| io_err(&tmp, e))?;
+    std::fs::rename(&tmp, path).map_err(|e| io_err(path, e))
+}
+
+fn tmp_path(path: &Path) -> PathBuf {
+    let mut name = path
+        .file_name()
+        .map(|n| n.to_os_string())
+        .unwrap_or_default();
+    name.push(".tmp");
+    path.with_file_name(name)
+}
+
+/// Saves a config and weights into `dir` atomically.
+pub fn save_model(config: &TaskFnConfig, model: &TaskFnModel, dir: &Path) -> Result<()> {
+    std::fs::create_dir_all(dir).map_err(|e| io_err(dir, e))?;
+    let json = serde_json::to_vec_pretty(config).map_err(|e| io_err(&dir.join(CONFIG_FILE), e))?;
+    write_atomic(&dir.join(CONFIG_FILE), &json)?;
+    save_weights(model, &dir.join(WEIGHTS_FILE))
+}
+
+/// Saves a network's weights (burnpack) atomically.
+pub fn save_weights(model: &TaskFnModel, path: &Path) -> Result<()> {
+    let tmp = tmp_path(path);
+    model
+        .clone()
+        .into_record()
+        .save(&tmp)
+        .map_err(|e| io_err(&tmp, e))?;
+    std::fs::rename(&tmp, path).map_err(|e| io_err(path, e))
+}
+
+/// Reads and validates `dir/config.json`.
+pub fn load_config(dir: &Path) -> Result<TaskFnConfig> {
+    let path = dir.join(CONFIG_FILE);
+    let text = std::fs::read_to_string(&path).map_err(|e| io_err(&path, e))?;
+    let config: TaskFnConfig = serde_json::from_str(&text).map_err(|e| io_err(&path, e))?;
+    config.validate()?;
+    Ok(config)
+}
+
+/// Loads weights saved by [`save_weights`] into a network shaped by `config`.
+pub fn load_weights(config: &TaskFnConfig, path: &Path, device: &Device) -> Result<TaskFnModel> {
+    let record = ModuleRecord::load(path).map_err(|e| io_err(path, e))?;
+    TaskFnModel::new(config, 0, device)
+        .try_load_record(record)
+        .map_err(|e| io_err(path, e))
+}
+
+/// A float tensor's values, refusing non-finite ones.
+pub fn to_vec<const D: usize>(t: Tensor<D>) -> Result<Vec<f32>> {
+    let v: Vec<f32> = t
+        .into_data()
+        .try_into_vec::<f32>()
+        .map_err(|_| Error::NonFinite {
+            what: "tensor readback",
+        })?;
+    if v.iter().any(|x| !x.is_finite()) {
+        return Err(Error::NonFinite {
+            what: "network output",
+        });
+    }
+    Ok(v)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    fn pt(x: f64, y: f64) -> Point {
+        Point::new(x, y).unwrap()
+    }
+
+    fn rows(n: usize, dim: usize, seed: u64) -> Vec<Vec<f32>> {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        (0..n)
+            .map(|_| (0..dim).map(|_| rng.random::<f32>()).collect())
+            .collect()
+    }
+
+    fn function(kind: ConstraintKind, encoder: EncoderKind, dim: usize) -> TaskFunction {
+        let config = TaskFnConfig::new(kind, encoder, dim, 9)
+            .with_hidden(12)
+            .with_layers(3);
+        TaskFunction::new(config, 3, DeviceChoice::Ndarray.device()).unwrap()
+    }
+
+    fn z_of(f: &TaskFunction, frame: &FrameInput, pair: [u16; 2]) -> Vec<f32> {
+        let r = f.rank(frame).unwrap();
+        r.instances.into_iter().find(|i| i.pair == pair).unwrap().z
+    }
+
+    fn close(a: &[f32], b: &[f32]) -> bool {
+        a.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-4)
+    }
+
+    #[test]
+    fn pp_embedding_is_invariant_to_swapping_the_points() {
+        let f = function(ConstraintKind::PointToPoint, EncoderKind::Sift, 6);
+        let r = rows(3, 6, 1);
+        let mk = |order: [usize; 3]| FrameInput {
+            feature_settings: 9,
+            points: order.iter().map(|&i| pt(0.1 * i as f64, 0.2)).collect(),
+            segments: vec![],
+            rows: NodeRows {
+                dim: 6,
+                values: order.iter().flat_map(|&i| r[i].clone()).collect(),
+            },
+        };
+        let z = z_of(&f, &mk([0, 1, 2]), [0, 1]);
+        let z_swapped = z_of(&f, &mk([1, 0, 2]), [0, 1]);
+        assert!(close(&z, &z_swapped));
+        // A different pair is a different embedding.
+        let other = z_of(&f, &mk([0, 1, 2]), [0, 2]);
+        assert!(!close(&z, &other));
+    }
+
+    #[test]
+    fn ll_embedding_respects_the_prior_symmetries_and_not_regrouping() {
+        let f = function(ConstraintKind::LineToLine, EncoderKind::Sift, 5);
+        let r = rows(4, 5, 2); // endpoints x1, x2 (line A) and x3, x4 (line B)
+        let p = [pt(0.0, 0.0), pt(0.5, 0.1), pt(0.0, 0.5), pt(0.6, 0.4)];
+        let mk = |ends: [[usize; 2]; 2]| FrameInput {
+            feature_settings: 9,
+            points: vec![],
+            segments: ends.iter().map(|e| [p[e[0]], p[e[1]]]).collect(),
+            rows: NodeRows {
+                dim: 5,
+                values: ends.iter().flatten().flat_map(|&i| r[i].clone()).collect(),
+            },
+        };
+        let z = z_of(&f, &mk([[0, 1], [2, 3]]), [0, 1]);
+        // Swapping the points inside a line, and swapping the two lines.
+        assert!(close(&z, &z_of(&f, &mk([[1, 0], [2, 3]]), [0, 1])));
+        assert!(close(&z, &z_of(&f, &mk([[0, 1], [3, 2]]), [0, 1])));
+        assert!(close(&z, &z_of(&f, &mk([[2, 3], [0, 1]]), [0, 1])));
+        assert!(close(&z, &z_of(&f, &mk([[3, 2], [1, 0]]), [0, 1])));
+        // A regrouping [x1, x4], [x3, x2] is a different constraint.
+        assert!(!close(&z, &z_of(&f, &mk([[0, 3], [2, 1]]), [0, 1])));
+    }
+
+    #[test]
+    fn pl_embedding_is_invariant_to_swapping_the_line_ends() {
+        let f = function(ConstraintKind::PointToLine, EncoderKind::Sift, 4);
+        let r = rows(3, 4, 3);
+        let mk = |ends: [usize; 2]| FrameInput {
+            feature_settings: 9,
+            points: vec![pt(0.3, 0.3)],
+            segments: vec![[pt(0.0, 0.0), pt(0.5, 0.0)]],
+            rows: NodeRows {
+                dim: 4,
+                values: [0, ends[0], ends[1]]
+                    .iter()
+                    .flat_map(|&i| r[i].clone())
+                    .collect(),
+            },
+        };
+        let z = z_of(&f, &mk([1, 2]), [0, 0]);
+        assert!(close(&z, &z_of(&f, &mk([2, 1]), [0, 0])));
+    }
+
+    #[test]
+    fn deep_encoder_ranks_and_round_trips_through_files() {
+        let f = function(ConstraintKind::PointToPoint, EncoderKind::Deep, 400);
+        let patches = rows(5, 400, 4);
+        let frame = FrameInput {
+            feature_settings: 9,
+            points: (0..5)
+                .map(|i| pt(0.1 * i as f64, -0.1 * i as f64))
+                .collect(),
+            segments: vec![],
+            rows: NodeRows {
+                dim: 400,
+                values: patches.concat(),
+            },
+        };
+        let a = f.rank(&frame).unwrap();
+        assert_eq!(a.instances.len(), 10);
+        assert_eq!(a.selected().len(), 1);
+        assert!(a.instances.windows(2).all(|w| w[0].b >= w[1].b));
+        let dir = std::env::temp_dir().join(format!("geotask-taskfn-{}", std::process::id()));
+        f.save(&dir).unwrap();
+        for device in DeviceChoice::ALL {
+            let g = TaskFunction::load(&dir, device).unwrap();
+            let b = g.rank(&frame).unwrap();
+            for (x, y) in a.instances.iter().zip(&b.instances) {
+                assert_eq!(x.instance, y.instance);
+                assert!((x.b - y.b).abs() < 1e-4, "{device:?}");
+            }
+        }
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn refuses_bad_input_with_typed_errors() {
+        let f = function(ConstraintKind::PointToPoint, EncoderKind::Sift, 3);
+        let good = FrameInput {
+            feature_settings: 9,
+            points: vec![pt(0.0, 0.0), pt(0.1, 0.1)],
+            segments: vec![],
+            rows: NodeRows {
+                dim: 3,
+                values: vec![0.5; 6],
+            },
+        };
+        assert!(f.rank(&good).is_ok());
+        let other = FrameInput {
+            feature_settings: 10,
+            ..good.clone()
+        };
+        assert!(matches!(f.rank(&other), Err(Error::FeatureSettings { .. })));
+        let mut short = good.clone();
+        short.rows.values.pop();
+        assert!(matches!(f.rank(&short), Err(Error::LengthMismatch { .. })));
+        let mut nan = good;
+        nan.rows.values[0] = f32::NAN;
+        assert!(matches!(f.rank(&nan), Err(Error::NonFinite { .. })));
+        assert!(
+            TaskFnConfig::new(ConstraintKind::PointToPoint, EncoderKind::Deep, 10, 0)
+                .validate()
+                .is_err()
+        );
+    }
+
+    #[test]
+    fn thesis_sizes_work() {
+        let config = TaskFnConfig::new(ConstraintKind::PointToPoint, EncoderKind::Deep, 400, 0)
+            .with_hidden(512)
+            .with_layers(5);
+        let f = TaskFunction::new(config, 1, DeviceChoice::Flex.device()).unwrap();
+        let frame = FrameInput {
+            feature_settings: 0,
+            points: (0..4).map(|i| pt(0.1 * i as f64, 0.0)).collect(),
+            segments: vec![],
+            rows: NodeRows {
+                dim: 400,
+                values: rows(4, 400, 5).concat(),
+            },
+        };
+        let r = f.rank(&frame).unwrap();
+        assert_eq!(r.instances.len(), 6);
+        assert_eq!(r.instances[0].z.len(), 512);
+    }
+}

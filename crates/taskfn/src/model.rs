@@ -1,0 +1,276 @@
+//! The network (thesis 5.3.1, 5.4; SPEC 4): node encoder `phi`, K message-passing layers with
+//! sum aggregation and a GRU node update over the constraint's graph prior, sum readout `z`,
+//! and the selector `U_k` giving `b_j`.
+//!
+//! Every weight is drawn from a `ChaCha8Rng` seeded by the caller (uniform `+-1/sqrt(fan_in)`,
+//! PyTorch's default bounds), so the same seed gives the same model bytes on every backend.
+
+use burn::module::{Module, Param};
+use burn::nn::{Linear, PaddingConfig2d, conv::Conv2d};
+use burn::tensor::activation::{relu, sigmoid};
+use burn::tensor::{Device, Int, Tensor, TensorData};
+use rand::Rng;
+use rand_chacha::ChaCha8Rng;
+
+use crate::config::{EncoderKind, TaskFnConfig};
+
+fn uniform(rng: &mut ChaCha8Rng, n: usize, bound: f32) -> Vec<f32> {
+    (0..n).map(|_| rng.random_range(-bound..=bound)).collect()
+}
+
+/// A `Linear` with seeded weights, `[d_in, d_out]` layout, optional bias.
+pub(crate) fn linear(
+    rng: &mut ChaCha8Rng,
+    d_in: usize,
+    d_out: usize,
+    bias: bool,
+    device: &Device,
+) -> Linear {
+    let k = 1.0 / (d_in as f32).sqrt();
+    let w = Tensor::<2>::from_data(
+        TensorData::new(uniform(rng, d_in * d_out, k), [d_in, d_out]),
+        device,
+    );
+    let b = bias.then(|| {
+        Param::from_tensor(Tensor::<1>::from_data(
+            TensorData::new(uniform(rng, d_out, k), [d_out]),
+            device,
+        ))
+    });
+    Linear {
+        weight: Param::from_tensor(w),
+        bias: b,
+    }
+}
+
+fn conv3x3_s2(rng: &mut ChaCha8Rng, c_in: usize, c_out: usize, device: &Device) -> Conv2d {
+    let fan_in = c_in * 9;
+    let k = 1.0 / (fan_in as f32).sqrt();
+    let w = Tensor::<4>::from_data(
+        TensorData::new(uniform(rng, c_out * fan_in, k), [c_out, c_in, 3, 3]),
+        device,
+    );
+    let b = Tensor::<1>::from_data(TensorData::new(uniform(rng, c_out, k), [c_out]), device);
+    Conv2d {
+        weight: Param::from_tensor(w),
+        bias: Some(Param::from_tensor(b)),
+        stride: [2, 2],
+        kernel_size: [3, 3],
+        dilation: [1, 1],
+        groups: 1,
+        padding: PaddingConfig2d::Explicit(1, 1, 1, 1),
+    }
+}
+
+/// The deep-feature node encoder: three stride-2 3x3 convolutions with ReLU, global average
+/// pooling, and a linear map to the hidden size (the architecture of the PyTorch reference
+/// `shared/bench/torch_taskfn.py`).
+#[derive(Module, Debug)]
+pub struct DeepEncoder {
+    conv1: Conv2d,
+    conv2: Conv2d,
+    conv3: Conv2d,
+    proj: Linear,
+}
+
+impl DeepEncoder {
+    fn new(rng: &mut ChaCha8Rng, channels: [usize; 3], hidden: usize, device: &Device) -> Self {
+        Self {
+            conv1: conv3x3_s2(rng, 1, channels[0], device),
+            conv2: conv3x3_s2(rng, channels[0], channels[1], device),
+            conv3: conv3x3_s2(rng, channels[1], channels[2], device),
+            proj: linear(rng, channels[2], hidden, true, device),
+        }
+    }
+
+    /// `[F, 1, P, P]` patches -> `[F, hidden]`.
+    pub fn forward(&self, patches: Tensor<4>) -> Tensor<2> {
+        let x = relu(self.conv1.forward(patches));
+        let x = relu(self.conv2.forward(x));
+        let x = relu(self.conv3.forward(x));
+        let [f, c, h, w] = x.dims();
+        let pooled = x.reshape([f, c, h * w]).mean_dim(2).reshape([f, c]);
+        self.proj.forward(pooled)
+    }
+}
+
+/// A GRU cell (PyTorch's `GRUCell` equations):
+/// `r = s(W_ir x + W_hr h)`, `u = s(W_iu x + W_hu h)`, `n = tanh(W_in x + r (W_hn h))`,
+/// `h' = n + u (h - n)`; the three gates share one matmul per input.
+#[derive(Module, Debug)]
+pub struct GruCell {
+    input: Linear,
+    state: Linear,
+    hidden: usize,
+}
+
+impl GruCell {
+    fn new(rng: &mut ChaCha8Rng, hidden: usize, device: &Device) -> Self {
+        Self {
+            input: linear(rng, hidden, 3 * hidden, true, device),
+            state: linear(rng, hidden, 3 * hidden, true, device),
+            hidden,
+        }
+    }
+
+    /// One update of states `h` `[N, hidden]` with inputs `x` `[N, hidden]`.
+    pub fn forward(&self, x: Tensor<2>, h: Tensor<2>) -> Tensor<2> {
+        let d = self.hidden;
+        let gi = self.input.forward(x);
+        let gh = self.state.forward(h.clone());
+        let n_rows = h.dims()[0];
+        // r and u together: one sigmoid over [N, 2d].
+        let ru = sigmoid(
+            gi.clone().slice([0..n_rows, 0..2 * d]) + gh.clone().slice([0..n_rows, 0..2 * d]),
+        );
+        let r = ru.clone().slice([0..n_rows, 0..d]);
+        let u = ru.slice([0..n_rows, d..2 * d]);
+        let n =
+            (gi.slice([0..n_rows, 2 * d..3 * d]) + r * gh.slice([0..n_rows, 2 * d..3 * d])).tanh();
+        n.clone() + u * (h - n)
+    }
+}
+
+/// The whole task-function network.
+#[derive(Module, Debug)]
+pub struct TaskFnModel {
+    deep: Option<DeepEncoder>,
+    descriptor: Option<Linear>,
+    /// Message `M(h_src, h_dst) = relu(W_s h_src + W_d h_dst + b)`: a linear map of
+    /// `[h_src, h_dst]`, split in two so each node state is multiplied once per layer.
+    msg_src: Linear,
+    msg_dst: Linear,
+    gru: GruCell,
+    sel_hidden: Linear,
+    sel_out: Linear,
+    layers: usize,
+}
+
+/// What the network gives for one frame's instances.
+#[derive(Debug, Clone)]
+pub struct FrameOutput {
+    /// Task-relevance factors `b_j`, `[N]`.
+    pub b: Tensor<1>,
+    /// Embeddings `z_j`, `[N, hidden]`.
+    pub z: Tensor<2>,
+}
+
+/// One frame as tensors: node inputs (one row per feature node, the encoder runs once per row)
+/// and, per prior node position, the row of every instance's node.
+#[derive(Debug, Clone)]
+pub struct FrameTensors {
+    /// `[F, input_dim]` rows (descriptor encoders) or `[F, 1, P, P]` patches (deep).
+    pub(crate) inputs: NodeTensor,
+    /// `positions[p][j]` = the input row of instance `j`'s node `p` (prior order).
+    pub(crate) positions: Vec<Tensor<1, Int>>,
+    /// Undirected prior edges over positions.
+    pub(crate) edges: Vec<[usize; 2]>,
+    /// Number of instances.
+    pub(crate) instances: usize,
+}
+
+/// Node inputs in the shape the encoder wants.
+#[derive(Debug, Clone)]
+pub(crate) enum NodeTensor {
+    Patches(Tensor<4>),
+    Rows(Tensor<2>),
+}
+
+impl FrameTensors {
+    /// Number of instances.
+    pub fn len(&self) -> usize {
+        self.instances
+    }
+
+    /// Whether the frame has no instances.
+    pub fn is_empty(&self) -> bool {
+        self.instances == 0
+    }
+}
+
+impl TaskFnModel {
+    /// A freshly initialised network for `config` (validated by the caller), weights from `seed`.
+    pub fn new(config: &TaskFnConfig, seed: u64, device: &Device) -> Self {
+        use rand::SeedableRng;
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let h = config.hidden;
+        let (deep, descriptor) = match config.encoder {
+            EncoderKind::Deep => (
+                Some(DeepEncoder::new(&mut rng, config.cnn_channels, h, device)),
+                None,
+            ),
+            EncoderKind::Orb | EncoderKind::Sift => (
+                None,
+                Some(linear(&mut rng, config.input_dim, h, true, device)),
+            ),
+        };
+        Self {
+            deep,
+            descriptor,
+            msg_src: linear(&mut rng, h, h, false, device),
+            msg_dst: linear(&mut rng, h, h, true, device),
+            gru: GruCell::new(&mut rng, h, device),
+            sel_hidden: linear(&mut rng, h, h, true, device),
+            sel_out: linear(&mut rng, h, 1, true, device),
+            layers: config.layers,
+        }
+    }
+
+    /// Encodes every node row once: `[F, hidden]`.
+    fn encode(&self, inputs: &NodeTensor) -> Option<Tensor<2>> {
+        match (inputs, &self.deep, &self.descriptor) {
+            (NodeTensor::Patches(p), Some(deep), _) => Some(deep.forward(p.clone())),
+            (NodeTensor::Rows(r), _, Some(lin)) => Some(lin.forward(r.clone())),
+            _ => None,
+        }
+    }
+
+    /// `b` and `z` of every instance of a frame (all instances in one batch). Returns `None`
+    /// when the node inputs do not fit the encoder (the caller built them from the config,
+    /// so this does not happen through the public API).
+    pub fn forward(&self, frame: &FrameTensors) -> Option<FrameOutput> {
+        let x = self.encode(&frame.inputs)?;
+        let n = frame.instances;
+        let p_count = frame.positions.len();
+        // States of all positions stacked: rows [p * n, (p + 1) * n) are position p.
+        let mut h = Tensor::cat(
+            frame
+                .positions
+                .iter()
+                .map(|idx| x.clone().select(0, idx.clone()))
+                .collect(),
+            0,
+        );
+        let mut neighbours: Vec<Vec<usize>> = vec![Vec::new(); p_count];
+        for &[a, b] in &frame.edges {
+            neighbours[a].push(b);
+            neighbours[b].push(a);
+        }
+        let hidden = h.dims()[1];
+        for _ in 0..self.layers {
+            let src = self.msg_src.forward(h.clone());
+            let dst = self.msg_dst.forward(h.clone());
+            let part = |t: &Tensor<2>, p: usize| t.clone().slice([p * n..(p + 1) * n, 0..hidden]);
+            let messages: Vec<Tensor<2>> = (0..p_count)
+                .map(|p| {
+                    let d = part(&dst, p);
+                    neighbours[p]
+                        .iter()
+                        .map(|&q| relu(part(&src, q) + d.clone()))
+                        .reduce(|a, b| a + b)
+                        .unwrap_or_else(|| d.zeros_like())
+                })
+                .collect();
+            h = self.gru.forward(Tensor::cat(messages, 0), h);
+        }
+        let z = h
+            .reshape([p_count, n, hidden])
+            .sum_dim(0)
+            .reshape([n, hidden]);
+        let b = self
+            .sel_out
+            .forward(relu(self.sel_hidden.forward(z.clone())))
+            .reshape([n]);
+        Some(FrameOutput { b, z })
+    }
+}

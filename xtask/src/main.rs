@@ -4,17 +4,17 @@
 //! on stdout; logs and progress bars go to stderr. Errors print one line and exit non-zero.
 
 mod demo;
-mod fk;
-mod ik;
-mod output;
-mod priors;
-mod stats;
-mod inspect;
 mod features;
 mod features_eval;
-mod gen;
+mod fk;
+mod r#gen;
+mod ik;
+mod inspect;
+mod output;
+mod priors;
 mod render;
 mod servo;
+mod stats;
 // subcommand modules: add `mod <name>;` above this line
 
 use clap::{Parser, Subcommand};
@@ -50,7 +50,7 @@ enum Command {
     /// ORB repeatability and matching score under known homographies (vs OpenCV's protocol).
     FeaturesEval(features_eval::Args),
     /// Simulated demonstration / robot videos of a task as MCAP files (with ground truth).
-    Gen(gen::Args),
+    Gen(r#gen::Args),
     /// One simulated frame of a task as a PNG.
     Render(render::Args),
     /// Closed-loop visual servoing of the simulated Gen3 (oracle / tracked / calibrated IBVS).
@@ -69,7 +69,7 @@ fn main() -> std::process::ExitCode {
         Command::Inspect(args) => inspect::run(args),
         Command::Features(args) => features::run(args),
         Command::FeaturesEval(args) => features_eval::run(args),
-        Command::Gen(args) => gen::run(args),
+        Command::Gen(args) => r#gen::run(args),
         Command::Render(args) => render::run(args),
         Command::Servo(args) => servo::run_cmd(args),
         // dispatch: add an arm above this line

@@ -1,0 +1,104 @@
+//! `cargo xtask gen`: simulated videos of a task as MCAP demo sets (one file per video), with
+//! a progress bar on stderr and an optional annotated contact sheet.
+
+use std::path::PathBuf;
+
+use geotask_sim::generate::{GenRequest, generate};
+use geotask_sim::task::{ObjectVariant, TaskName};
+use geotask_sim::video::VideoKind;
+use geotask_sim::world::Variation;
+
+use crate::output::Report;
+
+/// Arguments of `gen`.
+#[derive(clap::Args)]
+pub struct Args {
+    /// Task: sorting, insertion, folding, screwing, hammering, stack-blocks, plug-in, plug-in-6dof, screwdriver.
+    #[arg(long)]
+    task: String,
+    /// Object variant A, B, C or D.
+    #[arg(long, default_value = "A")]
+    object: String,
+    /// human, robot-random or kinesthetic.
+    #[arg(long, default_value = "human")]
+    kind: String,
+    /// Number of videos.
+    #[arg(long, default_value_t = 1)]
+    videos: u32,
+    /// Frames per video (400 = about 13 s at 30 fps).
+    #[arg(long, default_value_t = 400)]
+    frames: u32,
+    /// Variation: random-target, move-camera, occlusion, out-of-view, illumination.
+    #[arg(long)]
+    variation: Option<String>,
+    /// Background clutter 0..=2.
+    #[arg(long, default_value_t = 1)]
+    clutter: u8,
+    /// Seed (same arguments and seed give byte-identical files).
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Worker threads (default: available cores).
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Output folder.
+    #[arg(long)]
+    out: PathBuf,
+    /// Also write a contact sheet of the first video with its ground truth drawn.
+    #[arg(long)]
+    preview: Option<PathBuf>,
+}
+
+/// Generates the videos.
+pub fn run(args: Args) -> anyhow::Result<Report> {
+    let req = GenRequest {
+        task: args.task.parse::<TaskName>()?,
+        variant: args.object.parse::<ObjectVariant>()?,
+        kind: args.kind.parse::<VideoKind>()?,
+        videos: args.videos,
+        frames: args.frames,
+        variation: args
+            .variation
+            .as_deref()
+            .map(str::parse::<Variation>)
+            .transpose()?,
+        clutter: args.clutter,
+        seed: args.seed,
+        out_dir: args.out.clone(),
+        threads: args
+            .threads
+            .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())),
+    };
+    let total = u64::from(req.videos) * u64::from(req.frames);
+    let bar = indicatif::ProgressBar::new(total);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{msg} [{bar:40}] {pos}/{len} frames, {per_sec}, eta {eta}",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+        .progress_chars("=> "),
+    );
+    bar.set_message(format!("gen {}", req.task));
+    let started = std::time::Instant::now();
+    let videos = generate(&req, args.preview.as_deref(), &|| bar.inc(1))?;
+    bar.finish_and_clear();
+    let secs = started.elapsed().as_secs_f64();
+    let bytes: u64 = videos.iter().map(|v| v.bytes).sum();
+    let successes = videos.iter().filter(|v| v.ends_in_success).count();
+    let mut human = format!(
+        "{} {} video(s) of {} ({} frames each) in {secs:.1} s -> {} ({:.1} MB); {successes}/{} end in success",
+        videos.len(),
+        req.kind.as_str(),
+        req.task,
+        req.frames,
+        req.out_dir.display(),
+        bytes as f64 / 1e6,
+        videos.len()
+    );
+    if let Some(p) = &args.preview {
+        human.push_str(&format!("\npreview: {}", p.display()));
+    }
+    Report::new(
+        &serde_json::json!({ "request": req, "videos": videos, "seconds": secs, "preview": args.preview }),
+        human,
+    )
+}

@@ -205,7 +205,7 @@ impl std::fmt::Debug for World {
 /// Nominal camera: in front of and above the table, looking at the workspace.
 pub const CAMERA_EYE_M: [f64; 3] = [0.0, -0.44, 0.40];
 /// Nominal look-at point.
-pub const CAMERA_TARGET_M: [f64; 3] = [0.0, 0.07, 0.10];
+pub const CAMERA_TARGET_M: [f64; 3] = [0.0, 0.07, 0.15];
 
 fn look_rotation(dir: Vector3<f64>) -> UnitQuaternion<f64> {
     UnitQuaternion::rotation_between(&Vector3::z(), &dir).unwrap_or_else(UnitQuaternion::identity)

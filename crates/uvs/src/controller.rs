@@ -240,6 +240,78 @@ impl UvsController {
         result
     }
 
+    /// One period of the calibrated reference: `q_dot = -lambda J^+ E` with a `jacobian`
+    /// supplied by the caller (e.g. [`crate::ibvs::task_jacobian`] from the true camera and
+    /// robot models). No exploration, no Broyden update, no re-estimation; the same gain,
+    /// damping and safety layer as UVS, so the two are compared like for like.
+    pub fn step_calibrated(
+        &mut self,
+        obs: Observation<'_>,
+        jacobian: &DMatrix<f64>,
+    ) -> Result<Command> {
+        let n = self.limits.joints();
+        let result = self.calibrated_inner(obs, jacobian, n);
+        self.step += 1;
+        if result.is_err() {
+            self.mode = Mode::Stopped(StopReason::NonFinite);
+        }
+        result
+    }
+
+    fn calibrated_inner(
+        &mut self,
+        obs: Observation<'_>,
+        jacobian: &DMatrix<f64>,
+        n: usize,
+    ) -> Result<Command> {
+        check_len("q_rad", n, obs.q_rad.len())?;
+        check_finite("q_rad", obs.q_rad)?;
+        check_len(
+            "jacobian columns",
+            self.params.joints.len(),
+            jacobian.ncols(),
+        )?;
+        check_finite("jacobian", jacobian.as_slice())?;
+        let mut events = Vec::new();
+        let mut commanded = vec![0.0; n];
+        let mut condition = None;
+        if let (Mode::Stopped(_), _) | (_, None) = (self.mode, obs.value) {
+            if obs.value.is_none() {
+                events.push(Event::FeaturesLost);
+            }
+        } else if let Some(v) = obs.value {
+            check_finite("observation", v)?;
+            check_len("observation", jacobian.nrows(), v.len())?;
+            self.mode = Mode::Servoing;
+            let e = DVector::from_column_slice(v);
+            condition = Some(condition_number(jacobian));
+            let pinv = damped_pinv(jacobian, self.params.damping)?;
+            let cmd = -(pinv * &e) * self.params.gain.at(e.norm());
+            for (&j, &qd) in self.params.joints.iter().zip(cmd.iter()) {
+                commanded[j] = qd;
+            }
+            self.jacobian = Some(jacobian.clone());
+        }
+        check_finite("command", &commanded)?;
+        let applied = self.safety(obs.q_rad, &commanded, &mut events);
+        check_finite("applied command", &applied)?;
+        Ok(Command {
+            q_dot_rad_per_sec: applied.clone(),
+            telemetry: Telemetry {
+                step: self.step,
+                mode: self.mode,
+                value: obs.value.map(<[f64]>::to_vec).unwrap_or_default(),
+                value_norm: obs
+                    .value
+                    .map(|v| v.iter().map(|x| x * x).sum::<f64>().sqrt()),
+                commanded_rad_per_sec: commanded,
+                applied_rad_per_sec: applied,
+                condition_number: condition,
+                events,
+            },
+        })
+    }
+
     fn step_inner(&mut self, obs: Observation<'_>, n: usize) -> Result<Command> {
         check_len("q_rad", n, obs.q_rad.len())?;
         check_finite("q_rad", obs.q_rad)?;
@@ -834,6 +906,46 @@ mod tests {
         assert!(
             DVector::from_vec(flipped.error(&q)).norm() < 1e-3,
             "re-estimated and converged"
+        );
+    }
+
+    #[test]
+    fn calibrated_step_converges_with_the_true_jacobian() {
+        let plant = plant3x4(0.0);
+        let mut ctl = UvsController::new(UvsParams::new(plant.joints.clone()), limits7()).unwrap();
+        let mut q = vec![0.0; 7];
+        for _ in 0..200 {
+            let e = plant.error(&q);
+            let cmd = ctl
+                .step_calibrated(
+                    Observation {
+                        q_rad: &q,
+                        value: Some(&e),
+                    },
+                    &plant.a,
+                )
+                .unwrap();
+            assert!(
+                !cmd.telemetry
+                    .events
+                    .iter()
+                    .any(|e| matches!(e, Event::Explore { .. } | Event::BroydenUpdate))
+            );
+            for (qj, v) in q.iter_mut().zip(&cmd.q_dot_rad_per_sec) {
+                *qj += v / 30.0;
+            }
+        }
+        assert!(DVector::from_vec(plant.error(&q)).norm() < 1e-3);
+        let bad = DMatrix::from_element(3, 4, f64::NAN);
+        assert!(
+            ctl.step_calibrated(
+                Observation {
+                    q_rad: &q,
+                    value: Some(&[0.0; 3])
+                },
+                &bad
+            )
+            .is_err()
         );
     }
 

@@ -1,0 +1,58 @@
+//! The system crate's one error type: a failure of one stage, named, with its cause.
+
+/// Everything that can go wrong in the closed loop.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum Error {
+    /// The simulator refused a request.
+    #[error("simulator: {0}")]
+    Sim(#[from] geotask_sim::Error),
+    /// The arm model or simulated arm refused a request.
+    #[error("arm: {0}")]
+    Kinova(#[from] geotask_kinova::Error),
+    /// The controller refused an input or failed.
+    #[error("controller: {0}")]
+    Uvs(#[from] geotask_uvs::Error),
+    /// A geometric error could not be formed.
+    #[error("geometry: {0}")]
+    Geometry(#[from] geotask_geometry::Error),
+    /// The feature tracker failed.
+    #[error("features: {0}")]
+    Features(#[from] geotask_features::Error),
+    /// Writing the run log failed.
+    #[error("log: {0}")]
+    Dataset(#[from] geotask_dataset::Error),
+    /// A parameter outside its documented range.
+    #[error("parameter {field}: {reason}")]
+    InvalidParam {
+        /// The parameter.
+        field: &'static str,
+        /// What is wrong.
+        reason: String,
+    },
+    /// No start pose could be found for a trial.
+    #[error("trial {trial}: no reachable, visible start pose after {attempts} attempts")]
+    NoStartPose {
+        /// The trial.
+        trial: usize,
+        /// Attempts made.
+        attempts: usize,
+    },
+    /// The task names a part the scene does not have.
+    #[error("task part {part:?} is missing from the scene")]
+    MissingPart {
+        /// The part name.
+        part: String,
+    },
+    /// Drawing or saving a plot failed.
+    #[error("plot {path}: {reason}")]
+    Plot {
+        /// The output file.
+        path: String,
+        /// What failed.
+        reason: String,
+    },
+}
+
+/// The system crate's result type.
+pub type Result<T> = std::result::Result<T, Error>;

@@ -1,0 +1,30 @@
+//! geotask-system: the closed loop that `cargo xtask servo` drives (SPEC sections 6, 9).
+//!
+//! Per control step at 30 Hz: the simulator renders the camera image for the simulated Gen3's
+//! joint state; a feature provider ([`provider`]) turns it into the image points of the task's
+//! constraints; the geometry crate stacks their errors; the UVS controller turns the error into
+//! joint velocities; the simulated arm integrates them at 1 kHz. [`servo`] runs trials and
+//! judges success by the simulator's ground truth; [`plot`] draws the control curves of
+//! Fig. 7.7 and [`log`] writes a run as MCAP for Foxglove.
+//!
+//! The crate holds no algorithm of its own beyond wiring: geometry, control, kinematics and
+//! rendering live in their crates. It is the only crate that sees both the simulator and the
+//! controller, so the controller never learns the camera or robot model.
+//!
+//! ```no_run
+//! use geotask_system::{provider::ProviderKind, servo::{ServoConfig, run}};
+//! use geotask_sim::task::TaskName;
+//! let mut config = ServoConfig::new(TaskName::Hammering, ProviderKind::Oracle);
+//! config.trials = 1;
+//! let report = run(&config, |_| Ok(()), |_| {})?;
+//! println!("success rate {}", report.success_rate);
+//! # Ok::<(), geotask_system::Error>(())
+//! ```
+
+mod error;
+pub mod log;
+pub mod plot;
+pub mod provider;
+pub mod servo;
+
+pub use error::{Error, Result};

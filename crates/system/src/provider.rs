@@ -1,0 +1,316 @@
+//! Feature providers of the closed loop: where the image points of the task's constraints come
+//! from each frame (SPEC section 6; issue "uvs"): the simulator's ground truth (`oracle`), the
+//! oracle's first frame followed by the KLT tracker (`tracked-oracle`, the thesis's
+//! hand-tracking baseline), or the oracle plus the true Jacobian (`calibrated-ibvs`).
+
+use crate::error::{Error, Result};
+use geotask_features::{KltParams, KltTracker, rgb_to_gray};
+use geotask_geometry::{Constraint, ImageSize, Point, Task};
+use geotask_sim::raster::RgbFrame;
+use geotask_sim::task::ConstraintSpec;
+use geotask_sim::truth::FrameTruth;
+use rand::Rng;
+use serde::{Deserialize, Serialize};
+
+/// Which feature provider drives the controller.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ProviderKind {
+    /// Ground-truth projections of the task-relevant parts (with optional noise and dropouts).
+    Oracle,
+    /// Oracle points at the first frame, then followed by the KLT tracker.
+    TrackedOracle,
+    /// Oracle points with the calibrated IBVS reference controller (true Jacobian).
+    CalibratedIbvs,
+}
+
+impl std::str::FromStr for ProviderKind {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "oracle" => Ok(Self::Oracle),
+            "tracked-oracle" => Ok(Self::TrackedOracle),
+            "calibrated-ibvs" => Ok(Self::CalibratedIbvs),
+            _ => Err(Error::InvalidParam {
+                field: "features",
+                reason: format!(
+                    "unknown provider {s:?} (expected oracle, tracked-oracle or calibrated-ibvs)"
+                ),
+            }),
+        }
+    }
+}
+
+/// The image points (pixels) of every constraint of a task, in constraint order and, within a
+/// constraint, in [`Constraint::points`] order (PP: tool, target; PL: tool point, target line
+/// ends; LL: tool line ends, target line ends). `None` when a point is outside the image or
+/// behind the camera.
+///
+/// The oracle reports the *primary* alternative of each part (the one the simulator's errors
+/// and success use) whenever it projects into the image, also when the part's own body hides
+/// it (a hammer's face points away from the camera): it is the ground truth of where the part
+/// is, not a detector. Losing features is modelled by dropouts and by the tracked provider.
+pub fn truth_points(
+    specs: &[ConstraintSpec],
+    truth: &FrameTruth,
+    size: ImageSize,
+) -> Result<Option<Vec<[f64; 2]>>> {
+    let inside = |u: f64, v: f64| {
+        u.is_finite()
+            && v.is_finite()
+            && u >= 0.0
+            && v >= 0.0
+            && u < f64::from(size.width())
+            && v < f64::from(size.height())
+    };
+    let point = |part: &str| -> Result<Option<[f64; 2]>> {
+        let p = truth
+            .points
+            .iter()
+            .find(|p| p.part == part && p.index == 0)
+            .ok_or_else(|| Error::MissingPart { part: part.into() })?;
+        Ok((p.depth_m > 0.0 && inside(p.u_px, p.v_px)).then_some([p.u_px, p.v_px]))
+    };
+    let segment = |part: &str| -> Result<Option<[[f64; 2]; 2]>> {
+        let s = truth
+            .segments
+            .iter()
+            .find(|s| s.part == part && s.index == 0)
+            .ok_or_else(|| Error::MissingPart { part: part.into() })?;
+        let [a, b] = s.endpoints_px;
+        Ok((inside(a[0], a[1]) && inside(b[0], b[1])).then_some(s.endpoints_px))
+    };
+    let mut out = Vec::new();
+    for spec in specs {
+        match spec {
+            ConstraintSpec::PointToPoint { tool, target } => {
+                let (Some(a), Some(b)) = (point(tool)?, point(target)?) else {
+                    return Ok(None);
+                };
+                out.extend([a, b]);
+            }
+            ConstraintSpec::PointToLine { tool, target } => {
+                let (Some(a), Some(l)) = (point(tool)?, segment(target)?) else {
+                    return Ok(None);
+                };
+                out.extend([a, l[0], l[1]]);
+            }
+            ConstraintSpec::LineToLine { tool, target } => {
+                let (Some(a), Some(b)) = (segment(tool)?, segment(target)?) else {
+                    return Ok(None);
+                };
+                out.extend([a[0], a[1], b[0], b[1]]);
+            }
+        }
+    }
+    Ok(Some(out))
+}
+
+/// Builds the task (normalised coordinates, eq. 7.1) from pixel points in [`truth_points`] order.
+pub fn task_from_points(
+    specs: &[ConstraintSpec],
+    points_px: &[[f64; 2]],
+    size: ImageSize,
+) -> Result<Task> {
+    let mut it = points_px.iter();
+    let mut next = || -> Result<Point> {
+        let p = it.next().ok_or(Error::InvalidParam {
+            field: "points",
+            reason: "too few points for the task".into(),
+        })?;
+        Ok(size.normalise(p[0], p[1])?)
+    };
+    let mut constraints = Vec::with_capacity(specs.len());
+    for spec in specs {
+        constraints.push(match spec {
+            ConstraintSpec::PointToPoint { .. } => Constraint::Pp {
+                a: next()?,
+                b: next()?,
+            },
+            ConstraintSpec::PointToLine { .. } => Constraint::Pl {
+                point: next()?,
+                line: [next()?, next()?],
+                form: Default::default(),
+            },
+            ConstraintSpec::LineToLine { .. } => Constraint::Ll {
+                first: [next()?, next()?],
+                second: [next()?, next()?],
+            },
+        });
+    }
+    Ok(Task::new(constraints))
+}
+
+/// Pixel noise and frame dropouts applied to the oracle.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Faults {
+    /// Standard deviation of the Gaussian pixel noise on every point (px; 0 = none).
+    pub noise_px: f64,
+    /// Probability that a frame's features are lost (0..1).
+    pub drop_rate: f64,
+}
+
+impl Faults {
+    /// Checked faults.
+    pub fn new(noise_px: f64, drop_rate: f64) -> Result<Self> {
+        if !(noise_px.is_finite() && noise_px >= 0.0) {
+            return Err(Error::InvalidParam {
+                field: "noise_px",
+                reason: format!("{noise_px} must be finite and >= 0"),
+            });
+        }
+        if !(0.0..1.0).contains(&drop_rate) {
+            return Err(Error::InvalidParam {
+                field: "drop_rate",
+                reason: format!("{drop_rate} must be in [0, 1)"),
+            });
+        }
+        Ok(Self {
+            noise_px,
+            drop_rate,
+        })
+    }
+}
+
+/// A standard normal draw (Box–Muller), from a seeded generator.
+fn normal(rng: &mut impl Rng) -> f64 {
+    let u1: f64 = rng.random_range(f64::EPSILON..1.0);
+    let u2: f64 = rng.random();
+    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+}
+
+/// A stateful provider for one trial.
+pub enum Provider {
+    /// Ground truth each frame.
+    Oracle,
+    /// KLT-tracked points (started on the first frame that has every point visible).
+    Tracked {
+        /// The tracker, once started.
+        tracker: Option<KltTracker>,
+        /// Whether tracking has failed for good.
+        lost: bool,
+    },
+}
+
+impl Provider {
+    /// A provider of the given kind (calibrated IBVS uses the oracle's points).
+    pub fn new(kind: ProviderKind) -> Self {
+        match kind {
+            ProviderKind::Oracle | ProviderKind::CalibratedIbvs => Self::Oracle,
+            ProviderKind::TrackedOracle => Self::Tracked {
+                tracker: None,
+                lost: false,
+            },
+        }
+    }
+
+    /// The constraint points (pixels) of this frame, or `None` when the features are lost.
+    pub fn points(
+        &mut self,
+        specs: &[ConstraintSpec],
+        frame: &RgbFrame,
+        truth: &FrameTruth,
+        size: ImageSize,
+        faults: Faults,
+        rng: &mut impl Rng,
+    ) -> Result<Option<Vec<[f64; 2]>>> {
+        // Draw the fault randomness every frame so the sequence does not depend on outcomes.
+        let dropped = rng.random::<f64>() < faults.drop_rate;
+        let noise: Vec<[f64; 2]> = (0..16).map(|_| [normal(rng), normal(rng)]).collect();
+        let raw = match self {
+            Self::Oracle => truth_points(specs, truth, size)?,
+            Self::Tracked { tracker, lost } => {
+                if *lost {
+                    None
+                } else {
+                    let gray = rgb_to_gray(&frame.to_image());
+                    match tracker {
+                        None => match truth_points(specs, truth, size)? {
+                            Some(points) => {
+                                let mut t = KltTracker::new(KltParams::default())?;
+                                let start: Vec<[f32; 2]> =
+                                    points.iter().map(|p| [p[0] as f32, p[1] as f32]).collect();
+                                t.start(&gray, &start)?;
+                                *tracker = Some(t);
+                                Some(points)
+                            }
+                            None => None,
+                        },
+                        Some(t) => {
+                            let tracks = t.update(&gray)?;
+                            if tracks.iter().all(|t| t.is_tracked()) {
+                                Some(
+                                    tracks
+                                        .iter()
+                                        .map(|t| [f64::from(t.x), f64::from(t.y)])
+                                        .collect(),
+                                )
+                            } else {
+                                *lost = true;
+                                None
+                            }
+                        }
+                    }
+                }
+            }
+        };
+        Ok(match raw {
+            Some(mut points) if !dropped => {
+                if faults.noise_px > 0.0 {
+                    for (p, n) in points.iter_mut().zip(noise.iter().cycle()) {
+                        p[0] += faults.noise_px * n[0];
+                        p[1] += faults.noise_px * n[1];
+                    }
+                }
+                Some(points)
+            }
+            _ => None,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn provider_names_and_faults() {
+        assert_eq!(
+            "tracked-oracle".parse::<ProviderKind>().unwrap(),
+            ProviderKind::TrackedOracle
+        );
+        assert!("nope".parse::<ProviderKind>().is_err());
+        assert!(Faults::new(-1.0, 0.0).is_err());
+        assert!(Faults::new(0.0, 1.0).is_err());
+        assert!(Faults::new(1.0, 0.1).is_ok());
+    }
+
+    #[test]
+    fn task_from_points_follows_spec_order() {
+        let specs = vec![
+            ConstraintSpec::PointToPoint {
+                tool: "a".into(),
+                target: "b".into(),
+            },
+            ConstraintSpec::LineToLine {
+                tool: "c".into(),
+                target: "d".into(),
+            },
+        ];
+        let size = ImageSize::new(640, 480).unwrap();
+        let pts = [
+            [320.0, 240.0],
+            [352.0, 240.0],
+            [0.0, 0.0],
+            [100.0, 0.0],
+            [0.0, 0.0],
+            [0.0, 100.0],
+        ];
+        let task = task_from_points(&specs, &pts, size).unwrap();
+        let e = task.error().unwrap();
+        assert_eq!(e.len(), 3);
+        assert!((e[0] - 0.1).abs() < 1e-12 && e[1].abs() < 1e-12);
+        assert!((e[2].abs() - 1.0).abs() < 1e-9);
+        assert!(task_from_points(&specs, &pts[..5], size).is_err());
+    }
+}

@@ -1,0 +1,192 @@
+//! `cargo xtask servo`: closed-loop visual servoing of the simulated Gen3 (issue "uvs").
+
+use crate::output::Report;
+use anyhow::Context;
+use geotask_system::log::RunLog;
+use geotask_system::plot::write_curves;
+use geotask_system::provider::{Faults, ProviderKind};
+use geotask_system::servo::{ServoConfig, StepRecord, run};
+use serde_json::json;
+use std::fmt::Write;
+use std::path::PathBuf;
+
+/// Arguments of `servo`.
+#[derive(clap::Args)]
+pub struct Args {
+    /// The task (sorting, insertion, folding, screwing, hammering, stack-blocks, plug-in, ...).
+    #[arg(long)]
+    pub task: String,
+    /// Feature provider: oracle, tracked-oracle or calibrated-ibvs.
+    #[arg(long, default_value = "oracle")]
+    pub features: String,
+    /// Number of trials.
+    #[arg(long, default_value_t = 20)]
+    pub trials: usize,
+    /// Seed of every random choice.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Environmental variation (random-target, move-camera, occlusion, out-of-view, illumination).
+    #[arg(long)]
+    pub variation: Option<String>,
+    /// Gaussian pixel noise on every feature point (px).
+    #[arg(long, default_value_t = 0.0)]
+    pub noise_px: f64,
+    /// Probability that a frame's features are dropped.
+    #[arg(long, default_value_t = 0.0)]
+    pub drop_rate: f64,
+    /// Control steps before a trial times out (30 Hz).
+    #[arg(long, default_value_t = 450)]
+    pub max_steps: usize,
+    /// Controlled joints, 1-based, comma-separated (default 1,2,4,6).
+    #[arg(long, value_delimiter = ',')]
+    pub joints: Option<Vec<usize>>,
+    /// Write the control curves of the first trial (Fig. 7.7) to this PNG.
+    #[arg(long)]
+    pub plot: Option<PathBuf>,
+    /// Write the run (frames with the constraint drawn, telemetry) to this MCAP file.
+    #[arg(long)]
+    pub log: Option<PathBuf>,
+}
+
+/// Builds the config from the arguments.
+pub fn config(args: &Args) -> anyhow::Result<ServoConfig> {
+    let task = args
+        .task
+        .parse()
+        .with_context(|| format!("--task {}", args.task))?;
+    let provider: ProviderKind = args.features.parse()?;
+    let mut config = ServoConfig::new(task, provider);
+    config.trials = args.trials;
+    config.seed = args.seed;
+    config.variation = args
+        .variation
+        .as_deref()
+        .map(str::parse)
+        .transpose()
+        .context("--variation")?;
+    config.faults = Faults::new(args.noise_px, args.drop_rate)?;
+    config.max_steps = args.max_steps;
+    if let Some(j) = &args.joints {
+        if j.contains(&0) {
+            anyhow::bail!("--joints are numbered from 1 (joint 1 is the base)");
+        }
+        config.uvs.joints = j.iter().map(|j| j - 1).collect();
+    }
+    config.validate()?;
+    Ok(config)
+}
+
+/// Runs the trials and reports.
+pub fn run_cmd(args: Args) -> anyhow::Result<Report> {
+    let config = config(&args)?;
+    let kinds: Vec<_> = {
+        let scene = geotask_sim::task::TaskScene::new(config.task, Default::default(), 0)?;
+        scene
+            .constraints
+            .iter()
+            .map(|c| match c {
+                geotask_sim::task::ConstraintSpec::PointToPoint { .. } => {
+                    geotask_geometry::ConstraintKind::PointToPoint
+                }
+                geotask_sim::task::ConstraintSpec::PointToLine { .. } => {
+                    geotask_geometry::ConstraintKind::PointToLine
+                }
+                geotask_sim::task::ConstraintSpec::LineToLine { .. } => {
+                    geotask_geometry::ConstraintKind::LineToLine
+                }
+            })
+            .collect()
+    };
+    let mut log = match &args.log {
+        Some(path) => Some(
+            RunLog::create(path, kinds, &json!({ "servo": &config }))
+                .with_context(|| format!("creating {}", path.display()))?,
+        ),
+        None => None,
+    };
+    let bar = indicatif::ProgressBar::new(config.trials as u64);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "servo {msg} [{bar:30}] {pos}/{len} trials, eta {eta}",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    bar.set_message(args.task.clone());
+    let mut first: Vec<StepRecord> = Vec::new();
+    let report = run(
+        &config,
+        |view| {
+            if view.trial == 0 {
+                first.push(view.record.clone());
+            }
+            if let Some(log) = log.as_mut() {
+                log.write(view)?;
+            }
+            Ok(())
+        },
+        |done| bar.set_position(done as u64),
+    )?;
+    bar.finish_and_clear();
+    if let Some(log) = log {
+        log.finish()?;
+    }
+    let mut human = String::new();
+    writeln!(
+        human,
+        "servo {} with {}: success {:.0}% of {} trials, median {} steps (successes)",
+        args.task,
+        args.features,
+        100.0 * report.success_rate,
+        report.trials.len(),
+        report
+            .median_steps_success
+            .map_or("-".into(), |m| format!("{m:.0}"))
+    )?;
+    for (i, t) in report.trials.iter().enumerate() {
+        writeln!(
+            human,
+            "  trial {i:2}: {} in {:3} steps, image {:6.1} px, position {:.4} m, angle {:.3} rad, max speed {:.3} rad/s, {} re-estimations",
+            if t.success { "success" } else { "FAIL   " },
+            t.steps,
+            t.final_image_error_px,
+            t.final_position_error_m,
+            t.final_angle_error_rad,
+            t.max_joint_speed,
+            t.reestimations
+        )?;
+    }
+    if let Some(path) = &args.plot {
+        let r = write_curves(&first, path)?;
+        writeln!(
+            human,
+            "curves of trial 0 -> {} (top: image error px@580 in [{:.1}, {:.1}]; middle: joint velocity rad/s in [{:.2}, {:.2}]; bottom: log10 condition number in [{:.2}, {:.2}])",
+            path.display(),
+            r[0].min,
+            r[0].max,
+            r[1].min,
+            r[1].max,
+            r[2].min,
+            r[2].max
+        )?;
+    }
+    let trials: Vec<_> = report
+        .trials
+        .iter()
+        .map(|t| {
+            json!({
+                "success": t.success,
+                "steps": t.steps,
+                "final_image_error_px": t.final_image_error_px,
+                "final_position_error_m": t.final_position_error_m,
+                "final_angle_error_rad": t.final_angle_error_rad,
+                "max_joint_speed": t.max_joint_speed,
+                "reestimations": t.reestimations,
+                "limit_violated": t.limit_violated,
+            })
+        })
+        .collect();
+    Report::new(
+        &json!({ "success_rate": report.success_rate, "median_steps_success": report.median_steps_success, "trials": trials }),
+        human,
+    )
+}

@@ -5,16 +5,30 @@ use anyhow::Context;
 use geotask_geometry::{
     AdmissibleParams, AdmissibleSpace, Constraint, ConstraintKind, ImageSize, Task, coverage, prior,
 };
+use geotask_sim::generate::{GenRequest, generate};
+use geotask_sim::task::{ObjectVariant, TaskName};
+use geotask_sim::video::VideoKind;
+use geotask_system::plot::write_curves;
+use geotask_system::provider::ProviderKind;
+use geotask_system::servo::{self, ServoConfig};
 use serde_json::json;
 use std::fmt::Write;
 
 /// Arguments of `demo`.
 #[derive(clap::Args)]
-pub struct Args {}
+pub struct Args {
+    /// Where the demo writes its files (demo set, preview, servo curves).
+    #[arg(long, default_value = "out/demo")]
+    pub out: std::path::PathBuf,
+    /// Frames of the generated demonstration video.
+    #[arg(long, default_value_t = 90)]
+    pub frames: u32,
+}
 
 /// Runs every stage that exists on the embedded default scene.
-pub fn run(_args: Args) -> anyhow::Result<Report> {
+pub fn run(args: Args) -> anyhow::Result<Report> {
     let mut human = String::new();
+    writeln!(human, "== geometry ==")?;
     // The embedded default: a hammering frame at 640x480 — the hammer face and nail head in
     // pixels, the hammer-face edge and the nail shaft as segments.
     let size = ImageSize::new(640, 480)?;
@@ -61,12 +75,75 @@ pub fn run(_args: Args) -> anyhow::Result<Report> {
         "Chapter 4: kappa(Table 4.4) = {kappa:.3}, coverage threshold for 81.9% of 393 = {:?}",
         threshold
     )?;
+
+    // Stage 2: a generated demonstration set (simulator -> MCAP), with its preview sheet.
+    writeln!(human, "== demonstration (simulator -> MCAP) ==")?;
+    let demo_dir = args.out.join("sorting-human");
+    let preview = args.out.join("sorting-human-preview.png");
+    let request = GenRequest {
+        task: TaskName::Sorting,
+        variant: ObjectVariant::A,
+        kind: VideoKind::Human,
+        videos: 1,
+        frames: args.frames,
+        variation: None,
+        clutter: 1,
+        seed: 0,
+        out_dir: demo_dir.clone(),
+        threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
+    };
+    let bar = indicatif::ProgressBar::new(u64::from(args.frames));
+    let videos =
+        generate(&request, Some(&preview), &|| bar.inc(1)).context("generating the demo set")?;
+    bar.finish_and_clear();
+    let inspection = geotask_dataset::Inspection::of(&videos[0].path, None, false)
+        .with_context(|| format!("reading back {}", videos[0].path.display()))?;
+    writeln!(
+        human,
+        "1 human sorting video, {} frames -> {} ({:.1} MB, reads back with {} topics); preview {}",
+        videos[0].frames,
+        videos[0].path.display(),
+        videos[0].bytes as f64 / 1e6,
+        inspection.topics.len(),
+        preview.display()
+    )?;
+
+    // Stage 3: closed-loop servoing of the simulated Gen3 on oracle features.
+    writeln!(human, "== servo (oracle features, uncalibrated VS) ==")?;
+    let mut config = ServoConfig::new(TaskName::Hammering, ProviderKind::Oracle);
+    config.trials = 1;
+    let mut records = Vec::new();
+    let servo = servo::run(
+        &config,
+        |v| {
+            records.push(v.record.clone());
+            Ok(())
+        },
+        |_| {},
+    )
+    .context("servo run")?;
+    let curves = args.out.join("servo-hammering.png");
+    write_curves(&records, &curves)?;
+    let t = &servo.trials[0];
+    writeln!(
+        human,
+        "hammering, 1 trial: {} in {} steps ({:.1} s at 30 Hz), final image error {:.1} px@580, 3D error {:.4} m / {:.3} rad; curves {}",
+        if t.success { "success" } else { "FAILED" },
+        t.steps,
+        t.steps as f64 / 30.0,
+        t.final_image_error_px,
+        t.final_position_error_m,
+        t.final_angle_error_rad,
+        curves.display()
+    )?;
     Report::new(
         &json!({
             "task_error": error,
             "constraints": priors,
             "kappa_table_4_4": kappa,
             "coverage_threshold": threshold,
+            "demo_set": { "videos": videos, "preview": preview },
+            "servo": { "task": "hammering", "trial": t, "curves": curves },
         }),
         human,
     )

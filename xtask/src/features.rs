@@ -2,7 +2,9 @@
 
 use crate::output::Report;
 use anyhow::Context;
-use geotask_features::{LineDetector, LsdParams, Orb, OrbParams, draw_overlay, load_gray, save_png_atomic};
+use geotask_features::{
+    LineDetector, LsdParams, Orb, OrbParams, draw_overlay, load_gray, save_png_atomic,
+};
 use serde::Serialize;
 use std::path::PathBuf;
 use std::time::Instant;

@@ -57,10 +57,16 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
         })
         .collect();
     files.sort();
-    anyhow::ensure!(!files.is_empty(), "no PNG/JPEG images in {}", args.images.display());
+    anyhow::ensure!(
+        !files.is_empty(),
+        "no PNG/JPEG images in {}",
+        args.images.display()
+    );
     let mut images = Vec::with_capacity(files.len());
     for f in &files {
-        let name = f.file_name().map_or_else(String::new, |n| n.to_string_lossy().into_owned());
+        let name = f
+            .file_name()
+            .map_or_else(String::new, |n| n.to_string_lossy().into_owned());
         images.push((name, load_gray(f)?));
     }
     let orb = Orb::new(OrbParams::default())?;

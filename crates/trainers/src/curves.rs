@@ -1,0 +1,85 @@
+//! Training curves: `curves.csv` (one row per epoch) and, with the `io` feature,
+//! `curves.png` (plotters), both written atomically into the run directory.
+
+use std::path::Path;
+
+#[cfg(feature = "io")]
+use plotters::prelude::*;
+
+use crate::error::Result;
+#[cfg(feature = "io")]
+use crate::error::{Error, io_err};
+use crate::vgsil::EpochStats;
+
+/// Writes `curves.csv` and `curves.png` for `history` into `out`.
+pub fn write_curves(out: &Path, history: &[EpochStats]) -> Result<()> {
+    let mut csv = String::from("epoch,objective,loss,score,rsw,top1_weight,gcr\n");
+    for s in history {
+        csv.push_str(&format!(
+            "{},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6}\n",
+            s.epoch, s.objective, s.loss, s.score, s.rsw, s.top1_weight, s.gcr
+        ));
+    }
+    geotask_taskfn::write_atomic(&out.join("curves.csv"), csv.as_bytes())?;
+    #[cfg(feature = "io")]
+    if !history.is_empty() {
+        write_png(out, history)?;
+    }
+    Ok(())
+}
+
+/// Draws `curves.png` (feature `io`).
+#[cfg(feature = "io")]
+fn write_png(out: &Path, history: &[EpochStats]) -> Result<()> {
+    let png = out.join("curves.png");
+    let tmp = out.join("curves.tmp.png");
+    draw(&tmp, history).map_err(|e| Error::Io {
+        path: png.display().to_string(),
+        message: e,
+    })?;
+    std::fs::rename(&tmp, &png).map_err(|e| io_err(&png, e))
+}
+
+#[cfg(feature = "io")]
+fn draw(path: &Path, history: &[EpochStats]) -> std::result::Result<(), String> {
+    let root = BitMapBackend::new(path, (800, 480)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| e.to_string())?;
+    let (top, bottom) = root.split_vertically(240);
+    let last = history.len().max(2) as f64 - 1.0;
+    let series = |f: fn(&EpochStats) -> f64| -> Vec<(f64, f64)> {
+        history.iter().map(|s| (s.epoch as f64, f(s))).collect()
+    };
+    let objective = series(|s| s.objective);
+    let (lo, hi) = objective
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &(_, y)| {
+            (lo.min(y), hi.max(y))
+        });
+    let pad = ((hi - lo) * 0.1).max(1e-3);
+    let mut chart = ChartBuilder::on(&top)
+        .caption("InMaxEnt objective (mean r - log Z)", ("sans-serif", 16))
+        .margin(8)
+        .x_label_area_size(24)
+        .y_label_area_size(56)
+        .build_cartesian_2d(0.0..last, (lo - pad)..(hi + pad))
+        .map_err(|e| e.to_string())?;
+    chart.configure_mesh().draw().map_err(|e| e.to_string())?;
+    chart
+        .draw_series(LineSeries::new(objective, &BLUE))
+        .map_err(|e| e.to_string())?;
+    let mut chart = ChartBuilder::on(&bottom)
+        .caption("RSW (red) and top-1 weight (green)", ("sans-serif", 16))
+        .margin(8)
+        .x_label_area_size(24)
+        .y_label_area_size(56)
+        .build_cartesian_2d(0.0..last, 0.0..1.0)
+        .map_err(|e| e.to_string())?;
+    chart.configure_mesh().draw().map_err(|e| e.to_string())?;
+    chart
+        .draw_series(LineSeries::new(series(|s| s.rsw), &RED))
+        .map_err(|e| e.to_string())?;
+    chart
+        .draw_series(LineSeries::new(series(|s| s.top1_weight), &GREEN))
+        .map_err(|e| e.to_string())?;
+    root.present().map_err(|e| e.to_string())
+}

@@ -1,0 +1,72 @@
+//! The trainers crate's error type.
+
+/// Everything that can go wrong training or evaluating a task function.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum Error {
+    /// A parameter or input outside its valid range.
+    #[error("{field} = {value} is out of range (expected {expected})")]
+    OutOfRange {
+        /// The offending field.
+        field: &'static str,
+        /// Its value.
+        value: f64,
+        /// What was expected.
+        expected: &'static str,
+    },
+    /// A non-finite intermediate value.
+    #[error("non-finite {what}")]
+    NonFinite {
+        /// What.
+        what: &'static str,
+    },
+    /// Training produced a non-finite loss; the last good checkpoint is kept.
+    #[error(
+        "non-finite loss at epoch {epoch}, step {step} (global step {global_step}); the last good checkpoint is kept"
+    )]
+    NonFiniteLoss {
+        /// Epoch (0-based).
+        epoch: usize,
+        /// Step within the epoch.
+        step: usize,
+        /// Steps since the start of training.
+        global_step: usize,
+    },
+    /// Inconsistent input.
+    #[error("{what}: {detail}")]
+    Invalid {
+        /// What.
+        what: &'static str,
+        /// Why.
+        detail: String,
+    },
+    /// The task function refused.
+    #[error(transparent)]
+    TaskFn(#[from] geotask_taskfn::Error),
+    /// The geometry crate refused.
+    #[error(transparent)]
+    Geometry(#[from] geotask_geometry::Error),
+    /// The features crate refused.
+    #[cfg(feature = "io")]
+    #[error(transparent)]
+    Features(#[from] geotask_features::Error),
+    /// File I/O.
+    #[error("{path}: {message}")]
+    Io {
+        /// The file.
+        path: String,
+        /// What failed.
+        message: String,
+    },
+}
+
+/// The crate's result type.
+pub type Result<T> = std::result::Result<T, Error>;
+
+/// An I/O error naming the file.
+pub(crate) fn io_err(path: &std::path::Path, e: impl std::fmt::Display) -> Error {
+    Error::Io {
+        path: path.display().to_string(),
+        message: e.to_string(),
+    }
+}

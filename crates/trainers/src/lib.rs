@@ -1,0 +1,43 @@
+//! geotask-trainers: learning the graph task function from the temporal order of a
+//! demonstration (thesis Ch. 3 and 5, Appendix B; SPEC 5).
+//!
+//! - [`inmaxent`]: the InMaxEnt-IRL objective `r_t - log Z_t` with a Monte-Carlo partition
+//!   function (corrected eq. 3.9 gradient) and the exact closed form; `sigma0` or a
+//!   confidence level `alpha`.
+//! - [`vgsil`]: the VGS-IL score (weighted error *norms*, corrected sign), RSW and GCR, and the
+//!   training loop with checkpoints, `--resume`, early stopping and curves.
+//! - [`data`]: demos with frame-to-frame matches and the instance correspondences of GCR.
+//! - [`cache`]: per-frame features (features crate) turned into task-function input, cached
+//!   under a hash of the feature settings.
+//! - [`metrics`]: Acc and ConAcc (Table 5.1).
+//! - [`synthetic`]: a demo where one pair of points approaches while others wander.
+//!
+//! ```
+//! use geotask_trainers::InMaxEnt;
+//!
+//! let f = InMaxEnt::default(); // sigma0 = 0.55 on [-1, 1]
+//! let o = f.closed_form(0.3)?;
+//! assert!(o.grad > 0.0); // a higher observed score always raises the objective
+//! // Without truncation the objective is the constant -sigma0^2/2 (Appendix B.1.1).
+//! let free = InMaxEnt::new(0.55, f64::NEG_INFINITY, f64::INFINITY)?;
+//! assert!((free.closed_form(0.3)?.value + 0.55 * 0.55 / 2.0).abs() < 1e-12);
+//! # Ok::<(), geotask_trainers::Error>(())
+//! ```
+
+#[cfg(feature = "io")]
+pub mod cache;
+pub mod curves;
+pub mod data;
+mod error;
+pub mod inmaxent;
+pub mod metrics;
+pub mod synthetic;
+pub mod vgsil;
+#[cfg(feature = "io")]
+pub mod video;
+
+pub use data::{Demo, FrameMatches, corresponding_instances};
+pub use error::{Error, Result};
+pub use inmaxent::{InMaxEnt, Objective, PartitionEstimator, sigma0_from_confidence};
+pub use metrics::{VideoEval, evaluate_video, lag2_autocorrelation};
+pub use vgsil::{EpochStats, RunOptions, TrainReport, VgsIlParams, train};

@@ -1,0 +1,89 @@
+//! Evaluation (thesis 5.5, Table 5.1): Acc, the share of frames whose top-1 instance is
+//! correct by ground truth, and ConAcc, the lag-2 autocorrelation of the selected instance's
+//! error-norm series (selection consistency: a consistent selection gives a smooth series).
+
+use geotask_taskfn::{FrameInput, RankedInstance, TaskFunction};
+
+use crate::error::Result;
+
+/// Lag-2 autocorrelation `sum_t (x_t - m)(x_{t+2} - m) / sum_t (x_t - m)^2` of a series;
+/// `None` with fewer than 3 values or a constant series (undefined).
+pub fn lag2_autocorrelation(series: &[f64]) -> Option<f64> {
+    if series.len() < 3 || series.iter().any(|v| !v.is_finite()) {
+        return None;
+    }
+    let n = series.len() as f64;
+    let mean = series.iter().sum::<f64>() / n;
+    let var: f64 = series.iter().map(|x| (x - mean) * (x - mean)).sum();
+    if var <= f64::EPSILON * n {
+        return None;
+    }
+    let cov: f64 = series
+        .windows(3)
+        .map(|w| (w[0] - mean) * (w[2] - mean))
+        .sum();
+    Some(cov / var)
+}
+
+/// One video's evaluation.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct VideoEval {
+    /// The video's file.
+    pub file: String,
+    /// Acc, if ground truth was available.
+    pub acc: Option<f64>,
+    /// ConAcc, if defined.
+    pub con_acc: Option<f64>,
+    /// Frames evaluated.
+    pub frames: usize,
+    /// The top-1 instance of each frame (empty frames give `None`).
+    #[serde(skip)]
+    pub top1: Vec<Option<RankedInstance>>,
+}
+
+/// Ranks every frame of a video and scores it. `judge(t, instance)` says whether an instance
+/// is correct in frame `t` by ground truth; without one, Acc is `None`.
+pub fn evaluate_video(
+    function: &TaskFunction,
+    file: &str,
+    frames: &[FrameInput],
+    judge: Option<&dyn Fn(usize, &RankedInstance) -> bool>,
+) -> Result<VideoEval> {
+    let mut top1 = Vec::with_capacity(frames.len());
+    for frame in frames {
+        let ranking = function.rank(frame)?;
+        top1.push(ranking.instances.into_iter().next());
+    }
+    let acc = judge.map(|judge| {
+        let correct = top1
+            .iter()
+            .enumerate()
+            .filter(|(t, i)| i.as_ref().is_some_and(|i| judge(*t, i)))
+            .count();
+        correct as f64 / frames.len().max(1) as f64
+    });
+    let series: Vec<f64> = top1.iter().flatten().map(|i| i.error_norm).collect();
+    Ok(VideoEval {
+        file: file.to_owned(),
+        acc,
+        con_acc: lag2_autocorrelation(&series),
+        frames: frames.len(),
+        top1,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn lag2_of_smooth_and_alternating_series() {
+        let smooth: Vec<f64> = (0..200).map(|t| (t as f64 * 0.05).sin()).collect();
+        assert!(lag2_autocorrelation(&smooth).unwrap() > 0.9);
+        // Period-4 alternation: x_{t+2} = -x_t.
+        let alt: Vec<f64> = (0..48).map(|t| [1.0, 1.0, -1.0, -1.0][t % 4]).collect();
+        assert!(lag2_autocorrelation(&alt).unwrap() < -0.9);
+        assert_eq!(lag2_autocorrelation(&[1.0, 1.0, 1.0]), None);
+        assert_eq!(lag2_autocorrelation(&[1.0, 2.0]), None);
+    }
+}

@@ -1,0 +1,865 @@
+//! VGS-IL (thesis 5.4.4–5.4.5, SPEC 5): the weighted-error score, RSW and GCR as tensor
+//! terms, and the training loop (Adam, seeded shuffling, gradient clipping, checkpoints,
+//! `--resume`, early stopping, non-finite-loss handling, curves).
+//!
+//! Per transition `o_t -> o_{t+1}` of a demo:
+//! - `err_t = beta * sum_j g_j ||E_j(t)||` (weights on the error *norms*);
+//! - `r_t = 2 / (1 + exp(err_{t+1} - err_t)) - 1 = tanh((err_t - err_{t+1}) / 2)`, high when
+//!   the weighted error falls (eq. 5.15 with its sign corrected);
+//! - InMaxEnt-IRL: `L_t = r_t - log Z_t`, maximised; `dL/dr_t` comes from
+//!   [`crate::InMaxEnt`] (Monte Carlo or closed form) and is back-propagated through `r_t` with
+//!   the surrogate `-(dL/dr_t) r_t` (so the network's gradient is exactly `-dL/dtheta`);
+//! - RSW: `lambda * (RSW_t + RSW_{t+1}) / 2`, `RSW = 1 - sum_{top-p} g_j`;
+//! - GCR: `alpha_gcr * mean_{(j, j')} (b_j(t) - b_j'(t+1))^2` over corresponding instances
+//!   ([`crate::corresponding_instances`]; instances without a correspondence get no term —
+//!   the mean rather than the sum keeps the term's scale independent of the match count).
+//!
+//! The minimised loss of a step is the mean of those terms over a batch of transitions.
+
+use std::path::{Path, PathBuf};
+
+use burn::grad_clipping::GradientClippingConfig;
+use burn::module::Module;
+use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+use burn::tensor::activation::softmax;
+use burn::tensor::{Device, Int, Tensor, TensorData};
+use geotask_taskfn::burn;
+use geotask_taskfn::{
+    DeviceChoice, FrameOutput, PreparedFrame, TaskFnConfig, TaskFnModel, load_weights, prepare,
+    save_model, save_weights, to_vec, write_atomic,
+};
+use rand::SeedableRng;
+use rand::seq::SliceRandom;
+use rand_chacha::ChaCha8Rng;
+
+use crate::data::{Demo, corresponding_instances};
+use crate::error::{Error, Result, io_err};
+use crate::inmaxent::{InMaxEnt, PartitionEstimator};
+
+/// VGS-IL hyper-parameters. Defaults: `beta = 20` (normalised image units), `lambda = 0.1`
+/// (thesis), `alpha_gcr = 0.1`, `sigma0 = 0.55` (thesis), Monte Carlo with 64 samples, Adam
+/// with learning rate 1e-3, batches of 4 transitions, per-parameter gradient-norm clipping at
+/// 1.0, 30 epochs, early stopping after 8 epochs without an objective gain of 1e-4, a
+/// checkpoint every epoch.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct VgsIlParams {
+    /// Error scale `beta` of the score.
+    pub beta: f64,
+    /// RSW weight `lambda`.
+    pub rsw_lambda: f64,
+    /// GCR weight.
+    pub gcr_alpha: f64,
+    /// The InMaxEnt objective (human factor, score range).
+    pub inmaxent: InMaxEnt,
+    /// How `Z_t` is estimated.
+    pub estimator: PartitionEstimator,
+    /// Adam learning rate.
+    pub learning_rate: f64,
+    /// Transitions per step.
+    pub batch: usize,
+    /// Gradient-norm clip (per parameter tensor).
+    pub grad_clip_norm: f32,
+    /// Maximum epochs.
+    pub epochs: usize,
+    /// Early stopping: epochs without improvement before stopping (0 disables).
+    pub patience: usize,
+    /// Early stopping: the least objective gain that counts as improvement.
+    pub min_delta: f64,
+    /// Epochs between checkpoints.
+    pub checkpoint_every: usize,
+    /// Seed of the weights, the shuffling and the Monte-Carlo draws.
+    pub seed: u64,
+}
+
+impl Default for VgsIlParams {
+    fn default() -> Self {
+        Self {
+            beta: 20.0,
+            rsw_lambda: 0.1,
+            gcr_alpha: 0.1,
+            inmaxent: InMaxEnt::default(),
+            estimator: PartitionEstimator::MonteCarlo { samples: 64 },
+            learning_rate: 1e-3,
+            batch: 4,
+            grad_clip_norm: 1.0,
+            epochs: 30,
+            patience: 8,
+            min_delta: 1e-4,
+            checkpoint_every: 1,
+            seed: 0,
+        }
+    }
+}
+
+impl VgsIlParams {
+    /// Rejects non-finite or out-of-range values.
+    pub fn validate(&self) -> Result<()> {
+        let check = |field: &'static str, v: f64, ok: bool, expected: &'static str| {
+            if v.is_finite() && ok {
+                Ok(())
+            } else {
+                Err(Error::OutOfRange {
+                    field,
+                    value: v,
+                    expected,
+                })
+            }
+        };
+        check("beta", self.beta, self.beta > 0.0, "> 0")?;
+        check(
+            "rsw_lambda",
+            self.rsw_lambda,
+            self.rsw_lambda >= 0.0,
+            ">= 0",
+        )?;
+        check("gcr_alpha", self.gcr_alpha, self.gcr_alpha >= 0.0, ">= 0")?;
+        check(
+            "learning_rate",
+            self.learning_rate,
+            self.learning_rate > 0.0 && self.learning_rate < 1.0,
+            "(0, 1)",
+        )?;
+        check("batch", self.batch as f64, self.batch >= 1, ">= 1")?;
+        check(
+            "grad_clip_norm",
+            f64::from(self.grad_clip_norm),
+            self.grad_clip_norm > 0.0,
+            "> 0",
+        )?;
+        check("epochs", self.epochs as f64, self.epochs >= 1, ">= 1")?;
+        check("min_delta", self.min_delta, self.min_delta >= 0.0, ">= 0")?;
+        check(
+            "checkpoint_every",
+            self.checkpoint_every as f64,
+            self.checkpoint_every >= 1,
+            ">= 1",
+        )?;
+        if let PartitionEstimator::MonteCarlo { samples } = self.estimator {
+            check("samples", samples as f64, samples >= 1, ">= 1")?;
+        }
+        Ok(())
+    }
+}
+
+/// The VGS-IL score `r = tanh((err_t - err_{t+1}) / 2)` of two frames' weighted errors
+/// (already scaled by `beta`): positive when the error falls.
+pub fn score(err_t: Tensor<1>, err_next: Tensor<1>) -> Tensor<1> {
+    ((err_t - err_next) * 0.5).tanh()
+}
+
+/// `beta * sum_j g_j ||E_j||` for one frame.
+pub fn weighted_error(g: Tensor<1>, norms: Tensor<1>, beta: f64) -> Tensor<1> {
+    (g * norms).sum() * beta
+}
+
+/// `RSW = 1 - sum_{j in top} g_j` (`top`: the top-p instances by `b`).
+pub fn rsw(g: Tensor<1>, top: Tensor<1, Int>) -> Tensor<1> {
+    g.select(0, top).sum().neg() + 1.0
+}
+
+/// `mean (b_t[ia] - b_next[ib])^2` over corresponding instances; `None` if there are none.
+pub fn gcr(b_t: Tensor<1>, b_next: Tensor<1>, ia: Tensor<1, Int>, ib: Tensor<1, Int>) -> Tensor<1> {
+    let d = b_t.select(0, ia) - b_next.select(0, ib);
+    (d.clone() * d).mean()
+}
+
+/// Indices of the `p` largest values (ties by index).
+pub fn top_indices(values: &[f32], p: usize) -> Vec<usize> {
+    let mut idx: Vec<usize> = (0..values.len()).collect();
+    idx.sort_by(|&a, &b| values[b].total_cmp(&values[a]).then(a.cmp(&b)));
+    idx.truncate(p.min(values.len()));
+    idx
+}
+
+fn int_tensor(v: &[usize], device: &Device) -> Tensor<1, Int> {
+    let data: Vec<i64> = v.iter().map(|&x| x as i64).collect();
+    Tensor::<1, Int>::from_data(TensorData::new(data, [v.len()]), device)
+}
+
+fn float_tensor(v: &[f64], device: &Device) -> Tensor<1> {
+    let data: Vec<f32> = v.iter().map(|&x| x as f32).collect();
+    Tensor::<1>::from_data(TensorData::new(data, [v.len()]), device)
+}
+
+/// Per-epoch training statistics (one CSV row).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct EpochStats {
+    /// Epoch (0-based).
+    pub epoch: usize,
+    /// Mean InMaxEnt objective `L_t = r_t - log Z_t` (maximised).
+    pub objective: f64,
+    /// Mean minimised loss (surrogate + regularisers).
+    pub loss: f64,
+    /// Mean score `r_t`.
+    pub score: f64,
+    /// Mean residual sum of weights outside the top-p.
+    pub rsw: f64,
+    /// Mean top-1 softmax weight.
+    pub top1_weight: f64,
+    /// Mean GCR term (before its weight).
+    pub gcr: f64,
+}
+
+/// Where a run writes and how it reports.
+#[derive(Debug, Clone)]
+pub struct RunOptions {
+    /// Run directory: `config.json` + `model.bpk` (final), `checkpoint-N/`, `latest`,
+    /// `curves.csv`, `curves.png`, `train.json`.
+    pub out: PathBuf,
+    /// Continue from the last checkpoint in `out`.
+    pub resume: bool,
+    /// Draw a progress bar on stderr.
+    pub progress: bool,
+    /// Backend.
+    pub device: DeviceChoice,
+}
+
+/// What a finished run reports.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct TrainReport {
+    /// Epochs completed (including any before a resume).
+    pub epochs: usize,
+    /// Optimiser steps taken.
+    pub steps: usize,
+    /// Whether early stopping ended the run.
+    pub stopped_early: bool,
+    /// Epoch the run resumed after, if it did.
+    pub resumed_after: Option<usize>,
+    /// Per-epoch statistics.
+    pub history: Vec<EpochStats>,
+    /// Wall time of this invocation, seconds.
+    pub wall_secs: f64,
+}
+
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+struct CheckpointState {
+    epochs_done: usize,
+    steps: usize,
+    best_objective: f64,
+    since_best: usize,
+    history: Vec<EpochStats>,
+    params: VgsIlParams,
+    config: TaskFnConfig,
+}
+
+const LATEST: &str = "latest";
+
+struct Prepared {
+    frames: Vec<PreparedFrame>,
+    norms: Vec<Tensor<1>>,
+    /// Per transition t: (ia, ib) index tensors of corresponding instances, if any.
+    gcr: Vec<Option<(Tensor<1, Int>, Tensor<1, Int>)>>,
+}
+
+fn prepare_demos(config: &TaskFnConfig, demos: &[Demo], device: &Device) -> Result<Vec<Prepared>> {
+    demos
+        .iter()
+        .map(|demo| {
+            demo.validate()?;
+            let frames = demo
+                .frames
+                .iter()
+                .map(|f| prepare(config, f, device))
+                .collect::<std::result::Result<Vec<_>, _>>()?;
+            if let Some(t) = frames.iter().position(|f| f.space.is_empty()) {
+                return Err(Error::Invalid {
+                    what: "demo frame",
+                    detail: format!(
+                        "{} frame {t}: no instances of the constraint type",
+                        demo.name
+                    ),
+                });
+            }
+            let norms = frames
+                .iter()
+                .map(|f| float_tensor(&f.norms, device))
+                .collect();
+            let gcr = (0..frames.len() - 1)
+                .map(|t| {
+                    let pairs = corresponding_instances(
+                        &frames[t].space,
+                        &frames[t + 1].space,
+                        &demo.matches[t],
+                    );
+                    (!pairs.is_empty()).then(|| {
+                        let (a, b): (Vec<usize>, Vec<usize>) = pairs.into_iter().unzip();
+                        (int_tensor(&a, device), int_tensor(&b, device))
+                    })
+                })
+                .collect();
+            Ok(Prepared { frames, norms, gcr })
+        })
+        .collect()
+}
+
+fn epoch_rng(seed: u64, epoch: usize, salt: u64) -> ChaCha8Rng {
+    ChaCha8Rng::seed_from_u64(
+        seed ^ (epoch as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
+            ^ salt.wrapping_mul(0xD1B5_4A32_D192_ED03),
+    )
+}
+
+/// Trains a task function on `demos` by VGS-IL; writes the run into `options.out`.
+///
+/// Deterministic: the same demos, config, params and seed give the same model, and a run
+/// interrupted after a checkpoint and resumed gives the same model as an uninterrupted one
+/// (shuffling and Monte-Carlo draws are seeded per epoch, the optimiser state is saved).
+/// On a non-finite loss the run stops before the update, keeps the last good checkpoint and
+/// returns [`Error::NonFiniteLoss`] naming the step.
+pub fn train(
+    demos: &[Demo],
+    config: TaskFnConfig,
+    params: &VgsIlParams,
+    options: &RunOptions,
+) -> Result<TrainReport> {
+    let started = std::time::Instant::now();
+    params.validate()?;
+    config.validate()?;
+    if demos.is_empty() {
+        return Err(Error::Invalid {
+            what: "demos",
+            detail: "no demonstrations given".to_owned(),
+        });
+    }
+    let device = options.device.autodiff();
+    let out = &options.out;
+    std::fs::create_dir_all(out).map_err(|e| io_err(out, e))?;
+    let data = prepare_demos(&config, demos, &device)?;
+
+    let mut optim: ModuleOptimizer = AdamConfig::new()
+        .with_grad_clipping(Some(GradientClippingConfig::Norm(params.grad_clip_norm)))
+        .init();
+    let mut model = TaskFnModel::new(&config, params.seed, &device);
+    let mut state = CheckpointState {
+        epochs_done: 0,
+        steps: 0,
+        best_objective: f64::NEG_INFINITY,
+        since_best: 0,
+        history: Vec::new(),
+        params: params.clone(),
+        config: config.clone(),
+    };
+    let mut resumed_after = None;
+    if options.resume {
+        if let Some(dir) = latest_checkpoint(out)? {
+            let (m, o, s) = load_checkpoint(&dir, &config, params, &device, optim)?;
+            model = m;
+            optim = o;
+            resumed_after = Some(s.epochs_done);
+            state = s;
+        } else {
+            optim = AdamConfig::new()
+                .with_grad_clipping(Some(GradientClippingConfig::Norm(params.grad_clip_norm)))
+                .init();
+        }
+    }
+    write_atomic(
+        &out.join("train.json"),
+        &serde_json::to_vec_pretty(&serde_json::json!({ "params": params, "config": &config }))
+            .map_err(|e| io_err(out, e))?,
+    )?;
+
+    let transitions: Vec<(usize, usize)> = data
+        .iter()
+        .enumerate()
+        .flat_map(|(d, p)| (0..p.frames.len() - 1).map(move |t| (d, t)))
+        .collect();
+    let steps_per_epoch = transitions.len().div_ceil(params.batch);
+    let bar = progress_bar(options.progress, params.epochs, state.epochs_done);
+    let mut stopped_early = false;
+    let lambda = params.rsw_lambda;
+    let top_p = config.top_p;
+
+    for epoch in state.epochs_done..params.epochs {
+        let mut order = transitions.clone();
+        order.shuffle(&mut epoch_rng(params.seed, epoch, 1));
+        let mut mc_rng = epoch_rng(params.seed, epoch, 2);
+        let mut sums = [0.0f64; 6];
+        let mut count = 0usize;
+        for (step, batch) in order.chunks(params.batch).enumerate() {
+            let mut terms: Vec<Tensor<1>> = Vec::with_capacity(batch.len());
+            for &(d, t) in batch {
+                let p = &data[d];
+                let oa = forward(&model, &p.frames[t], &config)?;
+                let ob = forward(&model, &p.frames[t + 1], &config)?;
+                let ga = softmax(oa.b.clone(), 0);
+                let gb = softmax(ob.b.clone(), 0);
+                let ea = weighted_error(ga.clone(), p.norms[t].clone(), params.beta);
+                let eb = weighted_error(gb.clone(), p.norms[t + 1].clone(), params.beta);
+                let r = score(ea, eb);
+                let r_val = f64::from(r.clone().into_scalar::<f32>());
+                let non_finite = Error::NonFiniteLoss {
+                    epoch,
+                    step,
+                    global_step: state.steps,
+                };
+                if !r_val.is_finite() {
+                    return Err(non_finite);
+                }
+                let obj = params
+                    .inmaxent
+                    .evaluate(r_val.clamp(-1.0, 1.0), params.estimator, &mut mc_rng)
+                    .map_err(|_| non_finite)?;
+                let ba = to_vec(oa.b.clone().detach())?;
+                let bb = to_vec(ob.b.clone().detach())?;
+                let top_a = int_tensor(&top_indices(&ba, top_p), &device);
+                let top_b = int_tensor(&top_indices(&bb, top_p), &device);
+                let rsw_t = (rsw(ga.clone(), top_a) + rsw(gb, top_b)) * 0.5;
+                let rsw_val = f64::from(rsw_t.clone().into_scalar::<f32>());
+                let mut term = r * (-obj.grad) + rsw_t * lambda;
+                let mut gcr_val = 0.0;
+                if let Some((ia, ib)) = &p.gcr[t] {
+                    let g = gcr(oa.b, ob.b, ia.clone(), ib.clone());
+                    gcr_val = f64::from(g.clone().into_scalar::<f32>());
+                    term = term + g * params.gcr_alpha;
+                }
+                let top1 = to_vec(ga.max())?.first().copied().unwrap_or(0.0);
+                sums[0] += obj.value;
+                sums[2] += r_val;
+                sums[3] += rsw_val;
+                sums[4] += f64::from(top1);
+                sums[5] += gcr_val;
+                count += 1;
+                terms.push(term);
+            }
+            let loss = Tensor::cat(terms, 0).mean();
+            let loss_val = f64::from(loss.clone().into_scalar::<f32>());
+            if !loss_val.is_finite() {
+                return Err(Error::NonFiniteLoss {
+                    epoch,
+                    step,
+                    global_step: state.steps,
+                });
+            }
+            sums[1] += loss_val * batch.len() as f64;
+            let grads = GradientsParams::from_grads(loss.backward(), &model);
+            model = optim.step(params.learning_rate, model, grads);
+            state.steps += 1;
+            if let Some(bar) = &bar {
+                bar.set_message(format!(
+                    "step {}/{steps_per_epoch} loss {loss_val:.4}",
+                    step + 1
+                ));
+            }
+        }
+        let n = count.max(1) as f64;
+        let stats = EpochStats {
+            epoch,
+            objective: sums[0] / n,
+            loss: sums[1] / n,
+            score: sums[2] / n,
+            rsw: sums[3] / n,
+            top1_weight: sums[4] / n,
+            gcr: sums[5] / n,
+        };
+        if stats.objective > state.best_objective + params.min_delta {
+            state.best_objective = stats.objective;
+            state.since_best = 0;
+        } else {
+            state.since_best += 1;
+        }
+        state.history.push(stats.clone());
+        state.epochs_done = epoch + 1;
+        if let Some(bar) = &bar {
+            bar.inc(1);
+            bar.set_message(format!(
+                "objective {:.4} rsw {:.4} top1 {:.3}",
+                stats.objective, stats.rsw, stats.top1_weight
+            ));
+        }
+        let stop = params.patience > 0 && state.since_best >= params.patience;
+        if state.epochs_done % params.checkpoint_every == 0
+            || stop
+            || state.epochs_done == params.epochs
+        {
+            save_checkpoint(out, &model, &optim, &state)?;
+        }
+        crate::curves::write_curves(out, &state.history)?;
+        if stop {
+            stopped_early = true;
+            break;
+        }
+    }
+    if let Some(bar) = bar {
+        bar.finish();
+    }
+    save_model(&config, &model.valid(), out)?;
+    Ok(TrainReport {
+        epochs: state.epochs_done,
+        steps: state.steps,
+        stopped_early,
+        resumed_after,
+        history: state.history,
+        wall_secs: started.elapsed().as_secs_f64(),
+    })
+}
+
+fn forward(
+    model: &TaskFnModel,
+    frame: &PreparedFrame,
+    config: &TaskFnConfig,
+) -> Result<FrameOutput> {
+    model
+        .forward(&frame.tensors)
+        .ok_or(Error::TaskFn(geotask_taskfn::Error::EncoderInput {
+            encoder: config.encoder.name(),
+            given: "node inputs of another encoder",
+        }))
+}
+
+#[cfg(not(feature = "io"))]
+struct NoBar;
+#[cfg(not(feature = "io"))]
+impl NoBar {
+    fn set_message(&self, _: String) {}
+    fn inc(&self, _: u64) {}
+    fn finish(&self) {}
+}
+
+#[cfg(not(feature = "io"))]
+fn progress_bar(_show: bool, _epochs: usize, _done: usize) -> Option<NoBar> {
+    None
+}
+
+#[cfg(feature = "io")]
+fn progress_bar(show: bool, epochs: usize, done: usize) -> Option<indicatif::ProgressBar> {
+    show.then(|| {
+        let bar = indicatif::ProgressBar::with_draw_target(
+            Some(epochs as u64),
+            indicatif::ProgressDrawTarget::stderr(),
+        );
+        if let Ok(style) = indicatif::ProgressStyle::with_template(
+            "epoch {pos}/{len} [{elapsed_precise}] {bar:30} {msg}",
+        ) {
+            bar.set_style(style);
+        }
+        bar.set_position(done as u64);
+        bar
+    })
+}
+
+fn latest_checkpoint(out: &Path) -> Result<Option<PathBuf>> {
+    let path = out.join(LATEST);
+    match std::fs::read_to_string(&path) {
+        Ok(name) => Ok(Some(out.join(name.trim()))),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
+        Err(e) => Err(io_err(&path, e)),
+    }
+}
+
+fn save_checkpoint(
+    out: &Path,
+    model: &TaskFnModel,
+    optim: &ModuleOptimizer,
+    state: &CheckpointState,
+) -> Result<()> {
+    let name = format!("checkpoint-{}", state.epochs_done);
+    let dir = out.join(&name);
+    std::fs::create_dir_all(&dir).map_err(|e| io_err(&dir, e))?;
+    save_weights(model, &dir.join("model.bpk"))?;
+    let optim_path = dir.join("optim.bpk");
+    let tmp = dir.join("optim.bpk.tmp");
+    optim.save(&tmp).map_err(|e| io_err(&tmp, e))?;
+    std::fs::rename(&tmp, &optim_path).map_err(|e| io_err(&optim_path, e))?;
+    let json = serde_json::to_vec_pretty(state).map_err(|e| io_err(&dir, e))?;
+    write_atomic(&dir.join("state.json"), &json)?;
+    let previous = latest_checkpoint(out)?;
+    // The pointer moves only once the checkpoint is complete.
+    write_atomic(&out.join(LATEST), name.as_bytes())?;
+    if let Some(prev) = previous {
+        if prev != dir {
+            // Best effort: an old checkpoint left behind is harmless.
+            let _ = std::fs::remove_dir_all(prev);
+        }
+    }
+    Ok(())
+}
+
+fn load_checkpoint(
+    dir: &Path,
+    config: &TaskFnConfig,
+    params: &VgsIlParams,
+    device: &Device,
+    optim: ModuleOptimizer,
+) -> Result<(TaskFnModel, ModuleOptimizer, CheckpointState)> {
+    let state_path = dir.join("state.json");
+    let text = std::fs::read_to_string(&state_path).map_err(|e| io_err(&state_path, e))?;
+    let state: CheckpointState = serde_json::from_str(&text).map_err(|e| io_err(&state_path, e))?;
+    if &state.config != config {
+        return Err(Error::Invalid {
+            what: "resume",
+            detail: format!(
+                "{}: the checkpoint's model config differs from this run's",
+                dir.display()
+            ),
+        });
+    }
+    let mut same = state.params.clone();
+    same.epochs = params.epochs;
+    if &same != params {
+        return Err(Error::Invalid {
+            what: "resume",
+            detail: format!(
+                "{}: the checkpoint's training parameters differ from this run's (only --epochs may change)",
+                dir.display()
+            ),
+        });
+    }
+    let model = load_weights(config, &dir.join("model.bpk"), device)?;
+    let optim_path = dir.join("optim.bpk");
+    let optim = optim
+        .load(&optim_path)
+        .map_err(|e| io_err(&optim_path, e))?;
+    Ok((model, optim, state))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::synthetic::{SyntheticParams, approaching_pair};
+    use geotask_geometry::ConstraintKind;
+    use geotask_taskfn::{EncoderKind, TaskFunction};
+
+    fn dev() -> Device {
+        DeviceChoice::Ndarray.autodiff()
+    }
+
+    fn t1(v: &[f32]) -> Tensor<1> {
+        Tensor::<1>::from_data(TensorData::new(v.to_vec(), [v.len()]), &dev()).require_grad()
+    }
+
+    #[test]
+    fn score_rises_when_the_weighted_error_falls() {
+        let norms = t1(&[0.5, 0.1]).detach();
+        let next = t1(&[0.3, 0.1]).detach();
+        // Weight on instance 0, whose error falls from 0.5 to 0.3: positive score.
+        let g = t1(&[0.9, 0.1]);
+        let r = score(
+            weighted_error(g.clone(), norms.clone(), 10.0),
+            weighted_error(g.clone(), next.clone(), 10.0),
+        );
+        let rv = r.clone().into_scalar::<f32>();
+        assert!(rv > 0.0);
+        // d r / d g_0 > 0: more weight on the falling error raises the score.
+        let grads = r.backward();
+        let dg = to_vec(g.grad(&grads).unwrap()).unwrap();
+        assert!(dg[0] > 0.0 && dg[1].abs() < 1e-6);
+        // Eq. 5.15 form: 2 / (1 + exp(beta (err_{t+1} - err_t))) - 1.
+        let (e0, e1) = (10.0 * (0.9 * 0.5 + 0.01), 10.0 * (0.9 * 0.3 + 0.01));
+        let eq = 2.0 / (1.0 + f64::exp(e1 - e0)) - 1.0;
+        assert!((f64::from(rv) - eq).abs() < 1e-5);
+    }
+
+    #[test]
+    fn rsw_and_gcr_have_the_intended_gradients() {
+        let b = t1(&[2.0, 0.0, -1.0]);
+        let g = softmax(b.clone(), 0);
+        let top = int_tensor(
+            &top_indices(&to_vec(b.clone().detach()).unwrap(), 1),
+            &dev(),
+        );
+        assert_eq!(top_indices(&[2.0, 0.0, -1.0], 1), vec![0]);
+        let grads = rsw(g, top).backward();
+        let db = to_vec(b.grad(&grads).unwrap()).unwrap();
+        // Raising the top instance's b lowers RSW; raising any other raises it.
+        assert!(db[0] < 0.0 && db[1] > 0.0 && db[2] > 0.0);
+
+        let bt = t1(&[1.0, 0.5, 3.0]);
+        let bn = t1(&[0.0, 0.5]);
+        // Instance 0 of t corresponds to 1 of t+1; instance 1 to 0; instance 2 has no match.
+        let ia = int_tensor(&[0, 1], &dev());
+        let ib = int_tensor(&[1, 0], &dev());
+        let grads = gcr(bt.clone(), bn.clone(), ia, ib).backward();
+        let dt = to_vec(bt.grad(&grads).unwrap()).unwrap();
+        let dn = to_vec(bn.grad(&grads).unwrap()).unwrap();
+        // mean of (1 - 0.5)^2 and (0.5 - 0)^2: d/db_t0 = (1 - 0.5) = 0.5, d/db_t1 = 0.5.
+        assert!((dt[0] - 0.5).abs() < 1e-6 && (dt[1] - 0.5).abs() < 1e-6);
+        assert!(
+            dt[2].abs() < 1e-9,
+            "unmatched instances get no GCR gradient"
+        );
+        assert!((dn[1] + 0.5).abs() < 1e-6 && (dn[0] + 0.5).abs() < 1e-6);
+    }
+
+    fn small_config(dim: usize) -> TaskFnConfig {
+        TaskFnConfig::new(ConstraintKind::PointToPoint, EncoderKind::Sift, dim, 0)
+            .with_hidden(16)
+            .with_layers(2)
+    }
+
+    fn small_params(epochs: usize) -> VgsIlParams {
+        VgsIlParams {
+            learning_rate: 1e-2,
+            epochs,
+            patience: 0,
+            seed: 5,
+            ..VgsIlParams::default()
+        }
+    }
+
+    fn tmp(name: &str) -> PathBuf {
+        let dir =
+            std::env::temp_dir().join(format!("geotask-trainers-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        dir
+    }
+
+    fn options(out: PathBuf, resume: bool) -> RunOptions {
+        RunOptions {
+            out,
+            resume,
+            progress: false,
+            device: DeviceChoice::Ndarray,
+        }
+    }
+
+    #[test]
+    fn vgsil_learns_the_approaching_pair() {
+        let sp = SyntheticParams::default();
+        let (demo, _) = approaching_pair(&sp).unwrap();
+        let (held_out, truth) = approaching_pair(&SyntheticParams {
+            motion_seed: 99,
+            frames: 60,
+            ..sp.clone()
+        })
+        .unwrap();
+        let out = tmp("learn");
+        let report = train(
+            &[demo],
+            small_config(sp.dim),
+            &small_params(12),
+            &options(out.clone(), false),
+        )
+        .unwrap();
+        assert_eq!(report.epochs, 12);
+        assert!(out.join("curves.csv").exists());
+        #[cfg(feature = "io")]
+        assert!(out.join("curves.png").exists());
+        let f = TaskFunction::load(&out, DeviceChoice::Ndarray).unwrap();
+        let judge = |t: usize, i: &geotask_taskfn::RankedInstance| i.pair == truth[t];
+        let eval =
+            crate::metrics::evaluate_video(&f, "held-out", &held_out.frames, Some(&judge)).unwrap();
+        let acc = eval.acc.unwrap();
+        assert!(
+            acc >= 0.95,
+            "held-out top-1 accuracy {acc}; history {:?}",
+            report.history
+        );
+        std::fs::remove_dir_all(&out).unwrap();
+    }
+
+    #[test]
+    fn resumed_run_equals_uninterrupted_run() {
+        let sp = SyntheticParams {
+            frames: 12,
+            ..SyntheticParams::default()
+        };
+        let (demo, _) = approaching_pair(&sp).unwrap();
+        let a = tmp("resume-a");
+        let b = tmp("resume-b");
+        train(
+            std::slice::from_ref(&demo),
+            small_config(sp.dim),
+            &small_params(3),
+            &options(a.clone(), false),
+        )
+        .unwrap();
+        train(
+            std::slice::from_ref(&demo),
+            small_config(sp.dim),
+            &small_params(1),
+            &options(b.clone(), false),
+        )
+        .unwrap();
+        let r = train(
+            std::slice::from_ref(&demo),
+            small_config(sp.dim),
+            &small_params(3),
+            &options(b.clone(), true),
+        )
+        .unwrap();
+        assert_eq!(r.resumed_after, Some(1));
+        assert_eq!(r.epochs, 3);
+        let fa = TaskFunction::load(&a, DeviceChoice::Ndarray).unwrap();
+        let fb = TaskFunction::load(&b, DeviceChoice::Ndarray).unwrap();
+        let ra = fa.rank(&demo.frames[0]).unwrap();
+        let rb = fb.rank(&demo.frames[0]).unwrap();
+        for (x, y) in ra.instances.iter().zip(&rb.instances) {
+            assert_eq!(x.b.to_bits(), y.b.to_bits());
+        }
+        // Changing a training parameter on resume is refused.
+        let mut other = small_params(4);
+        other.beta = 3.0;
+        assert!(
+            train(
+                std::slice::from_ref(&demo),
+                small_config(sp.dim),
+                &other,
+                &options(b.clone(), true)
+            )
+            .is_err()
+        );
+        std::fs::remove_dir_all(&a).unwrap();
+        std::fs::remove_dir_all(&b).unwrap();
+    }
+
+    #[test]
+    fn non_finite_loss_stops_and_names_the_step() {
+        let sp = SyntheticParams {
+            frames: 6,
+            ..SyntheticParams::default()
+        };
+        let (demo, _) = approaching_pair(&sp).unwrap();
+        let out = tmp("nan");
+        train(
+            std::slice::from_ref(&demo),
+            small_config(sp.dim),
+            &small_params(1),
+            &options(out.clone(), false),
+        )
+        .unwrap();
+        // An absurd error scale overflows the score's exponent to a non-finite loss.
+        let mut params = small_params(2);
+        params.beta = 1e39;
+        let err = train(
+            std::slice::from_ref(&demo),
+            small_config(sp.dim),
+            &params,
+            &options(out.clone(), false),
+        )
+        .unwrap_err();
+        assert!(
+            matches!(
+                err,
+                Error::NonFiniteLoss {
+                    epoch: 0,
+                    step: 0,
+                    ..
+                }
+            ),
+            "{err}"
+        );
+        // The last good checkpoint is still there.
+        assert!(
+            latest_checkpoint(&out)
+                .unwrap()
+                .unwrap()
+                .join("model.bpk")
+                .exists()
+        );
+        std::fs::remove_dir_all(&out).unwrap();
+    }
+
+    #[test]
+    fn params_are_validated() {
+        let mut p = VgsIlParams::default();
+        assert!(p.validate().is_ok());
+        p.beta = f64::NAN;
+        assert!(p.validate().is_err());
+        let p = VgsIlParams {
+            batch: 0,
+            ..VgsIlParams::default()
+        };
+        assert!(p.validate().is_err());
+    }
+}

@@ -1,0 +1,148 @@
+//! A demo video (MCAP file or frame folder, dataset crate) turned into task-function input:
+//! features per frame (features crate), consecutive-frame matches, and the per-frame ground
+//! truth JSON if the file has it. The features are cached per video under a hash of the
+//! feature settings, so changing a setting rebuilds the cache and a cached file can never be
+//! read with other settings.
+
+use std::path::{Path, PathBuf};
+
+use geotask_dataset::{Video, VideoOptions};
+use geotask_features::{FeatureExtractor, to_gray};
+use geotask_taskfn::FrameInput;
+
+use crate::cache::{
+    FeatureSettings, cache_path, frame_input, frame_matches, load_frames, save_frames,
+};
+use crate::data::{Demo, FrameMatches};
+use crate::error::{Error, Result};
+
+/// Largest BRIEF distance (bits) of a keypoint match between consecutive frames.
+pub const MAX_MATCH_HAMMING: f32 = 64.0;
+/// Largest midpoint displacement of a segment match between consecutive frames (normalised).
+pub const MAX_MATCH_MIDPOINT: f64 = 0.1;
+
+/// One loaded video.
+#[derive(Debug, Clone)]
+pub struct LoadedVideo {
+    /// The file.
+    pub path: PathBuf,
+    /// Frames and matches as a [`Demo`].
+    pub demo: Demo,
+    /// Per-frame ground truth JSON (`None` where the file has none).
+    pub truth: Vec<Option<serde_json::Value>>,
+    /// Frame size in pixels.
+    pub size: (u32, u32),
+    /// Whether the features came from the cache.
+    pub cached: bool,
+}
+
+/// Every `.mcap` file directly inside `dir` (sorted), or `dir` itself if it is a file or a
+/// folder of frames.
+pub fn list_videos(dir: &Path) -> Result<Vec<PathBuf>> {
+    if dir.is_file() {
+        return Ok(vec![dir.to_path_buf()]);
+    }
+    let entries = std::fs::read_dir(dir).map_err(|e| crate::error::io_err(dir, e))?;
+    let mut files: Vec<PathBuf> = entries
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "mcap"))
+        .collect();
+    files.sort();
+    if files.is_empty() {
+        // A folder of numbered frames is a video of its own.
+        files.push(dir.to_path_buf());
+    }
+    Ok(files)
+}
+
+/// Loads a video's features from `cache_dir` if present for these settings, else extracts
+/// them (and writes the cache).
+pub fn load_video(
+    path: &Path,
+    settings: &FeatureSettings,
+    cache_dir: &Path,
+) -> Result<LoadedVideo> {
+    let video = Video::open(path, &VideoOptions::default()).map_err(|e| Error::Invalid {
+        what: "video",
+        detail: format!("{}: {e}", path.display()),
+    })?;
+    let stem = path
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "video".to_owned());
+    let hash = settings.hash()?;
+    let cache = cache_path(cache_dir, &stem, hash);
+    let mut truth = Vec::with_capacity(video.len());
+    let mut size = (0, 0);
+    let (frames, matches, cached) = if cache.exists() {
+        for frame in video.frames().map_err(|e| Error::Invalid {
+            what: "video",
+            detail: e.to_string(),
+        })? {
+            let frame = frame.map_err(|e| Error::Invalid {
+                what: "video frame",
+                detail: e.to_string(),
+            })?;
+            size = (frame.image.width(), frame.image.height());
+            truth.push(video.ground_truth_at(frame.time_nanos).cloned());
+        }
+        let (f, m) = load_frames(&cache)?;
+        (f, m, true)
+    } else {
+        let extractor = FeatureExtractor::new(settings.orb.clone(), settings.lines.clone())?;
+        let mut frames: Vec<FrameInput> = Vec::with_capacity(video.len());
+        let mut matches: Vec<FrameMatches> = Vec::new();
+        let mut previous = None;
+        for frame in video.frames().map_err(|e| Error::Invalid {
+            what: "video",
+            detail: e.to_string(),
+        })? {
+            let frame = frame.map_err(|e| Error::Invalid {
+                what: "video frame",
+                detail: e.to_string(),
+            })?;
+            size = (frame.image.width(), frame.image.height());
+            truth.push(video.ground_truth_at(frame.time_nanos).cloned());
+            let gray = to_gray(&frame.image)?;
+            let features = extractor.extract(&gray)?;
+            let input = frame_input(&features, settings)?;
+            if let Some((prev_input, prev_features)) = &previous {
+                matches.push(frame_matches(
+                    prev_input,
+                    prev_features,
+                    &input,
+                    &features,
+                    MAX_MATCH_HAMMING,
+                    MAX_MATCH_MIDPOINT,
+                )?);
+            }
+            frames.push(input.clone());
+            previous = Some((input, features));
+        }
+        std::fs::create_dir_all(cache_dir).map_err(|e| crate::error::io_err(cache_dir, e))?;
+        save_frames(&cache, &frames, &matches)?;
+        (frames, matches, false)
+    };
+    if frames.len() != truth.len() {
+        return Err(Error::Invalid {
+            what: "features cache",
+            detail: format!(
+                "{}: {} cached frames for {} video frames",
+                cache.display(),
+                frames.len(),
+                truth.len()
+            ),
+        });
+    }
+    Ok(LoadedVideo {
+        path: path.to_path_buf(),
+        demo: Demo {
+            name: path.display().to_string(),
+            frames,
+            matches,
+        },
+        truth,
+        size,
+        cached,
+    })
+}

@@ -25,6 +25,9 @@ pub fn lag2_autocorrelation(series: &[f64]) -> Option<f64> {
     Some(cov / var)
 }
 
+/// Says whether an instance is correct in frame `t` by ground truth.
+pub type Judge<'a> = &'a dyn Fn(usize, &RankedInstance) -> bool;
+
 /// One video's evaluation.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct VideoEval {
@@ -47,7 +50,7 @@ pub fn evaluate_video(
     function: &TaskFunction,
     file: &str,
     frames: &[FrameInput],
-    judge: Option<&dyn Fn(usize, &RankedInstance) -> bool>,
+    judge: Option<Judge<'_>>,
 ) -> Result<VideoEval> {
     let mut top1 = Vec::with_capacity(frames.len());
     for frame in frames {

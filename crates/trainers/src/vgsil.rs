@@ -468,7 +468,7 @@ pub fn train(
             ));
         }
         let stop = params.patience > 0 && state.since_best >= params.patience;
-        if state.epochs_done % params.checkpoint_every == 0
+        if state.epochs_done.is_multiple_of(params.checkpoint_every)
             || stop
             || state.epochs_done == params.epochs
         {
@@ -566,11 +566,11 @@ fn save_checkpoint(
     let previous = latest_checkpoint(out)?;
     // The pointer moves only once the checkpoint is complete.
     write_atomic(&out.join(LATEST), name.as_bytes())?;
-    if let Some(prev) = previous {
-        if prev != dir {
-            // Best effort: an old checkpoint left behind is harmless.
-            let _ = std::fs::remove_dir_all(prev);
-        }
+    if let Some(prev) = previous
+        && prev != dir
+    {
+        // Best effort: an old checkpoint left behind is harmless.
+        let _ = std::fs::remove_dir_all(prev);
     }
     Ok(())
 }

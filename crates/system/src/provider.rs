@@ -144,7 +144,9 @@ pub fn task_from_points(
 /// Pixel noise and frame dropouts applied to the oracle.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Faults {
-    /// Standard deviation of the Gaussian pixel noise on every point (px; 0 = none).
+    /// Standard deviation of the Gaussian pixel noise on every point, in pixels of a 640x480
+    /// image (scaled to the rendered size, so a figure means the same at any resolution;
+    /// 0 = none).
     pub noise_px: f64,
     /// Probability that a frame's features are lost (0..1).
     pub drop_rate: f64,
@@ -257,9 +259,10 @@ impl Provider {
         Ok(match raw {
             Some(mut points) if !dropped => {
                 if faults.noise_px > 0.0 {
+                    let sigma = faults.noise_px * f64::from(size.width()) / 640.0;
                     for (p, n) in points.iter_mut().zip(noise.iter().cycle()) {
-                        p[0] += faults.noise_px * n[0];
-                        p[1] += faults.noise_px * n[1];
+                        p[0] += sigma * n[0];
+                        p[1] += sigma * n[1];
                     }
                 }
                 Some(points)

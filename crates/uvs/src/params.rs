@@ -100,7 +100,8 @@ pub struct UvsParams {
     /// Re-estimate when a controlled joint comes within this of a position limit and the
     /// command pushes towards it (rad). Default 0.05.
     pub joint_limit_margin_rad: f64,
-    /// Broyden updates are skipped for joint motions smaller than this (rad). Default 1e-5.
+    /// Broyden updates are skipped for joint motions smaller than this (rad): below it the
+    /// observed error change is mostly image noise. Default 2e-3 (about 1 mm at the tool).
     pub min_update_step_rad: f64,
     /// Stop after this many re-estimations. Default 10.
     pub max_reestimations: usize,
@@ -126,7 +127,7 @@ impl UvsParams {
             growth_steps: 8,
             divergence_ratio: 3.0,
             joint_limit_margin_rad: 0.05,
-            min_update_step_rad: 1e-5,
+            min_update_step_rad: 2e-3,
             max_reestimations: 10,
             objective: Objective::Error,
         }

@@ -40,6 +40,10 @@ pub struct Args {
     /// Controlled joints, 1-based, comma-separated (default 1,2,4,6).
     #[arg(long, value_delimiter = ',')]
     pub joints: Option<Vec<usize>>,
+    /// Width of the rendered camera image in pixels (the 640x480 camera scaled; errors are
+    /// normalised, so success does not depend on it, but detail and speed do).
+    #[arg(long, default_value_t = 320)]
+    pub image_width: u32,
     /// Write the control curves of the first trial (Fig. 7.7) to this PNG.
     #[arg(long)]
     pub plot: Option<PathBuf>,
@@ -66,6 +70,7 @@ pub fn config(args: &Args) -> anyhow::Result<ServoConfig> {
         .context("--variation")?;
     config.faults = Faults::new(args.noise_px, args.drop_rate)?;
     config.max_steps = args.max_steps;
+    config.image_width_px = args.image_width;
     if let Some(j) = &args.joints {
         if j.contains(&0) {
             anyhow::bail!("--joints are numbered from 1 (joint 1 is the base)");

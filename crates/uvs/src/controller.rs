@@ -292,24 +292,7 @@ impl UvsController {
             }
             self.jacobian = Some(jacobian.clone());
         }
-        check_finite("command", &commanded)?;
-        let applied = self.safety(obs.q_rad, &commanded, &mut events);
-        check_finite("applied command", &applied)?;
-        Ok(Command {
-            q_dot_rad_per_sec: applied.clone(),
-            telemetry: Telemetry {
-                step: self.step,
-                mode: self.mode,
-                value: obs.value.map(<[f64]>::to_vec).unwrap_or_default(),
-                value_norm: obs
-                    .value
-                    .map(|v| v.iter().map(|x| x * x).sum::<f64>().sqrt()),
-                commanded_rad_per_sec: commanded,
-                applied_rad_per_sec: applied,
-                condition_number: condition,
-                events,
-            },
-        })
+        self.finish(obs, commanded, condition, events)
     }
 
     fn step_inner(&mut self, obs: Observation<'_>, n: usize) -> Result<Command> {
@@ -352,17 +335,29 @@ impl UvsController {
                 condition = self.servo(v, &sub_q, obs.q_rad, &mut commanded, &mut events)?;
             }
         }
+        self.finish(obs, commanded, condition, events)
+    }
+
+    /// The end of every step: the finite checks, the safety layer, and the telemetry.
+    fn finish(
+        &self,
+        obs: Observation<'_>,
+        commanded: Vec<f64>,
+        condition: Option<f64>,
+        mut events: Vec<Event>,
+    ) -> Result<Command> {
         check_finite("command", &commanded)?;
         let applied = self.safety(obs.q_rad, &commanded, &mut events);
         check_finite("applied command", &applied)?;
-        let value_norm = value.as_ref().map(|v| v.norm());
         Ok(Command {
             q_dot_rad_per_sec: applied.clone(),
             telemetry: Telemetry {
                 step: self.step,
                 mode: self.mode,
                 value: obs.value.map(<[f64]>::to_vec).unwrap_or_default(),
-                value_norm,
+                value_norm: obs
+                    .value
+                    .map(|v| v.iter().map(|x| x * x).sum::<f64>().sqrt()),
                 commanded_rad_per_sec: commanded,
                 applied_rad_per_sec: applied,
                 condition_number: condition,

@@ -90,24 +90,6 @@ impl Default for Intrinsics {
     }
 }
 
-#[derive(Deserialize)]
-struct YamlMatrix {
-    rows: usize,
-    cols: usize,
-    data: Vec<f64>,
-}
-
-#[derive(Deserialize)]
-struct CameraInfoYaml {
-    image_width: u32,
-    image_height: u32,
-    camera_matrix: YamlMatrix,
-    #[serde(default)]
-    distortion_model: Option<String>,
-    #[serde(default)]
-    distortion_coefficients: Option<YamlMatrix>,
-}
-
 impl Intrinsics {
     /// Validated intrinsics without distortion.
     pub fn new(width: u32, height: u32, fx: f64, fy: f64, cx: f64, cy: f64) -> Result<Self> {
@@ -170,26 +152,24 @@ impl Intrinsics {
             source_name: source_name.to_owned(),
             reason,
         };
-        let doc: CameraInfoYaml = serde_yaml::from_str(text).map_err(|e| err(e.to_string()))?;
-        let m = &doc.camera_matrix;
-        if m.rows != 3 || m.cols != 3 || m.data.len() != 9 {
-            return Err(err(format!(
-                "camera_matrix must be 3x3 with 9 values, got {}x{} with {}",
-                m.rows,
-                m.cols,
-                m.data.len()
-            )));
-        }
+        // The file format is the dataset crate's (one parser for the project).
+        let doc =
+            geotask_dataset::CameraCalibration::parse(text).map_err(|e| err(e.to_string()))?;
+        let m = doc.camera_matrix;
         let mut distortion = PlumbBob::default();
-        if let Some(d) = &doc.distortion_coefficients {
-            let model = doc.distortion_model.as_deref().unwrap_or("plumb_bob");
-            let nonzero = d.data.iter().any(|c| *c != 0.0);
+        {
+            let model = if doc.distortion_model.is_empty() {
+                "plumb_bob"
+            } else {
+                doc.distortion_model.as_str()
+            };
+            let nonzero = doc.distortion_coefficients.iter().any(|c| *c != 0.0);
             if nonzero && model != "plumb_bob" {
                 return Err(err(format!(
                     "distortion_model `{model}` is not supported (plumb_bob only)"
                 )));
             }
-            match d.data.as_slice() {
+            match doc.distortion_coefficients.as_slice() {
                 [] => {}
                 [k1, k2, p1, p2] => {
                     distortion = PlumbBob {
@@ -220,10 +200,10 @@ impl Intrinsics {
         let k = Self {
             width: doc.image_width,
             height: doc.image_height,
-            fx: m.data[0],
-            fy: m.data[4],
-            cx: m.data[2],
-            cy: m.data[5],
+            fx: m[0],
+            fy: m[4],
+            cx: m[2],
+            cy: m[5],
             distortion,
         };
         k.validate().map_err(|e| err(e.to_string()))?;
@@ -234,20 +214,18 @@ impl Intrinsics {
     /// [`Intrinsics::from_camera_info_yaml`]).
     pub fn to_camera_info_yaml(&self, camera_name: &str) -> String {
         let d = self.distortion;
-        format!(
-            "image_width: {w}\nimage_height: {h}\ncamera_name: {camera_name}\ncamera_matrix:\n  rows: 3\n  cols: 3\n  data: [{fx}, 0, {cx}, 0, {fy}, {cy}, 0, 0, 1]\ndistortion_model: plumb_bob\ndistortion_coefficients:\n  rows: 1\n  cols: 5\n  data: [{k1}, {k2}, {p1}, {p2}, {k3}]\nrectification_matrix:\n  rows: 3\n  cols: 3\n  data: [1, 0, 0, 0, 1, 0, 0, 0, 1]\nprojection_matrix:\n  rows: 3\n  cols: 4\n  data: [{fx}, 0, {cx}, 0, 0, {fy}, {cy}, 0, 0, 0, 1, 0]\n",
-            w = self.width,
-            h = self.height,
-            fx = self.fx,
-            fy = self.fy,
-            cx = self.cx,
-            cy = self.cy,
-            k1 = d.k1,
-            k2 = d.k2,
-            p1 = d.p1,
-            p2 = d.p2,
-            k3 = d.k3,
-        )
+        let (fx, fy, cx, cy) = (self.fx, self.fy, self.cx, self.cy);
+        geotask_dataset::CameraCalibration {
+            image_width: self.width,
+            image_height: self.height,
+            camera_name: camera_name.to_owned(),
+            camera_matrix: [fx, 0.0, cx, 0.0, fy, cy, 0.0, 0.0, 1.0],
+            distortion_model: "plumb_bob".into(),
+            distortion_coefficients: vec![d.k1, d.k2, d.p1, d.p2, d.k3],
+            rectification_matrix: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+            projection_matrix: [fx, 0.0, cx, 0.0, 0.0, fy, cy, 0.0, 0.0, 0.0, 1.0, 0.0],
+        }
+        .to_yaml()
     }
 
     /// Image diagonal scale relative to 640x480 (used to scale pixel tolerances).

@@ -191,6 +191,7 @@ pub struct Renderer {
     /// For each output pixel with distortion, the supersampled base index (or `u32::MAX`).
     distortion_map: Option<Vec<u32>>,
     scratch: Vec<ClipVertex>,
+    tris: Vec<TriSetup>,
 }
 
 impl std::fmt::Debug for ClipVertex {
@@ -257,6 +258,7 @@ impl Renderer {
             noise_table,
             distortion_map,
             scratch: Vec::new(),
+            tris: Vec::new(),
         })
     }
 
@@ -281,22 +283,72 @@ impl Renderer {
                 "differ from the renderer's; make a renderer for them",
             ));
         }
+        let camera_from_world = camera.world_from_camera.inverse();
+        let mut tris = std::mem::take(&mut self.tris);
+        tris.clear();
+        for (index, item) in items.iter().enumerate() {
+            self.set_up(&camera_from_world, lighting, item, index as u32, &mut tris);
+        }
+        let views: Vec<TextureView<'_>> =
+            items.iter().map(|i| TextureView::of(i.texture)).collect();
         let bg = self.settings.background;
         let bg = (u32::from(bg[0]) << 16) | (u32::from(bg[1]) << 8) | u32::from(bg[2]);
-        self.color.fill(bg);
-        self.inv_depth.fill(0.0);
-        let camera_from_world = camera.world_from_camera.inverse();
-        for item in items {
-            self.draw(&camera_from_world, lighting, item);
+        let (w, h) = (
+            self.intrinsics.width as usize,
+            self.intrinsics.height as usize,
+        );
+        let mut rgb = vec![0u8; w * h * 3];
+        let mut noise = Noise {
+            state: noise_seed ^ 0x9E37_79B9_7F4A_7C15,
+            table: (self.settings.noise_sigma_dn > 0.0).then_some(&self.noise_table[..]),
+        };
+        let gain = gains(lighting);
+        // Band by band (BAND_ROWS supersample rows): clear, draw every triangle's rows in the
+        // band, and (without distortion) resolve it while it is still in cache.
+        let ws = self.width_ss;
+        let mut lo = 0;
+        while lo < self.height_ss {
+            let hi = (lo + BAND_ROWS).min(self.height_ss);
+            self.color[lo * ws..hi * ws].fill(bg);
+            self.inv_depth[lo * ws..hi * ws].fill(0.0);
+            for t in &tris {
+                if t.y1 as usize >= lo && (t.y0 as usize) < hi {
+                    Self::raster_rows(
+                        &mut self.color,
+                        &mut self.inv_depth,
+                        ws,
+                        t,
+                        &views[t.item as usize],
+                        lo,
+                        hi,
+                    );
+                }
+            }
+            if self.distortion_map.is_none() {
+                let out = &mut rgb[lo / 2 * w * 3..hi / 2 * w * 3];
+                resolve_rows(&self.color[lo * ws..hi * ws], ws, out, &mut noise, gain);
+            }
+            lo = hi;
         }
-        Ok(self.resolve(lighting, noise_seed))
+        if let Some(map) = &self.distortion_map {
+            resolve_remapped(&self.color, ws, map, bg, &mut rgb, &mut noise, gain);
+        }
+        self.tris = tris;
+        Ok(RgbFrame {
+            width: w as u32,
+            height: h as u32,
+            rgb,
+        })
     }
 
-    fn draw(
+    /// Transforms, lights, culls and clips an item's triangles and appends their set-ups.
+    fn set_up(
         &mut self,
         camera_from_world: &Isometry3<f64>,
         lighting: &Lighting,
         item: &DrawItem<'_>,
+        index: u32,
+        tris: &mut Vec<TriSetup>,
     ) {
         let camera_from_object = camera_from_world * item.world_from_object;
         let rot: Matrix3<f32> = camera_from_object
@@ -361,15 +413,7 @@ impl Renderer {
             cx: ((k.cx + 0.5) * f64::from(SUPERSAMPLE)) as f32,
             cy: ((k.cy + 0.5) * f64::from(SUPERSAMPLE)) as f32,
         };
-        let (tw_log2, th_log2) = item.texture.log2_sizes();
-        let tex = TextureView {
-            texels: item.texture.texels(),
-            w_log2: tw_log2,
-            w: (1u32 << tw_log2) as f32,
-            h: (1u32 << th_log2) as f32,
-            w_mask: (1i32 << tw_log2) - 1,
-            h_mask: (1i32 << th_log2) - 1,
-        };
+        let (w, h) = (self.width_ss as f32, self.height_ss as f32);
         let near = crate::camera::NEAR_PLANE_M as f32;
         for t in &mesh.triangles {
             let tri = [
@@ -393,7 +437,7 @@ impl Renderer {
             }
             let behind = tri.iter().filter(|v| v.p[2] <= near).count();
             match behind {
-                0 => self.raster(&proj, &tex, &tri),
+                0 => tris.extend(TriSetup::new(&proj, w, h, index, &tri)),
                 3 => {}
                 _ => {
                     // Clip against the near plane (Sutherland–Hodgman, one plane), fan out.
@@ -418,7 +462,13 @@ impl Renderer {
                         }
                     }
                     for i in 1..n.saturating_sub(1) {
-                        self.raster(&proj, &tex, &[poly[0], poly[i], poly[i + 1]]);
+                        tris.extend(TriSetup::new(
+                            &proj,
+                            w,
+                            h,
+                            index,
+                            &[poly[0], poly[i], poly[i + 1]],
+                        ));
                     }
                 }
             }
@@ -426,64 +476,25 @@ impl Renderer {
         self.scratch = verts;
     }
 
-    /// Rasterises one camera-space triangle in front of the near plane.
-    fn raster(&mut self, proj: &Projector, tex: &TextureView<'_>, tri: &[ClipVertex; 3]) {
-        // Screen positions (supersampled raster space: sample (i, j) centred at (i+0.5, j+0.5)).
-        let s = tri.map(|v| {
-            let iz = 1.0 / v.p[2];
-            [
-                proj.fx * v.p[0] * iz + proj.cx,
-                proj.fy * v.p[1] * iz + proj.cy,
-                iz,
-            ]
-        });
-        let area =
-            (s[1][0] - s[0][0]) * (s[2][1] - s[0][1]) - (s[2][0] - s[0][0]) * (s[1][1] - s[0][1]);
-        if area.is_nan() || area.abs() <= 1e-6 {
-            return;
-        }
-        let (w, h) = (self.width_ss as f32, self.height_ss as f32);
-        let min_y = s[0][1].min(s[1][1]).min(s[2][1]);
-        let max_y = s[0][1].max(s[1][1]).max(s[2][1]);
-        let min_x = s[0][0].min(s[1][0]).min(s[2][0]);
-        let max_x = s[0][0].max(s[1][0]).max(s[2][0]);
-        if max_x < 0.0 || max_y < 0.0 || min_x > w || min_y > h {
-            return;
-        }
-        // Attribute planes: value = a0 + dx * (x - x0) + dy * (y - y0), for 1/z, u/z, v/z, l/z.
-        let attrs = [0usize, 1, 2, 3].map(|k| {
-            let val = |i: usize| match k {
-                0 => s[i][2],
-                1 => tri[i].uv[0] * s[i][2],
-                2 => tri[i].uv[1] * s[i][2],
-                _ => tri[i].light * s[i][2],
-            };
-            let (a0, a1, a2) = (val(0), val(1), val(2));
-            let dx = ((a1 - a0) * (s[2][1] - s[0][1]) - (a2 - a0) * (s[1][1] - s[0][1])) / area;
-            let dy = ((a2 - a0) * (s[1][0] - s[0][0]) - (a1 - a0) * (s[2][0] - s[0][0])) / area;
-            (a0, dx, dy)
-        });
-        let sign = area.signum();
-        let edges = [(0usize, 1usize), (1, 2), (2, 0)].map(|(a, b)| {
-            // E(x, y) = (xb - xa)(y - ya) - (yb - ya)(x - xa), times sign(area) so inside >= 0.
-            (
-                s[a][0],
-                s[a][1],
-                (s[b][0] - s[a][0]) * sign,
-                (s[b][1] - s[a][1]) * sign,
-            )
-        });
-        let y0 = ((min_y - 0.5).ceil().max(0.0)) as usize;
-        let y1 = ((max_y - 0.5).floor().min(h - 1.0)) as isize;
-        if y1 < y0 as isize {
-            return;
-        }
-        let (x_ref, y_ref) = (s[0][0], s[0][1]);
-        for y in y0..=(y1 as usize) {
+    /// Draws the rows `lo..hi` (supersample rows) of a set-up triangle.
+    /// (`color` and `depth` are the whole supersampled buffers, `ws` samples wide.)
+    fn raster_rows(
+        color: &mut [u32],
+        depth: &mut [f32],
+        ws: usize,
+        t: &TriSetup,
+        tex: &TextureView<'_>,
+        lo: usize,
+        hi: usize,
+    ) {
+        let w = ws as f32;
+        let y_start = (t.y0 as usize).max(lo);
+        let y_end = (t.y1 as usize).min(hi - 1);
+        for y in y_start..=y_end {
             let yc = y as f32 + 0.5;
-            let (mut lo, mut hi) = (min_x.max(0.0), max_x.min(w));
+            let (mut lo_x, mut hi_x) = (t.min_x.max(0.0), t.max_x.min(w));
             let mut empty = false;
-            for &(xa, ya, dxe, dye) in &edges {
+            for &[xa, ya, dxe, dye] in &t.edges {
                 // E(x) = dxe * (yc - ya) - dye * (x - xa) >= 0.
                 let b = dxe * (yc - ya);
                 if dye.abs() < 1e-12 {
@@ -493,113 +504,35 @@ impl Renderer {
                 } else {
                     let xz = xa + b / dye;
                     if dye > 0.0 {
-                        hi = hi.min(xz)
+                        hi_x = hi_x.min(xz)
                     } else {
-                        lo = lo.max(xz)
+                        lo_x = lo_x.max(xz)
                     }
                 }
             }
             if empty {
                 continue;
             }
-            let xs = (lo - 0.5).ceil().max(0.0) as usize;
-            let xe_f = (hi - 0.5).floor().min(w - 1.0);
+            let xs = (lo_x - 0.5).ceil().max(0.0) as usize;
+            let xe_f = (hi_x - 0.5).floor().min(w - 1.0);
             if xe_f < xs as f32 {
                 continue;
             }
             let xe = xe_f as usize;
-            let (fx, fy) = (xs as f32 + 0.5 - x_ref, yc - y_ref);
-            let at = |k: usize| attrs[k].0 + attrs[k].1 * fx + attrs[k].2 * fy;
-            let (mut iz, mut uz, mut vz, mut lz) = (at(0), at(1), at(2), at(3));
-            let (diz, duz, dvz, dlz) = (attrs[0].1, attrs[1].1, attrs[2].1, attrs[3].1);
-            let row = y * self.width_ss;
-            let color = &mut self.color[row + xs..=row + xe];
-            let depth = &mut self.inv_depth[row + xs..=row + xe];
-            for (c, d) in color.iter_mut().zip(depth.iter_mut()) {
-                if iz > *d {
-                    let z = 1.0 / iz;
-                    let tu = ((uz * z * tex.w) + 65536.0) as i32 & tex.w_mask;
-                    let tv = ((vz * z * tex.h) + 65536.0) as i32 & tex.h_mask;
-                    let texel = tex.texels[((tv << tex.w_log2) | tu) as usize];
-                    let li = ((lz * z * 256.0) as u32).min(256);
-                    let rb = (((texel & 0x00ff_00ff) * li) >> 8) & 0x00ff_00ff;
-                    let g = (((texel & 0x0000_ff00) * li) >> 8) & 0x0000_ff00;
-                    *c = rb | g;
-                    *d = iz;
-                }
-                iz += diz;
-                uz += duz;
-                vz += dvz;
-                lz += dlz;
-            }
-        }
-    }
-
-    /// Box-filters the supersampled buffer, applies exposure/tint and distortion, adds noise.
-    fn resolve(&self, lighting: &Lighting, noise_seed: u64) -> RgbFrame {
-        let (w, h) = (
-            self.intrinsics.width as usize,
-            self.intrinsics.height as usize,
-        );
-        // Fixed-point gains: channel sum of 4 samples * gain >> 10 (= mean * gain, gain in 1/256).
-        let gain = lighting
-            .tint
-            .map(|t| ((t * lighting.exposure * 256.0).round() as u32).min(4096));
-        let mut rgb = vec![0u8; w * h * 3];
-        let mut state = noise_seed ^ 0x9E37_79B9_7F4A_7C15;
-        let noise_on = self.settings.noise_sigma_dn > 0.0;
-        let ws = self.width_ss;
-        for y in 0..h {
-            for x in 0..w {
-                let base = match &self.distortion_map {
-                    None => 2 * y * ws + 2 * x,
-                    Some(map) => match map[y * w + x] {
-                        u32::MAX => usize::MAX,
-                        b => b as usize,
-                    },
-                };
-                let out = &mut rgb[(y * w + x) * 3..(y * w + x) * 3 + 3];
-                let sums = if base == usize::MAX {
-                    let b = self.settings.background;
-                    [
-                        u32::from(b[0]) * 4,
-                        u32::from(b[1]) * 4,
-                        u32::from(b[2]) * 4,
-                    ]
-                } else {
-                    let px = [
-                        self.color[base],
-                        self.color[base + 1],
-                        self.color[base + ws],
-                        self.color[base + ws + 1],
-                    ];
-                    let ch = |shift: u32| px.iter().map(|p| (p >> shift) & 0xff).sum::<u32>();
-                    [ch(16), ch(8), ch(0)]
-                };
-                let r = if noise_on {
-                    // xorshift64*: one draw gives three 12-bit table indices.
-                    state ^= state >> 12;
-                    state ^= state << 25;
-                    state ^= state >> 27;
-                    state.wrapping_mul(0x2545_F491_4F6C_DD1D)
-                } else {
-                    0
-                };
-                for c in 0..3 {
-                    let v = ((sums[c] * gain[c]) >> 6) as i32; // 1/16 DN
-                    let n = if noise_on {
-                        i32::from(self.noise_table[((r >> (12 * c)) & 4095) as usize])
-                    } else {
-                        0
-                    };
-                    out[c] = ((v + n + 8) >> 4).clamp(0, 255) as u8;
-                }
-            }
-        }
-        RgbFrame {
-            width: w as u32,
-            height: h as u32,
-            rgb,
+            let (fx, fy) = (xs as f32 + 0.5 - t.x_ref, yc - t.y_ref);
+            let at = |k: usize| t.attrs[k][0] + t.attrs[k][1] * fx + t.attrs[k][2] * fy;
+            let span = Span {
+                x0: xs,
+                x1: xe,
+                at: [at(0), at(1), at(2), at(3)],
+                d: [t.attrs[0][1], t.attrs[1][1], t.attrs[2][1], t.attrs[3][1]],
+            };
+            let row = y * ws;
+            span.fill(
+                tex,
+                &mut color[row + xs..=row + xe],
+                &mut depth[row + xs..=row + xe],
+            );
         }
     }
 
@@ -642,13 +575,291 @@ struct Projector {
     cy: f32,
 }
 
+/// Supersample rows per band: a band's colour and depth (16 x 1280 x 8 bytes at 640x480)
+/// stay in the L2 cache while it is drawn and resolved.
+const BAND_ROWS: usize = 16;
+
+/// A triangle ready to rasterise: its rows, x bounds, edge functions and attribute planes.
+#[derive(Debug, Clone, Copy)]
+struct TriSetup {
+    /// Index of its draw item (texture).
+    item: u32,
+    /// First and last covered supersample row.
+    y0: u32,
+    y1: u32,
+    min_x: f32,
+    max_x: f32,
+    x_ref: f32,
+    y_ref: f32,
+    /// `1/z`, `u/z`, `v/z`, `light/z`: value at `(x_ref, y_ref)`, d/dx, d/dy.
+    attrs: [[f32; 3]; 4],
+    /// Per edge `[xa, ya, dx, dy]`, oriented so that the inside is `>= 0`.
+    edges: [[f32; 4]; 3],
+}
+
+impl TriSetup {
+    /// Projects a camera-space triangle in front of the near plane into the `w x h`
+    /// supersampled raster; `None` when degenerate or off-screen.
+    fn new(proj: &Projector, w: f32, h: f32, item: u32, tri: &[ClipVertex; 3]) -> Option<Self> {
+        // Screen positions (supersampled raster space: sample (i, j) centred at (i+0.5, j+0.5)).
+        let s = tri.map(|v| {
+            let iz = 1.0 / v.p[2];
+            [
+                proj.fx * v.p[0] * iz + proj.cx,
+                proj.fy * v.p[1] * iz + proj.cy,
+                iz,
+            ]
+        });
+        let area =
+            (s[1][0] - s[0][0]) * (s[2][1] - s[0][1]) - (s[2][0] - s[0][0]) * (s[1][1] - s[0][1]);
+        if area.is_nan() || area.abs() <= 1e-6 {
+            return None;
+        }
+        let min_y = s[0][1].min(s[1][1]).min(s[2][1]);
+        let max_y = s[0][1].max(s[1][1]).max(s[2][1]);
+        let min_x = s[0][0].min(s[1][0]).min(s[2][0]);
+        let max_x = s[0][0].max(s[1][0]).max(s[2][0]);
+        if max_x < 0.0 || max_y < 0.0 || min_x > w || min_y > h {
+            return None;
+        }
+        // Attribute planes: value = a0 + dx * (x - x0) + dy * (y - y0), for 1/z, u/z, v/z, l/z.
+        let attrs = [0usize, 1, 2, 3].map(|k| {
+            let val = |i: usize| match k {
+                0 => s[i][2],
+                1 => tri[i].uv[0] * s[i][2],
+                2 => tri[i].uv[1] * s[i][2],
+                _ => tri[i].light * s[i][2],
+            };
+            let (a0, a1, a2) = (val(0), val(1), val(2));
+            let dx = ((a1 - a0) * (s[2][1] - s[0][1]) - (a2 - a0) * (s[1][1] - s[0][1])) / area;
+            let dy = ((a2 - a0) * (s[1][0] - s[0][0]) - (a1 - a0) * (s[2][0] - s[0][0])) / area;
+            [a0, dx, dy]
+        });
+        let sign = area.signum();
+        let edges = [(0usize, 1usize), (1, 2), (2, 0)].map(|(a, b)| {
+            // E(x, y) = (xb - xa)(y - ya) - (yb - ya)(x - xa), times sign(area) so inside >= 0.
+            [
+                s[a][0],
+                s[a][1],
+                (s[b][0] - s[a][0]) * sign,
+                (s[b][1] - s[a][1]) * sign,
+            ]
+        });
+        let y0 = (min_y - 0.5).ceil().max(0.0);
+        let y1 = (max_y - 0.5).floor().min(h - 1.0);
+        if y1 < y0 {
+            return None;
+        }
+        Some(Self {
+            item,
+            y0: y0 as u32,
+            y1: y1 as u32,
+            min_x,
+            max_x,
+            x_ref: s[0][0],
+            y_ref: s[0][1],
+            attrs,
+            edges,
+        })
+    }
+}
+
+/// Fixed-point gains of the resolve: 4-sample channel sum * gain >> 6 = mean * gain in
+/// 1/16 DN (gain in 1/256).
+fn gains(lighting: &Lighting) -> [u32; 3] {
+    lighting
+        .tint
+        .map(|t| ((t * lighting.exposure * 256.0).round() as u32).min(4096))
+}
+
+/// Box-filters supersample rows (`color`, an even number of rows of width `ws`) into output
+/// rows `out`, with gain and noise.
+fn resolve_rows(color: &[u32], ws: usize, out: &mut [u8], noise: &mut Noise<'_>, gain: [u32; 3]) {
+    let w = ws / 2;
+    for (pair, out_row) in color.chunks_exact(2 * ws).zip(out.chunks_exact_mut(w * 3)) {
+        let (top, bottom) = pair.split_at(ws);
+        for ((o, t), b) in out_row
+            .chunks_exact_mut(3)
+            .zip(top.chunks_exact(2))
+            .zip(bottom.chunks_exact(2))
+        {
+            noise.write(o, box_sum([t[0], t[1], b[0], b[1]]), gain);
+        }
+    }
+}
+
+/// The resolve through the distortion remap (`map`: per output pixel the supersampled index
+/// of its 2x2 block, or `u32::MAX` for background).
+fn resolve_remapped(
+    color: &[u32],
+    ws: usize,
+    map: &[u32],
+    bg: u32,
+    out: &mut [u8],
+    noise: &mut Noise<'_>,
+    gain: [u32; 3],
+) {
+    let at = |i: usize| color.get(i).copied().unwrap_or(bg);
+    for (o, &base) in out.chunks_exact_mut(3).zip(map) {
+        let px = if base == u32::MAX {
+            [bg; 4]
+        } else {
+            let b = base as usize;
+            [at(b), at(b + 1), at(b + ws), at(b + ws + 1)]
+        };
+        noise.write(o, box_sum(px), gain);
+    }
+}
+
+/// Per-channel sums `[r, g, b]` of four packed `0x00RRGGBB` samples.
+fn box_sum(px: [u32; 4]) -> [u32; 3] {
+    // Each channel sum is at most 4 * 255, so red and blue add in one word without carries.
+    let rb = px.iter().fold(0u32, |s, p| s.wrapping_add(p & 0x00ff_00ff));
+    let g = px.iter().fold(0u32, |s, p| s.wrapping_add((p >> 8) & 0xff));
+    [rb >> 16, g, rb & 0xffff]
+}
+
+/// The per-frame sensor-noise stream: xorshift64*, one draw gives three 12-bit indices into
+/// the Gaussian table (1/16 DN); `table` is `None` without noise.
+struct Noise<'a> {
+    state: u64,
+    table: Option<&'a [i16]>,
+}
+
+impl Noise<'_> {
+    /// Writes one output pixel: `sums` (4-sample channel sums) times `gain`, plus noise.
+    #[inline]
+    fn write(&mut self, out: &mut [u8], sums: [u32; 3], gain: [u32; 3]) {
+        let r = match self.table {
+            Some(_) => {
+                let mut s = self.state;
+                s ^= s >> 12;
+                s ^= s << 25;
+                s ^= s >> 27;
+                self.state = s;
+                s.wrapping_mul(0x2545_F491_4F6C_DD1D)
+            }
+            None => 0,
+        };
+        for (c, o) in out.iter_mut().enumerate().take(3) {
+            let v = (sums[c].wrapping_mul(gain[c]) >> 6) as i32; // 1/16 DN
+            let n = self.table.map_or(0, |t| {
+                i32::from(
+                    t.get(((r >> (12 * c)) & 4095) as usize)
+                        .copied()
+                        .unwrap_or(0),
+                )
+            });
+            *o = ((v + n + 8) >> 4).clamp(0, 255) as u8;
+        }
+    }
+}
+
 struct TextureView<'a> {
     texels: &'a [u32],
-    w_log2: u32,
     w: f32,
     h: f32,
+    /// Texel index of 16.16 coordinates `(u, v)`:
+    /// `((v >> v_shift) & v_mask) | ((u >> 16) & w_mask)`.
     w_mask: i32,
-    h_mask: i32,
+    v_shift: u32,
+    v_mask: i32,
+}
+
+impl<'a> TextureView<'a> {
+    fn of(t: &'a Texture) -> Self {
+        // Generated textures are at most 2^9 texels a side.
+        let (w_log2, h_log2) = t.log2_sizes();
+        let (w_log2, h_log2) = (w_log2.min(12), h_log2.min(12));
+        Self {
+            texels: t.texels(),
+            w: (1u32 << w_log2) as f32,
+            h: (1u32 << h_log2) as f32,
+            w_mask: (1i32 << w_log2) - 1,
+            v_shift: 16 - w_log2,
+            v_mask: ((1i32 << h_log2) - 1) << w_log2,
+        }
+    }
+}
+
+/// Samples per sub-span: texture coordinates and light are exact (perspective-correct) at
+/// sub-span ends and affine in between (one division per 16 supersamples, 8 output pixels).
+const SUB_SPAN: usize = 16;
+
+/// 16.16 fixed point, wrapping (texture coordinates wrap at power-of-two sizes anyway, so
+/// only the low bits matter); NaN becomes 0.
+fn fixed(v: f32) -> i32 {
+    (f64::from(v) * 65536.0) as i64 as i32
+}
+
+/// One row's run of covered samples of a triangle, with its attributes (`1/z`, `u/z`, `v/z`,
+/// `light/z`) at the first sample and their steps per sample.
+struct Span {
+    x0: usize,
+    x1: usize,
+    at: [f32; 4],
+    d: [f32; 4],
+}
+
+impl Span {
+    /// Shades the samples that pass the depth test (`color` and `depth` cover `x0..=x1`).
+    fn fill(&self, tex: &TextureView<'_>, color: &mut [u32], depth: &mut [f32]) {
+        let n = self.x1 - self.x0;
+        // Perspective-correct texture coordinates (texels) and light (1/256) at sample `i`;
+        // the light is clamped so that the affine steps between two ends stay in [0, 256].
+        let exact = |i: usize| {
+            let f = i as f32;
+            let iz = self.at[0] + self.d[0] * f;
+            let z = 1.0 / iz.max(1e-12);
+            [
+                (self.at[1] + self.d[1] * f) * z * tex.w,
+                (self.at[2] + self.d[2] * f) * z * tex.h,
+                ((self.at[3] + self.d[3] * f) * z * 256.0).clamp(0.01, 256.5),
+            ]
+        };
+        let mut iz = self.at[0];
+        let diz = self.d[0];
+        let mut a = exact(0);
+        let mut i0 = 0;
+        let (mut color, mut depth) = (color, depth);
+        loop {
+            let i1 = (i0 + SUB_SPAN).min(n);
+            let last = i1 == n;
+            let b = if i1 > i0 { exact(i1) } else { a };
+            let steps = (i1 - i0).max(1) as f32;
+            let (mut u, mut v, mut l) = (fixed(a[0]), fixed(a[1]), fixed(a[2]));
+            let du = fixed((b[0] - a[0]) / steps);
+            let dv = fixed((b[1] - a[1]) / steps);
+            let dl = fixed((b[2] - a[2]) / steps);
+            // Samples i0..i1, and i1 itself on the last sub-span.
+            let count = (i1 - i0 + usize::from(last))
+                .min(color.len())
+                .min(depth.len());
+            let (c_now, c_rest) = std::mem::take(&mut color).split_at_mut(count);
+            let (d_now, d_rest) = std::mem::take(&mut depth).split_at_mut(count);
+            (color, depth) = (c_rest, d_rest);
+            for (c, d) in c_now.iter_mut().zip(d_now.iter_mut()) {
+                if iz > *d {
+                    let index = ((v >> tex.v_shift) & tex.v_mask) | ((u >> 16) & tex.w_mask);
+                    let texel = tex.texels.get(index as usize).copied().unwrap_or(0);
+                    let li = (l >> 16) as u32;
+                    let rb = (texel & 0x00ff_00ff).wrapping_mul(li) >> 8 & 0x00ff_00ff;
+                    let g = (texel & 0x0000_ff00).wrapping_mul(li) >> 8 & 0x0000_ff00;
+                    *c = rb | g;
+                    *d = iz;
+                }
+                iz += diz;
+                u = u.wrapping_add(du);
+                v = v.wrapping_add(dv);
+                l = l.wrapping_add(dl);
+            }
+            if last || color.is_empty() {
+                break;
+            }
+            a = b;
+            i0 = i1;
+        }
+    }
 }
 
 #[cfg(test)]

@@ -222,21 +222,20 @@ impl Video {
                 (poses, qs.into_iter().map(Holder::Robot).collect(), progress)
             }
         };
-        let eye = world.camera.world_from_camera.translation.vector;
-        let target = world.world_from_target.translation.vector;
         let states = poses
             .into_iter()
             .zip(holders)
             .enumerate()
             .map(|(i, (pose, holder))| {
                 let phase = i as f64 / n as f64;
-                let world_from_occluder = (variation == Some(Variation::Occlusion)
-                    && (0.35..0.7).contains(&phase))
-                .then(|| {
-                    let k = (phase - 0.35) / 0.35;
-                    let mid = eye + (target - eye) * 0.45;
-                    Isometry3::translation(mid.x - 0.35 + 0.7 * k, mid.y, mid.z - 0.05)
-                });
+                let world_from_occluder = (OCCLUSION_PHASES.contains(&phase))
+                    .then(|| {
+                        world.occluder_pose(
+                            (phase - OCCLUSION_PHASES.start)
+                                / (OCCLUSION_PHASES.end - OCCLUSION_PHASES.start),
+                        )
+                    })
+                    .flatten();
                 FrameState {
                     frame_index: i as u32,
                     time_secs: i as f64 * dt,
@@ -405,6 +404,15 @@ fn human_path(
     };
     (poses, progress)
 }
+
+/// The part of a video (as a fraction of its frames) during which the occlusion variation's
+/// occluder crosses between the camera and the target.
+pub const OCCLUSION_PHASES: std::ops::Range<f64> = 0.35..0.7;
+
+/// The steps of a closed-loop run ([`RobotScene::render_step`]) during which the occlusion
+/// variation's occluder crosses (1/3 s to 1.5 s at 30 fps: early, while the arm still moves;
+/// the oracle servo succeeds after a median of about 55 steps).
+pub const OCCLUSION_RUN_STEPS: std::ops::Range<u32> = 10..45;
 
 /// The nominal Gen3 configuration the IK starts from (arm bent over the table).
 pub const GEN3_HOME_RAD: [f64; 7] = [0.0, 0.35, 0.0, 2.0, 0.0, 0.8, 0.0];
@@ -579,19 +587,43 @@ impl RobotScene {
         solve_ik(&self.world, world_from_tool, &GEN3_HOME_RAD, seed)
     }
 
-    /// Renders the scene with the arm at `q` (radians); frames are numbered in call order
-    /// at 30 fps.
+    /// Renders the scene with the arm at `q` (radians) outside a run (setting up a trial):
+    /// the illumination variation's spotlight is on, the occlusion variation's occluder is
+    /// absent. Frames are numbered in call order at 30 fps.
     pub fn render(&mut self, q: &[f64]) -> Result<(RgbFrame, FrameTruth)> {
+        self.render_with(q, None)
+    }
+
+    /// Renders step `step` (0-based) of a closed-loop run with the arm at `q`: as
+    /// [`RobotScene::render`], and the occlusion variation's occluder crosses between the
+    /// camera and the target during [`OCCLUSION_RUN_STEPS`] (left to right, linearly).
+    pub fn render_step(&mut self, q: &[f64], step: u32) -> Result<(RgbFrame, FrameTruth)> {
+        let r = &OCCLUSION_RUN_STEPS;
+        let occluder = r
+            .contains(&step)
+            .then(|| {
+                self.world
+                    .occluder_pose(f64::from(step - r.start) / f64::from(r.end - r.start - 1))
+            })
+            .flatten();
+        self.render_with(q, occluder)
+    }
+
+    fn render_with(
+        &mut self,
+        q: &[f64],
+        world_from_occluder: Option<Isometry3<f64>>,
+    ) -> Result<(RgbFrame, FrameTruth)> {
         let pose = self.world.robot_tool_pose(q)?;
         let state = FrameState {
             frame_index: self.frame_index,
             time_secs: f64::from(self.frame_index) / 30.0,
             world_from_tool: pose,
             holder: Holder::Robot(q.to_vec()),
-            world_from_occluder: None,
+            world_from_occluder,
             spotlight_on: self.world.config.variation == Some(Variation::Illumination),
         };
-        self.frame_index += 1;
+        self.frame_index = self.frame_index.wrapping_add(1);
         self.world.render(&state)
     }
 }
@@ -697,6 +729,45 @@ mod tests {
             serde_json::to_string(&tb).unwrap()
         );
         assert_ne!(fa, fc);
+    }
+
+    #[test]
+    fn robot_scene_occluder_crosses_during_a_run() {
+        let mut cfg = small(TaskName::Hammering);
+        cfg.variation = Some(Variation::Occlusion);
+        let mut scene = RobotScene::new(cfg, Isometry3::identity()).unwrap();
+        let goal = scene.world.task.goal_pose(&scene.world.world_from_target);
+        let start = Isometry3::translation(0.0, 0.0, 0.12) * goal;
+        let q = scene.configuration_for(&start, 3).unwrap();
+        let visible_target = |t: &FrameTruth| {
+            t.points
+                .iter()
+                .filter(|p| p.body == crate::task::Body::Target && p.visible)
+                .count()
+        };
+        let (f_setup, t_setup) = scene.render(&q).unwrap();
+        let (f_before, t_before) = scene.render_step(&q, 0).unwrap();
+        let mid = (OCCLUSION_RUN_STEPS.start + OCCLUSION_RUN_STEPS.end) / 2;
+        let (f_mid, t_mid) = scene.render_step(&q, mid).unwrap();
+        let (_, t_after) = scene.render_step(&q, OCCLUSION_RUN_STEPS.end).unwrap();
+        assert!(visible_target(&t_setup) > 0);
+        assert_eq!(visible_target(&t_before), visible_target(&t_setup));
+        assert_eq!(visible_target(&t_after), visible_target(&t_setup));
+        assert!(
+            visible_target(&t_mid) < visible_target(&t_before),
+            "{} of {} target points still visible mid-run",
+            visible_target(&t_mid),
+            visible_target(&t_before)
+        );
+        // The occluder changes the image, not only the visibility flags.
+        let diff = |a: &RgbFrame, b: &RgbFrame| {
+            a.rgb
+                .iter()
+                .zip(&b.rgb)
+                .filter(|(x, y)| x.abs_diff(**y) > 40)
+                .count()
+        };
+        assert!(diff(&f_before, &f_mid) > diff(&f_setup, &f_before) + 300);
     }
 
     #[test]

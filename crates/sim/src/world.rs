@@ -428,6 +428,24 @@ impl World {
         Ok(rig.world_from_base * base_from_effector * rig.effector_from_tool)
     }
 
+    /// The occlusion variation's occluder (a cardboard sign on a pole) at crossing progress
+    /// `k` in `[0, 1]`: it moves from 35 cm left to 35 cm right of the camera-to-target line,
+    /// 45% of the way from the camera to the target. `None` in worlds without the variation
+    /// or outside `[0, 1]`.
+    pub fn occluder_pose(&self, k: f64) -> Option<Isometry3<f64>> {
+        if self.config.variation != Some(Variation::Occlusion) || !(0.0..=1.0).contains(&k) {
+            return None;
+        }
+        let eye = self.camera.world_from_camera.translation.vector;
+        let target = self.world_from_target.translation.vector;
+        let mid = eye + (target - eye) * 0.45;
+        Some(Isometry3::translation(
+            mid.x - 0.35 + 0.7 * k,
+            mid.y,
+            mid.z - 0.05,
+        ))
+    }
+
     /// The lighting of a frame (with the illumination variation's spotlight when on).
     pub fn frame_lighting(&self, spotlight_on: bool) -> Lighting {
         if spotlight_on {

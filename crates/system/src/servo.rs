@@ -370,7 +370,8 @@ pub fn run_trial(
     let mut steps = 0;
     let mut success = false;
     for step in 0..config.max_steps {
-        let (frame, truth) = scene.render(arm.q())?;
+        // The step drives the run's events (the occlusion variation's occluder).
+        let (frame, truth) = scene.render_step(arm.q(), u32::try_from(step).unwrap_or(u32::MAX))?;
         let points = provider.points(&specs, &frame, &truth, size, config.faults, &mut rng)?;
         // Success is judged on the ground truth, not on what the provider believes.
         let truth_task = truth_points(&specs, &truth, size)?

@@ -38,6 +38,7 @@ pub struct WriterOptions {
     compression: Compression,
     chunk_size_bytes: u64,
     frame_id: String,
+    zstd_level: u32,
 }
 
 impl Default for WriterOptions {
@@ -47,6 +48,7 @@ impl Default for WriterOptions {
             compression: Compression::Zstd,
             chunk_size_bytes: Self::DEFAULT_CHUNK_SIZE_BYTES,
             frame_id: "camera_optical_frame".into(),
+            zstd_level: 0,
         }
     }
 }
@@ -79,7 +81,27 @@ impl WriterOptions {
             compression,
             chunk_size_bytes,
             frame_id,
+            zstd_level: 0,
         })
+    }
+
+    /// The same options with zstd compression level `level` in 1 ..= 19 (0: zstd's default,
+    /// 3). On noisy rendered camera frames level 1 takes a small part of level 3's time for
+    /// about 2% more bytes; ignored unless the compression is [`Compression::Zstd`].
+    pub fn with_zstd_level(mut self, level: u32) -> Result<Self> {
+        if level > 19 {
+            return Err(Error::InvalidParameter {
+                field: "zstd_level",
+                detail: format!("{level} is outside 0 ..= 19"),
+            });
+        }
+        self.zstd_level = level;
+        Ok(self)
+    }
+
+    /// The zstd compression level (0: zstd's default).
+    pub fn zstd_level(&self) -> u32 {
+        self.zstd_level
     }
 
     /// The chunk compression.
@@ -210,6 +232,10 @@ impl DemoWriter {
             // Single-threaded compression: same input, same bytes, and no thread fan-out on a
             // shared 2-core machine.
             .compression_threads(0)
+            .compression_level(match options.compression {
+                Compression::Zstd => options.zstd_level,
+                _ => 0,
+            })
             .library(format!("geotask-dataset/{}", env!("CARGO_PKG_VERSION")));
         let writer = match write_options.create(BufWriter::new(file)) {
             Ok(w) => w,
@@ -643,5 +669,18 @@ impl Drop for DemoWriter {
             drop(w);
             let _ = fs::remove_file(&self.temp_path);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn zstd_level_is_validated() {
+        assert_eq!(WriterOptions::default().zstd_level(), 0);
+        let o = WriterOptions::default().with_zstd_level(1).unwrap();
+        assert_eq!(o.zstd_level(), 1);
+        assert!(WriterOptions::default().with_zstd_level(20).is_err());
     }
 }

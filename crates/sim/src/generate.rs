@@ -16,6 +16,11 @@ use crate::task::{ObjectVariant, TaskName};
 use crate::video::{Video, VideoKind, VideoSpec};
 use crate::world::{Variation, WorldConfig};
 
+/// zstd level of the written chunks: level 1 compresses rendered frames (2 DN sensor noise)
+/// to about 75% of raw `rgb8`, as zstd's default level 3 does within a few percent, at a
+/// fraction of its time (measured with `cargo bench -p geotask-sim --bench gen`).
+pub const ZSTD_LEVEL: u32 = 1;
+
 /// What to generate.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct GenRequest {
@@ -132,8 +137,10 @@ pub fn write_video(
     tick: &(dyn Fn() + Sync),
 ) -> Result<(GeneratedVideo, Vec<image::RgbImage>)> {
     let mut video = Video::new(spec)?;
-    let mut writer =
-        DemoWriter::create(path, WriterOptions::default()).map_err(|e| dataset_error(path, e))?;
+    let options = WriterOptions::default()
+        .with_zstd_level(ZSTD_LEVEL)
+        .map_err(|e| dataset_error(path, e))?;
+    let mut writer = DemoWriter::create(path, options).map_err(|e| dataset_error(path, e))?;
     writer
         .write_metadata(&video.metadata())
         .map_err(|e| dataset_error(path, e))?;

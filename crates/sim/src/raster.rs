@@ -187,7 +187,8 @@ pub struct Renderer {
     height_ss: usize,
     color: Vec<u32>,
     inv_depth: Vec<f32>,
-    noise_table: Vec<i16>,
+    /// Gaussian noise, 1/16 DN (all zero without noise).
+    noise_table: Box<[i16; NOISE_TABLE]>,
     /// For each output pixel with distortion, the supersampled base index (or `u32::MAX`).
     distortion_map: Option<Vec<u32>>,
     scratch: Vec<ClipVertex>,
@@ -212,8 +213,9 @@ impl Renderer {
         let height_ss = (intrinsics.height * SUPERSAMPLE) as usize;
         // Gaussian table from a fixed seed (Box–Muller); frames index it by their own seed.
         let mut rng = ChaCha8Rng::seed_from_u64(0x006e_6f69_7365);
-        let noise_table = (0..4096)
-            .map(|_| {
+        let mut noise_table = Box::new([0i16; NOISE_TABLE]);
+        for n in noise_table.iter_mut() {
+            *n = {
                 let u1: f64 = rng.random_range(1e-12..1.0);
                 let u2: f64 = rng.random();
                 let g = (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos();
@@ -221,8 +223,8 @@ impl Renderer {
                 (g * settings.noise_sigma_dn * 16.0)
                     .round()
                     .clamp(-32000.0, 32000.0) as i16
-            })
-            .collect();
+            };
+        }
         let distortion_map = (!intrinsics.distortion.is_identity()).then(|| {
             let k = &intrinsics;
             let mut map = Vec::with_capacity((k.width * k.height) as usize);
@@ -253,7 +255,15 @@ impl Renderer {
             settings,
             width_ss,
             height_ss,
-            color: vec![0; width_ss * height_ss],
+            color: vec![
+                0;
+                width_ss
+                    * if distortion_map.is_some() {
+                        height_ss
+                    } else {
+                        BAND_ROWS.min(height_ss)
+                    }
+            ],
             inv_depth: vec![0.0; width_ss * height_ss],
             noise_table,
             distortion_map,
@@ -300,21 +310,29 @@ impl Renderer {
         let mut rgb = vec![0u8; w * h * 3];
         let mut noise = Noise {
             state: noise_seed ^ 0x9E37_79B9_7F4A_7C15,
-            table: (self.settings.noise_sigma_dn > 0.0).then_some(&self.noise_table[..]),
+            table: &self.noise_table,
         };
         let gain = gains(lighting);
         // Band by band (BAND_ROWS supersample rows): clear, draw every triangle's rows in the
         // band, and (without distortion) resolve it while it is still in cache.
         let ws = self.width_ss;
+        let banded = self.distortion_map.is_none();
         let mut lo = 0;
         while lo < self.height_ss {
             let hi = (lo + BAND_ROWS).min(self.height_ss);
-            self.color[lo * ws..hi * ws].fill(bg);
+            // Without distortion the colour buffer is one band, reused (so always cached).
+            let band = if banded {
+                0..(hi - lo) * ws
+            } else {
+                lo * ws..hi * ws
+            };
+            let color = &mut self.color[band];
+            color.fill(bg);
             self.inv_depth[lo * ws..hi * ws].fill(0.0);
             for t in &tris {
                 if t.y1 as usize >= lo && (t.y0 as usize) < hi {
                     Self::raster_rows(
-                        &mut self.color,
+                        color,
                         &mut self.inv_depth,
                         ws,
                         t,
@@ -324,9 +342,9 @@ impl Renderer {
                     );
                 }
             }
-            if self.distortion_map.is_none() {
+            if banded {
                 let out = &mut rgb[lo / 2 * w * 3..hi / 2 * w * 3];
-                resolve_rows(&self.color[lo * ws..hi * ws], ws, out, &mut noise, gain);
+                resolve_rows(color, ws, out, &mut noise, gain);
             }
             lo = hi;
         }
@@ -476,8 +494,8 @@ impl Renderer {
         self.scratch = verts;
     }
 
-    /// Draws the rows `lo..hi` (supersample rows) of a set-up triangle.
-    /// (`color` and `depth` are the whole supersampled buffers, `ws` samples wide.)
+    /// Draws the rows `lo..hi` (supersample rows) of a set-up triangle into `color` (the
+    /// band's rows, from row `lo`) and `depth` (the whole buffer); both `ws` samples wide.
     fn raster_rows(
         color: &mut [u32],
         depth: &mut [f32],
@@ -527,10 +545,10 @@ impl Renderer {
                 at: [at(0), at(1), at(2), at(3)],
                 d: [t.attrs[0][1], t.attrs[1][1], t.attrs[2][1], t.attrs[3][1]],
             };
-            let row = y * ws;
+            let (row, band_row) = (y * ws, (y - lo) * ws);
             span.fill(
                 tex,
-                &mut color[row + xs..=row + xe],
+                &mut color[band_row + xs..=band_row + xe],
                 &mut depth[row + xs..=row + xe],
             );
         }
@@ -719,37 +737,29 @@ fn box_sum(px: [u32; 4]) -> [u32; 3] {
     [rb >> 16, g, rb & 0xffff]
 }
 
+/// Entries of the Gaussian noise table (12-bit indices).
+const NOISE_TABLE: usize = 4096;
+
 /// The per-frame sensor-noise stream: xorshift64*, one draw gives three 12-bit indices into
-/// the Gaussian table (1/16 DN); `table` is `None` without noise.
+/// the Gaussian table (1/16 DN; all zero without noise).
 struct Noise<'a> {
     state: u64,
-    table: Option<&'a [i16]>,
+    table: &'a [i16; NOISE_TABLE],
 }
 
 impl Noise<'_> {
     /// Writes one output pixel: `sums` (4-sample channel sums) times `gain`, plus noise.
     #[inline]
     fn write(&mut self, out: &mut [u8], sums: [u32; 3], gain: [u32; 3]) {
-        let r = match self.table {
-            Some(_) => {
-                let mut s = self.state;
-                s ^= s >> 12;
-                s ^= s << 25;
-                s ^= s >> 27;
-                self.state = s;
-                s.wrapping_mul(0x2545_F491_4F6C_DD1D)
-            }
-            None => 0,
-        };
+        let mut s = self.state;
+        s ^= s >> 12;
+        s ^= s << 25;
+        s ^= s >> 27;
+        self.state = s;
+        let r = s.wrapping_mul(0x2545_F491_4F6C_DD1D);
         for (c, o) in out.iter_mut().enumerate().take(3) {
             let v = (sums[c].wrapping_mul(gain[c]) >> 6) as i32; // 1/16 DN
-            let n = self.table.map_or(0, |t| {
-                i32::from(
-                    t.get(((r >> (12 * c)) & 4095) as usize)
-                        .copied()
-                        .unwrap_or(0),
-                )
-            });
+            let n = i32::from(self.table[((r >> (12 * c)) as usize) & (NOISE_TABLE - 1)]);
             *o = ((v + n + 8) >> 4).clamp(0, 255) as u8;
         }
     }
@@ -783,8 +793,8 @@ impl<'a> TextureView<'a> {
 }
 
 /// Samples per sub-span: texture coordinates and light are exact (perspective-correct) at
-/// sub-span ends and affine in between (one division per 16 supersamples, 8 output pixels).
-const SUB_SPAN: usize = 16;
+/// sub-span ends and affine in between (one division per 32 supersamples, 16 output pixels).
+const SUB_SPAN: usize = 32;
 
 /// 16.16 fixed point, wrapping (texture coordinates wrap at power-of-two sizes anyway, so
 /// only the low bits matter); NaN becomes 0.

@@ -592,6 +592,9 @@ impl World {
                 double_sided: false,
             });
         }
+        // Roughly front to back (occluder, holder, tool, target, distractors, wall, table), so
+        // that the depth test rejects hidden samples before they are shaded.
+        items.reverse();
         let noise_seed = self
             .config
             .seed

@@ -760,7 +760,9 @@ impl Noise<'_> {
         for (c, o) in out.iter_mut().enumerate().take(3) {
             let v = (sums[c].wrapping_mul(gain[c]) >> 6) as i32; // 1/16 DN
             let n = i32::from(self.table[((r >> (12 * c)) as usize) & (NOISE_TABLE - 1)]);
-            *o = ((v + n + 8) >> 4).clamp(0, 255) as u8;
+            // (Wrapping: no overflow checks in the dev profile `cargo xtask` runs in; the sum is
+            // at most 2^18 + 2^15 anyway.)
+            *o = (v.wrapping_add(n).wrapping_add(8) >> 4).clamp(0, 255) as u8;
         }
     }
 }
@@ -966,6 +968,60 @@ mod tests {
         };
         let f = r.render(&cam, &Lighting::default(), &[item], 0).unwrap();
         assert!(f.luma(32, 46) > 100 && f.luma(2, 46) > 100);
+    }
+
+    #[test]
+    fn distortion_moves_objects_where_the_camera_model_projects_them() {
+        // Wide angle (about 90 degrees across) so that the distortion moves things by pixels.
+        let k = Intrinsics::new(160, 120, 80.0, 80.0, 79.5, 59.5)
+            .unwrap()
+            .with_distortion(crate::camera::PlumbBob {
+                k1: -0.15,
+                ..Default::default()
+            })
+            .unwrap();
+        let cam = Camera::look_at(
+            k,
+            Point3::new(0.0, -0.6, 0.6),
+            Point3::origin(),
+            Vector3::z(),
+        )
+        .unwrap();
+        let quiet = RenderSettings {
+            noise_sigma_dn: 0.0,
+            ..Default::default()
+        };
+        let mut r = Renderer::new(cam.intrinsics, quiet).unwrap();
+        let mesh = Mesh::cuboid([0.025, 0.025, 0.025], 0.2);
+        let tex = Texture::solid([250, 250, 250]);
+        // A small cube towards the image corner, where barrel distortion pulls it inwards.
+        let centre = cam.world_from_camera * Point3::new(0.6 * 0.6, 0.35 * 0.6, 0.6);
+        let item = DrawItem {
+            mesh: &mesh,
+            texture: &tex,
+            world_from_object: Isometry3::translation(centre.x, centre.y, centre.z),
+            double_sided: false,
+        };
+        let f = r.render(&cam, &Lighting::default(), &[item], 0).unwrap();
+        let d = cam.project(&centre).unwrap();
+        let mut ideal = cam;
+        ideal.intrinsics.distortion = crate::camera::PlumbBob::default();
+        let u = ideal.project(&centre).unwrap();
+        assert!(
+            (d.u_px - u.u_px).hypot(d.v_px - u.v_px) > 3.0,
+            "{d:?} vs {u:?}"
+        );
+        let lit = |x: f64, y: f64| f.luma(x.round() as u32, y.round() as u32);
+        assert!(lit(d.u_px, d.v_px) > 150, "distorted position not drawn");
+        assert!(lit(u.u_px, u.v_px) < 100, "undistorted position drawn");
+        let mut again = Renderer::new(cam.intrinsics, RenderSettings::default()).unwrap();
+        let a = again
+            .render(&cam, &Lighting::default(), &[item], 5)
+            .unwrap();
+        let b = again
+            .render(&cam, &Lighting::default(), &[item], 5)
+            .unwrap();
+        assert_eq!(a, b);
     }
 
     #[test]

@@ -3,12 +3,15 @@
 //! perspective-correct texture coordinates and light, a box-filter resolve with exposure,
 //! tint, plumb-bob distortion (by a precomputed remap) and Gaussian sensor noise.
 //!
-//! Design for speed (target: a 640x480 hammering frame in < 10 ms on one core): scanline
-//! half-space rasterisation (per row, the span covered by a triangle is solved from its three
-//! edge functions, so the inner loop tests nothing but depth), attributes stepped by their
-//! screen-space gradients, `1/z` as the depth value (linear in screen space), textures
-//! precomputed and sampled nearest with power-of-two wrap, shading in 8-bit fixed point,
-//! no allocation per pixel or triangle (scratch buffers are reused across frames).
+//! Design for speed (target: a 640x480 hammering frame in < 10 ms on one core): triangles
+//! are transformed, lit, culled, clipped and set up once per frame; the frame is drawn in
+//! bands of 16 supersample rows that are cleared, drawn and (without distortion)
+//! resolved while in cache; scanline half-space rasterisation (per row, the span covered by a
+//! triangle is solved from its three edge functions, so the inner loop tests nothing but
+//! depth); `1/z` as the depth value (linear in screen space); texture coordinates and light
+//! exact at the ends of 32-sample sub-spans and stepped in 16.16 fixed point in
+//! between; textures precomputed and sampled nearest with power-of-two wrap; shading in 8-bit
+//! fixed point; no allocation per pixel or triangle (buffers are reused across frames).
 
 use nalgebra::{Isometry3, Matrix3, Point3, Vector3};
 use rand::{Rng, SeedableRng};

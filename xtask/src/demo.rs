@@ -23,6 +23,12 @@ pub struct Args {
     /// Frames of the generated demonstration video.
     #[arg(long, default_value_t = 90)]
     pub frames: u32,
+    /// Frames of the robot video the learned task function is evaluated on.
+    #[arg(long, default_value_t = 40)]
+    pub eval_frames: u32,
+    /// Training epochs of the learning stage.
+    #[arg(long, default_value_t = 6)]
+    pub epochs: usize,
 }
 
 /// Runs every stage that exists on the embedded default scene.
@@ -108,7 +114,72 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
         preview.display()
     )?;
 
-    // Stage 3: closed-loop servoing of the simulated Gen3 on oracle features.
+    // Stage 3: learn the sorting task from the human video (VGS-IL, deep-feature PP graph) and
+    // evaluate the selection on a robot video of the same task (Table 5.1's protocol, small).
+    writeln!(
+        human,
+        "== learning (VGS-IL on the human video, eval on a robot video) =="
+    )?;
+    let robot_dir = args.out.join("sorting-robot");
+    let robot_request = GenRequest {
+        kind: VideoKind::RobotRandom,
+        frames: args.eval_frames,
+        seed: 1,
+        out_dir: robot_dir.clone(),
+        ..request
+    };
+    let bar = indicatif::ProgressBar::new(u64::from(args.eval_frames));
+    generate(&robot_request, None, &|| bar.inc(1)).context("generating the robot video")?;
+    bar.finish_and_clear();
+    let model_dir = args.out.join("model-sorting-pp");
+    let trained = crate::train::run(crate::train::Args {
+        data: vec![demo_dir.clone()],
+        constraint: ConstraintKind::PointToPoint,
+        encoder: geotask_taskfn::EncoderKind::Deep,
+        algo: "vgs-il".to_owned(),
+        seed: 0,
+        epochs: args.epochs,
+        device: geotask_taskfn::DeviceChoice::default(),
+        resume: false,
+        hidden: 32,
+        layers: 2,
+        lr: 3e-3,
+        max_keypoints: 30,
+        max_segments: 16,
+        cache: None,
+        out: model_dir.clone(),
+    })
+    .context("training")?;
+    let overlay = args.out.join("overlay");
+    let evaluated = crate::eval::run(crate::eval::Args {
+        model: model_dir.clone(),
+        data: vec![robot_dir.clone()],
+        device: geotask_taskfn::DeviceChoice::default(),
+        cache: None,
+        overlay: Some(overlay.clone()),
+        overlay_every: 10,
+    })
+    .context("evaluating")?;
+    let pct = |v: &serde_json::Value| {
+        v.as_f64()
+            .map_or_else(|| "n/a".to_owned(), |a| format!("{:.1}%", 100.0 * a))
+    };
+    writeln!(
+        human,
+        "trained on {} ({} epochs, {:.1} s); on the robot video: Acc {}, ConAcc {}; overlays {}",
+        demo_dir.display(),
+        trained.json["report"]["epochs"],
+        trained.json["report"]["wall_secs"]
+            .as_f64()
+            .unwrap_or(f64::NAN),
+        pct(&evaluated.json["acc"]),
+        evaluated.json["con_acc"]
+            .as_f64()
+            .map_or_else(|| "n/a".to_owned(), |c| format!("{c:.3}")),
+        overlay.display()
+    )?;
+
+    // Stage 4: closed-loop servoing of the simulated Gen3 on oracle features.
     writeln!(human, "== servo (oracle features, uncalibrated VS) ==")?;
     let mut config = ServoConfig::new(TaskName::Hammering, ProviderKind::Oracle);
     config.trials = 1;
@@ -143,6 +214,7 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
             "kappa_table_4_4": kappa,
             "coverage_threshold": threshold,
             "demo_set": { "videos": videos, "preview": preview },
+            "learning": { "train": trained.json, "eval": evaluated.json, "overlay": overlay },
             "servo": { "task": "hammering", "trial": t, "curves": curves },
         }),
         human,

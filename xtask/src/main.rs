@@ -4,6 +4,7 @@
 //! on stdout; logs and progress bars go to stderr. Errors print one line and exit non-zero.
 
 mod demo;
+mod eval;
 mod features;
 mod features_eval;
 mod fk;
@@ -15,6 +16,8 @@ mod priors;
 mod render;
 mod servo;
 mod stats;
+mod table51;
+mod train;
 // subcommand modules: add `mod <name>;` above this line
 
 use clap::{Parser, Subcommand};
@@ -55,6 +58,12 @@ enum Command {
     Render(render::Args),
     /// Closed-loop visual servoing of the simulated Gen3 (oracle / tracked / calibrated IBVS).
     Servo(servo::Args),
+    /// Train a graph task function on demo videos with VGS-IL (Ch. 5).
+    Train(train::Args),
+    /// Acc and ConAcc of a trained task function on videos (Table 5.1).
+    Eval(eval::Args),
+    /// Table 5.1 on the simulator: train and evaluate each graph encoder per task.
+    Table51(table51::Args),
     // subcommands: add a variant above this line
 }
 
@@ -72,6 +81,9 @@ fn main() -> std::process::ExitCode {
         Command::Gen(args) => r#gen::run(args),
         Command::Render(args) => render::run(args),
         Command::Servo(args) => servo::run_cmd(args),
+        Command::Train(args) => train::run(args),
+        Command::Eval(args) => eval::run(args),
+        Command::Table51(args) => table51::run(args),
         // dispatch: add an arm above this line
     };
     match result {

@@ -1,7 +1,9 @@
 #![allow(clippy::unwrap_used, clippy::expect_used, missing_docs)]
 //! Task-function speed at the sizes of `shared/bench/torch_taskfn.py`: m = 60 keypoints with
 //! 20x20 patches -> 1770 PP instances, hidden 64, K = 5; inference (forward + softmax + top-1)
-//! and one training step's forward + backward of `sum_j g_j e_j`, on ndarray and flex.
+//! (the fused path of `rank`, and burn's forward) and one training step's forward + backward
+//! of `sum_j g_j e_j`, on ndarray and flex. `TASKFN_BENCH_K` / `TASKFN_BENCH_HIDDEN` change the
+//! sizes; `RAYON_NUM_THREADS=1` keeps burn-flex's GEMM on one thread.
 //! Run: `cargo bench -p geotask-taskfn --bench taskfn -- --warm-up-time 1 --measurement-time 3`.
 
 use criterion::{Criterion, criterion_group, criterion_main};
@@ -47,9 +49,20 @@ fn bench(c: &mut Criterion) {
         let f = TaskFunction::new(config.clone(), 1, choice.device()).unwrap();
         let prepared = prepare(&config, &input, f.device()).unwrap();
         assert_eq!(prepared.space.len(), 1770);
+        // The ranking API (fused inference path: encoder in burn, the rest on plain matrices).
         c.bench_function(
             &format!("{}/infer_pp_m60_h{hidden}_k{layers}", choice.name()),
             |b| b.iter(|| f.rank_prepared(&prepared).unwrap()),
+        );
+        // The same network through burn's forward (what training runs).
+        c.bench_function(
+            &format!("{}/infer_burn_pp_m60_h{hidden}_k{layers}", choice.name()),
+            |b| {
+                b.iter(|| {
+                    let out = f.forward(&prepared).unwrap();
+                    softmax(out.b, 0).into_data()
+                })
+            },
         );
         let device = choice.autodiff();
         let model = TaskFnModel::new(&config, 1, &device);

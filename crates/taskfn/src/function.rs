@@ -5,13 +5,13 @@ use std::path::{Path, PathBuf};
 
 use burn::module::Module;
 use burn::store::ModuleRecord;
-use burn::tensor::activation::softmax;
 use burn::tensor::{Device, Int, Tensor, TensorData};
 use geotask_geometry::{AdmissibleSpace, ConstraintKind, Point, Segment, prior};
 
 use crate::config::{EncoderKind, TaskFnConfig};
 use crate::device::DeviceChoice;
 use crate::error::{Error, Result};
+use crate::fused::FusedWeights;
 use crate::model::{FrameOutput, FrameTensors, NodeTensor, TaskFnModel};
 
 /// Per-node input rows of one frame: one row per keypoint (in keypoint order), then two per
@@ -79,6 +79,8 @@ pub struct PreparedFrame {
     pub norms: Vec<f64>,
     /// The network's input.
     pub tensors: FrameTensors,
+    /// `positions[p][j]`: the node row of instance `j`'s node at prior position `p`.
+    pub positions: Vec<Vec<usize>>,
 }
 
 /// Builds a frame's admissible space, error norms and input tensors for `config` on `device`.
@@ -166,6 +168,10 @@ pub fn prepare(
             )),
         }
     };
+    let plain: Vec<Vec<usize>> = positions
+        .iter()
+        .map(|rows| rows.iter().map(|&r| r as usize).collect())
+        .collect();
     let positions = positions
         .into_iter()
         .map(|rows| {
@@ -183,6 +189,7 @@ pub fn prepare(
             edges: graph.edges(),
             instances,
         },
+        positions: plain,
     })
 }
 
@@ -202,6 +209,8 @@ pub struct TaskFunction {
     config: TaskFnConfig,
     model: TaskFnModel,
     device: Device,
+    /// The same weights as plain matrices, for the fused inference path.
+    fused: FusedWeights,
 }
 
 /// File names inside a model directory.
@@ -214,20 +223,18 @@ impl TaskFunction {
     pub fn new(config: TaskFnConfig, seed: u64, device: Device) -> Result<Self> {
         config.validate()?;
         let model = TaskFnModel::new(&config, seed, &device);
-        Ok(Self {
-            config,
-            model,
-            device,
-        })
+        Self::from_parts(config, model, device)
     }
 
     /// Wraps a trained network.
     pub fn from_parts(config: TaskFnConfig, model: TaskFnModel, device: Device) -> Result<Self> {
         config.validate()?;
+        let fused = FusedWeights::from_model(&model)?;
         Ok(Self {
             config,
             model,
             device,
+            fused,
         })
     }
 
@@ -256,6 +263,14 @@ impl TaskFunction {
             })
     }
 
+    /// `b` `[N]` and `z` `[N, hidden]` (row-major) of a prepared frame by the fused CPU
+    /// inference path (`crate::fused`): the same network as [`TaskFunction::forward`], with
+    /// the per-instance work outside burn.
+    pub fn forward_fused(&self, frame: &PreparedFrame) -> Result<(Vec<f32>, Vec<f32>)> {
+        self.fused
+            .forward(&self.model, &frame.tensors, &frame.positions)
+    }
+
     /// Ranks every instance of a frame (SPEC 4: `b_j`, `g_j = softmax(b)`, `z_j`, `||E_j||`).
     pub fn rank(&self, frame: &FrameInput) -> Result<Ranking> {
         let prepared = prepare(&self.config, frame, &self.device)?;
@@ -271,11 +286,8 @@ impl TaskFunction {
                 top_p: 0,
             });
         }
-        let out = self.forward(prepared)?;
-        let g = softmax(out.b.clone(), 0);
-        let b = to_vec(out.b)?;
-        let g = to_vec(g)?;
-        let z = to_vec(out.z)?;
+        let (b, z) = self.forward_fused(prepared)?;
+        let g = softmax_f32(&b);
         let d = self.config.hidden;
         let mut instances: Vec<RankedInstance> = (0..n)
             .map(|j| RankedInstance {
@@ -306,6 +318,14 @@ impl TaskFunction {
         let model = load_weights(&config, &dir.join(WEIGHTS_FILE), &device)?;
         Self::from_parts(config, model, device)
     }
+}
+
+/// `softmax(b)` in double precision accumulation (max-shifted).
+fn softmax_f32(b: &[f32]) -> Vec<f32> {
+    let max = b.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+    let e: Vec<f64> = b.iter().map(|&v| f64::from(v - max).exp()).collect();
+    let sum: f64 = e.iter().sum();
+    e.iter().map(|&v| (v / sum) as f32).collect()
 }
 
 fn io_err(path: &Path, e: impl std::fmt::Display) -> Error {
@@ -414,6 +434,61 @@ mod tests {
 
     fn close(a: &[f32], b: &[f32]) -> bool {
         a.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-4)
+    }
+
+    #[test]
+    fn gathered_convolutions_equal_burns_conv2d() {
+        for device in DeviceChoice::ALL {
+            let config = TaskFnConfig::new(ConstraintKind::PointToPoint, EncoderKind::Deep, 400, 9)
+                .with_hidden(16);
+            let model = TaskFnModel::new(&config, 2, &device.device());
+            let values = rows(5, 400, 8).concat();
+            let patches =
+                Tensor::<4>::from_data(TensorData::new(values, [5, 1, 20, 20]), &device.device());
+            let deep = model.deep_encoder().unwrap();
+            let a = to_vec(deep.forward(patches.clone())).unwrap();
+            let b = to_vec(deep.forward_conv2d(patches)).unwrap();
+            assert_eq!(a.len(), 5 * 16);
+            assert!(close(&a, &b), "{device:?}");
+        }
+    }
+
+    #[test]
+    fn fused_inference_agrees_with_the_burn_forward() {
+        // PP (deep, 2 layers), PL and LL (sift): b and z of every instance, both backends.
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let mut point = || pt(rng.random_range(-0.9..0.9), rng.random_range(-0.9..0.9));
+        let points: Vec<Point> = (0..7).map(|_| point()).collect();
+        let segments: Vec<Segment> = (0..4).map(|_| [point(), point()]).collect();
+        for (kind, encoder, dim) in [
+            (ConstraintKind::PointToPoint, EncoderKind::Deep, 400),
+            (ConstraintKind::PointToLine, EncoderKind::Sift, 6),
+            (ConstraintKind::LineToLine, EncoderKind::Sift, 6),
+        ] {
+            for device in DeviceChoice::ALL {
+                let config = TaskFnConfig::new(kind, encoder, dim, 9)
+                    .with_hidden(16)
+                    .with_layers(3);
+                let f = TaskFunction::new(config.clone(), 5, device.device()).unwrap();
+                let frame = FrameInput {
+                    feature_settings: 9,
+                    points: points.clone(),
+                    segments: segments.clone(),
+                    rows: NodeRows {
+                        dim,
+                        values: rows(7 + 8, dim, 4).concat(),
+                    },
+                };
+                let prepared = prepare(&config, &frame, f.device()).unwrap();
+                assert!(prepared.space.len() >= 6);
+                let out = f.forward(&prepared).unwrap();
+                let (b, z) = f.forward_fused(&prepared).unwrap();
+                let (b_ref, z_ref) = (to_vec(out.b).unwrap(), to_vec(out.z).unwrap());
+                assert_eq!((b.len(), z.len()), (b_ref.len(), z_ref.len()));
+                assert!(close(&b, &b_ref), "{kind:?} {device:?} b");
+                assert!(close(&z, &z_ref), "{kind:?} {device:?} z");
+            }
+        }
     }
 
     #[test]

@@ -43,6 +43,7 @@ mod config;
 mod device;
 mod error;
 mod function;
+mod fused;
 pub mod model;
 
 pub use config::{EncoderKind, TaskFnConfig};

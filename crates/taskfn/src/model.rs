@@ -84,7 +84,29 @@ impl DeepEncoder {
     }
 
     /// `[F, 1, P, P]` patches -> `[F, hidden]`.
+    ///
+    /// The convolutions run as a gather of each output position's 3x3 window (channels-last,
+    /// padding read from an appended zero row) and one GEMM with the kernel: the same values
+    /// as `Conv2d::forward`, without burn-ndarray's per-element indexed convolution, which
+    /// took ~90% of a training step (measured with perf).
     pub fn forward(&self, patches: Tensor<4>) -> Tensor<2> {
+        let [f, _, side_h, side_w] = patches.dims();
+        let device = patches.device();
+        let mut x = patches.reshape([f, side_h * side_w, 1]);
+        let (mut h, mut w) = (side_h, side_w);
+        for conv in [&self.conv1, &self.conv2, &self.conv3] {
+            let (y, ho, wo) = conv3x3_s2_channels_last(conv, x, h, w, &device);
+            x = relu(y);
+            (h, w) = (ho, wo);
+        }
+        let [_, _, c] = x.dims();
+        let pooled = x.mean_dim(1).reshape([f, c]);
+        self.proj.forward(pooled)
+    }
+
+    /// The reference path through burn's `Conv2d` (`[F, 1, P, P]` -> `[F, hidden]`).
+    #[cfg(test)]
+    pub(crate) fn forward_conv2d(&self, patches: Tensor<4>) -> Tensor<2> {
         let x = relu(self.conv1.forward(patches));
         let x = relu(self.conv2.forward(x));
         let x = relu(self.conv3.forward(x));
@@ -92,6 +114,50 @@ impl DeepEncoder {
         let pooled = x.reshape([f, c, h * w]).mean_dim(2).reshape([f, c]);
         self.proj.forward(pooled)
     }
+}
+
+/// A 3x3, stride-2, padding-1 convolution of channels-last maps `x` `[F, h * w, C]` with
+/// `conv`'s kernel `[C_out, C, 3, 3]` and bias: `[F, ho * wo, C_out]` with
+/// `ho = (h - 1) / 2 + 1` (and `wo` likewise).
+fn conv3x3_s2_channels_last(
+    conv: &Conv2d,
+    x: Tensor<3>,
+    h: usize,
+    w: usize,
+    device: &Device,
+) -> (Tensor<3>, usize, usize) {
+    let [f, hw, c] = x.dims();
+    let (ho, wo) = ((h - 1) / 2 + 1, (w - 1) / 2 + 1);
+    // Row hw of the extended map is zero: it stands for every padded position.
+    let x = Tensor::cat(vec![x, Tensor::zeros([f, 1, c], device)], 1);
+    let mut index = Vec::with_capacity(ho * wo * 9);
+    for oy in 0..ho {
+        for ox in 0..wo {
+            for ky in 0..3 {
+                for kx in 0..3 {
+                    let (iy, ix) = ((2 * oy + ky) as isize - 1, (2 * ox + kx) as isize - 1);
+                    let inside = iy >= 0 && ix >= 0 && (iy as usize) < h && (ix as usize) < w;
+                    index.push(if inside {
+                        (iy as usize * w + ix as usize) as i64
+                    } else {
+                        hw as i64
+                    });
+                }
+            }
+        }
+    }
+    let n = index.len();
+    let index = Tensor::<1, Int>::from_data(TensorData::new(index, [n]), device);
+    // [F, ho*wo*9, C] -> [F*ho*wo, 9*C], columns ordered (ky, kx, c).
+    let windows = x.select(1, index).reshape([f * ho * wo, 9 * c]);
+    let weight = conv.weight.val(); // [C_out, C, 3, 3]
+    let c_out = weight.dims()[0];
+    let kernel = weight.permute([2, 3, 1, 0]).reshape([9 * c, c_out]);
+    let mut y = windows.matmul(kernel);
+    if let Some(bias) = &conv.bias {
+        y = y + bias.val().reshape([1, c_out]);
+    }
+    (y.reshape([f, ho * wo, c_out]), ho, wo)
 }
 
 /// A GRU cell (PyTorch's `GRUCell` equations):
@@ -115,9 +181,20 @@ impl GruCell {
 
     /// One update of states `h` `[N, hidden]` with inputs `x` `[N, hidden]`.
     pub fn forward(&self, x: Tensor<2>, h: Tensor<2>) -> Tensor<2> {
+        let gh = self.state.forward(h.clone());
+        self.forward_with_state_map(x, gh, h)
+    }
+
+    /// The state-side map `W_h h + b_h`, `[N, hidden]` -> `[N, 3 hidden]`.
+    pub fn state_map(&self, h: Tensor<2>) -> Tensor<2> {
+        self.state.forward(h)
+    }
+
+    /// [`GruCell::forward`] with the state-side map `gh = W_h h + b_h` `[N, 3 hidden]`
+    /// already computed (the first layer computes it on the node rows and gathers it).
+    pub fn forward_with_state_map(&self, x: Tensor<2>, gh: Tensor<2>, h: Tensor<2>) -> Tensor<2> {
         let d = self.hidden;
         let gi = self.input.forward(x);
-        let gh = self.state.forward(h.clone());
         let n_rows = h.dims()[0];
         // r and u together: one sigmoid over [N, 2d].
         let ru = sigmoid(
@@ -144,6 +221,18 @@ pub struct TaskFnModel {
     sel_hidden: Linear,
     sel_out: Linear,
     layers: usize,
+}
+
+/// Borrowed layers of a [`TaskFnModel`].
+pub(crate) struct ModelParts<'a> {
+    pub(crate) msg_src: &'a Linear,
+    pub(crate) msg_dst: &'a Linear,
+    pub(crate) gru_input: &'a Linear,
+    pub(crate) gru_state: &'a Linear,
+    pub(crate) sel_hidden: &'a Linear,
+    pub(crate) sel_out: &'a Linear,
+    pub(crate) hidden: usize,
+    pub(crate) layers: usize,
 }
 
 /// What the network gives for one frame's instances.
@@ -216,6 +305,33 @@ impl TaskFnModel {
         }
     }
 
+    /// The deep node encoder, if this network has one.
+    #[cfg(test)]
+    pub(crate) fn deep_encoder(&self) -> Option<&DeepEncoder> {
+        self.deep.as_ref()
+    }
+
+    /// The graph encoder's and selector's layers (for the fused inference path).
+    pub(crate) fn parts(&self) -> ModelParts<'_> {
+        ModelParts {
+            msg_src: &self.msg_src,
+            msg_dst: &self.msg_dst,
+            gru_input: &self.gru.input,
+            gru_state: &self.gru.state,
+            sel_hidden: &self.sel_hidden,
+            sel_out: &self.sel_out,
+            hidden: self.gru.hidden,
+            layers: self.layers,
+        }
+    }
+
+    /// The node codes of a frame, `[F, hidden]` row-major (`None` when the inputs do not fit
+    /// the encoder, or on a non-finite code).
+    pub(crate) fn encode_nodes(&self, frame: &FrameTensors) -> Option<Vec<f32>> {
+        self.encode(&frame.inputs)
+            .and_then(|x| crate::function::to_vec(x).ok())
+    }
+
     /// Encodes every node row once: `[F, hidden]`.
     fn encode(&self, inputs: &NodeTensor) -> Option<Tensor<2>> {
         match (inputs, &self.deep, &self.descriptor) {
@@ -233,23 +349,40 @@ impl TaskFnModel {
         let n = frame.instances;
         let p_count = frame.positions.len();
         // States of all positions stacked: rows [p * n, (p + 1) * n) are position p.
-        let mut h = Tensor::cat(
-            frame
-                .positions
-                .iter()
-                .map(|idx| x.clone().select(0, idx.clone()))
-                .collect(),
-            0,
-        );
+        let gather = |t: &Tensor<2>| {
+            Tensor::cat(
+                frame
+                    .positions
+                    .iter()
+                    .map(|idx| t.clone().select(0, idx.clone()))
+                    .collect(),
+                0,
+            )
+        };
+        let mut h = gather(&x);
         let mut neighbours: Vec<Vec<usize>> = vec![Vec::new(); p_count];
         for &[a, b] in &frame.edges {
             neighbours[a].push(b);
             neighbours[b].push(a);
         }
         let hidden = h.dims()[1];
-        for _ in 0..self.layers {
-            let src = self.msg_src.forward(h.clone());
-            let dst = self.msg_dst.forward(h.clone());
+        for layer in 0..self.layers {
+            // Layer 0's states are gathered node encodings, so its three state-side maps are
+            // computed once per node row (F rows) and gathered, instead of once per instance
+            // position (P x N rows): the same values, a quarter of the first layer's matmuls.
+            let (src, dst, gh) = if layer == 0 {
+                (
+                    gather(&self.msg_src.forward(x.clone())),
+                    gather(&self.msg_dst.forward(x.clone())),
+                    gather(&self.gru.state_map(x.clone())),
+                )
+            } else {
+                (
+                    self.msg_src.forward(h.clone()),
+                    self.msg_dst.forward(h.clone()),
+                    self.gru.state_map(h.clone()),
+                )
+            };
             let part = |t: &Tensor<2>, p: usize| t.clone().slice([p * n..(p + 1) * n, 0..hidden]);
             let messages: Vec<Tensor<2>> = (0..p_count)
                 .map(|p| {
@@ -261,7 +394,9 @@ impl TaskFnModel {
                         .unwrap_or_else(|| d.zeros_like())
                 })
                 .collect();
-            h = self.gru.forward(Tensor::cat(messages, 0), h);
+            h = self
+                .gru
+                .forward_with_state_map(Tensor::cat(messages, 0), gh, h);
         }
         let z = h
             .reshape([p_count, n, hidden])

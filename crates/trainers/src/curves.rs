@@ -1,5 +1,10 @@
 //! Training curves: `curves.csv` (one row per epoch) and, with the `io` feature,
 //! `curves.png` (plotters), both written atomically into the run directory.
+//!
+//! The PNG has two panels over the epochs: top, the mean InMaxEnt objective (blue, its range
+//! padded by 10%); bottom, on `[0, 1]`, the mean RSW (red) and top-1 weight (green), with a
+//! mesh at tenths. It carries no text (plotters draws text through a system font, which a
+//! build machine need not have); the numbers are in `curves.csv`.
 
 use std::path::Path;
 
@@ -42,7 +47,23 @@ fn write_png(out: &Path, history: &[EpochStats]) -> Result<()> {
 
 #[cfg(feature = "io")]
 fn draw(path: &Path, history: &[EpochStats]) -> std::result::Result<(), String> {
-    let root = BitMapBackend::new(path, (800, 480)).into_drawing_area();
+    const W: u32 = 800;
+    const H: u32 = 480;
+    let mut pixels = vec![0u8; (W * H * 3) as usize];
+    draw_into(&mut pixels, (W, H), history)?;
+    let image = image::RgbImage::from_raw(W, H, pixels).ok_or("pixel buffer size")?;
+    image
+        .save_with_format(path, image::ImageFormat::Png)
+        .map_err(|e| e.to_string())
+}
+
+#[cfg(feature = "io")]
+fn draw_into(
+    pixels: &mut [u8],
+    size: (u32, u32),
+    history: &[EpochStats],
+) -> std::result::Result<(), String> {
+    let root = BitMapBackend::with_buffer(pixels, size).into_drawing_area();
     root.fill(&WHITE).map_err(|e| e.to_string())?;
     let (top, bottom) = root.split_vertically(240);
     let last = history.len().max(2) as f64 - 1.0;
@@ -57,24 +78,28 @@ fn draw(path: &Path, history: &[EpochStats]) -> std::result::Result<(), String> 
         });
     let pad = ((hi - lo) * 0.1).max(1e-3);
     let mut chart = ChartBuilder::on(&top)
-        .caption("InMaxEnt objective (mean r - log Z)", ("sans-serif", 16))
         .margin(8)
-        .x_label_area_size(24)
-        .y_label_area_size(56)
         .build_cartesian_2d(0.0..last, (lo - pad)..(hi + pad))
         .map_err(|e| e.to_string())?;
-    chart.configure_mesh().draw().map_err(|e| e.to_string())?;
+    chart
+        .configure_mesh()
+        .x_labels(0)
+        .y_labels(0)
+        .draw()
+        .map_err(|e| e.to_string())?;
     chart
         .draw_series(LineSeries::new(objective, &BLUE))
         .map_err(|e| e.to_string())?;
     let mut chart = ChartBuilder::on(&bottom)
-        .caption("RSW (red) and top-1 weight (green)", ("sans-serif", 16))
         .margin(8)
-        .x_label_area_size(24)
-        .y_label_area_size(56)
         .build_cartesian_2d(0.0..last, 0.0..1.0)
         .map_err(|e| e.to_string())?;
-    chart.configure_mesh().draw().map_err(|e| e.to_string())?;
+    chart
+        .configure_mesh()
+        .x_labels(0)
+        .y_labels(0)
+        .draw()
+        .map_err(|e| e.to_string())?;
     chart
         .draw_series(LineSeries::new(series(|s| s.rsw), &RED))
         .map_err(|e| e.to_string())?;

@@ -10,6 +10,7 @@
 //! - [`cache`]: per-frame features (features crate) turned into task-function input, cached
 //!   under a hash of the feature settings.
 //! - [`metrics`]: Acc and ConAcc (Table 5.1).
+//! - `overlay` (feature `io`): the top-5 instances of a frame drawn on it (Fig. 5.12).
 //! - [`synthetic`]: a demo where one pair of points approaches while others wander.
 //!
 //! ```
@@ -31,6 +32,8 @@ pub mod data;
 mod error;
 pub mod inmaxent;
 pub mod metrics;
+#[cfg(feature = "io")]
+pub mod overlay;
 pub mod synthetic;
 pub mod vgsil;
 #[cfg(feature = "io")]

@@ -25,6 +25,9 @@ pub fn lag2_autocorrelation(series: &[f64]) -> Option<f64> {
     Some(cov / var)
 }
 
+/// How many of each frame's best instances an evaluation keeps (for overlays).
+pub const KEPT_PER_FRAME: usize = 5;
+
 /// Says whether an instance is correct in frame `t` by ground truth.
 pub type Judge<'a> = &'a dyn Fn(usize, &RankedInstance) -> bool;
 
@@ -39,9 +42,10 @@ pub struct VideoEval {
     pub con_acc: Option<f64>,
     /// Frames evaluated.
     pub frames: usize,
-    /// The top-1 instance of each frame (empty frames give `None`).
+    /// The best [`KEPT_PER_FRAME`] instances of each frame, best first (empty for a frame
+    /// without instances).
     #[serde(skip)]
-    pub top1: Vec<Option<RankedInstance>>,
+    pub top: Vec<Vec<RankedInstance>>,
 }
 
 /// Ranks every frame of a video and scores it. `judge(t, instance)` says whether an instance
@@ -52,26 +56,31 @@ pub fn evaluate_video(
     frames: &[FrameInput],
     judge: Option<Judge<'_>>,
 ) -> Result<VideoEval> {
-    let mut top1 = Vec::with_capacity(frames.len());
+    let mut top = Vec::with_capacity(frames.len());
     for frame in frames {
-        let ranking = function.rank(frame)?;
-        top1.push(ranking.instances.into_iter().next());
+        let mut ranking = function.rank(frame)?;
+        ranking.instances.truncate(KEPT_PER_FRAME);
+        top.push(ranking.instances);
     }
     let acc = judge.map(|judge| {
-        let correct = top1
+        let correct = top
             .iter()
             .enumerate()
-            .filter(|(t, i)| i.as_ref().is_some_and(|i| judge(*t, i)))
+            .filter(|(t, i)| i.first().is_some_and(|i| judge(*t, i)))
             .count();
         correct as f64 / frames.len().max(1) as f64
     });
-    let series: Vec<f64> = top1.iter().flatten().map(|i| i.error_norm).collect();
+    let series: Vec<f64> = top
+        .iter()
+        .filter_map(|i| i.first())
+        .map(|i| i.error_norm)
+        .collect();
     Ok(VideoEval {
         file: file.to_owned(),
         acc,
         con_acc: lag2_autocorrelation(&series),
         frames: frames.len(),
-        top1,
+        top,
     })
 }
 

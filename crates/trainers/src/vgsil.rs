@@ -14,7 +14,8 @@
 //!   ([`crate::corresponding_instances`]; instances without a correspondence get no term —
 //!   the mean rather than the sum keeps the term's scale independent of the match count).
 //!
-//! The minimised loss of a step is the mean of those terms over a batch of transitions.
+//! The minimised loss of a step is the mean of those terms over a window of `batch`
+//! consecutive transitions (each frame's forward pass is shared by its two transitions).
 
 use std::path::{Path, PathBuf};
 
@@ -292,6 +293,29 @@ fn prepare_demos(config: &TaskFnConfig, demos: &[Demo], device: &Device) -> Resu
         .collect()
 }
 
+/// The epoch's steps: `(demo, first transition, transitions)` windows of `batch`
+/// consecutive transitions, starting at a random phase in `[0, batch)` per demo (the first
+/// window of a demo may be shorter), covering every transition exactly once.
+fn windows(data: &[Prepared], batch: usize, rng: &mut ChaCha8Rng) -> Vec<(usize, usize, usize)> {
+    use rand::Rng;
+    let mut out = Vec::new();
+    for (d, p) in data.iter().enumerate() {
+        let n = p.frames.len() - 1;
+        let phase = rng.random_range(0..batch);
+        let mut start = 0;
+        if phase > 0 {
+            out.push((d, 0, phase.min(n)));
+            start = phase.min(n);
+        }
+        while start < n {
+            let len = batch.min(n - start);
+            out.push((d, start, len));
+            start += len;
+        }
+    }
+    out
+}
+
 fn epoch_rng(seed: u64, epoch: usize, salt: u64) -> ChaCha8Rng {
     ChaCha8Rng::seed_from_u64(
         seed ^ (epoch as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
@@ -359,61 +383,66 @@ pub fn train(
             .map_err(|e| io_err(out, e))?,
     )?;
 
-    let transitions: Vec<(usize, usize)> = data
-        .iter()
-        .enumerate()
-        .flat_map(|(d, p)| (0..p.frames.len() - 1).map(move |t| (d, t)))
-        .collect();
-    let steps_per_epoch = transitions.len().div_ceil(params.batch);
     let bar = progress_bar(options.progress, params.epochs, state.epochs_done);
     let mut stopped_early = false;
     let lambda = params.rsw_lambda;
     let top_p = config.top_p;
 
     for epoch in state.epochs_done..params.epochs {
-        let mut order = transitions.clone();
-        order.shuffle(&mut epoch_rng(params.seed, epoch, 1));
+        // A step is a window of `batch` consecutive transitions, so each frame's forward
+        // pass serves both transitions it belongs to (batch + 1 forwards instead of
+        // 2 x batch). The windows' phase is drawn per epoch and their order shuffled, both
+        // seeded.
+        let mut order_rng = epoch_rng(params.seed, epoch, 1);
+        let mut order = windows(&data, params.batch, &mut order_rng);
+        order.shuffle(&mut order_rng);
+        let steps_per_epoch = order.len();
         let mut mc_rng = epoch_rng(params.seed, epoch, 2);
         let mut sums = [0.0f64; 6];
         let mut count = 0usize;
-        for (step, batch) in order.chunks(params.batch).enumerate() {
-            let mut terms: Vec<Tensor<1>> = Vec::with_capacity(batch.len());
-            for &(d, t) in batch {
-                let p = &data[d];
-                let oa = forward(&model, &p.frames[t], &config)?;
-                let ob = forward(&model, &p.frames[t + 1], &config)?;
-                let ga = softmax(oa.b.clone(), 0);
-                let gb = softmax(ob.b.clone(), 0);
-                let ea = weighted_error(ga.clone(), p.norms[t].clone(), params.beta);
-                let eb = weighted_error(gb.clone(), p.norms[t + 1].clone(), params.beta);
-                let r = score(ea, eb);
+        for (step, &(d, start, len)) in order.iter().enumerate() {
+            let p = &data[d];
+            let global_step = state.steps;
+            let non_finite = || Error::NonFiniteLoss {
+                epoch,
+                step,
+                global_step,
+            };
+            // Frames start..=start + len: outputs, softmax weights, weighted errors, top-p.
+            let mut outs = Vec::with_capacity(len + 1);
+            for t in start..=start + len {
+                let o = forward(&model, &p.frames[t], &config)?;
+                let g = softmax(o.b.clone(), 0);
+                let e = weighted_error(g.clone(), p.norms[t].clone(), params.beta);
+                let b = to_vec(o.b.clone().detach()).map_err(|_| non_finite())?;
+                let top = int_tensor(&top_indices(&b, top_p), &device);
+                let rsw_t = rsw(g.clone(), top);
+                outs.push((o, g, e, rsw_t));
+            }
+            let mut terms: Vec<Tensor<1>> = Vec::with_capacity(len);
+            for k in 0..len {
+                let t = start + k;
+                let (oa, ga, ea, rsw_a) = &outs[k];
+                let (ob, _, eb, rsw_b) = &outs[k + 1];
+                let r = score(ea.clone(), eb.clone());
                 let r_val = f64::from(r.clone().into_scalar::<f32>());
-                let non_finite = Error::NonFiniteLoss {
-                    epoch,
-                    step,
-                    global_step: state.steps,
-                };
                 if !r_val.is_finite() {
-                    return Err(non_finite);
+                    return Err(non_finite());
                 }
                 let obj = params
                     .inmaxent
                     .evaluate(r_val.clamp(-1.0, 1.0), params.estimator, &mut mc_rng)
-                    .map_err(|_| non_finite)?;
-                let ba = to_vec(oa.b.clone().detach())?;
-                let bb = to_vec(ob.b.clone().detach())?;
-                let top_a = int_tensor(&top_indices(&ba, top_p), &device);
-                let top_b = int_tensor(&top_indices(&bb, top_p), &device);
-                let rsw_t = (rsw(ga.clone(), top_a) + rsw(gb, top_b)) * 0.5;
+                    .map_err(|_| non_finite())?;
+                let rsw_t = (rsw_a.clone() + rsw_b.clone()) * 0.5;
                 let rsw_val = f64::from(rsw_t.clone().into_scalar::<f32>());
                 let mut term = r * (-obj.grad) + rsw_t * lambda;
                 let mut gcr_val = 0.0;
                 if let Some((ia, ib)) = &p.gcr[t] {
-                    let g = gcr(oa.b, ob.b, ia.clone(), ib.clone());
+                    let g = gcr(oa.b.clone(), ob.b.clone(), ia.clone(), ib.clone());
                     gcr_val = f64::from(g.clone().into_scalar::<f32>());
                     term = term + g * params.gcr_alpha;
                 }
-                let top1 = to_vec(ga.max())?.first().copied().unwrap_or(0.0);
+                let top1 = to_vec(ga.clone().max())?.first().copied().unwrap_or(0.0);
                 sums[0] += obj.value;
                 sums[2] += r_val;
                 sums[3] += rsw_val;
@@ -431,7 +460,7 @@ pub fn train(
                     global_step: state.steps,
                 });
             }
-            sums[1] += loss_val * batch.len() as f64;
+            sums[1] += loss_val * len as f64;
             let grads = GradientsParams::from_grads(loss.backward(), &model);
             model = optim.step(params.learning_rate, model, grads);
             state.steps += 1;

@@ -1,0 +1,250 @@
+//! The inference path of the graph encoder and selector, fused on the CPU: the same network as
+//! [`crate::TaskFnModel::forward`] (thesis 5.4; SPEC 4) computed with plain matrices, one GEMM
+//! per weight and layer (ndarray / matrixmultiply, single-threaded) and the GRU's gates,
+//! messages and readout in single passes with a vectorisable `exp`.
+//!
+//! Why: the control loop ranks a 60-keypoint frame (1770 PP instances) at 30 Hz. burn's CPU
+//! backends evaluate `sigmoid`/`tanh` one scalar libm call at a time and materialise every
+//! intermediate; inference needs no autodiff graph, so this path keeps burn for the node
+//! encoder (which runs on the F node rows only) and the weights, and does the per-instance
+//! work itself. Training stays entirely in burn. Tests check that both paths agree to 1e-4.
+//!
+//! Shapes: `F` node rows, `P` prior positions, `N` instances, `h` hidden. States are stored
+//! position-major, `[P * N, h]` (rows `[p N, (p + 1) N)` are position `p`), as in burn.
+
+use ndarray::linalg::general_mat_mul;
+use ndarray::{Array1, Array2, ArrayView2, Axis, s};
+
+use crate::error::{Error, Result};
+use crate::function::to_vec;
+use crate::model::{FrameTensors, TaskFnModel};
+
+/// A linear map `y = x W + b` with `W` `[d_in, d_out]` (burn's layout).
+#[derive(Debug, Clone)]
+struct Dense {
+    weight: Array2<f32>,
+    bias: Option<Array1<f32>>,
+}
+
+impl Dense {
+    fn from_burn(linear: &burn::nn::Linear) -> Result<Self> {
+        let [d_in, d_out] = linear.weight.val().dims();
+        let w = to_vec(linear.weight.val())?;
+        let weight = Array2::from_shape_vec((d_in, d_out), w).map_err(|_| shape_err("weight"))?;
+        let bias = match &linear.bias {
+            Some(b) => Some(Array1::from_vec(to_vec(b.val())?)),
+            None => None,
+        };
+        Ok(Self { weight, bias })
+    }
+
+    /// `x W + b`, `[R, d_in]` -> `[R, d_out]`.
+    fn apply(&self, x: ArrayView2<'_, f32>) -> Array2<f32> {
+        let mut out = match &self.bias {
+            Some(b) => b
+                .broadcast((x.nrows(), b.len()))
+                .map_or_else(|| Array2::zeros((x.nrows(), b.len())), |v| v.to_owned()),
+            None => Array2::zeros((x.nrows(), self.weight.ncols())),
+        };
+        general_mat_mul(1.0, &x, &self.weight, 1.0, &mut out);
+        out
+    }
+}
+
+fn shape_err(what: &'static str) -> Error {
+    Error::LengthMismatch {
+        what,
+        expected: 0,
+        actual: 0,
+    }
+}
+
+/// The graph encoder's and selector's weights as plain matrices.
+#[derive(Debug, Clone)]
+pub(crate) struct FusedWeights {
+    msg_src: Dense,
+    msg_dst: Dense,
+    gru_input: Dense,
+    gru_state: Dense,
+    sel_hidden: Dense,
+    sel_out: Dense,
+    hidden: usize,
+    layers: usize,
+}
+
+/// `exp(x)` in single precision (relative error ~2e-7 on the clamped range), written so the
+/// loops that call it vectorise: Cody-Waite reduction by `ln 2`, a degree-6 polynomial, and
+/// the exponent set through the bit pattern.
+#[inline(always)]
+fn exp_f32(x: f32) -> f32 {
+    let x = x.clamp(-87.0, 88.0);
+    // Round to nearest with the 1.5 * 2^23 trick (no branch, no libm).
+    let n = (x * std::f32::consts::LOG2_E + 12_582_912.0) - 12_582_912.0;
+    let r = x - n * 0.693_145_75 - n * 1.428_606_8e-6;
+    let p = 1.0
+        + r * (1.0
+            + r * (0.5
+                + r * (0.166_666_67 + r * (0.041_666_67 + r * (0.008_333_4 + r * 0.001_388_89)))));
+    let scale = f32::from_bits(((n as i32 + 127) as u32) << 23);
+    p * scale
+}
+
+#[inline(always)]
+fn sigmoid_f32(x: f32) -> f32 {
+    1.0 / (1.0 + exp_f32(-x))
+}
+
+#[inline(always)]
+fn tanh_f32(x: f32) -> f32 {
+    1.0 - 2.0 / (exp_f32(2.0 * x) + 1.0)
+}
+
+impl FusedWeights {
+    pub(crate) fn from_model(model: &TaskFnModel) -> Result<Self> {
+        let parts = model.parts();
+        Ok(Self {
+            msg_src: Dense::from_burn(parts.msg_src)?,
+            msg_dst: Dense::from_burn(parts.msg_dst)?,
+            gru_input: Dense::from_burn(parts.gru_input)?,
+            gru_state: Dense::from_burn(parts.gru_state)?,
+            sel_hidden: Dense::from_burn(parts.sel_hidden)?,
+            sel_out: Dense::from_burn(parts.sel_out)?,
+            hidden: parts.hidden,
+            layers: parts.layers,
+        })
+    }
+
+    /// `b` `[N]` and `z` `[N, h]` (row-major) of a frame; the node encoder runs in burn.
+    pub(crate) fn forward(
+        &self,
+        model: &TaskFnModel,
+        frame: &FrameTensors,
+        positions: &[Vec<usize>],
+    ) -> Result<(Vec<f32>, Vec<f32>)> {
+        let h = self.hidden;
+        let n = frame.len();
+        let p_count = positions.len();
+        let codes = model.encode_nodes(frame).ok_or(Error::EncoderInput {
+            encoder: "fused",
+            given: "node inputs of another encoder",
+        })?;
+        let f = codes.len() / h.max(1);
+        let x = Array2::from_shape_vec((f, h), codes).map_err(|_| shape_err("node codes"))?;
+        if positions
+            .iter()
+            .any(|rows| rows.len() != n || rows.iter().any(|&r| r >= f))
+        {
+            return Err(shape_err("instance positions"));
+        }
+        let mut neighbours: Vec<Vec<usize>> = vec![Vec::new(); p_count];
+        for &[a, b] in &frame.edges {
+            neighbours[a].push(b);
+            neighbours[b].push(a);
+        }
+        // Row of position p, instance j in a per-node matrix (layer 0) or a state matrix.
+        let gather = |m: &Array2<f32>| -> Array2<f32> {
+            let mut out = Array2::zeros((p_count * n, m.ncols()));
+            for (p, rows) in positions.iter().enumerate() {
+                for (j, &r) in rows.iter().enumerate() {
+                    out.row_mut(p * n + j).assign(&m.row(r));
+                }
+            }
+            out
+        };
+        let mut state = gather(&x);
+        let mut messages = Array2::<f32>::zeros((p_count * n, h));
+        for layer in 0..self.layers {
+            let (src, dst, gh) = if layer == 0 {
+                (
+                    gather(&self.msg_src.apply(x.view())),
+                    gather(&self.msg_dst.apply(x.view())),
+                    gather(&self.gru_state.apply(x.view())),
+                )
+            } else {
+                (
+                    self.msg_src.apply(state.view()),
+                    self.msg_dst.apply(state.view()),
+                    self.gru_state.apply(state.view()),
+                )
+            };
+            // m_p = sum_{q in N(p)} relu(src_q + dst_p).
+            messages.fill(0.0);
+            for (p, nbrs) in neighbours.iter().enumerate() {
+                for &q in nbrs {
+                    let mut mp = messages.slice_mut(s![p * n..(p + 1) * n, ..]);
+                    let sq = src.slice(s![q * n..(q + 1) * n, ..]);
+                    let dp = dst.slice(s![p * n..(p + 1) * n, ..]);
+                    ndarray::Zip::from(&mut mp)
+                        .and(&sq)
+                        .and(&dp)
+                        .for_each(|m, &a, &b| *m += (a + b).max(0.0));
+                }
+            }
+            let gi = self.gru_input.apply(messages.view());
+            // GRU (PyTorch's GRUCell): r, u = s(gi + gh); n = tanh(gi_n + r gh_n);
+            // h' = n + u (h - n). One pass per row over the three gate blocks.
+            for ((mut hr, gir), ghr) in state
+                .axis_iter_mut(Axis(0))
+                .zip(gi.axis_iter(Axis(0)))
+                .zip(gh.axis_iter(Axis(0)))
+            {
+                let (Some(hs), Some(gis), Some(ghs)) =
+                    (hr.as_slice_mut(), gir.as_slice(), ghr.as_slice())
+                else {
+                    return Err(shape_err("contiguous rows"));
+                };
+                let (gi_ru, gi_n) = gis.split_at(2 * h);
+                let (gh_ru, gh_n) = ghs.split_at(2 * h);
+                let (gi_r, gi_u) = gi_ru.split_at(h);
+                let (gh_r, gh_u) = gh_ru.split_at(h);
+                for k in 0..h {
+                    let r = sigmoid_f32(gi_r[k] + gh_r[k]);
+                    let u = sigmoid_f32(gi_u[k] + gh_u[k]);
+                    let nn = tanh_f32(gi_n[k] + r * gh_n[k]);
+                    hs[k] = nn + u * (hs[k] - nn);
+                }
+            }
+        }
+        // Sum readout over positions, then the selector.
+        let mut z = Array2::<f32>::zeros((n, h));
+        for p in 0..p_count {
+            z += &state.slice(s![p * n..(p + 1) * n, ..]);
+        }
+        let mut hidden = self.sel_hidden.apply(z.view());
+        hidden.mapv_inplace(|v| v.max(0.0));
+        let b = self.sel_out.apply(hidden.view());
+        let b: Vec<f32> = b.into_iter().collect();
+        let z: Vec<f32> = z.into_iter().collect();
+        if b.iter().chain(&z).any(|v| !v.is_finite()) {
+            return Err(Error::NonFinite {
+                what: "network output",
+            });
+        }
+        Ok((b, z))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn fast_exp_sigmoid_tanh_match_libm() {
+        let mut worst = [0.0f32; 3];
+        for i in -2000..=2000 {
+            let x = i as f32 * 0.01;
+            let e = (exp_f32(x) - x.exp()).abs() / x.exp();
+            let s = (sigmoid_f32(x) - 1.0 / (1.0 + (-x).exp())).abs();
+            let t = (tanh_f32(x) - x.tanh()).abs();
+            worst = [worst[0].max(e), worst[1].max(s), worst[2].max(t)];
+        }
+        assert!(worst[0] < 1e-6, "exp rel err {}", worst[0]);
+        assert!(worst[1] < 1e-6, "sigmoid abs err {}", worst[1]);
+        assert!(worst[2] < 1e-6, "tanh abs err {}", worst[2]);
+        // Saturation, no NaN at the ends.
+        assert!(sigmoid_f32(-1e9) < 1e-30);
+        assert_eq!(sigmoid_f32(1e9), 1.0);
+        assert_eq!(tanh_f32(1e9), 1.0);
+        assert_eq!(tanh_f32(-1e9), -1.0);
+    }
+}

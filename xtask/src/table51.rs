@@ -1,0 +1,311 @@
+//! `cargo xtask table51`: the thesis's Table 5.1 on the simulator — one human demonstration
+//! per task, VGS-IL training of the deep-feature, SIFT- and ORB-graph task functions, and Acc /
+//! ConAcc on robot videos of the same task — printed beside the thesis's figures.
+//!
+//! Orchestration only (sim `generate`, then the `train` and `eval` subcommands' code). Every
+//! stage is skipped when its output already exists, so an interrupted run continues.
+
+use std::fmt::Write;
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+use geotask_geometry::ConstraintKind;
+use geotask_sim::generate::{GenRequest, generate};
+use geotask_sim::task::{ObjectVariant, TaskName};
+use geotask_sim::video::VideoKind;
+use geotask_taskfn::{DeviceChoice, EncoderKind};
+use serde_json::json;
+
+use crate::output::Report;
+
+/// Arguments of `table51`.
+#[derive(clap::Args)]
+pub struct Args {
+    /// Output folder (videos, runs, table.json).
+    #[arg(long, default_value = "out/table51")]
+    pub out: PathBuf,
+    /// Rows: sorting, insertion-pp, insertion-ll, folding, screwing (default: all).
+    #[arg(long, value_delimiter = ',')]
+    pub rows: Vec<String>,
+    /// Encoders: deep, sift, orb (default: all; ORB-graph is PP only).
+    #[arg(long, value_delimiter = ',')]
+    pub encoders: Vec<EncoderKind>,
+    /// Frames of the human demonstration (thesis: about 13 s at 30 fps).
+    #[arg(long, default_value_t = 400)]
+    pub demo_frames: u32,
+    /// Evaluation videos per task (robot-random; human for folding, which has no robot kind).
+    #[arg(long, default_value_t = 2)]
+    pub eval_videos: u32,
+    /// Frames per evaluation video.
+    #[arg(long, default_value_t = 100)]
+    pub eval_frames: u32,
+    /// Training epochs.
+    #[arg(long, default_value_t = 10)]
+    pub epochs: usize,
+    /// Keypoints kept per frame.
+    #[arg(long, default_value_t = 40)]
+    pub max_keypoints: usize,
+    /// Segments kept per frame.
+    #[arg(long, default_value_t = 40)]
+    pub max_segments: usize,
+    /// Hidden size.
+    #[arg(long, default_value_t = 32)]
+    pub hidden: usize,
+    /// Message-passing layers K.
+    #[arg(long, default_value_t = 3)]
+    pub layers: usize,
+    /// Adam learning rate.
+    #[arg(long, default_value_t = 3e-3)]
+    pub lr: f64,
+    /// Backend.
+    #[arg(long, default_value = "flex")]
+    pub device: DeviceChoice,
+    /// Seed of the demos (evaluation videos use seed + 1) and of training.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+}
+
+/// One row of Table 5.1: the task, the constraint type, and the thesis's Acc / ConAcc for
+/// SIFT-graph, ORB-graph and deep-feature graph.
+struct Row {
+    name: &'static str,
+    task: TaskName,
+    constraint: ConstraintKind,
+    thesis: [(f64, f64); 3],
+}
+
+const ROWS: [Row; 5] = [
+    Row {
+        name: "sorting",
+        task: TaskName::Sorting,
+        constraint: ConstraintKind::PointToPoint,
+        thesis: [(1.0, 0.86), (0.789, 0.78), (1.0, 0.98)],
+    },
+    Row {
+        name: "insertion-pp",
+        task: TaskName::Insertion,
+        constraint: ConstraintKind::PointToPoint,
+        thesis: [(1.0, 0.90), (0.687, 0.82), (1.0, 0.85)],
+    },
+    Row {
+        name: "insertion-ll",
+        task: TaskName::Insertion,
+        constraint: ConstraintKind::LineToLine,
+        thesis: [(0.812, 0.42), (0.812, 0.31), (0.93, 0.91)],
+    },
+    Row {
+        name: "folding",
+        task: TaskName::Folding,
+        constraint: ConstraintKind::PointToPoint,
+        thesis: [(0.80, 0.93), (0.742, 0.50), (0.84, 0.98)],
+    },
+    Row {
+        name: "screwing",
+        task: TaskName::Screwing,
+        constraint: ConstraintKind::PointToPoint,
+        thesis: [(0.33, 0.93), (0.27, 0.75), (0.49, 0.92)],
+    },
+];
+
+fn thesis_of(row: &Row, encoder: EncoderKind) -> (f64, f64) {
+    match encoder {
+        EncoderKind::Sift => row.thesis[0],
+        EncoderKind::Orb => row.thesis[1],
+        EncoderKind::Deep => row.thesis[2],
+    }
+}
+
+fn has_mcap(dir: &Path) -> bool {
+    std::fs::read_dir(dir).is_ok_and(|entries| {
+        entries
+            .filter_map(Result::ok)
+            .any(|e| e.path().extension().is_some_and(|x| x == "mcap"))
+    })
+}
+
+fn ensure_videos(request: &GenRequest) -> anyhow::Result<()> {
+    if has_mcap(&request.out_dir) {
+        eprintln!("table51: reusing {}", request.out_dir.display());
+        return Ok(());
+    }
+    eprintln!(
+        "table51: generating {} {} video(s) of {} ({} frames)",
+        request.videos,
+        request.kind.as_str(),
+        request.task,
+        request.frames
+    );
+    let bar = indicatif::ProgressBar::new(u64::from(request.videos) * u64::from(request.frames));
+    generate(request, None, &|| bar.inc(1))
+        .with_context(|| format!("generating {}", request.out_dir.display()))?;
+    bar.finish_and_clear();
+    Ok(())
+}
+
+fn pct(v: Option<f64>) -> String {
+    v.map_or_else(|| "n/a".to_owned(), |a| format!("{:.1}%", 100.0 * a))
+}
+
+fn num(v: Option<f64>) -> String {
+    v.map_or_else(|| "n/a".to_owned(), |c| format!("{c:.2}"))
+}
+
+/// Runs the table.
+pub fn run(args: Args) -> anyhow::Result<Report> {
+    let rows: Vec<&Row> = if args.rows.is_empty() {
+        ROWS.iter().collect()
+    } else {
+        args.rows
+            .iter()
+            .map(|name| {
+                ROWS.iter().find(|r| r.name == name).with_context(|| {
+                    format!(
+                        "--rows {name}: expected sorting, insertion-pp, insertion-ll, folding, screwing"
+                    )
+                })
+            })
+            .collect::<anyhow::Result<_>>()?
+    };
+    let encoders = if args.encoders.is_empty() {
+        vec![EncoderKind::Deep, EncoderKind::Sift, EncoderKind::Orb]
+    } else {
+        args.encoders.clone()
+    };
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let mut results = Vec::new();
+    let mut human = String::new();
+    writeln!(
+        human,
+        "Table 5.1 on the simulator: one {}-frame human demo per task, {} evaluation video(s) of {} frames",
+        args.demo_frames, args.eval_videos, args.eval_frames
+    )?;
+    writeln!(
+        human,
+        "{:<13} {:<6} {:>9} {:>8}   {:>11} {:>14}",
+        "row", "graph", "Acc", "ConAcc", "thesis Acc", "thesis ConAcc"
+    )?;
+    for row in rows {
+        let task_dir = args.out.join(row.task.to_string());
+        let demo = GenRequest {
+            task: row.task,
+            variant: ObjectVariant::A,
+            kind: VideoKind::Human,
+            videos: 1,
+            frames: args.demo_frames,
+            variation: None,
+            clutter: 1,
+            seed: args.seed,
+            out_dir: task_dir.join("demo"),
+            threads,
+        };
+        ensure_videos(&demo)?;
+        // Folding has no robot video kind: its evaluation videos are other human videos.
+        let eval_kind = if row.task == TaskName::Folding {
+            VideoKind::Human
+        } else {
+            VideoKind::RobotRandom
+        };
+        let eval = GenRequest {
+            kind: eval_kind,
+            videos: args.eval_videos,
+            frames: args.eval_frames,
+            seed: args.seed + 1,
+            out_dir: task_dir.join("eval"),
+            ..demo.clone()
+        };
+        ensure_videos(&eval)?;
+        for &encoder in &encoders {
+            if encoder == EncoderKind::Orb && row.constraint != ConstraintKind::PointToPoint {
+                writeln!(
+                    human,
+                    "{:<13} {:<6} {:>9} {:>8}   (BRIEF bits exist at keypoints only: PP only)",
+                    row.name,
+                    encoder.name(),
+                    "-",
+                    "-"
+                )?;
+                continue;
+            }
+            let run_dir = args.out.join(format!("{}-{}", row.name, encoder.name()));
+            let trained = if run_dir.join("model.bpk").exists() {
+                eprintln!("table51: reusing the model in {}", run_dir.display());
+                None
+            } else {
+                Some(
+                    crate::train::run(crate::train::Args {
+                        data: vec![demo.out_dir.clone()],
+                        constraint: row.constraint,
+                        encoder,
+                        algo: "vgs-il".to_owned(),
+                        seed: args.seed,
+                        epochs: args.epochs,
+                        device: args.device,
+                        resume: true,
+                        hidden: args.hidden,
+                        layers: args.layers,
+                        lr: args.lr,
+                        max_keypoints: args.max_keypoints,
+                        max_segments: args.max_segments,
+                        cache: None,
+                        out: run_dir.clone(),
+                    })
+                    .with_context(|| format!("training {}", run_dir.display()))?
+                    .json,
+                )
+            };
+            let evaluated = crate::eval::run(crate::eval::Args {
+                model: run_dir.clone(),
+                data: vec![eval.out_dir.clone()],
+                device: args.device,
+                cache: None,
+                overlay: None,
+                overlay_every: 1,
+            })
+            .with_context(|| format!("evaluating {}", run_dir.display()))?
+            .json;
+            let acc = evaluated["acc"].as_f64();
+            let con_acc = evaluated["con_acc"].as_f64();
+            let (t_acc, t_con) = thesis_of(row, encoder);
+            writeln!(
+                human,
+                "{:<13} {:<6} {:>9} {:>8}   {:>11} {:>14}",
+                row.name,
+                encoder.name(),
+                pct(acc),
+                num(con_acc),
+                pct(Some(t_acc)),
+                num(Some(t_con))
+            )?;
+            results.push(json!({
+                "row": row.name,
+                "task": row.task.to_string(),
+                "constraint": row.constraint.short_name(),
+                "encoder": encoder.name(),
+                "acc": acc,
+                "con_acc": con_acc,
+                "thesis_acc": t_acc,
+                "thesis_con_acc": t_con,
+                "train_secs": trained.as_ref().and_then(|t| t["report"]["wall_secs"].as_f64()),
+                "epochs": trained.as_ref().map(|t| t["report"]["epochs"].clone()),
+                "eval": evaluated,
+            }));
+        }
+    }
+    let table = json!({
+        "settings": {
+            "demo_frames": args.demo_frames, "eval_videos": args.eval_videos,
+            "eval_frames": args.eval_frames, "epochs": args.epochs,
+            "max_keypoints": args.max_keypoints, "max_segments": args.max_segments,
+            "hidden": args.hidden, "layers": args.layers, "lr": args.lr,
+            "device": args.device.name(), "seed": args.seed,
+        },
+        "rows": results,
+    });
+    std::fs::create_dir_all(&args.out)?;
+    geotask_taskfn::write_atomic(
+        &args.out.join("table.json"),
+        &serde_json::to_vec_pretty(&table)?,
+    )?;
+    writeln!(human, "table: {}", args.out.join("table.json").display())?;
+    Report::new(&table, human)
+}

@@ -1,0 +1,165 @@
+//! `cargo xtask train`: VGS-IL training of a graph task function on demo videos (issue 8).
+
+use std::path::PathBuf;
+
+use crate::output::Report;
+use anyhow::Context;
+use geotask_features::{LsdParams, OrbParams};
+use geotask_geometry::ConstraintKind;
+use geotask_taskfn::{DeviceChoice, EncoderKind, TaskFnConfig, write_atomic};
+use geotask_trainers::cache::FeatureSettings;
+use geotask_trainers::video::{list_videos, load_video};
+use geotask_trainers::{RunOptions, VgsIlParams, train};
+
+/// Arguments of `train`.
+#[derive(clap::Args)]
+pub struct Args {
+    /// Demo directories (every `.mcap` inside) or files.
+    #[arg(long, num_args = 1.., required = true)]
+    pub data: Vec<PathBuf>,
+    /// Constraint type: pp, pl or ll.
+    #[arg(long)]
+    pub constraint: ConstraintKind,
+    /// Node encoder: deep, orb or sift.
+    #[arg(long, default_value = "deep")]
+    pub encoder: EncoderKind,
+    /// Training algorithm (only vgs-il).
+    #[arg(long, default_value = "vgs-il")]
+    pub algo: String,
+    /// Seed of weights, shuffling and Monte-Carlo draws.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Maximum epochs.
+    #[arg(long, default_value_t = 30)]
+    pub epochs: usize,
+    /// Backend: ndarray or flex.
+    #[arg(long, default_value = "ndarray")]
+    pub device: DeviceChoice,
+    /// Continue from the last checkpoint in --out.
+    #[arg(long)]
+    pub resume: bool,
+    /// Hidden size.
+    #[arg(long, default_value_t = 64)]
+    pub hidden: usize,
+    /// Message-passing layers K.
+    #[arg(long, default_value_t = 3)]
+    pub layers: usize,
+    /// Adam learning rate.
+    #[arg(long, default_value_t = 1e-3)]
+    pub lr: f64,
+    /// Keypoints kept per frame.
+    #[arg(long, default_value_t = 60)]
+    pub max_keypoints: usize,
+    /// Segments kept per frame.
+    #[arg(long, default_value_t = 64)]
+    pub max_segments: usize,
+    /// Features cache directory (default: `.features-cache` inside each data directory).
+    #[arg(long)]
+    pub cache: Option<PathBuf>,
+    /// Run directory.
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+/// The feature settings a run uses (also written as `features.json` beside the model).
+pub fn settings(
+    encoder: EncoderKind,
+    max_keypoints: usize,
+    max_segments: usize,
+) -> FeatureSettings {
+    FeatureSettings {
+        orb: OrbParams::default(),
+        lines: LsdParams::default(),
+        encoder,
+        max_keypoints,
+        max_segments,
+    }
+}
+
+/// Trains and reports.
+pub fn run(args: Args) -> anyhow::Result<Report> {
+    anyhow::ensure!(
+        args.algo == "vgs-il",
+        "--algo {}: only vgs-il is implemented",
+        args.algo
+    );
+    let settings = settings(args.encoder, args.max_keypoints, args.max_segments);
+    let hash = settings.hash()?;
+    let mut demos = Vec::new();
+    let mut cached = 0;
+    for dir in &args.data {
+        let cache_dir = args.cache.clone().unwrap_or_else(|| {
+            if dir.is_file() {
+                dir.with_file_name(".features-cache")
+            } else {
+                dir.join(".features-cache")
+            }
+        });
+        for path in list_videos(dir)? {
+            eprintln!("features: {}", path.display());
+            let v = load_video(&path, &settings, &cache_dir)
+                .with_context(|| format!("loading {}", path.display()))?;
+            cached += usize::from(v.cached);
+            demos.push(v.demo);
+        }
+    }
+    let dim = demos
+        .first()
+        .and_then(|d| d.frames.first())
+        .map(|f| f.rows.dim)
+        .context("no frames in the demo set")?;
+    let mut config = TaskFnConfig::new(args.constraint, args.encoder, dim, hash)
+        .with_hidden(args.hidden)
+        .with_layers(args.layers)
+        .with_max_keypoints(args.max_keypoints)
+        .with_max_segments(args.max_segments);
+    if args.encoder == EncoderKind::Deep {
+        config = config.with_patch_side((dim as f64).sqrt().round() as usize);
+    }
+    let params = VgsIlParams {
+        epochs: args.epochs,
+        seed: args.seed,
+        learning_rate: args.lr,
+        ..VgsIlParams::default()
+    };
+    std::fs::create_dir_all(&args.out)?;
+    write_atomic(
+        &args.out.join("features.json"),
+        &serde_json::to_vec_pretty(&settings)?,
+    )?;
+    let report = train(
+        &demos,
+        config,
+        &params,
+        &RunOptions {
+            out: args.out.clone(),
+            resume: args.resume,
+            progress: true,
+            device: args.device,
+        },
+    )?;
+    let last = report.history.last();
+    let human = format!(
+        "trained {} on {} videos ({} from the features cache): {} epochs, {} steps, {:.1} s{}\n\
+         final objective {:.4}, RSW {:.4}, top-1 weight {:.3}\nmodel: {}",
+        args.encoder.name(),
+        demos.len(),
+        cached,
+        report.epochs,
+        report.steps,
+        report.wall_secs,
+        if report.stopped_early {
+            " (early stop)"
+        } else {
+            ""
+        },
+        last.map_or(f64::NAN, |s| s.objective),
+        last.map_or(f64::NAN, |s| s.rsw),
+        last.map_or(f64::NAN, |s| s.top1_weight),
+        args.out.display()
+    );
+    Report::new(
+        &serde_json::json!({ "out": args.out, "videos": demos.len(), "report": report }),
+        human,
+    )
+}

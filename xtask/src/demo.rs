@@ -144,6 +144,7 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
         hidden: 32,
         layers: 2,
         lr: 3e-3,
+        beta: 20.0,
         max_keypoints: 30,
         max_segments: 16,
         cache: None,

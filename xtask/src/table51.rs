@@ -57,6 +57,9 @@ pub struct Args {
     /// Adam learning rate.
     #[arg(long, default_value_t = 3e-3)]
     pub lr: f64,
+    /// Error scale beta of the VGS-IL score.
+    #[arg(long, default_value_t = 20.0)]
+    pub beta: f64,
     /// Backend.
     #[arg(long, default_value = "flex")]
     pub device: DeviceChoice,
@@ -244,6 +247,7 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
                         hidden: args.hidden,
                         layers: args.layers,
                         lr: args.lr,
+                        beta: args.beta,
                         max_keypoints: args.max_keypoints,
                         max_segments: args.max_segments,
                         cache: None,
@@ -296,7 +300,7 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
             "demo_frames": args.demo_frames, "eval_videos": args.eval_videos,
             "eval_frames": args.eval_frames, "epochs": args.epochs,
             "max_keypoints": args.max_keypoints, "max_segments": args.max_segments,
-            "hidden": args.hidden, "layers": args.layers, "lr": args.lr,
+            "hidden": args.hidden, "layers": args.layers, "lr": args.lr, "beta": args.beta,
             "device": args.device.name(), "seed": args.seed,
         },
         "rows": results,

@@ -47,6 +47,9 @@ pub struct Args {
     /// Adam learning rate.
     #[arg(long, default_value_t = 1e-3)]
     pub lr: f64,
+    /// Error scale beta of the VGS-IL score (normalised image units).
+    #[arg(long, default_value_t = 20.0)]
+    pub beta: f64,
     /// Keypoints kept per frame.
     #[arg(long, default_value_t = 60)]
     pub max_keypoints: usize,
@@ -120,6 +123,7 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
         epochs: args.epochs,
         seed: args.seed,
         learning_rate: args.lr,
+        beta: args.beta,
         ..VgsIlParams::default()
     };
     std::fs::create_dir_all(&args.out)?;

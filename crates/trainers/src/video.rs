@@ -1,8 +1,9 @@
 //! A demo video (MCAP file or frame folder, dataset crate) turned into task-function input:
 //! features per frame (features crate), consecutive-frame matches, and the per-frame ground
 //! truth JSON if the file has it. The features are cached per video under a hash of the
-//! feature settings, so changing a setting rebuilds the cache and a cached file can never be
-//! read with other settings.
+//! feature settings and of the video's identity (size, modification time), so changing a
+//! setting or the video rebuilds the cache and a cached file can never be read with other
+//! settings.
 
 use std::path::{Path, PathBuf};
 
@@ -55,6 +56,30 @@ pub fn list_videos(dir: &Path) -> Result<Vec<PathBuf>> {
     Ok(files)
 }
 
+/// FNV-1a of a video's identity: byte length and modification time of the file, or of every
+/// entry of a frame folder (names, lengths, times).
+fn source_stamp(path: &Path) -> Result<u64> {
+    let stamp = |p: &Path| -> Result<String> {
+        let meta = std::fs::metadata(p).map_err(|e| crate::error::io_err(p, e))?;
+        let modified = meta
+            .modified()
+            .ok()
+            .and_then(|t| t.duration_since(std::time::UNIX_EPOCH).ok())
+            .map_or(0, |d| d.as_nanos());
+        Ok(format!("{}:{}:{modified};", p.display(), meta.len()))
+    };
+    let mut text = stamp(path)?;
+    if path.is_dir() {
+        let entries = std::fs::read_dir(path).map_err(|e| crate::error::io_err(path, e))?;
+        let mut names: Vec<PathBuf> = entries.filter_map(|e| e.ok().map(|e| e.path())).collect();
+        names.sort();
+        for p in names.iter().filter(|p| p.is_file()) {
+            text.push_str(&stamp(p)?);
+        }
+    }
+    Ok(crate::cache::fnv1a(text.as_bytes()))
+}
+
 /// Loads a video's features from `cache_dir` if present for these settings, else extracts
 /// them (and writes the cache).
 pub fn load_video(
@@ -71,7 +96,10 @@ pub fn load_video(
         .map(|s| s.to_string_lossy().into_owned())
         .unwrap_or_else(|| "video".to_owned());
     let hash = settings.hash()?;
-    let cache = cache_path(cache_dir, &stem, hash);
+    // The cache is keyed by the settings and by the video's identity (size and modification
+    // time), so a regenerated or replaced video with the same name is re-extracted.
+    let source = source_stamp(path)?;
+    let cache = cache_path(cache_dir, &format!("{stem}-{source:016x}"), hash);
     let mut truth = Vec::with_capacity(video.len());
     let mut size = (0, 0);
     let (frames, matches, cached) = if cache.exists() {
@@ -145,4 +173,55 @@ pub fn load_video(
         size,
         cached,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use geotask_features::{LsdParams, OrbParams};
+    use geotask_taskfn::EncoderKind;
+
+    fn settings() -> FeatureSettings {
+        FeatureSettings {
+            orb: OrbParams::default(),
+            lines: LsdParams::default(),
+            encoder: EncoderKind::Deep,
+            max_keypoints: 20,
+            max_segments: 8,
+        }
+    }
+
+    fn write_frame(dir: &Path, i: u32, seed: u64) {
+        let grey = geotask_features::synthetic::texture(160, 120, seed);
+        let rgb = image::DynamicImage::ImageLuma8(grey).to_rgb8();
+        rgb.save(dir.join(format!("frame{i}.png"))).unwrap();
+    }
+
+    #[test]
+    fn the_cache_is_reused_and_rebuilt_when_the_video_changes() {
+        let root = std::env::temp_dir().join(format!("geotask-video-{}", std::process::id()));
+        let frames = root.join("video");
+        let cache = root.join("cache");
+        std::fs::create_dir_all(&frames).unwrap();
+        for i in 0..3 {
+            write_frame(&frames, i, u64::from(i));
+        }
+        let first = load_video(&frames, &settings(), &cache).unwrap();
+        assert!(!first.cached);
+        assert_eq!(first.demo.frames.len(), 3);
+        assert_eq!(first.demo.matches.len(), 2);
+        let again = load_video(&frames, &settings(), &cache).unwrap();
+        assert!(again.cached);
+        assert_eq!(again.demo, first.demo);
+        // Another setting: another cache file.
+        let mut other = settings();
+        other.max_keypoints = 10;
+        assert!(!load_video(&frames, &other, &cache).unwrap().cached);
+        // The same name with other content: re-extracted.
+        std::thread::sleep(std::time::Duration::from_millis(20));
+        write_frame(&frames, 1, 99);
+        let changed = load_video(&frames, &settings(), &cache).unwrap();
+        assert!(!changed.cached);
+        std::fs::remove_dir_all(&root).unwrap();
+    }
 }

@@ -86,6 +86,10 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
         "--algo {}: only vgs-il is implemented",
         args.algo
     );
+    anyhow::ensure!(
+        args.encoder != EncoderKind::Orb || args.constraint == ConstraintKind::PointToPoint,
+        "--encoder orb works with --constraint pp only: BRIEF bits exist at keypoints, not at segment endpoints"
+    );
     let settings = settings(args.encoder, args.max_keypoints, args.max_segments);
     let hash = settings.hash()?;
     let mut demos = Vec::new();

@@ -13,7 +13,7 @@
 //! position-major, `[P * N, h]` (rows `[p N, (p + 1) N)` are position `p`), as in burn.
 
 use ndarray::linalg::general_mat_mul;
-use ndarray::{Array1, Array2, ArrayView2, Axis, s};
+use ndarray::{Array1, Array2, ArrayView2, s};
 
 use crate::error::{Error, Result};
 use crate::function::to_vec;
@@ -40,12 +40,12 @@ impl Dense {
 
     /// `x W + b`, `[R, d_in]` -> `[R, d_out]`.
     fn apply(&self, x: ArrayView2<'_, f32>) -> Array2<f32> {
-        let mut out = match &self.bias {
-            Some(b) => b
-                .broadcast((x.nrows(), b.len()))
-                .map_or_else(|| Array2::zeros((x.nrows(), b.len())), |v| v.to_owned()),
-            None => Array2::zeros((x.nrows(), self.weight.ncols())),
-        };
+        let mut out = Array2::zeros((x.nrows(), self.weight.ncols()));
+        if let Some(b) = &self.bias {
+            for mut row in out.rows_mut() {
+                row.assign(b);
+            }
+        }
         general_mat_mul(1.0, &x, &self.weight, 1.0, &mut out);
         out
     }
@@ -78,14 +78,17 @@ pub(crate) struct FusedWeights {
 #[inline(always)]
 fn exp_f32(x: f32) -> f32 {
     let x = x.clamp(-87.0, 88.0);
-    // Round to nearest with the 1.5 * 2^23 trick (no branch, no libm).
-    let n = (x * std::f32::consts::LOG2_E + 12_582_912.0) - 12_582_912.0;
+    // Round to nearest with the 1.5 * 2^23 trick (no branch, no libm): the integer sits in
+    // the low mantissa bits of `t`, so no float-to-int conversion is needed either.
+    let t = x * std::f32::consts::LOG2_E + 12_582_912.0;
+    let n = t - 12_582_912.0;
+    let n_int = (t.to_bits() as i32).wrapping_sub(0x4B40_0000);
     let r = x - n * 0.693_145_75 - n * 1.428_606_8e-6;
     let p = 1.0
         + r * (1.0
             + r * (0.5
                 + r * (0.166_666_67 + r * (0.041_666_67 + r * (0.008_333_4 + r * 0.001_388_89)))));
-    let scale = f32::from_bits(((n as i32 + 127) as u32) << 23);
+    let scale = f32::from_bits((n_int.wrapping_add(127) as u32) << 23);
     p * scale
 }
 
@@ -183,25 +186,34 @@ impl FusedWeights {
             let gi = self.gru_input.apply(messages.view());
             // GRU (PyTorch's GRUCell): r, u = s(gi + gh); n = tanh(gi_n + r gh_n);
             // h' = n + u (h - n). One pass per row over the three gate blocks.
-            for ((mut hr, gir), ghr) in state
-                .axis_iter_mut(Axis(0))
-                .zip(gi.axis_iter(Axis(0)))
-                .zip(gh.axis_iter(Axis(0)))
+            let (Some(hs), Some(gis), Some(ghs)) =
+                (state.as_slice_mut(), gi.as_slice(), gh.as_slice())
+            else {
+                return Err(shape_err("contiguous rows"));
+            };
+            // Zipped slices (no bounds checks) so the loop vectorises.
+            for ((hrow, girow), ghrow) in hs
+                .chunks_exact_mut(h)
+                .zip(gis.chunks_exact(3 * h))
+                .zip(ghs.chunks_exact(3 * h))
             {
-                let (Some(hs), Some(gis), Some(ghs)) =
-                    (hr.as_slice_mut(), gir.as_slice(), ghr.as_slice())
-                else {
-                    return Err(shape_err("contiguous rows"));
-                };
-                let (gi_ru, gi_n) = gis.split_at(2 * h);
-                let (gh_ru, gh_n) = ghs.split_at(2 * h);
-                let (gi_r, gi_u) = gi_ru.split_at(h);
-                let (gh_r, gh_u) = gh_ru.split_at(h);
-                for k in 0..h {
-                    let r = sigmoid_f32(gi_r[k] + gh_r[k]);
-                    let u = sigmoid_f32(gi_u[k] + gh_u[k]);
-                    let nn = tanh_f32(gi_n[k] + r * gh_n[k]);
-                    hs[k] = nn + u * (hs[k] - nn);
+                let (gi_r, gi_rest) = girow.split_at(h);
+                let (gi_u, gi_n) = gi_rest.split_at(h);
+                let (gh_r, gh_rest) = ghrow.split_at(h);
+                let (gh_u, gh_n) = gh_rest.split_at(h);
+                for ((((((hk, &ir), &iu), &inn), &hr), &hu), &hn) in hrow
+                    .iter_mut()
+                    .zip(gi_r)
+                    .zip(gi_u)
+                    .zip(gi_n)
+                    .zip(gh_r)
+                    .zip(gh_u)
+                    .zip(gh_n)
+                {
+                    let r = sigmoid_f32(ir + hr);
+                    let u = sigmoid_f32(iu + hu);
+                    let nn = tanh_f32(inn + r * hn);
+                    *hk = nn + u * (*hk - nn);
                 }
             }
         }

@@ -4,8 +4,8 @@
 //!
 //! Node rows per encoder: `deep` — the 20x20 patch (keypoints and segment endpoints); `sift`
 //! — the SIFT-style descriptor of the same patches; `orb` — the 256 BRIEF bits, which the
-//! features crate computes at keypoints only, so the ORB-graph supports PP and not PL/LL
-//! (refused with [`Error::Invalid`]).
+//! features crate computes at keypoints only, so the ORB-graph's frames carry no segments and
+//! it supports PP only (`train` refuses ORB with PL/LL).
 
 use std::path::{Path, PathBuf};
 
@@ -68,7 +68,12 @@ pub fn fnv1a(bytes: &[u8]) -> u64 {
 pub fn frame_input(features: &FrameFeatures, settings: &FeatureSettings) -> Result<FrameInput> {
     let hash = settings.hash()?;
     let kps = &features.keypoints[..features.keypoints.len().min(settings.max_keypoints)];
-    let segs = &features.segments[..features.segments.len().min(settings.max_segments)];
+    // BRIEF bits exist at keypoints only, so the ORB-graph's input has no segments (PP only).
+    let seg_cap = match settings.encoder {
+        EncoderKind::Orb => 0,
+        _ => settings.max_segments,
+    };
+    let segs = &features.segments[..features.segments.len().min(seg_cap)];
     let dim = settings.row_dim(features.patch_side_px);
     let mut values = Vec::with_capacity((kps.len() + 2 * segs.len()) * dim);
     for k in kps {

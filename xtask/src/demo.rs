@@ -145,6 +145,8 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
         layers: 2,
         lr: 3e-3,
         beta: 20.0,
+        rsw_lambda: 0.1,
+        gcr_alpha: 0.1,
         max_keypoints: 30,
         max_segments: 16,
         cache: None,

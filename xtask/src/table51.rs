@@ -248,6 +248,8 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
                         layers: args.layers,
                         lr: args.lr,
                         beta: args.beta,
+                        rsw_lambda: 0.1,
+                        gcr_alpha: 0.1,
                         max_keypoints: args.max_keypoints,
                         max_segments: args.max_segments,
                         cache: None,

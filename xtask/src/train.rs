@@ -50,6 +50,12 @@ pub struct Args {
     /// Error scale beta of the VGS-IL score (normalised image units).
     #[arg(long, default_value_t = 20.0)]
     pub beta: f64,
+    /// RSW weight lambda (thesis: 0.1).
+    #[arg(long, default_value_t = 0.1)]
+    pub rsw_lambda: f64,
+    /// GCR weight.
+    #[arg(long, default_value_t = 0.1)]
+    pub gcr_alpha: f64,
     /// Keypoints kept per frame.
     #[arg(long, default_value_t = 60)]
     pub max_keypoints: usize,
@@ -128,6 +134,8 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
         seed: args.seed,
         learning_rate: args.lr,
         beta: args.beta,
+        rsw_lambda: args.rsw_lambda,
+        gcr_alpha: args.gcr_alpha,
         ..VgsIlParams::default()
     };
     std::fs::create_dir_all(&args.out)?;

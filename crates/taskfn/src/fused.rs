@@ -30,7 +30,13 @@ impl Dense {
     fn from_burn(linear: &burn::nn::Linear) -> Result<Self> {
         let [d_in, d_out] = linear.weight.val().dims();
         let w = to_vec(linear.weight.val())?;
-        let weight = Array2::from_shape_vec((d_in, d_out), w).map_err(|_| shape_err("weight"))?;
+        let actual = w.len();
+        let weight =
+            Array2::from_shape_vec((d_in, d_out), w).map_err(|_| Error::LengthMismatch {
+                what: "linear weight values",
+                expected: d_in * d_out,
+                actual,
+            })?;
         let bias = match &linear.bias {
             Some(b) => Some(Array1::from_vec(to_vec(b.val())?)),
             None => None,
@@ -51,11 +57,12 @@ impl Dense {
     }
 }
 
-fn shape_err(what: &'static str) -> Error {
+/// An internal shape invariant broken (`expected` elements, `actual` found).
+fn shape_err(what: &'static str, expected: usize, actual: usize) -> Error {
     Error::LengthMismatch {
         what,
-        expected: 0,
-        actual: 0,
+        expected,
+        actual,
     }
 }
 
@@ -132,12 +139,16 @@ impl FusedWeights {
             given: "node inputs of another encoder",
         })?;
         let f = codes.len() / h.max(1);
-        let x = Array2::from_shape_vec((f, h), codes).map_err(|_| shape_err("node codes"))?;
-        if positions
-            .iter()
-            .any(|rows| rows.len() != n || rows.iter().any(|&r| r >= f))
-        {
-            return Err(shape_err("instance positions"));
+        let code_len = codes.len();
+        let x = Array2::from_shape_vec((f, h), codes)
+            .map_err(|_| shape_err("node codes (rows x hidden)", f * h, code_len))?;
+        for rows in positions {
+            if rows.len() != n {
+                return Err(shape_err("instances per prior position", n, rows.len()));
+            }
+            if let Some(&r) = rows.iter().find(|&&r| r >= f) {
+                return Err(shape_err("node row index below the row count", f, r));
+            }
         }
         let mut neighbours: Vec<Vec<usize>> = vec![Vec::new(); p_count];
         for &[a, b] in &frame.edges {
@@ -189,7 +200,7 @@ impl FusedWeights {
             let (Some(hs), Some(gis), Some(ghs)) =
                 (state.as_slice_mut(), gi.as_slice(), gh.as_slice())
             else {
-                return Err(shape_err("contiguous rows"));
+                return Err(shape_err("contiguous state and gate matrices", 3, 0));
             };
             // Zipped slices (no bounds checks) so the loop vectorises.
             for ((hrow, girow), ghrow) in hs

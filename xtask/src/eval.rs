@@ -16,7 +16,7 @@ use geotask_sim::truth::{FrameTruth, Tolerances};
 use geotask_taskfn::{DeviceChoice, RankedInstance, TaskFunction};
 use geotask_trainers::cache::FeatureSettings;
 use geotask_trainers::evaluate_video;
-use geotask_trainers::video::{list_videos, load_video};
+use geotask_trainers::video::{default_cache_dir, list_videos, load_video};
 
 /// Arguments of `eval`.
 #[derive(clap::Args)]
@@ -149,13 +149,7 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
     let (mut reach_sum, mut reach_n) = (0.0, 0usize);
     let mut reachable_per_video = Vec::new();
     for dir in &args.data {
-        let cache_dir = args.cache.clone().unwrap_or_else(|| {
-            if dir.is_file() {
-                dir.with_file_name(".features-cache")
-            } else {
-                dir.join(".features-cache")
-            }
-        });
+        let cache_dir = args.cache.clone().unwrap_or_else(|| default_cache_dir(dir));
         for path in list_videos(dir)? {
             let v = load_video(&path, &settings, &cache_dir)
                 .with_context(|| format!("loading {}", path.display()))?;

@@ -8,7 +8,7 @@ use geotask_features::{LsdParams, OrbParams};
 use geotask_geometry::ConstraintKind;
 use geotask_taskfn::{DeviceChoice, EncoderKind, TaskFnConfig, write_atomic};
 use geotask_trainers::cache::FeatureSettings;
-use geotask_trainers::video::{list_videos, load_video};
+use geotask_trainers::video::{default_cache_dir, list_videos, load_video};
 use geotask_trainers::{RunOptions, VgsIlParams, train};
 
 /// Arguments of `train`.
@@ -101,13 +101,7 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
     let mut demos = Vec::new();
     let mut cached = 0;
     for dir in &args.data {
-        let cache_dir = args.cache.clone().unwrap_or_else(|| {
-            if dir.is_file() {
-                dir.with_file_name(".features-cache")
-            } else {
-                dir.join(".features-cache")
-            }
-        });
+        let cache_dir = args.cache.clone().unwrap_or_else(|| default_cache_dir(dir));
         for path in list_videos(dir)? {
             eprintln!("features: {}", path.display());
             let v = load_video(&path, &settings, &cache_dir)

@@ -56,6 +56,30 @@ pub fn list_videos(dir: &Path) -> Result<Vec<PathBuf>> {
     Ok(files)
 }
 
+/// The default features cache of a data argument: `.features-cache` inside a directory, or
+/// beside a file.
+pub fn default_cache_dir(data: &Path) -> PathBuf {
+    if data.is_file() {
+        data.with_file_name(".features-cache")
+    } else {
+        data.join(".features-cache")
+    }
+}
+
+/// A video's frames in order, with the dataset crate's errors as this crate's.
+fn frames_of(video: &Video) -> Result<impl Iterator<Item = Result<geotask_dataset::Frame>> + '_> {
+    let frames = video.frames().map_err(|e| Error::Invalid {
+        what: "video",
+        detail: e.to_string(),
+    })?;
+    Ok(frames.map(|frame| {
+        frame.map_err(|e| Error::Invalid {
+            what: "video frame",
+            detail: e.to_string(),
+        })
+    }))
+}
+
 /// FNV-1a of a video's identity: byte length and modification time of the file, or of every
 /// entry of a frame folder (names, lengths, times).
 fn source_stamp(path: &Path) -> Result<u64> {
@@ -103,14 +127,8 @@ pub fn load_video(
     let mut truth = Vec::with_capacity(video.len());
     let mut size = (0, 0);
     let (frames, matches, cached) = if cache.exists() {
-        for frame in video.frames().map_err(|e| Error::Invalid {
-            what: "video",
-            detail: e.to_string(),
-        })? {
-            let frame = frame.map_err(|e| Error::Invalid {
-                what: "video frame",
-                detail: e.to_string(),
-            })?;
+        for frame in frames_of(&video)? {
+            let frame = frame?;
             size = (frame.image.width(), frame.image.height());
             truth.push(video.ground_truth_at(frame.time_nanos).cloned());
         }
@@ -121,14 +139,8 @@ pub fn load_video(
         let mut frames: Vec<FrameInput> = Vec::with_capacity(video.len());
         let mut matches: Vec<FrameMatches> = Vec::new();
         let mut previous = None;
-        for frame in video.frames().map_err(|e| Error::Invalid {
-            what: "video",
-            detail: e.to_string(),
-        })? {
-            let frame = frame.map_err(|e| Error::Invalid {
-                what: "video frame",
-                detail: e.to_string(),
-            })?;
+        for frame in frames_of(&video)? {
+            let frame = frame?;
             size = (frame.image.width(), frame.image.height());
             truth.push(video.ground_truth_at(frame.time_nanos).cloned());
             let gray = to_gray(&frame.image)?;

@@ -196,6 +196,8 @@ pub struct Renderer {
     distortion_map: Option<Vec<u32>>,
     scratch: Vec<ClipVertex>,
     tris: Vec<TriSetup>,
+    /// Per band of `BAND_ROWS` supersample rows, the indices of the triangles it overlaps.
+    bins: Vec<Vec<u32>>,
 }
 
 impl std::fmt::Debug for ClipVertex {
@@ -272,6 +274,7 @@ impl Renderer {
             distortion_map,
             scratch: Vec::new(),
             tris: Vec::new(),
+            bins: Vec::new(),
         })
     }
 
@@ -320,6 +323,21 @@ impl Renderer {
         // band, and (without distortion) resolve it while it is still in cache.
         let ws = self.width_ss;
         let banded = self.distortion_map.is_none();
+        // Each band's triangles, in draw order (so the same bytes as testing every triangle
+        // against every band, without the bands x triangles tests).
+        let bands = self.height_ss.div_ceil(BAND_ROWS);
+        let mut bins = std::mem::take(&mut self.bins);
+        bins.resize_with(bands, Vec::new);
+        for bin in &mut bins {
+            bin.clear();
+        }
+        for (i, t) in tris.iter().enumerate() {
+            let first = t.y0 as usize / BAND_ROWS;
+            let last = (t.y1 as usize / BAND_ROWS).min(bands.saturating_sub(1));
+            for bin in bins.iter_mut().take(last + 1).skip(first) {
+                bin.push(i as u32);
+            }
+        }
         let mut lo = 0;
         while lo < self.height_ss {
             let hi = (lo + BAND_ROWS).min(self.height_ss);
@@ -332,7 +350,7 @@ impl Renderer {
             let color = &mut self.color[band];
             color.fill(bg);
             self.inv_depth[lo * ws..hi * ws].fill(0.0);
-            for t in &tris {
+            for t in bins[lo / BAND_ROWS].iter().map(|&i| &tris[i as usize]) {
                 if t.y1 as usize >= lo && (t.y0 as usize) < hi {
                     Self::raster_rows(
                         color,
@@ -355,6 +373,7 @@ impl Renderer {
             resolve_remapped(&self.color, ws, map, bg, &mut rgb, &mut noise, gain);
         }
         self.tris = tris;
+        self.bins = bins;
         Ok(RgbFrame {
             width: w as u32,
             height: h as u32,

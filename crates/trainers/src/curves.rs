@@ -2,8 +2,8 @@
 //! `curves.png` (plotters), both written atomically into the run directory.
 //!
 //! The PNG has two panels over the epochs: top, the mean InMaxEnt objective (blue, its range
-//! padded by 10%); bottom, on `[0, 1]`, the mean RSW (red) and top-1 weight (green), with a
-//! mesh at tenths. It carries no text (plotters draws text through a system font, which a
+//! padded by 10%); bottom, on `[0, 1]`, the mean RSW (red) and top-1 weight (green). It
+//! carries no text (plotters draws text through a system font, which a
 //! build machine need not have); the numbers are in `curves.csv`.
 
 use std::path::Path;
@@ -66,7 +66,6 @@ fn draw_into(
     let root = BitMapBackend::with_buffer(pixels, size).into_drawing_area();
     root.fill(&WHITE).map_err(|e| e.to_string())?;
     let (top, bottom) = root.split_vertically(240);
-    let last = history.len().max(2) as f64 - 1.0;
     let series = |f: fn(&EpochStats) -> f64| -> Vec<(f64, f64)> {
         history.iter().map(|s| (s.epoch as f64, f(s))).collect()
     };
@@ -77,34 +76,40 @@ fn draw_into(
             (lo.min(y), hi.max(y))
         });
     let pad = ((hi - lo) * 0.1).max(1e-3);
-    let mut chart = ChartBuilder::on(&top)
-        .margin(8)
-        .build_cartesian_2d(0.0..last, (lo - pad)..(hi + pad))
-        .map_err(|e| e.to_string())?;
-    chart
-        .configure_mesh()
-        .x_labels(0)
-        .y_labels(0)
-        .draw()
-        .map_err(|e| e.to_string())?;
-    chart
-        .draw_series(LineSeries::new(objective, &BLUE))
-        .map_err(|e| e.to_string())?;
-    let mut chart = ChartBuilder::on(&bottom)
-        .margin(8)
-        .build_cartesian_2d(0.0..last, 0.0..1.0)
-        .map_err(|e| e.to_string())?;
-    chart
-        .configure_mesh()
-        .x_labels(0)
-        .y_labels(0)
-        .draw()
-        .map_err(|e| e.to_string())?;
-    chart
-        .draw_series(LineSeries::new(series(|s| s.rsw), &RED))
-        .map_err(|e| e.to_string())?;
-    chart
-        .draw_series(LineSeries::new(series(|s| s.top1_weight), &GREEN))
-        .map_err(|e| e.to_string())?;
+    let last = history.len().max(2) as f64 - 1.0;
+    panel(&top, last, (lo - pad, hi + pad), vec![(objective, BLUE)])?;
+    panel(
+        &bottom,
+        last,
+        (0.0, 1.0),
+        vec![(series(|s| s.rsw), RED), (series(|s| s.top1_weight), GREEN)],
+    )?;
     root.present().map_err(|e| e.to_string())
+}
+
+/// One panel over epochs `0..=last` with the y range `y`: the chart's frame (no text) and
+/// one line per series.
+#[cfg(feature = "io")]
+fn panel<DB: DrawingBackend>(
+    area: &DrawingArea<DB, plotters::coord::Shift>,
+    last: f64,
+    y: (f64, f64),
+    lines: Vec<(Vec<(f64, f64)>, RGBColor)>,
+) -> std::result::Result<(), String> {
+    let mut chart = ChartBuilder::on(area)
+        .margin(8)
+        .build_cartesian_2d(0.0..last, y.0..y.1)
+        .map_err(|e| e.to_string())?;
+    chart
+        .configure_mesh()
+        .x_labels(0)
+        .y_labels(0)
+        .draw()
+        .map_err(|e| e.to_string())?;
+    for (points, colour) in lines {
+        chart
+            .draw_series(LineSeries::new(points, &colour))
+            .map_err(|e| e.to_string())?;
+    }
+    Ok(())
 }

@@ -145,10 +145,12 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
         layers: 2,
         lr: 3e-3,
         beta: 20.0,
+        score: geotask_trainers::vgsil::ScoreForm::default(),
         rsw_lambda: 0.1,
         gcr_alpha: 0.1,
         max_keypoints: 30,
         max_segments: 16,
+        selection: geotask_trainers::cache::KeypointSelection::default(),
         cache: None,
         out: model_dir.clone(),
     })

@@ -78,8 +78,50 @@ fn px(size: ImageSize, p: Point) -> [f64; 2] {
     [u, v]
 }
 
+/// Each frame's ground truth, parsed (`None` where a frame has none or it does not parse).
+pub(crate) fn truths_of(v: &geotask_trainers::video::LoadedVideo) -> Vec<Option<FrameTruth>> {
+    v.truth
+        .iter()
+        .map(|t| {
+            t.as_ref()
+                .and_then(|j| serde_json::from_value(j.clone()).ok())
+        })
+        .collect()
+}
+
+/// The share of frames in which at least one admissible instance is correct: the Acc a
+/// perfect selector would reach on these candidates.
+pub(crate) fn reachable_share(
+    kind: ConstraintKind,
+    frames: &[geotask_taskfn::FrameInput],
+    truths: &[Option<FrameTruth>],
+    size: ImageSize,
+    tol: &Tolerances,
+    admissible: &geotask_geometry::AdmissibleParams,
+) -> f64 {
+    let hits = frames
+        .iter()
+        .zip(truths)
+        .filter(|(frame, truth)| {
+            let space = geotask_geometry::AdmissibleSpace::build(
+                kind,
+                frame.points.len(),
+                frame.segments.len(),
+                admissible,
+            );
+            truth.as_ref().is_some_and(|truth| {
+                space
+                    .pairs()
+                    .iter()
+                    .any(|&p| judge(kind, frame, truth, size, tol, p))
+            })
+        })
+        .count();
+    hits as f64 / frames.len().max(1) as f64
+}
+
 /// Whether a top-1 instance is correct by the frame's ground truth.
-fn judge(
+pub(crate) fn judge(
     kind: ConstraintKind,
     frame: &geotask_taskfn::FrameInput,
     truth: &FrameTruth,
@@ -155,14 +197,7 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
                 .with_context(|| format!("loading {}", path.display()))?;
             let size = ImageSize::new(v.size.0, v.size.1)?;
             let tol = Tolerances::for_width(v.size.0)?;
-            let truths: Vec<Option<FrameTruth>> = v
-                .truth
-                .iter()
-                .map(|t| {
-                    t.as_ref()
-                        .and_then(|j| serde_json::from_value(j.clone()).ok())
-                })
-                .collect();
+            let truths = truths_of(&v);
             let has_truth = truths.iter().all(Option::is_some) && !truths.is_empty();
             let frames = &v.demo.frames;
             let judge_fn = |t: usize, inst: &RankedInstance| {
@@ -170,30 +205,10 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
                     .as_ref()
                     .is_some_and(|truth| judge(kind, &frames[t], truth, size, &tol, inst.pair))
             };
-            // The best any selector could do on these candidates: the share of frames in
-            // which at least one admissible instance is correct.
+            // The best any selector could do on these candidates.
             let admissible = function.config().admissible()?;
-            let reachable = has_truth.then(|| {
-                let hits = frames
-                    .iter()
-                    .zip(&truths)
-                    .filter(|(frame, truth)| {
-                        let space = geotask_geometry::AdmissibleSpace::build(
-                            kind,
-                            frame.points.len(),
-                            frame.segments.len(),
-                            &admissible,
-                        );
-                        truth.as_ref().is_some_and(|truth| {
-                            space
-                                .pairs()
-                                .iter()
-                                .any(|&p| judge(kind, frame, truth, size, &tol, p))
-                        })
-                    })
-                    .count();
-                hits as f64 / frames.len().max(1) as f64
-            });
+            let reachable =
+                has_truth.then(|| reachable_share(kind, frames, &truths, size, &tol, &admissible));
             if let Some(r) = reachable {
                 reach_sum += r;
                 reach_n += 1;

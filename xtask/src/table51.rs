@@ -48,6 +48,12 @@ pub struct Args {
     /// Segments kept per frame.
     #[arg(long, default_value_t = 40)]
     pub max_segments: usize,
+    /// Score form: matched or thesis.
+    #[arg(long, default_value = "matched")]
+    pub score: geotask_trainers::vgsil::ScoreForm,
+    /// How the kept keypoints are chosen: spread or strongest.
+    #[arg(long, default_value = "spread")]
+    pub selection: geotask_trainers::cache::KeypointSelection,
     /// Hidden size.
     #[arg(long, default_value_t = 32)]
     pub hidden: usize,
@@ -248,10 +254,12 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
                         layers: args.layers,
                         lr: args.lr,
                         beta: args.beta,
+                        score: args.score,
                         rsw_lambda: 0.1,
                         gcr_alpha: 0.1,
                         max_keypoints: args.max_keypoints,
                         max_segments: args.max_segments,
+                        selection: args.selection,
                         cache: None,
                         out: run_dir.clone(),
                     })

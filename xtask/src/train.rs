@@ -7,7 +7,8 @@ use anyhow::Context;
 use geotask_features::{LsdParams, OrbParams};
 use geotask_geometry::ConstraintKind;
 use geotask_taskfn::{DeviceChoice, EncoderKind, TaskFnConfig, write_atomic};
-use geotask_trainers::cache::FeatureSettings;
+use geotask_trainers::cache::{FeatureSettings, KeypointSelection};
+use geotask_trainers::vgsil::ScoreForm;
 use geotask_trainers::video::{default_cache_dir, list_videos, load_video};
 use geotask_trainers::{RunOptions, VgsIlParams, train};
 
@@ -50,6 +51,10 @@ pub struct Args {
     /// Error scale beta of the VGS-IL score (normalised image units).
     #[arg(long, default_value_t = 20.0)]
     pub beta: f64,
+    /// Score form: `matched` (the error change of corresponding instances) or `thesis` (each
+    /// frame's own weighted error, eq. 5.17).
+    #[arg(long, default_value = "matched")]
+    pub score: ScoreForm,
     /// RSW weight lambda (thesis: 0.1).
     #[arg(long, default_value_t = 0.1)]
     pub rsw_lambda: f64,
@@ -62,6 +67,10 @@ pub struct Args {
     /// Segments kept per frame.
     #[arg(long, default_value_t = 64)]
     pub max_segments: usize,
+    /// How the kept keypoints are chosen: `spread` (grid round-robin over all pyramid
+    /// levels) or `strongest` (ORB's first).
+    #[arg(long, default_value = "spread")]
+    pub selection: KeypointSelection,
     /// Features cache directory (default: `.features-cache` inside each data directory).
     #[arg(long)]
     pub cache: Option<PathBuf>,
@@ -75,6 +84,7 @@ pub fn settings(
     encoder: EncoderKind,
     max_keypoints: usize,
     max_segments: usize,
+    selection: KeypointSelection,
 ) -> FeatureSettings {
     FeatureSettings {
         orb: OrbParams::default(),
@@ -82,6 +92,7 @@ pub fn settings(
         encoder,
         max_keypoints,
         max_segments,
+        selection,
     }
 }
 
@@ -96,7 +107,12 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
         args.encoder != EncoderKind::Orb || args.constraint == ConstraintKind::PointToPoint,
         "--encoder orb works with --constraint pp only: BRIEF bits exist at keypoints, not at segment endpoints"
     );
-    let settings = settings(args.encoder, args.max_keypoints, args.max_segments);
+    let settings = settings(
+        args.encoder,
+        args.max_keypoints,
+        args.max_segments,
+        args.selection,
+    );
     let hash = settings.hash()?;
     let mut demos = Vec::new();
     let mut cached = 0;
@@ -128,6 +144,7 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
         seed: args.seed,
         learning_rate: args.lr,
         beta: args.beta,
+        score: args.score,
         rsw_lambda: args.rsw_lambda,
         gcr_alpha: args.gcr_alpha,
         ..VgsIlParams::default()

@@ -27,10 +27,134 @@ pub struct FeatureSettings {
     pub lines: LsdParams,
     /// The node encoder the rows are for.
     pub encoder: EncoderKind,
-    /// Keypoints kept per frame (strongest first).
+    /// Keypoints kept per frame.
     pub max_keypoints: usize,
     /// Segments kept per frame (longest first).
     pub max_segments: usize,
+    /// How the kept keypoints are chosen among ORB's detections.
+    #[serde(default)]
+    pub selection: KeypointSelection,
+}
+
+/// How a frame's `max_keypoints` candidates are chosen among ORB's detections (all pyramid
+/// levels).
+///
+/// ORB lists its keypoints best first *within each pyramid level*, level 0 first, so keeping
+/// its first `m` keeps the `m` strongest full-resolution corners — on a textured scene they
+/// cluster on the most textured region (a poster, a printed box) and the task's parts are
+/// often not among the candidates at all (measured: docs/LEARNING.md). `Spread` is the
+/// bucketing that ORB-SLAM-style front ends use for the same reason.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum KeypointSelection {
+    /// ORB's first `max_keypoints`.
+    Strongest,
+    /// All levels by Harris response, a detection within [`SPREAD_MIN_SEPARATION`] of the
+    /// frame width of a kept one dropped (the same corner found at two scales), then taken
+    /// round-robin over a [`SPREAD_GRID`] grid of cells (4 x 3: of 1 x 1, 4 x 3, 8 x 6 and 16 x 12, the one
+    /// whose candidates most often held a correct pair on simulated sorting, insertion and
+    /// screwing videos; docs/LEARNING.md): first the best of every cell, then
+    /// every cell's second best, and so on, until `max_keypoints` are kept. The kept
+    /// keypoints are listed in that order.
+    #[default]
+    Spread,
+}
+
+impl std::str::FromStr for KeypointSelection {
+    type Err = Error;
+
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "strongest" => Ok(Self::Strongest),
+            "spread" => Ok(Self::Spread),
+            other => Err(Error::Invalid {
+                what: "keypoint selection",
+                detail: format!("{other:?}: expected strongest or spread"),
+            }),
+        }
+    }
+}
+
+/// Columns and rows of the [`KeypointSelection::Spread`] grid.
+pub const SPREAD_GRID: (usize, usize) = (4, 3);
+/// Smallest distance between two kept keypoints under [`KeypointSelection::Spread`], as a
+/// share of the frame width (8 px at 640).
+pub const SPREAD_MIN_SEPARATION: f32 = 1.0 / 80.0;
+
+/// The candidates of one frame: `features` with its keypoints chosen by
+/// `settings.selection` (at most `max_keypoints`) and its segments cut to `max_segments`
+/// (longest first; none for the ORB-graph). Everything downstream ([`frame_input`],
+/// [`frame_matches`]) takes the frame's records in the returned order.
+pub fn select_features(features: &FrameFeatures, settings: &FeatureSettings) -> FrameFeatures {
+    let m = settings.max_keypoints;
+    let chosen: Vec<usize> = match settings.selection {
+        KeypointSelection::Strongest => (0..features.keypoints.len().min(m)).collect(),
+        KeypointSelection::Spread => spread(features, m),
+    };
+    let seg_cap = match settings.encoder {
+        EncoderKind::Orb => 0,
+        _ => settings.max_segments,
+    };
+    FrameFeatures {
+        width: features.width,
+        height: features.height,
+        patch_side_px: features.patch_side_px,
+        keypoints: chosen
+            .into_iter()
+            .map(|i| features.keypoints[i].clone())
+            .collect(),
+        segments: features.segments.iter().take(seg_cap).cloned().collect(),
+    }
+}
+
+/// Indices of [`KeypointSelection::Spread`]'s choice.
+fn spread(features: &FrameFeatures, m: usize) -> Vec<usize> {
+    let kps = &features.keypoints;
+    let mut order: Vec<usize> = (0..kps.len()).collect();
+    // Strongest first; ties (and NaN-free responses are guaranteed by ORB) by record order.
+    order.sort_by(|&a, &b| {
+        kps[b]
+            .keypoint
+            .response
+            .total_cmp(&kps[a].keypoint.response)
+            .then(a.cmp(&b))
+    });
+    let (cols, rows) = SPREAD_GRID;
+    let (w, h) = (features.width.max(1) as f32, features.height.max(1) as f32);
+    let min_d2 = (SPREAD_MIN_SEPARATION * w).powi(2);
+    let cell = |i: usize| {
+        let k = &kps[i].keypoint;
+        let c = ((k.x / w * cols as f32) as usize).min(cols - 1);
+        let r = ((k.y / h * rows as f32) as usize).min(rows - 1);
+        r * cols + c
+    };
+    // Per cell, its distinct detections strongest first.
+    let mut kept: Vec<usize> = Vec::new();
+    let mut cells: Vec<Vec<usize>> = vec![Vec::new(); cols * rows];
+    for &i in &order {
+        let (x, y) = (kps[i].keypoint.x, kps[i].keypoint.y);
+        let duplicate = kept.iter().any(|&j| {
+            let (u, v) = (kps[j].keypoint.x, kps[j].keypoint.y);
+            (u - x).powi(2) + (v - y).powi(2) < min_d2
+        });
+        if !duplicate {
+            kept.push(i);
+            cells[cell(i)].push(i);
+        }
+    }
+    let mut chosen = Vec::with_capacity(m.min(kept.len()));
+    let deepest = cells.iter().map(Vec::len).max().unwrap_or(0);
+    'rounds: for round in 0..deepest {
+        for c in &cells {
+            if chosen.len() == m {
+                break 'rounds;
+            }
+            if let Some(&i) = c.get(round) {
+                chosen.push(i);
+            }
+        }
+    }
+    chosen
 }
 
 impl FeatureSettings {
@@ -63,8 +187,8 @@ pub fn fnv1a(bytes: &[u8]) -> u64 {
     h
 }
 
-/// The task-function input of one frame: the first `max_keypoints` keypoints and
-/// `max_segments` segments, with rows for `settings.encoder`.
+/// The task-function input of one frame of candidates (see [`select_features`]): its first
+/// `max_keypoints` keypoints and `max_segments` segments, with rows for `settings.encoder`.
 pub fn frame_input(features: &FrameFeatures, settings: &FeatureSettings) -> Result<FrameInput> {
     let hash = settings.hash()?;
     let kps = &features.keypoints[..features.keypoints.len().min(settings.max_keypoints)];
@@ -307,11 +431,70 @@ mod tests {
             encoder: EncoderKind::Deep,
             max_keypoints: 60,
             max_segments: 64,
+            selection: KeypointSelection::Spread,
         };
         let mut b = a.clone();
         b.orb.max_features = 400;
         assert_ne!(a.hash().unwrap(), b.hash().unwrap());
         assert_eq!(a.hash().unwrap(), a.clone().hash().unwrap());
+        let mut c = a.clone();
+        c.selection = KeypointSelection::Strongest;
+        assert_ne!(a.hash().unwrap(), c.hash().unwrap());
+    }
+
+    #[test]
+    fn spread_selection_covers_the_frame_without_duplicates() {
+        // A textured left half and a sparser right half: the strongest corners crowd left.
+        let mut img = geotask_features::synthetic::texture(320, 240, 5);
+        for (x, _, p) in img.enumerate_pixels_mut() {
+            if x >= 160 {
+                p.0[0] = p.0[0] / 4 + 96;
+            }
+        }
+        let features =
+            geotask_features::FeatureExtractor::new(OrbParams::default(), LsdParams::default())
+                .unwrap()
+                .extract(&img)
+                .unwrap();
+        let mut settings = FeatureSettings {
+            orb: OrbParams::default(),
+            lines: LsdParams::default(),
+            encoder: EncoderKind::Deep,
+            max_keypoints: 40,
+            max_segments: 5,
+            selection: KeypointSelection::Strongest,
+        };
+        let strongest = select_features(&features, &settings);
+        assert_eq!(strongest.keypoints[..], features.keypoints[..40]);
+        assert!(strongest.segments.len() <= 5);
+        settings.selection = KeypointSelection::Spread;
+        let spread = select_features(&features, &settings);
+        assert_eq!(spread.keypoints.len(), 40);
+        let min = SPREAD_MIN_SEPARATION * 320.0;
+        for (i, a) in spread.keypoints.iter().enumerate() {
+            for b in &spread.keypoints[i + 1..] {
+                let d = (a.keypoint.x - b.keypoint.x).hypot(a.keypoint.y - b.keypoint.y);
+                assert!(d >= min, "two kept keypoints {d} px apart");
+            }
+        }
+        let cells = |f: &FrameFeatures| {
+            let mut seen = std::collections::BTreeSet::new();
+            for k in &f.keypoints {
+                seen.insert(((k.keypoint.x / 40.0) as u32, (k.keypoint.y / 40.0) as u32));
+            }
+            seen.len()
+        };
+        assert!(
+            cells(&spread) > cells(&strongest),
+            "spread {} cells, strongest {}",
+            cells(&spread),
+            cells(&strongest)
+        );
+        let right =
+            |f: &FrameFeatures| f.keypoints.iter().filter(|k| k.keypoint.x >= 160.0).count();
+        assert!(right(&spread) > right(&strongest));
+        // Deterministic.
+        assert_eq!(select_features(&features, &settings), spread);
     }
 
     #[test]

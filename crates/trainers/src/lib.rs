@@ -43,4 +43,4 @@ pub use data::{Demo, FrameMatches, corresponding_instances};
 pub use error::{Error, Result};
 pub use inmaxent::{InMaxEnt, Objective, PartitionEstimator, sigma0_from_confidence};
 pub use metrics::{VideoEval, evaluate_video, lag2_autocorrelation};
-pub use vgsil::{EpochStats, RunOptions, TrainReport, VgsIlParams, train};
+pub use vgsil::{EpochStats, RunOptions, TrainReport, VgsIlParams, selection_objective, train};

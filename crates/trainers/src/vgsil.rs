@@ -37,6 +37,43 @@ use crate::data::{Demo, corresponding_instances};
 use crate::error::{Error, Result, io_err};
 use crate::inmaxent::{InMaxEnt, PartitionEstimator};
 
+/// How a transition's score compares the two frames' errors.
+///
+/// `Thesis` is eq. 5.15-5.17 as SPEC corrects it: each frame's softmax-weighted error over
+/// *its own* instances, `r_t = tanh((err_t - err_{t+1}) / 2)`. Its gradient with respect to
+/// an instance's `b` carries that instance's error *level* at t and at t+1 (`g_j (E_j(t) -
+/// err_t)` and `-g_j (E_j(t+1) - err_{t+1})`), which cancel to the error's *change* only if the
+/// network scores the same constraint identically in both frames and both frames have the
+/// same candidates; on rendered demos the level (~0.5 normalised) is ~100x the per-frame
+/// change (~0.003), so the small mismatches between frames drown the signal (measured:
+/// docs/LEARNING.md). `Matched` scores the change of the *same* constraints directly, over the
+/// instances that correspond between the two frames (the GCR correspondences), weighted by
+/// the softmax of their mean `b`; transitions without any correspondence get no score term.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ScoreForm {
+    /// Each frame's own weighted error (eq. 5.17).
+    Thesis,
+    /// The error change of corresponding instances.
+    #[default]
+    Matched,
+}
+
+impl std::str::FromStr for ScoreForm {
+    type Err = Error;
+
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "thesis" => Ok(Self::Thesis),
+            "matched" => Ok(Self::Matched),
+            other => Err(Error::Invalid {
+                what: "score form",
+                detail: format!("{other:?}: expected thesis or matched"),
+            }),
+        }
+    }
+}
+
 /// VGS-IL hyper-parameters. Defaults: `beta = 20` (normalised image units), `lambda = 0.1`
 /// (thesis), `alpha_gcr = 0.1`, `sigma0 = 0.55` (thesis), Monte Carlo with 64 samples, Adam
 /// with learning rate 1e-3, batches of 4 transitions, per-parameter gradient-norm clipping at
@@ -46,6 +83,9 @@ use crate::inmaxent::{InMaxEnt, PartitionEstimator};
 pub struct VgsIlParams {
     /// Error scale `beta` of the score.
     pub beta: f64,
+    /// How a transition's score compares the two frames (default matched).
+    #[serde(default)]
+    pub score: ScoreForm,
     /// RSW weight `lambda`.
     pub rsw_lambda: f64,
     /// GCR weight.
@@ -76,6 +116,7 @@ impl Default for VgsIlParams {
     fn default() -> Self {
         Self {
             beta: 20.0,
+            score: ScoreForm::Matched,
             rsw_lambda: 0.1,
             gcr_alpha: 0.1,
             inmaxent: InMaxEnt::default(),
@@ -142,10 +183,69 @@ impl VgsIlParams {
     }
 }
 
+/// What a *given* selection earns under the VGS-IL objective: `weights[t]` are frame `t`'s
+/// weights over its instances (summing to 1, e.g. one-hot on the instances ground truth calls
+/// correct), `norms[t]` the instances' error norms `||E_j(t)||`. Each transition `t -> t+1`
+/// whose two frames both have weights scores `r_t = tanh(beta (err_t - err_{t+1}) / 2)` and
+/// earns `r_t - log Z_t` (exact closed form); returns `(mean objective, mean score,
+/// transitions)`, `None` if no transition counts. A diagnostic: if the correct selection does
+/// not out-earn the uniform one on a demo, no amount of training will find it there.
+pub fn selection_objective(
+    inmaxent: &InMaxEnt,
+    beta: f64,
+    norms: &[Vec<f64>],
+    weights: &[Vec<f64>],
+) -> Result<Option<(f64, f64, usize)>> {
+    let err = |t: usize| -> Option<f64> {
+        let (w, n) = (weights.get(t)?, norms.get(t)?);
+        (!w.is_empty() && w.len() == n.len())
+            .then(|| beta * w.iter().zip(n).map(|(w, n)| w * n).sum::<f64>())
+    };
+    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    let (mut value, mut score_sum, mut n) = (0.0, 0.0, 0usize);
+    for t in 0..norms.len().saturating_sub(1) {
+        let (Some(a), Some(b)) = (err(t), err(t + 1)) else {
+            continue;
+        };
+        let r = ((a - b) / 2.0).tanh();
+        if !r.is_finite() {
+            return Err(Error::Invalid {
+                what: "selection",
+                detail: format!("non-finite score at transition {t}"),
+            });
+        }
+        let obj =
+            inmaxent.evaluate(r.clamp(-1.0, 1.0), PartitionEstimator::ClosedForm, &mut rng)?;
+        value += obj.value;
+        score_sum += r;
+        n += 1;
+    }
+    Ok((n > 0).then(|| (value / n as f64, score_sum / n as f64, n)))
+}
+
 /// The VGS-IL score `r = tanh((err_t - err_{t+1}) / 2)` of two frames' weighted errors
 /// (already scaled by `beta`): positive when the error falls.
 pub fn score(err_t: Tensor<1>, err_next: Tensor<1>) -> Tensor<1> {
     ((err_t - err_next) * 0.5).tanh()
+}
+
+/// The matched-instance score of one transition (`ScoreForm::Matched`): over the instances
+/// of frame `t` that correspond to instances of frame `t+1` (`ia[k] <-> ib[k]`), weights
+/// `g~ = softmax((b_t[ia] + b_next[ib]) / 2)` and `r = tanh(beta/2 sum_k g~_k (||E||_t[ia_k] -
+/// ||E||_next[ib_k]))`: how much the error of the *same* constraints falls.
+pub fn matched_score(
+    b_t: Tensor<1>,
+    b_next: Tensor<1>,
+    norms_t: Tensor<1>,
+    norms_next: Tensor<1>,
+    ia: Tensor<1, Int>,
+    ib: Tensor<1, Int>,
+    beta: f64,
+) -> Tensor<1> {
+    let b = (b_t.select(0, ia.clone()) + b_next.select(0, ib.clone())) * 0.5;
+    let g = softmax(b, 0);
+    let fall = norms_t.select(0, ia) - norms_next.select(0, ib);
+    ((g * fall).sum() * (beta * 0.5)).tanh()
 }
 
 /// `beta * sum_j g_j ||E_j||` for one frame.
@@ -424,7 +524,20 @@ pub fn train(
                 let t = start + k;
                 let (oa, ga, ea, rsw_a) = &outs[k];
                 let (ob, _, eb, rsw_b) = &outs[k + 1];
-                let r = score(ea.clone(), eb.clone());
+                let r = match (params.score, &p.gcr[t]) {
+                    (ScoreForm::Thesis, _) => score(ea.clone(), eb.clone()),
+                    (ScoreForm::Matched, Some((ia, ib))) => matched_score(
+                        oa.b.clone(),
+                        ob.b.clone(),
+                        p.norms[t].clone(),
+                        p.norms[t + 1].clone(),
+                        ia.clone(),
+                        ib.clone(),
+                        params.beta,
+                    ),
+                    // No corresponding instances: no score for this transition.
+                    (ScoreForm::Matched, None) => ea.clone().zeros_like(),
+                };
                 let r_val = f64::from(r.clone().into_scalar::<f32>());
                 if !r_val.is_finite() {
                     return Err(non_finite());
@@ -680,6 +793,44 @@ mod tests {
     }
 
     #[test]
+    fn the_selection_objective_prefers_a_falling_error() {
+        let im = InMaxEnt::default();
+        // Instance 0 falls steadily, instance 1 is constant, instance 2 rises.
+        let norms: Vec<Vec<f64>> = (0..10)
+            .map(|t| vec![1.0 - 0.05 * t as f64, 0.5, 0.2 + 0.05 * t as f64])
+            .collect();
+        let pick = |j: usize| -> Vec<Vec<f64>> {
+            (0..10)
+                .map(|_| (0..3).map(|k| if k == j { 1.0 } else { 0.0 }).collect())
+                .collect()
+        };
+        let obj = |j| {
+            selection_objective(&im, 20.0, &norms, &pick(j))
+                .unwrap()
+                .unwrap()
+        };
+        let (falling, constant, rising) = (obj(0), obj(1), obj(2));
+        assert_eq!(falling.2, 9);
+        assert!(falling.1 > 0.0 && constant.1 == 0.0 && rising.1 < 0.0);
+        assert!(falling.0 > constant.0 && constant.0 > rising.0);
+        // Frames without weights are skipped; none at all gives None.
+        let mut partial = pick(0);
+        partial[5].clear();
+        assert_eq!(
+            selection_objective(&im, 20.0, &norms, &partial)
+                .unwrap()
+                .unwrap()
+                .2,
+            7
+        );
+        assert!(
+            selection_objective(&im, 20.0, &norms, &vec![vec![]; 10])
+                .unwrap()
+                .is_none()
+        );
+    }
+
+    #[test]
     fn rsw_and_gcr_have_the_intended_gradients() {
         let b = t1(&[2.0, 0.0, -1.0]);
         let g = softmax(b.clone(), 0);
@@ -744,37 +895,45 @@ mod tests {
 
     #[test]
     fn vgsil_learns_the_approaching_pair() {
-        let sp = SyntheticParams::default();
-        let (demo, _) = approaching_pair(&sp).unwrap();
-        let (held_out, truth) = approaching_pair(&SyntheticParams {
-            motion_seed: 99,
-            frames: 60,
-            ..sp.clone()
-        })
-        .unwrap();
-        let out = tmp("learn");
-        let report = train(
-            &[demo],
-            small_config(sp.dim),
-            &small_params(12),
-            &options(out.clone(), false),
-        )
-        .unwrap();
-        assert_eq!(report.epochs, 12);
-        assert!(out.join("curves.csv").exists());
-        #[cfg(feature = "io")]
-        assert!(out.join("curves.png").exists());
-        let f = TaskFunction::load(&out, DeviceChoice::Ndarray).unwrap();
-        let judge = |t: usize, i: &geotask_taskfn::RankedInstance| i.pair == truth[t];
-        let eval =
-            crate::metrics::evaluate_video(&f, "held-out", &held_out.frames, Some(&judge)).unwrap();
-        let acc = eval.acc.unwrap();
-        assert!(
-            acc >= 0.95,
-            "held-out top-1 accuracy {acc}; history {:?}",
-            report.history
-        );
-        std::fs::remove_dir_all(&out).unwrap();
+        // Both score forms must find it.
+        for form in [ScoreForm::Matched, ScoreForm::Thesis] {
+            let sp = SyntheticParams::default();
+            let (demo, _) = approaching_pair(&sp).unwrap();
+            let (held_out, truth) = approaching_pair(&SyntheticParams {
+                motion_seed: 99,
+                frames: 60,
+                ..sp.clone()
+            })
+            .unwrap();
+            let out = tmp(&format!("learn-{form:?}"));
+            let params = VgsIlParams {
+                score: form,
+                ..small_params(12)
+            };
+            let report = train(
+                &[demo],
+                small_config(sp.dim),
+                &params,
+                &options(out.clone(), false),
+            )
+            .unwrap();
+            assert_eq!(report.epochs, 12);
+            assert!(out.join("curves.csv").exists());
+            #[cfg(feature = "io")]
+            assert!(out.join("curves.png").exists());
+            let f = TaskFunction::load(&out, DeviceChoice::Ndarray).unwrap();
+            let judge = |t: usize, i: &geotask_taskfn::RankedInstance| i.pair == truth[t];
+            let eval =
+                crate::metrics::evaluate_video(&f, "held-out", &held_out.frames, Some(&judge))
+                    .unwrap();
+            let acc = eval.acc.unwrap();
+            assert!(
+                acc >= 0.95,
+                "{form:?}: held-out top-1 accuracy {acc}; history {:?}",
+                report.history
+            );
+            std::fs::remove_dir_all(&out).unwrap();
+        }
     }
 
     #[test]
@@ -847,9 +1006,10 @@ mod tests {
             &options(out.clone(), false),
         )
         .unwrap();
-        // An absurd error scale overflows the score's exponent to a non-finite loss.
+        // An absurd error scale overflows the thesis form's weighted errors to inf - inf.
         let mut params = small_params(2);
         params.beta = 1e39;
+        params.score = ScoreForm::Thesis;
         let err = train(
             std::slice::from_ref(&demo),
             small_config(sp.dim),

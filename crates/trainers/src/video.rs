@@ -13,6 +13,7 @@ use geotask_taskfn::FrameInput;
 
 use crate::cache::{
     FeatureSettings, cache_path, frame_input, frame_matches, load_frames, save_frames,
+    select_features,
 };
 use crate::data::{Demo, FrameMatches};
 use crate::error::{Error, Result};
@@ -144,7 +145,7 @@ pub fn load_video(
             size = (frame.image.width(), frame.image.height());
             truth.push(video.ground_truth_at(frame.time_nanos).cloned());
             let gray = to_gray(&frame.image)?;
-            let features = extractor.extract(&gray)?;
+            let features = select_features(&extractor.extract(&gray)?, settings);
             let input = frame_input(&features, settings)?;
             if let Some((prev_input, prev_features)) = &previous {
                 matches.push(frame_matches(
@@ -200,6 +201,7 @@ mod tests {
             encoder: EncoderKind::Deep,
             max_keypoints: 20,
             max_segments: 8,
+            selection: crate::cache::KeypointSelection::Spread,
         }
     }
 

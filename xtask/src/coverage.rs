@@ -1,0 +1,186 @@
+//! `cargo xtask coverage`: how often a frame's candidates contain a correct instance at all
+//! (by the simulator's ground truth) under given feature settings — the ceiling on Acc that
+//! any selector faces, measured before training anything — and how the task's own image error
+//! (ground truth: pixels for PP/PL, the sine of the angle for LL) moves over each video.
+
+use std::path::PathBuf;
+
+use crate::output::Report;
+use anyhow::Context;
+use geotask_geometry::{AdmissibleParams, AdmissibleSpace, ConstraintKind, ImageSize};
+use geotask_sim::task::ConstraintSpec;
+use geotask_sim::truth::Tolerances;
+use geotask_taskfn::EncoderKind;
+use geotask_trainers::cache::KeypointSelection;
+use geotask_trainers::video::{default_cache_dir, list_videos, load_video};
+use geotask_trainers::{InMaxEnt, selection_objective};
+
+/// Arguments of `coverage`.
+#[derive(clap::Args)]
+pub struct Args {
+    /// Videos with ground truth: directories (every `.mcap` inside) or files.
+    #[arg(long, num_args = 1.., required = true)]
+    pub data: Vec<PathBuf>,
+    /// Constraint type: pp, pl or ll.
+    #[arg(long, default_value = "pp")]
+    pub constraint: ConstraintKind,
+    /// Keypoints kept per frame.
+    #[arg(long, default_value_t = 60)]
+    pub max_keypoints: usize,
+    /// Segments kept per frame.
+    #[arg(long, default_value_t = 64)]
+    pub max_segments: usize,
+    /// How the kept keypoints are chosen: spread or strongest.
+    #[arg(long, default_value = "spread")]
+    pub selection: KeypointSelection,
+    /// Error scale beta of the VGS-IL score, for the objective of the ground-truth selection.
+    #[arg(long, default_value_t = 20.0)]
+    pub beta: f64,
+    /// Features cache directory (default: `.features-cache` inside each data directory).
+    #[arg(long)]
+    pub cache: Option<PathBuf>,
+}
+
+/// The constraint type of a task's constraint.
+fn spec_kind(spec: &ConstraintSpec) -> ConstraintKind {
+    match spec {
+        ConstraintSpec::PointToPoint { .. } => ConstraintKind::PointToPoint,
+        ConstraintSpec::PointToLine { .. } => ConstraintKind::PointToLine,
+        ConstraintSpec::LineToLine { .. } => ConstraintKind::LineToLine,
+    }
+}
+
+/// Measures and reports.
+pub fn run(args: Args) -> anyhow::Result<Report> {
+    let settings = crate::train::settings(
+        EncoderKind::Deep,
+        args.max_keypoints,
+        args.max_segments,
+        args.selection,
+    );
+    let admissible = AdmissibleParams::new(args.max_keypoints, args.max_segments)?;
+    let mut videos = Vec::new();
+    let mut human = String::new();
+    let (mut sum, mut n) = (0.0, 0usize);
+    for dir in &args.data {
+        let cache_dir = args.cache.clone().unwrap_or_else(|| default_cache_dir(dir));
+        for path in list_videos(dir)? {
+            let v = load_video(&path, &settings, &cache_dir)
+                .with_context(|| format!("loading {}", path.display()))?;
+            let truths = crate::eval::truths_of(&v);
+            anyhow::ensure!(
+                !truths.is_empty() && truths.iter().all(Option::is_some),
+                "{}: coverage needs the simulator's ground truth in every frame",
+                path.display()
+            );
+            let size = ImageSize::new(v.size.0, v.size.1)?;
+            let tol = Tolerances::for_width(v.size.0)?;
+            let share = crate::eval::reachable_share(
+                args.constraint,
+                &v.demo.frames,
+                &truths,
+                size,
+                &tol,
+                &admissible,
+            );
+            sum += share;
+            n += 1;
+            // What VGS-IL's objective pays the ground-truth selection (uniform weight on the
+            // frame's correct instances) against the uniform selection over all of them.
+            let mut norms = Vec::with_capacity(v.demo.frames.len());
+            let mut correct = Vec::with_capacity(v.demo.frames.len());
+            let mut uniform = Vec::with_capacity(v.demo.frames.len());
+            for (frame, truth) in v.demo.frames.iter().zip(&truths) {
+                let space = AdmissibleSpace::build(
+                    args.constraint,
+                    frame.points.len(),
+                    frame.segments.len(),
+                    &admissible,
+                );
+                let mut n_j = vec![0.0; space.len()];
+                space.error_norms(&frame.points, &frame.segments, &mut n_j)?;
+                let hits: Vec<bool> = space
+                    .pairs()
+                    .iter()
+                    .map(|&p| {
+                        truth.as_ref().is_some_and(|truth| {
+                            crate::eval::judge(args.constraint, frame, truth, size, &tol, p)
+                        })
+                    })
+                    .collect();
+                let k = hits.iter().filter(|&&h| h).count();
+                correct.push(if k == 0 {
+                    Vec::new()
+                } else {
+                    hits.iter()
+                        .map(|&h| if h { 1.0 / k as f64 } else { 0.0 })
+                        .collect()
+                });
+                uniform.push(vec![1.0 / space.len().max(1) as f64; space.len()]);
+                norms.push(n_j);
+            }
+            let im = InMaxEnt::default();
+            let truth_obj = selection_objective(&im, args.beta, &norms, &correct)?;
+            let uniform_obj = selection_objective(&im, args.beta, &norms, &uniform)?;
+            // The task's own image error over the video (ground truth, primary parts).
+            let series: Vec<f64> = truths
+                .iter()
+                .flatten()
+                .filter_map(|t| {
+                    t.constraints
+                        .iter()
+                        .find(|c| spec_kind(&c.spec) == args.constraint)
+                        .map(|c| c.image_error)
+                })
+                .collect();
+            let steps: Vec<f64> = series.windows(2).map(|w| w[1] - w[0]).collect();
+            let mean_abs_step =
+                steps.iter().map(|d| d.abs()).sum::<f64>() / steps.len().max(1) as f64;
+            let falling =
+                steps.iter().filter(|&&d| d < 0.0).count() as f64 / steps.len().max(1) as f64;
+            let (first, last) = (series.first().copied(), series.last().copied());
+            human.push_str(&format!(
+                "{}: {} frames, a correct candidate in {:.1}%; task error {} -> {}, mean |step| {:.3}, falling in {:.0}% of steps\n",
+                path.display(),
+                v.demo.frames.len(),
+                100.0 * share,
+                first.map_or("n/a".to_owned(), |e| format!("{e:.3}")),
+                last.map_or("n/a".to_owned(), |e| format!("{e:.3}")),
+                mean_abs_step,
+                100.0 * falling,
+            ));
+            videos.push(serde_json::json!({
+                "file": path.display().to_string(),
+                "frames": v.demo.frames.len(),
+                "reachable": share,
+                "task_error_first": first,
+                "task_error_last": last,
+                "task_error_mean_abs_step": mean_abs_step,
+                "task_error_falling_share": falling,
+                "objective_truth": truth_obj.map(|o| o.0),
+                "score_truth": truth_obj.map(|o| o.1),
+                "objective_uniform": uniform_obj.map(|o| o.0),
+                "score_uniform": uniform_obj.map(|o| o.1),
+            }));
+            let show = |o: Option<(f64, f64, usize)>| {
+                o.map_or("n/a".to_owned(), |(v, r, n)| {
+                    format!("{v:.4} (score {r:.4}, {n} transitions)")
+                })
+            };
+            human.push_str(&format!(
+                "    objective at beta {}: ground-truth selection {}, uniform {}\n",
+                args.beta,
+                show(truth_obj),
+                show(uniform_obj)
+            ));
+        }
+    }
+    let mean = (n > 0).then(|| sum / n as f64);
+    if let Some(m) = mean {
+        human.push_str(&format!("mean {:.1}%\n", 100.0 * m));
+    }
+    Report::new(
+        &serde_json::json!({ "reachable": mean, "videos": videos, "settings": settings }),
+        human,
+    )
+}

@@ -6,12 +6,17 @@
 //! Design for speed (target: a 640x480 hammering frame in < 10 ms on one core): triangles
 //! are transformed, lit, culled, clipped and set up once per frame; the frame is drawn in
 //! bands of 16 supersample rows that are cleared, drawn and (without distortion)
-//! resolved while in cache; scanline half-space rasterisation (per row, the span covered by a
+//! resolved while in cache; with [`Renderer::render_probed`] (what the world uses) the depth
+//! buffer is one band too, and the ground truth's visibility questions are answered band by
+//! band; scanline half-space rasterisation (per row, the span covered by a
 //! triangle is solved from its three edge functions, so the inner loop tests nothing but
 //! depth); `1/z` as the depth value (linear in screen space); texture coordinates and light
 //! exact at the ends of 32-sample sub-spans and stepped in 16.16 fixed point in
-//! between; textures precomputed and sampled nearest with power-of-two wrap; shading in 8-bit
-//! fixed point; no allocation per pixel or triangle (buffers are reused across frames).
+//! between (each sub-span's set-up issued before the previous one's shading, which runs
+//! out of line with its values in registers); textures precomputed and sampled nearest with
+//! power-of-two wrap; shading in 8-bit fixed point; a resolve whose box filter, gain and
+//! clamp are vectorised around the scalar noise stream; no allocation per pixel or triangle
+//! (buffers are reused across frames).
 
 use nalgebra::{Isometry3, Matrix3, Point3, Vector3};
 use rand::{Rng, SeedableRng};
@@ -189,12 +194,17 @@ pub struct Renderer {
     width_ss: usize,
     height_ss: usize,
     color: Vec<u32>,
+    /// `1/z` (0 where nothing is drawn): the whole frame's after [`Renderer::render`] (for
+    /// [`Renderer::is_visible`]), one band's after [`Renderer::render_probed`].
     inv_depth: Vec<f32>,
+    /// Whether `inv_depth` holds the whole last frame.
+    full_depth: bool,
     /// Gaussian noise, 1/16 DN (all zero without noise).
     noise_table: Box<[i16; NOISE_TABLE]>,
     /// For each output pixel with distortion, the supersampled base index (or `u32::MAX`).
     distortion_map: Option<Vec<u32>>,
     scratch: Vec<ClipVertex>,
+    resolve: ResolveScratch,
     tris: Vec<TriSetup>,
     /// Per band of `BAND_ROWS` supersample rows, the indices of the triangles it overlaps.
     bins: Vec<Vec<u32>>,
@@ -269,10 +279,13 @@ impl Renderer {
                         BAND_ROWS.min(height_ss)
                     }
             ],
+            // (Zeroed pages cost nothing until a full-depth `render` touches them.)
             inv_depth: vec![0.0; width_ss * height_ss],
+            full_depth: true,
             noise_table,
             distortion_map,
             scratch: Vec::new(),
+            resolve: ResolveScratch::default(),
             tris: Vec::new(),
             bins: Vec::new(),
         })
@@ -284,7 +297,8 @@ impl Renderer {
     }
 
     /// Draws the items seen by `camera` under `lighting`, resolves and adds noise drawn from
-    /// `noise_seed` (same inputs, same bytes).
+    /// `noise_seed` (same inputs, same bytes), and keeps the frame's depth for
+    /// [`Renderer::is_visible`].
     pub fn render(
         &mut self,
         camera: &Camera,
@@ -292,6 +306,43 @@ impl Renderer {
         items: &[DrawItem<'_>],
         noise_seed: u64,
     ) -> Result<RgbFrame> {
+        self.draw(camera, lighting, items, noise_seed, None)
+            .map(|(frame, _)| frame)
+    }
+
+    /// [`Renderer::render`] (the same bytes) that also answers, for each of `probes`, what
+    /// [`Renderer::is_visible`] with `tolerance_m` would answer after it, but keeps only one
+    /// band of the depth buffer: each band's depth is cleared, drawn and read in cache,
+    /// instead of a whole-frame buffer (5 MB at 640x480) being written out to memory and read
+    /// back (about 5% of a 640x480 frame). Afterwards `is_visible` answers `false` until the
+    /// next `render`.
+    pub fn render_probed(
+        &mut self,
+        camera: &Camera,
+        lighting: &Lighting,
+        items: &[DrawItem<'_>],
+        noise_seed: u64,
+        probes: &[Point3<f64>],
+        tolerance_m: f64,
+    ) -> Result<(RgbFrame, Vec<bool>)> {
+        self.draw(
+            camera,
+            lighting,
+            items,
+            noise_seed,
+            Some((probes, tolerance_m)),
+        )
+    }
+
+    /// `render` (`probes` `None`: whole-frame depth) or `render_probed`.
+    fn draw(
+        &mut self,
+        camera: &Camera,
+        lighting: &Lighting,
+        items: &[DrawItem<'_>],
+        noise_seed: u64,
+        probes: Option<(&[Point3<f64>], f64)>,
+    ) -> Result<(RgbFrame, Vec<bool>)> {
         lighting.validate()?;
         if camera.intrinsics != self.intrinsics {
             return Err(invalid(
@@ -338,6 +389,20 @@ impl Renderer {
                 bin.push(i as u32);
             }
         }
+        let hs = self.height_ss;
+        self.full_depth = probes.is_none();
+        self.inv_depth.resize(
+            if self.full_depth {
+                ws * hs
+            } else {
+                BAND_ROWS.min(hs) * ws
+            },
+            0.0,
+        );
+        let (probes, tolerance_m) = probes.unwrap_or((&[], 0.0));
+        let sites: Vec<Option<ProbeSite>> =
+            probes.iter().map(|p| self.probe_site(camera, p)).collect();
+        let mut seen = vec![false; probes.len()];
         let mut lo = 0;
         while lo < self.height_ss {
             let hi = (lo + BAND_ROWS).min(self.height_ss);
@@ -349,23 +414,28 @@ impl Renderer {
             };
             let color = &mut self.color[band];
             color.fill(bg);
-            self.inv_depth[lo * ws..hi * ws].fill(0.0);
+            let depth = if self.full_depth {
+                &mut self.inv_depth[lo * ws..hi * ws]
+            } else {
+                &mut self.inv_depth[..(hi - lo) * ws]
+            };
+            depth.fill(0.0);
             for t in bins[lo / BAND_ROWS].iter().map(|&i| &tris[i as usize]) {
                 if t.y1 as usize >= lo && (t.y0 as usize) < hi {
-                    Self::raster_rows(
-                        color,
-                        &mut self.inv_depth,
-                        ws,
-                        t,
-                        &views[t.item as usize],
-                        lo,
-                        hi,
-                    );
+                    Self::raster_rows(color, depth, ws, t, &views[t.item as usize], lo, hi);
+                }
+            }
+            // The band's depth is final: answer the probes whose neighbourhood reaches into it.
+            for (site, seen) in sites.iter().zip(&mut seen) {
+                if let Some(site) = site
+                    && !*seen
+                {
+                    *seen = site.seen_in(depth, lo, hi, ws, hs, tolerance_m);
                 }
             }
             if banded {
                 let out = &mut rgb[lo / 2 * w * 3..hi / 2 * w * 3];
-                resolve_rows(color, ws, out, &mut noise, gain);
+                resolve_rows(color, ws, out, &mut noise, gain, &mut self.resolve);
             }
             lo = hi;
         }
@@ -374,11 +444,14 @@ impl Renderer {
         }
         self.tris = tris;
         self.bins = bins;
-        Ok(RgbFrame {
-            width: w as u32,
-            height: h as u32,
-            rgb,
-        })
+        Ok((
+            RgbFrame {
+                width: w as u32,
+                height: h as u32,
+                rgb,
+            },
+            seen,
+        ))
     }
 
     /// Transforms, lights, culls and clips an item's triangles and appends their set-ups.
@@ -516,8 +589,8 @@ impl Renderer {
         self.scratch = verts;
     }
 
-    /// Draws the rows `lo..hi` (supersample rows) of a set-up triangle into `color` (the
-    /// band's rows, from row `lo`) and `depth` (the whole buffer); both `ws` samples wide.
+    /// Draws the rows `lo..hi` (supersample rows) of a set-up triangle into `color` and
+    /// `depth` (the band's rows, from row `lo`, `ws` samples wide).
     fn raster_rows(
         color: &mut [u32],
         depth: &mut [f32],
@@ -567,10 +640,10 @@ impl Renderer {
                 at: [at(0), at(1), at(2), at(3)],
                 d: [t.attrs[0][1], t.attrs[1][1], t.attrs[2][1], t.attrs[3][1]],
             };
-            let (row, band_row) = (y * ws, (y - lo) * ws);
+            let row = (y - lo) * ws;
             span.fill(
                 tex,
-                &mut color[band_row + xs..=band_row + xe],
+                &mut color[row + xs..=row + xe],
                 &mut depth[row + xs..=row + xe],
             );
         }
@@ -578,28 +651,78 @@ impl Renderer {
 
     /// Whether a world point is unoccluded in the last rendered frame: it projects into the
     /// image (undistorted) and no drawn surface in its 3x3 supersample neighbourhood is all
-    /// more than `tolerance_m` in front of it.
+    /// more than `tolerance_m` in front of it. `false` after [`Renderer::render_probed`]
+    /// (which answers its probes itself and keeps no whole-frame depth).
     pub fn is_visible(&self, camera: &Camera, p_world: &Point3<f64>, tolerance_m: f64) -> bool {
+        self.full_depth
+            && self.probe_site(camera, p_world).is_some_and(|site| {
+                site.seen_in(
+                    &self.inv_depth,
+                    0,
+                    self.height_ss,
+                    self.width_ss,
+                    self.height_ss,
+                    tolerance_m,
+                )
+            })
+    }
+
+    /// The supersample a world point falls on and its depth; `None` behind the near plane or
+    /// outside the image (not visible).
+    fn probe_site(&self, camera: &Camera, p_world: &Point3<f64>) -> Option<ProbeSite> {
         let p = camera.world_from_camera.inverse_transform_point(p_world);
         if p.z <= crate::camera::NEAR_PLANE_M {
-            return false;
+            return None;
         }
         let k = &self.intrinsics;
         let ss = f64::from(SUPERSAMPLE);
         let xs = (k.fx * p.x / p.z + k.cx + 0.5) * ss;
         let ys = (k.fy * p.y / p.z + k.cy + 0.5) * ss;
         if !(xs >= 0.0 && ys >= 0.0 && xs < self.width_ss as f64 && ys < self.height_ss as f64) {
-            return false;
+            return None;
         }
-        let (xi, yi) = (xs as isize, ys as isize);
+        Some(ProbeSite {
+            x: xs as isize,
+            y: ys as isize,
+            z: p.z,
+        })
+    }
+}
+
+/// A point asked about by [`Renderer::is_visible`]: its supersample and depth (metres).
+#[derive(Debug, Clone, Copy)]
+struct ProbeSite {
+    x: isize,
+    y: isize,
+    z: f64,
+}
+
+impl ProbeSite {
+    /// Whether a sample of its 3x3 neighbourhood in rows `lo..hi` of a `ws x hs` raster is
+    /// empty or not more than `tolerance_m` in front of it; `depth` holds those rows.
+    fn seen_in(
+        &self,
+        depth: &[f32],
+        lo: usize,
+        hi: usize,
+        ws: usize,
+        hs: usize,
+        tolerance_m: f64,
+    ) -> bool {
         for dy in -1..=1isize {
             for dx in -1..=1isize {
-                let (x, y) = (xi + dx, yi + dy);
-                if x < 0 || y < 0 || x as usize >= self.width_ss || y as usize >= self.height_ss {
+                let (x, y) = (self.x + dx, self.y + dy);
+                if x < 0 || y < 0 || x as usize >= ws || y as usize >= hs {
                     continue;
                 }
-                let iz = self.inv_depth[y as usize * self.width_ss + x as usize];
-                if iz <= 0.0 || 1.0 / f64::from(iz) >= p.z - tolerance_m {
+                let y = y as usize;
+                if y < lo || y >= hi {
+                    continue;
+                }
+                let Some(&iz) = depth.get((y - lo) * ws + x as usize) else {
+                    continue;
+                };
+                if iz <= 0.0 || 1.0 / f64::from(iz) >= self.z - tolerance_m {
                     return true;
                 }
             }
@@ -712,18 +835,58 @@ fn gains(lighting: &Lighting) -> [u32; 3] {
         .map(|t| ((t * lighting.exposure * 256.0).round() as u32).min(4096))
 }
 
+/// Reused row buffers of [`resolve_rows`].
+#[derive(Debug, Clone, Default)]
+struct ResolveScratch {
+    /// Per output pixel of a row and channel (`[r, g, b]`): mean * gain in 1/16 DN, plus the
+    /// 8 that rounds the final `>> 4`.
+    value: [Vec<i32>; 3],
+    /// The row's channel values in output order with noise added, `>> 4`, not yet clamped.
+    noisy: Vec<i16>,
+}
+
 /// Box-filters supersample rows (`color`, an even number of rows of width `ws`) into output
-/// rows `out`, with gain and noise.
-fn resolve_rows(color: &[u32], ws: usize, out: &mut [u8], noise: &mut Noise<'_>, gain: [u32; 3]) {
+/// rows `out`, with gain and noise: the same arithmetic as [`Noise::write`] per pixel, split
+/// into passes so that only the noise stream (a chain from pixel to pixel) and its table
+/// look-ups stay scalar; the box filter and gain, and the final clamp, are vectorised.
+fn resolve_rows(
+    color: &[u32],
+    ws: usize,
+    out: &mut [u8],
+    noise: &mut Noise<'_>,
+    gain: [u32; 3],
+    scratch: &mut ResolveScratch,
+) {
     let w = ws / 2;
+    for v in &mut scratch.value {
+        v.resize(w, 0);
+    }
+    scratch.noisy.resize(3 * w, 0);
+    let [vr, vg, vb] = &mut scratch.value;
+    let (vr, vg, vb) = (&mut vr[..w], &mut vg[..w], &mut vb[..w]);
+    let noisy = &mut scratch.noisy[..3 * w];
+    let scaled = |sum: u32, gain: u32| ((sum.wrapping_mul(gain) >> 6) as i32).wrapping_add(8);
     for (pair, out_row) in color.chunks_exact(2 * ws).zip(out.chunks_exact_mut(w * 3)) {
         let (top, bottom) = pair.split_at(ws);
-        for ((o, t), b) in out_row
+        let (top, bottom) = (&top[..2 * w], &bottom[..2 * w]);
+        for x in 0..w {
+            let [r, g, b] = box_sum([top[2 * x], top[2 * x + 1], bottom[2 * x], bottom[2 * x + 1]]);
+            vr[x] = scaled(r, gain[0]);
+            vg[x] = scaled(g, gain[1]);
+            vb[x] = scaled(b, gain[2]);
+        }
+        for (o, ((&r, &g), &b)) in noisy
             .chunks_exact_mut(3)
-            .zip(top.chunks_exact(2))
-            .zip(bottom.chunks_exact(2))
+            .zip(vr.iter().zip(vg.iter()).zip(vb.iter()))
         {
-            noise.write(o, box_sum([t[0], t[1], b[0], b[1]]), gain);
+            let n = noise.next();
+            // (At most 2^16 + 2^15 + 8 before the shift: no overflow, and it fits an i16 after.)
+            o[0] = (r.wrapping_add(noise.value(n, 0)) >> 4) as i16;
+            o[1] = (g.wrapping_add(noise.value(n, 1)) >> 4) as i16;
+            o[2] = (b.wrapping_add(noise.value(n, 2)) >> 4) as i16;
+        }
+        for (o, &v) in out_row.iter_mut().zip(noisy.iter()) {
+            *o = v.clamp(0, 255) as u8;
         }
     }
 }
@@ -770,18 +933,30 @@ struct Noise<'a> {
 }
 
 impl Noise<'_> {
-    /// Writes one output pixel: `sums` (4-sample channel sums) times `gain`, plus noise.
+    /// The next draw of the stream (one per output pixel).
     #[inline]
-    fn write(&mut self, out: &mut [u8], sums: [u32; 3], gain: [u32; 3]) {
+    fn next(&mut self) -> u64 {
         let mut s = self.state;
         s ^= s >> 12;
         s ^= s << 25;
         s ^= s >> 27;
         self.state = s;
-        let r = s.wrapping_mul(0x2545_F491_4F6C_DD1D);
+        s.wrapping_mul(0x2545_F491_4F6C_DD1D)
+    }
+
+    /// Channel `c`'s noise of draw `r`, 1/16 DN.
+    #[inline]
+    fn value(&self, r: u64, c: usize) -> i32 {
+        i32::from(self.table[((r >> (12 * c)) as usize) & (NOISE_TABLE - 1)])
+    }
+
+    /// Writes one output pixel: `sums` (4-sample channel sums) times `gain`, plus noise.
+    #[inline]
+    fn write(&mut self, out: &mut [u8], sums: [u32; 3], gain: [u32; 3]) {
+        let r = self.next();
         for (c, o) in out.iter_mut().enumerate().take(3) {
             let v = (sums[c].wrapping_mul(gain[c]) >> 6) as i32; // 1/16 DN
-            let n = i32::from(self.table[((r >> (12 * c)) as usize) & (NOISE_TABLE - 1)]);
+            let n = self.value(r, c);
             // (Wrapping: no overflow checks in the dev profile `cargo xtask` runs in; the sum is
             // at most 2^18 + 2^15 anyway.)
             *o = (v.wrapping_add(n).wrapping_add(8) >> 4).clamp(0, 255) as u8;
@@ -790,14 +965,16 @@ impl Noise<'_> {
 }
 
 struct TextureView<'a> {
+    /// Exactly `mask + 1` texels, so that `texels[index & mask]` needs no bounds check.
     texels: &'a [u32],
     w: f32,
     h: f32,
     /// Texel index of 16.16 coordinates `(u, v)`:
-    /// `((v >> v_shift) & v_mask) | ((u >> 16) & w_mask)`.
+    /// `((v >> v_shift) & v_mask) | ((u >> 16) & w_mask)` (at most `mask`).
     w_mask: i32,
     v_shift: u32,
     v_mask: i32,
+    mask: usize,
 }
 
 impl<'a> TextureView<'a> {
@@ -805,13 +982,21 @@ impl<'a> TextureView<'a> {
         // Generated textures are at most 2^9 texels a side.
         let (w_log2, h_log2) = t.log2_sizes();
         let (w_log2, h_log2) = (w_log2.min(12), h_log2.min(12));
+        let mask = (1usize << (w_log2 + h_log2)) - 1;
+        // A texture always has its `width * height` texels; were it short, it draws black
+        // (as an out-of-range texel did) rather than panic.
+        let (texels, mask, w_log2, h_log2) = match t.texels().get(..=mask) {
+            Some(texels) => (texels, mask, w_log2, h_log2),
+            None => (&[0u32][..], 0, 0, 0),
+        };
         Self {
-            texels: t.texels(),
+            texels,
             w: (1u32 << w_log2) as f32,
             h: (1u32 << h_log2) as f32,
             w_mask: (1i32 << w_log2) - 1,
             v_shift: 16 - w_log2,
             v_mask: ((1i32 << h_log2) - 1) << w_log2,
+            mask,
         }
     }
 }
@@ -819,6 +1004,7 @@ impl<'a> TextureView<'a> {
 /// Samples per sub-span: texture coordinates and light are exact (perspective-correct) at
 /// sub-span ends and affine in between (one division per 32 supersamples, 16 output pixels).
 const SUB_SPAN: usize = 32;
+const _: () = assert!(SUB_SPAN.is_power_of_two(), "1/SUB_SPAN must be exact");
 
 /// 16.16 fixed point, wrapping (texture coordinates wrap at power-of-two sizes anyway, so
 /// only the low bits matter); NaN becomes 0.
@@ -837,6 +1023,8 @@ struct Span {
 
 impl Span {
     /// Shades the samples that pass the depth test (`color` and `depth` cover `x0..=x1`).
+    /// Out of line: inlined into `render`, its loop kept several values on the stack.
+    #[inline(never)]
     fn fill(&self, tex: &TextureView<'_>, color: &mut [u32], depth: &mut [f32]) {
         let n = self.x1 - self.x0;
         // Perspective-correct texture coordinates (texels) and light (1/256) at sample `i`;
@@ -851,20 +1039,43 @@ impl Span {
                 ((self.at[3] + self.d[3] * f) * z * 256.0).clamp(0.01, 256.5),
             ]
         };
+        // The 16.16 start and steps of sub-span `i0..i1` from its exact ends `a` and `b`
+        // (dividing by a full sub-span's power-of-two length as a multiplication: the same
+        // correctly rounded quotient, without the division's latency).
+        let params = |a: [f32; 3], b: [f32; 3], i0: usize, i1: usize| {
+            let step = |d: f32| {
+                if i1 - i0 == SUB_SPAN {
+                    fixed(d * (1.0 / SUB_SPAN as f32))
+                } else {
+                    fixed(d / (i1 - i0).max(1) as f32)
+                }
+            };
+            [
+                fixed(a[0]),
+                step(b[0] - a[0]),
+                fixed(a[1]),
+                step(b[1] - a[1]),
+                fixed(a[2]),
+                step(b[2] - a[2]),
+            ]
+        };
         let mut iz = self.at[0];
         let diz = self.d[0];
-        let mut a = exact(0);
-        let mut i0 = 0;
+        let (mut i0, mut i1) = (0, SUB_SPAN.min(n));
+        let a = exact(0);
+        let mut b = if i1 > i0 { exact(i1) } else { a };
+        let mut p = params(a, b, i0, i1);
         let (mut color, mut depth) = (color, depth);
         loop {
-            let i1 = (i0 + SUB_SPAN).min(n);
             let last = i1 == n;
-            let b = if i1 > i0 { exact(i1) } else { a };
-            let steps = (i1 - i0).max(1) as f32;
-            let (mut u, mut v, mut l) = (fixed(a[0]), fixed(a[1]), fixed(a[2]));
-            let du = fixed((b[0] - a[0]) / steps);
-            let dv = fixed((b[1] - a[1]) / steps);
-            let dl = fixed((b[2] - a[2]) / steps);
+            // The next sub-span's set-up before this one's shading: it does not depend on
+            // the shading, so the CPU runs its divisions and conversions alongside the loop
+            // instead of the loop waiting for them.
+            let next = (!last).then(|| {
+                let i2 = (i1 + SUB_SPAN).min(n);
+                let c = exact(i2);
+                (i2, c, params(b, c, i1, i2))
+            });
             // Samples i0..i1, and i1 itself on the last sub-span.
             let count = (i1 - i0 + usize::from(last))
                 .min(color.len())
@@ -872,28 +1083,48 @@ impl Span {
             let (c_now, c_rest) = std::mem::take(&mut color).split_at_mut(count);
             let (d_now, d_rest) = std::mem::take(&mut depth).split_at_mut(count);
             (color, depth) = (c_rest, d_rest);
-            for (c, d) in c_now.iter_mut().zip(d_now.iter_mut()) {
-                if iz > *d {
-                    let index = ((v >> tex.v_shift) & tex.v_mask) | ((u >> 16) & tex.w_mask);
-                    let texel = tex.texels.get(index as usize).copied().unwrap_or(0);
-                    let li = (l >> 16) as u32;
-                    let rb = (texel & 0x00ff_00ff).wrapping_mul(li) >> 8 & 0x00ff_00ff;
-                    let g = (texel & 0x0000_ff00).wrapping_mul(li) >> 8 & 0x0000_ff00;
-                    *c = rb | g;
-                    *d = iz;
-                }
-                iz += diz;
-                u = u.wrapping_add(du);
-                v = v.wrapping_add(dv);
-                l = l.wrapping_add(dl);
+            iz = shade(c_now, d_now, tex, [iz, diz], p);
+            match next {
+                Some((i2, c, q)) if !color.is_empty() => (i0, i1, b, p) = (i1, i2, c, q),
+                _ => break,
             }
-            if last || color.is_empty() {
-                break;
-            }
-            a = b;
-            i0 = i1;
         }
     }
+}
+
+/// Shades the samples of one sub-span that pass the depth test: `iz` (`1/z`) and its step,
+/// `[u, du, v, dv, l, dl]` the 16.16 texel coordinates and light (1/256) and their steps.
+/// Returns `1/z` after the last sample.
+#[inline(always)]
+fn shade(
+    color: &mut [u32],
+    depth: &mut [f32],
+    tex: &TextureView<'_>,
+    [mut iz, diz]: [f32; 2],
+    [mut u, du, mut v, dv, mut l, dl]: [i32; 6],
+) -> f32 {
+    // Sliced to its known length so that the masked index needs no bounds check.
+    let mask = tex.mask;
+    let texels = &tex.texels[..=mask];
+    let (v_shift, v_mask, w_mask) = (tex.v_shift, tex.v_mask as u32, tex.w_mask as u32);
+    for (c, d) in color.iter_mut().zip(depth.iter_mut()) {
+        if iz > *d {
+            // (Logical shifts: the masks keep no bit that an arithmetic shift would set.)
+            let (uu, vv) = (u as u32, v as u32);
+            let index = ((vv >> v_shift) & v_mask) | ((uu >> 16) & w_mask);
+            let texel = texels[index as usize & mask];
+            let li = (l >> 16) as u32;
+            let rb = (texel & 0x00ff_00ff).wrapping_mul(li) >> 8 & 0x00ff_00ff;
+            let g = (texel & 0x0000_ff00).wrapping_mul(li) >> 8 & 0x0000_ff00;
+            *c = rb | g;
+            *d = iz;
+        }
+        iz += diz;
+        u = u.wrapping_add(du);
+        v = v.wrapping_add(dv);
+        l = l.wrapping_add(dl);
+    }
+    iz
 }
 
 #[cfg(test)]
@@ -945,6 +1176,51 @@ mod tests {
             !r.is_visible(&cam, &Point3::new(0.0, 0.1, 0.0), 0.005),
             "back face centre"
         );
+    }
+
+    #[test]
+    fn probed_render_answers_as_is_visible_does() {
+        // Two cubes, one partly hiding the other, and probes on a grid through both (many
+        // neighbourhoods straddle a band boundary, some leave the image).
+        let cam = small_camera();
+        let mut full = Renderer::new(cam.intrinsics, RenderSettings::default()).unwrap();
+        let mut probed = full.clone();
+        let mesh = Mesh::cuboid([0.2, 0.2, 0.2], 0.2);
+        let tex = Texture::generate(TextureKind::Cardboard, 3);
+        let item = |x: f64, y: f64| DrawItem {
+            mesh: &mesh,
+            texture: &tex,
+            world_from_object: Isometry3::translation(x, y, 0.0),
+            double_sided: false,
+        };
+        let items = [item(0.05, -0.15), item(-0.1, 0.1)];
+        let probes: Vec<Point3<f64>> = (0..=40)
+            .flat_map(|i| (0..=40).map(move |j| (i, j)))
+            .map(|(i, j)| {
+                let (x, y) = (f64::from(i) / 40.0 - 0.5, f64::from(j) / 40.0 - 0.5);
+                Point3::new(x * 0.9, y * 0.9, 0.1 - 0.2 * x * y)
+            })
+            .collect();
+        let lighting = Lighting::default();
+        let f = full.render(&cam, &lighting, &items, 3).unwrap();
+        let want: Vec<bool> = probes
+            .iter()
+            .map(|p| full.is_visible(&cam, p, 0.006))
+            .collect();
+        let (g, seen) = probed
+            .render_probed(&cam, &lighting, &items, 3, &probes, 0.006)
+            .unwrap();
+        assert_eq!(f, g);
+        assert_eq!(seen, want);
+        assert!(want.iter().any(|&v| v) && want.iter().any(|&v| !v));
+        // No whole-frame depth after a probed render; a plain render brings it back.
+        assert!(!probed.is_visible(&cam, &Point3::new(0.05, -0.3, 0.0), 0.006));
+        assert_eq!(probed.render(&cam, &lighting, &items, 3).unwrap(), f);
+        let again: Vec<bool> = probes
+            .iter()
+            .map(|p| probed.is_visible(&cam, p, 0.006))
+            .collect();
+        assert_eq!(again, want);
     }
 
     #[test]

@@ -170,6 +170,10 @@ impl std::fmt::Debug for RobotRig {
     }
 }
 
+/// Ground truth: a point is visible unless the rendered surface all around it is more than
+/// this far in front of it (metres; see `Renderer::is_visible`).
+const VISIBILITY_TOLERANCE_M: f64 = 0.006;
+
 /// A world ready to render frames.
 pub struct World {
     /// The settings it was built with.
@@ -600,16 +604,36 @@ impl World {
             .seed
             .wrapping_mul(0x9E37_79B9)
             .wrapping_add(u64::from(state.frame_index));
-        let frame = self
-            .renderer
-            .render(&self.camera, &lighting, &items, noise_seed)?;
+        // The ground truth asks which points are visible in the rendered depth. A dry run of
+        // `truth` collects them (whether it asks about a point depends only on projections, so
+        // the second run asks the same points in the same order), and the renderer answers
+        // them band by band instead of keeping a whole-frame depth buffer (faster: docs/SIM.md).
+        let mut probes = Vec::new();
+        self.truth(state, &mut |p| {
+            probes.push(*p);
+            false
+        });
+        let (frame, seen) = self.renderer.render_probed(
+            &self.camera,
+            &lighting,
+            &items,
+            noise_seed,
+            &probes,
+            VISIBILITY_TOLERANCE_M,
+        )?;
         drop(items);
-        let truth = self.truth(state);
+        let mut seen = seen.into_iter();
+        let truth = self.truth(state, &mut |_| seen.next().unwrap_or(false));
         Ok((frame, truth))
     }
 
-    /// The ground truth of `state` against the last rendered depth buffer.
-    fn truth(&self, state: &FrameState) -> FrameTruth {
+    /// The ground truth of `state`; `is_visible` says whether a world point is visible in the
+    /// rendered frame (asked only about points that project into the image).
+    fn truth(
+        &self,
+        state: &FrameState,
+        is_visible: &mut dyn FnMut(&Point3<f64>) -> bool,
+    ) -> FrameTruth {
         let pose = |b: Body| {
             if b == Body::Tool {
                 state.world_from_tool
@@ -617,7 +641,6 @@ impl World {
                 self.world_from_target
             }
         };
-        let tol = 0.006;
         let mut points = Vec::new();
         for part in &self.task.points {
             for (i, p) in part.points_m.iter().enumerate() {
@@ -631,7 +654,7 @@ impl World {
                     ),
                     None => (f64::NAN, f64::NAN, 0.0, false),
                 };
-                let visible = ok && self.renderer.is_visible(&self.camera, &w, tol);
+                let visible = ok && is_visible(&w);
                 points.push(PointTruth {
                     part: part.name.clone(),
                     body: part.body,
@@ -662,7 +685,7 @@ impl World {
                         self.camera
                             .project(&p)
                             .is_some_and(|pr| self.camera.in_image(pr.u_px, pr.v_px))
-                            && self.renderer.is_visible(&self.camera, &p, tol)
+                            && is_visible(&p)
                     })
                     .count();
                 let frac = seen as f64 / 9.0;

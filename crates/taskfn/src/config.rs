@@ -85,6 +85,12 @@ pub struct TaskFnConfig {
     /// Segment cap of the admissible space.
     #[config(default = 64)]
     pub max_segments: usize,
+    /// The selector's output is `b = B tanh(raw / B)` with `B` = this bound (0: unbounded).
+    /// Unbounded, VGS-IL's logits grew without limit once the softmax sharpened (GCR terms
+    /// in the thousands, docs/LEARNING.md) and the gradient through a saturated softmax
+    /// vanished; `B = 10` still lets one instance take all but `~N e^-20` of the weight.
+    #[config(default = 10.0)]
+    pub logit_bound: f64,
 }
 
 impl TaskFnConfig {
@@ -106,6 +112,13 @@ impl TaskFnConfig {
         range("layers", self.layers, 1, 16)?;
         range("top_p", self.top_p, 1, 65535)?;
         range("input_dim", self.input_dim, 1, 1 << 16)?;
+        if !(self.logit_bound.is_finite() && self.logit_bound >= 0.0) {
+            return Err(Error::OutOfRange {
+                field: "logit_bound",
+                value: self.logit_bound,
+                expected: "finite and >= 0",
+            });
+        }
         for c in self.cnn_channels {
             range("cnn_channels", c, 1, 4096)?;
         }

@@ -131,6 +131,9 @@ pub fn prepare(
     let seg0 = m * dim;
     values.extend_from_slice(&frame.rows.values[seg0..seg0 + 2 * s_in * dim]);
     let f = m_in + 2 * s_in;
+    if config.encoder == EncoderKind::Deep {
+        standardise_patches(&mut values, dim);
+    }
     let row_of = |node: geotask_geometry::Node| -> i64 {
         match node {
             geotask_geometry::Node::Keypoint(i) => i as i64,
@@ -317,6 +320,26 @@ impl TaskFunction {
         let device = device.device();
         let model = load_weights(&config, &dir.join(WEIGHTS_FILE), &device)?;
         Self::from_parts(config, model, device)
+    }
+}
+
+/// Smallest standard deviation a patch is divided by in [`standardise_patches`] (grey levels
+/// in `[0, 1]`): a flat patch stays flat instead of having its sensor noise blown up.
+pub const PATCH_MIN_STD: f32 = 0.02;
+
+/// Each `dim`-long patch row to zero mean and unit deviation (at most divided by
+/// [`PATCH_MIN_STD`]), as descriptor networks do: the deep encoder then sees contrast, not
+/// brightness, so lighting and a human hand vs a robot gripper change its input less, and
+/// its inputs are O(1) rather than grey levels clustered near their mean.
+fn standardise_patches(values: &mut [f32], dim: usize) {
+    for row in values.chunks_exact_mut(dim.max(1)) {
+        let n = row.len() as f32;
+        let mean = row.iter().sum::<f32>() / n;
+        let var = row.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / n;
+        let scale = 1.0 / var.sqrt().max(PATCH_MIN_STD);
+        for v in row.iter_mut() {
+            *v = (*v - mean) * scale;
+        }
     }
 }
 

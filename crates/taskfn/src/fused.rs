@@ -77,6 +77,7 @@ pub(crate) struct FusedWeights {
     sel_out: Dense,
     hidden: usize,
     layers: usize,
+    logit_bound: f32,
 }
 
 /// `exp(x)` in single precision (relative error ~2e-7 on the clamped range), written so the
@@ -121,6 +122,7 @@ impl FusedWeights {
             sel_out: Dense::from_burn(parts.sel_out)?,
             hidden: parts.hidden,
             layers: parts.layers,
+            logit_bound: parts.logit_bound,
         })
     }
 
@@ -236,7 +238,12 @@ impl FusedWeights {
         let mut hidden = self.sel_hidden.apply(z.view());
         hidden.mapv_inplace(|v| v.max(0.0));
         let b = self.sel_out.apply(hidden.view());
-        let b: Vec<f32> = b.into_iter().collect();
+        let bound = self.logit_bound;
+        let b: Vec<f32> = if bound > 0.0 {
+            b.into_iter().map(|v| (v / bound).tanh() * bound).collect()
+        } else {
+            b.into_iter().collect()
+        };
         let z: Vec<f32> = z.into_iter().collect();
         if b.iter().chain(&z).any(|v| !v.is_finite()) {
             return Err(Error::NonFinite {

@@ -3,7 +3,8 @@
 //! and the selector `U_k` giving `b_j`.
 //!
 //! Every weight is drawn from a `ChaCha8Rng` seeded by the caller (uniform `+-1/sqrt(fan_in)`,
-//! PyTorch's default bounds), so the same seed gives the same model bytes on every backend.
+//! PyTorch's default bounds, and He-uniform `+-sqrt(6/fan_in)` for the layers that feed a
+//! ReLU), so the same seed gives the same model bytes on every backend.
 
 use burn::module::{Module, Param};
 use burn::nn::{Linear, PaddingConfig2d, conv::Conv2d};
@@ -26,9 +27,22 @@ pub(crate) fn linear(
     bias: bool,
     device: &Device,
 ) -> Linear {
+    linear_with_gain(rng, d_in, d_out, bias, 1.0, device)
+}
+
+/// [`linear`] whose weight bound is `gain / sqrt(fan_in)`: `sqrt(6)` (He) for a layer
+/// feeding a ReLU, `sqrt(3)` for each half of a split layer whose sum feeds one.
+fn linear_with_gain(
+    rng: &mut ChaCha8Rng,
+    d_in: usize,
+    d_out: usize,
+    bias: bool,
+    gain: f32,
+    device: &Device,
+) -> Linear {
     let k = 1.0 / (d_in as f32).sqrt();
     let w = Tensor::<2>::from_data(
-        TensorData::new(uniform(rng, d_in * d_out, k), [d_in, d_out]),
+        TensorData::new(uniform(rng, d_in * d_out, gain * k), [d_in, d_out]),
         device,
     );
     let b = bias.then(|| {
@@ -46,8 +60,15 @@ pub(crate) fn linear(
 fn conv3x3_s2(rng: &mut ChaCha8Rng, c_in: usize, c_out: usize, device: &Device) -> Conv2d {
     let fan_in = c_in * 9;
     let k = 1.0 / (fan_in as f32).sqrt();
+    // He-uniform weights (every convolution feeds a ReLU): PyTorch's default bound shrinks
+    // the activations ~2.5x per layer, and after three convolutions, the GRU and the
+    // selector every instance's `b` started out nearly equal (measured: VGS-IL then sat at
+    // the uniform selection for epochs).
     let w = Tensor::<4>::from_data(
-        TensorData::new(uniform(rng, c_out * fan_in, k), [c_out, c_in, 3, 3]),
+        TensorData::new(
+            uniform(rng, c_out * fan_in, 6f32.sqrt() * k),
+            [c_out, c_in, 3, 3],
+        ),
         device,
     );
     let b = Tensor::<1>::from_data(TensorData::new(uniform(rng, c_out, k), [c_out]), device);
@@ -221,6 +242,8 @@ pub struct TaskFnModel {
     sel_hidden: Linear,
     sel_out: Linear,
     layers: usize,
+    /// `b = B tanh(raw / B)` with this `B` (0: unbounded); see [`TaskFnConfig::logit_bound`].
+    logit_bound: f32,
 }
 
 /// Borrowed layers of a [`TaskFnModel`].
@@ -233,6 +256,7 @@ pub(crate) struct ModelParts<'a> {
     pub(crate) sel_out: &'a Linear,
     pub(crate) hidden: usize,
     pub(crate) layers: usize,
+    pub(crate) logit_bound: f32,
 }
 
 /// What the network gives for one frame's instances.
@@ -296,12 +320,13 @@ impl TaskFnModel {
         Self {
             deep,
             descriptor,
-            msg_src: linear(&mut rng, h, h, false, device),
-            msg_dst: linear(&mut rng, h, h, true, device),
+            msg_src: linear_with_gain(&mut rng, h, h, false, 3f32.sqrt(), device),
+            msg_dst: linear_with_gain(&mut rng, h, h, true, 3f32.sqrt(), device),
             gru: GruCell::new(&mut rng, h, device),
-            sel_hidden: linear(&mut rng, h, h, true, device),
+            sel_hidden: linear_with_gain(&mut rng, h, h, true, 6f32.sqrt(), device),
             sel_out: linear(&mut rng, h, 1, true, device),
             layers: config.layers,
+            logit_bound: config.logit_bound as f32,
         }
     }
 
@@ -322,6 +347,7 @@ impl TaskFnModel {
             sel_out: &self.sel_out,
             hidden: self.gru.hidden,
             layers: self.layers,
+            logit_bound: self.logit_bound,
         }
     }
 
@@ -402,10 +428,15 @@ impl TaskFnModel {
             .reshape([p_count, n, hidden])
             .sum_dim(0)
             .reshape([n, hidden]);
-        let b = self
+        let raw = self
             .sel_out
             .forward(relu(self.sel_hidden.forward(z.clone())))
             .reshape([n]);
+        let b = if self.logit_bound > 0.0 {
+            (raw / self.logit_bound).tanh() * self.logit_bound
+        } else {
+            raw
+        };
         Some(FrameOutput { b, z })
     }
 }

@@ -12,8 +12,9 @@ use geotask_sim::task::ConstraintSpec;
 use geotask_sim::truth::Tolerances;
 use geotask_taskfn::EncoderKind;
 use geotask_trainers::cache::KeypointSelection;
+use geotask_trainers::vgsil::matched_selection_objective;
 use geotask_trainers::video::{default_cache_dir, list_videos, load_video};
-use geotask_trainers::{InMaxEnt, selection_objective};
+use geotask_trainers::{InMaxEnt, corresponding_instances, selection_objective};
 
 /// Arguments of `coverage`.
 #[derive(clap::Args)]
@@ -119,7 +120,48 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
                 uniform.push(vec![1.0 / space.len().max(1) as f64; space.len()]);
                 norms.push(n_j);
             }
+            // The same under the matched score form: over the instances that correspond
+            // between consecutive frames (the GCR correspondences).
+            let spaces: Vec<AdmissibleSpace> = v
+                .demo
+                .frames
+                .iter()
+                .map(|f| {
+                    AdmissibleSpace::build(
+                        args.constraint,
+                        f.points.len(),
+                        f.segments.len(),
+                        &admissible,
+                    )
+                })
+                .collect();
+            let mut pairs = Vec::new();
+            let (mut m_truth, mut m_uniform) = (Vec::new(), Vec::new());
+            for t in 0..spaces.len().saturating_sub(1) {
+                let p = corresponding_instances(&spaces[t], &spaces[t + 1], &v.demo.matches[t]);
+                let good: Vec<bool> = p
+                    .iter()
+                    .map(|&(i, j)| {
+                        correct[t].get(i).is_some_and(|&w| w > 0.0)
+                            && correct[t + 1].get(j).is_some_and(|&w| w > 0.0)
+                    })
+                    .collect();
+                let k = good.iter().filter(|&&g| g).count();
+                m_truth.push(if k == 0 {
+                    Vec::new()
+                } else {
+                    good.iter()
+                        .map(|&g| if g { 1.0 / k as f64 } else { 0.0 })
+                        .collect()
+                });
+                m_uniform.push(vec![1.0 / p.len().max(1) as f64; p.len()]);
+                pairs.push(p);
+            }
             let im = InMaxEnt::default();
+            let matched_truth =
+                matched_selection_objective(&im, args.beta, &norms, &pairs, &m_truth)?;
+            let matched_uniform =
+                matched_selection_objective(&im, args.beta, &norms, &pairs, &m_uniform)?;
             let truth_obj = selection_objective(&im, args.beta, &norms, &correct)?;
             let uniform_obj = selection_objective(&im, args.beta, &norms, &uniform)?;
             // The task's own image error over the video (ground truth, primary parts).
@@ -161,6 +203,8 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
                 "score_truth": truth_obj.map(|o| o.1),
                 "objective_uniform": uniform_obj.map(|o| o.0),
                 "score_uniform": uniform_obj.map(|o| o.1),
+                "matched_objective_truth": matched_truth.map(|o| o.0),
+                "matched_objective_uniform": matched_uniform.map(|o| o.0),
             }));
             let show = |o: Option<(f64, f64, usize)>| {
                 o.map_or("n/a".to_owned(), |(v, r, n)| {
@@ -172,6 +216,11 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
                 args.beta,
                 show(truth_obj),
                 show(uniform_obj)
+            ));
+            human.push_str(&format!(
+                "    matched form: ground-truth selection {}, uniform {}\n",
+                show(matched_truth),
+                show(matched_uniform)
             ));
         }
     }

@@ -66,6 +66,9 @@ pub struct Args {
     /// Error scale beta of the VGS-IL score.
     #[arg(long, default_value_t = 20.0)]
     pub beta: f64,
+    /// GCR weight (the thesis's regulariser; 0 disables it).
+    #[arg(long, default_value_t = 0.1)]
+    pub gcr_alpha: f64,
     /// Backend.
     #[arg(long, default_value = "flex")]
     pub device: DeviceChoice,
@@ -256,7 +259,7 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
                         beta: args.beta,
                         score: args.score,
                         rsw_lambda: 0.1,
-                        gcr_alpha: 0.1,
+                        gcr_alpha: args.gcr_alpha,
                         max_keypoints: args.max_keypoints,
                         max_segments: args.max_segments,
                         selection: args.selection,
@@ -312,6 +315,7 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
             "max_keypoints": args.max_keypoints, "max_segments": args.max_segments,
             "hidden": args.hidden, "layers": args.layers, "lr": args.lr, "beta": args.beta,
             "device": args.device.name(), "seed": args.seed,
+            "gcr_alpha": args.gcr_alpha, "score": args.score, "selection": args.selection,
         },
         "rows": results,
     });

@@ -223,6 +223,48 @@ pub fn selection_objective(
     Ok((n > 0).then(|| (value / n as f64, score_sum / n as f64, n)))
 }
 
+/// [`selection_objective`] for [`ScoreForm::Matched`]: transition `t` has the corresponding
+/// instances `pairs[t]` (`(j in t, j' in t+1)`) and `weights[t]` over them (empty: the
+/// transition does not count); `r_t = tanh(beta/2 sum_k w_k (||E_j(t)|| - ||E_j'(t+1)||))`.
+pub fn matched_selection_objective(
+    inmaxent: &InMaxEnt,
+    beta: f64,
+    norms: &[Vec<f64>],
+    pairs: &[Vec<(usize, usize)>],
+    weights: &[Vec<f64>],
+) -> Result<Option<(f64, f64, usize)>> {
+    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    let (mut value, mut score_sum, mut n) = (0.0, 0.0, 0usize);
+    for (t, (p, w)) in pairs.iter().zip(weights).enumerate() {
+        let (Some(a), Some(b)) = (norms.get(t), norms.get(t + 1)) else {
+            continue;
+        };
+        if w.is_empty() || w.len() != p.len() {
+            continue;
+        }
+        let fall: f64 = p
+            .iter()
+            .zip(w)
+            .map(|(&(i, j), w)| {
+                w * (a.get(i).copied().unwrap_or(0.0) - b.get(j).copied().unwrap_or(0.0))
+            })
+            .sum();
+        let r = (beta * fall / 2.0).tanh();
+        if !r.is_finite() {
+            return Err(Error::Invalid {
+                what: "selection",
+                detail: format!("non-finite score at transition {t}"),
+            });
+        }
+        let obj =
+            inmaxent.evaluate(r.clamp(-1.0, 1.0), PartitionEstimator::ClosedForm, &mut rng)?;
+        value += obj.value;
+        score_sum += r;
+        n += 1;
+    }
+    Ok((n > 0).then(|| (value / n as f64, score_sum / n as f64, n)))
+}
+
 /// The VGS-IL score `r = tanh((err_t - err_{t+1}) / 2)` of two frames' weighted errors
 /// (already scaled by `beta`): positive when the error falls.
 pub fn score(err_t: Tensor<1>, err_next: Tensor<1>) -> Tensor<1> {

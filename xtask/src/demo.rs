@@ -139,6 +139,7 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
         algo: "vgs-il".to_owned(),
         seed: 0,
         epochs: args.epochs,
+        patience: 8,
         device: geotask_taskfn::DeviceChoice::default(),
         resume: false,
         hidden: 32,

@@ -190,6 +190,12 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
     let (mut acc_sum, mut acc_n, mut con_sum, mut con_n) = (0.0, 0usize, 0.0, 0usize);
     let (mut reach_sum, mut reach_n) = (0.0, 0usize);
     let mut reachable_per_video = Vec::new();
+    let mut objectives_per_video = Vec::new();
+    // The training run's beta (train.json), for the objective of the selections.
+    let trained_beta = std::fs::read(args.model.join("train.json"))
+        .ok()
+        .and_then(|b| serde_json::from_slice::<serde_json::Value>(&b).ok())
+        .and_then(|j| j["params"]["beta"].as_f64());
     for dir in &args.data {
         let cache_dir = args.cache.clone().unwrap_or_else(|| default_cache_dir(dir));
         for path in list_videos(dir)? {
@@ -219,6 +225,51 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
                 frames,
                 has_truth.then_some(&judge_fn as &dyn Fn(usize, &RankedInstance) -> bool),
             )?;
+            // What the training objective pays the model's top-1 selection, and the
+            // ground truth's, on this video (the beta the model was trained with).
+            let top1: Vec<Vec<f64>> = frames
+                .iter()
+                .zip(&eval.top)
+                .map(|(f, top)| {
+                    let n = geotask_geometry::AdmissibleSpace::build(
+                        kind,
+                        f.points.len(),
+                        f.segments.len(),
+                        &admissible,
+                    )
+                    .len();
+                    let mut w = vec![0.0; n];
+                    if let Some(slot) = top.first().and_then(|i| w.get_mut(i.instance)) {
+                        *slot = 1.0;
+                    }
+                    w
+                })
+                .collect();
+            let mut objective = serde_json::Value::Null;
+            if let Some(beta) = trained_beta {
+                let (t1, m1) =
+                    crate::candidates::objectives(kind, &v.demo, &admissible, beta, &top1)?;
+                let (tt, mt) = if has_truth {
+                    let w = crate::candidates::truth_weights(
+                        kind,
+                        frames,
+                        &truths,
+                        size,
+                        &tol,
+                        &admissible,
+                    );
+                    crate::candidates::objectives(kind, &v.demo, &admissible, beta, &w)?
+                } else {
+                    (None, None)
+                };
+                let o = |x: Option<(f64, f64, usize)>| x.map(|x| x.0);
+                objective = serde_json::json!({
+                    "beta": beta,
+                    "top1": {"thesis": o(t1), "matched": o(m1)},
+                    "truth": {"thesis": o(tt), "matched": o(mt)},
+                });
+            }
+            objectives_per_video.push(objective);
             if let Some(root) = &args.overlay {
                 let stem = path
                     .file_stem()
@@ -257,7 +308,11 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
     let reachable = (reach_n > 0).then(|| reach_sum / reach_n as f64);
     let pct = |v: Option<f64>| v.map_or("n/a".to_owned(), |a| format!("{:.1}%", 100.0 * a));
     let mut human = String::new();
-    for (v, r) in videos.iter().zip(&reachable_per_video) {
+    for ((v, r), o) in videos
+        .iter()
+        .zip(&reachable_per_video)
+        .zip(&objectives_per_video)
+    {
         human.push_str(&format!(
             "{}: {} frames, Acc {} (a correct candidate exists in {}), ConAcc {}\n",
             v.file,
@@ -266,6 +321,18 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
             pct(*r),
             v.con_acc.map_or("n/a".to_owned(), |c| format!("{c:.3}"))
         ));
+        if !o.is_null() {
+            let f =
+                |x: &serde_json::Value| x.as_f64().map_or("n/a".to_owned(), |x| format!("{x:.4}"));
+            human.push_str(&format!(
+                "    objective (beta {}): top-1 selection {} thesis / {} matched; ground truth {} / {}\n",
+                o["beta"],
+                f(&o["top1"]["thesis"]),
+                f(&o["top1"]["matched"]),
+                f(&o["truth"]["thesis"]),
+                f(&o["truth"]["matched"]),
+            ));
+        }
     }
     human.push_str(&format!(
         "mean Acc {} (reachable {}), mean ConAcc {}\n",
@@ -282,10 +349,10 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
             "acc": acc,
             "con_acc": con_acc,
             "reachable": reachable,
-            "videos": videos.iter().zip(&reachable_per_video).map(|(v, r)| {
+            "videos": videos.iter().zip(&reachable_per_video).zip(&objectives_per_video).map(|((v, r), o)| {
                 serde_json::json!({
                     "file": v.file, "acc": v.acc, "con_acc": v.con_acc, "frames": v.frames,
-                    "reachable": r,
+                    "reachable": r, "objective": o,
                 })
             }).collect::<Vec<_>>(),
             "notes": notes,

@@ -3,7 +3,7 @@
 //! Every subcommand prints a human-readable result, or with `--json` exactly one JSON document
 //! on stdout; logs and progress bars go to stderr. Errors print one line and exit non-zero.
 
-mod coverage;
+mod candidates;
 mod demo;
 mod eval;
 mod features;
@@ -66,7 +66,7 @@ enum Command {
     /// Table 5.1 on the simulator: train and evaluate each graph encoder per task.
     Table51(table51::Args),
     /// How often the candidates of simulated frames contain a correct instance (Acc's ceiling).
-    Coverage(coverage::Args),
+    Candidates(candidates::Args),
     // subcommands: add a variant above this line
 }
 
@@ -87,7 +87,7 @@ fn main() -> std::process::ExitCode {
         Command::Train(args) => train::run(args),
         Command::Eval(args) => eval::run(args),
         Command::Table51(args) => table51::run(args),
-        Command::Coverage(args) => coverage::run(args),
+        Command::Candidates(args) => candidates::run(args),
         // dispatch: add an arm above this line
     };
     match result {

@@ -66,6 +66,9 @@ pub struct Args {
     /// Error scale beta of the VGS-IL score.
     #[arg(long, default_value_t = 20.0)]
     pub beta: f64,
+    /// Early stopping patience in epochs (0 disables).
+    #[arg(long, default_value_t = 8)]
+    pub patience: usize,
     /// GCR weight (the thesis's regulariser; 0 disables it).
     #[arg(long, default_value_t = 0.1)]
     pub gcr_alpha: f64,
@@ -251,6 +254,7 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
                         algo: "vgs-il".to_owned(),
                         seed: args.seed,
                         epochs: args.epochs,
+                        patience: args.patience,
                         device: args.device,
                         resume: true,
                         hidden: args.hidden,
@@ -315,7 +319,7 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
             "max_keypoints": args.max_keypoints, "max_segments": args.max_segments,
             "hidden": args.hidden, "layers": args.layers, "lr": args.lr, "beta": args.beta,
             "device": args.device.name(), "seed": args.seed,
-            "gcr_alpha": args.gcr_alpha, "score": args.score, "selection": args.selection,
+            "gcr_alpha": args.gcr_alpha, "patience": args.patience, "score": args.score, "selection": args.selection,
         },
         "rows": results,
     });

@@ -30,6 +30,9 @@ pub struct Args {
     /// Seed of weights, shuffling and Monte-Carlo draws.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Early stopping: epochs without an objective gain before stopping (0 disables).
+    #[arg(long, default_value_t = 8)]
+    pub patience: usize,
     /// Maximum epochs.
     #[arg(long, default_value_t = 30)]
     pub epochs: usize,
@@ -141,6 +144,7 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
     }
     let params = VgsIlParams {
         epochs: args.epochs,
+        patience: args.patience,
         seed: args.seed,
         learning_rate: args.lr,
         beta: args.beta,

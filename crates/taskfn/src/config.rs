@@ -85,10 +85,12 @@ pub struct TaskFnConfig {
     /// Segment cap of the admissible space.
     #[config(default = 64)]
     pub max_segments: usize,
-    /// The selector's output is `b = B tanh(raw / B)` with `B` = this bound (0: unbounded).
-    /// Unbounded, VGS-IL's logits grew without limit once the softmax sharpened (GCR terms
-    /// in the thousands, docs/LEARNING.md) and the gradient through a saturated softmax
-    /// vanished; `B = 10` still lets one instance take all but `~N e^-20` of the weight.
+    /// The selector's output is `b = B tanh((raw - mean raw) / B)` over the frame's instances,
+    /// with `B` = this bound (0: unbounded, `b = raw`). Unbounded, VGS-IL's logits grew without
+    /// limit once the softmax sharpened (GCR terms in the thousands, docs/LEARNING.md); the
+    /// centring keeps a common offset (to which the softmax is blind) from drifting every
+    /// instance into the flat tails. `B = 10` still lets one instance take all but
+    /// `~N e^-20` of the weight.
     #[config(default = 10.0)]
     pub logit_bound: f64,
 }

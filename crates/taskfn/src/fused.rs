@@ -236,11 +236,17 @@ impl FusedWeights {
             z += &state.slice(s![p * n..(p + 1) * n, ..]);
         }
         let mut hidden = self.sel_hidden.apply(z.view());
-        hidden.mapv_inplace(|v| v.max(0.0));
+        let leak = crate::model::LEAK as f32;
+        hidden.mapv_inplace(|v| if v > 0.0 { v } else { leak * v });
         let b = self.sel_out.apply(hidden.view());
         let bound = self.logit_bound;
         let b: Vec<f32> = if bound > 0.0 {
-            b.into_iter().map(|v| (v / bound).tanh() * bound).collect()
+            // As the burn forward: centred on the frame's mean, then bounded.
+            let mean =
+                (b.iter().map(|&v| f64::from(v)).sum::<f64>() / b.len().max(1) as f64) as f32;
+            b.into_iter()
+                .map(|v| ((v - mean) / bound).tanh() * bound)
+                .collect()
         } else {
             b.into_iter().collect()
         };

@@ -8,12 +8,18 @@
 
 use burn::module::{Module, Param};
 use burn::nn::{Linear, PaddingConfig2d, conv::Conv2d};
-use burn::tensor::activation::{relu, sigmoid};
+use burn::tensor::activation::{leaky_relu, relu, sigmoid};
 use burn::tensor::{Device, Int, Tensor, TensorData};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
 use crate::config::{EncoderKind, TaskFnConfig};
+
+/// Negative slope of the leaky ReLUs of the deep encoder and the selector's hidden layer.
+/// With plain ReLUs, VGS-IL runs at lr 3e-3 died: every selector (or encoder) unit went
+/// negative for every input, `b` became one constant and no gradient reached anything again
+/// (measured on the simulated insertion demo: the GCR term exactly 0 from epoch 7 on).
+pub(crate) const LEAK: f64 = 0.01;
 
 fn uniform(rng: &mut ChaCha8Rng, n: usize, bound: f32) -> Vec<f32> {
     (0..n).map(|_| rng.random_range(-bound..=bound)).collect()
@@ -117,7 +123,7 @@ impl DeepEncoder {
         let (mut h, mut w) = (side_h, side_w);
         for conv in [&self.conv1, &self.conv2, &self.conv3] {
             let (y, ho, wo) = conv3x3_s2_channels_last(conv, x, h, w, &device);
-            x = relu(y);
+            x = leaky_relu(y, LEAK);
             (h, w) = (ho, wo);
         }
         let [_, _, c] = x.dims();
@@ -128,9 +134,9 @@ impl DeepEncoder {
     /// The reference path through burn's `Conv2d` (`[F, 1, P, P]` -> `[F, hidden]`).
     #[cfg(test)]
     pub(crate) fn forward_conv2d(&self, patches: Tensor<4>) -> Tensor<2> {
-        let x = relu(self.conv1.forward(patches));
-        let x = relu(self.conv2.forward(x));
-        let x = relu(self.conv3.forward(x));
+        let x = leaky_relu(self.conv1.forward(patches), LEAK);
+        let x = leaky_relu(self.conv2.forward(x), LEAK);
+        let x = leaky_relu(self.conv3.forward(x), LEAK);
         let [f, c, h, w] = x.dims();
         let pooled = x.reshape([f, c, h * w]).mean_dim(2).reshape([f, c]);
         self.proj.forward(pooled)
@@ -242,7 +248,8 @@ pub struct TaskFnModel {
     sel_hidden: Linear,
     sel_out: Linear,
     layers: usize,
-    /// `b = B tanh(raw / B)` with this `B` (0: unbounded); see [`TaskFnConfig::logit_bound`].
+    /// `b = B tanh((raw - mean raw) / B)` with this `B` (0: unbounded); see
+    /// [`TaskFnConfig::logit_bound`].
     logit_bound: f32,
 }
 
@@ -430,10 +437,14 @@ impl TaskFnModel {
             .reshape([n, hidden]);
         let raw = self
             .sel_out
-            .forward(relu(self.sel_hidden.forward(z.clone())))
+            .forward(leaky_relu(self.sel_hidden.forward(z.clone()), LEAK))
             .reshape([n]);
+        // Centred on the frame's mean, then bounded: the softmax over the frame is unchanged
+        // by the centring, and a common offset can no longer drift every instance into the
+        // bound's flat tails (which, measured, froze training: b constant, no gradient).
         let b = if self.logit_bound > 0.0 {
-            (raw / self.logit_bound).tanh() * self.logit_bound
+            let centred = raw.clone() - raw.mean();
+            (centred / self.logit_bound).tanh() * self.logit_bound
         } else {
             raw
         };

@@ -1,4 +1,4 @@
-//! `cargo xtask coverage`: how often a frame's candidates contain a correct instance at all
+//! `cargo xtask candidates`: how often a frame's candidates contain a correct instance at all
 //! (by the simulator's ground truth) under given feature settings — the ceiling on Acc that
 //! any selector faces, measured before training anything — and how the task's own image error
 //! (ground truth: pixels for PP/PL, the sine of the angle for LL) moves over each video.
@@ -16,7 +16,7 @@ use geotask_trainers::vgsil::matched_selection_objective;
 use geotask_trainers::video::{default_cache_dir, list_videos, load_video};
 use geotask_trainers::{InMaxEnt, corresponding_instances, selection_objective};
 
-/// Arguments of `coverage`.
+/// Arguments of `candidates`.
 #[derive(clap::Args)]
 pub struct Args {
     /// Videos with ground truth: directories (every `.mcap` inside) or files.
@@ -40,6 +40,98 @@ pub struct Args {
     /// Features cache directory (default: `.features-cache` inside each data directory).
     #[arg(long)]
     pub cache: Option<PathBuf>,
+}
+
+/// One selection's objective under both score forms: `(mean objective, mean score,
+/// transitions)` each (see `trainers::selection_objective`).
+pub(crate) type Objectives = (Option<(f64, f64, usize)>, Option<(f64, f64, usize)>);
+
+/// What VGS-IL's objective pays a selection (`weights[t]` over frame `t`'s instances) on a
+/// video, under the thesis score form and the matched one. For the matched form a
+/// corresponding pair `(j in t, j' in t+1)` weighs `weights[t][j] * weights[t+1][j']`,
+/// normalised per transition (a transition whose selections do not correspond is skipped).
+pub(crate) fn objectives(
+    kind: ConstraintKind,
+    demo: &geotask_trainers::Demo,
+    admissible: &AdmissibleParams,
+    beta: f64,
+    weights: &[Vec<f64>],
+) -> anyhow::Result<Objectives> {
+    let spaces: Vec<AdmissibleSpace> = demo
+        .frames
+        .iter()
+        .map(|f| AdmissibleSpace::build(kind, f.points.len(), f.segments.len(), admissible))
+        .collect();
+    let mut norms = Vec::with_capacity(spaces.len());
+    for (space, f) in spaces.iter().zip(&demo.frames) {
+        let mut n = vec![0.0; space.len()];
+        space.error_norms(&f.points, &f.segments, &mut n)?;
+        norms.push(n);
+    }
+    let mut pairs = Vec::new();
+    let mut matched = Vec::new();
+    for t in 0..spaces.len().saturating_sub(1) {
+        let p = corresponding_instances(&spaces[t], &spaces[t + 1], &demo.matches[t]);
+        let w: Vec<f64> = p
+            .iter()
+            .map(|&(i, j)| {
+                weights[t].get(i).copied().unwrap_or(0.0)
+                    * weights
+                        .get(t + 1)
+                        .and_then(|w| w.get(j))
+                        .copied()
+                        .unwrap_or(0.0)
+            })
+            .collect();
+        let total: f64 = w.iter().sum();
+        matched.push(if total > 0.0 {
+            w.iter().map(|x| x / total).collect()
+        } else {
+            Vec::new()
+        });
+        pairs.push(p);
+    }
+    let im = InMaxEnt::default();
+    Ok((
+        selection_objective(&im, beta, &norms, weights)?,
+        matched_selection_objective(&im, beta, &norms, &pairs, &matched)?,
+    ))
+}
+
+/// Per frame, uniform weights on the instances ground truth calls correct (empty where none).
+pub(crate) fn truth_weights(
+    kind: ConstraintKind,
+    frames: &[geotask_taskfn::FrameInput],
+    truths: &[Option<geotask_sim::truth::FrameTruth>],
+    size: ImageSize,
+    tol: &Tolerances,
+    admissible: &AdmissibleParams,
+) -> Vec<Vec<f64>> {
+    frames
+        .iter()
+        .zip(truths)
+        .map(|(frame, truth)| {
+            let space =
+                AdmissibleSpace::build(kind, frame.points.len(), frame.segments.len(), admissible);
+            let hits: Vec<bool> = space
+                .pairs()
+                .iter()
+                .map(|&p| {
+                    truth
+                        .as_ref()
+                        .is_some_and(|truth| crate::eval::judge(kind, frame, truth, size, tol, p))
+                })
+                .collect();
+            let k = hits.iter().filter(|&&h| h).count();
+            if k == 0 {
+                Vec::new()
+            } else {
+                hits.iter()
+                    .map(|&h| if h { 1.0 / k as f64 } else { 0.0 })
+                    .collect()
+            }
+        })
+        .collect()
 }
 
 /// The constraint type of a task's constraint.
@@ -71,7 +163,7 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
             let truths = crate::eval::truths_of(&v);
             anyhow::ensure!(
                 !truths.is_empty() && truths.iter().all(Option::is_some),
-                "{}: coverage needs the simulator's ground truth in every frame",
+                "{}: candidates needs the simulator's ground truth in every frame",
                 path.display()
             );
             let size = ImageSize::new(v.size.0, v.size.1)?;
@@ -88,82 +180,33 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
             n += 1;
             // What VGS-IL's objective pays the ground-truth selection (uniform weight on the
             // frame's correct instances) against the uniform selection over all of them.
-            let mut norms = Vec::with_capacity(v.demo.frames.len());
-            let mut correct = Vec::with_capacity(v.demo.frames.len());
-            let mut uniform = Vec::with_capacity(v.demo.frames.len());
-            for (frame, truth) in v.demo.frames.iter().zip(&truths) {
-                let space = AdmissibleSpace::build(
-                    args.constraint,
-                    frame.points.len(),
-                    frame.segments.len(),
-                    &admissible,
-                );
-                let mut n_j = vec![0.0; space.len()];
-                space.error_norms(&frame.points, &frame.segments, &mut n_j)?;
-                let hits: Vec<bool> = space
-                    .pairs()
-                    .iter()
-                    .map(|&p| {
-                        truth.as_ref().is_some_and(|truth| {
-                            crate::eval::judge(args.constraint, frame, truth, size, &tol, p)
-                        })
-                    })
-                    .collect();
-                let k = hits.iter().filter(|&&h| h).count();
-                correct.push(if k == 0 {
-                    Vec::new()
-                } else {
-                    hits.iter()
-                        .map(|&h| if h { 1.0 / k as f64 } else { 0.0 })
-                        .collect()
-                });
-                uniform.push(vec![1.0 / space.len().max(1) as f64; space.len()]);
-                norms.push(n_j);
-            }
-            // The same under the matched score form: over the instances that correspond
-            // between consecutive frames (the GCR correspondences).
-            let spaces: Vec<AdmissibleSpace> = v
+            let correct = truth_weights(
+                args.constraint,
+                &v.demo.frames,
+                &truths,
+                size,
+                &tol,
+                &admissible,
+            );
+            let uniform: Vec<Vec<f64>> = v
                 .demo
                 .frames
                 .iter()
                 .map(|f| {
-                    AdmissibleSpace::build(
+                    let n = AdmissibleSpace::build(
                         args.constraint,
                         f.points.len(),
                         f.segments.len(),
                         &admissible,
                     )
+                    .len();
+                    vec![1.0 / n.max(1) as f64; n]
                 })
                 .collect();
-            let mut pairs = Vec::new();
-            let (mut m_truth, mut m_uniform) = (Vec::new(), Vec::new());
-            for t in 0..spaces.len().saturating_sub(1) {
-                let p = corresponding_instances(&spaces[t], &spaces[t + 1], &v.demo.matches[t]);
-                let good: Vec<bool> = p
-                    .iter()
-                    .map(|&(i, j)| {
-                        correct[t].get(i).is_some_and(|&w| w > 0.0)
-                            && correct[t + 1].get(j).is_some_and(|&w| w > 0.0)
-                    })
-                    .collect();
-                let k = good.iter().filter(|&&g| g).count();
-                m_truth.push(if k == 0 {
-                    Vec::new()
-                } else {
-                    good.iter()
-                        .map(|&g| if g { 1.0 / k as f64 } else { 0.0 })
-                        .collect()
-                });
-                m_uniform.push(vec![1.0 / p.len().max(1) as f64; p.len()]);
-                pairs.push(p);
-            }
-            let im = InMaxEnt::default();
-            let matched_truth =
-                matched_selection_objective(&im, args.beta, &norms, &pairs, &m_truth)?;
-            let matched_uniform =
-                matched_selection_objective(&im, args.beta, &norms, &pairs, &m_uniform)?;
-            let truth_obj = selection_objective(&im, args.beta, &norms, &correct)?;
-            let uniform_obj = selection_objective(&im, args.beta, &norms, &uniform)?;
+            let (truth_obj, matched_truth) =
+                objectives(args.constraint, &v.demo, &admissible, args.beta, &correct)?;
+            let (uniform_obj, matched_uniform) =
+                objectives(args.constraint, &v.demo, &admissible, args.beta, &uniform)?;
             // The task's own image error over the video (ground truth, primary parts).
             let series: Vec<f64> = truths
                 .iter()

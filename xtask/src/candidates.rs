@@ -35,7 +35,7 @@ pub struct Args {
     #[arg(long, default_value = "spread")]
     pub selection: KeypointSelection,
     /// Error scale beta of the VGS-IL score, for the objective of the ground-truth selection.
-    #[arg(long, default_value_t = 20.0)]
+    #[arg(long, default_value_t = 1000.0)]
     pub beta: f64,
     /// Features cache directory (default: `.features-cache` inside each data directory).
     #[arg(long)]

@@ -64,8 +64,11 @@ pub struct Args {
     #[arg(long, default_value_t = 3e-3)]
     pub lr: f64,
     /// Error scale beta of the VGS-IL score.
-    #[arg(long, default_value_t = 20.0)]
+    #[arg(long, default_value_t = 1000.0)]
     pub beta: f64,
+    /// Weight of the goal term (0 = the thesis's loss).
+    #[arg(long, default_value_t = 0.0)]
+    pub goal_weight: f64,
     /// Early stopping patience in epochs (0 disables).
     #[arg(long, default_value_t = 8)]
     pub patience: usize,
@@ -264,6 +267,7 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
                         score: args.score,
                         rsw_lambda: 0.1,
                         gcr_alpha: args.gcr_alpha,
+                        goal_weight: args.goal_weight,
                         max_keypoints: args.max_keypoints,
                         max_segments: args.max_segments,
                         selection: args.selection,
@@ -319,7 +323,8 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
             "max_keypoints": args.max_keypoints, "max_segments": args.max_segments,
             "hidden": args.hidden, "layers": args.layers, "lr": args.lr, "beta": args.beta,
             "device": args.device.name(), "seed": args.seed,
-            "gcr_alpha": args.gcr_alpha, "patience": args.patience, "score": args.score, "selection": args.selection,
+            "gcr_alpha": args.gcr_alpha, "patience": args.patience,
+            "goal_weight": args.goal_weight, "score": args.score, "selection": args.selection,
         },
         "rows": results,
     });

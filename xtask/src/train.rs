@@ -52,7 +52,7 @@ pub struct Args {
     #[arg(long, default_value_t = 1e-3)]
     pub lr: f64,
     /// Error scale beta of the VGS-IL score (normalised image units).
-    #[arg(long, default_value_t = 20.0)]
+    #[arg(long, default_value_t = 1000.0)]
     pub beta: f64,
     /// Score form: `matched` (the error change of corresponding instances) or `thesis` (each
     /// frame's own weighted error, eq. 5.17).
@@ -61,6 +61,10 @@ pub struct Args {
     /// RSW weight lambda (thesis: 0.1).
     #[arg(long, default_value_t = 0.1)]
     pub rsw_lambda: f64,
+    /// Weight of the goal term (0 = the thesis's loss): the selected constraints' error,
+    /// relative to the frame's mean, on frames at the end of the demo.
+    #[arg(long, default_value_t = 0.0)]
+    pub goal_weight: f64,
     /// GCR weight.
     #[arg(long, default_value_t = 0.1)]
     pub gcr_alpha: f64,
@@ -151,6 +155,7 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
         score: args.score,
         rsw_lambda: args.rsw_lambda,
         gcr_alpha: args.gcr_alpha,
+        goal_weight: args.goal_weight,
         ..VgsIlParams::default()
     };
     std::fs::create_dir_all(&args.out)?;

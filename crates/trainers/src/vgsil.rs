@@ -74,7 +74,7 @@ impl std::str::FromStr for ScoreForm {
     }
 }
 
-/// VGS-IL hyper-parameters. Defaults: `beta = 20` (normalised image units), `lambda = 0.1`
+/// VGS-IL hyper-parameters. Defaults: `beta = 1000` (normalised image units: a 1-px step at 640 wide moves the score by ~0.9), `lambda = 0.1`
 /// (thesis), `alpha_gcr = 0.1`, `sigma0 = 0.55` (thesis), Monte Carlo with 64 samples, Adam
 /// with learning rate 1e-3, batches of 4 transitions, per-parameter gradient-norm clipping at
 /// 1.0, 30 epochs, early stopping after 8 epochs without an objective gain of 1e-4, a
@@ -88,6 +88,15 @@ pub struct VgsIlParams {
     pub score: ScoreForm,
     /// RSW weight `lambda`.
     pub rsw_lambda: f64,
+    /// Weight `gamma` of the goal term (0: off, the thesis's loss): every step also adds
+    /// `gamma * sum_j g_j ||E_j|| / mean_j ||E_j||` on one frame drawn from the last
+    /// `goal_share` of a demo, where the demonstrator has reached the goal — a visual-servoing
+    /// task's constraints are the ones whose error is zero there. See docs/LEARNING.md.
+    #[serde(default)]
+    pub goal_weight: f64,
+    /// Share of a demo's last frames that count as "at the goal" (default 0.05).
+    #[serde(default = "default_goal_share")]
+    pub goal_share: f64,
     /// GCR weight.
     pub gcr_alpha: f64,
     /// The InMaxEnt objective (human factor, score range).
@@ -112,12 +121,18 @@ pub struct VgsIlParams {
     pub seed: u64,
 }
 
+fn default_goal_share() -> f64 {
+    0.05
+}
+
 impl Default for VgsIlParams {
     fn default() -> Self {
         Self {
-            beta: 20.0,
+            beta: 1000.0,
             score: ScoreForm::Matched,
             rsw_lambda: 0.1,
+            goal_weight: 0.0,
+            goal_share: default_goal_share(),
             gcr_alpha: 0.1,
             inmaxent: InMaxEnt::default(),
             estimator: PartitionEstimator::MonteCarlo { samples: 64 },
@@ -155,6 +170,18 @@ impl VgsIlParams {
             ">= 0",
         )?;
         check("gcr_alpha", self.gcr_alpha, self.gcr_alpha >= 0.0, ">= 0")?;
+        check(
+            "goal_weight",
+            self.goal_weight,
+            self.goal_weight >= 0.0,
+            ">= 0",
+        )?;
+        check(
+            "goal_share",
+            self.goal_share,
+            self.goal_share > 0.0 && self.goal_share <= 1.0,
+            "(0, 1]",
+        )?;
         check(
             "learning_rate",
             self.learning_rate,
@@ -540,6 +567,7 @@ pub fn train(
         order.shuffle(&mut order_rng);
         let steps_per_epoch = order.len();
         let mut mc_rng = epoch_rng(params.seed, epoch, 2);
+        let mut goal_rng = epoch_rng(params.seed, epoch, 3);
         let mut sums = [0.0f64; 6];
         let mut count = 0usize;
         for (step, &(d, start, len)) in order.iter().enumerate() {
@@ -606,7 +634,19 @@ pub fn train(
                 count += 1;
                 terms.push(term);
             }
-            let loss = Tensor::cat(terms, 0).mean();
+            let mut loss = Tensor::cat(terms, 0).mean();
+            if params.goal_weight > 0.0 {
+                // One frame at the goal (the demo's last `goal_share`), drawn per step.
+                use rand::Rng;
+                let n = p.frames.len();
+                let tail = ((n as f64 * params.goal_share).ceil() as usize).clamp(1, n);
+                let tg = n - 1 - goal_rng.random_range(0..tail);
+                let o = forward(&model, &p.frames[tg], &config)?;
+                let g = softmax(o.b, 0);
+                let norms = p.norms[tg].clone();
+                let scale = 1.0 / f64::from(norms.clone().mean().into_scalar::<f32>()).max(1e-9);
+                loss = loss + (g * norms).sum() * (params.goal_weight * scale);
+            }
             let loss_val = f64::from(loss.clone().into_scalar::<f32>());
             if !loss_val.is_finite() {
                 return Err(Error::NonFiniteLoss {
@@ -937,8 +977,12 @@ mod tests {
 
     #[test]
     fn vgsil_learns_the_approaching_pair() {
-        // Both score forms must find it.
-        for form in [ScoreForm::Matched, ScoreForm::Thesis] {
+        // Both score forms must find it, and the goal term must not lose it.
+        for (form, goal_weight) in [
+            (ScoreForm::Matched, 0.0),
+            (ScoreForm::Thesis, 0.0),
+            (ScoreForm::Matched, 1.0),
+        ] {
             let sp = SyntheticParams::default();
             let (demo, _) = approaching_pair(&sp).unwrap();
             let (held_out, truth) = approaching_pair(&SyntheticParams {
@@ -947,9 +991,10 @@ mod tests {
                 ..sp.clone()
             })
             .unwrap();
-            let out = tmp(&format!("learn-{form:?}"));
+            let out = tmp(&format!("learn-{form:?}-{goal_weight}"));
             let params = VgsIlParams {
                 score: form,
+                goal_weight,
                 ..small_params(12)
             };
             let report = train(
@@ -971,7 +1016,7 @@ mod tests {
             let acc = eval.acc.unwrap();
             assert!(
                 acc >= 0.95,
-                "{form:?}: held-out top-1 accuracy {acc}; history {:?}",
+                "{form:?}, goal {goal_weight}: held-out top-1 accuracy {acc}; history {:?}",
                 report.history
             );
             std::fs::remove_dir_all(&out).unwrap();

@@ -12,9 +12,8 @@ use geotask_sim::task::ConstraintSpec;
 use geotask_sim::truth::Tolerances;
 use geotask_taskfn::EncoderKind;
 use geotask_trainers::cache::KeypointSelection;
-use geotask_trainers::vgsil::matched_selection_objective;
+use geotask_trainers::vgsil::demo_objectives;
 use geotask_trainers::video::{default_cache_dir, list_videos, load_video};
-use geotask_trainers::{InMaxEnt, corresponding_instances, selection_objective};
 
 /// Arguments of `candidates`.
 #[derive(clap::Args)]
@@ -40,62 +39,6 @@ pub struct Args {
     /// Features cache directory (default: `.features-cache` inside each data directory).
     #[arg(long)]
     pub cache: Option<PathBuf>,
-}
-
-/// One selection's objective under both score forms: `(mean objective, mean score,
-/// transitions)` each (see `trainers::selection_objective`).
-pub(crate) type Objectives = (Option<(f64, f64, usize)>, Option<(f64, f64, usize)>);
-
-/// What VGS-IL's objective pays a selection (`weights[t]` over frame `t`'s instances) on a
-/// video, under the thesis score form and the matched one. For the matched form a
-/// corresponding pair `(j in t, j' in t+1)` weighs `weights[t][j] * weights[t+1][j']`,
-/// normalised per transition (a transition whose selections do not correspond is skipped).
-pub(crate) fn objectives(
-    kind: ConstraintKind,
-    demo: &geotask_trainers::Demo,
-    admissible: &AdmissibleParams,
-    beta: f64,
-    weights: &[Vec<f64>],
-) -> anyhow::Result<Objectives> {
-    let spaces: Vec<AdmissibleSpace> = demo
-        .frames
-        .iter()
-        .map(|f| AdmissibleSpace::build(kind, f.points.len(), f.segments.len(), admissible))
-        .collect();
-    let mut norms = Vec::with_capacity(spaces.len());
-    for (space, f) in spaces.iter().zip(&demo.frames) {
-        let mut n = vec![0.0; space.len()];
-        space.error_norms(&f.points, &f.segments, &mut n)?;
-        norms.push(n);
-    }
-    let mut pairs = Vec::new();
-    let mut matched = Vec::new();
-    for t in 0..spaces.len().saturating_sub(1) {
-        let p = corresponding_instances(&spaces[t], &spaces[t + 1], &demo.matches[t]);
-        let w: Vec<f64> = p
-            .iter()
-            .map(|&(i, j)| {
-                weights[t].get(i).copied().unwrap_or(0.0)
-                    * weights
-                        .get(t + 1)
-                        .and_then(|w| w.get(j))
-                        .copied()
-                        .unwrap_or(0.0)
-            })
-            .collect();
-        let total: f64 = w.iter().sum();
-        matched.push(if total > 0.0 {
-            w.iter().map(|x| x / total).collect()
-        } else {
-            Vec::new()
-        });
-        pairs.push(p);
-    }
-    let im = InMaxEnt::default();
-    Ok((
-        selection_objective(&im, beta, &norms, weights)?,
-        matched_selection_objective(&im, beta, &norms, &pairs, &matched)?,
-    ))
 }
 
 /// Per frame, uniform weights on the instances ground truth calls correct (empty where none).
@@ -204,9 +147,9 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
                 })
                 .collect();
             let (truth_obj, matched_truth) =
-                objectives(args.constraint, &v.demo, &admissible, args.beta, &correct)?;
+                demo_objectives(args.constraint, &v.demo, &admissible, args.beta, &correct)?;
             let (uniform_obj, matched_uniform) =
-                objectives(args.constraint, &v.demo, &admissible, args.beta, &uniform)?;
+                demo_objectives(args.constraint, &v.demo, &admissible, args.beta, &uniform)?;
             // The task's own image error over the video (ground truth, primary parts).
             let series: Vec<f64> = truths
                 .iter()

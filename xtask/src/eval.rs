@@ -247,8 +247,13 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
                 .collect();
             let mut objective = serde_json::Value::Null;
             if let Some(beta) = trained_beta {
-                let (t1, m1) =
-                    crate::candidates::objectives(kind, &v.demo, &admissible, beta, &top1)?;
+                let (t1, m1) = geotask_trainers::vgsil::demo_objectives(
+                    kind,
+                    &v.demo,
+                    &admissible,
+                    beta,
+                    &top1,
+                )?;
                 let (tt, mt) = if has_truth {
                     let w = crate::candidates::truth_weights(
                         kind,
@@ -258,7 +263,7 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
                         &tol,
                         &admissible,
                     );
-                    crate::candidates::objectives(kind, &v.demo, &admissible, beta, &w)?
+                    geotask_trainers::vgsil::demo_objectives(kind, &v.demo, &admissible, beta, &w)?
                 } else {
                     (None, None)
                 };

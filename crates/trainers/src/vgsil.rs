@@ -292,6 +292,63 @@ pub fn matched_selection_objective(
     Ok((n > 0).then(|| (value / n as f64, score_sum / n as f64, n)))
 }
 
+/// One selection's objective under both score forms: `(mean objective, mean score,
+/// transitions)` each (see [`selection_objective`]).
+pub type Objectives = (Option<(f64, f64, usize)>, Option<(f64, f64, usize)>);
+
+/// What VGS-IL's objective pays a selection (`weights[t]` over frame `t`'s instances) on a
+/// video, under the thesis score form and the matched one. For the matched form a
+/// corresponding pair `(j in t, j' in t+1)` weighs `weights[t][j] * weights[t+1][j']`,
+/// normalised per transition (a transition whose selections do not correspond is skipped).
+pub fn demo_objectives(
+    kind: geotask_geometry::ConstraintKind,
+    demo: &Demo,
+    admissible: &geotask_geometry::AdmissibleParams,
+    beta: f64,
+    weights: &[Vec<f64>],
+) -> Result<Objectives> {
+    use geotask_geometry::AdmissibleSpace;
+    let spaces: Vec<AdmissibleSpace> = demo
+        .frames
+        .iter()
+        .map(|f| AdmissibleSpace::build(kind, f.points.len(), f.segments.len(), admissible))
+        .collect();
+    let mut norms = Vec::with_capacity(spaces.len());
+    for (space, f) in spaces.iter().zip(&demo.frames) {
+        let mut n = vec![0.0; space.len()];
+        space.error_norms(&f.points, &f.segments, &mut n)?;
+        norms.push(n);
+    }
+    let mut pairs = Vec::new();
+    let mut matched = Vec::new();
+    for t in 0..spaces.len().saturating_sub(1) {
+        let p = corresponding_instances(&spaces[t], &spaces[t + 1], &demo.matches[t]);
+        let w: Vec<f64> = p
+            .iter()
+            .map(|&(i, j)| {
+                weights[t].get(i).copied().unwrap_or(0.0)
+                    * weights
+                        .get(t + 1)
+                        .and_then(|w| w.get(j))
+                        .copied()
+                        .unwrap_or(0.0)
+            })
+            .collect();
+        let total: f64 = w.iter().sum();
+        matched.push(if total > 0.0 {
+            w.iter().map(|x| x / total).collect()
+        } else {
+            Vec::new()
+        });
+        pairs.push(p);
+    }
+    let im = InMaxEnt::default();
+    Ok((
+        selection_objective(&im, beta, &norms, weights)?,
+        matched_selection_objective(&im, beta, &norms, &pairs, &matched)?,
+    ))
+}
+
 /// The VGS-IL score `r = tanh((err_t - err_{t+1}) / 2)` of two frames' weighted errors
 /// (already scaled by `beta`): positive when the error falls.
 pub fn score(err_t: Tensor<1>, err_next: Tensor<1>) -> Tensor<1> {
@@ -910,6 +967,51 @@ mod tests {
                 .unwrap()
                 .is_none()
         );
+    }
+
+    #[test]
+    fn the_approaching_pair_out_earns_the_uniform_selection_on_a_demo() {
+        let sp = SyntheticParams::default();
+        let (demo, truth) = approaching_pair(&sp).unwrap();
+        let kind = geotask_geometry::ConstraintKind::PointToPoint;
+        let admissible = geotask_geometry::AdmissibleParams::default();
+        let spaces: Vec<_> = demo
+            .frames
+            .iter()
+            .map(|f| {
+                geotask_geometry::AdmissibleSpace::build(
+                    kind,
+                    f.points.len(),
+                    f.segments.len(),
+                    &admissible,
+                )
+            })
+            .collect();
+        let truth_w: Vec<Vec<f64>> = spaces
+            .iter()
+            .zip(&truth)
+            .map(|(s, pair)| {
+                s.pairs()
+                    .iter()
+                    .map(|p| f64::from(u8::from(p == pair)))
+                    .collect()
+            })
+            .collect();
+        let uniform: Vec<Vec<f64>> = spaces
+            .iter()
+            .map(|s| vec![1.0 / s.len() as f64; s.len()])
+            .collect();
+        let (t_thesis, t_matched) =
+            demo_objectives(kind, &demo, &admissible, 20.0, &truth_w).unwrap();
+        let (u_thesis, u_matched) =
+            demo_objectives(kind, &demo, &admissible, 20.0, &uniform).unwrap();
+        let (t_thesis, u_thesis) = (t_thesis.unwrap(), u_thesis.unwrap());
+        let (t_matched, u_matched) = (t_matched.unwrap(), u_matched.unwrap());
+        assert!(t_thesis.0 > u_thesis.0, "{t_thesis:?} vs {u_thesis:?}");
+        assert!(t_matched.0 > u_matched.0, "{t_matched:?} vs {u_matched:?}");
+        // Every transition counts for the thesis form; the matched form needs the pair matched.
+        assert_eq!(t_thesis.2, demo.frames.len() - 1);
+        assert!(t_matched.2 >= 1 && t_matched.2 <= demo.frames.len() - 1);
     }
 
     #[test]

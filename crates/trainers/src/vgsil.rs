@@ -1011,7 +1011,7 @@ mod tests {
         assert!(t_matched.0 > u_matched.0, "{t_matched:?} vs {u_matched:?}");
         // Every transition counts for the thesis form; the matched form needs the pair matched.
         assert_eq!(t_thesis.2, demo.frames.len() - 1);
-        assert!(t_matched.2 >= 1 && t_matched.2 <= demo.frames.len() - 1);
+        assert!(t_matched.2 >= 1 && t_matched.2 < demo.frames.len());
     }
 
     #[test]

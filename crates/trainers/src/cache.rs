@@ -318,13 +318,30 @@ pub fn cache_path(dir: &Path, stem: &str, hash: u64) -> PathBuf {
 
 const MAGIC: &[u8; 8] = b"GTFEAT01";
 
-/// Writes frames (and their matches) atomically in a compact binary layout:
-/// magic, JSON header length + JSON header (hash, per-frame point/segment counts and row
-/// dim, matches), then every frame's points, segment endpoints (f64) and rows (f32).
-pub fn save_frames(path: &Path, frames: &[FrameInput], matches: &[FrameMatches]) -> Result<()> {
+/// What a features cache records of its video besides the features, so that a cache hit
+/// needs no frame decoded: the frame size and every frame's time (to look its ground truth up).
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct VideoSource {
+    /// Frame width and height in pixels.
+    pub size_px: (u32, u32),
+    /// Each frame's log time, nanoseconds, in frame order.
+    pub times_nanos: Vec<u64>,
+}
+
+/// Writes frames (and their matches, and optionally their video's [`VideoSource`])
+/// atomically in a compact binary layout: magic, JSON header length + JSON header (hash,
+/// per-frame point/segment counts and row dim, matches, source), then every frame's points,
+/// segment endpoints (f64) and rows (f32).
+pub fn save_frames(
+    path: &Path,
+    frames: &[FrameInput],
+    matches: &[FrameMatches],
+    source: Option<&VideoSource>,
+) -> Result<()> {
     let header = serde_json::json!({
         "frames": frames.iter().map(|f| (f.feature_settings, f.points.len(), f.segments.len(), f.rows.dim)).collect::<Vec<_>>(),
         "matches": matches,
+        "source": source,
     });
     let header = serde_json::to_vec(&header).map_err(|e| io_err(path, e))?;
     let mut out = Vec::new();
@@ -352,8 +369,12 @@ pub fn save_frames(path: &Path, frames: &[FrameInput], matches: &[FrameMatches])
 
 type Header = (Vec<(u64, usize, usize, usize)>, Vec<FrameMatches>);
 
-/// Reads a file written by [`save_frames`]; a truncated or foreign file is a typed error.
-pub fn load_frames(path: &Path) -> Result<(Vec<FrameInput>, Vec<FrameMatches>)> {
+/// Frames, matches and (if recorded) the video's source, as [`load_frames`] reads them.
+pub type CachedFrames = (Vec<FrameInput>, Vec<FrameMatches>, Option<VideoSource>);
+
+/// Reads a file written by [`save_frames`]; a truncated or foreign file is a typed error. A
+/// file written before sources were recorded reads with `None` for it.
+pub fn load_frames(path: &Path) -> Result<CachedFrames> {
     let bytes = std::fs::read(path).map_err(|e| io_err(path, e))?;
     let bad = |detail: &str| Error::Invalid {
         what: "features cache",
@@ -373,6 +394,15 @@ pub fn load_frames(path: &Path) -> Result<(Vec<FrameInput>, Vec<FrameMatches>)> 
         serde_json::from_value(value["frames"].clone()).map_err(|e| bad(&e.to_string()))?;
     let matches: Vec<FrameMatches> =
         serde_json::from_value(value["matches"].clone()).map_err(|e| bad(&e.to_string()))?;
+    let source: Option<VideoSource> = match &value["source"] {
+        serde_json::Value::Null => None,
+        v => Some(serde_json::from_value(v.clone()).map_err(|e| bad(&e.to_string()))?),
+    };
+    if let Some(src) = &source
+        && src.times_nanos.len() != frames_meta.len()
+    {
+        return Err(bad("source times do not match the frame count"));
+    }
     let header: Header = (frames_meta, matches);
     let mut at = 16 + hlen;
     let mut take = |n: usize| -> Result<&[u8]> {
@@ -416,7 +446,7 @@ pub fn load_frames(path: &Path) -> Result<(Vec<FrameInput>, Vec<FrameMatches>)> 
     if at != bytes.len() {
         return Err(bad("trailing bytes"));
     }
-    Ok((frames, header.1))
+    Ok((frames, header.1, source))
 }
 
 #[cfg(test)]
@@ -507,10 +537,28 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("geotask-cache-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let path = cache_path(&dir, "v", 7);
-        save_frames(&path, &demo.frames, &demo.matches).unwrap();
-        let (frames, matches) = load_frames(&path).unwrap();
+        save_frames(&path, &demo.frames, &demo.matches, None).unwrap();
+        let (frames, matches, source) = load_frames(&path).unwrap();
+        assert_eq!(source, None);
         assert_eq!(frames, demo.frames);
         assert_eq!(matches, demo.matches);
+        // With the video's source recorded.
+        let src = VideoSource {
+            size_px: (64, 48),
+            times_nanos: vec![0, 33_333_333, 66_666_666],
+        };
+        save_frames(&path, &demo.frames, &demo.matches, Some(&src)).unwrap();
+        let (frames, _, source) = load_frames(&path).unwrap();
+        assert_eq!(frames, demo.frames);
+        assert_eq!(source, Some(src.clone()));
+        // A source whose times disagree with the frames is refused.
+        let wrong = VideoSource {
+            times_nanos: vec![0],
+            ..src
+        };
+        save_frames(&path, &demo.frames, &demo.matches, Some(&wrong)).unwrap();
+        assert!(load_frames(&path).is_err());
+        save_frames(&path, &demo.frames, &demo.matches, None).unwrap();
         let bytes = std::fs::read(&path).unwrap();
         std::fs::write(&path, &bytes[..bytes.len() - 3]).unwrap();
         assert!(load_frames(&path).is_err());

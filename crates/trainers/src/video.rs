@@ -12,7 +12,7 @@ use geotask_features::{FeatureExtractor, to_gray};
 use geotask_taskfn::FrameInput;
 
 use crate::cache::{
-    FeatureSettings, cache_path, frame_input, frame_matches, load_frames, save_frames,
+    FeatureSettings, VideoSource, cache_path, frame_input, frame_matches, load_frames, save_frames,
     select_features,
 };
 use crate::data::{Demo, FrameMatches};
@@ -128,21 +128,37 @@ pub fn load_video(
     let mut truth = Vec::with_capacity(video.len());
     let mut size = (0, 0);
     let (frames, matches, cached) = if cache.exists() {
-        for frame in frames_of(&video)? {
-            let frame = frame?;
-            size = (frame.image.width(), frame.image.height());
-            truth.push(video.ground_truth_at(frame.time_nanos).cloned());
+        let (f, m, source) = load_frames(&cache)?;
+        match source {
+            // Size and frame times recorded: no frame needs decoding.
+            Some(src) => {
+                size = src.size_px;
+                truth.extend(
+                    src.times_nanos
+                        .iter()
+                        .map(|&t| video.ground_truth_at(t).cloned()),
+                );
+            }
+            // A cache written before sources were recorded: decode for size and times.
+            None => {
+                for frame in frames_of(&video)? {
+                    let frame = frame?;
+                    size = (frame.image.width(), frame.image.height());
+                    truth.push(video.ground_truth_at(frame.time_nanos).cloned());
+                }
+            }
         }
-        let (f, m) = load_frames(&cache)?;
         (f, m, true)
     } else {
         let extractor = FeatureExtractor::new(settings.orb.clone(), settings.lines.clone())?;
         let mut frames: Vec<FrameInput> = Vec::with_capacity(video.len());
         let mut matches: Vec<FrameMatches> = Vec::new();
+        let mut times_nanos = Vec::with_capacity(video.len());
         let mut previous = None;
         for frame in frames_of(&video)? {
             let frame = frame?;
             size = (frame.image.width(), frame.image.height());
+            times_nanos.push(frame.time_nanos);
             truth.push(video.ground_truth_at(frame.time_nanos).cloned());
             let gray = to_gray(&frame.image)?;
             let features = select_features(&extractor.extract(&gray)?, settings);
@@ -161,7 +177,11 @@ pub fn load_video(
             previous = Some((input, features));
         }
         std::fs::create_dir_all(cache_dir).map_err(|e| crate::error::io_err(cache_dir, e))?;
-        save_frames(&cache, &frames, &matches)?;
+        let source = VideoSource {
+            size_px: size,
+            times_nanos,
+        };
+        save_frames(&cache, &frames, &matches, Some(&source))?;
         (frames, matches, false)
     };
     if frames.len() != truth.len() {
@@ -227,6 +247,9 @@ mod tests {
         let again = load_video(&frames, &settings(), &cache).unwrap();
         assert!(again.cached);
         assert_eq!(again.demo, first.demo);
+        // The hit reads size and ground truth from the cache, without decoding a frame.
+        assert_eq!(again.size, first.size);
+        assert_eq!(again.truth, first.truth);
         // Another setting: another cache file.
         let mut other = settings();
         other.max_keypoints = 10;

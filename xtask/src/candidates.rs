@@ -42,6 +42,11 @@ pub struct Args {
 }
 
 /// Per frame, uniform weights on the instances ground truth calls correct (empty where none).
+///
+/// With `coincident` (PP only), an instance counts only if its points lie on the *same*
+/// alternative `i` of the tool part and of the target part (corner `i` of the block and
+/// corner `i` of the marker): the pairs that coincide at the goal. Plain correctness accepts
+/// any alternative with any other, whose distance need not fall to zero.
 pub(crate) fn truth_weights(
     kind: ConstraintKind,
     frames: &[geotask_taskfn::FrameInput],
@@ -49,6 +54,7 @@ pub(crate) fn truth_weights(
     size: ImageSize,
     tol: &Tolerances,
     admissible: &AdmissibleParams,
+    coincident: bool,
 ) -> Vec<Vec<f64>> {
     frames
         .iter()
@@ -60,9 +66,13 @@ pub(crate) fn truth_weights(
                 .pairs()
                 .iter()
                 .map(|&p| {
-                    truth
-                        .as_ref()
-                        .is_some_and(|truth| crate::eval::judge(kind, frame, truth, size, tol, p))
+                    truth.as_ref().is_some_and(|truth| {
+                        if coincident {
+                            coincident_pp(frame, truth, size, tol, p)
+                        } else {
+                            crate::eval::judge(kind, frame, truth, size, tol, p)
+                        }
+                    })
                 })
                 .collect();
             let k = hits.iter().filter(|&&h| h).count();
@@ -75,6 +85,39 @@ pub(crate) fn truth_weights(
             }
         })
         .collect()
+}
+
+/// Whether PP instance `pair` joins alternative `i` of the tool part to alternative `i` of
+/// the target part (either order), both visible and within the keypoint radius.
+fn coincident_pp(
+    frame: &geotask_taskfn::FrameInput,
+    truth: &geotask_sim::truth::FrameTruth,
+    size: ImageSize,
+    tol: &Tolerances,
+    pair: [u16; 2],
+) -> bool {
+    let Some((tool, target)) = truth.constraints.iter().find_map(|c| match &c.spec {
+        ConstraintSpec::PointToPoint { tool, target } => Some((tool, target)),
+        _ => None,
+    }) else {
+        return false;
+    };
+    let px = |i: u16| frame.points.get(usize::from(i)).map(|&p| size.to_pixels(p));
+    let (Some(a), Some(b)) = (px(pair[0]), px(pair[1])) else {
+        return false;
+    };
+    let near = |part: &str, i: usize, (u, v): (f64, f64)| {
+        truth.points.iter().any(|p| {
+            p.part == part
+                && p.index == i
+                && p.visible
+                && (p.u_px - u).hypot(p.v_px - v) <= tol.keypoint_radius_px
+        })
+    };
+    let alternatives = truth.points.iter().filter(|p| &p.part == tool).count();
+    (0..alternatives).any(|i| {
+        (near(tool, i, a) && near(target, i, b)) || (near(tool, i, b) && near(target, i, a))
+    })
 }
 
 /// The constraint type of a task's constraint.
@@ -130,7 +173,23 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
                 size,
                 &tol,
                 &admissible,
+                false,
             );
+            let coincident = (args.constraint == ConstraintKind::PointToPoint).then(|| {
+                truth_weights(
+                    args.constraint,
+                    &v.demo.frames,
+                    &truths,
+                    size,
+                    &tol,
+                    &admissible,
+                    true,
+                )
+            });
+            let (coincident_obj, matched_coincident) = match &coincident {
+                Some(w) => demo_objectives(args.constraint, &v.demo, &admissible, args.beta, w)?,
+                None => (None, None),
+            };
             let uniform: Vec<Vec<f64>> = v
                 .demo
                 .frames
@@ -191,6 +250,8 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
                 "score_uniform": uniform_obj.map(|o| o.1),
                 "matched_objective_truth": matched_truth.map(|o| o.0),
                 "matched_objective_uniform": matched_uniform.map(|o| o.0),
+                "objective_coincident": coincident_obj.map(|o| o.0),
+                "matched_objective_coincident": matched_coincident.map(|o| o.0),
             }));
             let show = |o: Option<(f64, f64, usize)>| {
                 o.map_or("n/a".to_owned(), |(v, r, n)| {
@@ -208,6 +269,13 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
                 show(matched_truth),
                 show(matched_uniform)
             ));
+            if coincident.is_some() {
+                human.push_str(&format!(
+                    "    coincident pairs only (same alternative on tool and target): thesis form {}, matched {}\n",
+                    show(coincident_obj),
+                    show(matched_coincident)
+                ));
+            }
         }
     }
     let mean = (n > 0).then(|| sum / n as f64);

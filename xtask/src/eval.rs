@@ -255,6 +255,7 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
                     &top1,
                 )?;
                 let (tt, mt) = if has_truth {
+                    // The coincident pairs (same alternative on tool and target) for PP.
                     let w = crate::candidates::truth_weights(
                         kind,
                         frames,
@@ -262,6 +263,7 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
                         size,
                         &tol,
                         &admissible,
+                        kind == ConstraintKind::PointToPoint,
                     );
                     geotask_trainers::vgsil::demo_objectives(kind, &v.demo, &admissible, beta, &w)?
                 } else {

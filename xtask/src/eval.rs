@@ -270,10 +270,13 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
                     (None, None)
                 };
                 let o = |x: Option<(f64, f64, usize)>| x.map(|x| x.0);
+                let n = |x: Option<(f64, f64, usize)>| x.map(|x| x.2);
                 objective = serde_json::json!({
                     "beta": beta,
-                    "top1": {"thesis": o(t1), "matched": o(m1)},
-                    "truth": {"thesis": o(tt), "matched": o(mt)},
+                    "top1": {"thesis": o(t1), "matched": o(m1),
+                             "thesis_transitions": n(t1), "matched_transitions": n(m1)},
+                    "truth": {"thesis": o(tt), "matched": o(mt),
+                              "thesis_transitions": n(tt), "matched_transitions": n(mt)},
                 });
             }
             objectives_per_video.push(objective);
@@ -332,12 +335,16 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
             let f =
                 |x: &serde_json::Value| x.as_f64().map_or("n/a".to_owned(), |x| format!("{x:.4}"));
             human.push_str(&format!(
-                "    objective (beta {}): top-1 selection {} thesis / {} matched; ground truth {} / {}\n",
+                "    objective (beta {}): top-1 selection {} thesis ({} transitions) / {} matched ({}); ground truth {} ({}) / {} ({})\n",
                 o["beta"],
                 f(&o["top1"]["thesis"]),
+                o["top1"]["thesis_transitions"],
                 f(&o["top1"]["matched"]),
+                o["top1"]["matched_transitions"],
                 f(&o["truth"]["thesis"]),
+                o["truth"]["thesis_transitions"],
                 f(&o["truth"]["matched"]),
+                o["truth"]["matched_transitions"],
             ));
         }
     }

@@ -228,13 +228,20 @@ pub fn selection_objective(
         (!w.is_empty() && w.len() == n.len())
             .then(|| beta * w.iter().zip(n).map(|(w, n)| w * n).sum::<f64>())
     };
+    let scores = (0..norms.len().saturating_sub(1))
+        .filter_map(|t| Some((t, ((err(t)? - err(t + 1)?) / 2.0).tanh())));
+    summarise(inmaxent, scores)
+}
+
+/// `(mean objective, mean score, count)` of `(transition, r_t)` scores (closed-form `Z_t`);
+/// `None` if there are none, a typed error at the first non-finite score.
+fn summarise(
+    inmaxent: &InMaxEnt,
+    scores: impl Iterator<Item = (usize, f64)>,
+) -> Result<Option<(f64, f64, usize)>> {
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     let (mut value, mut score_sum, mut n) = (0.0, 0.0, 0usize);
-    for t in 0..norms.len().saturating_sub(1) {
-        let (Some(a), Some(b)) = (err(t), err(t + 1)) else {
-            continue;
-        };
-        let r = ((a - b) / 2.0).tanh();
+    for (t, r) in scores {
         if !r.is_finite() {
             return Err(Error::Invalid {
                 what: "selection",
@@ -260,36 +267,25 @@ pub fn matched_selection_objective(
     pairs: &[Vec<(usize, usize)>],
     weights: &[Vec<f64>],
 ) -> Result<Option<(f64, f64, usize)>> {
-    let mut rng = ChaCha8Rng::seed_from_u64(0);
-    let (mut value, mut score_sum, mut n) = (0.0, 0.0, 0usize);
-    for (t, (p, w)) in pairs.iter().zip(weights).enumerate() {
-        let (Some(a), Some(b)) = (norms.get(t), norms.get(t + 1)) else {
-            continue;
-        };
-        if w.is_empty() || w.len() != p.len() {
-            continue;
-        }
-        let fall: f64 = p
-            .iter()
-            .zip(w)
-            .map(|(&(i, j), w)| {
-                w * (a.get(i).copied().unwrap_or(0.0) - b.get(j).copied().unwrap_or(0.0))
-            })
-            .sum();
-        let r = (beta * fall / 2.0).tanh();
-        if !r.is_finite() {
-            return Err(Error::Invalid {
-                what: "selection",
-                detail: format!("non-finite score at transition {t}"),
-            });
-        }
-        let obj =
-            inmaxent.evaluate(r.clamp(-1.0, 1.0), PartitionEstimator::ClosedForm, &mut rng)?;
-        value += obj.value;
-        score_sum += r;
-        n += 1;
-    }
-    Ok((n > 0).then(|| (value / n as f64, score_sum / n as f64, n)))
+    let scores = pairs
+        .iter()
+        .zip(weights)
+        .enumerate()
+        .filter_map(|(t, (p, w))| {
+            let (a, b) = (norms.get(t)?, norms.get(t + 1)?);
+            if w.is_empty() || w.len() != p.len() {
+                return None;
+            }
+            let fall: f64 = p
+                .iter()
+                .zip(w)
+                .map(|(&(i, j), w)| {
+                    w * (a.get(i).copied().unwrap_or(0.0) - b.get(j).copied().unwrap_or(0.0))
+                })
+                .sum();
+            Some((t, (beta * fall / 2.0).tanh()))
+        });
+    summarise(inmaxent, scores)
 }
 
 /// One selection's objective under both score forms: `(mean objective, mean score,

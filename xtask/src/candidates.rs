@@ -166,16 +166,7 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
             n += 1;
             // What VGS-IL's objective pays the ground-truth selection (uniform weight on the
             // frame's correct instances) against the uniform selection over all of them.
-            let correct = truth_weights(
-                args.constraint,
-                &v.demo.frames,
-                &truths,
-                size,
-                &tol,
-                &admissible,
-                false,
-            );
-            let coincident = (args.constraint == ConstraintKind::PointToPoint).then(|| {
+            let weights_of = |coincident: bool| {
                 truth_weights(
                     args.constraint,
                     &v.demo.frames,
@@ -183,9 +174,12 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
                     size,
                     &tol,
                     &admissible,
-                    true,
+                    coincident,
                 )
-            });
+            };
+            let correct = weights_of(false);
+            let coincident =
+                (args.constraint == ConstraintKind::PointToPoint).then(|| weights_of(true));
             let (coincident_obj, matched_coincident) = match &coincident {
                 Some(w) => demo_objectives(args.constraint, &v.demo, &admissible, args.beta, w)?,
                 None => (None, None),

@@ -44,6 +44,25 @@ impl Dense {
         Ok(Self { weight, bias })
     }
 
+    /// The maps side by side: `x [W_1 | W_2 | ...] + [b_1 | b_2 | ...]` (a missing bias is
+    /// zero), so one GEMM packs `x` once for all of them.
+    fn stack(maps: &[&Dense]) -> Result<Self> {
+        let views: Vec<_> = maps.iter().map(|m| m.weight.view()).collect();
+        let weight = ndarray::concatenate(ndarray::Axis(1), &views)
+            .map_err(|_| shape_err("stacked weights with equal input sizes", 0, views.len()))?;
+        let bias = maps
+            .iter()
+            .flat_map(|m| match &m.bias {
+                Some(b) => b.to_vec(),
+                None => vec![0.0; m.weight.ncols()],
+            })
+            .collect::<Vec<f32>>();
+        Ok(Self {
+            weight,
+            bias: Some(Array1::from_vec(bias)),
+        })
+    }
+
     /// `x W + b`, `[R, d_in]` -> `[R, d_out]`.
     fn apply(&self, x: ArrayView2<'_, f32>) -> Array2<f32> {
         let mut out = Array2::zeros((x.nrows(), self.weight.ncols()));
@@ -69,10 +88,11 @@ fn shape_err(what: &'static str, expected: usize, actual: usize) -> Error {
 /// The graph encoder's and selector's weights as plain matrices.
 #[derive(Debug, Clone)]
 pub(crate) struct FusedWeights {
-    msg_src: Dense,
-    msg_dst: Dense,
+    /// `[W_s | W_d | W_h]` (`[h, 5h]`): the message maps of the source and destination state
+    /// and the GRU's state map, one GEMM per layer (measured at hidden 32: packing the state
+    /// matrix was 13% of inference when each of the three maps packed it again).
+    state_maps: Dense,
     gru_input: Dense,
-    gru_state: Dense,
     sel_hidden: Dense,
     sel_out: Dense,
     hidden: usize,
@@ -114,10 +134,12 @@ impl FusedWeights {
     pub(crate) fn from_model(model: &TaskFnModel) -> Result<Self> {
         let parts = model.parts();
         Ok(Self {
-            msg_src: Dense::from_burn(parts.msg_src)?,
-            msg_dst: Dense::from_burn(parts.msg_dst)?,
+            state_maps: Dense::stack(&[
+                &Dense::from_burn(parts.msg_src)?,
+                &Dense::from_burn(parts.msg_dst)?,
+                &Dense::from_burn(parts.gru_state)?,
+            ])?,
             gru_input: Dense::from_burn(parts.gru_input)?,
-            gru_state: Dense::from_burn(parts.gru_state)?,
             sel_hidden: Dense::from_burn(parts.sel_hidden)?,
             sel_out: Dense::from_burn(parts.sel_out)?,
             hidden: parts.hidden,
@@ -170,19 +192,14 @@ impl FusedWeights {
         let mut state = gather(&x);
         let mut messages = Array2::<f32>::zeros((p_count * n, h));
         for layer in 0..self.layers {
-            let (src, dst, gh) = if layer == 0 {
-                (
-                    gather(&self.msg_src.apply(x.view())),
-                    gather(&self.msg_dst.apply(x.view())),
-                    gather(&self.gru_state.apply(x.view())),
-                )
+            // [src | dst | gh] per state row: layer 0 maps the F node rows and gathers them.
+            let maps = if layer == 0 {
+                gather(&self.state_maps.apply(x.view()))
             } else {
-                (
-                    self.msg_src.apply(state.view()),
-                    self.msg_dst.apply(state.view()),
-                    self.gru_state.apply(state.view()),
-                )
+                self.state_maps.apply(state.view())
             };
+            let src = maps.slice(s![.., 0..h]);
+            let dst = maps.slice(s![.., h..2 * h]);
             // m_p = sum_{q in N(p)} relu(src_q + dst_p).
             messages.fill(0.0);
             for (p, nbrs) in neighbours.iter().enumerate() {
@@ -199,16 +216,17 @@ impl FusedWeights {
             let gi = self.gru_input.apply(messages.view());
             // GRU (PyTorch's GRUCell): r, u = s(gi + gh); n = tanh(gi_n + r gh_n);
             // h' = n + u (h - n). One pass per row over the three gate blocks.
-            let (Some(hs), Some(gis), Some(ghs)) =
-                (state.as_slice_mut(), gi.as_slice(), gh.as_slice())
+            let (Some(hs), Some(gis), Some(all)) =
+                (state.as_slice_mut(), gi.as_slice(), maps.as_slice())
             else {
                 return Err(shape_err("contiguous state and gate matrices", 3, 0));
             };
-            // Zipped slices (no bounds checks) so the loop vectorises.
+            // Zipped slices (no bounds checks) so the loop vectorises; a state row's GRU
+            // state map is the last 3h of its `maps` row.
             for ((hrow, girow), ghrow) in hs
                 .chunks_exact_mut(h)
                 .zip(gis.chunks_exact(3 * h))
-                .zip(ghs.chunks_exact(3 * h))
+                .zip(all.chunks_exact(5 * h).map(|row| &row[2 * h..]))
             {
                 let (gi_r, gi_rest) = girow.split_at(h);
                 let (gi_u, gi_n) = gi_rest.split_at(h);

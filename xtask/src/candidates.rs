@@ -11,7 +11,6 @@ use geotask_geometry::{AdmissibleParams, AdmissibleSpace, ConstraintKind, ImageS
 use geotask_sim::task::ConstraintSpec;
 use geotask_sim::truth::Tolerances;
 use geotask_taskfn::EncoderKind;
-use geotask_trainers::cache::KeypointSelection;
 use geotask_trainers::vgsil::demo_objectives;
 use geotask_trainers::video::{default_cache_dir, list_videos, load_video};
 
@@ -24,15 +23,9 @@ pub struct Args {
     /// Constraint type: pp, pl or ll.
     #[arg(long, default_value = "pp")]
     pub constraint: ConstraintKind,
-    /// Keypoints kept per frame.
-    #[arg(long, default_value_t = 60)]
-    pub max_keypoints: usize,
-    /// Segments kept per frame.
-    #[arg(long, default_value_t = 64)]
-    pub max_segments: usize,
-    /// How the kept keypoints are chosen: spread or strongest.
-    #[arg(long, default_value = "spread")]
-    pub selection: KeypointSelection,
+    /// Which candidates a frame offers.
+    #[command(flatten)]
+    pub features: crate::train::FeatureArgs,
     /// Error scale beta of the VGS-IL score, for the objective of the ground-truth selection.
     #[arg(long, default_value_t = 1000.0)]
     pub beta: f64,
@@ -133,11 +126,12 @@ fn spec_kind(spec: &ConstraintSpec) -> ConstraintKind {
 pub fn run(args: Args) -> anyhow::Result<Report> {
     let settings = crate::train::settings(
         EncoderKind::Deep,
-        args.max_keypoints,
-        args.max_segments,
-        args.selection,
+        args.features.max_keypoints,
+        args.features.max_segments,
+        args.features.selection,
     );
-    let admissible = AdmissibleParams::new(args.max_keypoints, args.max_segments)?;
+    let admissible =
+        AdmissibleParams::new(args.features.max_keypoints, args.features.max_segments)?;
     let mut videos = Vec::new();
     let mut human = String::new();
     let (mut sum, mut n) = (0.0, 0usize);

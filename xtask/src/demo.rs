@@ -150,9 +150,11 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
         rsw_lambda: 0.1,
         gcr_alpha: 0.1,
         goal_weight: 0.0,
-        max_keypoints: 30,
-        max_segments: 16,
-        selection: geotask_trainers::cache::KeypointSelection::default(),
+        features: crate::train::FeatureArgs {
+            max_keypoints: 30,
+            max_segments: 16,
+            selection: geotask_trainers::cache::KeypointSelection::default(),
+        },
         cache: None,
         out: model_dir.clone(),
     })

@@ -268,9 +268,11 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
                         rsw_lambda: 0.1,
                         gcr_alpha: args.gcr_alpha,
                         goal_weight: args.goal_weight,
-                        max_keypoints: args.max_keypoints,
-                        max_segments: args.max_segments,
-                        selection: args.selection,
+                        features: crate::train::FeatureArgs {
+                            max_keypoints: args.max_keypoints,
+                            max_segments: args.max_segments,
+                            selection: args.selection,
+                        },
                         cache: None,
                         out: run_dir.clone(),
                     })

@@ -68,6 +68,20 @@ pub struct Args {
     /// GCR weight.
     #[arg(long, default_value_t = 0.1)]
     pub gcr_alpha: f64,
+    /// Which candidates a frame offers.
+    #[command(flatten)]
+    pub features: FeatureArgs,
+    /// Features cache directory (default: `.features-cache` inside each data directory).
+    #[arg(long)]
+    pub cache: Option<PathBuf>,
+    /// Run directory.
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+/// The candidate settings shared by `train` and `candidates`.
+#[derive(clap::Args, Clone, Copy)]
+pub struct FeatureArgs {
     /// Keypoints kept per frame.
     #[arg(long, default_value_t = 60)]
     pub max_keypoints: usize,
@@ -78,12 +92,6 @@ pub struct Args {
     /// levels) or `strongest` (ORB's first).
     #[arg(long, default_value = "spread")]
     pub selection: KeypointSelection,
-    /// Features cache directory (default: `.features-cache` inside each data directory).
-    #[arg(long)]
-    pub cache: Option<PathBuf>,
-    /// Run directory.
-    #[arg(long)]
-    pub out: PathBuf,
 }
 
 /// The feature settings a run uses (also written as `features.json` beside the model).
@@ -116,9 +124,9 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
     );
     let settings = settings(
         args.encoder,
-        args.max_keypoints,
-        args.max_segments,
-        args.selection,
+        args.features.max_keypoints,
+        args.features.max_segments,
+        args.features.selection,
     );
     let hash = settings.hash()?;
     let mut demos = Vec::new();
@@ -141,8 +149,8 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
     let mut config = TaskFnConfig::new(args.constraint, args.encoder, dim, hash)
         .with_hidden(args.hidden)
         .with_layers(args.layers)
-        .with_max_keypoints(args.max_keypoints)
-        .with_max_segments(args.max_segments);
+        .with_max_keypoints(args.features.max_keypoints)
+        .with_max_segments(args.features.max_segments);
     if args.encoder == EncoderKind::Deep {
         config = config.with_patch_side((dim as f64).sqrt().round() as usize);
     }

@@ -32,6 +32,17 @@ pub struct Args {
     /// Features cache directory (default: `.features-cache` inside each data directory).
     #[arg(long)]
     pub cache: Option<PathBuf>,
+    /// Which error the objective compares (linear or log), as `train --error`.
+    #[arg(long, default_value = "linear")]
+    pub error: geotask_trainers::vgsil::ErrorScale,
+    /// Also rank every pair of *tracked* keypoints (matches chained over the video) by what
+    /// the objective pays it as a fixed selection, under the difference and the log-ratio
+    /// score, and say where the task's pair ranks (PP only).
+    #[arg(long)]
+    pub tracked: bool,
+    /// Scale of the log-ratio score `tanh(gamma/2 ln(e_t / e_{t+1}))` in `--tracked`.
+    #[arg(long, default_value_t = 20.0)]
+    pub log_beta: f64,
 }
 
 /// Per frame, uniform weights on the instances ground truth calls correct (empty where none).
@@ -113,6 +124,171 @@ fn coincident_pp(
     })
 }
 
+/// Track ids: `ids[t][i]` for keypoint `i` of frame `t`, chaining the consecutive-frame
+/// matches (a keypoint matched from frame `t - 1` inherits its track, others start one).
+fn track_ids(demo: &geotask_trainers::data::Demo) -> Vec<Vec<usize>> {
+    let mut next = 0usize;
+    let mut ids: Vec<Vec<usize>> = Vec::with_capacity(demo.frames.len());
+    for (t, f) in demo.frames.iter().enumerate() {
+        let mut row = vec![usize::MAX; f.points.len()];
+        if t > 0 {
+            if let (Some(prev), Some(m)) = (ids.get(t - 1), demo.matches.get(t - 1)) {
+                for (i, j) in m.keypoints.iter().enumerate() {
+                    if let (Some(j), Some(&id)) = (j, prev.get(i)) {
+                        if let Some(slot) = row.get_mut(usize::from(*j)) {
+                            *slot = id;
+                        }
+                    }
+                }
+            }
+        }
+        for slot in &mut row {
+            if *slot == usize::MAX {
+                *slot = next;
+                next += 1;
+            }
+        }
+        ids.push(row);
+    }
+    ids
+}
+
+/// Ranks pairs of tracked keypoints by the mean objective a fixed selection of that pair
+/// earns over the transitions where both tracks continue, under the difference score
+/// `tanh(beta/2 (e_t - e_{t+1}))` and the log-ratio score `tanh(gamma/2 ln(e_t/e_{t+1}))`;
+/// a pair counts if it spans at least a third of the transitions. Returns a report.
+fn tracked_pairs(
+    demo: &geotask_trainers::data::Demo,
+    truths: &[Option<geotask_sim::truth::FrameTruth>],
+    size: ImageSize,
+    tol: &Tolerances,
+    beta: f64,
+    gamma: f64,
+) -> anyhow::Result<String> {
+    use std::collections::HashMap;
+    let ids = track_ids(demo);
+    let im = geotask_trainers::inmaxent::InMaxEnt::default();
+    let objective = |r: f64| -> anyhow::Result<f64> { Ok(im.closed_form(r.clamp(-1.0, 1.0))?.value) };
+    // (track a, track b) -> (sum diff objective, sum log objective, transitions, correct frames)
+    let mut acc: HashMap<(usize, usize), (f64, f64, usize, usize)> = HashMap::new();
+    for t in 0..demo.frames.len().saturating_sub(1) {
+        let (f, g) = (&demo.frames[t], &demo.frames[t + 1]);
+        let m = &demo.matches[t];
+        let n = f.points.len();
+        for i in 0..n {
+            let Some(i2) = m.keypoints.get(i).copied().flatten() else { continue };
+            for j in i + 1..n {
+                let Some(j2) = m.keypoints.get(j).copied().flatten() else { continue };
+                let (pi, pj) = (f.points[i], f.points[j]);
+                let (Some(qi), Some(qj)) =
+                    (g.points.get(usize::from(i2)), g.points.get(usize::from(j2)))
+                else {
+                    continue;
+                };
+                let e0 = (pi.x - pj.x).hypot(pi.y - pj.y);
+                let e1 = (qi.x - qj.x).hypot(qi.y - qj.y);
+                let d = objective((beta * (e0 - e1) / 2.0).tanh())?;
+                let l = objective((gamma * (e0.max(1e-6) / e1.max(1e-6)).ln() / 2.0).tanh())?;
+                let (a, b) = (ids[t][i].min(ids[t][j]), ids[t][i].max(ids[t][j]));
+                let correct = truths[t].as_ref().is_some_and(|truth| {
+                    coincident_pp(f, truth, size, tol, [i as u16, j as u16])
+                });
+                let e = acc.entry((a, b)).or_insert((0.0, 0.0, 0, 0));
+                e.0 += d;
+                e.1 += l;
+                e.2 += 1;
+                e.3 += usize::from(correct);
+            }
+        }
+    }
+    let (mut correct_inst, mut correct_matched, mut kp, mut kp_matched) = (0usize, 0usize, 0usize, 0usize);
+    for t in 0..demo.frames.len().saturating_sub(1) {
+        let f = &demo.frames[t];
+        let m = &demo.matches[t];
+        kp += f.points.len();
+        kp_matched += m.keypoints.iter().filter(|x| x.is_some()).count();
+        let Some(truth) = truths[t].as_ref() else { continue };
+        for i in 0..f.points.len() {
+            for j in i + 1..f.points.len() {
+                if coincident_pp(f, truth, size, tol, [i as u16, j as u16]) {
+                    correct_inst += 1;
+                    let ok = |k: usize| m.keypoints.get(k).copied().flatten().is_some();
+                    correct_matched += usize::from(ok(i) && ok(j));
+                }
+            }
+        }
+    }
+    // Persistence of the task parts' keypoints: a keypoint near truth point (part, index) in
+    // frame t; is there one near the same truth point in t+1, and is it the match?
+    let (mut near_t, mut near_both, mut near_matched) = (0usize, 0usize, 0usize);
+    for t in 0..demo.frames.len().saturating_sub(1) {
+        let (Some(ta), Some(tb)) = (truths[t].as_ref(), truths[t + 1].as_ref()) else { continue };
+        let find = |frame: &geotask_taskfn::FrameInput, tp: &geotask_sim::truth::PointTruth| {
+            frame.points.iter().position(|&p| {
+                let (u, v) = size.to_pixels(p);
+                tp.visible && (tp.u_px - u).hypot(tp.v_px - v) <= tol.keypoint_radius_px
+            })
+        };
+        for pa in &ta.points {
+            let Some(i) = find(&demo.frames[t], pa) else { continue };
+            near_t += 1;
+            let Some(pb) = tb.points.iter().find(|p| p.part == pa.part && p.index == pa.index) else { continue };
+            if let Some(j) = find(&demo.frames[t + 1], pb) {
+                near_both += 1;
+                let _ = j;
+                if let Some(Some(m)) = demo.matches[t].keypoints.get(i) {
+                    let (u, v) = size.to_pixels(demo.frames[t + 1].points[usize::from(*m)]);
+                    near_matched += usize::from((pb.u_px - u).hypot(pb.v_px - v) <= tol.keypoint_radius_px);
+                }
+            }
+        }
+    }
+    let mut out0 = format!(
+        "    task-part keypoints: {near_t} near a truth point in t, {near_both} also in t+1, {near_matched} matched there\n"
+    );
+    out0 += &format!(
+        "    keypoints matched to the next frame: {:.1}%; coincident-correct instances with both ends matched: {} of {}\n",
+        100.0 * kp_matched as f64 / kp.max(1) as f64,
+        correct_matched,
+        correct_inst
+    );
+    let min_len = std::env::var("TRACK_MIN").ok().and_then(|s| s.parse().ok()).unwrap_or((demo.frames.len() / 3).max(2));
+    let pairs: Vec<((usize, usize), (f64, f64, usize, usize))> =
+        acc.into_iter().filter(|(_, v)| v.2 >= min_len).collect();
+    let mut out = std::mem::take(&mut out0);
+    out += &format!(
+        "    tracked pairs spanning >= {min_len} transitions: {} ({} mostly correct)\n",
+        pairs.len(),
+        pairs.iter().filter(|(_, v)| 2 * v.3 > v.2).count()
+    );
+    for (name, pick) in [("difference", 0usize), ("log-ratio", 1)] {
+        let mut ranked: Vec<(f64, usize, usize)> = pairs
+            .iter()
+            .map(|(_, v)| (if pick == 0 { v.0 } else { v.1 } / v.2 as f64, v.2, v.3))
+            .collect();
+        ranked.sort_by(|a, b| b.0.total_cmp(&a.0));
+        let best_correct = ranked.iter().position(|r| 2 * r.2 > r.1);
+        out.push_str(&format!(
+            "    {name} score: best correct pair ranks {} of {}; top 5: {}\n",
+            best_correct.map_or("none".to_owned(), |p| (p + 1).to_string()),
+            ranked.len(),
+            ranked
+                .iter()
+                .take(5)
+                .map(|r| format!("{:.3}{} ({})", r.0, if 2 * r.2 > r.1 { "*" } else { "" }, r.1))
+                .collect::<Vec<_>>()
+                .join(", ")
+        ));
+        if let Some(p) = best_correct {
+            out.push_str(&format!(
+                "      best correct: {:.3} over {} transitions\n",
+                ranked[p].0, ranked[p].1
+            ));
+        }
+    }
+    Ok(out)
+}
+
 /// The constraint type of a task's constraint.
 fn spec_kind(spec: &ConstraintSpec) -> ConstraintKind {
     match spec {
@@ -132,6 +308,11 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
     );
     let admissible =
         AdmissibleParams::new(args.features.max_keypoints, args.features.max_segments)?;
+    let scoring = geotask_trainers::VgsIlParams {
+        beta: args.beta,
+        error: args.error,
+        ..Default::default()
+    };
     let mut videos = Vec::new();
     let mut human = String::new();
     let (mut sum, mut n) = (0.0, 0usize);
@@ -175,7 +356,7 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
             let coincident =
                 (args.constraint == ConstraintKind::PointToPoint).then(|| weights_of(true));
             let (coincident_obj, matched_coincident) = match &coincident {
-                Some(w) => demo_objectives(args.constraint, &v.demo, &admissible, args.beta, w)?,
+                Some(w) => demo_objectives(args.constraint, &v.demo, &admissible, &scoring, w)?,
                 None => (None, None),
             };
             let uniform: Vec<Vec<f64>> = v
@@ -194,9 +375,9 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
                 })
                 .collect();
             let (truth_obj, matched_truth) =
-                demo_objectives(args.constraint, &v.demo, &admissible, args.beta, &correct)?;
+                demo_objectives(args.constraint, &v.demo, &admissible, &scoring, &correct)?;
             let (uniform_obj, matched_uniform) =
-                demo_objectives(args.constraint, &v.demo, &admissible, args.beta, &uniform)?;
+                demo_objectives(args.constraint, &v.demo, &admissible, &scoring, &uniform)?;
             // The task's own image error over the video (ground truth, primary parts).
             let series: Vec<f64> = truths
                 .iter()
@@ -257,6 +438,9 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
                 show(matched_truth),
                 show(matched_uniform)
             ));
+            if args.tracked && args.constraint == ConstraintKind::PointToPoint {
+                human.push_str(&tracked_pairs(&v.demo, &truths, size, &tol, args.beta, args.log_beta)?);
+            }
             if coincident.is_some() {
                 human.push_str(&format!(
                     "    coincident pairs only (same alternative on tool and target): thesis form {}, matched {}\n",

@@ -147,6 +147,8 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
         lr: 3e-3,
         beta: 1000.0,
         score: geotask_trainers::vgsil::ScoreForm::default(),
+        error: geotask_trainers::vgsil::ErrorScale::default(),
+        span: 1,
         rsw_lambda: 0.1,
         gcr_alpha: 0.1,
         goal_weight: 0.0,

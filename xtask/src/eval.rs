@@ -191,11 +191,12 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
     let (mut reach_sum, mut reach_n) = (0.0, 0usize);
     let mut reachable_per_video = Vec::new();
     let mut objectives_per_video = Vec::new();
-    // The training run's beta (train.json), for the objective of the selections.
-    let trained_beta = std::fs::read(args.model.join("train.json"))
+    // The training run's parameters (train.json: beta, error scale), for the objective of
+    // the selections.
+    let trained_params = std::fs::read(args.model.join("train.json"))
         .ok()
         .and_then(|b| serde_json::from_slice::<serde_json::Value>(&b).ok())
-        .and_then(|j| j["params"]["beta"].as_f64());
+        .and_then(|j| serde_json::from_value::<geotask_trainers::VgsIlParams>(j["params"].clone()).ok());
     for dir in &args.data {
         let cache_dir = args.cache.clone().unwrap_or_else(|| default_cache_dir(dir));
         for path in list_videos(dir)? {
@@ -246,12 +247,13 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
                 })
                 .collect();
             let mut objective = serde_json::Value::Null;
-            if let Some(beta) = trained_beta {
+            if let Some(params) = &trained_params {
+                let beta = params.beta;
                 let (t1, m1) = geotask_trainers::vgsil::demo_objectives(
                     kind,
                     &v.demo,
                     &admissible,
-                    beta,
+                    params,
                     &top1,
                 )?;
                 let (tt, mt) = if has_truth {
@@ -265,7 +267,7 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
                         &admissible,
                         kind == ConstraintKind::PointToPoint,
                     );
-                    geotask_trainers::vgsil::demo_objectives(kind, &v.demo, &admissible, beta, &w)?
+                    geotask_trainers::vgsil::demo_objectives(kind, &v.demo, &admissible, params, &w)?
                 } else {
                     (None, None)
                 };

@@ -51,6 +51,12 @@ pub struct Args {
     /// Score form: matched or thesis.
     #[arg(long, default_value = "matched")]
     pub score: geotask_trainers::vgsil::ScoreForm,
+    /// Which error the score compares (`train --error`).
+    #[arg(long, default_value = "linear")]
+    pub error: geotask_trainers::vgsil::ErrorScale,
+    /// Longest gap in frames of a scored transition (`train --span`).
+    #[arg(long, default_value_t = 1)]
+    pub span: usize,
     /// How the kept keypoints are chosen: spread or strongest.
     #[arg(long, default_value = "spread")]
     pub selection: geotask_trainers::cache::KeypointSelection,
@@ -265,6 +271,8 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
                         lr: args.lr,
                         beta: args.beta,
                         score: args.score,
+                        error: args.error,
+                        span: args.span,
                         rsw_lambda: 0.1,
                         gcr_alpha: args.gcr_alpha,
                         goal_weight: args.goal_weight,

@@ -8,7 +8,7 @@ use geotask_features::{LsdParams, OrbParams};
 use geotask_geometry::ConstraintKind;
 use geotask_taskfn::{DeviceChoice, EncoderKind, TaskFnConfig, write_atomic};
 use geotask_trainers::cache::{FeatureSettings, KeypointSelection};
-use geotask_trainers::vgsil::ScoreForm;
+use geotask_trainers::vgsil::{ErrorScale, ScoreForm};
 use geotask_trainers::video::{default_cache_dir, list_videos, load_video};
 use geotask_trainers::{RunOptions, VgsIlParams, train};
 
@@ -58,6 +58,13 @@ pub struct Args {
     /// frame's own weighted error, eq. 5.17).
     #[arg(long, default_value = "matched")]
     pub score: ScoreForm,
+    /// Which error the score compares: `linear` (the norm, thesis) or `log` (its logarithm,
+    /// which rewards the pair whose error closes to zero; use a beta of ~20 with it).
+    #[arg(long, default_value = "linear")]
+    pub error: ErrorScale,
+    /// Longest gap in frames of a scored transition (1 = consecutive frames, the thesis's).
+    #[arg(long, default_value_t = 1)]
+    pub span: usize,
     /// RSW weight lambda (thesis: 0.1).
     #[arg(long, default_value_t = 0.1)]
     pub rsw_lambda: f64,
@@ -161,6 +168,8 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
         learning_rate: args.lr,
         beta: args.beta,
         score: args.score,
+        error: args.error,
+        span: args.span,
         rsw_lambda: args.rsw_lambda,
         gcr_alpha: args.gcr_alpha,
         goal_weight: args.goal_weight,

@@ -10,7 +10,7 @@
 use std::path::{Path, PathBuf};
 
 use geotask_features::{
-    FrameFeatures, LsdParams, MatchParams, OrbParams, brief_bits_f32, match_hamming,
+    FrameFeatures, LsdParams, OrbParams, brief_bits_f32,
     sift_descriptor,
 };
 use geotask_taskfn::{EncoderKind, FrameInput, NodeRows, write_atomic};
@@ -240,15 +240,20 @@ pub fn frame_input(features: &FrameFeatures, settings: &FeatureSettings) -> Resu
     })
 }
 
-/// Matches frame `a`'s features to frame `b`'s: keypoints by cross-checked Hamming matching of
-/// their BRIEF descriptors (at most `max_hamming` bits apart); segments by mutual nearest
-/// midpoint within `max_midpoint` normalised units and direction within 15 degrees.
+/// Matches frame `a`'s features to frame `b`'s: keypoints by mutual best BRIEF (Hamming)
+/// distance among the keypoints of the other frame within `max_shift` normalised units (a
+/// spatial gate: consecutive frames of a video move a feature by a few pixels, and a scene's
+/// repeated corners — four corners of one block — look alike, so an ungated global match
+/// confuses them or the cross-check drops them) and at most `max_hamming` bits apart;
+/// segments by mutual nearest midpoint within `max_midpoint` normalised units and direction
+/// within 15 degrees.
 pub fn frame_matches(
     a: &FrameInput,
     fa: &FrameFeatures,
     b: &FrameInput,
     fb: &FrameFeatures,
     max_hamming: f32,
+    max_shift: f64,
     max_midpoint: f64,
 ) -> Result<FrameMatches> {
     let da: Vec<_> = fa
@@ -263,16 +268,30 @@ pub fn frame_matches(
         .take(b.points.len())
         .map(|k| k.descriptor)
         .collect();
-    let params = MatchParams {
-        max_distance: Some(max_hamming),
-        ..MatchParams::default()
+    // Best gated candidate of each keypoint in the other frame: (index, bits), ties by index.
+    let best = |from: &[geotask_geometry::Point],
+                dfrom: &[geotask_features::Descriptor],
+                to: &[geotask_geometry::Point],
+                dto: &[geotask_features::Descriptor],
+                i: usize|
+     -> Option<usize> {
+        let (p, d) = (from.get(i)?, dfrom.get(i)?);
+        to.iter()
+            .zip(dto)
+            .enumerate()
+            .filter(|(_, (q, _))| (q.x - p.x).hypot(q.y - p.y) <= max_shift)
+            .map(|(j, (_, e))| (j, d.hamming(e)))
+            .filter(|&(_, bits)| bits as f32 <= max_hamming)
+            .min_by(|x, y| x.1.cmp(&y.1).then(x.0.cmp(&y.0)))
+            .map(|(j, _)| j)
     };
-    let mut keypoints = vec![None; a.points.len()];
-    for m in match_hamming(&da, &db, &params)? {
-        if let Some(slot) = keypoints.get_mut(m.query) {
-            *slot = Some(m.train as u16);
-        }
-    }
+    let keypoints = (0..a.points.len())
+        .map(|i| {
+            best(&a.points, &da, &b.points, &db, i)
+                .filter(|&j| best(&b.points, &db, &a.points, &da, j) == Some(i))
+                .map(|j| j as u16)
+        })
+        .collect();
     let mid = |s: &geotask_geometry::Segment| ((s[0].x + s[1].x) / 2.0, (s[0].y + s[1].y) / 2.0);
     let dir = |s: &geotask_geometry::Segment| {
         let (dx, dy) = (s[1].x - s[0].x, s[1].y - s[0].y);
@@ -309,6 +328,7 @@ pub fn frame_matches(
         segments,
     })
 }
+
 
 /// Where the cached task-function input of one video lives:
 /// `dir/<stem>-<settings hash>.features` (a little-endian binary file, see [`save_frames`]).
@@ -470,6 +490,49 @@ mod tests {
         let mut c = a.clone();
         c.selection = KeypointSelection::Strongest;
         assert_ne!(a.hash().unwrap(), c.hash().unwrap());
+    }
+
+    #[test]
+    fn gated_matching_follows_a_shifted_frame() {
+        // Frame b is frame a moved 3 px right: every match must move by 3 px, and most
+        // keypoints must find one.
+        let a_img = geotask_features::synthetic::texture(320, 240, 11);
+        let mut b_img = a_img.clone();
+        for (x, y, p) in b_img.enumerate_pixels_mut() {
+            *p = *a_img.get_pixel(x.saturating_sub(3), y);
+        }
+        let settings = FeatureSettings {
+            orb: OrbParams::default(),
+            lines: LsdParams::default(),
+            encoder: EncoderKind::Sift,
+            max_keypoints: 60,
+            max_segments: 4,
+            selection: KeypointSelection::Spread,
+        };
+        let ex = geotask_features::FeatureExtractor::new(OrbParams::default(), LsdParams::default())
+            .unwrap();
+        let fa = select_features(&ex.extract(&a_img).unwrap(), &settings);
+        let fb = select_features(&ex.extract(&b_img).unwrap(), &settings);
+        let (ia, ib) = (
+            frame_input(&fa, &settings).unwrap(),
+            frame_input(&fb, &settings).unwrap(),
+        );
+        let m = frame_matches(&ia, &fa, &ib, &fb, 64.0, 0.1, 0.1).unwrap();
+        let (mut matched, mut wrong) = (0, 0);
+        for (i, j) in m.keypoints.iter().enumerate() {
+            let Some(j) = j else { continue };
+            matched += 1;
+            let (ka, kb) = (fa.keypoints[i].keypoint, fb.keypoints[usize::from(*j)].keypoint);
+            let (dx, dy) = (kb.x - ka.x, kb.y - ka.y);
+            // Coarser pyramid levels locate a corner to about 2 px.
+            wrong += usize::from(!((dx - 3.0).abs() <= 2.5 && dy.abs() <= 2.5));
+        }
+        assert!(matched * 10 >= ia.points.len() * 7, "{matched} of {} matched", ia.points.len());
+        // The texture repeats itself in places: allow a few look-alikes inside the gate.
+        assert!(wrong * 20 <= matched, "{wrong} of {matched} matches moved elsewhere");
+        // A gate of 1 px cannot reach a 3-px move: nothing is matched.
+        let tight = frame_matches(&ia, &fa, &ib, &fb, 64.0, 1.0 / 160.0, 0.1).unwrap();
+        assert!(tight.keypoints.iter().all(Option::is_none));
     }
 
     #[test]

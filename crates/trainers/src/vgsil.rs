@@ -57,6 +57,12 @@ pub enum ScoreForm {
     /// The error change of corresponding instances.
     #[default]
     Matched,
+    /// The *expected* objective of one selected constraint: each corresponding instance `k`
+    /// earns its own `L_k = r_k - log Z(r_k)`, `r_k = tanh(beta/2 (E_k(t) - E_k'(t+1)))`,
+    /// and the transition earns `sum_k g~_k L_k` (`g~` as for `Matched`). Linear in the
+    /// weights, so a mixture never earns more than its best member: the optimum is one
+    /// constraint, not a hedge over many whose mean error falls more smoothly than any one's.
+    Expected,
 }
 
 impl std::str::FromStr for ScoreForm {
@@ -66,12 +72,66 @@ impl std::str::FromStr for ScoreForm {
         match s {
             "thesis" => Ok(Self::Thesis),
             "matched" => Ok(Self::Matched),
+            "expected" => Ok(Self::Expected),
             other => Err(Error::Invalid {
                 what: "score form",
-                detail: format!("{other:?}: expected thesis or matched"),
+                detail: format!("{other:?}: expected thesis, matched or expected"),
             }),
         }
     }
+}
+
+/// Which error the score compares between frames.
+///
+/// `Linear` is the thesis's: the error norm `||E_j||`. `Log` compares `ln(||E_j|| + floor)`:
+/// a fixed selection's linear score sums (in its linear range) to the error's total fall
+/// `E(0) - E(T)`, which every pair whose one point moves with the hand towards a static point
+/// *beyond* the goal matches almost as well as the task's own pair (both close at the hand's
+/// speed); the log score sums to `ln(E(0) / E(T))`, which is largest for the pair whose
+/// error reaches zero at the goal — what a visual-servoing task's constraint does. The floor
+/// (default 0.005 normalised, ~1.6 px at 640 wide) keeps keypoint jitter at a coincident pair
+/// from dominating.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ErrorScale {
+    /// `||E_j||` (thesis).
+    #[default]
+    Linear,
+    /// `ln(||E_j|| + floor)`.
+    Log,
+}
+
+impl std::str::FromStr for ErrorScale {
+    type Err = Error;
+
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "linear" => Ok(Self::Linear),
+            "log" => Ok(Self::Log),
+            other => Err(Error::Invalid {
+                what: "error scale",
+                detail: format!("{other:?}: expected linear or log"),
+            }),
+        }
+    }
+}
+
+impl ErrorScale {
+    /// The compared error of a norm.
+    pub fn apply(self, norm: f64, floor: f64) -> f64 {
+        match self {
+            Self::Linear => norm,
+            Self::Log => (norm + floor).ln(),
+        }
+    }
+}
+
+fn default_span() -> usize {
+    1
+}
+
+fn default_log_floor() -> f64 {
+    0.005
 }
 
 /// VGS-IL hyper-parameters. Defaults: `beta = 1000` (normalised image units: a 1-px step at 640 wide moves the score by ~0.9), `lambda = 0.1`
@@ -86,6 +146,12 @@ pub struct VgsIlParams {
     /// How a transition's score compares the two frames (default matched).
     #[serde(default)]
     pub score: ScoreForm,
+    /// Which error the score compares (default linear, the thesis's).
+    #[serde(default)]
+    pub error: ErrorScale,
+    /// Floor added to a norm before the log of [`ErrorScale::Log`] (normalised units).
+    #[serde(default = "default_log_floor")]
+    pub log_floor: f64,
     /// RSW weight `lambda`.
     pub rsw_lambda: f64,
     /// Weight `gamma` of the goal term (0: off, the thesis's loss): every step also adds
@@ -107,6 +173,14 @@ pub struct VgsIlParams {
     pub learning_rate: f64,
     /// Transitions per step.
     pub batch: usize,
+    /// Longest gap, in frames, of a scored transition (default 1: consecutive frames, the
+    /// thesis's). With `span > 1` each epoch walks a demo by gaps drawn from `[1, span]`, so
+    /// a transition compares frames up to `span` apart — temporal order holds for any two
+    /// frames of a demonstration, and over a longer gap the task's error falls by more than
+    /// frame-to-frame jitter. The matched score and GCR need correspondences, which exist
+    /// between consecutive frames only: a longer transition gets neither.
+    #[serde(default = "default_span")]
+    pub span: usize,
     /// Gradient-norm clip (per parameter tensor).
     pub grad_clip_norm: f32,
     /// Maximum epochs.
@@ -130,6 +204,8 @@ impl Default for VgsIlParams {
         Self {
             beta: 1000.0,
             score: ScoreForm::Matched,
+            error: ErrorScale::Linear,
+            log_floor: default_log_floor(),
             rsw_lambda: 0.1,
             goal_weight: 0.0,
             goal_share: default_goal_share(),
@@ -138,6 +214,7 @@ impl Default for VgsIlParams {
             estimator: PartitionEstimator::MonteCarlo { samples: 64 },
             learning_rate: 1e-3,
             batch: 4,
+            span: default_span(),
             grad_clip_norm: 1.0,
             epochs: 30,
             patience: 8,
@@ -169,6 +246,12 @@ impl VgsIlParams {
             self.rsw_lambda >= 0.0,
             ">= 0",
         )?;
+        check(
+            "log_floor",
+            self.log_floor,
+            self.log_floor > 0.0,
+            "> 0",
+        )?;
         check("gcr_alpha", self.gcr_alpha, self.gcr_alpha >= 0.0, ">= 0")?;
         check(
             "goal_weight",
@@ -189,6 +272,7 @@ impl VgsIlParams {
             "(0, 1)",
         )?;
         check("batch", self.batch as f64, self.batch >= 1, ">= 1")?;
+        check("span", self.span as f64, self.span >= 1, ">= 1")?;
         check(
             "grad_clip_norm",
             f64::from(self.grad_clip_norm),
@@ -293,16 +377,17 @@ pub fn matched_selection_objective(
 pub type Objectives = (Option<(f64, f64, usize)>, Option<(f64, f64, usize)>);
 
 /// What VGS-IL's objective pays a selection (`weights[t]` over frame `t`'s instances) on a
-/// video, under the thesis score form and the matched one. For the matched form a
+/// video, under the thesis score form and the matched one, at `params`' beta and error scale. For the matched form a
 /// corresponding pair `(j in t, j' in t+1)` weighs `weights[t][j] * weights[t+1][j']`,
 /// normalised per transition (a transition whose selections do not correspond is skipped).
 pub fn demo_objectives(
     kind: geotask_geometry::ConstraintKind,
     demo: &Demo,
     admissible: &geotask_geometry::AdmissibleParams,
-    beta: f64,
+    params: &VgsIlParams,
     weights: &[Vec<f64>],
 ) -> Result<Objectives> {
+    let beta = params.beta;
     use geotask_geometry::AdmissibleSpace;
     let spaces: Vec<AdmissibleSpace> = demo
         .frames
@@ -313,6 +398,9 @@ pub fn demo_objectives(
     for (space, f) in spaces.iter().zip(&demo.frames) {
         let mut n = vec![0.0; space.len()];
         space.error_norms(&f.points, &f.segments, &mut n)?;
+        for e in &mut n {
+            *e = params.error.apply(*e, params.log_floor);
+        }
         norms.push(n);
     }
     let mut pairs = Vec::new();
@@ -470,11 +558,20 @@ const LATEST: &str = "latest";
 struct Prepared {
     frames: Vec<PreparedFrame>,
     norms: Vec<Tensor<1>>,
+    /// The compared errors (after the error scale) per frame, as values.
+    errors: Vec<Vec<f64>>,
+    /// Per transition t: the corresponding instances `(j in t, j' in t+1)`.
+    pairs: Vec<Vec<(usize, usize)>>,
     /// Per transition t: (ia, ib) index tensors of corresponding instances, if any.
     gcr: Vec<Option<(Tensor<1, Int>, Tensor<1, Int>)>>,
 }
 
-fn prepare_demos(config: &TaskFnConfig, demos: &[Demo], device: &Device) -> Result<Vec<Prepared>> {
+fn prepare_demos(
+    config: &TaskFnConfig,
+    params: &VgsIlParams,
+    demos: &[Demo],
+    device: &Device,
+) -> Result<Vec<Prepared>> {
     demos
         .iter()
         .map(|demo| {
@@ -493,46 +590,92 @@ fn prepare_demos(config: &TaskFnConfig, demos: &[Demo], device: &Device) -> Resu
                     ),
                 });
             }
-            let norms = frames
+            let errors: Vec<Vec<f64>> = frames
                 .iter()
-                .map(|f| float_tensor(&f.norms, device))
+                .map(|f| {
+                    f.norms
+                        .iter()
+                        .map(|&n| params.error.apply(n, params.log_floor))
+                        .collect()
+                })
                 .collect();
-            let gcr = (0..frames.len() - 1)
+            let norms = errors.iter().map(|e| float_tensor(e, device)).collect();
+            let pairs: Vec<Vec<(usize, usize)>> = (0..frames.len() - 1)
                 .map(|t| {
-                    let pairs = corresponding_instances(
+                    corresponding_instances(
                         &frames[t].space,
                         &frames[t + 1].space,
                         &demo.matches[t],
-                    );
-                    (!pairs.is_empty()).then(|| {
-                        let (a, b): (Vec<usize>, Vec<usize>) = pairs.into_iter().unzip();
+                    )
+                })
+                .collect();
+            let gcr = pairs
+                .iter()
+                .map(|p| {
+                    (!p.is_empty()).then(|| {
+                        let (a, b): (Vec<usize>, Vec<usize>) = p.iter().copied().unzip();
                         (int_tensor(&a, device), int_tensor(&b, device))
                     })
                 })
                 .collect();
-            Ok(Prepared { frames, norms, gcr })
+            Ok(Prepared {
+                frames,
+                norms,
+                errors,
+                pairs,
+                gcr,
+            })
         })
         .collect()
 }
 
-/// The epoch's steps: `(demo, first transition, transitions)` windows of `batch`
-/// consecutive transitions, starting at a random phase in `[0, batch)` per demo (the first
-/// window of a demo may be shorter), covering every transition exactly once.
-fn windows(data: &[Prepared], batch: usize, rng: &mut ChaCha8Rng) -> Vec<(usize, usize, usize)> {
+/// The epoch's steps: `(demo, frames)` windows of `batch` transitions between the listed
+/// frames (increasing). With `span == 1` the frames are consecutive: windows of `batch`
+/// transitions starting at a random phase in `[0, batch)` per demo (the first window of a demo
+/// may be shorter), covering every transition exactly once. With `span > 1` the demo is walked
+/// from a random first frame in `[0, span)` by gaps drawn uniformly from `[1, span]`, and the
+/// walk is cut into windows of `batch` transitions; walks repeat until the epoch holds as many
+/// transitions as the demo.
+fn windows(
+    data: &[Prepared],
+    batch: usize,
+    span: usize,
+    rng: &mut ChaCha8Rng,
+) -> Vec<(usize, Vec<usize>)> {
     use rand::Rng;
     let mut out = Vec::new();
     for (d, p) in data.iter().enumerate() {
         let n = p.frames.len() - 1;
-        let phase = rng.random_range(0..batch);
-        let mut start = 0;
-        if phase > 0 {
-            out.push((d, 0, phase.min(n)));
-            start = phase.min(n);
-        }
-        while start < n {
-            let len = batch.min(n - start);
-            out.push((d, start, len));
-            start += len;
+        if span <= 1 {
+            let phase = rng.random_range(0..batch);
+            let mut start = 0;
+            if phase > 0 {
+                out.push((d, (0..=phase.min(n)).collect()));
+                start = phase.min(n);
+            }
+            while start < n {
+                let len = batch.min(n - start);
+                out.push((d, (start..=start + len).collect()));
+                start += len;
+            }
+        } else {
+            // Walks until the epoch holds as many transitions as the demo has.
+            let mut transitions = 0;
+            while transitions < n {
+                // From a first frame in [0, span) to the last by gaps in [1, span] (the last
+                // gap shortened to land on the demo's end), so every walk makes progress.
+                let mut walk = vec![rng.random_range(0..span.min(n))];
+                while let Some(&t) = walk.last().filter(|&&t| t < n) {
+                    walk.push(t + rng.random_range(1..=span.min(n - t)));
+                }
+                let mut start = 0;
+                while start + 1 < walk.len() {
+                    let end = (start + batch).min(walk.len() - 1);
+                    out.push((d, walk[start..=end].to_vec()));
+                    transitions += end - start;
+                    start = end;
+                }
+            }
         }
     }
     out
@@ -570,7 +713,7 @@ pub fn train(
     let device = options.device.autodiff();
     let out = &options.out;
     std::fs::create_dir_all(out).map_err(|e| io_err(out, e))?;
-    let data = prepare_demos(&config, demos, &device)?;
+    let data = prepare_demos(&config, params, demos, &device)?;
 
     let mut optim: ModuleOptimizer = AdamConfig::new()
         .with_grad_clipping(Some(GradientClippingConfig::Norm(params.grad_clip_norm)))
@@ -616,24 +759,25 @@ pub fn train(
         // 2 x batch). The windows' phase is drawn per epoch and their order shuffled, both
         // seeded.
         let mut order_rng = epoch_rng(params.seed, epoch, 1);
-        let mut order = windows(&data, params.batch, &mut order_rng);
+        let mut order = windows(&data, params.batch, params.span, &mut order_rng);
         order.shuffle(&mut order_rng);
         let steps_per_epoch = order.len();
         let mut mc_rng = epoch_rng(params.seed, epoch, 2);
         let mut goal_rng = epoch_rng(params.seed, epoch, 3);
         let mut sums = [0.0f64; 6];
         let mut count = 0usize;
-        for (step, &(d, start, len)) in order.iter().enumerate() {
-            let p = &data[d];
+        for (step, (d, frames)) in order.iter().enumerate() {
+            let p = &data[*d];
+            let len = frames.len() - 1;
             let global_step = state.steps;
             let non_finite = || Error::NonFiniteLoss {
                 epoch,
                 step,
                 global_step,
             };
-            // Frames start..=start + len: outputs, softmax weights, weighted errors, top-p.
+            // The window's frames: outputs, softmax weights, weighted errors, top-p.
             let mut outs = Vec::with_capacity(len + 1);
-            for t in start..=start + len {
+            for &t in frames {
                 let o = forward(&model, &p.frames[t], &config)?;
                 let g = softmax(o.b.clone(), 0);
                 let e = weighted_error(g.clone(), p.norms[t].clone(), params.beta);
@@ -644,22 +788,73 @@ pub fn train(
             }
             let mut terms: Vec<Tensor<1>> = Vec::with_capacity(len);
             for k in 0..len {
-                let t = start + k;
+                let (t, t_next) = (frames[k], frames[k + 1]);
                 let (oa, ga, ea, rsw_a) = &outs[k];
                 let (ob, _, eb, rsw_b) = &outs[k + 1];
-                let r = match (params.score, &p.gcr[t]) {
+                // Correspondences (matched score, GCR) are known between consecutive frames.
+                let corr = if t_next == t + 1 { &p.gcr[t] } else { &None };
+                if params.score == ScoreForm::Expected {
+                    // The expected objective of one constraint: constants L_k weighted by g~.
+                    let mut term = ea.clone().zeros_like();
+                    let mut gcr_val = 0.0;
+                    let (mut obj_val, mut r_sum) = (0.0, 0.0);
+                    if let Some((ia, ib)) = corr {
+                        let pairs = &p.pairs[t];
+                        let mut objs = Vec::with_capacity(pairs.len());
+                        let mut rs = Vec::with_capacity(pairs.len());
+                        for &(i, j) in pairs {
+                            let fall = p.errors[t][i] - p.errors[t_next][j];
+                            let r = (params.beta * fall / 2.0).tanh();
+                            if !r.is_finite() {
+                                return Err(non_finite());
+                            }
+                            let o = params
+                                .inmaxent
+                                .closed_form(r.clamp(-1.0, 1.0))
+                                .map_err(|_| non_finite())?;
+                            objs.push(o.value);
+                            rs.push(r);
+                        }
+                        let b = (oa.b.clone().select(0, ia.clone())
+                            + ob.b.clone().select(0, ib.clone()))
+                            * 0.5;
+                        let g = softmax(b, 0);
+                        let gv = to_vec(g.clone().detach())?;
+                        obj_val = gv.iter().zip(&objs).map(|(g, o)| f64::from(*g) * o).sum();
+                        r_sum = gv.iter().zip(&rs).map(|(g, r)| f64::from(*g) * r).sum();
+                        term = (g * float_tensor(&objs, &device)).sum().neg();
+                        let gc = gcr(oa.b.clone(), ob.b.clone(), ia.clone(), ib.clone());
+                        gcr_val = f64::from(gc.clone().into_scalar::<f32>());
+                        term = term + gc * params.gcr_alpha;
+                    }
+                    let rsw_t = (rsw_a.clone() + rsw_b.clone()) * 0.5;
+                    let rsw_val = f64::from(rsw_t.clone().into_scalar::<f32>());
+                    term = term + rsw_t * lambda;
+                    let top1 = to_vec(ga.clone().max())?.first().copied().unwrap_or(0.0);
+                    sums[0] += obj_val;
+                    sums[2] += r_sum;
+                    sums[3] += rsw_val;
+                    sums[4] += f64::from(top1);
+                    sums[5] += gcr_val;
+                    count += 1;
+                    terms.push(term);
+                    continue;
+                }
+                let r = match (params.score, corr) {
                     (ScoreForm::Thesis, _) => score(ea.clone(), eb.clone()),
                     (ScoreForm::Matched, Some((ia, ib))) => matched_score(
                         oa.b.clone(),
                         ob.b.clone(),
                         p.norms[t].clone(),
-                        p.norms[t + 1].clone(),
+                        p.norms[t_next].clone(),
                         ia.clone(),
                         ib.clone(),
                         params.beta,
                     ),
                     // No corresponding instances: no score for this transition.
-                    (ScoreForm::Matched, None) => ea.clone().zeros_like(),
+                    (ScoreForm::Matched | ScoreForm::Expected, None) => ea.clone().zeros_like(),
+                    // Handled above.
+                    (ScoreForm::Expected, Some(_)) => ea.clone().zeros_like(),
                 };
                 let r_val = f64::from(r.clone().into_scalar::<f32>());
                 if !r_val.is_finite() {
@@ -673,7 +868,7 @@ pub fn train(
                 let rsw_val = f64::from(rsw_t.clone().into_scalar::<f32>());
                 let mut term = r * (-obj.grad) + rsw_t * lambda;
                 let mut gcr_val = 0.0;
-                if let Some((ia, ib)) = &p.gcr[t] {
+                if let Some((ia, ib)) = corr {
                     let g = gcr(oa.b.clone(), ob.b.clone(), ia.clone(), ib.clone());
                     gcr_val = f64::from(g.clone().into_scalar::<f32>());
                     term = term + g * params.gcr_alpha;
@@ -696,7 +891,8 @@ pub fn train(
                 let tg = n - 1 - goal_rng.random_range(0..tail);
                 let o = forward(&model, &p.frames[tg], &config)?;
                 let g = softmax(o.b, 0);
-                let norms = p.norms[tg].clone();
+                // The goal term weighs the plain error norms whatever the score compares.
+                let norms = float_tensor(&p.frames[tg].norms, &device);
                 let scale = 1.0 / f64::from(norms.clone().mean().into_scalar::<f32>()).max(1e-9);
                 loss = loss + (g * norms).sum() * (params.goal_weight * scale);
             }
@@ -997,10 +1193,14 @@ mod tests {
             .iter()
             .map(|s| vec![1.0 / s.len() as f64; s.len()])
             .collect();
+        let beta20 = VgsIlParams {
+            beta: 20.0,
+            ..VgsIlParams::default()
+        };
         let (t_thesis, t_matched) =
-            demo_objectives(kind, &demo, &admissible, 20.0, &truth_w).unwrap();
+            demo_objectives(kind, &demo, &admissible, &beta20, &truth_w).unwrap();
         let (u_thesis, u_matched) =
-            demo_objectives(kind, &demo, &admissible, 20.0, &uniform).unwrap();
+            demo_objectives(kind, &demo, &admissible, &beta20, &uniform).unwrap();
         let (t_thesis, u_thesis) = (t_thesis.unwrap(), u_thesis.unwrap());
         let (t_matched, u_matched) = (t_matched.unwrap(), u_matched.unwrap());
         assert!(t_thesis.0 > u_thesis.0, "{t_thesis:?} vs {u_thesis:?}");
@@ -1008,6 +1208,36 @@ mod tests {
         // Every transition counts for the thesis form; the matched form needs the pair matched.
         assert_eq!(t_thesis.2, demo.frames.len() - 1);
         assert!(t_matched.2 >= 1 && t_matched.2 < demo.frames.len());
+    }
+
+    #[test]
+    fn the_log_error_prefers_the_pair_that_closes() {
+        // Two fixed selections over the same motion: a pair that closes from 0.5 to 0.01 and
+        // one that falls by the same amount from 1.0 to 0.51 (a static point beyond the goal).
+        // The linear error scores them equally; the log error prefers the one that closes.
+        let steps = 40;
+        let series = |from: f64, to: f64| -> Vec<Vec<f64>> {
+            (0..=steps)
+                .map(|t| vec![from + (to - from) * t as f64 / steps as f64])
+                .collect()
+        };
+        let (closing, beyond) = (series(0.5, 0.01), series(1.0, 0.51));
+        let one = vec![vec![1.0]; steps + 1];
+        let im = InMaxEnt::default();
+        let objective = |norms: &[Vec<f64>], error: ErrorScale, beta: f64| {
+            let e: Vec<Vec<f64>> = norms
+                .iter()
+                .map(|n| n.iter().map(|&x| error.apply(x, 0.005)).collect())
+                .collect();
+            selection_objective(&im, beta, &e, &one).unwrap().unwrap().0
+        };
+        let lin = (objective(&closing, ErrorScale::Linear, 20.0), objective(&beyond, ErrorScale::Linear, 20.0));
+        assert!((lin.0 - lin.1).abs() < 1e-9, "{lin:?}");
+        let log = (objective(&closing, ErrorScale::Log, 20.0), objective(&beyond, ErrorScale::Log, 20.0));
+        assert!(log.0 > log.1 + 0.05, "{log:?}");
+        assert_eq!("log".parse::<ErrorScale>().unwrap(), ErrorScale::Log);
+        assert!("cubic".parse::<ErrorScale>().is_err());
+        assert!(VgsIlParams { log_floor: 0.0, ..VgsIlParams::default() }.validate().is_err());
     }
 
     #[test]
@@ -1119,6 +1349,39 @@ mod tests {
             );
             std::fs::remove_dir_all(&out).unwrap();
         }
+    }
+
+    #[test]
+    fn windows_cover_the_demo_with_bounded_gaps() {
+        let (demo, _) = crate::synthetic::approaching_pair(&crate::synthetic::SyntheticParams::default()).unwrap();
+        let config = small_config(demo.frames[0].rows.dim);
+        let data = prepare_demos(&config, &VgsIlParams::default(), &[demo], &dev()).unwrap();
+        let n = data[0].frames.len() - 1;
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        // span 1: consecutive frames, every transition exactly once.
+        let w = windows(&data, 4, 1, &mut rng);
+        let mut seen = vec![0usize; n];
+        for (_, frames) in &w {
+            assert!(frames.len() >= 2 && frames.len() <= 5);
+            for pair in frames.windows(2) {
+                assert_eq!(pair[1], pair[0] + 1);
+                seen[pair[0]] += 1;
+            }
+        }
+        assert!(seen.iter().all(|&c| c == 1), "{seen:?}");
+        // span 7: increasing frames, gaps in [1, 7], at least n transitions, some gap > 1.
+        let w = windows(&data, 4, 7, &mut rng);
+        let mut total = 0;
+        let mut long = 0;
+        for (_, frames) in &w {
+            for pair in frames.windows(2) {
+                let gap = pair[1] - pair[0];
+                assert!((1..=7).contains(&gap) && pair[1] <= n);
+                long += usize::from(gap > 1);
+                total += 1;
+            }
+        }
+        assert!(total >= n && long > 0, "{total} transitions, {long} longer than 1");
     }
 
     #[test]

@@ -20,6 +20,12 @@ use crate::error::{Error, Result};
 
 /// Largest BRIEF distance (bits) of a keypoint match between consecutive frames.
 pub const MAX_MATCH_HAMMING: f32 = 64.0;
+/// Largest displacement of a keypoint match between consecutive frames (normalised units:
+/// 0.1 is 32 px on a 640-wide frame).
+pub const MAX_MATCH_SHIFT: f64 = 0.1;
+/// Version of the frame-to-frame matching, part of the features cache's name: a cache
+/// written by an earlier matching is rebuilt (2: spatially gated keypoint matching).
+pub const MATCHING_VERSION: u32 = 2;
 /// Largest midpoint displacement of a segment match between consecutive frames (normalised).
 pub const MAX_MATCH_MIDPOINT: f64 = 0.1;
 
@@ -124,7 +130,7 @@ pub fn load_video(
     // The cache is keyed by the settings and by the video's identity (size and modification
     // time), so a regenerated or replaced video with the same name is re-extracted.
     let source = source_stamp(path)?;
-    let cache = cache_path(cache_dir, &format!("{stem}-{source:016x}"), hash);
+    let cache = cache_path(cache_dir, &format!("{stem}-{source:016x}-m{MATCHING_VERSION}"), hash);
     let mut truth = Vec::with_capacity(video.len());
     let mut size = (0, 0);
     let (frames, matches, cached) = if cache.exists() {
@@ -170,6 +176,7 @@ pub fn load_video(
                     &input,
                     &features,
                     MAX_MATCH_HAMMING,
+                    MAX_MATCH_SHIFT,
                     MAX_MATCH_MIDPOINT,
                 )?);
             }

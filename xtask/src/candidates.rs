@@ -40,6 +40,10 @@ pub struct Args {
     /// score, and say where the task's pair ranks (PP only).
     #[arg(long)]
     pub tracked: bool,
+    /// Least number of transitions a tracked pair must span in `--tracked` (default: a third
+    /// of the video's).
+    #[arg(long)]
+    pub min_track: Option<usize>,
     /// Scale of the log-ratio score `tanh(gamma/2 ln(e_t / e_{t+1}))` in `--tracked`.
     #[arg(long, default_value_t = 20.0)]
     pub log_beta: f64,
@@ -156,7 +160,9 @@ fn track_ids(demo: &geotask_trainers::data::Demo) -> Vec<Vec<usize>> {
 /// Ranks pairs of tracked keypoints by the mean objective a fixed selection of that pair
 /// earns over the transitions where both tracks continue, under the difference score
 /// `tanh(beta/2 (e_t - e_{t+1}))` and the log-ratio score `tanh(gamma/2 ln(e_t/e_{t+1}))`;
-/// a pair counts if it spans at least a third of the transitions. Returns a report.
+/// a pair counts if it spans at least `min_track` transitions (default a third). Also counts
+/// how many keypoints near the task's truth points persist into, and are matched in, the next
+/// frame. Returns a report.
 fn tracked_pairs(
     demo: &geotask_trainers::data::Demo,
     truths: &[Option<geotask_sim::truth::FrameTruth>],
@@ -164,11 +170,13 @@ fn tracked_pairs(
     tol: &Tolerances,
     beta: f64,
     gamma: f64,
+    min_track: Option<usize>,
 ) -> anyhow::Result<String> {
     use std::collections::HashMap;
     let ids = track_ids(demo);
     let im = geotask_trainers::inmaxent::InMaxEnt::default();
-    let objective = |r: f64| -> anyhow::Result<f64> { Ok(im.closed_form(r.clamp(-1.0, 1.0))?.value) };
+    let objective =
+        |r: f64| -> anyhow::Result<f64> { Ok(im.closed_form(r.clamp(-1.0, 1.0))?.value) };
     // (track a, track b) -> (sum diff objective, sum log objective, transitions, correct frames)
     let mut acc: HashMap<(usize, usize), (f64, f64, usize, usize)> = HashMap::new();
     for t in 0..demo.frames.len().saturating_sub(1) {
@@ -176,9 +184,13 @@ fn tracked_pairs(
         let m = &demo.matches[t];
         let n = f.points.len();
         for i in 0..n {
-            let Some(i2) = m.keypoints.get(i).copied().flatten() else { continue };
+            let Some(i2) = m.keypoints.get(i).copied().flatten() else {
+                continue;
+            };
             for j in i + 1..n {
-                let Some(j2) = m.keypoints.get(j).copied().flatten() else { continue };
+                let Some(j2) = m.keypoints.get(j).copied().flatten() else {
+                    continue;
+                };
                 let (pi, pj) = (f.points[i], f.points[j]);
                 let (Some(qi), Some(qj)) =
                     (g.points.get(usize::from(i2)), g.points.get(usize::from(j2)))
@@ -190,9 +202,9 @@ fn tracked_pairs(
                 let d = objective((beta * (e0 - e1) / 2.0).tanh())?;
                 let l = objective((gamma * (e0.max(1e-6) / e1.max(1e-6)).ln() / 2.0).tanh())?;
                 let (a, b) = (ids[t][i].min(ids[t][j]), ids[t][i].max(ids[t][j]));
-                let correct = truths[t].as_ref().is_some_and(|truth| {
-                    coincident_pp(f, truth, size, tol, [i as u16, j as u16])
-                });
+                let correct = truths[t]
+                    .as_ref()
+                    .is_some_and(|truth| coincident_pp(f, truth, size, tol, [i as u16, j as u16]));
                 let e = acc.entry((a, b)).or_insert((0.0, 0.0, 0, 0));
                 e.0 += d;
                 e.1 += l;
@@ -201,13 +213,16 @@ fn tracked_pairs(
             }
         }
     }
-    let (mut correct_inst, mut correct_matched, mut kp, mut kp_matched) = (0usize, 0usize, 0usize, 0usize);
+    let (mut correct_inst, mut correct_matched, mut kp, mut kp_matched) =
+        (0usize, 0usize, 0usize, 0usize);
     for t in 0..demo.frames.len().saturating_sub(1) {
         let f = &demo.frames[t];
         let m = &demo.matches[t];
         kp += f.points.len();
         kp_matched += m.keypoints.iter().filter(|x| x.is_some()).count();
-        let Some(truth) = truths[t].as_ref() else { continue };
+        let Some(truth) = truths[t].as_ref() else {
+            continue;
+        };
         for i in 0..f.points.len() {
             for j in i + 1..f.points.len() {
                 if coincident_pp(f, truth, size, tol, [i as u16, j as u16]) {
@@ -222,7 +237,9 @@ fn tracked_pairs(
     // frame t; is there one near the same truth point in t+1, and is it the match?
     let (mut near_t, mut near_both, mut near_matched) = (0usize, 0usize, 0usize);
     for t in 0..demo.frames.len().saturating_sub(1) {
-        let (Some(ta), Some(tb)) = (truths[t].as_ref(), truths[t + 1].as_ref()) else { continue };
+        let (Some(ta), Some(tb)) = (truths[t].as_ref(), truths[t + 1].as_ref()) else {
+            continue;
+        };
         let find = |frame: &geotask_taskfn::FrameInput, tp: &geotask_sim::truth::PointTruth| {
             frame.points.iter().position(|&p| {
                 let (u, v) = size.to_pixels(p);
@@ -230,15 +247,24 @@ fn tracked_pairs(
             })
         };
         for pa in &ta.points {
-            let Some(i) = find(&demo.frames[t], pa) else { continue };
+            let Some(i) = find(&demo.frames[t], pa) else {
+                continue;
+            };
             near_t += 1;
-            let Some(pb) = tb.points.iter().find(|p| p.part == pa.part && p.index == pa.index) else { continue };
+            let Some(pb) = tb
+                .points
+                .iter()
+                .find(|p| p.part == pa.part && p.index == pa.index)
+            else {
+                continue;
+            };
             if let Some(j) = find(&demo.frames[t + 1], pb) {
                 near_both += 1;
                 let _ = j;
                 if let Some(Some(m)) = demo.matches[t].keypoints.get(i) {
                     let (u, v) = size.to_pixels(demo.frames[t + 1].points[usize::from(*m)]);
-                    near_matched += usize::from((pb.u_px - u).hypot(pb.v_px - v) <= tol.keypoint_radius_px);
+                    near_matched +=
+                        usize::from((pb.u_px - u).hypot(pb.v_px - v) <= tol.keypoint_radius_px);
                 }
             }
         }
@@ -252,7 +278,7 @@ fn tracked_pairs(
         correct_matched,
         correct_inst
     );
-    let min_len = std::env::var("TRACK_MIN").ok().and_then(|s| s.parse().ok()).unwrap_or((demo.frames.len() / 3).max(2));
+    let min_len = min_track.unwrap_or((demo.frames.len() / 3).max(2));
     let pairs: Vec<((usize, usize), (f64, f64, usize, usize))> =
         acc.into_iter().filter(|(_, v)| v.2 >= min_len).collect();
     let mut out = std::mem::take(&mut out0);
@@ -275,7 +301,12 @@ fn tracked_pairs(
             ranked
                 .iter()
                 .take(5)
-                .map(|r| format!("{:.3}{} ({})", r.0, if 2 * r.2 > r.1 { "*" } else { "" }, r.1))
+                .map(|r| format!(
+                    "{:.3}{} ({})",
+                    r.0,
+                    if 2 * r.2 > r.1 { "*" } else { "" },
+                    r.1
+                ))
                 .collect::<Vec<_>>()
                 .join(", ")
         ));
@@ -439,7 +470,15 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
                 show(matched_uniform)
             ));
             if args.tracked && args.constraint == ConstraintKind::PointToPoint {
-                human.push_str(&tracked_pairs(&v.demo, &truths, size, &tol, args.beta, args.log_beta)?);
+                human.push_str(&tracked_pairs(
+                    &v.demo,
+                    &truths,
+                    size,
+                    &tol,
+                    args.beta,
+                    args.log_beta,
+                    args.min_track,
+                )?);
             }
             if coincident.is_some() {
                 human.push_str(&format!(

@@ -196,7 +196,9 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
     let trained_params = std::fs::read(args.model.join("train.json"))
         .ok()
         .and_then(|b| serde_json::from_slice::<serde_json::Value>(&b).ok())
-        .and_then(|j| serde_json::from_value::<geotask_trainers::VgsIlParams>(j["params"].clone()).ok());
+        .and_then(|j| {
+            serde_json::from_value::<geotask_trainers::VgsIlParams>(j["params"].clone()).ok()
+        });
     for dir in &args.data {
         let cache_dir = args.cache.clone().unwrap_or_else(|| default_cache_dir(dir));
         for path in list_videos(dir)? {
@@ -267,7 +269,13 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
                         &admissible,
                         kind == ConstraintKind::PointToPoint,
                     );
-                    geotask_trainers::vgsil::demo_objectives(kind, &v.demo, &admissible, params, &w)?
+                    geotask_trainers::vgsil::demo_objectives(
+                        kind,
+                        &v.demo,
+                        &admissible,
+                        params,
+                        &w,
+                    )?
                 } else {
                     (None, None)
                 };

@@ -9,10 +9,7 @@
 
 use std::path::{Path, PathBuf};
 
-use geotask_features::{
-    FrameFeatures, LsdParams, OrbParams, brief_bits_f32,
-    sift_descriptor,
-};
+use geotask_features::{FrameFeatures, LsdParams, OrbParams, brief_bits_f32, sift_descriptor};
 use geotask_taskfn::{EncoderKind, FrameInput, NodeRows, write_atomic};
 
 use crate::data::FrameMatches;
@@ -326,9 +323,9 @@ pub fn frame_matches(
     Ok(FrameMatches {
         keypoints,
         segments,
+        ..FrameMatches::default()
     })
 }
-
 
 /// Where the cached task-function input of one video lives:
 /// `dir/<stem>-<settings hash>.features` (a little-endian binary file, see [`save_frames`]).
@@ -509,8 +506,9 @@ mod tests {
             max_segments: 4,
             selection: KeypointSelection::Spread,
         };
-        let ex = geotask_features::FeatureExtractor::new(OrbParams::default(), LsdParams::default())
-            .unwrap();
+        let ex =
+            geotask_features::FeatureExtractor::new(OrbParams::default(), LsdParams::default())
+                .unwrap();
         let fa = select_features(&ex.extract(&a_img).unwrap(), &settings);
         let fb = select_features(&ex.extract(&b_img).unwrap(), &settings);
         let (ia, ib) = (
@@ -522,14 +520,24 @@ mod tests {
         for (i, j) in m.keypoints.iter().enumerate() {
             let Some(j) = j else { continue };
             matched += 1;
-            let (ka, kb) = (fa.keypoints[i].keypoint, fb.keypoints[usize::from(*j)].keypoint);
+            let (ka, kb) = (
+                fa.keypoints[i].keypoint,
+                fb.keypoints[usize::from(*j)].keypoint,
+            );
             let (dx, dy) = (kb.x - ka.x, kb.y - ka.y);
             // Coarser pyramid levels locate a corner to about 2 px.
             wrong += usize::from(!((dx - 3.0).abs() <= 2.5 && dy.abs() <= 2.5));
         }
-        assert!(matched * 10 >= ia.points.len() * 7, "{matched} of {} matched", ia.points.len());
+        assert!(
+            matched * 10 >= ia.points.len() * 7,
+            "{matched} of {} matched",
+            ia.points.len()
+        );
         // The texture repeats itself in places: allow a few look-alikes inside the gate.
-        assert!(wrong * 20 <= matched, "{wrong} of {matched} matches moved elsewhere");
+        assert!(
+            wrong * 20 <= matched,
+            "{wrong} of {matched} matches moved elsewhere"
+        );
         // A gate of 1 px cannot reach a 3-px move: nothing is matched.
         let tight = frame_matches(&ia, &fa, &ib, &fb, 64.0, 1.0 / 160.0, 0.1).unwrap();
         assert!(tight.keypoints.iter().all(Option::is_none));

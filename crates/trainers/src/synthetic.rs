@@ -116,12 +116,22 @@ pub fn approaching_pair(params: &SyntheticParams) -> Result<(Demo, Vec<[u16; 2]>
         orders.push(order);
     }
     let matches = (0..params.frames - 1)
-        .map(|t| FrameMatches {
-            keypoints: orders[t]
+        .map(|t| {
+            let keypoints: Vec<Option<u16>> = orders[t]
                 .iter()
                 .map(|id| orders[t + 1].iter().position(|o| o == id).map(|i| i as u16))
-                .collect(),
-            segments: Vec::new(),
+                .collect();
+            // The exact flow: where each point is in the next frame.
+            let flow_points = keypoints
+                .iter()
+                .map(|j| j.and_then(|j| frames[t + 1].points.get(usize::from(j)).copied()))
+                .collect();
+            FrameMatches {
+                keypoints,
+                segments: Vec::new(),
+                flow_points,
+                flow_segments: Vec::new(),
+            }
         })
         .collect();
     Ok((

@@ -63,6 +63,13 @@ pub enum ScoreForm {
     /// weights, so a mixture never earns more than its best member: the optimum is one
     /// constraint, not a hedge over many whose mean error falls more smoothly than any one's.
     Expected,
+    /// [`ScoreForm::Expected`] with each instance of frame `t` followed into frame `t + 1` by
+    /// optical flow (the features' KLT tracks, `FrameMatches::flow_points`) instead of by
+    /// matching detections: every instance whose points were tracked gets a score, whether
+    /// or not its keypoints are detected again, so a small part that descriptor matching
+    /// loses (the corners of a peg, a hole's corners near the goal) still counts. Weights
+    /// `g = softmax(b_t)` over the tracked instances.
+    Tracked,
 }
 
 impl std::str::FromStr for ScoreForm {
@@ -73,9 +80,10 @@ impl std::str::FromStr for ScoreForm {
             "thesis" => Ok(Self::Thesis),
             "matched" => Ok(Self::Matched),
             "expected" => Ok(Self::Expected),
+            "tracked" => Ok(Self::Tracked),
             other => Err(Error::Invalid {
                 what: "score form",
-                detail: format!("{other:?}: expected thesis, matched or expected"),
+                detail: format!("{other:?}: expected thesis, matched, expected or tracked"),
             }),
         }
     }
@@ -246,12 +254,7 @@ impl VgsIlParams {
             self.rsw_lambda >= 0.0,
             ">= 0",
         )?;
-        check(
-            "log_floor",
-            self.log_floor,
-            self.log_floor > 0.0,
-            "> 0",
-        )?;
+        check("log_floor", self.log_floor, self.log_floor > 0.0, "> 0")?;
         check("gcr_alpha", self.gcr_alpha, self.gcr_alpha >= 0.0, ">= 0")?;
         check(
             "goal_weight",
@@ -562,6 +565,9 @@ struct Prepared {
     errors: Vec<Vec<f64>>,
     /// Per transition t: the corresponding instances `(j in t, j' in t+1)`.
     pairs: Vec<Vec<(usize, usize)>>,
+    /// Per transition t: instances of frame t carried by optical flow into t+1, with their
+    /// compared error there, and the index tensor of those instances.
+    flowed: Vec<Option<(Vec<(usize, f64)>, Tensor<1, Int>)>>,
     /// Per transition t: (ia, ib) index tensors of corresponding instances, if any.
     gcr: Vec<Option<(Tensor<1, Int>, Tensor<1, Int>)>>,
 }
@@ -618,11 +624,27 @@ fn prepare_demos(
                     })
                 })
                 .collect();
+            let flowed = (0..frames.len() - 1)
+                .map(|t| {
+                    let f = crate::data::flowed_errors(
+                        &frames[t].space,
+                        &demo.frames[t],
+                        &demo.matches[t],
+                    )?;
+                    let f: Vec<(usize, f64)> = f
+                        .into_iter()
+                        .map(|(j, n)| (j, params.error.apply(n, params.log_floor)))
+                        .collect();
+                    let idx: Vec<usize> = f.iter().map(|x| x.0).collect();
+                    Ok((!f.is_empty()).then(|| (f, int_tensor(&idx, device))))
+                })
+                .collect::<Result<Vec<_>>>()?;
             Ok(Prepared {
                 frames,
                 norms,
                 errors,
                 pairs,
+                flowed,
                 gcr,
             })
         })
@@ -793,17 +815,38 @@ pub fn train(
                 let (ob, _, eb, rsw_b) = &outs[k + 1];
                 // Correspondences (matched score, GCR) are known between consecutive frames.
                 let corr = if t_next == t + 1 { &p.gcr[t] } else { &None };
-                if params.score == ScoreForm::Expected {
+                if matches!(params.score, ScoreForm::Expected | ScoreForm::Tracked) {
                     // The expected objective of one constraint: constants L_k weighted by g~.
                     let mut term = ea.clone().zeros_like();
                     let mut gcr_val = 0.0;
                     let (mut obj_val, mut r_sum) = (0.0, 0.0);
-                    if let Some((ia, ib)) = corr {
-                        let pairs = &p.pairs[t];
-                        let mut objs = Vec::with_capacity(pairs.len());
-                        let mut rs = Vec::with_capacity(pairs.len());
-                        for &(i, j) in pairs {
-                            let fall = p.errors[t][i] - p.errors[t_next][j];
+                    // (instance falls, weights' logits) of the transition, if it has any.
+                    let scored: Option<(Vec<f64>, Tensor<1>)> = match params.score {
+                        ScoreForm::Tracked if t_next == t + 1 => {
+                            p.flowed[t].as_ref().map(|(f, idx)| {
+                                (
+                                    f.iter().map(|&(j, e)| p.errors[t][j] - e).collect(),
+                                    oa.b.clone().select(0, idx.clone()),
+                                )
+                            })
+                        }
+                        ScoreForm::Expected => corr.as_ref().map(|(ia, ib)| {
+                            (
+                                p.pairs[t]
+                                    .iter()
+                                    .map(|&(i, j)| p.errors[t][i] - p.errors[t_next][j])
+                                    .collect(),
+                                (oa.b.clone().select(0, ia.clone())
+                                    + ob.b.clone().select(0, ib.clone()))
+                                    * 0.5,
+                            )
+                        }),
+                        _ => None,
+                    };
+                    if let Some((falls, b)) = scored {
+                        let mut objs = Vec::with_capacity(falls.len());
+                        let mut rs = Vec::with_capacity(falls.len());
+                        for fall in falls {
                             let r = (params.beta * fall / 2.0).tanh();
                             if !r.is_finite() {
                                 return Err(non_finite());
@@ -815,14 +858,13 @@ pub fn train(
                             objs.push(o.value);
                             rs.push(r);
                         }
-                        let b = (oa.b.clone().select(0, ia.clone())
-                            + ob.b.clone().select(0, ib.clone()))
-                            * 0.5;
                         let g = softmax(b, 0);
                         let gv = to_vec(g.clone().detach())?;
                         obj_val = gv.iter().zip(&objs).map(|(g, o)| f64::from(*g) * o).sum();
                         r_sum = gv.iter().zip(&rs).map(|(g, r)| f64::from(*g) * r).sum();
                         term = (g * float_tensor(&objs, &device)).sum().neg();
+                    }
+                    if let Some((ia, ib)) = corr {
                         let gc = gcr(oa.b.clone(), ob.b.clone(), ia.clone(), ib.clone());
                         gcr_val = f64::from(gc.clone().into_scalar::<f32>());
                         term = term + gc * params.gcr_alpha;
@@ -852,9 +894,9 @@ pub fn train(
                         params.beta,
                     ),
                     // No corresponding instances: no score for this transition.
-                    (ScoreForm::Matched | ScoreForm::Expected, None) => ea.clone().zeros_like(),
+                    (ScoreForm::Matched, None) => ea.clone().zeros_like(),
                     // Handled above.
-                    (ScoreForm::Expected, Some(_)) => ea.clone().zeros_like(),
+                    (ScoreForm::Expected | ScoreForm::Tracked, _) => ea.clone().zeros_like(),
                 };
                 let r_val = f64::from(r.clone().into_scalar::<f32>());
                 if !r_val.is_finite() {
@@ -1231,13 +1273,26 @@ mod tests {
                 .collect();
             selection_objective(&im, beta, &e, &one).unwrap().unwrap().0
         };
-        let lin = (objective(&closing, ErrorScale::Linear, 20.0), objective(&beyond, ErrorScale::Linear, 20.0));
+        let lin = (
+            objective(&closing, ErrorScale::Linear, 20.0),
+            objective(&beyond, ErrorScale::Linear, 20.0),
+        );
         assert!((lin.0 - lin.1).abs() < 1e-9, "{lin:?}");
-        let log = (objective(&closing, ErrorScale::Log, 20.0), objective(&beyond, ErrorScale::Log, 20.0));
+        let log = (
+            objective(&closing, ErrorScale::Log, 20.0),
+            objective(&beyond, ErrorScale::Log, 20.0),
+        );
         assert!(log.0 > log.1 + 0.05, "{log:?}");
         assert_eq!("log".parse::<ErrorScale>().unwrap(), ErrorScale::Log);
         assert!("cubic".parse::<ErrorScale>().is_err());
-        assert!(VgsIlParams { log_floor: 0.0, ..VgsIlParams::default() }.validate().is_err());
+        assert!(
+            VgsIlParams {
+                log_floor: 0.0,
+                ..VgsIlParams::default()
+            }
+            .validate()
+            .is_err()
+        );
     }
 
     #[test]
@@ -1305,11 +1360,13 @@ mod tests {
 
     #[test]
     fn vgsil_learns_the_approaching_pair() {
-        // Both score forms must find it, and the goal term must not lose it.
+        // Every score form must find it, and the goal term must not lose it.
         for (form, goal_weight) in [
             (ScoreForm::Matched, 0.0),
             (ScoreForm::Thesis, 0.0),
             (ScoreForm::Matched, 1.0),
+            (ScoreForm::Expected, 0.0),
+            (ScoreForm::Tracked, 0.0),
         ] {
             let sp = SyntheticParams::default();
             let (demo, _) = approaching_pair(&sp).unwrap();
@@ -1353,7 +1410,9 @@ mod tests {
 
     #[test]
     fn windows_cover_the_demo_with_bounded_gaps() {
-        let (demo, _) = crate::synthetic::approaching_pair(&crate::synthetic::SyntheticParams::default()).unwrap();
+        let (demo, _) =
+            crate::synthetic::approaching_pair(&crate::synthetic::SyntheticParams::default())
+                .unwrap();
         let config = small_config(demo.frames[0].rows.dim);
         let data = prepare_demos(&config, &VgsIlParams::default(), &[demo], &dev()).unwrap();
         let n = data[0].frames.len() - 1;
@@ -1381,7 +1440,10 @@ mod tests {
                 total += 1;
             }
         }
-        assert!(total >= n && long > 0, "{total} transitions, {long} longer than 1");
+        assert!(
+            total >= n && long > 0,
+            "{total} transitions, {long} longer than 1"
+        );
     }
 
     #[test]

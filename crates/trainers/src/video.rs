@@ -8,7 +8,7 @@
 use std::path::{Path, PathBuf};
 
 use geotask_dataset::{Video, VideoOptions};
-use geotask_features::{FeatureExtractor, to_gray};
+use geotask_features::{FeatureExtractor, KltParams, KltPyramid, KltTracker, to_gray};
 use geotask_taskfn::FrameInput;
 
 use crate::cache::{
@@ -24,8 +24,9 @@ pub const MAX_MATCH_HAMMING: f32 = 64.0;
 /// 0.1 is 32 px on a 640-wide frame).
 pub const MAX_MATCH_SHIFT: f64 = 0.1;
 /// Version of the frame-to-frame matching, part of the features cache's name: a cache
-/// written by an earlier matching is rebuilt (2: spatially gated keypoint matching).
-pub const MATCHING_VERSION: u32 = 2;
+/// written by an earlier matching is rebuilt (2: spatially gated keypoint matching; 3: KLT
+/// flow of every keypoint and segment endpoint into the next frame).
+pub const MATCHING_VERSION: u32 = 3;
 /// Largest midpoint displacement of a segment match between consecutive frames (normalised).
 pub const MAX_MATCH_MIDPOINT: f64 = 0.1;
 
@@ -111,6 +112,49 @@ fn source_stamp(path: &Path) -> Result<u64> {
     Ok(crate::cache::fnv1a(text.as_bytes()))
 }
 
+/// Carries frame `t`'s keypoints and segment endpoints into frame `t + 1` by pyramidal KLT
+/// (features crate, forward-backward checked) and records where they land in `m`.
+fn flow(
+    klt: &KltTracker,
+    prev: &KltPyramid,
+    next: &KltPyramid,
+    input: &FrameInput,
+    features: &geotask_features::FrameFeatures,
+    m: &mut FrameMatches,
+) -> Result<()> {
+    // The input's points and segments are the features' first ones, in order.
+    let (n, n_seg) = (input.points.len(), input.segments.len());
+    let size = geotask_geometry::ImageSize::new(features.width, features.height)?;
+    let mut px: Vec<[f32; 2]> = features
+        .keypoints
+        .iter()
+        .take(n)
+        .map(|k| [k.keypoint.x, k.keypoint.y])
+        .collect();
+    let n = px.len();
+    for s in features.segments.iter().take(n_seg) {
+        let [a, b] = s.endpoints.map(|p| size.to_pixels(p));
+        px.push([a.0 as f32, a.1 as f32]);
+        px.push([b.0 as f32, b.1 as f32]);
+    }
+    let tracks = klt.track(prev, next, &px)?;
+    let carried = |i: usize| -> Result<Option<geotask_geometry::Point>> {
+        match tracks.get(i).filter(|t| t.is_tracked()) {
+            Some(t) => Ok(Some(size.normalise(f64::from(t.x), f64::from(t.y))?)),
+            None => Ok(None),
+        }
+    };
+    m.flow_points = (0..n).map(carried).collect::<Result<_>>()?;
+    m.flow_segments = (0..(px.len() - n) / 2)
+        .map(|s| {
+            Ok(carried(n + 2 * s)?
+                .zip(carried(n + 2 * s + 1)?)
+                .map(|(a, b)| [a, b]))
+        })
+        .collect::<Result<_>>()?;
+    Ok(())
+}
+
 /// Loads a video's features from `cache_dir` if present for these settings, else extracts
 /// them (and writes the cache).
 pub fn load_video(
@@ -130,7 +174,11 @@ pub fn load_video(
     // The cache is keyed by the settings and by the video's identity (size and modification
     // time), so a regenerated or replaced video with the same name is re-extracted.
     let source = source_stamp(path)?;
-    let cache = cache_path(cache_dir, &format!("{stem}-{source:016x}-m{MATCHING_VERSION}"), hash);
+    let cache = cache_path(
+        cache_dir,
+        &format!("{stem}-{source:016x}-m{MATCHING_VERSION}"),
+        hash,
+    );
     let mut truth = Vec::with_capacity(video.len());
     let mut size = (0, 0);
     let (frames, matches, cached) = if cache.exists() {
@@ -161,6 +209,8 @@ pub fn load_video(
         let mut matches: Vec<FrameMatches> = Vec::new();
         let mut times_nanos = Vec::with_capacity(video.len());
         let mut previous = None;
+        let klt = KltTracker::new(KltParams::default())?;
+        let mut previous_pyramid: Option<KltPyramid> = None;
         for frame in frames_of(&video)? {
             let frame = frame?;
             size = (frame.image.width(), frame.image.height());
@@ -169,8 +219,11 @@ pub fn load_video(
             let gray = to_gray(&frame.image)?;
             let features = select_features(&extractor.extract(&gray)?, settings);
             let input = frame_input(&features, settings)?;
-            if let Some((prev_input, prev_features)) = &previous {
-                matches.push(frame_matches(
+            let pyramid = klt.pyramid(&gray)?;
+            if let (Some((prev_input, prev_features)), Some(prev_pyramid)) =
+                (&previous, &previous_pyramid)
+            {
+                let mut m = frame_matches(
                     prev_input,
                     prev_features,
                     &input,
@@ -178,8 +231,18 @@ pub fn load_video(
                     MAX_MATCH_HAMMING,
                     MAX_MATCH_SHIFT,
                     MAX_MATCH_MIDPOINT,
-                )?);
+                )?;
+                flow(
+                    &klt,
+                    prev_pyramid,
+                    &pyramid,
+                    prev_input,
+                    prev_features,
+                    &mut m,
+                )?;
+                matches.push(m);
             }
+            previous_pyramid = Some(pyramid);
             frames.push(input.clone());
             previous = Some((input, features));
         }

@@ -11,7 +11,7 @@ use geotask_geometry::{AdmissibleSpace, ConstraintKind, Point, Segment, prior};
 use crate::config::{EncoderKind, TaskFnConfig};
 use crate::device::DeviceChoice;
 use crate::error::{Error, Result};
-use crate::fused::FusedWeights;
+use crate::fused::{FusedWeights, ScratchCell};
 use crate::model::{FrameOutput, FrameTensors, NodeTensor, TaskFnModel};
 
 /// Per-node input rows of one frame: one row per keypoint (in keypoint order), then two per
@@ -214,6 +214,8 @@ pub struct TaskFunction {
     device: Device,
     /// The same weights as plain matrices, for the fused inference path.
     fused: FusedWeights,
+    /// The fused path's buffers, kept from frame to frame.
+    scratch: ScratchCell,
 }
 
 /// File names inside a model directory.
@@ -238,6 +240,7 @@ impl TaskFunction {
             model,
             device,
             fused,
+            scratch: ScratchCell::default(),
         })
     }
 
@@ -289,19 +292,29 @@ impl TaskFunction {
                 top_p: 0,
             });
         }
-        let (b, z) = self.forward_fused(prepared)?;
-        let g = softmax_f32(&b);
         let d = self.config.hidden;
-        let mut instances: Vec<RankedInstance> = (0..n)
-            .map(|j| RankedInstance {
-                instance: j,
-                pair: prepared.space.pairs()[j],
-                b: b[j],
-                g: g[j],
-                error_norm: prepared.norms[j],
-                z: z[j * d..(j + 1) * d].to_vec(),
-            })
-            .collect();
+        let mut instances = self
+            .scratch
+            .with(|scratch| -> Result<Vec<RankedInstance>> {
+                self.fused.forward_into(
+                    &self.model,
+                    &prepared.tensors,
+                    &prepared.positions,
+                    scratch,
+                )?;
+                let (b, z) = (&scratch.b, &scratch.z);
+                let g = softmax_f32(b);
+                Ok((0..n)
+                    .map(|j| RankedInstance {
+                        instance: j,
+                        pair: prepared.space.pairs()[j],
+                        b: b[j],
+                        g: g[j],
+                        error_norm: prepared.norms[j],
+                        z: z[j * d..(j + 1) * d].to_vec(),
+                    })
+                    .collect())
+            })?;
         instances.sort_by(|x, y| y.b.total_cmp(&x.b).then(x.instance.cmp(&y.instance)));
         Ok(Ranking {
             top_p: self.config.top_p.min(n),
@@ -510,6 +523,43 @@ mod tests {
                 assert_eq!((b.len(), z.len()), (b_ref.len(), z_ref.len()));
                 assert!(close(&b, &b_ref), "{kind:?} {device:?} b");
                 assert!(close(&z, &z_ref), "{kind:?} {device:?} z");
+            }
+        }
+    }
+
+    #[test]
+    fn fused_inference_agrees_over_several_blocks_and_calls() {
+        // 20 keypoints: 190 PP instances, more than one block of the fused path and a partial
+        // last one; the second call reuses the first one's buffers.
+        let mut rng = ChaCha8Rng::seed_from_u64(12);
+        let points: Vec<Point> = (0..20)
+            .map(|_| pt(rng.random_range(-0.9..0.9), rng.random_range(-0.9..0.9)))
+            .collect();
+        for device in DeviceChoice::ALL {
+            let config = TaskFnConfig::new(ConstraintKind::PointToPoint, EncoderKind::Sift, 6, 9)
+                .with_hidden(8)
+                .with_layers(2);
+            let f = TaskFunction::new(config.clone(), 6, device.device()).unwrap();
+            for seed in [1, 2] {
+                let frame = FrameInput {
+                    feature_settings: 9,
+                    points: points.clone(),
+                    segments: vec![],
+                    rows: NodeRows {
+                        dim: 6,
+                        values: rows(20, 6, seed).concat(),
+                    },
+                };
+                let prepared = prepare(&config, &frame, f.device()).unwrap();
+                assert_eq!(prepared.space.len(), 190);
+                let out = f.forward(&prepared).unwrap();
+                let (b_ref, z_ref) = (to_vec(out.b).unwrap(), to_vec(out.z).unwrap());
+                let ranking = f.rank_prepared(&prepared).unwrap();
+                for i in &ranking.instances {
+                    let j = i.instance;
+                    assert!((i.b - b_ref[j]).abs() < 1e-4, "{device:?} b");
+                    assert!(close(&i.z, &z_ref[j * 8..(j + 1) * 8]), "{device:?} z");
+                }
             }
         }
     }

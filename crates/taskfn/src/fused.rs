@@ -9,71 +9,48 @@
 //! encoder (which runs on the F node rows only) and the weights, and does the per-instance
 //! work itself. Training stays entirely in burn. Tests check that both paths agree to 1e-4.
 //!
-//! Shapes: `F` node rows, `P` prior positions, `N` instances, `h` hidden. States are stored
-//! position-major, `[P * N, h]` (rows `[p N, (p + 1) N)` are position `p`), as in burn.
+//! After the node encoder, instances are independent: instance `j`'s states at layer `k + 1`
+//! depend only on its own states at layer `k`. So the instances run in blocks of a few
+//! hundred state rows, all `K` layers, the readout and the selector per block, and a block's
+//! matrices stay in the L2 cache instead of streaming every layer's `[P N, 5h]` maps through
+//! memory. The buffers live in a [`Scratch`] the caller keeps between frames (no page faults
+//! on fresh allocations per call).
+//!
+//! Shapes: `F` node rows, `P` prior positions, `N` instances, `T` instances of a block, `h`
+//! hidden. A block's matrices are feature-major (column-major): states `[h, P T]`, element
+//! `(c, i)` at `c P T + i`, with position `p`'s instances in columns `[p T, (p + 1) T)`, so
+//! the elementwise loops run along contiguous instances and matrixmultiply packs its left
+//! operand a kernel row at a time (see [`gemm`]).
+
+use std::sync::{Mutex, TryLockError};
 
 use ndarray::linalg::general_mat_mul;
-use ndarray::{Array1, Array2, ArrayView2, s};
+use ndarray::{Array2, ArrayView2, ArrayViewMut2, ShapeBuilder};
 
 use crate::error::{Error, Result};
 use crate::function::to_vec;
 use crate::model::{FrameTensors, TaskFnModel};
 
-/// A linear map `y = x W + b` with `W` `[d_in, d_out]` (burn's layout).
-#[derive(Debug, Clone)]
-struct Dense {
-    weight: Array2<f32>,
-    bias: Option<Array1<f32>>,
-}
+/// State rows (`P T`) per block: a block's maps, gates, messages and states are `rows x 10h`
+/// floats, ~330 KB at hidden 32, inside a core's L2 (measured at hidden 32: 128 and 512
+/// rows were slower, at 64 256 to 1024 rows were alike within the noise).
+const BLOCK_ROWS: usize = 256;
 
-impl Dense {
-    fn from_burn(linear: &burn::nn::Linear) -> Result<Self> {
-        let [d_in, d_out] = linear.weight.val().dims();
-        let w = to_vec(linear.weight.val())?;
-        let actual = w.len();
-        let weight =
-            Array2::from_shape_vec((d_in, d_out), w).map_err(|_| Error::LengthMismatch {
-                what: "linear weight values",
-                expected: d_in * d_out,
-                actual,
-            })?;
-        let bias = match &linear.bias {
-            Some(b) => Some(Array1::from_vec(to_vec(b.val())?)),
-            None => None,
-        };
-        Ok(Self { weight, bias })
+/// A weight `[d_in, d_out]` (burn's layout) and its bias (zero where the layer has none).
+fn dense(linear: &burn::nn::Linear) -> Result<(Array2<f32>, Vec<f32>)> {
+    let [d_in, d_out] = linear.weight.val().dims();
+    let w = to_vec(linear.weight.val())?;
+    let actual = w.len();
+    let weight = Array2::from_shape_vec((d_in, d_out), w)
+        .map_err(|_| shape_err("linear weight values", d_in * d_out, actual))?;
+    let bias = match &linear.bias {
+        Some(b) => to_vec(b.val())?,
+        None => vec![0.0; d_out],
+    };
+    if bias.len() != d_out {
+        return Err(shape_err("linear bias values", d_out, bias.len()));
     }
-
-    /// The maps side by side: `x [W_1 | W_2 | ...] + [b_1 | b_2 | ...]` (a missing bias is
-    /// zero), so one GEMM packs `x` once for all of them.
-    fn stack(maps: &[&Dense]) -> Result<Self> {
-        let views: Vec<_> = maps.iter().map(|m| m.weight.view()).collect();
-        let weight = ndarray::concatenate(ndarray::Axis(1), &views)
-            .map_err(|_| shape_err("stacked weights with equal input sizes", 0, views.len()))?;
-        let bias = maps
-            .iter()
-            .flat_map(|m| match &m.bias {
-                Some(b) => b.to_vec(),
-                None => vec![0.0; m.weight.ncols()],
-            })
-            .collect::<Vec<f32>>();
-        Ok(Self {
-            weight,
-            bias: Some(Array1::from_vec(bias)),
-        })
-    }
-
-    /// `x W + b`, `[R, d_in]` -> `[R, d_out]`.
-    fn apply(&self, x: ArrayView2<'_, f32>) -> Array2<f32> {
-        let mut out = Array2::zeros((x.nrows(), self.weight.ncols()));
-        if let Some(b) = &self.bias {
-            for mut row in out.rows_mut() {
-                row.assign(b);
-            }
-        }
-        general_mat_mul(1.0, &x, &self.weight, 1.0, &mut out);
-        out
-    }
+    Ok((weight, bias))
 }
 
 /// An internal shape invariant broken (`expected` elements, `actual` found).
@@ -85,24 +62,103 @@ fn shape_err(what: &'static str, expected: usize, actual: usize) -> Error {
     }
 }
 
+/// `c = a w` with `a` `[rows, d_in]` and `c` `[rows, d_out]` both stored feature-major
+/// (column-major: element `(i, c)` at `c * rows + i`); matrixmultiply through ndarray, `c`
+/// overwritten, not read. Feature-major because matrixmultiply packs a column-major `a` a
+/// kernel row at a time but a row-major one element by element, and with the test profile's
+/// debug assertions (the profile `cargo xtask` runs in) each element copy is checked: that
+/// packing was 15% of inference at hidden 32 (perf).
+fn gemm(a: &[f32], rows: usize, w: &Array2<f32>, c: &mut [f32]) -> Result<()> {
+    let (d_in, d_out) = w.dim();
+    let a = a
+        .get(..rows * d_in)
+        .and_then(|a| ArrayView2::from_shape((rows, d_in).f(), a).ok())
+        .ok_or(shape_err("GEMM input rows", rows * d_in, a.len()))?;
+    let c_len = c.len();
+    let mut c = c
+        .get_mut(..rows * d_out)
+        .and_then(|c| ArrayViewMut2::from_shape((rows, d_out).f(), c).ok())
+        .ok_or(shape_err("GEMM output rows", rows * d_out, c_len))?;
+    general_mat_mul(1.0, &a, w, 0.0, &mut c);
+    Ok(())
+}
+
 /// The graph encoder's and selector's weights as plain matrices.
 #[derive(Debug, Clone)]
 pub(crate) struct FusedWeights {
     /// `[W_s | W_d | W_h]` (`[h, 5h]`): the message maps of the source and destination state
     /// and the GRU's state map, one GEMM per layer (measured at hidden 32: packing the state
     /// matrix was 13% of inference when each of the three maps packed it again).
-    state_maps: Dense,
-    gru_input: Dense,
-    sel_hidden: Dense,
-    sel_out: Dense,
+    state_maps: Array2<f32>,
+    /// `b_s + b_d` (`[h]`), added where the messages are formed.
+    msg_bias: Vec<f32>,
+    /// `W_i` (`[h, 3h]`), the GRU's input map.
+    gru_input: Array2<f32>,
+    /// `[b_ir + b_hr | b_iu + b_hu | b_in | b_hn]` (`[4h]`), added where the gates are formed.
+    gate_bias: Vec<f32>,
+    sel_hidden: Array2<f32>,
+    sel_hidden_bias: Vec<f32>,
+    /// The selector's output weights (`[h]`) and bias.
+    sel_out: Vec<f32>,
+    sel_out_bias: f32,
     hidden: usize,
     layers: usize,
     logit_bound: f32,
 }
 
+/// The fused path's buffers, reused from frame to frame; [`FusedWeights::forward_into`]
+/// leaves `b` (`[N]`) and `z` (`[N, h]`, row-major) of the last frame in them.
+#[derive(Debug, Default)]
+pub(crate) struct Scratch {
+    /// `[h, F]`: the node codes, feature-major.
+    codes_t: Vec<f32>,
+    /// The node rows of a block's state rows (position-major).
+    node_rows: Vec<usize>,
+    /// `[5h, F]`: the node codes times `[W_s | W_d | W_h]` (layer 0 of every instance),
+    /// feature-major.
+    node_maps: Vec<f32>,
+    state: Vec<f32>,
+    maps: Vec<f32>,
+    messages: Vec<f32>,
+    gates: Vec<f32>,
+    /// A block feature's GRU gates `r` and `u`, `[2, rows]`.
+    ru: Vec<f32>,
+    selector: Vec<f32>,
+    /// `b_j`.
+    pub(crate) b: Vec<f32>,
+    /// `z_j`, row-major.
+    pub(crate) z: Vec<f32>,
+}
+
+/// A [`Scratch`] behind a lock, held by a `TaskFunction`: a clone starts with empty buffers,
+/// and a call that finds it in use (another thread ranking) works in fresh buffers.
+#[derive(Debug, Default)]
+pub(crate) struct ScratchCell(Mutex<Scratch>);
+
+impl Clone for ScratchCell {
+    fn clone(&self) -> Self {
+        Self::default()
+    }
+}
+
+impl ScratchCell {
+    /// Runs `f` on the held buffers (or on fresh ones when they are in use).
+    pub(crate) fn with<R>(&self, f: impl FnOnce(&mut Scratch) -> R) -> R {
+        match self.0.try_lock() {
+            Ok(mut guard) => f(&mut guard),
+            // A panic elsewhere mid-call left buffers that every call overwrites anyway.
+            Err(TryLockError::Poisoned(poisoned)) => f(&mut poisoned.into_inner()),
+            Err(TryLockError::WouldBlock) => f(&mut Scratch::default()),
+        }
+    }
+}
+
 /// `exp(x)` in single precision (relative error ~2e-7 on the clamped range), written so the
 /// loops that call it vectorise: Cody-Waite reduction by `ln 2`, a degree-6 polynomial, and
-/// the exponent set through the bit pattern.
+/// the exponent set through the bit pattern. The polynomial is evaluated in Estrin's scheme
+/// (powers `r^2`, `r^4` and pairs of terms in parallel) rather than Horner's: the GRU loop
+/// that calls it three times per element was latency-bound (perf: its time on the dependent
+/// multiply-adds of the polynomial and the divisions after it).
 #[inline(always)]
 fn exp_f32(x: f32) -> f32 {
     let x = x.clamp(-87.0, 88.0);
@@ -112,10 +168,13 @@ fn exp_f32(x: f32) -> f32 {
     let n = t - 12_582_912.0;
     let n_int = (t.to_bits() as i32).wrapping_sub(0x4B40_0000);
     let r = x - n * 0.693_145_75 - n * 1.428_606_8e-6;
-    let p = 1.0
-        + r * (1.0
-            + r * (0.5
-                + r * (0.166_666_67 + r * (0.041_666_67 + r * (0.008_333_4 + r * 0.001_388_89)))));
+    let r2 = r * r;
+    let r4 = r2 * r2;
+    let p01 = 1.0 + r;
+    let p23 = 0.5 + r * 0.166_666_67;
+    let p45 = 0.041_666_67 + r * 0.008_333_4;
+    let p456 = p45 + r2 * 0.001_388_89;
+    let p = (p01 + r2 * p23) + r4 * p456;
     let scale = f32::from_bits((n_int.wrapping_add(127) as u32) << 23);
     p * scale
 }
@@ -130,31 +189,189 @@ fn tanh_f32(x: f32) -> f32 {
     1.0 - 2.0 / (exp_f32(2.0 * x) + 1.0)
 }
 
+/// `m_p = sum_{q in N(p)} relu(src_q + dst_p + b)` for a block of `t` instances: `maps`
+/// `[5h, P t]` and `out` `[h, P t]` feature-major (source maps are features `[0, h)`,
+/// destination maps `[h, 2h)`; position `p`'s instances are the columns `[p t, (p + 1) t)`).
+fn messages(
+    maps: &[f32],
+    neighbours: &[Vec<usize>],
+    t: usize,
+    bias: &[f32],
+    out: &mut [f32],
+) -> Result<()> {
+    let h = bias.len();
+    let rows = neighbours.len() * t;
+    let part = |feature: usize, p: usize| span(maps, feature * rows + p * t, t);
+    for (c, (m_c, &b)) in out.chunks_exact_mut(rows).zip(bias).enumerate() {
+        for (p, (m, nbrs)) in m_c.chunks_exact_mut(t).zip(neighbours).enumerate() {
+            let dst = part(h + c, p)?;
+            m.fill(0.0);
+            for &q in nbrs {
+                let src = part(c, q)?;
+                for ((m, &s), &d) in m.iter_mut().zip(src).zip(dst) {
+                    let v = s + (d + b);
+                    *m += if v > 0.0 { v } else { 0.0 };
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
+/// `m[at..at + len]`, or the shape error.
+fn span(m: &[f32], at: usize, len: usize) -> Result<&[f32]> {
+    m.get(at..at + len)
+        .ok_or(shape_err("a block matrix's feature row", at + len, m.len()))
+}
+
+/// The GRU update (PyTorch's GRUCell) of a block's states in place: `r, u = s(gi + gh)`,
+/// `n = tanh(gi_n + r gh_n)`, `h' = n + u (h - n)`, with `state` `[h, rows]`, `gates`
+/// (`gi`, no bias) `[3h, rows]` and `gh` (no bias) features `[2h, 5h)` of `maps`
+/// `[5h, rows]`, all feature-major.
+fn gru(
+    state: &mut [f32],
+    gates: &[f32],
+    maps: &[f32],
+    rows: usize,
+    bias: &[f32],
+    ru: &mut [f32],
+) -> Result<()> {
+    if ru.len() < 2 * rows {
+        return Err(shape_err("GRU gate buffer", 2 * rows, ru.len()));
+    }
+    let h = bias.len() / 4;
+    let (b_r, rest) = bias.split_at(h);
+    let (b_u, rest) = rest.split_at(h);
+    let (b_in, b_hn) = rest.split_at(h);
+    let feature = |m, f: usize| span(m, f * rows, rows);
+    for (c, st) in state.chunks_exact_mut(rows).take(h).enumerate() {
+        let (gi_r, gi_u, gi_n) = (
+            feature(gates, c)?,
+            feature(gates, h + c)?,
+            feature(gates, 2 * h + c)?,
+        );
+        let (gh_r, gh_u, gh_n) = (
+            feature(maps, 2 * h + c)?,
+            feature(maps, 3 * h + c)?,
+            feature(maps, 4 * h + c)?,
+        );
+        let (br, bu, bin, bhn) = (b_r[c], b_u[c], b_in[c], b_hn[c]);
+        // Two passes (r and u, then n and h'): each pass's chain of dependent operations per
+        // element is half as long, so more elements are in flight.
+        let (r_buf, u_buf) = ru.split_at_mut(rows);
+        for ((r, u), ((&ir, &hr), (&iu, &hu))) in r_buf
+            .iter_mut()
+            .zip(u_buf.iter_mut())
+            .zip(gi_r.iter().zip(gh_r).zip(gi_u.iter().zip(gh_u)))
+        {
+            *r = sigmoid_f32(ir + hr + br);
+            *u = sigmoid_f32(iu + hu + bu);
+        }
+        // Zipped slices (no bounds checks) so the loops vectorise.
+        for ((hk, (&inn, &hn)), (&r, &u)) in st
+            .iter_mut()
+            .zip(gi_n.iter().zip(gh_n))
+            .zip(r_buf.iter().zip(u_buf.iter()))
+        {
+            let n = tanh_f32(inn + bin + r * (hn + bhn));
+            *hk = n + u * (*hk - n);
+        }
+    }
+    Ok(())
+}
+
+/// Columns `node_rows` of a feature-major `[width, f]` matrix into a feature-major
+/// `[width, node_rows.len()]` one (a block's layer-0 states and maps from the node rows').
+fn gather_columns(src: &[f32], f: usize, node_rows: &[usize], dst: &mut [f32]) {
+    let rows = node_rows.len();
+    for (s, d) in src.chunks_exact(f).zip(dst.chunks_exact_mut(rows)) {
+        for (d, &r) in d.iter_mut().zip(node_rows) {
+            *d = s.get(r).copied().unwrap_or(0.0);
+        }
+    }
+}
+
+/// `v` resized to `len` (contents unspecified: every user overwrites what it reads).
+fn ensure(v: &mut Vec<f32>, len: usize) {
+    if v.len() < len {
+        v.resize(len, 0.0);
+    }
+}
+
 impl FusedWeights {
     pub(crate) fn from_model(model: &TaskFnModel) -> Result<Self> {
         let parts = model.parts();
+        let h = parts.hidden;
+        let (w_s, b_s) = dense(parts.msg_src)?;
+        let (w_d, b_d) = dense(parts.msg_dst)?;
+        let (w_h, b_h) = dense(parts.gru_state)?;
+        let (w_i, b_i) = dense(parts.gru_input)?;
+        let (sel_hidden, sel_hidden_bias) = dense(parts.sel_hidden)?;
+        let (w_o, b_o) = dense(parts.sel_out)?;
+        let state_maps =
+            ndarray::concatenate(ndarray::Axis(1), &[w_s.view(), w_d.view(), w_h.view()])
+                .map_err(|_| shape_err("stacked weights with equal input sizes", h, w_s.nrows()))?;
+        if state_maps.dim() != (h, 5 * h) || w_i.dim() != (h, 3 * h) || b_h.len() != 3 * h {
+            return Err(shape_err(
+                "GRU and message weights of the hidden size",
+                5 * h,
+                state_maps.ncols(),
+            ));
+        }
+        let msg_bias = b_s.iter().zip(&b_d).map(|(a, b)| a + b).collect();
+        let mut gate_bias: Vec<f32> = b_i[..2 * h]
+            .iter()
+            .zip(&b_h[..2 * h])
+            .map(|(a, b)| a + b)
+            .collect();
+        gate_bias.extend_from_slice(&b_i[2 * h..]);
+        gate_bias.extend_from_slice(&b_h[2 * h..]);
+        if w_o.dim() != (h, 1) || sel_hidden.dim() != (h, h) {
+            return Err(shape_err(
+                "selector weights of the hidden size",
+                h,
+                w_o.nrows(),
+            ));
+        }
         Ok(Self {
-            state_maps: Dense::stack(&[
-                &Dense::from_burn(parts.msg_src)?,
-                &Dense::from_burn(parts.msg_dst)?,
-                &Dense::from_burn(parts.gru_state)?,
-            ])?,
-            gru_input: Dense::from_burn(parts.gru_input)?,
-            sel_hidden: Dense::from_burn(parts.sel_hidden)?,
-            sel_out: Dense::from_burn(parts.sel_out)?,
-            hidden: parts.hidden,
+            state_maps,
+            msg_bias,
+            gru_input: w_i,
+            gate_bias,
+            sel_hidden,
+            sel_hidden_bias,
+            sel_out: w_o.into_iter().collect(),
+            sel_out_bias: b_o.first().copied().unwrap_or(0.0),
+            hidden: h,
             layers: parts.layers,
             logit_bound: parts.logit_bound,
         })
     }
 
-    /// `b` `[N]` and `z` `[N, h]` (row-major) of a frame; the node encoder runs in burn.
+    /// `b` `[N]` and `z` `[N, h]` (row-major) of a frame, in fresh buffers.
     pub(crate) fn forward(
         &self,
         model: &TaskFnModel,
         frame: &FrameTensors,
         positions: &[Vec<usize>],
     ) -> Result<(Vec<f32>, Vec<f32>)> {
+        let mut scratch = Scratch::default();
+        self.forward_into(model, frame, positions, &mut scratch)?;
+        Ok((
+            std::mem::take(&mut scratch.b),
+            std::mem::take(&mut scratch.z),
+        ))
+    }
+
+    /// `b` `[N]` and `z` `[N, h]` of a frame into `scratch.b` and `scratch.z`; the node
+    /// encoder runs in burn.
+    pub(crate) fn forward_into(
+        &self,
+        model: &TaskFnModel,
+        frame: &FrameTensors,
+        positions: &[Vec<usize>],
+        scratch: &mut Scratch,
+    ) -> Result<()> {
         let h = self.hidden;
         let n = frame.len();
         let p_count = positions.len();
@@ -163,9 +380,9 @@ impl FusedWeights {
             given: "node inputs of another encoder",
         })?;
         let f = codes.len() / h.max(1);
-        let code_len = codes.len();
-        let x = Array2::from_shape_vec((f, h), codes)
-            .map_err(|_| shape_err("node codes (rows x hidden)", f * h, code_len))?;
+        if codes.len() != f * h {
+            return Err(shape_err("node codes (rows x hidden)", f * h, codes.len()));
+        }
         for rows in positions {
             if rows.len() != n {
                 return Err(shape_err("instances per prior position", n, rows.len()));
@@ -176,105 +393,120 @@ impl FusedWeights {
         }
         let mut neighbours: Vec<Vec<usize>> = vec![Vec::new(); p_count];
         for &[a, b] in &frame.edges {
+            if a.max(b) >= p_count {
+                return Err(shape_err(
+                    "prior edge end below the position count",
+                    p_count,
+                    a.max(b),
+                ));
+            }
             neighbours[a].push(b);
             neighbours[b].push(a);
         }
-        // Row of position p, instance j in a per-node matrix (layer 0) or a state matrix.
-        let gather = |m: &Array2<f32>| -> Array2<f32> {
-            let mut out = Array2::zeros((p_count * n, m.ncols()));
-            for (p, rows) in positions.iter().enumerate() {
-                for (j, &r) in rows.iter().enumerate() {
-                    out.row_mut(p * n + j).assign(&m.row(r));
-                }
-            }
-            out
-        };
-        let mut state = gather(&x);
-        let mut messages = Array2::<f32>::zeros((p_count * n, h));
-        for layer in 0..self.layers {
-            // [src | dst | gh] per state row: layer 0 maps the F node rows and gathers them.
-            let maps = if layer == 0 {
-                gather(&self.state_maps.apply(x.view()))
-            } else {
-                self.state_maps.apply(state.view())
-            };
-            let src = maps.slice(s![.., 0..h]);
-            let dst = maps.slice(s![.., h..2 * h]);
-            // m_p = sum_{q in N(p)} relu(src_q + dst_p).
-            messages.fill(0.0);
-            for (p, nbrs) in neighbours.iter().enumerate() {
-                for &q in nbrs {
-                    let mut mp = messages.slice_mut(s![p * n..(p + 1) * n, ..]);
-                    let sq = src.slice(s![q * n..(q + 1) * n, ..]);
-                    let dp = dst.slice(s![p * n..(p + 1) * n, ..]);
-                    ndarray::Zip::from(&mut mp)
-                        .and(&sq)
-                        .and(&dp)
-                        .for_each(|m, &a, &b| *m += (a + b).max(0.0));
-                }
-            }
-            let gi = self.gru_input.apply(messages.view());
-            // GRU (PyTorch's GRUCell): r, u = s(gi + gh); n = tanh(gi_n + r gh_n);
-            // h' = n + u (h - n). One pass per row over the three gate blocks.
-            let (Some(hs), Some(gis), Some(all)) =
-                (state.as_slice_mut(), gi.as_slice(), maps.as_slice())
-            else {
-                return Err(shape_err("contiguous state and gate matrices", 3, 0));
-            };
-            // Zipped slices (no bounds checks) so the loop vectorises; a state row's GRU
-            // state map is the last 3h of its `maps` row.
-            for ((hrow, girow), ghrow) in hs
-                .chunks_exact_mut(h)
-                .zip(gis.chunks_exact(3 * h))
-                .zip(all.chunks_exact(5 * h).map(|row| &row[2 * h..]))
-            {
-                let (gi_r, gi_rest) = girow.split_at(h);
-                let (gi_u, gi_n) = gi_rest.split_at(h);
-                let (gh_r, gh_rest) = ghrow.split_at(h);
-                let (gh_u, gh_n) = gh_rest.split_at(h);
-                for ((((((hk, &ir), &iu), &inn), &hr), &hu), &hn) in hrow
-                    .iter_mut()
-                    .zip(gi_r)
-                    .zip(gi_u)
-                    .zip(gi_n)
-                    .zip(gh_r)
-                    .zip(gh_u)
-                    .zip(gh_n)
-                {
-                    let r = sigmoid_f32(ir + hr);
-                    let u = sigmoid_f32(iu + hu);
-                    let nn = tanh_f32(inn + r * hn);
-                    *hk = nn + u * (*hk - nn);
-                }
-            }
+        scratch.b.clear();
+        scratch.b.resize(n, 0.0);
+        scratch.z.clear();
+        scratch.z.resize(n * h, 0.0);
+        if n == 0 || p_count == 0 {
+            return Ok(());
         }
-        // Sum readout over positions, then the selector.
-        let mut z = Array2::<f32>::zeros((n, h));
-        for p in 0..p_count {
-            z += &state.slice(s![p * n..(p + 1) * n, ..]);
-        }
-        let mut hidden = self.sel_hidden.apply(z.view());
+        // Layer 0's state maps on the F node rows (each block gathers its columns).
+        ensure(&mut scratch.node_maps, f * 5 * h);
+        scratch.codes_t.clear();
+        scratch
+            .codes_t
+            .extend((0..h * f).map(|i| codes[(i % f) * h + i / f]));
+        gemm(
+            &scratch.codes_t,
+            f,
+            &self.state_maps,
+            &mut scratch.node_maps,
+        )?;
+        let t_max = (BLOCK_ROWS / p_count).max(1);
+        let rows_max = p_count * t_max;
+        ensure(&mut scratch.state, rows_max * h);
+        ensure(&mut scratch.maps, rows_max * 5 * h);
+        ensure(&mut scratch.messages, rows_max * h);
+        ensure(&mut scratch.gates, rows_max * 3 * h);
+        ensure(&mut scratch.selector, t_max * h);
+        ensure(&mut scratch.ru, 2 * rows_max);
+        let Scratch {
+            codes_t,
+            node_rows,
+            node_maps,
+            state,
+            maps,
+            messages: msgs,
+            gates,
+            ru,
+            selector,
+            b: b_out,
+            z: z_out,
+        } = scratch;
         let leak = crate::model::LEAK as f32;
-        hidden.mapv_inplace(|v| if v > 0.0 { v } else { leak * v });
-        let b = self.sel_out.apply(hidden.view());
+        for j0 in (0..n).step_by(t_max) {
+            let t = t_max.min(n - j0);
+            let rows = p_count * t;
+            // Layer 0's states and state maps: the block's nodes' codes and node maps.
+            node_rows.clear();
+            for pos in positions {
+                node_rows.extend_from_slice(&pos[j0..j0 + t]);
+            }
+            gather_columns(codes_t, f, node_rows, state);
+            gather_columns(node_maps, f, node_rows, maps);
+            for layer in 0..self.layers {
+                if layer > 0 {
+                    gemm(state, rows, &self.state_maps, maps)?;
+                }
+                messages(maps, &neighbours, t, &self.msg_bias, msgs)?;
+                gemm(msgs, rows, &self.gru_input, gates)?;
+                gru(state, gates, maps, rows, &self.gate_bias, ru)?;
+            }
+            // Sum readout over positions (into `msgs`, `[h, t]`), then the selector.
+            let z_t = &mut msgs[..h * t];
+            for (c, z_c) in z_t.chunks_exact_mut(t).enumerate() {
+                let at = c * rows;
+                z_c.copy_from_slice(&state[at..at + t]);
+                for p in 1..p_count {
+                    for (z, &s) in z_c.iter_mut().zip(&state[at + p * t..at + (p + 1) * t]) {
+                        *z += s;
+                    }
+                }
+            }
+            gemm(z_t, t, &self.sel_hidden, selector)?;
+            let raw = &mut b_out[j0..j0 + t];
+            raw.fill(self.sel_out_bias);
+            for ((s_c, &b), &w) in selector
+                .chunks_exact(t)
+                .zip(&self.sel_hidden_bias)
+                .zip(&self.sel_out)
+            {
+                for (raw, &v) in raw.iter_mut().zip(s_c) {
+                    let v = v + b;
+                    *raw += if v > 0.0 { v } else { leak * v } * w;
+                }
+            }
+            // z row-major out.
+            for (k, z_row) in z_out[j0 * h..(j0 + t) * h].chunks_exact_mut(h).enumerate() {
+                for (z, &v) in z_row.iter_mut().zip(z_t.iter().skip(k).step_by(t)) {
+                    *z = v;
+                }
+            }
+        }
         let bound = self.logit_bound;
-        let b: Vec<f32> = if bound > 0.0 {
+        if bound > 0.0 {
             // As the burn forward: centred on the frame's mean, then bounded.
-            let mean =
-                (b.iter().map(|&v| f64::from(v)).sum::<f64>() / b.len().max(1) as f64) as f32;
-            b.into_iter()
-                .map(|v| ((v - mean) / bound).tanh() * bound)
-                .collect()
-        } else {
-            b.into_iter().collect()
-        };
-        let z: Vec<f32> = z.into_iter().collect();
-        if b.iter().chain(&z).any(|v| !v.is_finite()) {
+            let mean = (b_out.iter().map(|&v| f64::from(v)).sum::<f64>() / n as f64) as f32;
+            for v in b_out.iter_mut() {
+                *v = ((*v - mean) / bound).tanh() * bound;
+            }
+        }
+        if b_out.iter().chain(z_out.iter()).any(|v| !v.is_finite()) {
             return Err(Error::NonFinite {
                 what: "network output",
             });
         }
-        Ok((b, z))
+        Ok(())
     }
 }
 

@@ -1,13 +1,14 @@
-//! The inference path of the graph encoder and selector, fused on the CPU: the same network as
+//! The inference path of the task function, fused on the CPU: the same network as
 //! [`crate::TaskFnModel::forward`] (thesis 5.4; SPEC 4) computed with plain matrices, one GEMM
 //! per weight and layer (ndarray / matrixmultiply, single-threaded) and the GRU's gates,
 //! messages and readout in single passes with a vectorisable `exp`.
 //!
 //! Why: the control loop ranks a 60-keypoint frame (1770 PP instances) at 30 Hz. burn's CPU
 //! backends evaluate `sigmoid`/`tanh` one scalar libm call at a time and materialise every
-//! intermediate; inference needs no autodiff graph, so this path keeps burn for the node
-//! encoder (which runs on the F node rows only) and the weights, and does the per-instance
-//! work itself. Training stays entirely in burn. Tests check that both paths agree to 1e-4.
+//! intermediate; inference needs no autodiff graph, so this path takes burn's weights and does
+//! the work itself: the deep node encoder (im2col + GEMM per convolution, on the F node rows
+//! only) and everything per instance. The descriptor encoders (one small linear map) stay in
+//! burn. Training stays entirely in burn. Tests check that both paths agree to 1e-4.
 //!
 //! After the node encoder, instances are independent: instance `j`'s states at layer `k + 1`
 //! depend only on its own states at layer `k`. So the instances run in blocks of a few
@@ -29,7 +30,7 @@ use ndarray::{Array2, ArrayView2, ArrayViewMut2, ShapeBuilder};
 
 use crate::error::{Error, Result};
 use crate::function::to_vec;
-use crate::model::{FrameTensors, TaskFnModel};
+use crate::model::{FrameTensors, NodeTensor, TaskFnModel};
 
 /// State rows (`P T`) per block: a block's maps, gates, messages and states are `rows x 10h`
 /// floats, ~330 KB at hidden 32, inside a core's L2 (measured at hidden 32: 128 and 512
@@ -86,6 +87,9 @@ fn gemm(a: &[f32], rows: usize, w: &Array2<f32>, c: &mut [f32]) -> Result<()> {
 /// The graph encoder's and selector's weights as plain matrices.
 #[derive(Debug, Clone)]
 pub(crate) struct FusedWeights {
+    /// The deep node encoder on plain matrices (`None` for the descriptor encoders, which
+    /// stay in burn: one small GEMM).
+    deep: Option<DeepWeights>,
     /// `[W_s | W_d | W_h]` (`[h, 5h]`): the message maps of the source and destination state
     /// and the GRU's state map, one GEMM per layer (measured at hidden 32: packing the state
     /// matrix was 13% of inference when each of the three maps packed it again).
@@ -110,6 +114,7 @@ pub(crate) struct FusedWeights {
 /// leaves `b` (`[N]`) and `z` (`[N, h]`, row-major) of the last frame in them.
 #[derive(Debug, Default)]
 pub(crate) struct Scratch {
+    encoder: EncoderScratch,
     /// `[h, F]`: the node codes, feature-major.
     codes_t: Vec<f32>,
     /// The node rows of a block's state rows (position-major).
@@ -179,9 +184,16 @@ fn exp_f32(x: f32) -> f32 {
     p * scale
 }
 
+/// `(s(a), s(b))` with one division for both: `s(a) = (1 + e^-b) / ((1 + e^-a)(1 + e^-b))`.
+/// The arguments are clamped to `+-40` so the product stays finite (`s(-40) ~ 4e-18`,
+/// `s(40) = 1` in single precision). At hidden 64 the GRU loop stalled on its divisions
+/// (perf: the samples on the instructions waiting for `divps`).
 #[inline(always)]
-fn sigmoid_f32(x: f32) -> f32 {
-    1.0 / (1.0 + exp_f32(-x))
+fn sigmoid_pair_f32(a: f32, b: f32) -> (f32, f32) {
+    let da = 1.0 + exp_f32(-a.clamp(-40.0, 40.0));
+    let db = 1.0 + exp_f32(-b.clamp(-40.0, 40.0));
+    let inv = 1.0 / (da * db);
+    (db * inv, da * inv)
 }
 
 #[inline(always)]
@@ -264,8 +276,7 @@ fn gru(
             .zip(u_buf.iter_mut())
             .zip(gi_r.iter().zip(gh_r).zip(gi_u.iter().zip(gh_u)))
         {
-            *r = sigmoid_f32(ir + hr + br);
-            *u = sigmoid_f32(iu + hu + bu);
+            (*r, *u) = sigmoid_pair_f32(ir + hr + br, iu + hu + bu);
         }
         // Zipped slices (no bounds checks) so the loops vectorise.
         for ((hk, (&inn, &hn)), (&r, &u)) in st
@@ -296,6 +307,168 @@ fn ensure(v: &mut Vec<f32>, len: usize) {
     if v.len() < len {
         v.resize(len, 0.0);
     }
+}
+
+/// A 3x3, stride-2, padding-1 convolution as a GEMM operand: `kernel` `[9 C_in, C_out]`
+/// with rows ordered `(c, ky, kx)` (burn's `[C_out, C_in, 3, 3]` transposed), and its bias.
+#[derive(Debug, Clone)]
+struct Conv {
+    kernel: Array2<f32>,
+    bias: Vec<f32>,
+}
+
+impl Conv {
+    fn from_burn(conv: &burn::nn::conv::Conv2d) -> Result<Self> {
+        let [c_out, c_in, kh, kw] = conv.weight.val().dims();
+        if [kh, kw] != [3, 3] || conv.stride != [2, 2] {
+            return Err(shape_err("3x3 stride-2 convolution kernels", 9, kh * kw));
+        }
+        let w = to_vec(conv.weight.val())?;
+        let len = w.len();
+        let kernel = Array2::from_shape_vec((9 * c_in, c_out).f(), w)
+            .map_err(|_| shape_err("convolution kernel values", 9 * c_in * c_out, len))?
+            .as_standard_layout()
+            .to_owned();
+        let bias = match &conv.bias {
+            Some(b) => to_vec(b.val())?,
+            None => vec![0.0; c_out],
+        };
+        if bias.len() != c_out {
+            return Err(shape_err("convolution bias values", c_out, bias.len()));
+        }
+        Ok(Self { kernel, bias })
+    }
+}
+
+/// The deep node encoder ([`crate::model::DeepEncoder`]) on plain matrices: each
+/// convolution is a gather of the 3x3 windows (im2col) and one GEMM, on channel-planar maps
+/// (`[C, F, H, W]`), which are the GEMM's feature-major output and make the gather of the
+/// next convolution contiguous along `x`.
+#[derive(Debug, Clone)]
+struct DeepWeights {
+    convs: [Conv; 3],
+    proj: Array2<f32>,
+    proj_bias: Vec<f32>,
+}
+
+/// `[C, F, H, W]` maps -> the im2col matrix of a 3x3 stride-2 padding-1 convolution,
+/// feature-major `[9 C, F Ho Wo]` (rows `(c, ky, kx)`, zeros where a window leaves the map).
+fn im2col(
+    x: &[f32],
+    f: usize,
+    (hi, wi): (usize, usize),
+    (ho, wo): (usize, usize),
+    out: &mut [f32],
+) {
+    let plane = f * hi * wi;
+    let m = f * ho * wo;
+    for (c_rows, x_c) in out.chunks_exact_mut(9 * m).zip(x.chunks_exact(plane)) {
+        for (k, row) in c_rows.chunks_exact_mut(m).enumerate() {
+            let (ky, kx) = (k / 3, k % 3);
+            for (row_f, x_f) in row.chunks_exact_mut(ho * wo).zip(x_c.chunks_exact(hi * wi)) {
+                for (oy, out_row) in row_f.chunks_exact_mut(wo).enumerate() {
+                    let iy = (2 * oy + ky).wrapping_sub(1);
+                    match x_f.get(iy.wrapping_mul(wi)..iy.wrapping_mul(wi).wrapping_add(wi)) {
+                        Some(in_row) if iy < hi => {
+                            for (ox, v) in out_row.iter_mut().enumerate() {
+                                let ix = (2 * ox + kx).wrapping_sub(1);
+                                *v = in_row.get(ix).copied().unwrap_or(0.0);
+                            }
+                        }
+                        _ => out_row.fill(0.0),
+                    }
+                }
+            }
+        }
+    }
+}
+
+impl DeepWeights {
+    fn from_model(model: &TaskFnModel) -> Result<Option<Self>> {
+        let Some(deep) = model.deep_encoder() else {
+            return Ok(None);
+        };
+        let ([c1, c2, c3], proj) = deep.layers();
+        let (proj, proj_bias) = dense(proj)?;
+        Ok(Some(Self {
+            convs: [
+                Conv::from_burn(c1)?,
+                Conv::from_burn(c2)?,
+                Conv::from_burn(c3)?,
+            ],
+            proj,
+            proj_bias,
+        }))
+    }
+
+    /// `[F, side, side]` patches (row-major) -> the node codes feature-major, `[h, F]`, into
+    /// `codes_t`.
+    fn encode(
+        &self,
+        patches: &[f32],
+        f: usize,
+        side: usize,
+        scratch: &mut EncoderScratch,
+        codes_t: &mut Vec<f32>,
+    ) -> Result<()> {
+        let EncoderScratch { maps, next, cols } = scratch;
+        maps.clear();
+        maps.extend_from_slice(patches);
+        let (mut hi, mut wi) = (side, side);
+        let mut c_in = 1;
+        for conv in &self.convs {
+            let (k_rows, c_out) = conv.kernel.dim();
+            if k_rows != 9 * c_in {
+                return Err(shape_err("convolution input channels", 9 * c_in, k_rows));
+            }
+            let (ho, wo) = ((hi.max(1) - 1) / 2 + 1, (wi.max(1) - 1) / 2 + 1);
+            let m = f * ho * wo;
+            ensure(cols, 9 * c_in * m);
+            ensure(next, c_out * m);
+            let (Some(x), Some(cols)) =
+                (maps.get(..c_in * f * hi * wi), cols.get_mut(..9 * c_in * m))
+            else {
+                return Err(shape_err("encoder maps", c_in * f * hi * wi, maps.len()));
+            };
+            im2col(x, f, (hi, wi), (ho, wo), cols);
+            gemm(cols, m, &conv.kernel, next)?;
+            let leak = crate::model::LEAK as f32;
+            for (plane, &b) in next.chunks_exact_mut(m).zip(&conv.bias) {
+                for v in plane.iter_mut() {
+                    let y = *v + b;
+                    *v = if y > 0.0 { y } else { leak * y };
+                }
+            }
+            std::mem::swap(maps, next);
+            (hi, wi, c_in) = (ho, wo, c_out);
+        }
+        // Global average pooling into `next` (`[C, F]`, feature-major), then the projection.
+        let area = hi * wi;
+        next.clear();
+        next.extend(
+            maps.chunks_exact(area)
+                .take(c_in * f)
+                .map(|w| w.iter().sum::<f32>() / area as f32),
+        );
+        let h = self.proj.ncols();
+        codes_t.clear();
+        codes_t.resize(h * f, 0.0);
+        gemm(next, f, &self.proj, codes_t)?;
+        for (row, &b) in codes_t.chunks_exact_mut(f).zip(&self.proj_bias) {
+            for v in row.iter_mut() {
+                *v += b;
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The plain deep encoder's buffers.
+#[derive(Debug, Default)]
+struct EncoderScratch {
+    maps: Vec<f32>,
+    next: Vec<f32>,
+    cols: Vec<f32>,
 }
 
 impl FusedWeights {
@@ -334,6 +507,7 @@ impl FusedWeights {
             ));
         }
         Ok(Self {
+            deep: DeepWeights::from_model(model)?,
             state_maps,
             msg_bias,
             gru_input: w_i,
@@ -375,13 +549,40 @@ impl FusedWeights {
         let h = self.hidden;
         let n = frame.len();
         let p_count = positions.len();
-        let codes = model.encode_nodes(frame).ok_or(Error::EncoderInput {
-            encoder: "fused",
-            given: "node inputs of another encoder",
-        })?;
-        let f = codes.len() / h.max(1);
-        if codes.len() != f * h {
-            return Err(shape_err("node codes (rows x hidden)", f * h, codes.len()));
+        let f = match (&self.deep, &frame.inputs) {
+            (Some(deep), NodeTensor::Patches(patches)) => {
+                let [f, channels, side, side_x] = patches.dims();
+                if channels != 1 || side != side_x {
+                    return Err(shape_err("square one-channel patches", side * side, side_x));
+                }
+                let patches = to_vec(patches.clone())?;
+                deep.encode(
+                    &patches,
+                    f,
+                    side,
+                    &mut scratch.encoder,
+                    &mut scratch.codes_t,
+                )?;
+                f
+            }
+            _ => {
+                let codes = model.encode_nodes(frame).ok_or(Error::EncoderInput {
+                    encoder: "fused",
+                    given: "node inputs of another encoder",
+                })?;
+                let f = codes.len() / h.max(1);
+                if codes.len() != f * h {
+                    return Err(shape_err("node codes (rows x hidden)", f * h, codes.len()));
+                }
+                scratch.codes_t.clear();
+                scratch
+                    .codes_t
+                    .extend((0..h * f).map(|i| codes[(i % f) * h + i / f]));
+                f
+            }
+        };
+        if scratch.codes_t.len() != f * h || scratch.codes_t.iter().any(|v| !v.is_finite()) {
+            return Err(Error::NonFinite { what: "node codes" });
         }
         for rows in positions {
             if rows.len() != n {
@@ -412,10 +613,6 @@ impl FusedWeights {
         }
         // Layer 0's state maps on the F node rows (each block gathers its columns).
         ensure(&mut scratch.node_maps, f * 5 * h);
-        scratch.codes_t.clear();
-        scratch
-            .codes_t
-            .extend((0..h * f).map(|i| codes[(i % f) * h + i / f]));
         gemm(
             &scratch.codes_t,
             f,
@@ -431,6 +628,7 @@ impl FusedWeights {
         ensure(&mut scratch.selector, t_max * h);
         ensure(&mut scratch.ru, 2 * rows_max);
         let Scratch {
+            encoder: _,
             codes_t,
             node_rows,
             node_maps,
@@ -520,7 +718,10 @@ mod tests {
         for i in -2000..=2000 {
             let x = i as f32 * 0.01;
             let e = (exp_f32(x) - x.exp()).abs() / x.exp();
-            let s = (sigmoid_f32(x) - 1.0 / (1.0 + (-x).exp())).abs();
+            let (sa, sb) = sigmoid_pair_f32(x, -0.7 * x);
+            let s = (sa - 1.0 / (1.0 + (-x).exp()))
+                .abs()
+                .max((sb - 1.0 / (1.0 + (0.7 * x).exp())).abs());
             let t = (tanh_f32(x) - x.tanh()).abs();
             worst = [worst[0].max(e), worst[1].max(s), worst[2].max(t)];
         }
@@ -528,8 +729,9 @@ mod tests {
         assert!(worst[1] < 1e-6, "sigmoid abs err {}", worst[1]);
         assert!(worst[2] < 1e-6, "tanh abs err {}", worst[2]);
         // Saturation, no NaN at the ends.
-        assert!(sigmoid_f32(-1e9) < 1e-30);
-        assert_eq!(sigmoid_f32(1e9), 1.0);
+        assert_eq!(sigmoid_pair_f32(1e9, -1e9).0, 1.0);
+        assert!(sigmoid_pair_f32(1e9, -1e9).1 < 1e-17);
+        assert_eq!(sigmoid_pair_f32(-1e9, -1e9), sigmoid_pair_f32(-40.0, -40.0));
         assert_eq!(tanh_f32(1e9), 1.0);
         assert_eq!(tanh_f32(-1e9), -1.0);
     }

@@ -131,6 +131,11 @@ impl DeepEncoder {
         self.proj.forward(pooled)
     }
 
+    /// The three convolutions and the projection (for the fused inference path).
+    pub(crate) fn layers(&self) -> ([&Conv2d; 3], &Linear) {
+        ([&self.conv1, &self.conv2, &self.conv3], &self.proj)
+    }
+
     /// The reference path through burn's `Conv2d` (`[F, 1, P, P]` -> `[F, hidden]`).
     #[cfg(test)]
     pub(crate) fn forward_conv2d(&self, patches: Tensor<4>) -> Tensor<2> {
@@ -338,7 +343,6 @@ impl TaskFnModel {
     }
 
     /// The deep node encoder, if this network has one.
-    #[cfg(test)]
     pub(crate) fn deep_encoder(&self) -> Option<&DeepEncoder> {
         self.deep.as_ref()
     }

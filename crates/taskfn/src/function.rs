@@ -529,10 +529,10 @@ mod tests {
 
     #[test]
     fn fused_inference_agrees_over_several_blocks_and_calls() {
-        // 20 keypoints: 190 PP instances, more than one block of the fused path and a partial
-        // last one; the second call reuses the first one's buffers.
+        // 30 keypoints: 435 PP instances, more than one block of the fused path (256 PP
+        // instances) and a partial last one; the second call reuses the first one's buffers.
         let mut rng = ChaCha8Rng::seed_from_u64(12);
-        let points: Vec<Point> = (0..20)
+        let points: Vec<Point> = (0..30)
             .map(|_| pt(rng.random_range(-0.9..0.9), rng.random_range(-0.9..0.9)))
             .collect();
         for device in DeviceChoice::ALL {
@@ -547,11 +547,11 @@ mod tests {
                     segments: vec![],
                     rows: NodeRows {
                         dim: 6,
-                        values: rows(20, 6, seed).concat(),
+                        values: rows(30, 6, seed).concat(),
                     },
                 };
                 let prepared = prepare(&config, &frame, f.device()).unwrap();
-                assert_eq!(prepared.space.len(), 190);
+                assert_eq!(prepared.space.len(), 435);
                 let out = f.forward(&prepared).unwrap();
                 let (b_ref, z_ref) = (to_vec(out.b).unwrap(), to_vec(out.z).unwrap());
                 let ranking = f.rank_prepared(&prepared).unwrap();

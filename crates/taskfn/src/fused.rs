@@ -33,9 +33,10 @@ use crate::function::to_vec;
 use crate::model::{FrameTensors, NodeTensor, TaskFnModel};
 
 /// State rows (`P T`) per block: a block's maps, gates, messages and states are `rows x 10h`
-/// floats, ~330 KB at hidden 32, inside a core's L2 (measured at hidden 32: 128 and 512
-/// rows were slower, at 64 256 to 1024 rows were alike within the noise).
-const BLOCK_ROWS: usize = 256;
+/// floats, ~650 KB at hidden 32, near a core's L2 (512 KB) and in L3. Measured (flex, K = 3,
+/// 60 keypoints, alternated): 512 rows beat 128 and 256 by 2-10% at hidden 32 and 64 (fewer
+/// repackings of the weights, one per GEMM call) and tied with 1024.
+const BLOCK_ROWS: usize = 512;
 
 /// A weight `[d_in, d_out]` (burn's layout) and its bias (zero where the layer has none).
 fn dense(linear: &burn::nn::Linear) -> Result<(Array2<f32>, Vec<f32>)> {

@@ -49,7 +49,7 @@ fn bench(c: &mut Criterion) {
         let f = TaskFunction::new(config.clone(), 1, choice.device()).unwrap();
         let prepared = prepare(&config, &input, f.device()).unwrap();
         assert_eq!(prepared.space.len(), 1770);
-        // The ranking API (fused inference path: encoder in burn, the rest on plain matrices).
+        // The ranking API (fused inference path: deep encoder and the rest on plain matrices).
         c.bench_function(
             &format!("{}/infer_pp_m60_h{hidden}_k{layers}", choice.name()),
             |b| b.iter(|| f.rank_prepared(&prepared).unwrap()),

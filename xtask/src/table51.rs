@@ -48,7 +48,7 @@ pub struct Args {
     /// Segments kept per frame.
     #[arg(long, default_value_t = 40)]
     pub max_segments: usize,
-    /// Score form: matched or thesis.
+    /// Score form: matched, thesis, expected or tracked (`train --score`).
     #[arg(long, default_value = "matched")]
     pub score: geotask_trainers::vgsil::ScoreForm,
     /// Which error the score compares (`train --error`).

@@ -54,8 +54,9 @@ pub struct Args {
     /// Error scale beta of the VGS-IL score (normalised image units).
     #[arg(long, default_value_t = 1000.0)]
     pub beta: f64,
-    /// Score form: `matched` (the error change of corresponding instances) or `thesis` (each
-    /// frame's own weighted error, eq. 5.17).
+    /// Score form: `matched` (the error change of corresponding instances), `thesis` (each
+    /// frame's own weighted error, eq. 5.17), `expected` (each corresponding instance's own
+    /// objective, weighted) or `tracked` (as `expected`, instances followed by KLT flow).
     #[arg(long, default_value = "matched")]
     pub score: ScoreForm,
     /// Which error the score compares: `linear` (the norm, thesis) or `log` (its logarithm,

@@ -27,7 +27,7 @@ pub struct Args {
     /// Rows: sorting, insertion-pp, insertion-ll, folding, screwing (default: all).
     #[arg(long, value_delimiter = ',')]
     pub rows: Vec<String>,
-    /// Encoders: deep, sift, orb (default: all; ORB-graph is PP only).
+    /// Encoders: deep, sift, orb (default: all).
     #[arg(long, value_delimiter = ',')]
     pub encoders: Vec<EncoderKind>,
     /// Frames of the human demonstration (thesis: about 13 s at 30 fps).
@@ -239,17 +239,6 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
         };
         ensure_videos(&eval)?;
         for &encoder in &encoders {
-            if encoder == EncoderKind::Orb && row.constraint != ConstraintKind::PointToPoint {
-                writeln!(
-                    human,
-                    "{:<13} {:<6} {:>9} {:>8}   (BRIEF bits exist at keypoints only: PP only)",
-                    row.name,
-                    encoder.name(),
-                    "-",
-                    "-"
-                )?;
-                continue;
-            }
             let run_dir = args.out.join(format!("{}-{}", row.name, encoder.name()));
             let trained = if run_dir.join("model.bpk").exists() {
                 eprintln!("table51: reusing the model in {}", run_dir.display());

@@ -126,10 +126,6 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
         "--algo {}: only vgs-il is implemented",
         args.algo
     );
-    anyhow::ensure!(
-        args.encoder != EncoderKind::Orb || args.constraint == ConstraintKind::PointToPoint,
-        "--encoder orb works with --constraint pp only: BRIEF bits exist at keypoints, not at segment endpoints"
-    );
     let settings = settings(
         args.encoder,
         args.features.max_keypoints,

@@ -263,6 +263,51 @@ impl Orb {
         self.run(img, true)
     }
 
+    /// Rotated-BRIEF descriptors at given full-resolution points (pixels), each oriented by
+    /// its intensity centroid as ORB orients a keypoint and tested on the level-0 image
+    /// smoothed as for keypoints: the ORB-graph's node descriptor for a segment's endpoints,
+    /// which ORB's detector need not have found. A point closer than `edge_threshold_px` to a
+    /// border (where the rotated pattern would leave the image) is described at the nearest
+    /// position that is not.
+    ///
+    /// # Errors
+    /// [`Error::ImageTooSmall`] when the image is narrower or lower than
+    /// `2 edge_threshold_px + 1`; [`Error::NonFinite`] for a non-finite coordinate.
+    pub fn describe_at(&self, img: &GrayImage, points: &[[f32; 2]]) -> Result<Vec<Descriptor>> {
+        let (w, h) = img.dimensions();
+        check_size(w, h)?;
+        let e = self.params.edge_threshold_px;
+        let (wu, hu) = (w as usize, h as usize);
+        if wu < 2 * e + 1 || hu < 2 * e + 1 {
+            return Err(Error::ImageTooSmall {
+                width: w,
+                height: h,
+                min_side: (2 * e + 1) as u32,
+                what: "BRIEF at given points",
+            });
+        }
+        let plane = Plane::new(wu, hu, img.as_raw().clone());
+        let smoothed = gaussian7(&plane);
+        points
+            .iter()
+            .map(|&[x, y]| {
+                for (field, v) in [("describe x", x), ("describe y", y)] {
+                    if !v.is_finite() {
+                        return Err(Error::NonFinite {
+                            field,
+                            value: f64::from(v),
+                        });
+                    }
+                }
+                // Rounded and clamped into the admissible interior.
+                let cx = (x.round().max(0.0) as usize).clamp(e, wu - 1 - e);
+                let cy = (y.round().max(0.0) as usize).clamp(e, hu - 1 - e);
+                let angle = self.ic_angle(&plane, cx, cy);
+                Ok(self.describe_one(&smoothed, cx, cy, angle))
+            })
+            .collect()
+    }
+
     /// How many keypoints each level may keep (OpenCV's split: geometric in `1/scale`).
     pub fn level_budgets(&self) -> Vec<usize> {
         let p = &self.params;
@@ -538,6 +583,28 @@ mod tests {
         assert_eq!(Descriptor::from_hex(&a.to_hex()).unwrap(), a);
         assert!(Descriptor::from_hex("zz").is_err());
         assert!(Descriptor::from_hex(&"g".repeat(64)).is_err());
+    }
+
+    #[test]
+    fn describing_at_a_level0_keypoint_gives_its_descriptor() {
+        let img = testimg::texture(320, 240, 7);
+        let orb = Orb::new(OrbParams::default()).unwrap();
+        let (k, d) = orb.detect_and_describe(&img).unwrap();
+        let level0: Vec<usize> = (0..k.len()).filter(|&i| k[i].octave == 0).collect();
+        assert!(level0.len() > 20);
+        let at: Vec<[f32; 2]> = level0.iter().map(|&i| [k[i].x, k[i].y]).collect();
+        let got = orb.describe_at(&img, &at).unwrap();
+        for (&i, g) in level0.iter().zip(&got) {
+            assert_eq!(*g, d[i], "keypoint {i}");
+        }
+        // Near a border: described at the nearest admissible position, not refused.
+        let edge = orb.describe_at(&img, &[[0.0, 0.0], [31.0, 31.0]]).unwrap();
+        assert_eq!(edge[0], edge[1]);
+        assert!(orb.describe_at(&img, &[[f32::NAN, 3.0]]).is_err());
+        assert!(
+            orb.describe_at(&GrayImage::new(40, 40), &[[20.0, 20.0]])
+                .is_err()
+        );
     }
 
     #[test]

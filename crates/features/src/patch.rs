@@ -212,6 +212,10 @@ pub struct SegmentRecord {
     pub endpoints: [Point; 2],
     /// Patches around `p0` and `p1`.
     pub patches: [Patch; 2],
+    /// Rotated-BRIEF descriptors at `p0` and `p1` ([`crate::Orb::describe_at`]), the
+    /// ORB-graph's node descriptors for a segment; `None` in records made before they were.
+    #[serde(default)]
+    pub descriptors: Option<[Descriptor; 2]>,
 }
 
 /// The per-frame record `{points, patches}` the thesis cached, for keypoints and segments.
@@ -283,7 +287,13 @@ impl FeatureExtractor {
             });
         }
         let mut segments = Vec::new();
-        for s in self.lines.detect(img)? {
+        let lines = self.lines.detect(img)?;
+        let ends: Vec<[f32; 2]> = lines
+            .iter()
+            .flat_map(|s| [[s.x0, s.y0], [s.x1, s.y1]])
+            .collect();
+        let end_descriptors = self.orb.describe_at(img, &ends)?;
+        for (i, s) in lines.into_iter().enumerate() {
             let (x0, y0) = (
                 s.x0.clamp(0.0, (w - 1) as f32),
                 s.y0.clamp(0.0, (h - 1) as f32),
@@ -298,6 +308,10 @@ impl FeatureExtractor {
                     size.normalise(f64::from(s.x1), f64::from(s.y1))?,
                 ],
                 patches: [patches.extract(img, x0, y0)?, patches.extract(img, x1, y1)?],
+                descriptors: end_descriptors
+                    .get(2 * i)
+                    .zip(end_descriptors.get(2 * i + 1))
+                    .map(|(a, b)| [*a, *b]),
                 segment: s,
             });
         }

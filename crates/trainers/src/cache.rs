@@ -88,10 +88,7 @@ pub fn select_features(features: &FrameFeatures, settings: &FeatureSettings) -> 
         KeypointSelection::Strongest => (0..features.keypoints.len().min(m)).collect(),
         KeypointSelection::Spread => spread(features, m),
     };
-    let seg_cap = match settings.encoder {
-        EncoderKind::Orb => 0,
-        _ => settings.max_segments,
-    };
+    let seg_cap = settings.max_segments;
     FrameFeatures {
         width: features.width,
         height: features.height,
@@ -189,12 +186,7 @@ pub fn fnv1a(bytes: &[u8]) -> u64 {
 pub fn frame_input(features: &FrameFeatures, settings: &FeatureSettings) -> Result<FrameInput> {
     let hash = settings.hash()?;
     let kps = &features.keypoints[..features.keypoints.len().min(settings.max_keypoints)];
-    // BRIEF bits exist at keypoints only, so the ORB-graph's input has no segments (PP only).
-    let seg_cap = match settings.encoder {
-        EncoderKind::Orb => 0,
-        _ => settings.max_segments,
-    };
-    let segs = &features.segments[..features.segments.len().min(seg_cap)];
+    let segs = &features.segments[..features.segments.len().min(settings.max_segments)];
     let dim = settings.row_dim(features.patch_side_px);
     let mut values = Vec::with_capacity((kps.len() + 2 * segs.len()) * dim);
     for k in kps {
@@ -205,18 +197,22 @@ pub fn frame_input(features: &FrameFeatures, settings: &FeatureSettings) -> Resu
         }
     }
     for s in segs {
-        for patch in &s.patches {
+        for (end, patch) in s.patches.iter().enumerate() {
             match settings.encoder {
                 EncoderKind::Deep => values.extend_from_slice(&patch.values),
                 EncoderKind::Sift => values.extend(sift_descriptor(patch)),
-                EncoderKind::Orb => {
-                    return Err(Error::Invalid {
-                        what: "orb encoder",
-                        detail:
-                            "BRIEF descriptors exist at keypoints only; use deep or sift for PL/LL"
+                // BRIEF at the endpoints (features' `Orb::describe_at`).
+                EncoderKind::Orb => match &s.descriptors {
+                    Some(d) => values.extend(brief_bits_f32(&d[end])),
+                    None => {
+                        return Err(Error::Invalid {
+                            what: "orb encoder",
+                            detail: "segment records without endpoint descriptors (made by an \
+                                     older features crate); re-extract the features"
                                 .to_owned(),
-                    });
-                }
+                        });
+                    }
+                },
             }
         }
     }
@@ -347,17 +343,27 @@ pub struct VideoSource {
 
 /// Writes frames (and their matches, and optionally their video's [`VideoSource`])
 /// atomically in a compact binary layout: magic, JSON header length + JSON header (hash,
-/// per-frame point/segment counts and row dim, matches, source), then every frame's points,
-/// segment endpoints (f64) and rows (f32).
+/// per-frame point/segment counts and row dim, matches without their flow, source), then
+/// every frame's points, segment endpoints (f64) and rows (f32), then the matches' flow.
 pub fn save_frames(
     path: &Path,
     frames: &[FrameInput],
     matches: &[FrameMatches],
     source: Option<&VideoSource>,
 ) -> Result<()> {
+    // The flow goes into the binary body (exact f64; JSON would round), the rest of the
+    // matches into the header.
+    let plain: Vec<FrameMatches> = matches
+        .iter()
+        .map(|m| FrameMatches {
+            keypoints: m.keypoints.clone(),
+            segments: m.segments.clone(),
+            ..FrameMatches::default()
+        })
+        .collect();
     let header = serde_json::json!({
         "frames": frames.iter().map(|f| (f.feature_settings, f.points.len(), f.segments.len(), f.rows.dim)).collect::<Vec<_>>(),
-        "matches": matches,
+        "matches": plain,
         "source": source,
     });
     let header = serde_json::to_vec(&header).map_err(|e| io_err(path, e))?;
@@ -378,6 +384,26 @@ pub fn save_frames(
         }
         for v in &f.rows.values {
             out.extend_from_slice(&v.to_le_bytes());
+        }
+    }
+    // Flow block: transitions, then per transition the point and segment counts (u32) and
+    // per entry a present flag (u8) and the coordinates (f64), absent ones zero.
+    out.extend_from_slice(&(matches.len() as u64).to_le_bytes());
+    for m in matches {
+        out.extend_from_slice(&(m.flow_points.len() as u32).to_le_bytes());
+        out.extend_from_slice(&(m.flow_segments.len() as u32).to_le_bytes());
+        for p in &m.flow_points {
+            out.push(u8::from(p.is_some()));
+            let p = p.unwrap_or_default();
+            out.extend_from_slice(&p.x.to_le_bytes());
+            out.extend_from_slice(&p.y.to_le_bytes());
+        }
+        for sg in &m.flow_segments {
+            out.push(u8::from(sg.is_some()));
+            for p in sg.unwrap_or_default() {
+                out.extend_from_slice(&p.x.to_le_bytes());
+                out.extend_from_slice(&p.y.to_le_bytes());
+            }
         }
     }
     write_atomic(path, &out)?;
@@ -421,16 +447,23 @@ pub fn load_frames(path: &Path) -> Result<CachedFrames> {
         return Err(bad("source times do not match the frame count"));
     }
     let header: Header = (frames_meta, matches);
-    let mut at = 16 + hlen;
-    let mut take = |n: usize| -> Result<&[u8]> {
-        let s = bytes.get(at..at + n).ok_or_else(|| bad("truncated body"))?;
-        at += n;
+    let at = std::cell::Cell::new(16 + hlen);
+    let take = |n: usize| -> Result<&[u8]> {
+        let s = bytes
+            .get(at.get()..at.get() + n)
+            .ok_or_else(|| bad("truncated body"))?;
+        at.set(at.get() + n);
         Ok(s)
     };
     let f64_at = |s: &[u8], i: usize| {
         let mut b = [0u8; 8];
         b.copy_from_slice(&s[8 * i..8 * i + 8]);
         f64::from_le_bytes(b)
+    };
+    let u64_at = |s: &[u8]| {
+        let mut b = [0u8; 8];
+        b.copy_from_slice(&s[..8]);
+        u64::from_le_bytes(b)
     };
     let mut frames = Vec::with_capacity(header.0.len());
     for &(hash, m, s, dim) in &header.0 {
@@ -460,10 +493,49 @@ pub fn load_frames(path: &Path) -> Result<CachedFrames> {
             rows: NodeRows { dim, values },
         });
     }
-    if at != bytes.len() {
+    // The flow block (absent in files written before flow was recorded).
+    let mut matches = header.1;
+    if at.get() < bytes.len() {
+        let count = u64_at(take(8)?);
+        if count != matches.len() as u64 {
+            return Err(bad("flow block does not match the transitions"));
+        }
+        let point =
+            |b: &[u8], i: usize| geotask_geometry::Point::new(f64_at(b, i), f64_at(b, i + 1));
+        for m in &mut matches {
+            let counts = take(8)?;
+            let np = u64::from(u32::from_le_bytes([
+                counts[0], counts[1], counts[2], counts[3],
+            ]));
+            let ns = u64::from(u32::from_le_bytes([
+                counts[4], counts[5], counts[6], counts[7],
+            ]));
+            let np = usize::try_from(np).map_err(|_| bad("flow count"))?;
+            let ns = usize::try_from(ns).map_err(|_| bad("flow count"))?;
+            m.flow_points = (0..np)
+                .map(|_| {
+                    let flag = take(1)?[0];
+                    let b = take(16)?;
+                    Ok(if flag == 1 { Some(point(b, 0)?) } else { None })
+                })
+                .collect::<Result<_>>()?;
+            m.flow_segments = (0..ns)
+                .map(|_| {
+                    let flag = take(1)?[0];
+                    let b = take(32)?;
+                    Ok(if flag == 1 {
+                        Some([point(b, 0)?, point(b, 2)?])
+                    } else {
+                        None
+                    })
+                })
+                .collect::<Result<_>>()?;
+        }
+    }
+    if at.get() != bytes.len() {
         return Err(bad("trailing bytes"));
     }
-    Ok((frames, header.1, source))
+    Ok((frames, matches, source))
 }
 
 #[cfg(test)]

@@ -25,8 +25,9 @@ pub const MAX_MATCH_HAMMING: f32 = 64.0;
 pub const MAX_MATCH_SHIFT: f64 = 0.1;
 /// Version of the frame-to-frame matching, part of the features cache's name: a cache
 /// written by an earlier matching is rebuilt (2: spatially gated keypoint matching; 3: KLT
-/// flow of every keypoint and segment endpoint into the next frame).
-pub const MATCHING_VERSION: u32 = 3;
+/// flow of every keypoint and segment endpoint into the next frame; 4: BRIEF rows of
+/// segment endpoints for the ORB-graph).
+pub const MATCHING_VERSION: u32 = 4;
 /// Largest midpoint displacement of a segment match between consecutive frames (normalised).
 pub const MAX_MATCH_MIDPOINT: f64 = 0.1;
 

@@ -135,14 +135,14 @@ fn track_ids(demo: &geotask_trainers::data::Demo) -> Vec<Vec<usize>> {
     let mut ids: Vec<Vec<usize>> = Vec::with_capacity(demo.frames.len());
     for (t, f) in demo.frames.iter().enumerate() {
         let mut row = vec![usize::MAX; f.points.len()];
-        if t > 0 {
-            if let (Some(prev), Some(m)) = (ids.get(t - 1), demo.matches.get(t - 1)) {
-                for (i, j) in m.keypoints.iter().enumerate() {
-                    if let (Some(j), Some(&id)) = (j, prev.get(i)) {
-                        if let Some(slot) = row.get_mut(usize::from(*j)) {
-                            *slot = id;
-                        }
-                    }
+        if t > 0
+            && let (Some(prev), Some(m)) = (ids.get(t - 1), demo.matches.get(t - 1))
+        {
+            for (i, j) in m.keypoints.iter().enumerate() {
+                if let (Some(j), Some(&id)) = (j, prev.get(i))
+                    && let Some(slot) = row.get_mut(usize::from(*j))
+                {
+                    *slot = id;
                 }
             }
         }
@@ -157,70 +157,22 @@ fn track_ids(demo: &geotask_trainers::data::Demo) -> Vec<Vec<usize>> {
     ids
 }
 
-/// Ranks pairs of tracked keypoints by the mean objective a fixed selection of that pair
-/// earns over the transitions where both tracks continue, under the difference score
-/// `tanh(beta/2 (e_t - e_{t+1}))` and the log-ratio score `tanh(gamma/2 ln(e_t/e_{t+1}))`;
-/// a pair counts if it spans at least `min_track` transitions (default a third). Also counts
-/// how many keypoints near the task's truth points persist into, and are matched in, the next
-/// frame. Returns a report.
-fn tracked_pairs(
+/// How well consecutive frames' matches cover the task's parts: of the keypoints near a task
+/// truth point, how many have one near the same point in the next frame and are matched to
+/// it; the share of keypoints matched; how many coincident-correct instances have both ends
+/// matched. A report.
+fn matching_report(
     demo: &geotask_trainers::data::Demo,
     truths: &[Option<geotask_sim::truth::FrameTruth>],
     size: ImageSize,
     tol: &Tolerances,
-    beta: f64,
-    gamma: f64,
-    min_track: Option<usize>,
-) -> anyhow::Result<String> {
-    use std::collections::HashMap;
-    let ids = track_ids(demo);
-    let im = geotask_trainers::inmaxent::InMaxEnt::default();
-    let objective =
-        |r: f64| -> anyhow::Result<f64> { Ok(im.closed_form(r.clamp(-1.0, 1.0))?.value) };
-    // (track a, track b) -> (sum diff objective, sum log objective, transitions, correct frames)
-    let mut acc: HashMap<(usize, usize), (f64, f64, usize, usize)> = HashMap::new();
-    for t in 0..demo.frames.len().saturating_sub(1) {
-        let (f, g) = (&demo.frames[t], &demo.frames[t + 1]);
-        let m = &demo.matches[t];
-        let n = f.points.len();
-        for i in 0..n {
-            let Some(i2) = m.keypoints.get(i).copied().flatten() else {
-                continue;
-            };
-            for j in i + 1..n {
-                let Some(j2) = m.keypoints.get(j).copied().flatten() else {
-                    continue;
-                };
-                let (pi, pj) = (f.points[i], f.points[j]);
-                let (Some(qi), Some(qj)) =
-                    (g.points.get(usize::from(i2)), g.points.get(usize::from(j2)))
-                else {
-                    continue;
-                };
-                let e0 = (pi.x - pj.x).hypot(pi.y - pj.y);
-                let e1 = (qi.x - qj.x).hypot(qi.y - qj.y);
-                let d = objective((beta * (e0 - e1) / 2.0).tanh())?;
-                let l = objective((gamma * (e0.max(1e-6) / e1.max(1e-6)).ln() / 2.0).tanh())?;
-                let (a, b) = (ids[t][i].min(ids[t][j]), ids[t][i].max(ids[t][j]));
-                let correct = truths[t]
-                    .as_ref()
-                    .is_some_and(|truth| coincident_pp(f, truth, size, tol, [i as u16, j as u16]));
-                let e = acc.entry((a, b)).or_insert((0.0, 0.0, 0, 0));
-                e.0 += d;
-                e.1 += l;
-                e.2 += 1;
-                e.3 += usize::from(correct);
-            }
-        }
-    }
+) -> String {
     let (mut correct_inst, mut correct_matched, mut kp, mut kp_matched) =
         (0usize, 0usize, 0usize, 0usize);
-    for t in 0..demo.frames.len().saturating_sub(1) {
-        let f = &demo.frames[t];
-        let m = &demo.matches[t];
+    for ((f, m), truth) in demo.frames.iter().zip(&demo.matches).zip(truths) {
         kp += f.points.len();
         kp_matched += m.keypoints.iter().filter(|x| x.is_some()).count();
-        let Some(truth) = truths[t].as_ref() else {
+        let Some(truth) = truth.as_ref() else {
             continue;
         };
         for i in 0..f.points.len() {
@@ -258,9 +210,8 @@ fn tracked_pairs(
             else {
                 continue;
             };
-            if let Some(j) = find(&demo.frames[t + 1], pb) {
+            if find(&demo.frames[t + 1], pb).is_some() {
                 near_both += 1;
-                let _ = j;
                 if let Some(Some(m)) = demo.matches[t].keypoints.get(i) {
                     let (u, v) = size.to_pixels(demo.frames[t + 1].points[usize::from(*m)]);
                     near_matched +=
@@ -269,28 +220,89 @@ fn tracked_pairs(
             }
         }
     }
-    let mut out0 = format!(
+    let mut out = format!(
         "    task-part keypoints: {near_t} near a truth point in t, {near_both} also in t+1, {near_matched} matched there\n"
     );
-    out0 += &format!(
+    out += &format!(
         "    keypoints matched to the next frame: {:.1}%; coincident-correct instances with both ends matched: {} of {}\n",
         100.0 * kp_matched as f64 / kp.max(1) as f64,
         correct_matched,
         correct_inst
     );
+    out
+}
+
+/// A tracked pair's sums: difference objective, log objective, transitions, correct frames.
+type PairSums = (f64, f64, usize, usize);
+
+/// Ranks pairs of tracked keypoints by the mean objective a fixed selection of that pair
+/// earns over the transitions where both tracks continue, under the difference score
+/// `tanh(beta/2 (e_t - e_{t+1}))` and the log-ratio score `tanh(gamma/2 ln(e_t/e_{t+1}))`;
+/// a pair counts if it spans at least `min_track` transitions (default a third). Also counts
+/// how many keypoints near the task's truth points persist into, and are matched in, the next
+/// frame. Returns a report.
+fn tracked_pairs(
+    demo: &geotask_trainers::data::Demo,
+    truths: &[Option<geotask_sim::truth::FrameTruth>],
+    size: ImageSize,
+    tol: &Tolerances,
+    beta: f64,
+    gamma: f64,
+    min_track: Option<usize>,
+) -> anyhow::Result<String> {
+    use std::collections::HashMap;
+    let ids = track_ids(demo);
+    let im = geotask_trainers::inmaxent::InMaxEnt::default();
+    let objective =
+        |r: f64| -> anyhow::Result<f64> { Ok(im.closed_form(r.clamp(-1.0, 1.0))?.value) };
+    // (track a, track b) -> (sum diff objective, sum log objective, transitions, correct frames)
+    let mut acc: HashMap<(usize, usize), PairSums> = HashMap::new();
+    for t in 0..demo.frames.len().saturating_sub(1) {
+        let (f, g) = (&demo.frames[t], &demo.frames[t + 1]);
+        let m = &demo.matches[t];
+        let n = f.points.len();
+        for i in 0..n {
+            let Some(i2) = m.keypoints.get(i).copied().flatten() else {
+                continue;
+            };
+            for j in i + 1..n {
+                let Some(j2) = m.keypoints.get(j).copied().flatten() else {
+                    continue;
+                };
+                let (pi, pj) = (f.points[i], f.points[j]);
+                let (Some(qi), Some(qj)) =
+                    (g.points.get(usize::from(i2)), g.points.get(usize::from(j2)))
+                else {
+                    continue;
+                };
+                let e0 = (pi.x - pj.x).hypot(pi.y - pj.y);
+                let e1 = (qi.x - qj.x).hypot(qi.y - qj.y);
+                let d = objective((beta * (e0 - e1) / 2.0).tanh())?;
+                let l = objective((gamma * (e0.max(1e-6) / e1.max(1e-6)).ln() / 2.0).tanh())?;
+                let (a, b) = (ids[t][i].min(ids[t][j]), ids[t][i].max(ids[t][j]));
+                let correct = truths[t]
+                    .as_ref()
+                    .is_some_and(|truth| coincident_pp(f, truth, size, tol, [i as u16, j as u16]));
+                let e = acc.entry((a, b)).or_insert((0.0, 0.0, 0, 0));
+                e.0 += d;
+                e.1 += l;
+                e.2 += 1;
+                e.3 += usize::from(correct);
+            }
+        }
+    }
     let min_len = min_track.unwrap_or((demo.frames.len() / 3).max(2));
-    let pairs: Vec<((usize, usize), (f64, f64, usize, usize))> =
-        acc.into_iter().filter(|(_, v)| v.2 >= min_len).collect();
-    let mut out = std::mem::take(&mut out0);
+    let pairs: Vec<PairSums> = acc.into_values().filter(|v| v.2 >= min_len).collect();
+    let mut out = matching_report(demo, truths, size, tol);
     out += &format!(
         "    tracked pairs spanning >= {min_len} transitions: {} ({} mostly correct)\n",
         pairs.len(),
-        pairs.iter().filter(|(_, v)| 2 * v.3 > v.2).count()
+        pairs.iter().filter(|v| 2 * v.3 > v.2).count()
     );
     for (name, pick) in [("difference", 0usize), ("log-ratio", 1)] {
         let mut ranked: Vec<(f64, usize, usize)> = pairs
             .iter()
-            .map(|(_, v)| (if pick == 0 { v.0 } else { v.1 } / v.2 as f64, v.2, v.3))
+            .map(|v| (if pick == 0 { v.0 } else { v.1 } / v.2 as f64, v.2, v.3))
             .collect();
         ranked.sort_by(|a, b| b.0.total_cmp(&a.0));
         let best_correct = ranked.iter().position(|r| 2 * r.2 > r.1);

@@ -558,6 +558,10 @@ struct CheckpointState {
 
 const LATEST: &str = "latest";
 
+/// Instances of a frame carried by flow into the next: `(instance, compared error there)`,
+/// and the instances' index tensor.
+type Flowed = (Vec<(usize, f64)>, Tensor<1, Int>);
+
 struct Prepared {
     frames: Vec<PreparedFrame>,
     norms: Vec<Tensor<1>>,
@@ -567,7 +571,7 @@ struct Prepared {
     pairs: Vec<Vec<(usize, usize)>>,
     /// Per transition t: instances of frame t carried by optical flow into t+1, with their
     /// compared error there, and the index tensor of those instances.
-    flowed: Vec<Option<(Vec<(usize, f64)>, Tensor<1, Int>)>>,
+    flowed: Vec<Option<Flowed>>,
     /// Per transition t: (ia, ib) index tensors of corresponding instances, if any.
     gcr: Vec<Option<(Tensor<1, Int>, Tensor<1, Int>)>>,
 }

@@ -42,8 +42,8 @@ pub struct Args {
     /// Continue from the last checkpoint in --out.
     #[arg(long)]
     pub resume: bool,
-    /// Hidden size.
-    #[arg(long, default_value_t = 64)]
+    /// Hidden size (32: the CPU default, inference within the 30 Hz loop's budget).
+    #[arg(long, default_value_t = 32)]
     pub hidden: usize,
     /// Message-passing layers K.
     #[arg(long, default_value_t = 3)]

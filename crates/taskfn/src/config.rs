@@ -48,7 +48,8 @@ impl std::str::FromStr for EncoderKind {
     }
 }
 
-/// Sizes of the task function. Defaults are a CPU-sized network (hidden 64, K = 3); the
+/// Sizes of the task function. Defaults are a CPU-sized network (hidden 32, K = 3: a
+/// 60-keypoint PP frame ranks in ~9 ms on one core, docs/LEARNING.md); the
 /// thesis's sizes (K = 5, hidden 512) are `.with_layers(5).with_hidden(512)`.
 ///
 /// `input_dim` is the length of one node's input row: `patch_side^2` for [`EncoderKind::Deep`],
@@ -65,7 +66,7 @@ pub struct TaskFnConfig {
     /// [`TaskFnConfig::check_features`]).
     pub feature_settings: u64,
     /// Hidden size of node states and of the embedding `z` (d = hidden).
-    #[config(default = 64)]
+    #[config(default = 32)]
     pub hidden: usize,
     /// Message-passing layers K.
     #[config(default = 3)]

@@ -27,13 +27,13 @@ pub struct Args {
     #[command(flatten)]
     pub features: crate::train::FeatureArgs,
     /// Error scale beta of the VGS-IL score, for the objective of the ground-truth selection.
-    #[arg(long, default_value_t = 1000.0)]
+    #[arg(long, default_value_t = 100.0)]
     pub beta: f64,
     /// Features cache directory (default: `.features-cache` inside each data directory).
     #[arg(long)]
     pub cache: Option<PathBuf>,
     /// Which error the objective compares (linear or log), as `train --error`.
-    #[arg(long, default_value = "linear")]
+    #[arg(long, default_value = "log")]
     pub error: geotask_trainers::vgsil::ErrorScale,
     /// Also rank every pair of *tracked* keypoints (matches chained over the video) by what
     /// the objective pays it as a fixed selection, under the difference and the log-ratio

@@ -49,10 +49,10 @@ pub struct Args {
     #[arg(long, default_value_t = 40)]
     pub max_segments: usize,
     /// Score form: matched, thesis, expected or tracked (`train --score`).
-    #[arg(long, default_value = "matched")]
+    #[arg(long, default_value = "tracked")]
     pub score: geotask_trainers::vgsil::ScoreForm,
     /// Which error the score compares (`train --error`).
-    #[arg(long, default_value = "linear")]
+    #[arg(long, default_value = "log")]
     pub error: geotask_trainers::vgsil::ErrorScale,
     /// Longest gap in frames of a scored transition (`train --span`).
     #[arg(long, default_value_t = 1)]
@@ -70,7 +70,7 @@ pub struct Args {
     #[arg(long, default_value_t = 3e-3)]
     pub lr: f64,
     /// Error scale beta of the VGS-IL score.
-    #[arg(long, default_value_t = 1000.0)]
+    #[arg(long, default_value_t = 100.0)]
     pub beta: f64,
     /// Weight of the goal term (0 = the thesis's loss).
     #[arg(long, default_value_t = 0.0)]
@@ -78,8 +78,8 @@ pub struct Args {
     /// Early stopping patience in epochs (0 disables).
     #[arg(long, default_value_t = 8)]
     pub patience: usize,
-    /// GCR weight (the thesis's regulariser; 0 disables it).
-    #[arg(long, default_value_t = 0.1)]
+    /// GCR weight (the thesis's regulariser, thesis 0.1; 0 disables it).
+    #[arg(long, default_value_t = 1.0)]
     pub gcr_alpha: f64,
     /// Backend.
     #[arg(long, default_value = "flex")]

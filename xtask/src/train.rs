@@ -51,17 +51,17 @@ pub struct Args {
     /// Adam learning rate.
     #[arg(long, default_value_t = 1e-3)]
     pub lr: f64,
-    /// Error scale beta of the VGS-IL score (normalised image units).
-    #[arg(long, default_value_t = 1000.0)]
+    /// Error scale beta of the VGS-IL score (of the compared error: log or normalised units).
+    #[arg(long, default_value_t = 100.0)]
     pub beta: f64,
     /// Score form: `matched` (the error change of corresponding instances), `thesis` (each
     /// frame's own weighted error, eq. 5.17), `expected` (each corresponding instance's own
     /// objective, weighted) or `tracked` (as `expected`, instances followed by KLT flow).
-    #[arg(long, default_value = "matched")]
+    #[arg(long, default_value = "tracked")]
     pub score: ScoreForm,
     /// Which error the score compares: `linear` (the norm, thesis) or `log` (its logarithm,
     /// which rewards the pair whose error closes to zero; use a beta of ~20 with it).
-    #[arg(long, default_value = "linear")]
+    #[arg(long, default_value = "log")]
     pub error: ErrorScale,
     /// Longest gap in frames of a scored transition (1 = consecutive frames, the thesis's).
     #[arg(long, default_value_t = 1)]
@@ -73,8 +73,8 @@ pub struct Args {
     /// relative to the frame's mean, on frames at the end of the demo.
     #[arg(long, default_value_t = 0.0)]
     pub goal_weight: f64,
-    /// GCR weight.
-    #[arg(long, default_value_t = 0.1)]
+    /// GCR weight (thesis: 0.1; default 1, measured: docs/LEARNING.md).
+    #[arg(long, default_value_t = 1.0)]
     pub gcr_alpha: f64,
     /// Which candidates a frame offers.
     #[command(flatten)]

@@ -55,7 +55,6 @@ pub enum ScoreForm {
     /// Each frame's own weighted error (eq. 5.17).
     Thesis,
     /// The error change of corresponding instances.
-    #[default]
     Matched,
     /// The *expected* objective of one selected constraint: each corresponding instance `k`
     /// earns its own `L_k = r_k - log Z(r_k)`, `r_k = tanh(beta/2 (E_k(t) - E_k'(t+1)))`,
@@ -68,7 +67,10 @@ pub enum ScoreForm {
     /// matching detections: every instance whose points were tracked gets a score, whether
     /// or not its keypoints are detected again, so a small part that descriptor matching
     /// loses (the corners of a peg, a hole's corners near the goal) still counts. Weights
-    /// `g = softmax(b_t)` over the tracked instances.
+    /// `g = softmax(b_t)` over the tracked instances. The default since session 4 (with the
+    /// log error and `alpha_gcr = 1`: the only setting measured to select the task's pair on
+    /// the simulator's demos at all, docs/LEARNING.md).
+    #[default]
     Tracked,
 }
 
@@ -103,9 +105,9 @@ impl std::str::FromStr for ScoreForm {
 #[serde(rename_all = "kebab-case")]
 pub enum ErrorScale {
     /// `||E_j||` (thesis).
-    #[default]
     Linear,
-    /// `ln(||E_j|| + floor)`.
+    /// `ln(||E_j|| + floor)` (default).
+    #[default]
     Log,
 }
 
@@ -142,8 +144,10 @@ fn default_log_floor() -> f64 {
     0.005
 }
 
-/// VGS-IL hyper-parameters. Defaults: `beta = 1000` (normalised image units: a 1-px step at 640 wide moves the score by ~0.9), `lambda = 0.1`
-/// (thesis), `alpha_gcr = 0.1`, `sigma0 = 0.55` (thesis), Monte Carlo with 64 samples, Adam
+/// VGS-IL hyper-parameters. Defaults (session 4, measured in docs/LEARNING.md): the tracked
+/// score on the log error with `beta = 100` (a 1.5% fall of a constraint's error moves its
+/// score by ~0.6), `alpha_gcr = 1`; `lambda = 0.1` (thesis), `sigma0 = 0.55` (thesis), Monte
+/// Carlo with 64 samples, Adam
 /// with learning rate 1e-3, batches of 4 transitions, per-parameter gradient-norm clipping at
 /// 1.0, 30 epochs, early stopping after 8 epochs without an objective gain of 1e-4, a
 /// checkpoint every epoch.
@@ -151,10 +155,10 @@ fn default_log_floor() -> f64 {
 pub struct VgsIlParams {
     /// Error scale `beta` of the score.
     pub beta: f64,
-    /// How a transition's score compares the two frames (default matched).
+    /// How a transition's score compares the two frames (default tracked).
     #[serde(default)]
     pub score: ScoreForm,
-    /// Which error the score compares (default linear, the thesis's).
+    /// Which error the score compares (default log; linear is the thesis's).
     #[serde(default)]
     pub error: ErrorScale,
     /// Floor added to a norm before the log of [`ErrorScale::Log`] (normalised units).
@@ -210,14 +214,14 @@ fn default_goal_share() -> f64 {
 impl Default for VgsIlParams {
     fn default() -> Self {
         Self {
-            beta: 1000.0,
-            score: ScoreForm::Matched,
-            error: ErrorScale::Linear,
+            beta: 100.0,
+            score: ScoreForm::Tracked,
+            error: ErrorScale::Log,
             log_floor: default_log_floor(),
             rsw_lambda: 0.1,
             goal_weight: 0.0,
             goal_share: default_goal_share(),
-            gcr_alpha: 0.1,
+            gcr_alpha: 1.0,
             inmaxent: InMaxEnt::default(),
             estimator: PartitionEstimator::MonteCarlo { samples: 64 },
             learning_rate: 1e-3,
@@ -1336,12 +1340,18 @@ mod tests {
             .with_layers(2)
     }
 
+    /// The tests' parameters: session 3's defaults (matched score, linear error, beta 1000,
+    /// alpha_gcr 0.1), which the tests were written against.
     fn small_params(epochs: usize) -> VgsIlParams {
         VgsIlParams {
             learning_rate: 1e-2,
             epochs,
             patience: 0,
             seed: 5,
+            beta: 1000.0,
+            score: ScoreForm::Matched,
+            error: ErrorScale::Linear,
+            gcr_alpha: 0.1,
             ..VgsIlParams::default()
         }
     }
@@ -1371,6 +1381,8 @@ mod tests {
             (ScoreForm::Matched, 1.0),
             (ScoreForm::Expected, 0.0),
             (ScoreForm::Tracked, 0.0),
+            // Marker for the library defaults (tracked, log error, beta 100, alpha_gcr 1).
+            (ScoreForm::Tracked, -1.0),
         ] {
             let sp = SyntheticParams::default();
             let (demo, _) = approaching_pair(&sp).unwrap();
@@ -1381,10 +1393,20 @@ mod tests {
             })
             .unwrap();
             let out = tmp(&format!("learn-{form:?}-{goal_weight}"));
-            let params = VgsIlParams {
-                score: form,
-                goal_weight,
-                ..small_params(12)
+            let params = if goal_weight < 0.0 {
+                VgsIlParams {
+                    learning_rate: 1e-2,
+                    epochs: 12,
+                    patience: 0,
+                    seed: 5,
+                    ..VgsIlParams::default()
+                }
+            } else {
+                VgsIlParams {
+                    score: form,
+                    goal_weight,
+                    ..small_params(12)
+                }
             };
             let report = train(
                 &[demo],

@@ -47,6 +47,10 @@ pub struct Args {
     /// Scale of the log-ratio score `tanh(gamma/2 ln(e_t / e_{t+1}))` in `--tracked`.
     #[arg(long, default_value_t = 20.0)]
     pub log_beta: f64,
+    /// How consecutive frames' features correspond (`flow` or `matching`), as `train`'s: the
+    /// matched-form objectives, the matching report and the tracks use it.
+    #[arg(long, default_value = "flow")]
+    pub correspondence: geotask_trainers::data::Correspondence,
 }
 
 /// Per frame, uniform weights on the instances ground truth calls correct (empty where none).
@@ -332,6 +336,51 @@ fn tracked_pairs(
     Ok(out)
 }
 
+/// Ranks every frame's instances by their to-goal fall (`trainers::data::goal_falls`, the
+/// `train --score to-goal` score, under `--error`): the share of frames (before the last)
+/// whose highest-falling instance ground truth calls correct, and the mean percentile (0 =
+/// top) of the best correct instance over the frames that have one.
+fn goal_ranking(
+    demo: &geotask_trainers::data::Demo,
+    truths: &[Option<geotask_sim::truth::FrameTruth>],
+    args: &Args,
+    size: ImageSize,
+    tol: &Tolerances,
+    admissible: &AdmissibleParams,
+) -> anyhow::Result<(Option<f64>, Option<f64>)> {
+    let floor = geotask_trainers::VgsIlParams::default().log_floor;
+    let (mut top, mut frames, mut pct_sum, mut with_correct) = (0usize, 0usize, 0.0, 0usize);
+    for (t, (frame, truth)) in demo.frames.iter().zip(truths).enumerate() {
+        let Some(truth) = truth else { continue };
+        let space = AdmissibleSpace::build(
+            args.constraint,
+            frame.points.len(),
+            frame.segments.len(),
+            admissible,
+        );
+        let Some(falls) =
+            geotask_trainers::data::goal_falls(demo, t, &space, |n| args.error.apply(n, floor))?
+        else {
+            continue;
+        };
+        let mut order: Vec<usize> = (0..falls.len()).collect();
+        order.sort_by(|&a, &b| falls[b].total_cmp(&falls[a]));
+        let correct = |j: usize| {
+            crate::eval::judge(args.constraint, frame, truth, size, tol, space.pairs()[j])
+        };
+        frames += 1;
+        top += usize::from(order.first().is_some_and(|&j| correct(j)));
+        if let Some(rank) = order.iter().position(|&j| correct(j)) {
+            pct_sum += rank as f64 / order.len().max(1) as f64;
+            with_correct += 1;
+        }
+    }
+    Ok((
+        (frames > 0).then(|| top as f64 / frames as f64),
+        (with_correct > 0).then(|| pct_sum / with_correct as f64),
+    ))
+}
+
 /// The constraint type of a task's constraint.
 fn spec_kind(spec: &ConstraintSpec) -> ConstraintKind {
     match spec {
@@ -362,8 +411,9 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
     for dir in &args.data {
         let cache_dir = args.cache.clone().unwrap_or_else(|| default_cache_dir(dir));
         for path in list_videos(dir)? {
-            let v = load_video(&path, &settings, &cache_dir)
+            let mut v = load_video(&path, &settings, &cache_dir)
                 .with_context(|| format!("loading {}", path.display()))?;
+            v.demo = v.demo.with_correspondence(args.correspondence);
             let truths = crate::eval::truths_of(&v);
             anyhow::ensure!(
                 !truths.is_empty() && truths.iter().all(Option::is_some),
@@ -481,6 +531,17 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
                 show(matched_truth),
                 show(matched_uniform)
             ));
+            let (goal_top1, goal_rank) =
+                goal_ranking(&v.demo, &truths, &args, size, &tol, &admissible)?;
+            human.push_str(&format!(
+                "    to-goal fall (carried by flow to the last frame): top instance correct in {}, best correct instance at percentile {} (mean over frames with one)\n",
+                goal_top1.map_or("n/a".to_owned(), |a| format!("{:.1}%", 100.0 * a)),
+                goal_rank.map_or("n/a".to_owned(), |r| format!("{:.1}", 100.0 * r)),
+            ));
+            if let Some(last) = videos.last_mut() {
+                last["to_goal_top1_correct"] = serde_json::json!(goal_top1);
+                last["to_goal_best_correct_percentile"] = serde_json::json!(goal_rank);
+            }
             if args.tracked && args.constraint == ConstraintKind::PointToPoint {
                 human.push_str(&tracked_pairs(
                     &v.demo,

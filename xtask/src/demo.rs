@@ -151,6 +151,10 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
         span: 1,
         rsw_lambda: 0.1,
         gcr_alpha: 1.0,
+        correspondence: geotask_trainers::data::Correspondence::default(),
+        augment: false,
+        tail_share: 1.0,
+        tilt: 0.0,
         goal_weight: 0.0,
         features: crate::train::FeatureArgs {
             max_keypoints: 30,

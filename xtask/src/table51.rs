@@ -1,6 +1,9 @@
 //! `cargo xtask table51`: the thesis's Table 5.1 on the simulator — one human demonstration
 //! per task, VGS-IL training of the deep-feature, SIFT- and ORB-graph task functions, and Acc /
-//! ConAcc on robot videos of the same task — printed beside the thesis's figures.
+//! ConAcc on other human videos of the same task (the thesis's protocol for Table 5.1, 5.5.1)
+//! and on robot videos (the human-to-robot transfer of 5.5.2) — printed beside the thesis's
+//! figures. `--oracle` adds a diagnostic column: the deep-feature graph supervised by the
+//! simulator's ground truth instead of trained from temporal order.
 //!
 //! Orchestration only (sim `generate`, then the `train` and `eval` subcommands' code). Every
 //! stage is skipped when its output already exists, so an interrupted run continues.
@@ -33,9 +36,14 @@ pub struct Args {
     /// Frames of the human demonstration (thesis: about 13 s at 30 fps).
     #[arg(long, default_value_t = 400)]
     pub demo_frames: u32,
-    /// Evaluation videos per task (robot-random; human for folding, which has no robot kind).
+    /// Evaluation videos per task and kind: human videos of other worlds (seed + 1; the
+    /// thesis's Table 5.1) and robot-random ones (the transfer; folding has no robot kind).
     #[arg(long, default_value_t = 2)]
     pub eval_videos: u32,
+    /// Also train and evaluate the oracle diagnostic (`train --score oracle`, deep encoder):
+    /// what the network learns from the demo when told the answer.
+    #[arg(long)]
+    pub oracle: bool,
     /// Frames per evaluation video.
     #[arg(long, default_value_t = 100)]
     pub eval_frames: u32,
@@ -81,6 +89,12 @@ pub struct Args {
     /// GCR weight (the thesis's regulariser, thesis 0.1; 0 disables it).
     #[arg(long, default_value_t = 1.0)]
     pub gcr_alpha: f64,
+    /// How consecutive frames' features correspond (`flow` or `matching`), as `train`'s.
+    #[arg(long, default_value = "flow")]
+    pub correspondence: geotask_trainers::data::Correspondence,
+    /// Augment the deep encoder's patches during training (as `train --augment`).
+    #[arg(long)]
+    pub augment: bool,
     /// Backend.
     #[arg(long, default_value = "flex")]
     pub device: DeviceChoice,
@@ -200,13 +214,13 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
     let mut human = String::new();
     writeln!(
         human,
-        "Table 5.1 on the simulator: one {}-frame human demo per task, {} evaluation video(s) of {} frames",
+        "Table 5.1 on the simulator: one {}-frame human demo per task; Acc / ConAcc on {} human video(s) of {} frames (thesis protocol), robot Acc / ConAcc on as many robot-random ones (transfer)",
         args.demo_frames, args.eval_videos, args.eval_frames
     )?;
     writeln!(
         human,
-        "{:<13} {:<6} {:>9} {:>8}   {:>11} {:>14}",
-        "row", "graph", "Acc", "ConAcc", "thesis Acc", "thesis ConAcc"
+        "{:<13} {:<6} {:>9} {:>8} {:>10} {:>8}   {:>11} {:>14}",
+        "row", "graph", "Acc", "ConAcc", "robot Acc", "ConAcc", "thesis Acc", "thesis ConAcc"
     )?;
     for row in rows {
         let task_dir = args.out.join(row.task.to_string());
@@ -223,23 +237,49 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
             threads,
         };
         ensure_videos(&demo)?;
-        // Folding has no robot video kind: its evaluation videos are other human videos.
-        let eval_kind = if row.task == TaskName::Folding {
-            VideoKind::Human
-        } else {
-            VideoKind::RobotRandom
-        };
-        let eval = GenRequest {
-            kind: eval_kind,
+        // Folding has no robot video kind: its robot column is empty.
+        let robot = (row.task != TaskName::Folding).then(|| GenRequest {
+            kind: VideoKind::RobotRandom,
             videos: args.eval_videos,
             frames: args.eval_frames,
             seed: args.seed + 1,
             out_dir: task_dir.join("eval"),
             ..demo.clone()
+        });
+        // Folding's `eval` held its human evaluation videos before the human column existed.
+        let human_eval = GenRequest {
+            kind: VideoKind::Human,
+            videos: args.eval_videos,
+            frames: args.eval_frames,
+            seed: args.seed + 1,
+            out_dir: task_dir.join(if robot.is_none() {
+                "eval"
+            } else {
+                "eval-human"
+            }),
+            ..demo.clone()
         };
-        ensure_videos(&eval)?;
-        for &encoder in &encoders {
-            let run_dir = args.out.join(format!("{}-{}", row.name, encoder.name()));
+        ensure_videos(&human_eval)?;
+        if let Some(r) = &robot {
+            ensure_videos(r)?;
+        }
+        let columns: Vec<(EncoderKind, bool)> = encoders
+            .iter()
+            .map(|&e| (e, false))
+            .chain(args.oracle.then_some((EncoderKind::Deep, true)))
+            .collect();
+        for &(encoder, oracle) in &columns {
+            let graph = if oracle {
+                "oracle".to_owned()
+            } else {
+                encoder.name().to_owned()
+            };
+            let run_dir = args.out.join(format!(
+                "{}-{}{}",
+                row.name,
+                encoder.name(),
+                if oracle { "-oracle" } else { "" }
+            ));
             let trained = if run_dir.join("model.bpk").exists() {
                 eprintln!("table51: reusing the model in {}", run_dir.display());
                 None
@@ -259,11 +299,19 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
                         layers: args.layers,
                         lr: args.lr,
                         beta: args.beta,
-                        score: args.score,
+                        score: if oracle {
+                            geotask_trainers::vgsil::ScoreForm::Oracle
+                        } else {
+                            args.score
+                        },
                         error: args.error,
                         span: args.span,
                         rsw_lambda: 0.1,
                         gcr_alpha: args.gcr_alpha,
+                        correspondence: args.correspondence,
+                        augment: args.augment,
+                        tail_share: 1.0,
+                        tilt: 0.0,
                         goal_weight: args.goal_weight,
                         features: crate::train::FeatureArgs {
                             max_keypoints: args.max_keypoints,
@@ -277,41 +325,63 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
                     .json,
                 )
             };
-            let evaluated = crate::eval::run(crate::eval::Args {
-                model: run_dir.clone(),
-                data: vec![eval.out_dir.clone()],
-                device: args.device,
-                cache: None,
-                overlay: None,
-                overlay_every: 1,
-            })
-            .with_context(|| format!("evaluating {}", run_dir.display()))?
-            .json;
-            let acc = evaluated["acc"].as_f64();
-            let con_acc = evaluated["con_acc"].as_f64();
-            let (t_acc, t_con) = thesis_of(row, encoder);
+            let evaluate = |dir: &Path| -> anyhow::Result<serde_json::Value> {
+                Ok(crate::eval::run(crate::eval::Args {
+                    model: run_dir.clone(),
+                    data: vec![dir.to_path_buf()],
+                    device: args.device,
+                    cache: None,
+                    overlay: None,
+                    overlay_every: 1,
+                })
+                .with_context(|| format!("evaluating {} on {}", run_dir.display(), dir.display()))?
+                .json)
+            };
+            let on_human = evaluate(&human_eval.out_dir)?;
+            let on_robot = robot.as_ref().map(|r| evaluate(&r.out_dir)).transpose()?;
+            let (acc, con_acc) = (on_human["acc"].as_f64(), on_human["con_acc"].as_f64());
+            let robot_acc = on_robot.as_ref().and_then(|e| e["acc"].as_f64());
+            let robot_con = on_robot.as_ref().and_then(|e| e["con_acc"].as_f64());
+            let (t_acc, t_con) = if oracle {
+                (f64::NAN, f64::NAN)
+            } else {
+                thesis_of(row, encoder)
+            };
+            let thesis = |v: f64, f: fn(Option<f64>) -> String| {
+                if v.is_nan() {
+                    "-".to_owned()
+                } else {
+                    f(Some(v))
+                }
+            };
             writeln!(
                 human,
-                "{:<13} {:<6} {:>9} {:>8}   {:>11} {:>14}",
+                "{:<13} {:<6} {:>9} {:>8} {:>10} {:>8}   {:>11} {:>14}",
                 row.name,
-                encoder.name(),
+                graph,
                 pct(acc),
                 num(con_acc),
-                pct(Some(t_acc)),
-                num(Some(t_con))
+                pct(robot_acc),
+                num(robot_con),
+                thesis(t_acc, pct),
+                thesis(t_con, num)
             )?;
             results.push(json!({
                 "row": row.name,
                 "task": row.task.to_string(),
                 "constraint": row.constraint.short_name(),
                 "encoder": encoder.name(),
+                "oracle": oracle,
                 "acc": acc,
                 "con_acc": con_acc,
-                "thesis_acc": t_acc,
-                "thesis_con_acc": t_con,
+                "robot_acc": robot_acc,
+                "robot_con_acc": robot_con,
+                "thesis_acc": (!oracle).then_some(t_acc),
+                "thesis_con_acc": (!oracle).then_some(t_con),
                 "train_secs": trained.as_ref().and_then(|t| t["report"]["wall_secs"].as_f64()),
                 "epochs": trained.as_ref().map(|t| t["report"]["epochs"].clone()),
-                "eval": evaluated,
+                "eval_human": on_human,
+                "eval_robot": on_robot,
             }));
         }
     }
@@ -322,7 +392,7 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
             "max_keypoints": args.max_keypoints, "max_segments": args.max_segments,
             "hidden": args.hidden, "layers": args.layers, "lr": args.lr, "beta": args.beta,
             "device": args.device.name(), "seed": args.seed,
-            "gcr_alpha": args.gcr_alpha, "patience": args.patience,
+            "gcr_alpha": args.gcr_alpha, "correspondence": args.correspondence, "augment": args.augment, "oracle": args.oracle, "patience": args.patience,
             "goal_weight": args.goal_weight, "score": args.score, "selection": args.selection,
         },
         "rows": results,

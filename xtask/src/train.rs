@@ -8,6 +8,7 @@ use geotask_features::{LsdParams, OrbParams};
 use geotask_geometry::ConstraintKind;
 use geotask_taskfn::{DeviceChoice, EncoderKind, TaskFnConfig, write_atomic};
 use geotask_trainers::cache::{FeatureSettings, KeypointSelection};
+use geotask_trainers::data::Correspondence;
 use geotask_trainers::vgsil::{ErrorScale, ScoreForm};
 use geotask_trainers::video::{default_cache_dir, list_videos, load_video};
 use geotask_trainers::{RunOptions, VgsIlParams, train};
@@ -56,7 +57,9 @@ pub struct Args {
     pub beta: f64,
     /// Score form: `matched` (the error change of corresponding instances), `thesis` (each
     /// frame's own weighted error, eq. 5.17), `expected` (each corresponding instance's own
-    /// objective, weighted) or `tracked` (as `expected`, instances followed by KLT flow).
+    /// objective, weighted) or `tracked` (as `expected`, instances followed by KLT flow);
+    /// `oracle` is a diagnostic, not a method: supervised by the simulator's ground truth (an
+    /// upper bound for the others on the same demo).
     #[arg(long, default_value = "tracked")]
     pub score: ScoreForm,
     /// Which error the score compares: `linear` (the norm, thesis) or `log` (its logarithm,
@@ -76,6 +79,21 @@ pub struct Args {
     /// GCR weight (thesis: 0.1; default 1, measured: docs/LEARNING.md).
     #[arg(long, default_value_t = 1.0)]
     pub gcr_alpha: f64,
+    /// How consecutive frames' features correspond for GCR and the matched/expected scores:
+    /// `flow` (KLT, then the nearest detection) or `matching` (BRIEF, session 4).
+    #[arg(long, default_value = "flow")]
+    pub correspondence: Correspondence,
+    /// Augment the deep encoder's patches during training: each step rotates (by 90-degree
+    /// turns) and mirrors all of its patches by one random element of the square's symmetries.
+    #[arg(long)]
+    pub augment: bool,
+    /// Train only on the transitions of each demo's last share of frames (1 = all).
+    #[arg(long, default_value_t = 1.0)]
+    pub tail_share: f64,
+    /// Temperature of the log-sum-exp surrogate of the expected/tracked/to-goal objective (0 =
+    /// the objective itself).
+    #[arg(long, default_value_t = 0.0)]
+    pub tilt: f64,
     /// Which candidates a frame offers.
     #[command(flatten)]
     pub features: FeatureArgs,
@@ -119,6 +137,37 @@ pub fn settings(
     }
 }
 
+/// Per frame, the instances the simulator's ground truth calls correct (Acc's judgement),
+/// for the oracle diagnostic.
+fn oracle_truth(
+    v: &geotask_trainers::video::LoadedVideo,
+    kind: ConstraintKind,
+    features: &FeatureArgs,
+) -> anyhow::Result<Vec<Vec<usize>>> {
+    let truths = crate::eval::truths_of(v);
+    anyhow::ensure!(
+        truths.iter().any(Option::is_some),
+        "the video carries no simulator ground truth"
+    );
+    let size = geotask_geometry::ImageSize::new(v.size.0, v.size.1)?;
+    let tol = geotask_sim::truth::Tolerances::for_width(v.size.0)?;
+    let admissible =
+        geotask_geometry::AdmissibleParams::new(features.max_keypoints, features.max_segments)?;
+    let weights = crate::candidates::truth_weights(
+        kind,
+        &v.demo.frames,
+        &truths,
+        size,
+        &tol,
+        &admissible,
+        false,
+    );
+    Ok(weights
+        .iter()
+        .map(|w| (0..w.len()).filter(|&j| w[j] > 0.0).collect())
+        .collect())
+}
+
 /// Trains and reports.
 pub fn run(args: Args) -> anyhow::Result<Report> {
     anyhow::ensure!(
@@ -142,7 +191,16 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
             let v = load_video(&path, &settings, &cache_dir)
                 .with_context(|| format!("loading {}", path.display()))?;
             cached += usize::from(v.cached);
-            demos.push(v.demo);
+            let truth = if args.score == ScoreForm::Oracle {
+                oracle_truth(&v, args.constraint, &args.features).with_context(|| {
+                    format!("{}: ground truth for --score oracle", path.display())
+                })?
+            } else {
+                Vec::new()
+            };
+            let mut demo = v.demo;
+            demo.truth = truth;
+            demos.push(demo);
         }
     }
     let dim = demos
@@ -169,6 +227,10 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
         span: args.span,
         rsw_lambda: args.rsw_lambda,
         gcr_alpha: args.gcr_alpha,
+        correspondence: args.correspondence,
+        augment: args.augment,
+        tail_share: args.tail_share,
+        tilt: args.tilt,
         goal_weight: args.goal_weight,
         ..VgsIlParams::default()
     };

@@ -662,6 +662,80 @@ mod tests {
     }
 
     #[test]
+    fn dihedral_augmentation_turns_and_mirrors_the_patches() {
+        let side = 20;
+        let config = TaskFnConfig::new(ConstraintKind::PointToPoint, EncoderKind::Deep, 400, 9)
+            .with_patch_side(side);
+        // Patch 0: one bright sample at (row 0, column 1); patch 1: random.
+        let mut values = vec![0.0f32; 400];
+        values[1] = 1.0;
+        values.extend(rows(1, 400, 8).concat());
+        let frame = FrameInput {
+            feature_settings: 9,
+            points: vec![pt(0.0, 0.0), pt(0.5, 0.5)],
+            segments: vec![],
+            rows: NodeRows { dim: 400, values },
+        };
+        let device = DeviceChoice::Ndarray.device();
+        let prepared = prepare(&config, &frame, &device).unwrap();
+        let data = |t: &FrameTensors| -> Vec<f32> {
+            match &t.inputs {
+                NodeTensor::Patches(p) => p.clone().into_data().to_vec().unwrap(),
+                NodeTensor::Rows(_) => panic!("deep frames carry patches"),
+            }
+        };
+        let id = data(&prepared.tensors);
+        let brightest = |v: &[f32]| {
+            (0..400)
+                .max_by(|&a, &b| v[a].total_cmp(&v[b]))
+                .map(|i| (i / side, i % side))
+                .unwrap()
+        };
+        // A quarter turn is clockwise: (r, c) -> (c, side - 1 - r).
+        let quarter = prepared.tensors.dihedral(1);
+        assert_eq!(brightest(&data(&quarter)), (1, side - 1));
+        // The mirror flips the columns.
+        assert_eq!(
+            brightest(&data(&prepared.tensors.dihedral(4))),
+            (0, side - 2)
+        );
+        // Four quarter turns and two mirrors are the identity; 0 is the identity.
+        let mut t = prepared.tensors.clone();
+        for _ in 0..4 {
+            t = t.dihedral(1);
+        }
+        assert_eq!(data(&t), id);
+        assert_eq!(data(&prepared.tensors.dihedral(4).dihedral(4)), id);
+        assert_eq!(data(&prepared.tensors.dihedral(0)), id);
+        // The eight elements give eight different images of a generic patch.
+        let mut images: Vec<Vec<f32>> = (0..8)
+            .map(|k| data(&prepared.tensors.dihedral(k))[400..].to_vec())
+            .collect();
+        images.sort_by(|a, b| a.partial_cmp(b).unwrap());
+        images.dedup();
+        assert_eq!(images.len(), 8);
+        // Descriptor rows are left alone.
+        let f = function(ConstraintKind::PointToPoint, EncoderKind::Sift, 16);
+        let rows_frame = FrameInput {
+            feature_settings: 9,
+            points: vec![pt(0.0, 0.0), pt(0.5, 0.5)],
+            segments: vec![],
+            rows: NodeRows {
+                dim: 16,
+                values: rows(2, 16, 3).concat(),
+            },
+        };
+        let p = prepare(f.config(), &rows_frame, &device).unwrap();
+        match (&p.tensors.inputs, &p.tensors.dihedral(3).inputs) {
+            (NodeTensor::Rows(a), NodeTensor::Rows(b)) => assert_eq!(
+                a.clone().into_data().to_vec::<f32>().unwrap(),
+                b.clone().into_data().to_vec::<f32>().unwrap()
+            ),
+            _ => panic!("descriptor frames carry rows"),
+        }
+    }
+
+    #[test]
     fn refuses_bad_input_with_typed_errors() {
         let f = function(ConstraintKind::PointToPoint, EncoderKind::Sift, 3);
         let good = FrameInput {

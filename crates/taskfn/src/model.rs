@@ -311,6 +311,36 @@ impl FrameTensors {
     pub fn is_empty(&self) -> bool {
         self.instances == 0
     }
+
+    /// The frame with every patch (deep encoder) mapped by the same element `k` of the
+    /// dihedral group of the square (`k` in `0..8`: rotation by `(k % 4) * 90` degrees, then
+    /// a mirror if `k >= 4`; `k = 0` is the identity). A training-time augmentation: a task
+    /// part seen in one orientation in the demo (a peg held upright by a hand) is seen at
+    /// another on the robot (tilted in the gripper). Descriptor rows (ORB, SIFT: oriented
+    /// by construction) are returned unchanged. Shapes: patches `[F, 1, P, P]` stay
+    /// `[F, 1, P, P]`.
+    pub fn dihedral(&self, k: usize) -> Self {
+        let inputs = match &self.inputs {
+            NodeTensor::Patches(p) if k % 8 != 0 => {
+                let mut t = p.clone();
+                // A quarter turn: transpose the two spatial axes, then mirror the columns.
+                for _ in 0..k % 4 {
+                    t = t.swap_dims(2, 3).flip([3]);
+                }
+                if k % 8 >= 4 {
+                    t = t.flip([3]);
+                }
+                NodeTensor::Patches(t)
+            }
+            other => other.clone(),
+        };
+        Self {
+            inputs,
+            positions: self.positions.clone(),
+            edges: self.edges.clone(),
+            instances: self.instances,
+        }
+    }
 }
 
 impl TaskFnModel {

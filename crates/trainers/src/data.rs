@@ -3,7 +3,7 @@
 
 use std::collections::HashMap;
 
-use geotask_geometry::{AdmissibleSpace, ConstraintKind};
+use geotask_geometry::{AdmissibleSpace, ConstraintKind, Point, Segment};
 use geotask_taskfn::FrameInput;
 
 /// Which feature of frame `t + 1` each feature of frame `t` is (from tracking or matching);
@@ -84,6 +84,290 @@ pub fn flowed_errors(
         .collect())
 }
 
+/// How frame `t`'s features are put in correspondence with frame `t + 1`'s (for GCR, the
+/// matched and expected scores, and the tracks of `candidates`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Correspondence {
+    /// The features cache's matches (session 4): mutual best BRIEF within a spatial gate for
+    /// keypoints, the mutual nearest midpoint of a similarly directed segment for segments.
+    Matching,
+    /// Optical flow, then the nearest detection: a feature of frame `t` corresponds to the
+    /// detection of frame `t + 1` nearest to where KLT carried it, if that is within the
+    /// radius and the two are each other's nearest (one-to-one). Keypoints at the task's
+    /// parts are re-detected in nearly every frame but look alike to BRIEF (a peg's four
+    /// corners), so flow keeps far more of them in correspondence than matching does
+    /// (docs/LEARNING.md). The default since session 5.
+    #[default]
+    Flow,
+}
+
+impl std::str::FromStr for Correspondence {
+    type Err = crate::Error;
+
+    fn from_str(s: &str) -> crate::Result<Self> {
+        match s {
+            "matching" => Ok(Self::Matching),
+            "flow" => Ok(Self::Flow),
+            other => Err(crate::Error::Invalid {
+                what: "correspondence",
+                detail: format!("{other:?}: expected matching or flow"),
+            }),
+        }
+    }
+}
+
+/// Radius (normalised units) within which a flowed keypoint takes the nearest detection of
+/// the next frame: 0.04, 13 px at 640 wide. Measured on the insertion demo (docs/LEARNING.md):
+/// flowed points land several pixels from their re-detection (keypoints of coarse pyramid
+/// levels are placed on a 2-4 px grid), so 0.01 kept fewer correspondences than BRIEF
+/// matching; the share saturates at 0.04.
+pub const FLOW_POINT_RADIUS: f64 = 0.04;
+
+/// Radius (normalised) for a flowed segment's endpoints, in the better of the two
+/// orientations: 0.03 (~10 px), since LSD's endpoints slide along the line between frames.
+pub const FLOW_SEGMENT_RADIUS: f64 = 0.03;
+
+/// One-to-one nearest assignment of `from[i]` (absent where lost) to `to[j]` under `dist`:
+/// `i -> j` when `j` is the nearest of `to` to `from[i]` within `radius` and `i` the nearest
+/// of `from` to `to[j]`.
+fn mutual_nearest<A, B>(
+    from: &[Option<A>],
+    to: &[B],
+    radius: f64,
+    dist: impl Fn(&A, &B) -> f64,
+) -> Vec<Option<u16>> {
+    let nearest_to = |i: usize| -> Option<(usize, f64)> {
+        let a = from[i].as_ref()?;
+        to.iter()
+            .enumerate()
+            .map(|(j, b)| (j, dist(a, b)))
+            .filter(|&(_, d)| d <= radius)
+            .min_by(|x, y| x.1.total_cmp(&y.1))
+    };
+    let nearest_from = |j: usize| -> Option<usize> {
+        from.iter()
+            .enumerate()
+            .filter_map(|(i, a)| Some((i, dist(a.as_ref()?, &to[j]))))
+            .min_by(|x, y| x.1.total_cmp(&y.1))
+            .map(|(i, _)| i)
+    };
+    (0..from.len())
+        .map(|i| {
+            let (j, _) = nearest_to(i)?;
+            (nearest_from(j) == Some(i))
+                .then(|| u16::try_from(j).ok())
+                .flatten()
+        })
+        .collect()
+}
+
+/// `by_flow` with, for each feature that flow lost (`flow[i]` is `None`), the matching's
+/// target `matched[i]` where no other feature took it.
+fn with_matches_where_lost<T>(
+    mut by_flow: Vec<Option<u16>>,
+    flow: &[Option<T>],
+    matched: &[Option<u16>],
+) -> Vec<Option<u16>> {
+    let mut taken: std::collections::HashSet<u16> = by_flow.iter().flatten().copied().collect();
+    for (i, slot) in by_flow.iter_mut().enumerate() {
+        if flow.get(i).is_some_and(Option::is_none)
+            && let Some(&Some(j)) = matched.get(i)
+            && taken.insert(j)
+        {
+            *slot = Some(j);
+        }
+    }
+    by_flow
+}
+
+impl FrameMatches {
+    /// The correspondences of [`Correspondence::Flow`]: each keypoint and segment of frame
+    /// `t` mapped to the detection of `next` (frame `t + 1`) nearest to where optical flow
+    /// carried it (one-to-one, within [`FLOW_POINT_RADIUS`] / [`FLOW_SEGMENT_RADIUS`]); a
+    /// feature that flow lost keeps its match if that detection is not taken. The flow
+    /// itself is kept. Where no flow was recorded (empty `flow_points` / `flow_segments`, or
+    /// lengths that do not fit), the matching's correspondences stay.
+    pub fn by_flow(&self, points_t: usize, segments_t: usize, next: &FrameInput) -> Self {
+        let mut out = self.clone();
+        if self.flow_points.len() == points_t {
+            out.keypoints = with_matches_where_lost(
+                mutual_nearest(
+                    &self.flow_points,
+                    &next.points,
+                    FLOW_POINT_RADIUS,
+                    |a, b| (a.x - b.x).hypot(a.y - b.y),
+                ),
+                &self.flow_points,
+                &self.keypoints,
+            );
+        }
+        if self.flow_segments.len() == segments_t {
+            let d = |p: &geotask_geometry::Point, q: &geotask_geometry::Point| {
+                (p.x - q.x).hypot(p.y - q.y)
+            };
+            out.segments = with_matches_where_lost(
+                mutual_nearest(
+                    &self.flow_segments,
+                    &next.segments,
+                    FLOW_SEGMENT_RADIUS,
+                    |a, b| {
+                        d(&a[0], &b[0])
+                            .max(d(&a[1], &b[1]))
+                            .min(d(&a[0], &b[1]).max(d(&a[1], &b[0])))
+                    },
+                ),
+                &self.flow_segments,
+                &self.segments,
+            );
+        }
+        out
+    }
+}
+
+impl Demo {
+    /// The demo with its correspondences taken as `how` says (see [`Correspondence`]).
+    pub fn with_correspondence(&self, how: Correspondence) -> Self {
+        match how {
+            Correspondence::Matching => self.clone(),
+            Correspondence::Flow => Self {
+                name: self.name.clone(),
+                frames: self.frames.clone(),
+                truth: self.truth.clone(),
+                matches: self
+                    .matches
+                    .iter()
+                    .enumerate()
+                    .map(
+                        |(t, m)| match (self.frames.get(t), self.frames.get(t + 1)) {
+                            (Some(a), Some(b)) => m.by_flow(a.points.len(), a.segments.len(), b),
+                            _ => m.clone(),
+                        },
+                    )
+                    .collect(),
+            },
+        }
+    }
+}
+
+/// Radius (normalised) within which a carried position takes the displacement of the nearest
+/// flowed feature: 0.1, 32 px at 640 wide.
+pub const CARRY_RADIUS: f64 = 0.1;
+
+/// Within this distance (normalised, 3.2 px) a tracked feature is the carried point itself.
+pub const CARRY_SNAP: f64 = 0.01;
+
+/// How many tracked neighbours vote on a carried point's displacement.
+pub const CARRY_NEIGHBOURS: usize = 5;
+
+/// Component-wise median of the displacements (lower median for an even count).
+fn median_displacement(near: &[(f64, [f64; 2])]) -> [f64; 2] {
+    let mut out = [0.0; 2];
+    for (axis, slot) in out.iter_mut().enumerate() {
+        let mut v: Vec<f64> = near.iter().map(|(_, d)| d[axis]).collect();
+        v.sort_by(f64::total_cmp);
+        *slot = v.get(v.len().saturating_sub(1) / 2).copied().unwrap_or(0.0);
+    }
+    out
+}
+
+/// Where frame `from`'s keypoints and segments are in frame `to` (`from <= to`), carried by
+/// the recorded optical flow chained frame by frame: a position moves by the flow
+/// displacement of a tracked feature of the current frame within [`CARRY_SNAP`] of it (its
+/// own, in the first step), else by the median displacement of the [`CARRY_NEIGHBOURS`]
+/// nearest tracked features within [`CARRY_RADIUS`]; with none near it stays put.
+/// Detections need not persist: a point keeps moving with its neighbourhood while its own
+/// corner is lost or occluded (a hole's corner under the peg). Returns `None` if the demo
+/// has no flow recorded or `to` is out of range.
+pub fn carry(demo: &Demo, from: usize, to: usize) -> Option<(Vec<Point>, Vec<Segment>)> {
+    let start = demo.frames.get(from)?;
+    if to >= demo.frames.len() || to < from {
+        return None;
+    }
+    let m = start.points.len();
+    let mut pos: Vec<Point> = start.points.clone();
+    pos.extend(start.segments.iter().flat_map(|s| [s[0], s[1]]));
+    for u in from..to {
+        let (frame, flow) = (&demo.frames[u], &demo.matches[u]);
+        if flow.flow_points.len() != frame.points.len()
+            || flow.flow_segments.len() != frame.segments.len()
+        {
+            return None;
+        }
+        // (feature position in u, its displacement into u + 1) of every tracked feature.
+        let moves: Vec<(Point, [f64; 2])> = frame
+            .points
+            .iter()
+            .zip(&flow.flow_points)
+            .filter_map(|(p, f)| f.map(|f| (*p, [f.x - p.x, f.y - p.y])))
+            .chain(
+                frame
+                    .segments
+                    .iter()
+                    .zip(&flow.flow_segments)
+                    .filter_map(|(s, f)| f.map(|f| (s, f)))
+                    .flat_map(|(s, f)| {
+                        (0..2).map(move |e| (s[e], [f[e].x - s[e].x, f[e].y - s[e].y]))
+                    }),
+            )
+            .collect();
+        for p in &mut pos {
+            let mut near: Vec<(f64, [f64; 2])> = moves
+                .iter()
+                .map(|(q, d)| ((q.x - p.x).hypot(q.y - p.y), *d))
+                .filter(|(dist, _)| *dist <= CARRY_RADIUS)
+                .collect();
+            near.sort_by(|a, b| a.0.total_cmp(&b.0));
+            let d = match near.first() {
+                // Its own feature (or one re-detected at the same spot): that feature's flow.
+                Some(&(dist, d)) if dist <= CARRY_SNAP => d,
+                // Otherwise its neighbourhood's: the median displacement of the nearest few,
+                // so a static point beside a passing object stays put.
+                Some(_) => median_displacement(&near[..near.len().min(CARRY_NEIGHBOURS)]),
+                None => [0.0, 0.0],
+            };
+            p.x += d[0];
+            p.y += d[1];
+        }
+    }
+    let segments = pos[m..].chunks_exact(2).map(|c| [c[0], c[1]]).collect();
+    pos.truncate(m);
+    Some((pos, segments))
+}
+
+/// Per instance of frame `t`'s admissible `space`, the mean fall per frame of its compared
+/// error (`scale` of the norm) from frame `t` to the demo's last frame `T`, the instance's
+/// features carried there by [`carry`]: `(scale(E_j(t)) - scale(E_j(t -> T))) / (T - t)`.
+/// `None` for the last frame or a demo without flow.
+///
+/// # Errors
+/// A geometry error if the frame's features do not fit the space.
+pub fn goal_falls(
+    demo: &Demo,
+    t: usize,
+    space: &AdmissibleSpace,
+    scale: impl Fn(f64) -> f64,
+) -> crate::Result<Option<Vec<f64>>> {
+    let last = demo.frames.len().saturating_sub(1);
+    let Some(frame) = demo.frames.get(t).filter(|_| t < last) else {
+        return Ok(None);
+    };
+    let Some((points, segments)) = carry(demo, t, last) else {
+        return Ok(None);
+    };
+    let mut now = vec![0.0; space.len()];
+    space.error_norms(&frame.points, &frame.segments, &mut now)?;
+    let mut at_goal = vec![0.0; space.len()];
+    space.error_norms(&points, &segments, &mut at_goal)?;
+    let span = (last - t) as f64;
+    Ok(Some(
+        now.into_iter()
+            .zip(at_goal)
+            .map(|(e, g)| (scale(e) - scale(g)) / span)
+            .collect(),
+    ))
+}
+
 /// One demonstration video: frames in temporal order and the matches between consecutive
 /// frames (`matches[t]` maps frame `t` to frame `t + 1`, so `matches.len() + 1 == frames.len()`).
 #[derive(Debug, Clone, PartialEq)]
@@ -94,6 +378,10 @@ pub struct Demo {
     pub frames: Vec<FrameInput>,
     /// Consecutive-frame matches.
     pub matches: Vec<FrameMatches>,
+    /// Per frame, the instances the simulator's ground truth calls correct, for the oracle
+    /// diagnostic only (`ScoreForm::Oracle`); empty when unknown, which every learning form
+    /// ignores.
+    pub truth: Vec<Vec<usize>>,
 }
 
 impl Demo {
@@ -118,6 +406,17 @@ impl Demo {
                     self.frames.len(),
                     self.frames.len() - 1,
                     self.matches.len()
+                ),
+            });
+        }
+        if !self.truth.is_empty() && self.truth.len() != self.frames.len() {
+            return Err(crate::Error::Invalid {
+                what: "demo",
+                detail: format!(
+                    "{}: {} frames but ground truth for {}",
+                    self.name,
+                    self.frames.len(),
+                    self.truth.len()
                 ),
             });
         }
@@ -170,6 +469,171 @@ mod tests {
         let c = corresponding_instances(&a, &b, &m);
         // Only [0, 1] has both ends matched; it maps to [0, 2] (sorted), instance 1 of b.
         assert_eq!(c, vec![(0, 1)]);
+    }
+
+    #[test]
+    fn flow_correspondence_takes_the_nearest_detection_one_to_one() {
+        let pt = |x: f64, y: f64| geotask_geometry::Point::new(x, y).unwrap();
+        let next = FrameInput {
+            feature_settings: 0,
+            points: vec![pt(0.5, 0.5), pt(0.0, 0.0), pt(0.02, 0.0), pt(-0.5, 0.0)],
+            segments: vec![[pt(0.0, 0.0), pt(0.5, 0.0)], [pt(0.0, 0.3), pt(0.5, 0.3)]],
+            rows: geotask_taskfn::NodeRows {
+                dim: 1,
+                values: vec![0.0; 8],
+            },
+        };
+        let m = FrameMatches {
+            // Matching: 0 -> 3, 1 -> 3 (lost by flow, but 3 is taken), 2 -> 0, 3 -> 2.
+            keypoints: vec![Some(3), Some(3), Some(0), Some(2)],
+            segments: vec![None, Some(0)],
+            flow_points: vec![
+                // Lands 0.005 from detection 1, 0.015 from 2: takes 1.
+                Some(pt(0.005, 0.0)),
+                None,
+                // Beyond the radius of every detection: no correspondence.
+                Some(pt(0.9, -0.9)),
+                // Lands on detection 3 (and is its nearest flowed point).
+                Some(pt(-0.51, 0.0)),
+            ],
+            // Segment 0 flowed reversed onto next segment 1; segment 1 lost, keeps its match.
+            flow_segments: vec![Some([pt(0.5, 0.31), pt(0.0, 0.29)]), None],
+        };
+        let f = m.by_flow(4, 2, &next);
+        assert_eq!(f.keypoints, vec![Some(1), None, None, Some(3)]);
+        assert_eq!(f.segments, vec![Some(1), Some(0)]);
+        assert_eq!(f.flow_points, m.flow_points, "the flow is kept");
+        // Two flowed points nearest the same detection: only the nearer takes it.
+        let crowded = FrameMatches {
+            keypoints: vec![None, None],
+            flow_points: vec![Some(pt(0.001, 0.0)), Some(pt(0.004, 0.0))],
+            ..FrameMatches::default()
+        };
+        let only_two = FrameInput {
+            points: vec![pt(0.0, 0.0), pt(0.9, 0.9)],
+            segments: vec![],
+            ..next.clone()
+        };
+        assert_eq!(
+            crowded.by_flow(2, 0, &only_two).keypoints,
+            vec![Some(0), None]
+        );
+        // Without recorded flow the matching stays; the demo-level switch applies it per frame.
+        assert_eq!(
+            FrameMatches {
+                keypoints: m.keypoints.clone(),
+                ..FrameMatches::default()
+            }
+            .by_flow(4, 2, &next)
+            .keypoints,
+            m.keypoints
+        );
+        let demo = Demo {
+            name: "d".to_owned(),
+            frames: vec![next.clone(), next.clone()],
+            matches: vec![m.clone()],
+            truth: Vec::new(),
+        };
+        assert_eq!(demo.with_correspondence(Correspondence::Matching), demo);
+        assert_eq!(
+            demo.with_correspondence(Correspondence::Flow).matches,
+            vec![f]
+        );
+        assert!("flow".parse::<Correspondence>().is_ok());
+        assert!("klt".parse::<Correspondence>().is_err());
+    }
+
+    #[test]
+    fn carry_chains_the_flow_and_goal_falls_measure_the_closing() {
+        let pt = |x: f64, y: f64| geotask_geometry::Point::new(x, y).unwrap();
+        let frame = |points: Vec<geotask_geometry::Point>| FrameInput {
+            feature_settings: 0,
+            rows: geotask_taskfn::NodeRows {
+                dim: 1,
+                values: vec![0.0; points.len()],
+            },
+            points,
+            segments: vec![],
+        };
+        // Point 0 moves right by 0.1 a frame towards the static point 1; points 2-5 are a static
+        // cluster that point 0 passes near; point 6 (frame 0 only) sits beside point 0 and is
+        // lost by flow at once, so it moves with its neighbourhood.
+        let f0 = frame(vec![
+            pt(-0.3, 0.0),
+            pt(0.0, 0.0),
+            pt(-0.2, 0.05),
+            pt(-0.2, 0.06),
+            pt(-0.19, 0.05),
+            pt(-0.19, 0.06),
+            pt(-0.3, 0.02),
+        ]);
+        let f1 = frame(vec![
+            pt(-0.2, 0.0),
+            pt(0.0, 0.0),
+            pt(-0.2, 0.05),
+            pt(-0.2, 0.06),
+            pt(-0.19, 0.05),
+            pt(-0.19, 0.06),
+        ]);
+        let f2 = frame(vec![
+            pt(-0.1, 0.0),
+            pt(0.0, 0.0),
+            pt(-0.2, 0.05),
+            pt(-0.2, 0.06),
+            pt(-0.19, 0.05),
+            pt(-0.19, 0.06),
+        ]);
+        let flows = |f: &FrameInput, lost: &[usize]| FrameMatches {
+            keypoints: vec![None; f.points.len()],
+            flow_points: f
+                .points
+                .iter()
+                .enumerate()
+                .map(|(i, p)| {
+                    (!lost.contains(&i)).then(|| pt(p.x + if i == 0 { 0.1 } else { 0.0 }, p.y))
+                })
+                .collect(),
+            ..FrameMatches::default()
+        };
+        let demo = Demo {
+            name: "d".to_owned(),
+            matches: vec![flows(&f0, &[6]), flows(&f1, &[])],
+            frames: vec![f0.clone(), f1, f2],
+            truth: Vec::new(),
+        };
+        let (points, segments) = carry(&demo, 0, 2).unwrap();
+        assert!(segments.is_empty());
+        let near = |a: geotask_geometry::Point, b: geotask_geometry::Point| {
+            (a.x - b.x).hypot(a.y - b.y) < 1e-9
+        };
+        assert!(near(points[0], pt(-0.1, 0.0)), "{:?}", points[0]);
+        assert!(near(points[1], pt(0.0, 0.0)));
+        // The static cluster follows its own (zero) flow although point 0 passes by.
+        assert!(near(points[2], pt(-0.2, 0.05)), "{:?}", points[2]);
+        // Point 6's own flow is lost: in the first step only point 0 is within the radius and
+        // it moves with it; in the second the static cluster is near too and out-votes point 0.
+        assert_eq!(points.len(), 7);
+        assert!(near(points[6], pt(-0.2, 0.02)), "{:?}", points[6]);
+        // Identity span, bad ranges and missing flow.
+        assert_eq!(carry(&demo, 1, 1).unwrap().0, demo.frames[1].points);
+        assert!(carry(&demo, 2, 1).is_none() && carry(&demo, 0, 3).is_none());
+        let no_flow = Demo {
+            matches: vec![FrameMatches::default(), FrameMatches::default()],
+            ..demo.clone()
+        };
+        assert!(carry(&no_flow, 0, 2).is_none());
+        // Goal falls: the pair (0, 1) closes from 0.3 to 0.1 over 2 frames: 0.1 a frame.
+        let p = geotask_geometry::AdmissibleParams::default();
+        let space = AdmissibleSpace::build(ConstraintKind::PointToPoint, 7, 0, &p);
+        let falls = goal_falls(&demo, 0, &space, |n| n).unwrap().unwrap();
+        let j = space.pairs().iter().position(|&q| q == [0, 1]).unwrap();
+        assert!((falls[j] - 0.1).abs() < 1e-9, "{}", falls[j]);
+        let k = space.pairs().iter().position(|&q| q == [1, 2]).unwrap();
+        assert!(falls[k].abs() < 1e-9, "a static pair does not fall");
+        assert!(
+            goal_falls(&demo, 2, &space, |n| n).unwrap().is_none(),
+            "the last frame"
+        );
     }
 
     #[test]

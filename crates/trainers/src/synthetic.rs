@@ -139,6 +139,7 @@ pub fn approaching_pair(params: &SyntheticParams) -> Result<(Demo, Vec<[u16; 2]>
             name: format!("synthetic-{}", params.motion_seed),
             frames,
             matches,
+            truth: Vec::new(),
         },
         truth,
     ))

@@ -22,7 +22,7 @@ use std::path::{Path, PathBuf};
 use burn::grad_clipping::GradientClippingConfig;
 use burn::module::Module;
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
-use burn::tensor::activation::softmax;
+use burn::tensor::activation::{log_softmax, softmax};
 use burn::tensor::{Device, Int, Tensor, TensorData};
 use geotask_taskfn::burn;
 use geotask_taskfn::{
@@ -33,7 +33,7 @@ use rand::SeedableRng;
 use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
 
-use crate::data::{Demo, corresponding_instances};
+use crate::data::{Correspondence, Demo, corresponding_instances};
 use crate::error::{Error, Result, io_err};
 use crate::inmaxent::{InMaxEnt, PartitionEstimator};
 
@@ -72,6 +72,22 @@ pub enum ScoreForm {
     /// the simulator's demos at all, docs/LEARNING.md).
     #[default]
     Tracked,
+    /// [`ScoreForm::Tracked`] with the next frame replaced by the demo's *last* frame, where
+    /// the demonstrator has reached the goal: temporal order holds between any frame and the
+    /// goal, and over that span the task's constraint is the one whose error closes (to about
+    /// zero), whereas a pair that merely shares the hand's motion for a while does not. Each
+    /// instance of frame `t` is carried to the last frame `T` by chained optical flow
+    /// ([`crate::data::carry`]); its score is `r = tanh(beta/2 (e(t) - e(t -> T)) / (T -
+    /// t))` (the mean fall per frame, so `beta` keeps its per-frame meaning), and the
+    /// transition earns `sum_j g_j L(r_j)` over all of frame `t`'s instances.
+    ToGoal,
+    /// A diagnostic, not a learning method: each frame's weights supervised by the
+    /// simulator's ground truth (`Demo::truth`), the loss `-ln sum_{j correct} g_j` in place
+    /// of the score (RSW and GCR as for the others). What the network can learn from a demo's
+    /// appearance when told the answer: an upper bound for the temporal-order forms on the
+    /// same demo, architecture and features (docs/LEARNING.md). Refuses demos without ground
+    /// truth.
+    Oracle,
 }
 
 impl std::str::FromStr for ScoreForm {
@@ -83,9 +99,13 @@ impl std::str::FromStr for ScoreForm {
             "matched" => Ok(Self::Matched),
             "expected" => Ok(Self::Expected),
             "tracked" => Ok(Self::Tracked),
+            "oracle" => Ok(Self::Oracle),
+            "to-goal" => Ok(Self::ToGoal),
             other => Err(Error::Invalid {
                 what: "score form",
-                detail: format!("{other:?}: expected thesis, matched, expected or tracked"),
+                detail: format!(
+                    "{other:?}: expected thesis, matched, expected, tracked, to-goal or oracle"
+                ),
             }),
         }
     }
@@ -177,6 +197,27 @@ pub struct VgsIlParams {
     pub goal_share: f64,
     /// GCR weight.
     pub gcr_alpha: f64,
+    /// Training-time augmentation of the deep encoder's patches: each step maps all of its
+    /// frames' patches by one element of the square's dihedral group (rotations by 90
+    /// degrees, mirrors), drawn per step from the seed, so the network learns a task part's
+    /// appearance in every orientation (default off; docs/LEARNING.md).
+    #[serde(default)]
+    pub augment: bool,
+    /// Temperature `tau` of the log-sum-exp surrogate of the expected forms (`Expected`,
+    /// `Tracked`, `ToGoal`): 0 (default) maximises `sum_j g_j L_j` itself; `tau > 0`
+    /// maximises `tau ln sum_j g_j exp(L_j / tau)`, whose optimum is the same single
+    /// constraint but whose gradient does not vanish while the weights are spread.
+    #[serde(default)]
+    pub tilt: f64,
+    /// Share of each demo's frames, counted back from its end, whose transitions are trained
+    /// on (default 1: all).
+    #[serde(default = "one")]
+    pub tail_share: f64,
+    /// How consecutive frames' features correspond (GCR, the matched and expected scores).
+    /// Default flow; a params file without the field means matching (what it was trained
+    /// with).
+    #[serde(default = "matching")]
+    pub correspondence: Correspondence,
     /// The InMaxEnt objective (human factor, score range).
     pub inmaxent: InMaxEnt,
     /// How `Z_t` is estimated.
@@ -207,6 +248,14 @@ pub struct VgsIlParams {
     pub seed: u64,
 }
 
+fn one() -> f64 {
+    1.0
+}
+
+fn matching() -> Correspondence {
+    Correspondence::Matching
+}
+
 fn default_goal_share() -> f64 {
     0.05
 }
@@ -222,6 +271,10 @@ impl Default for VgsIlParams {
             goal_weight: 0.0,
             goal_share: default_goal_share(),
             gcr_alpha: 1.0,
+            augment: false,
+            tail_share: 1.0,
+            tilt: 0.0,
+            correspondence: Correspondence::Flow,
             inmaxent: InMaxEnt::default(),
             estimator: PartitionEstimator::MonteCarlo { samples: 64 },
             learning_rate: 1e-3,
@@ -259,6 +312,13 @@ impl VgsIlParams {
             ">= 0",
         )?;
         check("log_floor", self.log_floor, self.log_floor > 0.0, "> 0")?;
+        check("tilt", self.tilt, self.tilt >= 0.0, ">= 0")?;
+        check(
+            "tail_share",
+            self.tail_share,
+            self.tail_share > 0.0 && self.tail_share <= 1.0,
+            "(0, 1]",
+        )?;
         check("gcr_alpha", self.gcr_alpha, self.gcr_alpha >= 0.0, ">= 0")?;
         check(
             "goal_weight",
@@ -568,8 +628,7 @@ type Flowed = (Vec<(usize, f64)>, Tensor<1, Int>);
 
 struct Prepared {
     frames: Vec<PreparedFrame>,
-    norms: Vec<Tensor<1>>,
-    /// The compared errors (after the error scale) per frame, as values.
+    /// The compared errors (after the error scale) per frame.
     errors: Vec<Vec<f64>>,
     /// Per transition t: the corresponding instances `(j in t, j' in t+1)`.
     pairs: Vec<Vec<(usize, usize)>>,
@@ -578,6 +637,11 @@ struct Prepared {
     flowed: Vec<Option<Flowed>>,
     /// Per transition t: (ia, ib) index tensors of corresponding instances, if any.
     gcr: Vec<Option<(Tensor<1, Int>, Tensor<1, Int>)>>,
+    /// Per frame: the instances ground truth calls correct (oracle only), if any.
+    truth: Vec<Option<Tensor<1, Int>>>,
+    /// Per frame t before the last (to-goal only): every instance's mean fall per frame of
+    /// the compared error from t to the last frame, if the demo carries flow.
+    to_goal: Vec<Option<Vec<f64>>>,
 }
 
 fn prepare_demos(
@@ -590,6 +654,7 @@ fn prepare_demos(
         .iter()
         .map(|demo| {
             demo.validate()?;
+            let demo = &demo.with_correspondence(params.correspondence);
             let frames = demo
                 .frames
                 .iter()
@@ -613,7 +678,6 @@ fn prepare_demos(
                         .collect()
                 })
                 .collect();
-            let norms = errors.iter().map(|e| float_tensor(e, device)).collect();
             let pairs: Vec<Vec<(usize, usize)>> = (0..frames.len() - 1)
                 .map(|t| {
                     corresponding_instances(
@@ -647,9 +711,38 @@ fn prepare_demos(
                     Ok((!f.is_empty()).then(|| (f, int_tensor(&idx, device))))
                 })
                 .collect::<Result<Vec<_>>>()?;
+            if params.score == ScoreForm::Oracle && demo.truth.iter().all(Vec::is_empty) {
+                return Err(Error::Invalid {
+                    what: "demo",
+                    detail: format!(
+                        "{}: the oracle score needs the simulator's ground truth",
+                        demo.name
+                    ),
+                });
+            }
+            let truth = (0..frames.len())
+                .map(|t| {
+                    demo.truth
+                        .get(t)
+                        .filter(|j| !j.is_empty())
+                        .map(|j| int_tensor(j, device))
+                })
+                .collect();
+            let last = frames.len() - 1;
+            let to_goal = (0..frames.len())
+                .map(|t| {
+                    if params.score != ScoreForm::ToGoal || t == last {
+                        return Ok(None);
+                    }
+                    crate::data::goal_falls(demo, t, &frames[t].space, |n| {
+                        params.error.apply(n, params.log_floor)
+                    })
+                })
+                .collect::<Result<Vec<_>>>()?;
             Ok(Prepared {
+                to_goal,
+                truth,
                 frames,
-                norms,
                 errors,
                 pairs,
                 flowed,
@@ -790,10 +883,19 @@ pub fn train(
         // seeded.
         let mut order_rng = epoch_rng(params.seed, epoch, 1);
         let mut order = windows(&data, params.batch, params.span, &mut order_rng);
+        if params.tail_share < 1.0 {
+            // Only the windows within each demo's last `tail_share` of frames.
+            order.retain(|(d, frames)| {
+                let n = data[*d].frames.len();
+                let first = ((n as f64) * (1.0 - params.tail_share)).floor() as usize;
+                frames.first().is_some_and(|&t| t >= first)
+            });
+        }
         order.shuffle(&mut order_rng);
         let steps_per_epoch = order.len();
         let mut mc_rng = epoch_rng(params.seed, epoch, 2);
         let mut goal_rng = epoch_rng(params.seed, epoch, 3);
+        let mut aug_rng = epoch_rng(params.seed, epoch, 4);
         let mut sums = [0.0f64; 6];
         let mut count = 0usize;
         for (step, (d, frames)) in order.iter().enumerate() {
@@ -807,116 +909,115 @@ pub fn train(
             };
             // The window's frames: outputs, softmax weights, weighted errors, top-p.
             let mut outs = Vec::with_capacity(len + 1);
+            // One dihedral element for the whole window, drawn every step (augmentation).
+            let turn = if params.augment {
+                use rand::Rng;
+                aug_rng.random_range(0..8usize)
+            } else {
+                0
+            };
             for &t in frames {
-                let o = forward(&model, &p.frames[t], &config)?;
+                let o = if turn == 0 {
+                    forward(&model, &p.frames[t], &config)?
+                } else {
+                    forward_tensors(&model, &p.frames[t].tensors.dihedral(turn), &config)?
+                };
                 let g = softmax(o.b.clone(), 0);
-                let e = weighted_error(g.clone(), p.norms[t].clone(), params.beta);
+                // The frame's weighted error (the thesis form only).
+                let e = (params.score == ScoreForm::Thesis).then(|| {
+                    weighted_error(g.clone(), float_tensor(&p.errors[t], &device), params.beta)
+                });
                 let b = to_vec(o.b.clone().detach()).map_err(|_| non_finite())?;
                 let top = int_tensor(&top_indices(&b, top_p), &device);
                 let rsw_t = rsw(g.clone(), top);
                 outs.push((o, g, e, rsw_t));
             }
             let mut terms: Vec<Tensor<1>> = Vec::with_capacity(len);
+            let zero = Tensor::<1>::zeros([1], &device);
             for k in 0..len {
                 let (t, t_next) = (frames[k], frames[k + 1]);
                 let (oa, ga, ea, rsw_a) = &outs[k];
                 let (ob, _, eb, rsw_b) = &outs[k + 1];
                 // Correspondences (matched score, GCR) are known between consecutive frames.
                 let corr = if t_next == t + 1 { &p.gcr[t] } else { &None };
-                if matches!(params.score, ScoreForm::Expected | ScoreForm::Tracked) {
-                    // The expected objective of one constraint: constants L_k weighted by g~.
-                    let mut term = ea.clone().zeros_like();
-                    let mut gcr_val = 0.0;
-                    let (mut obj_val, mut r_sum) = (0.0, 0.0);
-                    // (instance falls, weights' logits) of the transition, if it has any.
-                    let scored: Option<(Vec<f64>, Tensor<1>)> = match params.score {
-                        ScoreForm::Tracked if t_next == t + 1 => {
-                            p.flowed[t].as_ref().map(|(f, idx)| {
-                                (
-                                    f.iter().map(|&(j, e)| p.errors[t][j] - e).collect(),
-                                    oa.b.clone().select(0, idx.clone()),
-                                )
-                            })
-                        }
-                        ScoreForm::Expected => corr.as_ref().map(|(ia, ib)| {
-                            (
-                                p.pairs[t]
-                                    .iter()
-                                    .map(|&(i, j)| p.errors[t][i] - p.errors[t_next][j])
-                                    .collect(),
-                                (oa.b.clone().select(0, ia.clone())
-                                    + ob.b.clone().select(0, ib.clone()))
-                                    * 0.5,
-                            )
-                        }),
-                        _ => None,
-                    };
-                    if let Some((falls, b)) = scored {
-                        let mut objs = Vec::with_capacity(falls.len());
-                        let mut rs = Vec::with_capacity(falls.len());
-                        for fall in falls {
-                            let r = (params.beta * fall / 2.0).tanh();
-                            if !r.is_finite() {
-                                return Err(non_finite());
+                // The transition's score term, with its objective and score values.
+                let (mut term, obj_val, r_val) = match params.score {
+                    ScoreForm::Expected | ScoreForm::Tracked | ScoreForm::ToGoal => {
+                        // (instance falls, weights' logits) of the transition, if any.
+                        let scored: Option<(Vec<f64>, Tensor<1>)> = match params.score {
+                            ScoreForm::ToGoal => {
+                                p.to_goal[t].as_ref().map(|f| (f.clone(), oa.b.clone()))
                             }
-                            let o = params
-                                .inmaxent
-                                .closed_form(r.clamp(-1.0, 1.0))
-                                .map_err(|_| non_finite())?;
-                            objs.push(o.value);
-                            rs.push(r);
+                            ScoreForm::Tracked if t_next == t + 1 => {
+                                p.flowed[t].as_ref().map(|(f, idx)| {
+                                    (
+                                        f.iter().map(|&(j, e)| p.errors[t][j] - e).collect(),
+                                        oa.b.clone().select(0, idx.clone()),
+                                    )
+                                })
+                            }
+                            ScoreForm::Expected => corr.as_ref().map(|(ia, ib)| {
+                                (
+                                    p.pairs[t]
+                                        .iter()
+                                        .map(|&(i, j)| p.errors[t][i] - p.errors[t_next][j])
+                                        .collect(),
+                                    (oa.b.clone().select(0, ia.clone())
+                                        + ob.b.clone().select(0, ib.clone()))
+                                        * 0.5,
+                                )
+                            }),
+                            _ => None,
+                        };
+                        match scored {
+                            Some((falls, b)) => expected_term(params, &falls, b, &device)
+                                .map_err(|_| non_finite())?,
+                            None => (zero.clone(), 0.0, 0.0),
                         }
-                        let g = softmax(b, 0);
-                        let gv = to_vec(g.clone().detach())?;
-                        obj_val = gv.iter().zip(&objs).map(|(g, o)| f64::from(*g) * o).sum();
-                        r_sum = gv.iter().zip(&rs).map(|(g, r)| f64::from(*g) * r).sum();
-                        term = (g * float_tensor(&objs, &device)).sum().neg();
                     }
-                    if let Some((ia, ib)) = corr {
-                        let gc = gcr(oa.b.clone(), ob.b.clone(), ia.clone(), ib.clone());
-                        gcr_val = f64::from(gc.clone().into_scalar::<f32>());
-                        term = term + gc * params.gcr_alpha;
+                    ScoreForm::Oracle => match &p.truth[t] {
+                        Some(idx) => {
+                            // -ln sum_{j correct} g_j, as a log-sum-exp of log-softmax rows.
+                            let ls = log_softmax(oa.b.clone(), 0).select(0, idx.clone());
+                            let m = ls.clone().max().detach();
+                            let ln_share = (ls - m.clone()).exp().sum().log() + m;
+                            let v = f64::from(ln_share.clone().into_scalar::<f32>());
+                            (ln_share.neg(), v, v.exp())
+                        }
+                        None => (zero.clone(), 0.0, 0.0),
+                    },
+                    ScoreForm::Thesis | ScoreForm::Matched => {
+                        let r = match (params.score, corr) {
+                            (ScoreForm::Matched, Some((ia, ib))) => matched_score(
+                                oa.b.clone(),
+                                ob.b.clone(),
+                                float_tensor(&p.errors[t], &device),
+                                float_tensor(&p.errors[t_next], &device),
+                                ia.clone(),
+                                ib.clone(),
+                                params.beta,
+                            ),
+                            // No corresponding instances: no score for this transition.
+                            (ScoreForm::Matched, None) => zero.clone(),
+                            (_, _) => match (ea, eb) {
+                                (Some(ea), Some(eb)) => score(ea.clone(), eb.clone()),
+                                _ => zero.clone(),
+                            },
+                        };
+                        let r_val = f64::from(r.clone().into_scalar::<f32>());
+                        if !r_val.is_finite() {
+                            return Err(non_finite());
+                        }
+                        let obj = params
+                            .inmaxent
+                            .evaluate(r_val.clamp(-1.0, 1.0), params.estimator, &mut mc_rng)
+                            .map_err(|_| non_finite())?;
+                        (r * (-obj.grad), obj.value, r_val)
                     }
-                    let rsw_t = (rsw_a.clone() + rsw_b.clone()) * 0.5;
-                    let rsw_val = f64::from(rsw_t.clone().into_scalar::<f32>());
-                    term = term + rsw_t * lambda;
-                    let top1 = to_vec(ga.clone().max())?.first().copied().unwrap_or(0.0);
-                    sums[0] += obj_val;
-                    sums[2] += r_sum;
-                    sums[3] += rsw_val;
-                    sums[4] += f64::from(top1);
-                    sums[5] += gcr_val;
-                    count += 1;
-                    terms.push(term);
-                    continue;
-                }
-                let r = match (params.score, corr) {
-                    (ScoreForm::Thesis, _) => score(ea.clone(), eb.clone()),
-                    (ScoreForm::Matched, Some((ia, ib))) => matched_score(
-                        oa.b.clone(),
-                        ob.b.clone(),
-                        p.norms[t].clone(),
-                        p.norms[t_next].clone(),
-                        ia.clone(),
-                        ib.clone(),
-                        params.beta,
-                    ),
-                    // No corresponding instances: no score for this transition.
-                    (ScoreForm::Matched, None) => ea.clone().zeros_like(),
-                    // Handled above.
-                    (ScoreForm::Expected | ScoreForm::Tracked, _) => ea.clone().zeros_like(),
                 };
-                let r_val = f64::from(r.clone().into_scalar::<f32>());
-                if !r_val.is_finite() {
-                    return Err(non_finite());
-                }
-                let obj = params
-                    .inmaxent
-                    .evaluate(r_val.clamp(-1.0, 1.0), params.estimator, &mut mc_rng)
-                    .map_err(|_| non_finite())?;
                 let rsw_t = (rsw_a.clone() + rsw_b.clone()) * 0.5;
                 let rsw_val = f64::from(rsw_t.clone().into_scalar::<f32>());
-                let mut term = r * (-obj.grad) + rsw_t * lambda;
+                term = term + rsw_t * lambda;
                 let mut gcr_val = 0.0;
                 if let Some((ia, ib)) = corr {
                     let g = gcr(oa.b.clone(), ob.b.clone(), ia.clone(), ib.clone());
@@ -924,7 +1025,7 @@ pub fn train(
                     term = term + g * params.gcr_alpha;
                 }
                 let top1 = to_vec(ga.clone().max())?.first().copied().unwrap_or(0.0);
-                sums[0] += obj.value;
+                sums[0] += obj_val;
                 sums[2] += r_val;
                 sums[3] += rsw_val;
                 sums[4] += f64::from(top1);
@@ -1017,13 +1118,66 @@ pub fn train(
     })
 }
 
+/// The expected objective's term of one transition (`ScoreForm::Expected` / `Tracked` /
+/// `ToGoal`): each scored instance `k` earns the constant `L_k = r_k - log Z(r_k)`, `r_k =
+/// tanh(beta fall_k / 2)` (closed form), and with `g = softmax(b)` over the scored instances
+/// the term is `-sum_k g_k L_k`, or with `tilt = tau > 0` the log-sum-exp surrogate `-tau ln
+/// sum_k g_k exp(L_k / tau)`. Both are maximised by all weight on the best instance; the
+/// surrogate's gradient `-(w_k - g_k)` (`w` proportional to `g exp(L / tau)`) does not vanish
+/// with `g_k` as the linear one's `-g_k (L_k - mean_g L)` does while the weights are spread
+/// over hundreds of instances. Returns `(term, sum_k g_k L_k, sum_k g_k r_k)`; an error at
+/// a non-finite score.
+fn expected_term(
+    params: &VgsIlParams,
+    falls: &[f64],
+    b: Tensor<1>,
+    device: &Device,
+) -> Result<(Tensor<1>, f64, f64)> {
+    let mut objs = Vec::with_capacity(falls.len());
+    let mut rs = Vec::with_capacity(falls.len());
+    for &fall in falls {
+        let r = (params.beta * fall / 2.0).tanh();
+        if !r.is_finite() {
+            return Err(Error::OutOfRange {
+                field: "score",
+                value: r,
+                expected: "finite",
+            });
+        }
+        objs.push(params.inmaxent.closed_form(r.clamp(-1.0, 1.0))?.value);
+        rs.push(r);
+    }
+    let g = softmax(b.clone(), 0);
+    let gv = to_vec(g.clone().detach())?;
+    let obj = gv.iter().zip(&objs).map(|(g, o)| f64::from(*g) * o).sum();
+    let r = gv.iter().zip(&rs).map(|(g, r)| f64::from(*g) * r).sum();
+    let term = if params.tilt > 0.0 {
+        let tau = params.tilt;
+        let scaled: Vec<f64> = objs.iter().map(|o| o / tau).collect();
+        let a = log_softmax(b, 0) + float_tensor(&scaled, device);
+        let m = a.clone().max().detach();
+        ((a - m.clone()).exp().sum().log() + m).neg() * tau
+    } else {
+        (g * float_tensor(&objs, device)).sum().neg()
+    };
+    Ok((term, obj, r))
+}
+
 fn forward(
     model: &TaskFnModel,
     frame: &PreparedFrame,
     config: &TaskFnConfig,
 ) -> Result<FrameOutput> {
+    forward_tensors(model, &frame.tensors, config)
+}
+
+fn forward_tensors(
+    model: &TaskFnModel,
+    tensors: &geotask_taskfn::FrameTensors,
+    config: &TaskFnConfig,
+) -> Result<FrameOutput> {
     model
-        .forward(&frame.tensors)
+        .forward(tensors)
         .ok_or(Error::TaskFn(geotask_taskfn::Error::EncoderInput {
             encoder: config.encoder.name(),
             given: "node inputs of another encoder",
@@ -1140,7 +1294,7 @@ fn load_checkpoint(
 mod tests {
     use super::*;
     use crate::synthetic::{SyntheticParams, approaching_pair};
-    use geotask_geometry::ConstraintKind;
+    use geotask_geometry::{AdmissibleSpace, ConstraintKind};
     use geotask_taskfn::{EncoderKind, TaskFunction};
 
     fn dev() -> Device {
@@ -1352,6 +1506,7 @@ mod tests {
             score: ScoreForm::Matched,
             error: ErrorScale::Linear,
             gcr_alpha: 0.1,
+            correspondence: Correspondence::Matching,
             ..VgsIlParams::default()
         }
     }
@@ -1432,6 +1587,69 @@ mod tests {
             );
             std::fs::remove_dir_all(&out).unwrap();
         }
+    }
+
+    #[test]
+    fn the_oracle_learns_the_truth_and_refuses_demos_without_it() {
+        let sp = SyntheticParams::default();
+        let (mut demo, truth) = approaching_pair(&sp).unwrap();
+        let config = small_config(sp.dim);
+        let params = VgsIlParams {
+            score: ScoreForm::Oracle,
+            ..small_params(6)
+        };
+        let out = tmp("oracle");
+        let refused = train(
+            &[demo.clone()],
+            config.clone(),
+            &params,
+            &options(out.clone(), false),
+        );
+        assert!(
+            matches!(&refused, Err(Error::Invalid { detail, .. }) if detail.contains("ground truth")),
+            "{refused:?}"
+        );
+        let admissible =
+            geotask_geometry::AdmissibleParams::new(config.max_keypoints, config.max_segments)
+                .unwrap();
+        demo.truth = demo
+            .frames
+            .iter()
+            .zip(&truth)
+            .map(|(f, pair)| {
+                let space = AdmissibleSpace::build(
+                    ConstraintKind::PointToPoint,
+                    f.points.len(),
+                    0,
+                    &admissible,
+                );
+                space
+                    .pairs()
+                    .iter()
+                    .position(|p| p == pair)
+                    .into_iter()
+                    .collect()
+            })
+            .collect();
+        assert!(demo.truth.iter().all(|t| t.len() == 1));
+        train(
+            &[demo.clone()],
+            config,
+            &params,
+            &options(out.clone(), false),
+        )
+        .unwrap();
+        let f = TaskFunction::load(&out, DeviceChoice::Ndarray).unwrap();
+        let judge = |t: usize, i: &geotask_taskfn::RankedInstance| i.pair == truth[t];
+        let acc = crate::metrics::evaluate_video(&f, "demo", &demo.frames, Some(&judge))
+            .unwrap()
+            .acc
+            .unwrap();
+        assert!(acc >= 0.95, "oracle top-1 accuracy on its own demo {acc}");
+        // Ground truth of the wrong length is refused.
+        demo.truth.pop();
+        assert!(matches!(demo.validate(), Err(Error::Invalid { .. })));
+        std::fs::remove_dir_all(&out).unwrap();
     }
 
     #[test]

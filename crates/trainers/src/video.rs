@@ -272,6 +272,7 @@ pub fn load_video(
             name: path.display().to_string(),
             frames,
             matches,
+            truth: Vec::new(),
         },
         truth,
         size,

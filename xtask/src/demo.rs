@@ -154,7 +154,7 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
         correspondence: geotask_trainers::data::Correspondence::default(),
         augment: false,
         tail_share: 1.0,
-        tilt: 0.0,
+        tilt: 0.05,
         goal_weight: 0.0,
         features: crate::train::FeatureArgs {
             max_keypoints: 30,

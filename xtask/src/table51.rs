@@ -92,6 +92,9 @@ pub struct Args {
     /// How consecutive frames' features correspond (`flow` or `matching`), as `train`'s.
     #[arg(long, default_value = "flow")]
     pub correspondence: geotask_trainers::data::Correspondence,
+    /// Temperature of the expected objective's log-sum-exp surrogate (`train --tilt`).
+    #[arg(long, default_value_t = 0.05)]
+    pub tilt: f64,
     /// Augment the deep encoder's patches during training (as `train --augment`).
     #[arg(long)]
     pub augment: bool,
@@ -311,7 +314,7 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
                         correspondence: args.correspondence,
                         augment: args.augment,
                         tail_share: 1.0,
-                        tilt: 0.0,
+                        tilt: args.tilt,
                         goal_weight: args.goal_weight,
                         features: crate::train::FeatureArgs {
                             max_keypoints: args.max_keypoints,
@@ -392,7 +395,7 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
             "max_keypoints": args.max_keypoints, "max_segments": args.max_segments,
             "hidden": args.hidden, "layers": args.layers, "lr": args.lr, "beta": args.beta,
             "device": args.device.name(), "seed": args.seed,
-            "gcr_alpha": args.gcr_alpha, "correspondence": args.correspondence, "augment": args.augment, "oracle": args.oracle, "patience": args.patience,
+            "gcr_alpha": args.gcr_alpha, "correspondence": args.correspondence, "augment": args.augment, "tilt": args.tilt, "oracle": args.oracle, "patience": args.patience,
             "goal_weight": args.goal_weight, "score": args.score, "selection": args.selection,
         },
         "rows": results,

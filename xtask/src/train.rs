@@ -91,8 +91,8 @@ pub struct Args {
     #[arg(long, default_value_t = 1.0)]
     pub tail_share: f64,
     /// Temperature of the log-sum-exp surrogate of the expected/tracked/to-goal objective (0 =
-    /// the objective itself).
-    #[arg(long, default_value_t = 0.0)]
+    /// the objective itself; default 0.05, measured: docs/LEARNING.md).
+    #[arg(long, default_value_t = 0.05)]
     pub tilt: f64,
     /// Which candidates a frame offers.
     #[command(flatten)]

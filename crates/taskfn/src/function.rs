@@ -680,7 +680,7 @@ mod tests {
         let prepared = prepare(&config, &frame, &device).unwrap();
         let data = |t: &FrameTensors| -> Vec<f32> {
             match &t.inputs {
-                NodeTensor::Patches(p) => p.clone().into_data().to_vec().unwrap(),
+                NodeTensor::Patches(p) => p.clone().into_data().try_to_vec::<f32>().unwrap(),
                 NodeTensor::Rows(_) => panic!("deep frames carry patches"),
             }
         };
@@ -728,8 +728,8 @@ mod tests {
         let p = prepare(f.config(), &rows_frame, &device).unwrap();
         match (&p.tensors.inputs, &p.tensors.dihedral(3).inputs) {
             (NodeTensor::Rows(a), NodeTensor::Rows(b)) => assert_eq!(
-                a.clone().into_data().to_vec::<f32>().unwrap(),
-                b.clone().into_data().to_vec::<f32>().unwrap()
+                a.clone().into_data().try_to_vec::<f32>().unwrap(),
+                b.clone().into_data().try_to_vec::<f32>().unwrap()
             ),
             _ => panic!("descriptor frames carry rows"),
         }

@@ -321,7 +321,7 @@ impl FrameTensors {
     /// `[F, 1, P, P]`.
     pub fn dihedral(&self, k: usize) -> Self {
         let inputs = match &self.inputs {
-            NodeTensor::Patches(p) if k % 8 != 0 => {
+            NodeTensor::Patches(p) if !k.is_multiple_of(8) => {
                 let mut t = p.clone();
                 // A quarter turn: transpose the two spatial axes, then mirror the columns.
                 for _ in 0..k % 4 {

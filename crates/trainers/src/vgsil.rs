@@ -204,9 +204,11 @@ pub struct VgsIlParams {
     #[serde(default)]
     pub augment: bool,
     /// Temperature `tau` of the log-sum-exp surrogate of the expected forms (`Expected`,
-    /// `Tracked`, `ToGoal`): 0 (default) maximises `sum_j g_j L_j` itself; `tau > 0`
-    /// maximises `tau ln sum_j g_j exp(L_j / tau)`, whose optimum is the same single
-    /// constraint but whose gradient does not vanish while the weights are spread.
+    /// `Tracked`, `ToGoal`): 0 maximises `sum_j g_j L_j` itself; `tau > 0` maximises `tau ln
+    /// sum_j g_j exp(L_j / tau)`, whose optimum is the same single constraint but whose
+    /// gradient does not vanish while the weights are spread. Default 0.05 (session 5: the
+    /// insertion demo's Acc 3-10% -> 55-61%, docs/LEARNING.md); a params file without the
+    /// field means 0.
     #[serde(default)]
     pub tilt: f64,
     /// Share of each demo's frames, counted back from its end, whose transitions are trained
@@ -273,7 +275,7 @@ impl Default for VgsIlParams {
             gcr_alpha: 1.0,
             augment: false,
             tail_share: 1.0,
-            tilt: 0.0,
+            tilt: 0.05,
             correspondence: Correspondence::Flow,
             inmaxent: InMaxEnt::default(),
             estimator: PartitionEstimator::MonteCarlo { samples: 64 },
@@ -1507,6 +1509,7 @@ mod tests {
             error: ErrorScale::Linear,
             gcr_alpha: 0.1,
             correspondence: Correspondence::Matching,
+            tilt: 0.0,
             ..VgsIlParams::default()
         }
     }
@@ -1536,8 +1539,10 @@ mod tests {
             (ScoreForm::Matched, 1.0),
             (ScoreForm::Expected, 0.0),
             (ScoreForm::Tracked, 0.0),
-            // Marker for the library defaults (tracked, log error, beta 100, alpha_gcr 1).
+            // Marker for the library defaults (tracked, log error, beta 100, alpha_gcr 1, tilt
+            // 0.05, flow correspondences), and the to-goal form on them.
             (ScoreForm::Tracked, -1.0),
+            (ScoreForm::ToGoal, -1.0),
         ] {
             let sp = SyntheticParams::default();
             let (demo, _) = approaching_pair(&sp).unwrap();
@@ -1550,6 +1555,7 @@ mod tests {
             let out = tmp(&format!("learn-{form:?}-{goal_weight}"));
             let params = if goal_weight < 0.0 {
                 VgsIlParams {
+                    score: form,
                     learning_rate: 1e-2,
                     epochs: 12,
                     patience: 0,

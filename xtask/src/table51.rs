@@ -56,7 +56,7 @@ pub struct Args {
     /// Segments kept per frame.
     #[arg(long, default_value_t = 40)]
     pub max_segments: usize,
-    /// Score form: matched, thesis, expected or tracked (`train --score`).
+    /// Score form: matched, thesis, expected, tracked or to-goal (`train --score`).
     #[arg(long, default_value = "tracked")]
     pub score: geotask_trainers::vgsil::ScoreForm,
     /// Which error the score compares (`train --error`).

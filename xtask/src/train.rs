@@ -57,8 +57,8 @@ pub struct Args {
     pub beta: f64,
     /// Score form: `matched` (the error change of corresponding instances), `thesis` (each
     /// frame's own weighted error, eq. 5.17), `expected` (each corresponding instance's own
-    /// objective, weighted) or `tracked` (as `expected`, instances followed by KLT flow);
-    /// `oracle` is a diagnostic, not a method: supervised by the simulator's ground truth (an
+    /// objective, weighted), `tracked` (as `expected`, instances followed by KLT flow) or
+    /// `to-goal` (as `tracked`, each frame against the demo's last one); `oracle` is a diagnostic, not a method: supervised by the simulator's ground truth (an
     /// upper bound for the others on the same demo).
     #[arg(long, default_value = "tracked")]
     pub score: ScoreForm,

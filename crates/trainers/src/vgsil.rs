@@ -980,9 +980,8 @@ pub fn train(
                     ScoreForm::Oracle => match &p.truth[t] {
                         Some(idx) => {
                             // -ln sum_{j correct} g_j, as a log-sum-exp of log-softmax rows.
-                            let ls = log_softmax(oa.b.clone(), 0).select(0, idx.clone());
-                            let m = ls.clone().max().detach();
-                            let ln_share = (ls - m.clone()).exp().sum().log() + m;
+                            let ln_share =
+                                log_sum_exp(log_softmax(oa.b.clone(), 0).select(0, idx.clone()));
                             let v = f64::from(ln_share.clone().into_scalar::<f32>());
                             (ln_share.neg(), v, v.exp())
                         }
@@ -1156,13 +1155,17 @@ fn expected_term(
     let term = if params.tilt > 0.0 {
         let tau = params.tilt;
         let scaled: Vec<f64> = objs.iter().map(|o| o / tau).collect();
-        let a = log_softmax(b, 0) + float_tensor(&scaled, device);
-        let m = a.clone().max().detach();
-        ((a - m.clone()).exp().sum().log() + m).neg() * tau
+        log_sum_exp(log_softmax(b, 0) + float_tensor(&scaled, device)).neg() * tau
     } else {
         (g * float_tensor(&objs, device)).sum().neg()
     };
     Ok((term, obj, r))
+}
+
+/// `ln sum_i exp(a_i)` of a `[n]` tensor as `[1]`, shifted by its (detached) maximum.
+fn log_sum_exp(a: Tensor<1>) -> Tensor<1> {
+    let m = a.clone().max().detach();
+    (a - m.clone()).exp().sum().log() + m
 }
 
 fn forward(
@@ -1488,6 +1491,54 @@ mod tests {
             "unmatched instances get no GCR gradient"
         );
         assert!((dn[1] + 0.5).abs() < 1e-6 && (dn[0] + 0.5).abs() < 1e-6);
+    }
+
+    #[test]
+    fn the_tilt_keeps_the_optimum_and_its_gradient_does_not_vanish() {
+        // 200 instances with uniform weights; instance 7 falls most.
+        let n = 200;
+        let mut falls = vec![0.0; n];
+        falls[7] = 0.01;
+        falls[3] = 0.005;
+        let grad_of = |tilt: f64, logits: &[f32]| {
+            let params = VgsIlParams {
+                tilt,
+                ..VgsIlParams::default()
+            };
+            let b = t1(logits);
+            let (term, obj, _) = expected_term(&params, &falls, b.clone(), &dev()).unwrap();
+            let loss = f64::from(term.clone().into_scalar::<f32>());
+            let db = to_vec(b.grad(&term.backward()).unwrap()).unwrap();
+            (loss, obj, db)
+        };
+        let uniform = vec![0.0f32; n];
+        let (_, _, linear) = grad_of(0.0, &uniform);
+        let (_, _, tilted) = grad_of(0.05, &uniform);
+        // Both push the best instance up (negative gradient of the minimised term) ...
+        assert!(linear[7] < 0.0 && tilted[7] < 0.0);
+        // ... the tilted one several times more while the weights are spread (measured: 8x here).
+        assert!(
+            tilted[7] < 4.0 * linear[7],
+            "{} vs {}",
+            tilted[7],
+            linear[7]
+        );
+        // The same optimum: all weight on the best instance earns the most under both, and the
+        // surrogate equals the objective there (up to the e^-20 weight left on the others).
+        let mut best = vec![0.0f32; n];
+        best[7] = 20.0;
+        let mut second = vec![0.0f32; n];
+        second[3] = 20.0;
+        for tilt in [0.0, 0.05] {
+            let (l_best, obj_best, _) = grad_of(tilt, &best);
+            let (l_second, _, _) = grad_of(tilt, &second);
+            let (l_uniform, _, _) = grad_of(tilt, &uniform);
+            assert!(l_best < l_second && l_best < l_uniform, "tilt {tilt}");
+            assert!(
+                (-l_best - obj_best).abs() < 1e-3,
+                "tilt {tilt}: {l_best} vs {obj_best}"
+            );
+        }
     }
 
     fn small_config(dim: usize) -> TaskFnConfig {

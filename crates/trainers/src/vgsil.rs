@@ -164,11 +164,11 @@ fn default_log_floor() -> f64 {
     0.005
 }
 
-/// VGS-IL hyper-parameters. Defaults (session 4, measured in docs/LEARNING.md): the tracked
-/// score on the log error with `beta = 100` (a 1.5% fall of a constraint's error moves its
-/// score by ~0.6), `alpha_gcr = 1`; `lambda = 0.1` (thesis), `sigma0 = 0.55` (thesis), Monte
-/// Carlo with 64 samples, Adam
-/// with learning rate 1e-3, batches of 4 transitions, per-parameter gradient-norm clipping at
+/// VGS-IL hyper-parameters. Defaults (sessions 4 and 5, measured in docs/LEARNING.md): the
+/// tracked score on the log error with `beta = 100` (a 1.5% fall of a constraint's error moves
+/// its score by ~0.6), `alpha_gcr = 1`, the log-sum-exp tilt 0.05, flow correspondences;
+/// `lambda = 0.1` (thesis), `sigma0 = 0.55` (thesis), Monte Carlo with 64 samples, Adam with
+/// learning rate 1e-3, batches of 4 transitions, per-parameter gradient-norm clipping at
 /// 1.0, 30 epochs, early stopping after 8 epochs without an objective gain of 1e-4, a
 /// checkpoint every epoch.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]

@@ -338,7 +338,9 @@ pub fn carry(demo: &Demo, from: usize, to: usize) -> Option<(Vec<Point>, Vec<Seg
 /// Per instance of frame `t`'s admissible `space`, the mean fall per frame of its compared
 /// error (`scale` of the norm) from frame `t` to the demo's last frame `T`, the instance's
 /// features carried there by [`carry`]: `(scale(E_j(t)) - scale(E_j(t -> T))) / (T - t)`.
-/// `None` for the last frame or a demo without flow.
+/// `None` for the last frame or a demo without flow. Each call carries the frame's features
+/// through every later frame (`O((T - t) F^2)` for `F` features), so the falls of a whole
+/// demo cost time quadratic in its length.
 ///
 /// # Errors
 /// A geometry error if the frame's features do not fit the space.
@@ -558,31 +560,19 @@ mod tests {
         // Point 0 moves right by 0.1 a frame towards the static point 1; points 2-5 are a static
         // cluster that point 0 passes near; point 6 (frame 0 only) sits beside point 0 and is
         // lost by flow at once, so it moves with its neighbourhood.
-        let f0 = frame(vec![
-            pt(-0.3, 0.0),
-            pt(0.0, 0.0),
-            pt(-0.2, 0.05),
-            pt(-0.2, 0.06),
-            pt(-0.19, 0.05),
-            pt(-0.19, 0.06),
-            pt(-0.3, 0.02),
-        ]);
-        let f1 = frame(vec![
-            pt(-0.2, 0.0),
-            pt(0.0, 0.0),
-            pt(-0.2, 0.05),
-            pt(-0.2, 0.06),
-            pt(-0.19, 0.05),
-            pt(-0.19, 0.06),
-        ]);
-        let f2 = frame(vec![
-            pt(-0.1, 0.0),
-            pt(0.0, 0.0),
-            pt(-0.2, 0.05),
-            pt(-0.2, 0.06),
-            pt(-0.19, 0.05),
-            pt(-0.19, 0.06),
-        ]);
+        // Point 0 at `x`, then the static point 1 and the cluster, then any extra points.
+        let scene = |x: f64, extra: &[geotask_geometry::Point]| {
+            let cluster = [(-0.2, 0.05), (-0.2, 0.06), (-0.19, 0.05), (-0.19, 0.06)];
+            let mut points = vec![pt(x, 0.0), pt(0.0, 0.0)];
+            points.extend(cluster.iter().map(|&(x, y)| pt(x, y)));
+            points.extend_from_slice(extra);
+            frame(points)
+        };
+        let (f0, f1, f2) = (
+            scene(-0.3, &[pt(-0.3, 0.02)]),
+            scene(-0.2, &[]),
+            scene(-0.1, &[]),
+        );
         let flows = |f: &FrameInput, lost: &[usize]| FrameMatches {
             keypoints: vec![None; f.points.len()],
             flow_points: f

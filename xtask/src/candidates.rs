@@ -413,7 +413,7 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
         for path in list_videos(dir)? {
             let mut v = load_video(&path, &settings, &cache_dir)
                 .with_context(|| format!("loading {}", path.display()))?;
-            v.demo = v.demo.with_correspondence(args.correspondence);
+            v.demo.matches = v.demo.correspondences(args.correspondence).into_owned();
             let truths = crate::eval::truths_of(&v);
             anyhow::ensure!(
                 !truths.is_empty() && truths.iter().all(Option::is_some),

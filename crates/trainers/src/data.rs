@@ -192,29 +192,21 @@ impl FrameMatches {
         let mut out = self.clone();
         if self.flow_points.len() == points_t {
             out.keypoints = with_matches_where_lost(
-                mutual_nearest(
-                    &self.flow_points,
-                    &next.points,
-                    FLOW_POINT_RADIUS,
-                    |a, b| (a.x - b.x).hypot(a.y - b.y),
-                ),
+                mutual_nearest(&self.flow_points, &next.points, FLOW_POINT_RADIUS, dist),
                 &self.flow_points,
                 &self.keypoints,
             );
         }
         if self.flow_segments.len() == segments_t {
-            let d = |p: &geotask_geometry::Point, q: &geotask_geometry::Point| {
-                (p.x - q.x).hypot(p.y - q.y)
-            };
             out.segments = with_matches_where_lost(
                 mutual_nearest(
                     &self.flow_segments,
                     &next.segments,
                     FLOW_SEGMENT_RADIUS,
                     |a, b| {
-                        d(&a[0], &b[0])
-                            .max(d(&a[1], &b[1]))
-                            .min(d(&a[0], &b[1]).max(d(&a[1], &b[0])))
+                        dist(&a[0], &b[0])
+                            .max(dist(&a[1], &b[1]))
+                            .min(dist(&a[0], &b[1]).max(dist(&a[1], &b[0])))
                     },
                 ),
                 &self.flow_segments,
@@ -226,16 +218,14 @@ impl FrameMatches {
 }
 
 impl Demo {
-    /// The demo with its correspondences taken as `how` says (see [`Correspondence`]).
-    pub fn with_correspondence(&self, how: Correspondence) -> Self {
+    /// The consecutive-frame correspondences taken as `how` says (see [`Correspondence`]):
+    /// the demo's own matches for `Matching` (borrowed), re-associated by flow for `Flow`.
+    /// The flow itself is the same in both.
+    pub fn correspondences(&self, how: Correspondence) -> std::borrow::Cow<'_, [FrameMatches]> {
         match how {
-            Correspondence::Matching => self.clone(),
-            Correspondence::Flow => Self {
-                name: self.name.clone(),
-                frames: self.frames.clone(),
-                truth: self.truth.clone(),
-                matches: self
-                    .matches
+            Correspondence::Matching => std::borrow::Cow::Borrowed(&self.matches),
+            Correspondence::Flow => std::borrow::Cow::Owned(
+                self.matches
                     .iter()
                     .enumerate()
                     .map(
@@ -245,9 +235,14 @@ impl Demo {
                         },
                     )
                     .collect(),
-            },
+            ),
         }
     }
+}
+
+/// Distance between two normalised points.
+fn dist(a: &Point, b: &Point) -> f64 {
+    (a.x - b.x).hypot(a.y - b.y)
 }
 
 /// Radius (normalised) within which a carried position takes the displacement of the nearest
@@ -314,7 +309,7 @@ pub fn carry(demo: &Demo, from: usize, to: usize) -> Option<(Vec<Point>, Vec<Seg
         for p in &mut pos {
             let mut near: Vec<(f64, [f64; 2])> = moves
                 .iter()
-                .map(|(q, d)| ((q.x - p.x).hypot(q.y - p.y), *d))
+                .map(|(q, d)| (dist(q, p), *d))
                 .filter(|(dist, _)| *dist <= CARRY_RADIUS)
                 .collect();
             near.sort_by(|a, b| a.0.total_cmp(&b.0));
@@ -389,40 +384,30 @@ pub struct Demo {
 impl Demo {
     /// Checks that there are at least two frames and one match table per transition.
     pub fn validate(&self) -> crate::Result<()> {
-        if self.frames.len() < 2 {
-            return Err(crate::Error::Invalid {
+        let (frames, name) = (self.frames.len(), &self.name);
+        let problem = if frames < 2 {
+            Some(format!("{name}: needs at least 2 frames, has {frames}"))
+        } else if self.matches.len() + 1 != frames {
+            Some(format!(
+                "{name}: {frames} frames need {} match tables, got {}",
+                frames - 1,
+                self.matches.len()
+            ))
+        } else if !self.truth.is_empty() && self.truth.len() != frames {
+            Some(format!(
+                "{name}: {frames} frames but ground truth for {}",
+                self.truth.len()
+            ))
+        } else {
+            None
+        };
+        match problem {
+            Some(detail) => Err(crate::Error::Invalid {
                 what: "demo",
-                detail: format!(
-                    "{}: needs at least 2 frames, has {}",
-                    self.name,
-                    self.frames.len()
-                ),
-            });
+                detail,
+            }),
+            None => Ok(()),
         }
-        if self.matches.len() + 1 != self.frames.len() {
-            return Err(crate::Error::Invalid {
-                what: "demo",
-                detail: format!(
-                    "{}: {} frames need {} match tables, got {}",
-                    self.name,
-                    self.frames.len(),
-                    self.frames.len() - 1,
-                    self.matches.len()
-                ),
-            });
-        }
-        if !self.truth.is_empty() && self.truth.len() != self.frames.len() {
-            return Err(crate::Error::Invalid {
-                what: "demo",
-                detail: format!(
-                    "{}: {} frames but ground truth for {}",
-                    self.name,
-                    self.frames.len(),
-                    self.truth.len()
-                ),
-            });
-        }
-        Ok(())
     }
 }
 
@@ -536,9 +521,12 @@ mod tests {
             matches: vec![m.clone()],
             truth: Vec::new(),
         };
-        assert_eq!(demo.with_correspondence(Correspondence::Matching), demo);
         assert_eq!(
-            demo.with_correspondence(Correspondence::Flow).matches,
+            *demo.correspondences(Correspondence::Matching),
+            demo.matches
+        );
+        assert_eq!(
+            demo.correspondences(Correspondence::Flow).into_owned(),
             vec![f]
         );
         assert!("flow".parse::<Correspondence>().is_ok());

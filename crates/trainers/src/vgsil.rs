@@ -17,6 +17,7 @@
 //! The minimised loss of a step is the mean of those terms over a window of `batch`
 //! consecutive transitions (each frame's forward pass is shared by its two transitions).
 
+use std::borrow::Cow;
 use std::path::{Path, PathBuf};
 
 use burn::grad_clipping::GradientClippingConfig;
@@ -656,7 +657,9 @@ fn prepare_demos(
         .iter()
         .map(|demo| {
             demo.validate()?;
-            let demo = &demo.with_correspondence(params.correspondence);
+            // GCR's and the matched/expected scores' correspondences (the flow is the same
+            // whichever is chosen).
+            let matches = demo.correspondences(params.correspondence);
             let frames = demo
                 .frames
                 .iter()
@@ -682,11 +685,7 @@ fn prepare_demos(
                 .collect();
             let pairs: Vec<Vec<(usize, usize)>> = (0..frames.len() - 1)
                 .map(|t| {
-                    corresponding_instances(
-                        &frames[t].space,
-                        &frames[t + 1].space,
-                        &demo.matches[t],
-                    )
+                    corresponding_instances(&frames[t].space, &frames[t + 1].space, &matches[t])
                 })
                 .collect();
             let gcr = pairs
@@ -946,10 +945,10 @@ pub fn train(
                 let (mut term, obj_val, r_val) = match params.score {
                     ScoreForm::Expected | ScoreForm::Tracked | ScoreForm::ToGoal => {
                         // (instance falls, weights' logits) of the transition, if any.
-                        let scored: Option<(Vec<f64>, Tensor<1>)> = match params.score {
-                            ScoreForm::ToGoal => {
-                                p.to_goal[t].as_ref().map(|f| (f.clone(), oa.b.clone()))
-                            }
+                        let scored: Option<(Cow<[f64]>, Tensor<1>)> = match params.score {
+                            ScoreForm::ToGoal => p.to_goal[t]
+                                .as_ref()
+                                .map(|f| (Cow::Borrowed(f.as_slice()), oa.b.clone())),
                             ScoreForm::Tracked if t_next == t + 1 => {
                                 p.flowed[t].as_ref().map(|(f, idx)| {
                                     (

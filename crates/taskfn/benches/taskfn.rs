@@ -2,7 +2,8 @@
 //! Task-function speed at the sizes of `shared/bench/torch_taskfn.py`: m = 60 keypoints with
 //! 20x20 patches -> 1770 PP instances, hidden 64, K = 5; inference (forward + softmax + top-1)
 //! (the fused path of `rank`, and burn's forward) and one training step's forward + backward
-//! of `sum_j g_j e_j`, on ndarray and flex. `TASKFN_BENCH_K` / `TASKFN_BENCH_HIDDEN` change the
+//! of `sum_j g_j e_j` (through burn's autodiff, and the taped path `GraphStep` that training
+//! uses), on ndarray and flex. `TASKFN_BENCH_K` / `TASKFN_BENCH_HIDDEN` change the
 //! sizes; `RAYON_NUM_THREADS=1` keeps burn-flex's GEMM on one thread.
 //! Run: `cargo bench -p geotask-taskfn --bench taskfn -- --warm-up-time 1 --measurement-time 3`.
 
@@ -11,8 +12,8 @@ use geotask_geometry::{ConstraintKind, Point};
 use geotask_taskfn::burn::tensor::activation::softmax;
 use geotask_taskfn::burn::tensor::{Tensor, TensorData};
 use geotask_taskfn::{
-    DeviceChoice, EncoderKind, FrameInput, NodeRows, TaskFnConfig, TaskFnModel, TaskFunction,
-    prepare,
+    DeviceChoice, EncoderKind, FrameInput, GraphStep, NodeRows, Tape, TaskFnConfig, TaskFnModel,
+    TaskFunction, prepare,
 };
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -76,6 +77,24 @@ fn bench(c: &mut Criterion) {
                     let out = model.forward(&prepared.tensors).unwrap();
                     let loss = (softmax(out.b, 0) * err.clone()).sum();
                     loss.backward()
+                })
+            },
+        );
+        // The training path: node encoder in burn, the graph on plain matrices with a tape
+        // and a hand-written backward (`GraphStep`), every parameter's gradient out.
+        let mut tape = Tape::default();
+        c.bench_function(
+            &format!("{}/taped_fwd_bwd_pp_m60_h{hidden}_k{layers}", choice.name()),
+            |b| {
+                b.iter(|| {
+                    let mut step = GraphStep::new(&model).unwrap();
+                    let out = step
+                        .forward(&model, &prepared.tensors, &prepared.positions, &mut tape)
+                        .unwrap();
+                    let loss = (softmax(out, 0) * err.clone()).sum();
+                    let grads = loss.backward();
+                    step.backward(&model, &grads, std::slice::from_ref(&tape))
+                        .unwrap()
                 })
             },
         );

@@ -36,10 +36,10 @@ use crate::model::{FrameTensors, NodeTensor, TaskFnModel};
 /// floats, ~650 KB at hidden 32, near a core's L2 (512 KB) and in L3. Measured (flex, K = 3,
 /// 60 keypoints, alternated): 512 rows beat 128 and 256 by 2-10% at hidden 32 and 64 (fewer
 /// repackings of the weights, one per GEMM call) and tied with 1024.
-const BLOCK_ROWS: usize = 512;
+pub(crate) const BLOCK_ROWS: usize = 512;
 
 /// A weight `[d_in, d_out]` (burn's layout) and its bias (zero where the layer has none).
-fn dense(linear: &burn::nn::Linear) -> Result<(Array2<f32>, Vec<f32>)> {
+pub(crate) fn dense(linear: &burn::nn::Linear) -> Result<(Array2<f32>, Vec<f32>)> {
     let [d_in, d_out] = linear.weight.val().dims();
     let w = to_vec(linear.weight.val())?;
     let actual = w.len();
@@ -56,7 +56,7 @@ fn dense(linear: &burn::nn::Linear) -> Result<(Array2<f32>, Vec<f32>)> {
 }
 
 /// An internal shape invariant broken (`expected` elements, `actual` found).
-fn shape_err(what: &'static str, expected: usize, actual: usize) -> Error {
+pub(crate) fn shape_err(what: &'static str, expected: usize, actual: usize) -> Error {
     Error::LengthMismatch {
         what,
         expected,
@@ -70,7 +70,7 @@ fn shape_err(what: &'static str, expected: usize, actual: usize) -> Error {
 /// kernel row at a time but a row-major one element by element, and with the test profile's
 /// debug assertions (the profile `cargo xtask` runs in) each element copy is checked: that
 /// packing was 15% of inference at hidden 32 (perf).
-fn gemm(a: &[f32], rows: usize, w: &Array2<f32>, c: &mut [f32]) -> Result<()> {
+pub(crate) fn gemm(a: &[f32], rows: usize, w: &Array2<f32>, c: &mut [f32]) -> Result<()> {
     let (d_in, d_out) = w.dim();
     let a = a
         .get(..rows * d_in)
@@ -94,21 +94,21 @@ pub(crate) struct FusedWeights {
     /// `[W_s | W_d | W_h]` (`[h, 5h]`): the message maps of the source and destination state
     /// and the GRU's state map, one GEMM per layer (measured at hidden 32: packing the state
     /// matrix was 13% of inference when each of the three maps packed it again).
-    state_maps: Array2<f32>,
+    pub(crate) state_maps: Array2<f32>,
     /// `b_s + b_d` (`[h]`), added where the messages are formed.
-    msg_bias: Vec<f32>,
+    pub(crate) msg_bias: Vec<f32>,
     /// `W_i` (`[h, 3h]`), the GRU's input map.
-    gru_input: Array2<f32>,
+    pub(crate) gru_input: Array2<f32>,
     /// `[b_ir + b_hr | b_iu + b_hu | b_in | b_hn]` (`[4h]`), added where the gates are formed.
-    gate_bias: Vec<f32>,
-    sel_hidden: Array2<f32>,
-    sel_hidden_bias: Vec<f32>,
+    pub(crate) gate_bias: Vec<f32>,
+    pub(crate) sel_hidden: Array2<f32>,
+    pub(crate) sel_hidden_bias: Vec<f32>,
     /// The selector's output weights (`[h]`) and bias.
-    sel_out: Vec<f32>,
-    sel_out_bias: f32,
-    hidden: usize,
-    layers: usize,
-    logit_bound: f32,
+    pub(crate) sel_out: Vec<f32>,
+    pub(crate) sel_out_bias: f32,
+    pub(crate) hidden: usize,
+    pub(crate) layers: usize,
+    pub(crate) logit_bound: f32,
 }
 
 /// The fused path's buffers, reused from frame to frame; [`FusedWeights::forward_into`]
@@ -127,7 +127,7 @@ pub(crate) struct Scratch {
     maps: Vec<f32>,
     messages: Vec<f32>,
     gates: Vec<f32>,
-    /// A block feature's GRU gates `r` and `u`, `[2, rows]`.
+    /// A block feature's GRU gates `r`, `u` and `n`, `[3, rows]`.
     ru: Vec<f32>,
     selector: Vec<f32>,
     /// `b_j`.
@@ -166,7 +166,7 @@ impl ScratchCell {
 /// that calls it three times per element was latency-bound (perf: its time on the dependent
 /// multiply-adds of the polynomial and the divisions after it).
 #[inline(always)]
-fn exp_f32(x: f32) -> f32 {
+pub(crate) fn exp_f32(x: f32) -> f32 {
     let x = x.clamp(-87.0, 88.0);
     // Round to nearest with the 1.5 * 2^23 trick (no branch, no libm): the integer sits in
     // the low mantissa bits of `t`, so no float-to-int conversion is needed either.
@@ -190,7 +190,7 @@ fn exp_f32(x: f32) -> f32 {
 /// `s(40) = 1` in single precision). At hidden 64 the GRU loop stalled on its divisions
 /// (perf: the samples on the instructions waiting for `divps`).
 #[inline(always)]
-fn sigmoid_pair_f32(a: f32, b: f32) -> (f32, f32) {
+pub(crate) fn sigmoid_pair_f32(a: f32, b: f32) -> (f32, f32) {
     let da = 1.0 + exp_f32(-a.clamp(-40.0, 40.0));
     let db = 1.0 + exp_f32(-b.clamp(-40.0, 40.0));
     let inv = 1.0 / (da * db);
@@ -198,14 +198,14 @@ fn sigmoid_pair_f32(a: f32, b: f32) -> (f32, f32) {
 }
 
 #[inline(always)]
-fn tanh_f32(x: f32) -> f32 {
+pub(crate) fn tanh_f32(x: f32) -> f32 {
     1.0 - 2.0 / (exp_f32(2.0 * x) + 1.0)
 }
 
 /// `m_p = sum_{q in N(p)} relu(src_q + dst_p + b)` for a block of `t` instances: `maps`
 /// `[5h, P t]` and `out` `[h, P t]` feature-major (source maps are features `[0, h)`,
 /// destination maps `[h, 2h)`; position `p`'s instances are the columns `[p t, (p + 1) t)`).
-fn messages(
+pub(crate) fn messages(
     maps: &[f32],
     neighbours: &[Vec<usize>],
     t: usize,
@@ -232,7 +232,7 @@ fn messages(
 }
 
 /// `m[at..at + len]`, or the shape error.
-fn span(m: &[f32], at: usize, len: usize) -> Result<&[f32]> {
+pub(crate) fn span(m: &[f32], at: usize, len: usize) -> Result<&[f32]> {
     m.get(at..at + len)
         .ok_or(shape_err("a block matrix's feature row", at + len, m.len()))
 }
@@ -240,8 +240,8 @@ fn span(m: &[f32], at: usize, len: usize) -> Result<&[f32]> {
 /// The GRU update (PyTorch's GRUCell) of a block's states in place: `r, u = s(gi + gh)`,
 /// `n = tanh(gi_n + r gh_n)`, `h' = n + u (h - n)`, with `state` `[h, rows]`, `gates`
 /// (`gi`, no bias) `[3h, rows]` and `gh` (no bias) features `[2h, 5h)` of `maps`
-/// `[5h, rows]`, all feature-major.
-fn gru(
+/// `[5h, rows]`, all feature-major. `ru` holds one feature's `r`, `u`, `n` (`[3, rows]`).
+pub(crate) fn gru(
     state: &mut [f32],
     gates: &[f32],
     maps: &[f32],
@@ -249,52 +249,159 @@ fn gru(
     bias: &[f32],
     ru: &mut [f32],
 ) -> Result<()> {
-    if ru.len() < 2 * rows {
-        return Err(shape_err("GRU gate buffer", 2 * rows, ru.len()));
+    if ru.len() < 3 * rows {
+        return Err(shape_err("GRU gate buffer", 3 * rows, ru.len()));
     }
     let h = bias.len() / 4;
-    let (b_r, rest) = bias.split_at(h);
-    let (b_u, rest) = rest.split_at(h);
-    let (b_in, b_hn) = rest.split_at(h);
-    let feature = |m, f: usize| span(m, f * rows, rows);
     for (c, st) in state.chunks_exact_mut(rows).take(h).enumerate() {
-        let (gi_r, gi_u, gi_n) = (
-            feature(gates, c)?,
-            feature(gates, h + c)?,
-            feature(gates, 2 * h + c)?,
-        );
-        let (gh_r, gh_u, gh_n) = (
-            feature(maps, 2 * h + c)?,
-            feature(maps, 3 * h + c)?,
-            feature(maps, 4 * h + c)?,
-        );
-        let (br, bu, bin, bhn) = (b_r[c], b_u[c], b_in[c], b_hn[c]);
-        // Two passes (r and u, then n and h'): each pass's chain of dependent operations per
-        // element is half as long, so more elements are in flight.
-        let (r_buf, u_buf) = ru.split_at_mut(rows);
-        for ((r, u), ((&ir, &hr), (&iu, &hu))) in r_buf
-            .iter_mut()
-            .zip(u_buf.iter_mut())
-            .zip(gi_r.iter().zip(gh_r).zip(gi_u.iter().zip(gh_u)))
-        {
-            (*r, *u) = sigmoid_pair_f32(ir + hr + br, iu + hu + bu);
-        }
-        // Zipped slices (no bounds checks) so the loops vectorise.
-        for ((hk, (&inn, &hn)), (&r, &u)) in st
-            .iter_mut()
-            .zip(gi_n.iter().zip(gh_n))
-            .zip(r_buf.iter().zip(u_buf.iter()))
-        {
-            let n = tanh_f32(inn + bin + r * (hn + bhn));
-            *hk = n + u * (*hk - n);
-        }
+        let (r, rest) = ru.split_at_mut(rows);
+        let (u, n) = rest.split_at_mut(rows);
+        gru_feature(st, c, gates, maps, rows, bias, [r, u, &mut n[..rows]])?;
     }
     Ok(())
 }
 
+/// [`gru`] that keeps every feature's gates for the backward: `kept` `[3h, rows]` gets `r`
+/// (features `[0, h)`), `u` (`[h, 2h)`) and `n` (`[2h, 3h)`), feature-major.
+pub(crate) fn gru_kept(
+    state: &mut [f32],
+    gates: &[f32],
+    maps: &[f32],
+    rows: usize,
+    bias: &[f32],
+    kept: &mut [f32],
+) -> Result<()> {
+    let h = bias.len() / 4;
+    if kept.len() < 3 * h * rows {
+        return Err(shape_err("kept GRU gates", 3 * h * rows, kept.len()));
+    }
+    let (r_all, rest) = kept.split_at_mut(h * rows);
+    let (u_all, n_all) = rest.split_at_mut(h * rows);
+    for (c, (st, ((r, u), n))) in state
+        .chunks_exact_mut(rows)
+        .zip(
+            r_all
+                .chunks_exact_mut(rows)
+                .zip(u_all.chunks_exact_mut(rows))
+                .zip(n_all.chunks_exact_mut(rows)),
+        )
+        .take(h)
+        .enumerate()
+    {
+        gru_feature(st, c, gates, maps, rows, bias, [r, u, n])?;
+    }
+    Ok(())
+}
+
+/// Feature `c` of the GRU update ([`gru`]): `st` (`[rows]`) updated in place, its `r`, `u`,
+/// `n` into `out`.
+#[inline(always)]
+fn gru_feature(
+    st: &mut [f32],
+    c: usize,
+    gates: &[f32],
+    maps: &[f32],
+    rows: usize,
+    bias: &[f32],
+    out: [&mut [f32]; 3],
+) -> Result<()> {
+    let h = bias.len() / 4;
+    let feature = |m, f: usize| span(m, f * rows, rows);
+    let (gi_r, gi_u, gi_n) = (
+        feature(gates, c)?,
+        feature(gates, h + c)?,
+        feature(gates, 2 * h + c)?,
+    );
+    let (gh_r, gh_u, gh_n) = (
+        feature(maps, 2 * h + c)?,
+        feature(maps, 3 * h + c)?,
+        feature(maps, 4 * h + c)?,
+    );
+    let (br, bu, bin, bhn) = (bias[c], bias[h + c], bias[2 * h + c], bias[3 * h + c]);
+    let [r_buf, u_buf, n_buf] = out;
+    // Two passes (r and u, then n and h'): each pass's chain of dependent operations per
+    // element is half as long, so more elements are in flight.
+    for ((r, u), ((&ir, &hr), (&iu, &hu))) in r_buf
+        .iter_mut()
+        .zip(u_buf.iter_mut())
+        .zip(gi_r.iter().zip(gh_r).zip(gi_u.iter().zip(gh_u)))
+    {
+        (*r, *u) = sigmoid_pair_f32(ir + hr + br, iu + hu + bu);
+    }
+    // Zipped slices (no bounds checks) so the loops vectorise.
+    for ((hk, nk), ((&inn, &hn), (&r, &u))) in st
+        .iter_mut()
+        .zip(n_buf.iter_mut())
+        .zip(gi_n.iter().zip(gh_n).zip(r_buf.iter().zip(u_buf.iter())))
+    {
+        let n = tanh_f32(inn + bin + r * (hn + bhn));
+        *nk = n;
+        *hk = n + u * (*hk - n);
+    }
+    Ok(())
+}
+
+/// Each prior position's neighbours over the undirected `edges`, after checking that every
+/// position lists the node rows (below `f`) of `n` instances and every edge joins positions.
+pub(crate) fn checked_neighbours(
+    edges: &[[usize; 2]],
+    positions: &[Vec<usize>],
+    n: usize,
+    f: usize,
+) -> Result<Vec<Vec<usize>>> {
+    for rows in positions {
+        if rows.len() != n {
+            return Err(shape_err("instances per prior position", n, rows.len()));
+        }
+        if let Some(&r) = rows.iter().find(|&&r| r >= f) {
+            return Err(shape_err("node row index below the row count", f, r));
+        }
+    }
+    let p_count = positions.len();
+    let mut neighbours: Vec<Vec<usize>> = vec![Vec::new(); p_count];
+    for &[a, b] in edges {
+        if a.max(b) >= p_count {
+            return Err(shape_err(
+                "prior edge end below the position count",
+                p_count,
+                a.max(b),
+            ));
+        }
+        neighbours[a].push(b);
+        neighbours[b].push(a);
+    }
+    Ok(neighbours)
+}
+
+/// The sum readout of a block: `z` (`[h, t]`) = the sum over the `p_count` positions of
+/// `state` (`[h, p_count t]`), both feature-major.
+pub(crate) fn readout(state: &[f32], p_count: usize, t: usize, z: &mut [f32]) {
+    let rows = p_count * t;
+    for (z_c, s_c) in z.chunks_exact_mut(t).zip(state.chunks_exact(rows)) {
+        let (first, rest) = s_c.split_at(t);
+        z_c.copy_from_slice(first);
+        for s_p in rest.chunks_exact(t) {
+            for (z, &s) in z_c.iter_mut().zip(s_p) {
+                *z += s;
+            }
+        }
+    }
+}
+
+/// As the burn forward: raw logits centred on the frame's mean, then bounded,
+/// `b = B tanh((raw - mean raw) / B)` (unchanged when `bound` is 0).
+pub(crate) fn bound_logits(b: &mut [f32], bound: f32) {
+    if bound > 0.0 && !b.is_empty() {
+        let mean = (b.iter().map(|&v| f64::from(v)).sum::<f64>() / b.len() as f64) as f32;
+        for v in b.iter_mut() {
+            *v = ((*v - mean) / bound).tanh() * bound;
+        }
+    }
+}
+
 /// Columns `node_rows` of a feature-major `[width, f]` matrix into a feature-major
 /// `[width, node_rows.len()]` one (a block's layer-0 states and maps from the node rows').
-fn gather_columns(src: &[f32], f: usize, node_rows: &[usize], dst: &mut [f32]) {
+pub(crate) fn gather_columns(src: &[f32], f: usize, node_rows: &[usize], dst: &mut [f32]) {
     let rows = node_rows.len();
     for (s, d) in src.chunks_exact(f).zip(dst.chunks_exact_mut(rows)) {
         for (d, &r) in d.iter_mut().zip(node_rows) {
@@ -304,7 +411,7 @@ fn gather_columns(src: &[f32], f: usize, node_rows: &[usize], dst: &mut [f32]) {
 }
 
 /// `v` resized to `len` (contents unspecified: every user overwrites what it reads).
-fn ensure(v: &mut Vec<f32>, len: usize) {
+pub(crate) fn ensure(v: &mut Vec<f32>, len: usize) {
     if v.len() < len {
         v.resize(len, 0.0);
     }
@@ -473,7 +580,35 @@ struct EncoderScratch {
 }
 
 impl FusedWeights {
+    /// The selector's output for a block of `t` instances: `sel` (`[h, t]`, feature-major)
+    /// is `z W_sh` on entry and `z W_sh + b_sh` on exit (the backward reads it), `raw` (`[t]`)
+    /// gets `w_o . leaky(sel) + b_o`.
+    pub(crate) fn select(&self, sel: &mut [f32], raw: &mut [f32]) {
+        let t = raw.len();
+        let leak = crate::model::LEAK as f32;
+        raw.fill(self.sel_out_bias);
+        for ((s_c, &b), &w) in sel
+            .chunks_exact_mut(t)
+            .zip(&self.sel_hidden_bias)
+            .zip(&self.sel_out)
+        {
+            for (raw, v) in raw.iter_mut().zip(s_c.iter_mut()) {
+                *v += b;
+                let v = *v;
+                *raw += if v > 0.0 { v } else { leak * v } * w;
+            }
+        }
+    }
+
     pub(crate) fn from_model(model: &TaskFnModel) -> Result<Self> {
+        let mut w = Self::graph_from_model(model)?;
+        w.deep = DeepWeights::from_model(model)?;
+        Ok(w)
+    }
+
+    /// The graph encoder's and selector's weights only (`deep` is `None`: the node encoder
+    /// stays in burn, as in training).
+    pub(crate) fn graph_from_model(model: &TaskFnModel) -> Result<Self> {
         let parts = model.parts();
         let h = parts.hidden;
         let (w_s, b_s) = dense(parts.msg_src)?;
@@ -508,7 +643,7 @@ impl FusedWeights {
             ));
         }
         Ok(Self {
-            deep: DeepWeights::from_model(model)?,
+            deep: None,
             state_maps,
             msg_bias,
             gru_input: w_i,
@@ -585,26 +720,7 @@ impl FusedWeights {
         if scratch.codes_t.len() != f * h || scratch.codes_t.iter().any(|v| !v.is_finite()) {
             return Err(Error::NonFinite { what: "node codes" });
         }
-        for rows in positions {
-            if rows.len() != n {
-                return Err(shape_err("instances per prior position", n, rows.len()));
-            }
-            if let Some(&r) = rows.iter().find(|&&r| r >= f) {
-                return Err(shape_err("node row index below the row count", f, r));
-            }
-        }
-        let mut neighbours: Vec<Vec<usize>> = vec![Vec::new(); p_count];
-        for &[a, b] in &frame.edges {
-            if a.max(b) >= p_count {
-                return Err(shape_err(
-                    "prior edge end below the position count",
-                    p_count,
-                    a.max(b),
-                ));
-            }
-            neighbours[a].push(b);
-            neighbours[b].push(a);
-        }
+        let neighbours = checked_neighbours(&frame.edges, positions, n, f)?;
         scratch.b.clear();
         scratch.b.resize(n, 0.0);
         scratch.z.clear();
@@ -627,7 +743,7 @@ impl FusedWeights {
         ensure(&mut scratch.messages, rows_max * h);
         ensure(&mut scratch.gates, rows_max * 3 * h);
         ensure(&mut scratch.selector, t_max * h);
-        ensure(&mut scratch.ru, 2 * rows_max);
+        ensure(&mut scratch.ru, 3 * rows_max);
         let Scratch {
             encoder: _,
             codes_t,
@@ -642,7 +758,6 @@ impl FusedWeights {
             b: b_out,
             z: z_out,
         } = scratch;
-        let leak = crate::model::LEAK as f32;
         for j0 in (0..n).step_by(t_max) {
             let t = t_max.min(n - j0);
             let rows = p_count * t;
@@ -663,28 +778,9 @@ impl FusedWeights {
             }
             // Sum readout over positions (into `msgs`, `[h, t]`), then the selector.
             let z_t = &mut msgs[..h * t];
-            for (c, z_c) in z_t.chunks_exact_mut(t).enumerate() {
-                let at = c * rows;
-                z_c.copy_from_slice(&state[at..at + t]);
-                for p in 1..p_count {
-                    for (z, &s) in z_c.iter_mut().zip(&state[at + p * t..at + (p + 1) * t]) {
-                        *z += s;
-                    }
-                }
-            }
+            readout(state, p_count, t, z_t);
             gemm(z_t, t, &self.sel_hidden, selector)?;
-            let raw = &mut b_out[j0..j0 + t];
-            raw.fill(self.sel_out_bias);
-            for ((s_c, &b), &w) in selector
-                .chunks_exact(t)
-                .zip(&self.sel_hidden_bias)
-                .zip(&self.sel_out)
-            {
-                for (raw, &v) in raw.iter_mut().zip(s_c) {
-                    let v = v + b;
-                    *raw += if v > 0.0 { v } else { leak * v } * w;
-                }
-            }
+            self.select(&mut selector[..h * t], &mut b_out[j0..j0 + t]);
             // z row-major out.
             for (k, z_row) in z_out[j0 * h..(j0 + t) * h].chunks_exact_mut(h).enumerate() {
                 for (z, &v) in z_row.iter_mut().zip(z_t.iter().skip(k).step_by(t)) {
@@ -692,14 +788,7 @@ impl FusedWeights {
                 }
             }
         }
-        let bound = self.logit_bound;
-        if bound > 0.0 {
-            // As the burn forward: centred on the frame's mean, then bounded.
-            let mean = (b_out.iter().map(|&v| f64::from(v)).sum::<f64>() / n as f64) as f32;
-            for v in b_out.iter_mut() {
-                *v = ((*v - mean) / bound).tanh() * bound;
-            }
-        }
+        bound_logits(b_out, self.logit_bound);
         if b_out.iter().chain(z_out.iter()).any(|v| !v.is_finite()) {
             return Err(Error::NonFinite {
                 what: "network output",

@@ -45,6 +45,7 @@ mod error;
 mod function;
 mod fused;
 pub mod model;
+mod tape;
 
 pub use config::{EncoderKind, TaskFnConfig};
 pub use device::DeviceChoice;
@@ -55,6 +56,7 @@ pub use function::{
     write_atomic,
 };
 pub use model::{FrameOutput, FrameTensors, TaskFnModel};
+pub use tape::{GraphStep, Tape};
 
 /// Re-export of the burn crate this one is built with (pinned `=0.22.1`).
 pub use burn;

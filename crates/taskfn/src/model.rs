@@ -399,6 +399,12 @@ impl TaskFnModel {
             .and_then(|x| crate::function::to_vec(x).ok())
     }
 
+    /// Encodes every node row of a frame once: `[F, hidden]` (tracked on an autodiff
+    /// device); `None` when the inputs do not fit the encoder.
+    pub(crate) fn encode_tensor(&self, frame: &FrameTensors) -> Option<Tensor<2>> {
+        self.encode(&frame.inputs)
+    }
+
     /// Encodes every node row once: `[F, hidden]`.
     fn encode(&self, inputs: &NodeTensor) -> Option<Tensor<2>> {
         match (inputs, &self.deep, &self.descriptor) {

@@ -1,0 +1,850 @@
+//! The training path of the task function: the graph encoder and the selector on plain
+//! matrices (the fused pass of `crate::fused`) with a tape of their activations and a
+//! hand-written backward, joined to burn's autodiff at the node codes and at `b`.
+//!
+//! Why: a VGS-IL step through burn's autodiff records ~20 elementwise tensors per layer and
+//! frame, each a scalar loop (burn's CPU backends call libm's `tanh`/`exp` per element); a
+//! training step was 1.8x slower than PyTorch's at the thesis's sizes (docs/LEARNING.md).
+//! The network is the same as [`TaskFnModel::forward`]; the tests check that the gradients
+//! of every parameter agree with burn's autodiff through that forward.
+//!
+//! A step, on the caller's side (`geotask-trainers`):
+//! 1. [`GraphStep::new`] takes the model's weights as plain matrices;
+//! 2. [`GraphStep::forward`] runs each frame: the node encoder in burn (tracked), the rest
+//!    here, keeping the activations in the frame's [`Tape`]; it returns `b` (`[N]`) as a
+//!    leaf tensor that requires its gradient;
+//! 3. the caller builds its loss from the `b` leaves in burn and calls `backward`;
+//! 4. [`GraphStep::backward`] reads each leaf's gradient, runs the tapes backward (weight
+//!    gradients summed over the frames), pushes the node codes' gradients through burn's
+//!    encoder (one backward of `sum(codes * dcodes)`) and returns every parameter's gradient
+//!    as burn's [`GradientsParams`], ready for the optimiser.
+//!
+//! Backward of one layer (forward in `crate::fused`; `'` marks the layer's output, `d` the
+//! loss's gradient): `dn = dh' (1 - u)`, `du = dh' (h - n)`, `dh = dh' u`; with
+//! `a_n = dn (1 - n^2)`, `a_r = a_n (gh_n + b_hn) r (1 - r)`, `a_u = du u (1 - u)`:
+//! `dgi = [a_r, a_u, a_n]`, `dgh = [a_r, a_u, a_n r]`; `dm = dgi W_i^T`; each message
+//! `relu(src_q + dst_p + b)` passes `dm_p` to `src_q` and `dst_p` where it is positive;
+//! `dh += [dsrc, ddst, dgh] [W_s | W_d | W_h]^T`. Layer 0's states are gathered node codes,
+//! so its map gradients are scattered to the `F` node rows and multiplied there once.
+//!
+//! Memory: a tape holds `10 h` floats per state row and layer (`K 10 h P N` per frame): 4 MB
+//! at the CPU defaults (40 keypoints, hidden 32, K = 2), 45 MB at 60 keypoints, hidden 64,
+//! K = 5, ~360 MB at the thesis's hidden 512.
+
+use burn::module::Param;
+use burn::optim::GradientsParams;
+use burn::tensor::{Gradients, Tensor, TensorData};
+use ndarray::linalg::general_mat_mul;
+use ndarray::{Array2, ArrayView2, ArrayViewMut2, ShapeBuilder, s};
+
+use crate::error::{Error, Result};
+use crate::function::to_vec;
+use crate::fused::{
+    BLOCK_ROWS, FusedWeights, bound_logits, checked_neighbours, ensure, gather_columns, gemm,
+    gru_kept, messages, readout, shape_err,
+};
+use crate::model::{FrameTensors, LEAK, TaskFnModel};
+
+/// One frame's forward pass, kept for the backward. [`GraphStep::forward`] fills it and
+/// [`GraphStep::backward`] reads it; reuse one per frame slot from step to step (the buffers
+/// keep their capacity).
+#[derive(Debug, Default)]
+pub struct Tape {
+    /// The node codes `[F, h]`, tracked by burn (the encoder's output).
+    codes: Option<Tensor<2>>,
+    /// The `b` leaf handed to the caller.
+    b: Option<Tensor<1>>,
+    /// `b` values `[N]`.
+    b_val: Vec<f32>,
+    /// The node codes, feature-major `[h, F]`.
+    codes_t: Vec<f32>,
+    f: usize,
+    n: usize,
+    positions: Vec<Vec<usize>>,
+    neighbours: Vec<Vec<usize>>,
+    /// Per block (instances `j0..j0 + t`, `rows = P t`) and layer `k`, at
+    /// `(j0 P K + k rows) 10 h`: the layer's input states `[h, rows]`, its state maps
+    /// `[5h, rows]`, messages `[h, rows]`, and gates `r`, `u`, `n` `[3h, rows]`.
+    layers: Vec<f32>,
+    /// Per block, at `j0 2 h`: `z` `[h, t]`, then the selector's pre-activation `[h, t]`.
+    heads: Vec<f32>,
+}
+
+impl Tape {
+    /// Number of instances of the taped frame.
+    pub fn len(&self) -> usize {
+        self.n
+    }
+
+    /// Whether the taped frame has no instances.
+    pub fn is_empty(&self) -> bool {
+        self.n == 0
+    }
+}
+
+/// Gradients of the graph encoder's and the selector's weights, in the layouts of
+/// [`FusedWeights`].
+#[derive(Debug, Clone)]
+struct GraphGrads {
+    state_maps: Array2<f32>,
+    msg_bias: Vec<f32>,
+    gru_input: Array2<f32>,
+    /// `[b_ir | b_iu | b_in]`.
+    input_bias: Vec<f32>,
+    /// `[b_hr | b_hu | b_hn]`.
+    state_bias: Vec<f32>,
+    sel_hidden: Array2<f32>,
+    sel_hidden_bias: Vec<f32>,
+    sel_out: Vec<f32>,
+    sel_out_bias: f32,
+}
+
+impl GraphGrads {
+    fn zeros(h: usize) -> Self {
+        Self {
+            state_maps: Array2::zeros((h, 5 * h)),
+            msg_bias: vec![0.0; h],
+            gru_input: Array2::zeros((h, 3 * h)),
+            input_bias: vec![0.0; 3 * h],
+            state_bias: vec![0.0; 3 * h],
+            sel_hidden: Array2::zeros((h, h)),
+            sel_hidden_bias: vec![0.0; h],
+            sel_out: vec![0.0; h],
+            sel_out_bias: 0.0,
+        }
+    }
+
+    fn clear(&mut self) {
+        self.state_maps.fill(0.0);
+        self.gru_input.fill(0.0);
+        self.sel_hidden.fill(0.0);
+        for v in [
+            &mut self.msg_bias,
+            &mut self.input_bias,
+            &mut self.state_bias,
+            &mut self.sel_hidden_bias,
+            &mut self.sel_out,
+        ] {
+            v.fill(0.0);
+        }
+        self.sel_out_bias = 0.0;
+    }
+}
+
+/// Buffers of one block's forward and backward.
+#[derive(Debug, Default)]
+struct StepScratch {
+    node_rows: Vec<usize>,
+    /// `[5h, F]`: node codes times `[W_s | W_d | W_h]`.
+    node_maps: Vec<f32>,
+    state: Vec<f32>,
+    gates: Vec<f32>,
+    /// `[h, t]`: the selector's GEMM output.
+    draw: Vec<f32>,
+    dstate: Vec<f32>,
+    dgates: Vec<f32>,
+    dmsgs: Vec<f32>,
+    dmaps: Vec<f32>,
+    dsel: Vec<f32>,
+    dz: Vec<f32>,
+    /// `[5h, F]` and `[h, F]`: layer 0's map and state gradients on the node rows.
+    dnode_maps: Vec<f32>,
+    dcodes_t: Vec<f32>,
+}
+
+/// One training step's graph encoder and selector on plain matrices (see the module docs):
+/// the weights of the model it was made from, and the step's buffers.
+#[derive(Debug)]
+pub struct GraphStep {
+    w: FusedWeights,
+    grads: GraphGrads,
+    scratch: StepScratch,
+}
+
+/// `c = alpha a b + beta c` on views of any layout (matrixmultiply through ndarray).
+fn mm(a: ArrayView2<f32>, b: ArrayView2<f32>, beta: f32, c: &mut ArrayViewMut2<f32>) {
+    general_mat_mul(1.0, &a, &b, beta, c);
+}
+
+/// A feature-major `[rows, d]` view of `v`'s first `rows d` values.
+fn fm(v: &[f32], rows: usize, d: usize) -> Result<ArrayView2<'_, f32>> {
+    v.get(..rows * d)
+        .and_then(|v| ArrayView2::from_shape((rows, d).f(), v).ok())
+        .ok_or(shape_err("feature-major block matrix", rows * d, v.len()))
+}
+
+/// The mutable [`fm`].
+fn fm_mut(v: &mut [f32], rows: usize, d: usize) -> Result<ArrayViewMut2<'_, f32>> {
+    let len = v.len();
+    v.get_mut(..rows * d)
+        .and_then(|v| ArrayViewMut2::from_shape((rows, d).f(), v).ok())
+        .ok_or(shape_err("feature-major block matrix", rows * d, len))
+}
+
+/// `grad += a^T b` for feature-major `a` `[rows, d_a]` and `b` `[rows, d_b]`: a weight's
+/// gradient from its inputs and its outputs' gradients.
+fn add_weight_grad(a: &[f32], b: &[f32], rows: usize, grad: &mut Array2<f32>) -> Result<()> {
+    let (d_a, d_b) = grad.dim();
+    mm(
+        fm(a, rows, d_a)?.t(),
+        fm(b, rows, d_b)?,
+        1.0,
+        &mut grad.view_mut(),
+    );
+    Ok(())
+}
+
+/// `out (+)= d w^T` for feature-major `d` `[rows, d_out]` and `out` `[rows, d_in]`, `w`
+/// `[d_in, d_out]`: the gradient of a GEMM's input (`beta` 1 adds, 0 overwrites).
+fn input_grad(d: &[f32], rows: usize, w: &Array2<f32>, beta: f32, out: &mut [f32]) -> Result<()> {
+    let (d_in, d_out) = w.dim();
+    mm(
+        fm(d, rows, d_out)?,
+        w.t(),
+        beta,
+        &mut fm_mut(out, rows, d_in)?,
+    );
+    Ok(())
+}
+
+/// `src[..len]`, or the shape error.
+fn part(v: &[f32], at: usize, len: usize) -> Result<&[f32]> {
+    v.get(at..at + len)
+        .ok_or(shape_err("a taped block's matrices", at + len, v.len()))
+}
+
+/// The mutable [`part`].
+fn part_mut(v: &mut [f32], at: usize, len: usize) -> Result<&mut [f32]> {
+    let l = v.len();
+    v.get_mut(at..at + len)
+        .ok_or(shape_err("a taped block's matrices", at + len, l))
+}
+
+impl GraphStep {
+    /// The model's graph encoder and selector weights as plain matrices (take them anew
+    /// after every optimiser step).
+    pub fn new(model: &TaskFnModel) -> Result<Self> {
+        let w = FusedWeights::graph_from_model(model)?;
+        let grads = GraphGrads::zeros(w.hidden);
+        Ok(Self {
+            w,
+            grads,
+            scratch: StepScratch::default(),
+        })
+    }
+
+    /// Runs one frame (the node encoder in burn on `frame`'s autodiff device, the rest on
+    /// plain matrices) into `tape`, and returns `b` `[N]` as a leaf tensor that requires its
+    /// gradient; `positions[p][j]` is instance `j`'s node row at prior position `p` (as in
+    /// `PreparedFrame`). Errors: inputs of another encoder, inconsistent positions, a
+    /// non-finite code or logit.
+    pub fn forward(
+        &mut self,
+        model: &TaskFnModel,
+        frame: &FrameTensors,
+        positions: &[Vec<usize>],
+        tape: &mut Tape,
+    ) -> Result<Tensor<1>> {
+        let h = self.w.hidden;
+        let codes = model.encode_tensor(frame).ok_or(Error::EncoderInput {
+            encoder: "graph step",
+            given: "node inputs of another encoder",
+        })?;
+        let device = codes.device();
+        let [f, h_codes] = codes.dims();
+        if h_codes != h {
+            return Err(shape_err("node code width (hidden)", h, h_codes));
+        }
+        let values = to_vec(codes.clone().detach())?;
+        if values.len() != f * h || values.iter().any(|v| !v.is_finite()) {
+            return Err(Error::NonFinite { what: "node codes" });
+        }
+        let n = frame.len();
+        let p_count = positions.len();
+        tape.neighbours = checked_neighbours(&frame.edges, positions, n, f)?;
+        tape.positions.clear();
+        tape.positions.extend_from_slice(positions);
+        tape.codes = Some(codes);
+        tape.f = f;
+        tape.n = n;
+        tape.codes_t.clear();
+        tape.codes_t
+            .extend((0..h * f).map(|i| values[(i % f) * h + i / f]));
+        tape.b_val.clear();
+        tape.b_val.resize(n, 0.0);
+        if n > 0 && p_count > 0 {
+            self.forward_blocks(tape)?;
+        }
+        bound_logits(&mut tape.b_val, self.w.logit_bound);
+        if tape.b_val.iter().any(|v| !v.is_finite()) {
+            return Err(Error::NonFinite {
+                what: "network output",
+            });
+        }
+        let b = Tensor::<1>::from_data(TensorData::new(tape.b_val.clone(), [n]), &device)
+            .require_grad();
+        tape.b = Some(b.clone());
+        Ok(b)
+    }
+
+    /// The taped forward of every block of `tape`'s frame (codes, positions filled).
+    fn forward_blocks(&mut self, tape: &mut Tape) -> Result<()> {
+        let w = &self.w;
+        let (h, layers) = (w.hidden, w.layers);
+        let (f, n) = (tape.f, tape.n);
+        let p_count = tape.positions.len();
+        let sc = &mut self.scratch;
+        ensure(&mut sc.node_maps, f * 5 * h);
+        gemm(&tape.codes_t, f, &w.state_maps, &mut sc.node_maps)?;
+        let t_max = (BLOCK_ROWS / p_count).max(1);
+        let rows_max = p_count * t_max;
+        ensure(&mut sc.state, rows_max * h);
+        ensure(&mut sc.gates, rows_max * 3 * h);
+        ensure(&mut sc.draw, t_max * h);
+        ensure(&mut tape.layers, layers * 10 * h * p_count * n);
+        ensure(&mut tape.heads, 2 * h * n);
+        for j0 in (0..n).step_by(t_max) {
+            let t = t_max.min(n - j0);
+            let rows = p_count * t;
+            sc.node_rows.clear();
+            for pos in &tape.positions {
+                sc.node_rows.extend_from_slice(&pos[j0..j0 + t]);
+            }
+            gather_columns(&tape.codes_t, f, &sc.node_rows, &mut sc.state);
+            let block = j0 * p_count * layers * 10 * h;
+            for k in 0..layers {
+                let base = block + k * rows * 10 * h;
+                let layer = part_mut(&mut tape.layers, base, rows * 10 * h)?;
+                let (state_in, rest) = layer.split_at_mut(rows * h);
+                let (maps, rest) = rest.split_at_mut(rows * 5 * h);
+                let (msgs, kept) = rest.split_at_mut(rows * h);
+                state_in.copy_from_slice(part(&sc.state, 0, rows * h)?);
+                if k == 0 {
+                    gather_columns(&sc.node_maps, f, &sc.node_rows, maps);
+                } else {
+                    gemm(&sc.state, rows, &w.state_maps, maps)?;
+                }
+                messages(maps, &tape.neighbours, t, &w.msg_bias, msgs)?;
+                gemm(msgs, rows, &w.gru_input, &mut sc.gates)?;
+                gru_kept(&mut sc.state, &sc.gates, maps, rows, &w.gate_bias, kept)?;
+            }
+            let heads = part_mut(&mut tape.heads, j0 * 2 * h, 2 * h * t)?;
+            let (z, sel) = heads.split_at_mut(h * t);
+            readout(&sc.state, p_count, t, z);
+            gemm(z, t, &w.sel_hidden, sel)?;
+            w.select(sel, &mut tape.b_val[j0..j0 + t]);
+        }
+        Ok(())
+    }
+
+    /// The backward of a step: reads the gradient of every tape's `b` leaf in `grads` (the
+    /// caller's `loss.backward()`), runs the tapes backward, backpropagates the node codes'
+    /// gradients through `model`'s encoder in burn, and returns the gradient of every
+    /// parameter of `model` (the model the step's weights came from). A tape whose `b` the
+    /// loss did not use contributes nothing.
+    pub fn backward(
+        &mut self,
+        model: &TaskFnModel,
+        grads: &Gradients,
+        tapes: &[Tape],
+    ) -> Result<GradientsParams> {
+        self.grads.clear();
+        let h = self.w.hidden;
+        let mut surrogate: Option<Tensor<1>> = None;
+        for tape in tapes {
+            let (Some(b), Some(codes)) = (&tape.b, &tape.codes) else {
+                continue;
+            };
+            let Some(db) = b.grad(grads) else {
+                continue;
+            };
+            let db = to_vec(db)?;
+            if db.len() != tape.n {
+                return Err(shape_err("gradient of b", tape.n, db.len()));
+            }
+            if db.iter().any(|v| !v.is_finite()) {
+                return Err(Error::NonFinite {
+                    what: "gradient of b",
+                });
+            }
+            self.backward_frame(tape, &db)?;
+            let f = tape.f;
+            let dcodes: Vec<f32> = (0..f * h)
+                .map(|i| self.scratch.dcodes_t[(i % h) * f + i / h])
+                .collect();
+            let dcodes = Tensor::<2>::from_data(TensorData::new(dcodes, [f, h]), &codes.device());
+            let term = (codes.clone() * dcodes).sum();
+            surrogate = Some(match surrogate {
+                Some(s) => s + term,
+                None => term,
+            });
+        }
+        let mut params = match surrogate {
+            Some(s) if s.is_tracked() => GradientsParams::from_grads(s.backward(), model),
+            _ => GradientsParams::new(),
+        };
+        let g = &self.grads;
+        let cols = |a: &Array2<f32>, from: usize, to: usize| {
+            a.slice(s![.., from..to])
+                .iter()
+                .copied()
+                .collect::<Vec<f32>>()
+        };
+        let parts = model.parts();
+        let mut put2 = |param: &Param<Tensor<2>>, v: Vec<f32>| {
+            let dims = param.val().dims();
+            let t = Tensor::<2>::from_data(TensorData::new(v, dims), &param.val().device());
+            params.register(param.id, t.inner());
+        };
+        put2(&parts.msg_src.weight, cols(&g.state_maps, 0, h));
+        put2(&parts.msg_dst.weight, cols(&g.state_maps, h, 2 * h));
+        put2(&parts.gru_state.weight, cols(&g.state_maps, 2 * h, 5 * h));
+        put2(
+            &parts.gru_input.weight,
+            g.gru_input.iter().copied().collect(),
+        );
+        put2(
+            &parts.sel_hidden.weight,
+            g.sel_hidden.iter().copied().collect(),
+        );
+        put2(&parts.sel_out.weight, g.sel_out.clone());
+        let mut put1 = |param: &Option<Param<Tensor<1>>>, v: Vec<f32>| {
+            if let Some(param) = param {
+                let dims = param.val().dims();
+                let t = Tensor::<1>::from_data(TensorData::new(v, dims), &param.val().device());
+                params.register(param.id, t.inner());
+            }
+        };
+        // `msg_src` has no bias; the messages' bias is `msg_dst`'s.
+        put1(&parts.msg_dst.bias, g.msg_bias.clone());
+        put1(&parts.gru_input.bias, g.input_bias.clone());
+        put1(&parts.gru_state.bias, g.state_bias.clone());
+        put1(&parts.sel_hidden.bias, g.sel_hidden_bias.clone());
+        put1(&parts.sel_out.bias, vec![g.sel_out_bias]);
+        Ok(params)
+    }
+
+    /// One tape's backward from `db` (`[N]`): weight gradients added to `self.grads`, the
+    /// node codes' gradient into `self.scratch.dcodes_t` (`[h, F]`, feature-major).
+    fn backward_frame(&mut self, tape: &Tape, db: &[f32]) -> Result<()> {
+        let w = &self.w;
+        let g = &mut self.grads;
+        let sc = &mut self.scratch;
+        let (h, layers) = (w.hidden, w.layers);
+        let (f, n) = (tape.f, tape.n);
+        let p_count = tape.positions.len();
+        sc.dnode_maps.clear();
+        sc.dnode_maps.resize(5 * h * f, 0.0);
+        sc.dcodes_t.clear();
+        sc.dcodes_t.resize(h * f, 0.0);
+        if n == 0 || p_count == 0 {
+            return Ok(());
+        }
+        // The logit bound's backward: `b = B tanh((raw - mean) / B)`.
+        let bound = w.logit_bound;
+        let mut draw: Vec<f32> = if bound > 0.0 {
+            db.iter()
+                .zip(&tape.b_val)
+                .map(|(&d, &b)| d * (1.0 - (b / bound) * (b / bound)))
+                .collect()
+        } else {
+            db.to_vec()
+        };
+        if bound > 0.0 {
+            let mean = (draw.iter().map(|&v| f64::from(v)).sum::<f64>() / n as f64) as f32;
+            for v in draw.iter_mut() {
+                *v -= mean;
+            }
+        }
+        g.sel_out_bias += draw.iter().sum::<f32>();
+        let t_max = (BLOCK_ROWS / p_count).max(1);
+        let rows_max = p_count * t_max;
+        ensure(&mut sc.dstate, rows_max * h);
+        ensure(&mut sc.dgates, rows_max * 3 * h);
+        ensure(&mut sc.dmsgs, rows_max * h);
+        ensure(&mut sc.dmaps, rows_max * 5 * h);
+        ensure(&mut sc.dsel, t_max * h);
+        ensure(&mut sc.dz, t_max * h);
+        let leak = LEAK as f32;
+        for j0 in (0..n).step_by(t_max) {
+            let t = t_max.min(n - j0);
+            let rows = p_count * t;
+            sc.node_rows.clear();
+            for pos in &tape.positions {
+                sc.node_rows.extend_from_slice(&pos[j0..j0 + t]);
+            }
+            // The selector: raw = w_o . leaky(s) + b_o, s = z W_sh + b_sh.
+            let heads = part(&tape.heads, j0 * 2 * h, 2 * h * t)?;
+            let (z, sel) = heads.split_at(h * t);
+            let d_raw = &draw[j0..j0 + t];
+            for (c, (s_c, ds_c)) in sel
+                .chunks_exact(t)
+                .zip(sc.dsel.chunks_exact_mut(t))
+                .enumerate()
+            {
+                let w_o = w.sel_out[c];
+                let (mut dw, mut dbias) = (0.0f32, 0.0f32);
+                for ((ds, &s), &dr) in ds_c.iter_mut().zip(s_c).zip(d_raw) {
+                    let (a, slope) = if s > 0.0 { (s, 1.0) } else { (leak * s, leak) };
+                    dw += dr * a;
+                    *ds = dr * w_o * slope;
+                    dbias += *ds;
+                }
+                g.sel_out[c] += dw;
+                g.sel_hidden_bias[c] += dbias;
+            }
+            add_weight_grad(z, &sc.dsel, t, &mut g.sel_hidden)?;
+            input_grad(&sc.dsel, t, &w.sel_hidden, 0.0, &mut sc.dz)?;
+            // The readout: every position's final state gets dz.
+            for (dz_c, ds_c) in sc
+                .dz
+                .chunks_exact(t)
+                .zip(sc.dstate.chunks_exact_mut(rows))
+                .take(h)
+            {
+                for ds_p in ds_c.chunks_exact_mut(t) {
+                    ds_p.copy_from_slice(dz_c);
+                }
+            }
+            let block = j0 * p_count * layers * 10 * h;
+            for k in (0..layers).rev() {
+                let base = block + k * rows * 10 * h;
+                let layer = part(&tape.layers, base, rows * 10 * h)?;
+                let (state_in, rest) = layer.split_at(rows * h);
+                let (maps, rest) = rest.split_at(rows * 5 * h);
+                let (msgs, kept) = rest.split_at(rows * h);
+                gru_backward(
+                    GruTape {
+                        state_in,
+                        maps,
+                        kept,
+                        rows,
+                    },
+                    &w.gate_bias,
+                    &mut sc.dstate,
+                    &mut sc.dgates,
+                    &mut sc.dmaps,
+                    g,
+                )?;
+                add_weight_grad(msgs, &sc.dgates, rows, &mut g.gru_input)?;
+                input_grad(&sc.dgates, rows, &w.gru_input, 0.0, &mut sc.dmsgs)?;
+                messages_backward(
+                    maps,
+                    &tape.neighbours,
+                    t,
+                    &w.msg_bias,
+                    &sc.dmsgs,
+                    &mut sc.dmaps,
+                    &mut g.msg_bias,
+                )?;
+                if k > 0 {
+                    add_weight_grad(state_in, &sc.dmaps, rows, &mut g.state_maps)?;
+                    input_grad(&sc.dmaps, rows, &w.state_maps, 1.0, &mut sc.dstate)?;
+                } else {
+                    // Layer 0: states and maps were gathered from the node rows.
+                    scatter_columns(&sc.dmaps, rows, 5 * h, &sc.node_rows, f, &mut sc.dnode_maps);
+                    scatter_columns(&sc.dstate, rows, h, &sc.node_rows, f, &mut sc.dcodes_t);
+                }
+            }
+        }
+        add_weight_grad(&tape.codes_t, &sc.dnode_maps, f, &mut g.state_maps)?;
+        input_grad(&sc.dnode_maps, f, &w.state_maps, 1.0, &mut sc.dcodes_t)?;
+        Ok(())
+    }
+}
+
+/// A block's taped layer as the GRU backward reads it.
+struct GruTape<'a> {
+    state_in: &'a [f32],
+    maps: &'a [f32],
+    kept: &'a [f32],
+    rows: usize,
+}
+
+/// The GRU's backward for a block (see the module docs): `dstate` (`[h, rows]`) holds `dh'`
+/// on entry and the direct part `dh' u` on exit; `dgates` (`[3h, rows]`) gets the input
+/// map's output gradient, `dmaps`' features `[2h, 5h)` the state map's; the gate biases'
+/// gradients are added to `g`.
+fn gru_backward(
+    tape: GruTape<'_>,
+    gate_bias: &[f32],
+    dstate: &mut [f32],
+    dgates: &mut [f32],
+    dmaps: &mut [f32],
+    g: &mut GraphGrads,
+) -> Result<()> {
+    let GruTape {
+        state_in,
+        maps,
+        kept,
+        rows,
+    } = tape;
+    let h = gate_bias.len() / 4;
+    let (dg_r, rest) = dgates.split_at_mut(h * rows);
+    let (dg_u, dg_n) = rest.split_at_mut(h * rows);
+    let dmaps = part_mut(dmaps, 0, 5 * h * rows)?;
+    let (_, dgh) = dmaps.split_at_mut(2 * h * rows);
+    let (dgh_r, rest) = dgh.split_at_mut(h * rows);
+    let (dgh_u, dgh_n) = rest.split_at_mut(h * rows);
+    for c in 0..h {
+        let at = c * rows;
+        let r = part(kept, at, rows)?;
+        let u = part(kept, (h + c) * rows, rows)?;
+        let nn = part(kept, (2 * h + c) * rows, rows)?;
+        let hp = part(state_in, at, rows)?;
+        let gh_n = part(maps, (4 * h + c) * rows, rows)?;
+        let b_hn = gate_bias[3 * h + c];
+        let dh = part_mut(dstate, at, rows)?;
+        let (dgr, dgu, dgn) = (
+            part_mut(dg_r, at, rows)?,
+            part_mut(dg_u, at, rows)?,
+            part_mut(dg_n, at, rows)?,
+        );
+        let (dhr, dhu, dhn) = (
+            part_mut(dgh_r, at, rows)?,
+            part_mut(dgh_u, at, rows)?,
+            part_mut(dgh_n, at, rows)?,
+        );
+        let (mut s_r, mut s_u, mut s_n, mut s_hn) = (0.0f32, 0.0f32, 0.0f32, 0.0f32);
+        for i in 0..rows {
+            let (r, u, n, d) = (r[i], u[i], nn[i], dh[i]);
+            let dn = d * (1.0 - u);
+            let du = d * (hp[i] - n);
+            let a_n = dn * (1.0 - n * n);
+            let a_r = a_n * (gh_n[i] + b_hn) * r * (1.0 - r);
+            let a_u = du * u * (1.0 - u);
+            dgr[i] = a_r;
+            dgu[i] = a_u;
+            dgn[i] = a_n;
+            dhr[i] = a_r;
+            dhu[i] = a_u;
+            dhn[i] = a_n * r;
+            dh[i] = d * u;
+            s_r += a_r;
+            s_u += a_u;
+            s_n += a_n;
+            s_hn += a_n * r;
+        }
+        g.input_bias[c] += s_r;
+        g.input_bias[h + c] += s_u;
+        g.input_bias[2 * h + c] += s_n;
+        g.state_bias[c] += s_r;
+        g.state_bias[h + c] += s_u;
+        g.state_bias[2 * h + c] += s_hn;
+    }
+    Ok(())
+}
+
+/// The messages' backward for a block of `t` instances (forward: `crate::fused::messages`):
+/// `dmsgs` `[h, P t]` in, `dmaps`' features `[0, 2h)` (source and destination maps)
+/// overwritten, the bias's gradient added to `dbias`.
+fn messages_backward(
+    maps: &[f32],
+    neighbours: &[Vec<usize>],
+    t: usize,
+    bias: &[f32],
+    dmsgs: &[f32],
+    dmaps: &mut [f32],
+    dbias: &mut [f32],
+) -> Result<()> {
+    let h = bias.len();
+    let rows = neighbours.len() * t;
+    let dmaps = part_mut(dmaps, 0, 2 * h * rows)?;
+    dmaps.fill(0.0);
+    let (dsrc, ddst) = dmaps.split_at_mut(h * rows);
+    for c in 0..h {
+        let b = bias[c];
+        let mut sum = 0.0f32;
+        for (p, nbrs) in neighbours.iter().enumerate() {
+            let at_p = c * rows + p * t;
+            let dst = part(maps, (h + c) * rows + p * t, t)?;
+            let dm = part(dmsgs, at_p, t)?;
+            for &q in nbrs {
+                let src = part(maps, c * rows + q * t, t)?;
+                // `dsrc_q` and `ddst_p` are different matrices, so both can be written here.
+                let ds = part_mut(dsrc, c * rows + q * t, t)?;
+                let dd = part_mut(ddst, at_p, t)?;
+                for ((((ds, dd), &s), &d), &g) in
+                    ds.iter_mut().zip(dd.iter_mut()).zip(src).zip(dst).zip(dm)
+                {
+                    let on = s + (d + b) > 0.0;
+                    let v = if on { g } else { 0.0 };
+                    *ds += v;
+                    *dd += v;
+                    sum += v;
+                }
+            }
+        }
+        dbias[c] += sum;
+    }
+    Ok(())
+}
+
+/// Adds the columns of a feature-major `[width, rows]` block matrix to the node-row columns
+/// `node_rows` of a feature-major `[width, f]` one (the transpose of `gather_columns`).
+fn scatter_columns(
+    src: &[f32],
+    rows: usize,
+    width: usize,
+    node_rows: &[usize],
+    f: usize,
+    dst: &mut [f32],
+) {
+    for (s, d) in src
+        .chunks_exact(rows)
+        .zip(dst.chunks_exact_mut(f))
+        .take(width)
+    {
+        for (&v, &r) in s.iter().zip(node_rows) {
+            if let Some(x) = d.get_mut(r) {
+                *x += v;
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::{EncoderKind, TaskFnConfig};
+    use crate::device::DeviceChoice;
+    use crate::function::{FrameInput, NodeRows, prepare};
+    use burn::module::{Module, ModuleVisitor, ParamId};
+    use burn::tensor::activation::softmax;
+    use geotask_geometry::{ConstraintKind, Point, Segment};
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    /// Every float parameter's id and rank.
+    struct Ids(Vec<(ParamId, usize)>);
+    impl ModuleVisitor for Ids {
+        fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+            self.0.push((param.id, D));
+        }
+    }
+
+    fn grad_values(g: &GradientsParams, id: ParamId, rank: usize) -> Option<Vec<f32>> {
+        match rank {
+            1 => g.get::<1>(id).map(|t| to_vec(t).unwrap()),
+            2 => g.get::<2>(id).map(|t| to_vec(t).unwrap()),
+            4 => g.get::<4>(id).map(|t| to_vec(t).unwrap()),
+            _ => None,
+        }
+    }
+
+    /// The test loss of a frame's `b`: a linear part and a softmax-weighted error, so the
+    /// gradient reaches every instance unevenly.
+    fn loss(b: Tensor<1>, c: &Tensor<1>, e: &Tensor<1>) -> Tensor<1> {
+        (b.clone() * c.clone()).sum() + (softmax(b, 0) * e.clone()).sum() * 3.0
+    }
+
+    #[test]
+    fn taped_gradients_equal_burns_autodiff() {
+        // PP with the deep encoder over two blocks (300 instances), PL and LL with the
+        // descriptor encoder, with and without the logit bound; two frames in one step.
+        let mut rng = ChaCha8Rng::seed_from_u64(21);
+        let mut point =
+            || Point::new(rng.random_range(-0.9..0.9), rng.random_range(-0.9..0.9)).unwrap();
+        let points: Vec<Point> = (0..25).map(|_| point()).collect();
+        let segments: Vec<Segment> = (0..4).map(|_| [point(), point()]).collect();
+        for (kind, encoder, dim, m, s, bound) in [
+            (
+                ConstraintKind::PointToPoint,
+                EncoderKind::Deep,
+                400,
+                25,
+                0,
+                4.0,
+            ),
+            (ConstraintKind::PointToLine, EncoderKind::Sift, 6, 5, 4, 0.0),
+            (ConstraintKind::LineToLine, EncoderKind::Sift, 6, 0, 4, 3.0),
+        ] {
+            let config = TaskFnConfig::new(kind, encoder, dim, 9)
+                .with_hidden(8)
+                .with_layers(2)
+                .with_logit_bound(bound);
+            let device = DeviceChoice::Flex.autodiff();
+            let model = TaskFnModel::new(&config, 5, &device);
+            let mut data = ChaCha8Rng::seed_from_u64(22);
+            let frames: Vec<_> = (0..2)
+                .map(|_| {
+                    let frame = FrameInput {
+                        feature_settings: 9,
+                        points: points[..m].to_vec(),
+                        segments: segments[..s].to_vec(),
+                        rows: NodeRows {
+                            dim,
+                            values: (0..(m + 2 * s) * dim)
+                                .map(|_| data.random::<f32>())
+                                .collect(),
+                        },
+                    };
+                    prepare(&config, &frame, &device).unwrap()
+                })
+                .collect();
+            let n = frames[0].space.len();
+            assert!(n >= 6, "{kind:?}: {n} instances");
+            let weights: Vec<(Tensor<1>, Tensor<1>)> = (0..2)
+                .map(|_| {
+                    let mut v = |lo: f32, hi: f32| {
+                        Tensor::<1>::from_data(
+                            TensorData::new(
+                                (0..n)
+                                    .map(|_| data.random_range(lo..hi))
+                                    .collect::<Vec<f32>>(),
+                                [n],
+                            ),
+                            &device,
+                        )
+                    };
+                    (v(-1.0, 1.0), v(0.0, 2.0))
+                })
+                .collect();
+            // burn's autodiff through the burn forward.
+            let reference = frames
+                .iter()
+                .zip(&weights)
+                .map(|(p, (c, e))| loss(model.forward(&p.tensors).unwrap().b, c, e))
+                .reduce(|a, b| a + b)
+                .unwrap();
+            let expected = GradientsParams::from_grads(reference.backward(), &model);
+            // The taped path.
+            let mut step = GraphStep::new(&model).unwrap();
+            let mut tapes: Vec<Tape> = (0..2).map(|_| Tape::default()).collect();
+            let mut total = None;
+            for ((p, (c, e)), tape) in frames.iter().zip(&weights).zip(tapes.iter_mut()) {
+                let b = step
+                    .forward(&model, &p.tensors, &p.positions, tape)
+                    .unwrap();
+                let b_ref = to_vec(model.forward(&p.tensors).unwrap().b).unwrap();
+                let b_val = to_vec(b.clone()).unwrap();
+                assert!(b_val.iter().zip(&b_ref).all(|(x, y)| (x - y).abs() < 1e-4));
+                let l = loss(b, c, e);
+                total = Some(match total {
+                    Some(t) => t + l,
+                    None => l,
+                });
+            }
+            let grads = total.unwrap().backward();
+            let got = step.backward(&model, &grads, &tapes).unwrap();
+            let mut ids = Ids(Vec::new());
+            model.visit(&mut ids);
+            assert!(ids.0.len() >= 12);
+            for (id, rank) in ids.0 {
+                let want = grad_values(&expected, id, rank).unwrap();
+                let have = grad_values(&got, id, rank)
+                    .unwrap_or_else(|| panic!("{kind:?}: no gradient for a rank-{rank} parameter"));
+                assert_eq!(want.len(), have.len());
+                let scale = want.iter().fold(1e-3f32, |a, v| a.max(v.abs()));
+                let worst = want
+                    .iter()
+                    .zip(&have)
+                    .fold(0.0f32, |a, (x, y)| a.max((x - y).abs()));
+                assert!(
+                    worst < 1e-4 * scale.max(1.0),
+                    "{kind:?}: rank-{rank} parameter off by {worst} (scale {scale})"
+                );
+            }
+        }
+    }
+}

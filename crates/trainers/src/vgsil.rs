@@ -22,12 +22,12 @@ use std::path::{Path, PathBuf};
 
 use burn::grad_clipping::GradientClippingConfig;
 use burn::module::Module;
-use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+use burn::optim::{AdamConfig, ModuleOptimizer};
 use burn::tensor::activation::{log_softmax, softmax};
 use burn::tensor::{Device, Int, Tensor, TensorData};
 use geotask_taskfn::burn;
 use geotask_taskfn::{
-    DeviceChoice, FrameOutput, PreparedFrame, TaskFnConfig, TaskFnModel, load_weights, prepare,
+    DeviceChoice, GraphStep, PreparedFrame, Tape, TaskFnConfig, TaskFnModel, load_weights, prepare,
     save_model, save_weights, to_vec, write_atomic,
 };
 use rand::SeedableRng;
@@ -873,6 +873,8 @@ pub fn train(
     )?;
 
     let bar = progress_bar(options.progress, params.epochs, state.epochs_done);
+    // One tape per frame of a step (the window and the goal frame), reused.
+    let mut tapes: Vec<Tape> = Vec::new();
     let mut stopped_early = false;
     let lambda = params.rsw_lambda;
     let top_p = config.top_p;
@@ -900,6 +902,13 @@ pub fn train(
         let mut sums = [0.0f64; 6];
         let mut count = 0usize;
         for (step, (d, frames)) in order.iter().enumerate() {
+            // The graph encoder and selector run on plain matrices with a tape and a
+            // hand-written backward (`GraphStep`: the same network and gradients as burn's
+            // forward, ~2.4x faster); the node encoder and the loss stay in burn.
+            let mut graph = GraphStep::new(&model)?;
+            if tapes.len() < frames.len() + 1 {
+                tapes.resize_with(frames.len() + 1, Tape::default);
+            }
             let p = &data[*d];
             let len = frames.len() - 1;
             let global_step = state.steps;
@@ -917,21 +926,23 @@ pub fn train(
             } else {
                 0
             };
-            for &t in frames {
-                let o = if turn == 0 {
-                    forward(&model, &p.frames[t], &config)?
+            for (&t, tape) in frames.iter().zip(tapes.iter_mut()) {
+                let frame = &p.frames[t];
+                let b = if turn == 0 {
+                    graph.forward(&model, &frame.tensors, &frame.positions, tape)?
                 } else {
-                    forward_tensors(&model, &p.frames[t].tensors.dihedral(turn), &config)?
+                    let turned = frame.tensors.dihedral(turn);
+                    graph.forward(&model, &turned, &frame.positions, tape)?
                 };
-                let g = softmax(o.b.clone(), 0);
+                let g = softmax(b.clone(), 0);
                 // The frame's weighted error (the thesis form only).
                 let e = (params.score == ScoreForm::Thesis).then(|| {
                     weighted_error(g.clone(), float_tensor(&p.errors[t], &device), params.beta)
                 });
-                let b = to_vec(o.b.clone().detach()).map_err(|_| non_finite())?;
-                let top = int_tensor(&top_indices(&b, top_p), &device);
+                let b_val = to_vec(b.clone().detach()).map_err(|_| non_finite())?;
+                let top = int_tensor(&top_indices(&b_val, top_p), &device);
                 let rsw_t = rsw(g.clone(), top);
-                outs.push((o, g, e, rsw_t));
+                outs.push((b, g, e, rsw_t));
             }
             let mut terms: Vec<Tensor<1>> = Vec::with_capacity(len);
             let zero = Tensor::<1>::zeros([1], &device);
@@ -948,12 +959,12 @@ pub fn train(
                         let scored: Option<(Cow<[f64]>, Tensor<1>)> = match params.score {
                             ScoreForm::ToGoal => p.to_goal[t]
                                 .as_ref()
-                                .map(|f| (Cow::Borrowed(f.as_slice()), oa.b.clone())),
+                                .map(|f| (Cow::Borrowed(f.as_slice()), oa.clone())),
                             ScoreForm::Tracked if t_next == t + 1 => {
                                 p.flowed[t].as_ref().map(|(f, idx)| {
                                     (
                                         f.iter().map(|&(j, e)| p.errors[t][j] - e).collect(),
-                                        oa.b.clone().select(0, idx.clone()),
+                                        oa.clone().select(0, idx.clone()),
                                     )
                                 })
                             }
@@ -963,8 +974,8 @@ pub fn train(
                                         .iter()
                                         .map(|&(i, j)| p.errors[t][i] - p.errors[t_next][j])
                                         .collect(),
-                                    (oa.b.clone().select(0, ia.clone())
-                                        + ob.b.clone().select(0, ib.clone()))
+                                    (oa.clone().select(0, ia.clone())
+                                        + ob.clone().select(0, ib.clone()))
                                         * 0.5,
                                 )
                             }),
@@ -980,7 +991,7 @@ pub fn train(
                         Some(idx) => {
                             // -ln sum_{j correct} g_j, as a log-sum-exp of log-softmax rows.
                             let ln_share =
-                                log_sum_exp(log_softmax(oa.b.clone(), 0).select(0, idx.clone()));
+                                log_sum_exp(log_softmax(oa.clone(), 0).select(0, idx.clone()));
                             let v = f64::from(ln_share.clone().into_scalar::<f32>());
                             (ln_share.neg(), v, v.exp())
                         }
@@ -989,8 +1000,8 @@ pub fn train(
                     ScoreForm::Thesis | ScoreForm::Matched => {
                         let r = match (params.score, corr) {
                             (ScoreForm::Matched, Some((ia, ib))) => matched_score(
-                                oa.b.clone(),
-                                ob.b.clone(),
+                                oa.clone(),
+                                ob.clone(),
                                 float_tensor(&p.errors[t], &device),
                                 float_tensor(&p.errors[t_next], &device),
                                 ia.clone(),
@@ -1020,7 +1031,7 @@ pub fn train(
                 term = term + rsw_t * lambda;
                 let mut gcr_val = 0.0;
                 if let Some((ia, ib)) = corr {
-                    let g = gcr(oa.b.clone(), ob.b.clone(), ia.clone(), ib.clone());
+                    let g = gcr(oa.clone(), ob.clone(), ia.clone(), ib.clone());
                     gcr_val = f64::from(g.clone().into_scalar::<f32>());
                     term = term + g * params.gcr_alpha;
                 }
@@ -1040,8 +1051,12 @@ pub fn train(
                 let n = p.frames.len();
                 let tail = ((n as f64 * params.goal_share).ceil() as usize).clamp(1, n);
                 let tg = n - 1 - goal_rng.random_range(0..tail);
-                let o = forward(&model, &p.frames[tg], &config)?;
-                let g = softmax(o.b, 0);
+                let frame = &p.frames[tg];
+                let tape = &mut tapes[frames.len()];
+                let g = softmax(
+                    graph.forward(&model, &frame.tensors, &frame.positions, tape)?,
+                    0,
+                );
                 // The goal term weighs the plain error norms whatever the score compares.
                 let norms = float_tensor(&p.frames[tg].norms, &device);
                 let scale = 1.0 / f64::from(norms.clone().mean().into_scalar::<f32>()).max(1e-9);
@@ -1056,7 +1071,8 @@ pub fn train(
                 });
             }
             sums[1] += loss_val * len as f64;
-            let grads = GradientsParams::from_grads(loss.backward(), &model);
+            let used = frames.len() + usize::from(params.goal_weight > 0.0);
+            let grads = graph.backward(&model, &loss.backward(), &tapes[..used])?;
             model = optim.step(params.learning_rate, model, grads);
             state.steps += 1;
             if let Some(bar) = &bar {
@@ -1165,27 +1181,6 @@ fn expected_term(
 fn log_sum_exp(a: Tensor<1>) -> Tensor<1> {
     let m = a.clone().max().detach();
     (a - m.clone()).exp().sum().log() + m
-}
-
-fn forward(
-    model: &TaskFnModel,
-    frame: &PreparedFrame,
-    config: &TaskFnConfig,
-) -> Result<FrameOutput> {
-    forward_tensors(model, &frame.tensors, config)
-}
-
-fn forward_tensors(
-    model: &TaskFnModel,
-    tensors: &geotask_taskfn::FrameTensors,
-    config: &TaskFnConfig,
-) -> Result<FrameOutput> {
-    model
-        .forward(tensors)
-        .ok_or(Error::TaskFn(geotask_taskfn::Error::EncoderInput {
-            encoder: config.encoder.name(),
-            given: "node inputs of another encoder",
-        }))
 }
 
 #[cfg(not(feature = "io"))]

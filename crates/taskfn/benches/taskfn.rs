@@ -89,7 +89,7 @@ fn bench(c: &mut Criterion) {
                 b.iter(|| {
                     let mut step = GraphStep::new(&model).unwrap();
                     let out = step
-                        .forward(&model, &prepared.tensors, &prepared.positions, &mut tape)
+                        .forward(&prepared.tensors, &prepared.positions, &mut tape)
                         .unwrap();
                     let loss = (softmax(out, 0) * err.clone()).sum();
                     let grads = loss.backward();

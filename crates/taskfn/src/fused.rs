@@ -90,7 +90,7 @@ pub(crate) fn gemm(a: &[f32], rows: usize, w: &Array2<f32>, c: &mut [f32]) -> Re
 pub(crate) struct FusedWeights {
     /// The deep node encoder on plain matrices (`None` for the descriptor encoders, which
     /// stay in burn: one small GEMM).
-    deep: Option<DeepWeights>,
+    pub(crate) deep: Option<DeepWeights>,
     /// `[W_s | W_d | W_h]` (`[h, 5h]`): the message maps of the source and destination state
     /// and the GRU's state map, one GEMM per layer (measured at hidden 32: packing the state
     /// matrix was 13% of inference when each of the three maps packed it again).
@@ -420,9 +420,9 @@ pub(crate) fn ensure(v: &mut Vec<f32>, len: usize) {
 /// A 3x3, stride-2, padding-1 convolution as a GEMM operand: `kernel` `[9 C_in, C_out]`
 /// with rows ordered `(c, ky, kx)` (burn's `[C_out, C_in, 3, 3]` transposed), and its bias.
 #[derive(Debug, Clone)]
-struct Conv {
-    kernel: Array2<f32>,
-    bias: Vec<f32>,
+pub(crate) struct Conv {
+    pub(crate) kernel: Array2<f32>,
+    pub(crate) bias: Vec<f32>,
 }
 
 impl Conv {
@@ -453,15 +453,15 @@ impl Conv {
 /// (`[C, F, H, W]`), which are the GEMM's feature-major output and make the gather of the
 /// next convolution contiguous along `x`.
 #[derive(Debug, Clone)]
-struct DeepWeights {
-    convs: [Conv; 3],
-    proj: Array2<f32>,
-    proj_bias: Vec<f32>,
+pub(crate) struct DeepWeights {
+    pub(crate) convs: [Conv; 3],
+    pub(crate) proj: Array2<f32>,
+    pub(crate) proj_bias: Vec<f32>,
 }
 
 /// `[C, F, H, W]` maps -> the im2col matrix of a 3x3 stride-2 padding-1 convolution,
 /// feature-major `[9 C, F Ho Wo]` (rows `(c, ky, kx)`, zeros where a window leaves the map).
-fn im2col(
+pub(crate) fn im2col(
     x: &[f32],
     f: usize,
     (hi, wi): (usize, usize),
@@ -492,7 +492,7 @@ fn im2col(
 }
 
 impl DeepWeights {
-    fn from_model(model: &TaskFnModel) -> Result<Option<Self>> {
+    pub(crate) fn from_model(model: &TaskFnModel) -> Result<Option<Self>> {
         let Some(deep) = model.deep_encoder() else {
             return Ok(None);
         };
@@ -510,8 +510,9 @@ impl DeepWeights {
     }
 
     /// `[F, side, side]` patches (row-major) -> the node codes feature-major, `[h, F]`, into
-    /// `codes_t`.
-    fn encode(
+    /// `codes_t`; every layer's im2col matrix and output stay in `scratch` (the training
+    /// path's backward reads them).
+    pub(crate) fn encode(
         &self,
         patches: &[f32],
         f: usize,
@@ -519,49 +520,58 @@ impl DeepWeights {
         scratch: &mut EncoderScratch,
         codes_t: &mut Vec<f32>,
     ) -> Result<()> {
-        let EncoderScratch { maps, next, cols } = scratch;
-        maps.clear();
-        maps.extend_from_slice(patches);
+        let EncoderScratch {
+            cols,
+            outs,
+            sizes,
+            pooled,
+        } = scratch;
         let (mut hi, mut wi) = (side, side);
         let mut c_in = 1;
-        for conv in &self.convs {
+        let leak = crate::model::LEAK as f32;
+        for (l, conv) in self.convs.iter().enumerate() {
             let (k_rows, c_out) = conv.kernel.dim();
             if k_rows != 9 * c_in {
                 return Err(shape_err("convolution input channels", 9 * c_in, k_rows));
             }
             let (ho, wo) = ((hi.max(1) - 1) / 2 + 1, (wi.max(1) - 1) / 2 + 1);
             let m = f * ho * wo;
-            ensure(cols, 9 * c_in * m);
-            ensure(next, c_out * m);
-            let (Some(x), Some(cols)) =
-                (maps.get(..c_in * f * hi * wi), cols.get_mut(..9 * c_in * m))
-            else {
-                return Err(shape_err("encoder maps", c_in * f * hi * wi, maps.len()));
+            sizes[l] = [hi, wi, ho, wo];
+            ensure(&mut cols[l], 9 * c_in * m);
+            ensure(&mut outs[l], c_out * m);
+            let (before, rest) = outs.split_at_mut(l);
+            let x = match l {
+                0 => patches.get(..f * hi * wi),
+                _ => before.get(l - 1).and_then(|x| x.get(..c_in * f * hi * wi)),
             };
-            im2col(x, f, (hi, wi), (ho, wo), cols);
-            gemm(cols, m, &conv.kernel, next)?;
-            let leak = crate::model::LEAK as f32;
-            for (plane, &b) in next.chunks_exact_mut(m).zip(&conv.bias) {
+            let (Some(x), Some(col), Some(out)) =
+                (x, cols[l].get_mut(..9 * c_in * m), rest.first_mut())
+            else {
+                return Err(shape_err("encoder maps", c_in * f * hi * wi, patches.len()));
+            };
+            im2col(x, f, (hi, wi), (ho, wo), col);
+            gemm(col, m, &conv.kernel, out)?;
+            for (plane, &b) in out.chunks_exact_mut(m).zip(&conv.bias) {
                 for v in plane.iter_mut() {
                     let y = *v + b;
                     *v = if y > 0.0 { y } else { leak * y };
                 }
             }
-            std::mem::swap(maps, next);
             (hi, wi, c_in) = (ho, wo, c_out);
         }
-        // Global average pooling into `next` (`[C, F]`, feature-major), then the projection.
+        // Global average pooling (`[C, F]`, feature-major), then the projection.
         let area = hi * wi;
-        next.clear();
-        next.extend(
-            maps.chunks_exact(area)
+        pooled.clear();
+        pooled.extend(
+            outs[2]
+                .chunks_exact(area)
                 .take(c_in * f)
                 .map(|w| w.iter().sum::<f32>() / area as f32),
         );
         let h = self.proj.ncols();
         codes_t.clear();
         codes_t.resize(h * f, 0.0);
-        gemm(next, f, &self.proj, codes_t)?;
+        gemm(pooled, f, &self.proj, codes_t)?;
         for (row, &b) in codes_t.chunks_exact_mut(f).zip(&self.proj_bias) {
             for v in row.iter_mut() {
                 *v += b;
@@ -571,12 +581,15 @@ impl DeepWeights {
     }
 }
 
-/// The plain deep encoder's buffers.
+/// The plain deep encoder's buffers: per convolution its im2col matrix (`[9 C_in, F Ho
+/// Wo]`), its output after the leaky ReLU (`[C_out, F, Ho, Wo]`) and its sizes `[Hi, Wi,
+/// Ho, Wo]`; the pooled features `[C, F]`.
 #[derive(Debug, Default)]
-struct EncoderScratch {
-    maps: Vec<f32>,
-    next: Vec<f32>,
-    cols: Vec<f32>,
+pub(crate) struct EncoderScratch {
+    pub(crate) cols: [Vec<f32>; 3],
+    pub(crate) outs: [Vec<f32>; 3],
+    pub(crate) sizes: [[usize; 4]; 3],
+    pub(crate) pooled: Vec<f32>,
 }
 
 impl FusedWeights {

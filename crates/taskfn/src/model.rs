@@ -377,6 +377,11 @@ impl TaskFnModel {
         self.deep.as_ref()
     }
 
+    /// The descriptor encoders' linear map, if this network has one.
+    pub(crate) fn descriptor_layer(&self) -> Option<&Linear> {
+        self.descriptor.as_ref()
+    }
+
     /// The graph encoder's and selector's layers (for the fused inference path).
     pub(crate) fn parts(&self) -> ModelParts<'_> {
         ModelParts {
@@ -397,12 +402,6 @@ impl TaskFnModel {
     pub(crate) fn encode_nodes(&self, frame: &FrameTensors) -> Option<Vec<f32>> {
         self.encode(&frame.inputs)
             .and_then(|x| crate::function::to_vec(x).ok())
-    }
-
-    /// Encodes every node row of a frame once: `[F, hidden]` (tracked on an autodiff
-    /// device); `None` when the inputs do not fit the encoder.
-    pub(crate) fn encode_tensor(&self, frame: &FrameTensors) -> Option<Tensor<2>> {
-        self.encode(&frame.inputs)
     }
 
     /// Encodes every node row once: `[F, hidden]`.

@@ -1,23 +1,23 @@
-//! The training path of the task function: the graph encoder and the selector on plain
-//! matrices (the fused pass of `crate::fused`) with a tape of their activations and a
-//! hand-written backward, joined to burn's autodiff at the node codes and at `b`.
+//! The training path of the task function: the whole network on plain matrices (the fused
+//! pass of `crate::fused`: the deep encoder as im2col + GEMM, the graph encoder and the
+//! selector in blocks) with a tape of its activations and a hand-written backward, joined to
+//! burn's autodiff only at `b`.
 //!
 //! Why: a VGS-IL step through burn's autodiff records ~20 elementwise tensors per layer and
-//! frame, each a scalar loop (burn's CPU backends call libm's `tanh`/`exp` per element); a
-//! training step was 1.8x slower than PyTorch's at the thesis's sizes (docs/LEARNING.md).
-//! The network is the same as [`TaskFnModel::forward`]; the tests check that the gradients
-//! of every parameter agree with burn's autodiff through that forward.
+//! frame, each a scalar loop (burn's CPU backends call libm's `tanh`/`exp` per element), and
+//! the backward of the encoder's window gather (burn-flex's `select_add`) took 29% of a
+//! training step; a step was 1.8x slower than PyTorch's at the thesis's sizes
+//! (docs/LEARNING.md). The network is the same as [`TaskFnModel::forward`]; the tests check
+//! that the gradient of every parameter agrees with burn's autodiff through that forward.
 //!
 //! A step, on the caller's side (`geotask-trainers`):
 //! 1. [`GraphStep::new`] takes the model's weights as plain matrices;
-//! 2. [`GraphStep::forward`] runs each frame: the node encoder in burn (tracked), the rest
-//!    here, keeping the activations in the frame's [`Tape`]; it returns `b` (`[N]`) as a
-//!    leaf tensor that requires its gradient;
+//! 2. [`GraphStep::forward`] runs each frame, keeping the activations in the frame's
+//!    [`Tape`], and returns `b` (`[N]`) as a leaf tensor that requires its gradient;
 //! 3. the caller builds its loss from the `b` leaves in burn and calls `backward`;
-//! 4. [`GraphStep::backward`] reads each leaf's gradient, runs the tapes backward (weight
-//!    gradients summed over the frames), pushes the node codes' gradients through burn's
-//!    encoder (one backward of `sum(codes * dcodes)`) and returns every parameter's gradient
-//!    as burn's [`GradientsParams`], ready for the optimiser.
+//! 4. [`GraphStep::backward`] reads each leaf's gradient, runs the tapes backward (gradients
+//!    summed over the frames) and returns every parameter's gradient as burn's
+//!    [`GradientsParams`], ready for the optimiser.
 //!
 //! Backward of one layer (forward in `crate::fused`; `'` marks the layer's output, `d` the
 //! loss's gradient): `dn = dh' (1 - u)`, `du = dh' (h - n)`, `dh = dh' u`; with
@@ -27,31 +27,40 @@
 //! `dh += [dsrc, ddst, dgh] [W_s | W_d | W_h]^T`. Layer 0's states are gathered node codes,
 //! so its map gradients are scattered to the `F` node rows and multiplied there once.
 //!
+//! The encoder's backward: the projection and the pooling as any linear map; each
+//! convolution `y = leaky(cols K + b)` gives `dK = cols^T dy'`, `dcols = dy' K^T` (with `dy'`
+//! the gradient through the leaky ReLU, read from the sign of `y`), and `dcols` is added back
+//! to the input maps' pixels by the transpose of im2col.
+//!
 //! Memory: a tape holds `10 h` floats per state row and layer (`K 10 h P N` per frame): 4 MB
 //! at the CPU defaults (40 keypoints, hidden 32, K = 2), 45 MB at 60 keypoints, hidden 64,
 //! K = 5, ~360 MB at the thesis's hidden 512.
 
 use burn::module::Param;
 use burn::optim::GradientsParams;
-use burn::tensor::{Gradients, Tensor, TensorData};
+use burn::tensor::{Device, Gradients, Tensor, TensorData};
 use ndarray::linalg::general_mat_mul;
 use ndarray::{Array2, ArrayView2, ArrayViewMut2, ShapeBuilder, s};
 
 use crate::error::{Error, Result};
 use crate::function::to_vec;
 use crate::fused::{
-    BLOCK_ROWS, FusedWeights, bound_logits, checked_neighbours, ensure, gather_columns, gemm,
-    gru_kept, messages, readout, shape_err,
+    BLOCK_ROWS, EncoderScratch, FusedWeights, bound_logits, checked_neighbours, dense, ensure,
+    gather_columns, gemm, gru_kept, messages, readout, shape_err,
 };
-use crate::model::{FrameTensors, LEAK, TaskFnModel};
+use crate::model::{FrameTensors, LEAK, NodeTensor, TaskFnModel};
 
 /// One frame's forward pass, kept for the backward. [`GraphStep::forward`] fills it and
 /// [`GraphStep::backward`] reads it; reuse one per frame slot from step to step (the buffers
 /// keep their capacity).
 #[derive(Debug, Default)]
 pub struct Tape {
-    /// The node codes `[F, h]`, tracked by burn (the encoder's output).
-    codes: Option<Tensor<2>>,
+    /// The deep encoder's layers (im2col matrices, outputs, pooled features).
+    encoder: EncoderScratch,
+    /// The descriptor rows, feature-major `[dim, F]` (descriptor encoders).
+    rows_t: Vec<f32>,
+    /// The patches `[F, side, side]` (deep encoder).
+    patches: Vec<f32>,
     /// The `b` leaf handed to the caller.
     b: Option<Tensor<1>>,
     /// `b` values `[N]`.
@@ -97,11 +106,24 @@ struct GraphGrads {
     sel_hidden_bias: Vec<f32>,
     sel_out: Vec<f32>,
     sel_out_bias: f32,
+    /// The convolutions' kernels (`[9 C_in, C_out]`) and biases (deep encoder; empty for
+    /// the descriptor encoders).
+    convs: Vec<(Array2<f32>, Vec<f32>)>,
+    /// The projection (deep) or the descriptor map (`[C, h]` / `[dim, h]`) and its bias.
+    proj: Array2<f32>,
+    proj_bias: Vec<f32>,
 }
 
 impl GraphGrads {
-    fn zeros(h: usize) -> Self {
+    fn zeros(h: usize, encoder: &EncoderWeights) -> Self {
+        let (convs, proj) = match encoder {
+            EncoderWeights::Deep => (Vec::new(), Array2::zeros((0, 0))),
+            EncoderWeights::Descriptor(w, _) => (Vec::new(), Array2::zeros(w.dim())),
+        };
         Self {
+            convs,
+            proj,
+            proj_bias: vec![0.0; h],
             state_maps: Array2::zeros((h, 5 * h)),
             msg_bias: vec![0.0; h],
             gru_input: Array2::zeros((h, 3 * h)),
@@ -128,7 +150,21 @@ impl GraphGrads {
             v.fill(0.0);
         }
         self.sel_out_bias = 0.0;
+        for (k, b) in &mut self.convs {
+            k.fill(0.0);
+            b.fill(0.0);
+        }
+        self.proj.fill(0.0);
+        self.proj_bias.fill(0.0);
     }
+}
+
+/// The node encoder's weights outside burn: the deep encoder's are in
+/// [`FusedWeights::deep`]; a descriptor encoder's linear map (`[dim, h]`) and bias here.
+#[derive(Debug, Clone)]
+enum EncoderWeights {
+    Deep,
+    Descriptor(Array2<f32>, Vec<f32>),
 }
 
 /// Buffers of one block's forward and backward.
@@ -150,6 +186,10 @@ struct StepScratch {
     /// `[5h, F]` and `[h, F]`: layer 0's map and state gradients on the node rows.
     dnode_maps: Vec<f32>,
     dcodes_t: Vec<f32>,
+    /// The encoder's backward: a layer's output gradient and its input's.
+    dout: Vec<f32>,
+    dcols: Vec<f32>,
+    dx: Vec<f32>,
 }
 
 /// One training step's graph encoder and selector on plain matrices (see the module docs):
@@ -157,6 +197,7 @@ struct StepScratch {
 #[derive(Debug)]
 pub struct GraphStep {
     w: FusedWeights,
+    encoder: EncoderWeights,
     grads: GraphGrads,
     scratch: StepScratch,
 }
@@ -224,39 +265,50 @@ impl GraphStep {
     /// The model's graph encoder and selector weights as plain matrices (take them anew
     /// after every optimiser step).
     pub fn new(model: &TaskFnModel) -> Result<Self> {
-        let w = FusedWeights::graph_from_model(model)?;
-        let grads = GraphGrads::zeros(w.hidden);
+        let w = FusedWeights::from_model(model)?;
+        let encoder = match (&w.deep, model.descriptor_layer()) {
+            (Some(_), _) => EncoderWeights::Deep,
+            (None, Some(lin)) => {
+                let (dw, db) = dense(lin)?;
+                EncoderWeights::Descriptor(dw, db)
+            }
+            (None, None) => {
+                return Err(Error::EncoderInput {
+                    encoder: "graph step",
+                    given: "a model without a node encoder",
+                });
+            }
+        };
+        let mut grads = GraphGrads::zeros(w.hidden, &encoder);
+        if let Some(deep) = &w.deep {
+            grads.convs = deep
+                .convs
+                .iter()
+                .map(|c| (Array2::zeros(c.kernel.dim()), vec![0.0; c.bias.len()]))
+                .collect();
+            grads.proj = Array2::zeros(deep.proj.dim());
+        }
         Ok(Self {
             w,
+            encoder,
             grads,
             scratch: StepScratch::default(),
         })
     }
 
-    /// Runs one frame (the node encoder in burn on `frame`'s autodiff device, the rest on
-    /// plain matrices) into `tape`, and returns `b` `[N]` as a leaf tensor that requires its
-    /// gradient; `positions[p][j]` is instance `j`'s node row at prior position `p` (as in
+    /// Runs one frame on plain matrices into `tape`, and returns `b` `[N]` as a leaf tensor
+    /// on `frame`'s (autodiff) device that requires its gradient; `positions[p][j]` is instance `j`'s node row at prior position `p` (as in
     /// `PreparedFrame`). Errors: inputs of another encoder, inconsistent positions, a
     /// non-finite code or logit.
     pub fn forward(
         &mut self,
-        model: &TaskFnModel,
         frame: &FrameTensors,
         positions: &[Vec<usize>],
         tape: &mut Tape,
     ) -> Result<Tensor<1>> {
         let h = self.w.hidden;
-        let codes = model.encode_tensor(frame).ok_or(Error::EncoderInput {
-            encoder: "graph step",
-            given: "node inputs of another encoder",
-        })?;
-        let device = codes.device();
-        let [f, h_codes] = codes.dims();
-        if h_codes != h {
-            return Err(shape_err("node code width (hidden)", h, h_codes));
-        }
-        let values = to_vec(codes.clone().detach())?;
-        if values.len() != f * h || values.iter().any(|v| !v.is_finite()) {
+        let (f, device) = self.encode(frame, tape)?;
+        if tape.codes_t.len() != f * h || tape.codes_t.iter().any(|v| !v.is_finite()) {
             return Err(Error::NonFinite { what: "node codes" });
         }
         let n = frame.len();
@@ -264,12 +316,8 @@ impl GraphStep {
         tape.neighbours = checked_neighbours(&frame.edges, positions, n, f)?;
         tape.positions.clear();
         tape.positions.extend_from_slice(positions);
-        tape.codes = Some(codes);
         tape.f = f;
         tape.n = n;
-        tape.codes_t.clear();
-        tape.codes_t
-            .extend((0..h * f).map(|i| values[(i % f) * h + i / f]));
         tape.b_val.clear();
         tape.b_val.resize(n, 0.0);
         if n > 0 && p_count > 0 {
@@ -285,6 +333,46 @@ impl GraphStep {
             .require_grad();
         tape.b = Some(b.clone());
         Ok(b)
+    }
+
+    /// The node encoder on `frame`'s inputs into `tape` (codes feature-major in
+    /// `tape.codes_t`); returns the node count and the inputs' device.
+    fn encode(&self, frame: &FrameTensors, tape: &mut Tape) -> Result<(usize, Device)> {
+        let h = self.w.hidden;
+        match (&self.w.deep, &self.encoder, &frame.inputs) {
+            (Some(deep), _, NodeTensor::Patches(patches)) => {
+                let [f, channels, side, side_x] = patches.dims();
+                if channels != 1 || side != side_x {
+                    return Err(shape_err("square one-channel patches", side * side, side_x));
+                }
+                tape.patches = to_vec(patches.clone())?;
+                deep.encode(&tape.patches, f, side, &mut tape.encoder, &mut tape.codes_t)?;
+                Ok((f, patches.device()))
+            }
+            (_, EncoderWeights::Descriptor(w, bias), NodeTensor::Rows(rows)) => {
+                let [f, dim] = rows.dims();
+                if dim != w.nrows() {
+                    return Err(shape_err("descriptor row length", w.nrows(), dim));
+                }
+                let values = to_vec(rows.clone())?;
+                tape.rows_t.clear();
+                tape.rows_t
+                    .extend((0..dim * f).map(|i| values[(i % f) * dim + i / f]));
+                tape.codes_t.clear();
+                tape.codes_t.resize(h * f, 0.0);
+                gemm(&tape.rows_t, f, w, &mut tape.codes_t)?;
+                for (row, &b) in tape.codes_t.chunks_exact_mut(f).zip(bias) {
+                    for v in row.iter_mut() {
+                        *v += b;
+                    }
+                }
+                Ok((f, rows.device()))
+            }
+            _ => Err(Error::EncoderInput {
+                encoder: "graph step",
+                given: "node inputs of another encoder",
+            }),
+        }
     }
 
     /// The taped forward of every block of `tape`'s frame (codes, positions filled).
@@ -349,10 +437,9 @@ impl GraphStep {
         tapes: &[Tape],
     ) -> Result<GradientsParams> {
         self.grads.clear();
-        let h = self.w.hidden;
-        let mut surrogate: Option<Tensor<1>> = None;
+        let mut params = GradientsParams::new();
         for tape in tapes {
-            let (Some(b), Some(codes)) = (&tape.b, &tape.codes) else {
+            let Some(b) = &tape.b else {
                 continue;
             };
             let Some(db) = b.grad(grads) else {
@@ -368,21 +455,9 @@ impl GraphStep {
                 });
             }
             self.backward_frame(tape, &db)?;
-            let f = tape.f;
-            let dcodes: Vec<f32> = (0..f * h)
-                .map(|i| self.scratch.dcodes_t[(i % h) * f + i / h])
-                .collect();
-            let dcodes = Tensor::<2>::from_data(TensorData::new(dcodes, [f, h]), &codes.device());
-            let term = (codes.clone() * dcodes).sum();
-            surrogate = Some(match surrogate {
-                Some(s) => s + term,
-                None => term,
-            });
+            self.encoder_backward(tape)?;
         }
-        let mut params = match surrogate {
-            Some(s) if s.is_tracked() => GradientsParams::from_grads(s.backward(), model),
-            _ => GradientsParams::new(),
-        };
+        let h = self.w.hidden;
         let g = &self.grads;
         let cols = |a: &Array2<f32>, from: usize, to: usize| {
             a.slice(s![.., from..to])
@@ -391,36 +466,49 @@ impl GraphStep {
                 .collect::<Vec<f32>>()
         };
         let parts = model.parts();
-        let mut put2 = |param: &Param<Tensor<2>>, v: Vec<f32>| {
-            let dims = param.val().dims();
-            let t = Tensor::<2>::from_data(TensorData::new(v, dims), &param.val().device());
-            params.register(param.id, t.inner());
-        };
-        put2(&parts.msg_src.weight, cols(&g.state_maps, 0, h));
-        put2(&parts.msg_dst.weight, cols(&g.state_maps, h, 2 * h));
-        put2(&parts.gru_state.weight, cols(&g.state_maps, 2 * h, 5 * h));
-        put2(
+        let p = &mut params;
+        register(p, &parts.msg_src.weight, cols(&g.state_maps, 0, h));
+        register(p, &parts.msg_dst.weight, cols(&g.state_maps, h, 2 * h));
+        register(
+            p,
+            &parts.gru_state.weight,
+            cols(&g.state_maps, 2 * h, 5 * h),
+        );
+        register(
+            p,
             &parts.gru_input.weight,
             g.gru_input.iter().copied().collect(),
         );
-        put2(
+        register(
+            p,
             &parts.sel_hidden.weight,
             g.sel_hidden.iter().copied().collect(),
         );
-        put2(&parts.sel_out.weight, g.sel_out.clone());
-        let mut put1 = |param: &Option<Param<Tensor<1>>>, v: Vec<f32>| {
-            if let Some(param) = param {
-                let dims = param.val().dims();
-                let t = Tensor::<1>::from_data(TensorData::new(v, dims), &param.val().device());
-                params.register(param.id, t.inner());
-            }
-        };
+        register(p, &parts.sel_out.weight, g.sel_out.clone());
         // `msg_src` has no bias; the messages' bias is `msg_dst`'s.
-        put1(&parts.msg_dst.bias, g.msg_bias.clone());
-        put1(&parts.gru_input.bias, g.input_bias.clone());
-        put1(&parts.gru_state.bias, g.state_bias.clone());
-        put1(&parts.sel_hidden.bias, g.sel_hidden_bias.clone());
-        put1(&parts.sel_out.bias, vec![g.sel_out_bias]);
+        register_bias(p, &parts.msg_dst.bias, &g.msg_bias);
+        register_bias(p, &parts.gru_input.bias, &g.input_bias);
+        register_bias(p, &parts.gru_state.bias, &g.state_bias);
+        register_bias(p, &parts.sel_hidden.bias, &g.sel_hidden_bias);
+        register_bias(p, &parts.sel_out.bias, &[g.sel_out_bias]);
+        // The encoder: burn's conv weights are `[C_out, C_in, 3, 3]`, the transpose of the
+        // `[9 C_in, C_out]` kernels (rows `(c, ky, kx)`).
+        match (model.deep_encoder(), model.descriptor_layer()) {
+            (Some(deep), _) => {
+                let (convs, proj) = deep.layers();
+                for (conv, (k, b)) in convs.iter().zip(&g.convs) {
+                    register(p, &conv.weight, k.t().iter().copied().collect());
+                    register_bias(p, &conv.bias, b);
+                }
+                register(p, &proj.weight, g.proj.iter().copied().collect());
+                register_bias(p, &proj.bias, &g.proj_bias);
+            }
+            (None, Some(lin)) => {
+                register(p, &lin.weight, g.proj.iter().copied().collect());
+                register_bias(p, &lin.bias, &g.proj_bias);
+            }
+            (None, None) => {}
+        }
         Ok(params)
     }
 
@@ -550,6 +638,128 @@ impl GraphStep {
         add_weight_grad(&tape.codes_t, &sc.dnode_maps, f, &mut g.state_maps)?;
         input_grad(&sc.dnode_maps, f, &w.state_maps, 1.0, &mut sc.dcodes_t)?;
         Ok(())
+    }
+
+    /// The node encoder's backward from `self.scratch.dcodes_t` (`[h, F]`, feature-major):
+    /// its weights' gradients added to `self.grads`.
+    fn encoder_backward(&mut self, tape: &Tape) -> Result<()> {
+        let f = tape.f;
+        let sc = &mut self.scratch;
+        let g = &mut self.grads;
+        // The projection (deep) or the descriptor map: `codes = x W + b`.
+        let x: &[f32] = match (&self.w.deep, &self.encoder) {
+            (Some(_), _) => &tape.encoder.pooled,
+            (None, EncoderWeights::Descriptor(..)) => &tape.rows_t,
+            (None, EncoderWeights::Deep) => return Ok(()),
+        };
+        add_weight_grad(x, &sc.dcodes_t, f, &mut g.proj)?;
+        for (gb, row) in g.proj_bias.iter_mut().zip(sc.dcodes_t.chunks_exact(f)) {
+            *gb += row.iter().sum::<f32>();
+        }
+        let Some(deep) = &self.w.deep else {
+            return Ok(());
+        };
+        let c_last = deep.proj.nrows();
+        ensure(&mut sc.dx, c_last * f);
+        input_grad(&sc.dcodes_t, f, &deep.proj, 0.0, &mut sc.dx)?;
+        // The pooling: every pixel of a map gets its mean's gradient over the area.
+        let [_, _, ho, wo] = tape.encoder.sizes[2];
+        let area = ho * wo;
+        sc.dout.clear();
+        sc.dout.extend(
+            part(&sc.dx, 0, c_last * f)?
+                .iter()
+                .flat_map(|&d| std::iter::repeat_n(d / area as f32, area)),
+        );
+        let leak = LEAK as f32;
+        for (l, (conv, (gk, gb))) in deep.convs.iter().zip(g.convs.iter_mut()).enumerate().rev() {
+            let (k_rows, c_out) = conv.kernel.dim();
+            let [hi, wi, ho, wo] = tape.encoder.sizes[l];
+            let m = f * ho * wo;
+            let out = part(&tape.encoder.outs[l], 0, c_out * m)?;
+            if sc.dout.len() != c_out * m {
+                return Err(shape_err("encoder map gradient", c_out * m, sc.dout.len()));
+            }
+            // Through the leaky ReLU (the output's sign is its input's).
+            for (d, &y) in sc.dout.iter_mut().zip(out) {
+                if y <= 0.0 {
+                    *d *= leak;
+                }
+            }
+            add_weight_grad(&tape.encoder.cols[l], &sc.dout, m, gk)?;
+            for (b, plane) in gb.iter_mut().zip(sc.dout.chunks_exact(m)) {
+                *b += plane.iter().sum::<f32>();
+            }
+            if l == 0 {
+                break;
+            }
+            ensure(&mut sc.dcols, k_rows * m);
+            input_grad(&sc.dout, m, &conv.kernel, 0.0, &mut sc.dcols)?;
+            let c_in = k_rows / 9;
+            sc.dx.clear();
+            sc.dx.resize(c_in * f * hi * wi, 0.0);
+            col2im(
+                part(&sc.dcols, 0, k_rows * m)?,
+                f,
+                (hi, wi),
+                (ho, wo),
+                &mut sc.dx,
+            );
+            std::mem::swap(&mut sc.dout, &mut sc.dx);
+        }
+        Ok(())
+    }
+}
+
+/// Registers `v` as the gradient of `param` (burn's layout and dims) in `params`.
+fn register<const D: usize>(params: &mut GradientsParams, param: &Param<Tensor<D>>, v: Vec<f32>) {
+    let value = param.val();
+    let t = Tensor::<D>::from_data(TensorData::new(v, value.dims()), &value.device());
+    params.register(param.id, t.inner());
+}
+
+/// [`register`] for an optional bias.
+fn register_bias(params: &mut GradientsParams, param: &Option<Param<Tensor<1>>>, v: &[f32]) {
+    if let Some(param) = param {
+        register(params, param, v.to_vec());
+    }
+}
+
+/// The transpose of `crate::fused::im2col`: the feature-major `[9 C, F Ho Wo]` window
+/// gradients added to the `[C, F, H, W]` maps' pixels they were read from.
+fn col2im(
+    dcols: &[f32],
+    f: usize,
+    (hi, wi): (usize, usize),
+    (ho, wo): (usize, usize),
+    dx: &mut [f32],
+) {
+    let plane = f * hi * wi;
+    let m = f * ho * wo;
+    for (c_rows, dx_c) in dcols.chunks_exact(9 * m).zip(dx.chunks_exact_mut(plane)) {
+        for (k, row) in c_rows.chunks_exact(m).enumerate() {
+            let (ky, kx) = (k / 3, k % 3);
+            for (row_f, dx_f) in row
+                .chunks_exact(ho * wo)
+                .zip(dx_c.chunks_exact_mut(hi * wi))
+            {
+                for (oy, out_row) in row_f.chunks_exact(wo).enumerate() {
+                    let iy = (2 * oy + ky).wrapping_sub(1);
+                    if iy >= hi {
+                        continue;
+                    }
+                    let Some(in_row) = dx_f.get_mut(iy * wi..iy * wi + wi) else {
+                        continue;
+                    };
+                    for (ox, &v) in out_row.iter().enumerate() {
+                        let ix = (2 * ox + kx).wrapping_sub(1);
+                        if let Some(x) = in_row.get_mut(ix) {
+                            *x += v;
+                        }
+                    }
+                }
+            }
+        }
     }
 }
 
@@ -813,9 +1023,7 @@ mod tests {
             let mut tapes: Vec<Tape> = (0..2).map(|_| Tape::default()).collect();
             let mut total = None;
             for ((p, (c, e)), tape) in frames.iter().zip(&weights).zip(tapes.iter_mut()) {
-                let b = step
-                    .forward(&model, &p.tensors, &p.positions, tape)
-                    .unwrap();
+                let b = step.forward(&p.tensors, &p.positions, tape).unwrap();
                 let b_ref = to_vec(model.forward(&p.tensors).unwrap().b).unwrap();
                 let b_val = to_vec(b.clone()).unwrap();
                 assert!(b_val.iter().zip(&b_ref).all(|(x, y)| (x - y).abs() < 1e-4));

@@ -929,10 +929,10 @@ pub fn train(
             for (&t, tape) in frames.iter().zip(tapes.iter_mut()) {
                 let frame = &p.frames[t];
                 let b = if turn == 0 {
-                    graph.forward(&model, &frame.tensors, &frame.positions, tape)?
+                    graph.forward(&frame.tensors, &frame.positions, tape)?
                 } else {
                     let turned = frame.tensors.dihedral(turn);
-                    graph.forward(&model, &turned, &frame.positions, tape)?
+                    graph.forward(&turned, &frame.positions, tape)?
                 };
                 let g = softmax(b.clone(), 0);
                 // The frame's weighted error (the thesis form only).
@@ -1053,10 +1053,7 @@ pub fn train(
                 let tg = n - 1 - goal_rng.random_range(0..tail);
                 let frame = &p.frames[tg];
                 let tape = &mut tapes[frames.len()];
-                let g = softmax(
-                    graph.forward(&model, &frame.tensors, &frame.positions, tape)?,
-                    0,
-                );
+                let g = softmax(graph.forward(&frame.tensors, &frame.positions, tape)?, 0);
                 // The goal term weighs the plain error norms whatever the score compares.
                 let norms = float_tensor(&p.frames[tg].norms, &device);
                 let scale = 1.0 / f64::from(norms.clone().mean().into_scalar::<f32>()).max(1e-9);

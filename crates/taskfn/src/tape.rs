@@ -711,6 +711,20 @@ impl GraphStep {
     }
 }
 
+/// `sum v` in eight interleaved partial sums (a fixed order, so deterministic; vectorises,
+/// which one running sum does not).
+fn sum_f32(v: &[f32]) -> f32 {
+    let mut lanes = [0.0f32; 8];
+    let chunks = v.chunks_exact(8);
+    let rest: f32 = chunks.remainder().iter().sum();
+    for c in chunks {
+        for (l, &x) in lanes.iter_mut().zip(c) {
+            *l += x;
+        }
+    }
+    lanes.iter().sum::<f32>() + rest
+}
+
 /// Registers `v` as the gradient of `param` (burn's layout and dims) in `params`.
 fn register<const D: usize>(params: &mut GradientsParams, param: &Param<Tensor<D>>, v: Vec<f32>) {
     let value = param.val();
@@ -815,26 +829,27 @@ fn gru_backward(
             part_mut(dgh_u, at, rows)?,
             part_mut(dgh_n, at, rows)?,
         );
-        let (mut s_r, mut s_u, mut s_n, mut s_hn) = (0.0f32, 0.0f32, 0.0f32, 0.0f32);
-        for i in 0..rows {
-            let (r, u, n, d) = (r[i], u[i], nn[i], dh[i]);
+        // Zipped slices (no bounds checks) so the loop vectorises; the gate-bias sums after.
+        for ((((dgr, dgu), (dgn, dhn)), (dh, &hp)), (((&r, &u), &n), &ghn)) in dgr
+            .iter_mut()
+            .zip(dgu.iter_mut())
+            .zip(dgn.iter_mut().zip(dhn.iter_mut()))
+            .zip(dh.iter_mut().zip(hp))
+            .zip(r.iter().zip(u).zip(nn).zip(gh_n))
+        {
+            let d = *dh;
             let dn = d * (1.0 - u);
-            let du = d * (hp[i] - n);
+            let du = d * (hp - n);
             let a_n = dn * (1.0 - n * n);
-            let a_r = a_n * (gh_n[i] + b_hn) * r * (1.0 - r);
-            let a_u = du * u * (1.0 - u);
-            dgr[i] = a_r;
-            dgu[i] = a_u;
-            dgn[i] = a_n;
-            dhr[i] = a_r;
-            dhu[i] = a_u;
-            dhn[i] = a_n * r;
-            dh[i] = d * u;
-            s_r += a_r;
-            s_u += a_u;
-            s_n += a_n;
-            s_hn += a_n * r;
+            *dgr = a_n * (ghn + b_hn) * r * (1.0 - r);
+            *dgu = du * u * (1.0 - u);
+            *dgn = a_n;
+            *dhn = a_n * r;
+            *dh = d * u;
         }
+        dhr.copy_from_slice(dgr);
+        dhu.copy_from_slice(dgu);
+        let (s_r, s_u, s_n, s_hn) = (sum_f32(dgr), sum_f32(dgu), sum_f32(dgn), sum_f32(dhn));
         g.input_bias[c] += s_r;
         g.input_bias[h + c] += s_u;
         g.input_bias[2 * h + c] += s_n;
@@ -864,7 +879,6 @@ fn messages_backward(
     let (dsrc, ddst) = dmaps.split_at_mut(h * rows);
     for c in 0..h {
         let b = bias[c];
-        let mut sum = 0.0f32;
         for (p, nbrs) in neighbours.iter().enumerate() {
             let at_p = c * rows + p * t;
             let dst = part(maps, (h + c) * rows + p * t, t)?;
@@ -877,15 +891,14 @@ fn messages_backward(
                 for ((((ds, dd), &s), &d), &g) in
                     ds.iter_mut().zip(dd.iter_mut()).zip(src).zip(dst).zip(dm)
                 {
-                    let on = s + (d + b) > 0.0;
-                    let v = if on { g } else { 0.0 };
+                    let v = if s + (d + b) > 0.0 { g } else { 0.0 };
                     *ds += v;
                     *dd += v;
-                    sum += v;
                 }
             }
         }
-        dbias[c] += sum;
+        // Every message's gradient reached its destination once: the bias's is their sum.
+        dbias[c] += sum_f32(part(ddst, c * rows, rows)?);
     }
     Ok(())
 }

@@ -1068,4 +1068,56 @@ mod tests {
             }
         }
     }
+
+    #[test]
+    fn taped_forward_refuses_inconsistent_inputs() {
+        let device = DeviceChoice::Flex.autodiff();
+        let sift = TaskFnConfig::new(ConstraintKind::PointToPoint, EncoderKind::Sift, 6, 9)
+            .with_hidden(8)
+            .with_layers(2);
+        let deep = TaskFnConfig::new(ConstraintKind::PointToPoint, EncoderKind::Deep, 400, 9)
+            .with_hidden(8)
+            .with_layers(2);
+        let frame = FrameInput {
+            feature_settings: 9,
+            points: (0..4)
+                .map(|i| Point::new(0.1 * i as f64, 0.2).unwrap())
+                .collect(),
+            segments: vec![],
+            rows: NodeRows {
+                dim: 6,
+                values: (0..24).map(|v| v as f32 / 24.0).collect(),
+            },
+        };
+        let prepared = prepare(&sift, &frame, &device).unwrap();
+        let mut tape = Tape::default();
+        // Descriptor rows given to a deep-encoder model.
+        let mut step = GraphStep::new(&TaskFnModel::new(&deep, 1, &device)).unwrap();
+        let err = step
+            .forward(&prepared.tensors, &prepared.positions, &mut tape)
+            .unwrap_err();
+        assert!(matches!(err, Error::EncoderInput { .. }), "{err}");
+        // A node row past the frame's rows, and a position list of the wrong length.
+        let model = TaskFnModel::new(&sift, 1, &device);
+        let mut step = GraphStep::new(&model).unwrap();
+        let mut bad = prepared.positions.clone();
+        bad[1][0] = 4;
+        let err = step
+            .forward(&prepared.tensors, &bad, &mut tape)
+            .unwrap_err();
+        assert!(matches!(err, Error::LengthMismatch { .. }), "{err}");
+        bad[1].pop();
+        let err = step
+            .forward(&prepared.tensors, &bad, &mut tape)
+            .unwrap_err();
+        assert!(matches!(err, Error::LengthMismatch { .. }), "{err}");
+        // The consistent frame runs, and gives burn's forward's six `b`.
+        let b = step
+            .forward(&prepared.tensors, &prepared.positions, &mut tape)
+            .unwrap();
+        assert_eq!(tape.len(), 6);
+        let want = to_vec(model.forward(&prepared.tensors).unwrap().b).unwrap();
+        let have = to_vec(b).unwrap();
+        assert!(have.iter().zip(&want).all(|(x, y)| (x - y).abs() < 1e-4));
+    }
 }

@@ -1120,4 +1120,47 @@ mod tests {
         let have = to_vec(b).unwrap();
         assert!(have.iter().zip(&want).all(|(x, y)| (x - y).abs() < 1e-4));
     }
+
+    #[test]
+    fn thesis_sizes_train() {
+        // K = 5, hidden 512 (thesis 5.5): one step's forward and backward run and reach
+        // every parameter.
+        let device = DeviceChoice::Flex.autodiff();
+        let config = TaskFnConfig::new(ConstraintKind::PointToPoint, EncoderKind::Deep, 400, 0)
+            .with_hidden(512)
+            .with_layers(5);
+        let model = TaskFnModel::new(&config, 1, &device);
+        let mut data = ChaCha8Rng::seed_from_u64(3);
+        let frame = FrameInput {
+            feature_settings: 0,
+            points: (0..4)
+                .map(|i| Point::new(0.1 * i as f64, 0.0).unwrap())
+                .collect(),
+            segments: vec![],
+            rows: NodeRows {
+                dim: 400,
+                values: (0..1600).map(|_| data.random::<f32>()).collect(),
+            },
+        };
+        let prepared = prepare(&config, &frame, &device).unwrap();
+        let mut step = GraphStep::new(&model).unwrap();
+        let mut tape = Tape::default();
+        let b = step
+            .forward(&prepared.tensors, &prepared.positions, &mut tape)
+            .unwrap();
+        let e = Tensor::<1>::from_data(
+            TensorData::new(vec![1.0f32, 0.0, 2.0, 0.5, 0.1, 3.0], [6]),
+            &device,
+        );
+        let grads = (softmax(b, 0) * e).sum().backward();
+        let got = step
+            .backward(&model, &grads, std::slice::from_ref(&tape))
+            .unwrap();
+        let mut ids = Ids(Vec::new());
+        model.visit(&mut ids);
+        for (id, rank) in ids.0 {
+            let g = grad_values(&got, id, rank).unwrap();
+            assert!(g.iter().all(|v| v.is_finite()));
+        }
+    }
 }

@@ -917,6 +917,11 @@ pub fn train(
                 step,
                 global_step,
             };
+            // A non-finite code, logit or gradient in the network is this step's failure too.
+            let taped = |e: geotask_taskfn::Error| match e {
+                geotask_taskfn::Error::NonFinite { .. } => non_finite(),
+                other => Error::TaskFn(other),
+            };
             // The window's frames: outputs, softmax weights, weighted errors, top-p.
             let mut outs = Vec::with_capacity(len + 1);
             // One dihedral element for the whole window, drawn every step (augmentation).
@@ -929,10 +934,14 @@ pub fn train(
             for (&t, tape) in frames.iter().zip(tapes.iter_mut()) {
                 let frame = &p.frames[t];
                 let b = if turn == 0 {
-                    graph.forward(&frame.tensors, &frame.positions, tape)?
+                    graph
+                        .forward(&frame.tensors, &frame.positions, tape)
+                        .map_err(taped)?
                 } else {
                     let turned = frame.tensors.dihedral(turn);
-                    graph.forward(&turned, &frame.positions, tape)?
+                    graph
+                        .forward(&turned, &frame.positions, tape)
+                        .map_err(taped)?
                 };
                 let g = softmax(b.clone(), 0);
                 // The frame's weighted error (the thesis form only).
@@ -1053,7 +1062,10 @@ pub fn train(
                 let tg = n - 1 - goal_rng.random_range(0..tail);
                 let frame = &p.frames[tg];
                 let tape = &mut tapes[frames.len()];
-                let g = softmax(graph.forward(&frame.tensors, &frame.positions, tape)?, 0);
+                let b = graph
+                    .forward(&frame.tensors, &frame.positions, tape)
+                    .map_err(taped)?;
+                let g = softmax(b, 0);
                 // The goal term weighs the plain error norms whatever the score compares.
                 let norms = float_tensor(&p.frames[tg].norms, &device);
                 let scale = 1.0 / f64::from(norms.clone().mean().into_scalar::<f32>()).max(1e-9);
@@ -1069,7 +1081,9 @@ pub fn train(
             }
             sums[1] += loss_val * len as f64;
             let used = frames.len() + usize::from(params.goal_weight > 0.0);
-            let grads = graph.backward(&model, &loss.backward(), &tapes[..used])?;
+            let grads = graph
+                .backward(&model, &loss.backward(), &tapes[..used])
+                .map_err(taped)?;
             model = optim.step(params.learning_rate, model, grads);
             state.steps += 1;
             if let Some(bar) = &bar {
@@ -1837,6 +1851,31 @@ mod tests {
                 .unwrap()
                 .join("model.bpk")
                 .exists()
+        );
+        // Descriptor rows that overflow the encoder's codes stop the step the same way.
+        let mut huge = demo.clone();
+        for frame in &mut huge.frames {
+            for v in &mut frame.rows.values {
+                *v = 3e38;
+            }
+        }
+        let err = train(
+            std::slice::from_ref(&huge),
+            small_config(sp.dim),
+            &small_params(1),
+            &options(out.clone(), false),
+        )
+        .unwrap_err();
+        assert!(
+            matches!(
+                err,
+                Error::NonFiniteLoss {
+                    epoch: 0,
+                    step: 0,
+                    ..
+                }
+            ),
+            "{err}"
         );
         std::fs::remove_dir_all(&out).unwrap();
     }

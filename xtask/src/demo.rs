@@ -148,6 +148,7 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
         beta: 100.0,
         score: geotask_trainers::vgsil::ScoreForm::default(),
         error: geotask_trainers::vgsil::ErrorScale::default(),
+        log_floor: geotask_trainers::VgsIlParams::default().log_floor,
         span: 1,
         rsw_lambda: 0.1,
         gcr_alpha: 1.0,
@@ -155,6 +156,8 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
         augment: false,
         tail_share: 1.0,
         tilt: 0.05,
+        warmup_keypoints: 0,
+        warmup_epochs: 0,
         goal_weight: 0.0,
         features: crate::train::FeatureArgs {
             max_keypoints: 30,
@@ -162,6 +165,7 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
             selection: geotask_trainers::cache::KeypointSelection::default(),
         },
         cache: None,
+        probe: false,
         out: model_dir.clone(),
     })
     .context("training")?;

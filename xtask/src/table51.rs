@@ -308,6 +308,7 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
                             args.score
                         },
                         error: args.error,
+                        log_floor: geotask_trainers::VgsIlParams::default().log_floor,
                         span: args.span,
                         rsw_lambda: 0.1,
                         gcr_alpha: args.gcr_alpha,
@@ -315,6 +316,8 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
                         augment: args.augment,
                         tail_share: 1.0,
                         tilt: args.tilt,
+                        warmup_keypoints: 0,
+                        warmup_epochs: 0,
                         goal_weight: args.goal_weight,
                         features: crate::train::FeatureArgs {
                             max_keypoints: args.max_keypoints,
@@ -322,6 +325,7 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
                             selection: args.selection,
                         },
                         cache: None,
+                        probe: false,
                         out: run_dir.clone(),
                     })
                     .with_context(|| format!("training {}", run_dir.display()))?

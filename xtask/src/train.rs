@@ -69,6 +69,9 @@ pub struct Args {
     /// Longest gap in frames of a scored transition (1 = consecutive frames, the thesis's).
     #[arg(long, default_value_t = 1)]
     pub span: usize,
+    /// Floor added to a norm before the log of `--error log` (normalised units).
+    #[arg(long, default_value_t = 0.005)]
+    pub log_floor: f64,
     /// RSW weight lambda (thesis: 0.1).
     #[arg(long, default_value_t = 0.1)]
     pub rsw_lambda: f64,
@@ -94,6 +97,13 @@ pub struct Args {
     /// the objective itself; default 0.05, measured: docs/LEARNING.md).
     #[arg(long, default_value_t = 0.05)]
     pub tilt: f64,
+    /// Keypoint warm-up: in the first `--warmup-epochs` epochs score only the instances among
+    /// each frame's first N keypoints (0 = off).
+    #[arg(long, default_value_t = 0)]
+    pub warmup_keypoints: usize,
+    /// Epochs of the keypoint warm-up.
+    #[arg(long, default_value_t = 0)]
+    pub warmup_epochs: usize,
     /// Which candidates a frame offers.
     #[command(flatten)]
     pub features: FeatureArgs,
@@ -101,6 +111,10 @@ pub struct Args {
     #[arg(long)]
     pub cache: Option<PathBuf>,
     /// Run directory.
+    /// Diagnostic: load the simulator's ground truth (not trained on) and log per epoch, on
+    /// stderr, how the tracked objective and the weights treat the correct instances.
+    #[arg(long)]
+    pub probe: bool,
     #[arg(long)]
     pub out: PathBuf,
 }
@@ -191,7 +205,7 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
             let v = load_video(&path, &settings, &cache_dir)
                 .with_context(|| format!("loading {}", path.display()))?;
             cached += usize::from(v.cached);
-            let truth = if args.score == ScoreForm::Oracle {
+            let truth = if args.score == ScoreForm::Oracle || args.probe {
                 oracle_truth(&v, args.constraint, &args.features).with_context(|| {
                     format!("{}: ground truth for --score oracle", path.display())
                 })?
@@ -224,6 +238,7 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
         beta: args.beta,
         score: args.score,
         error: args.error,
+        log_floor: args.log_floor,
         span: args.span,
         rsw_lambda: args.rsw_lambda,
         gcr_alpha: args.gcr_alpha,
@@ -231,6 +246,8 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
         augment: args.augment,
         tail_share: args.tail_share,
         tilt: args.tilt,
+        warmup_keypoints: args.warmup_keypoints,
+        warmup_epochs: args.warmup_epochs,
         goal_weight: args.goal_weight,
         ..VgsIlParams::default()
     };

@@ -212,6 +212,16 @@ pub struct VgsIlParams {
     /// field means 0.
     #[serde(default)]
     pub tilt: f64,
+    /// Keypoint warm-up of the expected forms (`Expected`, `Tracked`, `ToGoal`): in the first
+    /// `warmup_epochs` epochs only the instances among each frame's first `warmup_keypoints`
+    /// keypoints (the spread selection lists them best of every grid cell first, so these are
+    /// the candidates of a smaller `max_keypoints`) are scored; then all. See
+    /// docs/LEARNING.md, "Session 6". A params file without the fields means off.
+    #[serde(default)]
+    pub warmup_keypoints: usize,
+    /// Epochs of the keypoint warm-up (0: off).
+    #[serde(default)]
+    pub warmup_epochs: usize,
     /// Share of each demo's frames, counted back from its end, whose transitions are trained
     /// on (default 1: all).
     #[serde(default = "one")]
@@ -277,6 +287,8 @@ impl Default for VgsIlParams {
             augment: false,
             tail_share: 1.0,
             tilt: 0.05,
+            warmup_keypoints: 0,
+            warmup_epochs: 0,
             correspondence: Correspondence::Flow,
             inmaxent: InMaxEnt::default(),
             estimator: PartitionEstimator::MonteCarlo { samples: 64 },
@@ -642,6 +654,8 @@ struct Prepared {
     gcr: Vec<Option<(Tensor<1, Int>, Tensor<1, Int>)>>,
     /// Per frame: the instances ground truth calls correct (oracle only), if any.
     truth: Vec<Option<Tensor<1, Int>>>,
+    /// Per frame: the same instances as indices (empty: unknown); the probe's only.
+    truth_ids: Vec<Vec<usize>>,
     /// Per frame t before the last (to-goal only): every instance's mean fall per frame of
     /// the compared error from t to the last frame, if the demo carries flow.
     to_goal: Vec<Option<Vec<f64>>>,
@@ -740,9 +754,13 @@ fn prepare_demos(
                     })
                 })
                 .collect::<Result<Vec<_>>>()?;
+            let truth_ids = (0..frames.len())
+                .map(|t| demo.truth.get(t).cloned().unwrap_or_default())
+                .collect();
             Ok(Prepared {
                 to_goal,
                 truth,
+                truth_ids,
                 frames,
                 errors,
                 pairs,
@@ -898,6 +916,7 @@ pub fn train(
         let mut goal_rng = epoch_rng(params.seed, epoch, 3);
         let mut aug_rng = epoch_rng(params.seed, epoch, 4);
         let mut sums = [0.0f64; 6];
+        let mut probe = [0.0f64; PROBE];
         let mut count = 0usize;
         for (step, (d, frames)) in order.iter().enumerate() {
             let p = &data[*d];
@@ -931,14 +950,14 @@ pub fn train(
                 let b = to_vec(o.b.clone().detach()).map_err(|_| non_finite())?;
                 let top = int_tensor(&top_indices(&b, top_p), &device);
                 let rsw_t = rsw(g.clone(), top);
-                outs.push((o, g, e, rsw_t));
+                outs.push((o, g, e, rsw_t, b));
             }
             let mut terms: Vec<Tensor<1>> = Vec::with_capacity(len);
             let zero = Tensor::<1>::zeros([1], &device);
             for k in 0..len {
                 let (t, t_next) = (frames[k], frames[k + 1]);
-                let (oa, ga, ea, rsw_a) = &outs[k];
-                let (ob, _, eb, rsw_b) = &outs[k + 1];
+                let (oa, ga, ea, rsw_a, ba) = &outs[k];
+                let (ob, _, eb, rsw_b, _) = &outs[k + 1];
                 // Correspondences (matched score, GCR) are known between consecutive frames.
                 let corr = if t_next == t + 1 { &p.gcr[t] } else { &None };
                 // The transition's score term, with its objective and score values.
@@ -969,6 +988,29 @@ pub fn train(
                                 )
                             }),
                             _ => None,
+                        };
+                        // The keypoint warm-up: only the instances of the frame's first
+                        // `warmup_keypoints` keypoints are scored in the first epochs.
+                        let scored = match scored {
+                            Some((falls, b)) if epoch < params.warmup_epochs => {
+                                let ids: Vec<usize> = match params.score {
+                                    ScoreForm::Tracked => p.flowed[t]
+                                        .as_ref()
+                                        .map(|(f, _)| f.iter().map(|x| x.0).collect())
+                                        .unwrap_or_default(),
+                                    ScoreForm::Expected => p.pairs[t].iter().map(|x| x.0).collect(),
+                                    _ => (0..falls.len()).collect(),
+                                };
+                                warm_restrict(
+                                    &p.frames[t].space,
+                                    params.warmup_keypoints,
+                                    &ids,
+                                    &falls,
+                                    b,
+                                    &device,
+                                )
+                            }
+                            other => other,
                         };
                         match scored {
                             Some((falls, b)) => expected_term(params, &falls, b, &device)
@@ -1015,6 +1057,28 @@ pub fn train(
                         (r * (-obj.grad), obj.value, r_val)
                     }
                 };
+                if !p.truth_ids[t].is_empty()
+                    && t_next == t + 1
+                    && params.score != ScoreForm::Oracle
+                {
+                    if let Some((f, _)) = &p.flowed[t] {
+                        let falls: Vec<f64> = f.iter().map(|&(j, e)| p.errors[t][j] - e).collect();
+                        let ids: Vec<usize> = f.iter().map(|x| x.0).collect();
+                        if let Some(v) = probe_transition(
+                            params,
+                            &falls,
+                            &ids,
+                            ba,
+                            &p.truth_ids[t],
+                            &p.frames[t].norms,
+                            (&p.pairs[t], &p.errors[t], &p.errors[t + 1]),
+                        )? {
+                            for (s, x) in probe.iter_mut().zip(v) {
+                                *s += x;
+                            }
+                        }
+                    }
+                }
                 let rsw_t = (rsw_a.clone() + rsw_b.clone()) * 0.5;
                 let rsw_val = f64::from(rsw_t.clone().into_scalar::<f32>());
                 term = term + rsw_t * lambda;
@@ -1076,6 +1140,30 @@ pub fn train(
             top1_weight: sums[4] / n,
             gcr: sums[5] / n,
         };
+        if probe[0] > 0.0 {
+            let n = probe[0];
+            eprintln!(
+                "probe epoch {epoch}: {} transitions, N {:.0}; L truth {:.4} top1 {:.4}; truth g {:.4} w {:.4}; top1 is truth {:.3}; truth is best {:.3}; uniform w {:.4} share {:.4}; norm top1 {:.4} truth {:.4}; corresponded: top1 {:.0} tracked L {:.4} detected L {:.4}, truth {:.0} tracked L {:.4} detected L {:.4}",
+                n,
+                probe[9] / n,
+                probe[1] / n,
+                probe[2] / n,
+                probe[3] / n,
+                probe[4] / n,
+                probe[5] / n,
+                probe[6] / n,
+                probe[7] / n,
+                probe[8] / n,
+                probe[10] / n,
+                probe[11] / n,
+                probe[12],
+                probe[13] / probe[12].max(1.0),
+                probe[14] / probe[12].max(1.0),
+                probe[15],
+                probe[16] / probe[15].max(1.0),
+                probe[17] / probe[15].max(1.0)
+            );
+        }
         if stats.objective > state.best_objective + params.min_delta {
             state.best_objective = stats.objective;
             state.since_best = 0;
@@ -1159,6 +1247,157 @@ fn expected_term(
         (g * float_tensor(&objs, device)).sum().neg()
     };
     Ok((term, obj, r))
+}
+
+/// Whether instance `j` of `space` joins only keypoints among the frame's first
+/// `keypoints` (segments always count): the instances the keypoint warm-up scores.
+pub fn warm_admits(space: &geotask_geometry::AdmissibleSpace, j: usize, keypoints: usize) -> bool {
+    let Some(&[a, b]) = space.pairs().get(j) else {
+        return false;
+    };
+    match space.kind() {
+        geotask_geometry::ConstraintKind::PointToPoint => {
+            usize::from(a) < keypoints && usize::from(b) < keypoints
+        }
+        geotask_geometry::ConstraintKind::PointToLine => usize::from(a) < keypoints,
+        geotask_geometry::ConstraintKind::LineToLine => true,
+    }
+}
+
+/// The scored instances `ids` (with their `falls` and logits `b`) cut to those
+/// [`warm_admits`] keeps; `None` if none is left.
+fn warm_restrict<'a>(
+    space: &geotask_geometry::AdmissibleSpace,
+    keypoints: usize,
+    ids: &[usize],
+    falls: &[f64],
+    b: Tensor<1>,
+    device: &Device,
+) -> Option<(Cow<'a, [f64]>, Tensor<1>)> {
+    let keep: Vec<usize> = (0..ids.len().min(falls.len()))
+        .filter(|&k| warm_admits(space, ids[k], keypoints))
+        .collect();
+    if keep.is_empty() {
+        return None;
+    }
+    if keep.len() == falls.len() {
+        return Some((Cow::Owned(falls.to_vec()), b));
+    }
+    let kept_falls: Vec<f64> = keep.iter().map(|&k| falls[k]).collect();
+    Some((
+        Cow::Owned(kept_falls),
+        b.select(0, int_tensor(&keep, device)),
+    ))
+}
+
+const PROBE: usize = 18;
+
+/// Diagnostic of one tracked transition against ground truth (`truth`: the frame's correct
+/// instances): `[1, mean L of the tracked correct instances, L of the tracked top-1 by b, the
+/// correct instances' softmax weight g, their tilted posterior weight w, top-1 correct,
+/// a correct instance earns the most, their tilted weight under uniform g, their uniform
+/// share, instances scored]`; `None` if no correct instance is tracked.
+fn probe_transition(
+    params: &VgsIlParams,
+    falls: &[f64],
+    ids: &[usize],
+    b: &[f32],
+    truth: &[usize],
+    norms: &[f64],
+    (pairs, err_t, err_next): (&[(usize, usize)], &[f64], &[f64]),
+) -> Result<Option<[f64; PROBE]>> {
+    let is_truth: Vec<bool> = ids.iter().map(|j| truth.contains(j)).collect();
+    let n_truth = is_truth.iter().filter(|&&x| x).count();
+    if n_truth == 0 {
+        return Ok(None);
+    }
+    let mut objs = Vec::with_capacity(falls.len());
+    for &fall in falls {
+        let r = (params.beta * fall / 2.0).tanh();
+        objs.push(params.inmaxent.closed_form(r.clamp(-1.0, 1.0))?.value);
+    }
+    let bs: Vec<f64> = ids.iter().map(|&j| f64::from(b[j])).collect();
+    let tau = if params.tilt > 0.0 { params.tilt } else { 0.05 };
+    let softmax_of = |x: &[f64]| {
+        let m = x.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let e: Vec<f64> = x.iter().map(|v| (v - m).exp()).collect();
+        let z: f64 = e.iter().sum();
+        e.into_iter().map(|v| v / z).collect::<Vec<f64>>()
+    };
+    let g = softmax_of(&bs);
+    let tilted: Vec<f64> = bs.iter().zip(&objs).map(|(b, o)| b + o / tau).collect();
+    let w = softmax_of(&tilted);
+    let u: Vec<f64> = objs.iter().map(|o| o / tau).collect();
+    let wu = softmax_of(&u);
+    let mass = |v: &[f64]| -> f64 { v.iter().zip(&is_truth).filter(|x| *x.1).map(|x| x.0).sum() };
+    let top = (0..bs.len())
+        .max_by(|&a, &c| bs[a].total_cmp(&bs[c]))
+        .unwrap_or(0);
+    let best = (0..objs.len())
+        .max_by(|&a, &c| objs[a].total_cmp(&objs[c]))
+        .unwrap_or(0);
+    let l_truth = objs
+        .iter()
+        .zip(&is_truth)
+        .filter(|x| *x.1)
+        .map(|x| x.0)
+        .sum::<f64>()
+        / n_truth as f64;
+    let l_of = |fall: f64| -> Result<f64> {
+        Ok(params
+            .inmaxent
+            .closed_form((params.beta * fall / 2.0).tanh().clamp(-1.0, 1.0))?
+            .value)
+    };
+    let detected = |k: usize| {
+        pairs
+            .iter()
+            .find(|x| x.0 == ids[k])
+            .map(|&(i, j)| err_t[i] - err_next[j])
+    };
+    let mut extra = [0.0; 6];
+    if let Some(f) = detected(top) {
+        extra[0] = 1.0;
+        extra[1] = objs[top];
+        extra[2] = l_of(f)?;
+    }
+    for k in (0..ids.len()).filter(|&k| is_truth[k]) {
+        if let Some(f) = detected(k) {
+            extra[3] += 1.0;
+            extra[4] += objs[k];
+            extra[5] += l_of(f)?;
+        }
+    }
+    if extra[3] > 0.0 {
+        extra[4] /= extra[3];
+        extra[5] /= extra[3];
+        extra[3] = 1.0;
+    }
+    Ok(Some([
+        1.0,
+        l_truth,
+        objs[top],
+        mass(&g),
+        mass(&w),
+        f64::from(u8::from(is_truth[top])),
+        f64::from(u8::from(is_truth[best])),
+        mass(&wu),
+        n_truth as f64 / ids.len() as f64,
+        ids.len() as f64,
+        norms[ids[top]],
+        ids.iter()
+            .zip(&is_truth)
+            .filter(|x| *x.1)
+            .map(|x| norms[*x.0])
+            .sum::<f64>()
+            / n_truth as f64,
+        extra[0],
+        extra[1],
+        extra[2],
+        extra[3],
+        extra[4],
+        extra[5],
+    ]))
 }
 
 /// `ln sum_i exp(a_i)` of a `[n]` tensor as `[1]`, shifted by its (detached) maximum.
@@ -1459,6 +1698,37 @@ mod tests {
             .validate()
             .is_err()
         );
+    }
+
+    #[test]
+    fn the_keypoint_warm_up_scores_the_first_keypoints_only() {
+        let params = geotask_geometry::AdmissibleParams::new(60, 64).unwrap();
+        let pp = AdmissibleSpace::build(ConstraintKind::PointToPoint, 4, 0, &params);
+        // Pairs of 4 keypoints: [0,1] [0,2] [0,3] [1,2] [1,3] [2,3]; the first 3 keypoints
+        // admit the three pairs without keypoint 3.
+        let admitted: Vec<bool> = (0..pp.len()).map(|j| warm_admits(&pp, j, 3)).collect();
+        assert_eq!(admitted, [true, true, false, true, false, false]);
+        assert!((0..pp.len()).all(|j| warm_admits(&pp, j, 4)));
+        assert!(
+            !warm_admits(&pp, pp.len(), 4),
+            "an instance outside the space"
+        );
+        let pl = AdmissibleSpace::build(ConstraintKind::PointToLine, 3, 2, &params);
+        assert_eq!(
+            (0..pl.len()).filter(|&j| warm_admits(&pl, j, 1)).count(),
+            2,
+            "keypoint 0 with either segment"
+        );
+        let ll = AdmissibleSpace::build(ConstraintKind::LineToLine, 0, 3, &params);
+        assert!((0..ll.len()).all(|j| warm_admits(&ll, j, 0)));
+        // The cut keeps each admitted instance's fall with its own logit.
+        let ids = [5, 3, 0, 2];
+        let falls = [0.5, 0.3, 0.0, 0.2];
+        let (kept, b) =
+            warm_restrict(&pp, 3, &ids, &falls, t1(&[5.0, 3.0, 0.0, 2.0]), &dev()).unwrap();
+        assert_eq!(kept.as_ref(), &[0.3, 0.0]);
+        assert_eq!(to_vec(b).unwrap(), vec![3.0, 0.0]);
+        assert!(warm_restrict(&pp, 2, &[5, 4], &[0.1, 0.2], t1(&[0.0, 1.0]), &dev()).is_none());
     }
 
     #[test]

@@ -156,8 +156,8 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
         augment: false,
         tail_share: 1.0,
         tilt: 0.05,
-        warmup_keypoints: 0,
-        warmup_epochs: 0,
+        warmup_keypoints: geotask_trainers::VgsIlParams::default().warmup_keypoints,
+        warmup_epochs: geotask_trainers::VgsIlParams::default().warmup_epochs,
         goal_weight: 0.0,
         features: crate::train::FeatureArgs {
             max_keypoints: 30,
@@ -166,6 +166,7 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
         },
         cache: None,
         probe: false,
+        init: None,
         out: model_dir.clone(),
     })
     .context("training")?;

@@ -316,8 +316,8 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
                         augment: args.augment,
                         tail_share: 1.0,
                         tilt: args.tilt,
-                        warmup_keypoints: 0,
-                        warmup_epochs: 0,
+                        warmup_keypoints: geotask_trainers::VgsIlParams::default().warmup_keypoints,
+                        warmup_epochs: geotask_trainers::VgsIlParams::default().warmup_epochs,
                         goal_weight: args.goal_weight,
                         features: crate::train::FeatureArgs {
                             max_keypoints: args.max_keypoints,
@@ -326,6 +326,7 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
                         },
                         cache: None,
                         probe: false,
+                        init: None,
                         out: run_dir.clone(),
                     })
                     .with_context(|| format!("training {}", run_dir.display()))?

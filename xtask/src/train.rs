@@ -98,11 +98,12 @@ pub struct Args {
     #[arg(long, default_value_t = 0.05)]
     pub tilt: f64,
     /// Keypoint warm-up: in the first `--warmup-epochs` epochs score only the instances among
-    /// each frame's first N keypoints (0 = off).
-    #[arg(long, default_value_t = 0)]
+    /// each frame's first N keypoints (the candidates of `--max-keypoints N`; a no-op at
+    /// `--max-keypoints` <= N; default 40, measured: docs/LEARNING.md)
+    #[arg(long, default_value_t = 40)]
     pub warmup_keypoints: usize,
-    /// Epochs of the keypoint warm-up.
-    #[arg(long, default_value_t = 0)]
+    /// Epochs of the keypoint warm-up (0 = off)
+    #[arg(long, default_value_t = 10)]
     pub warmup_epochs: usize,
     /// Which candidates a frame offers.
     #[command(flatten)]
@@ -115,6 +116,10 @@ pub struct Args {
     /// stderr, how the tracked objective and the weights treat the correct instances.
     #[arg(long)]
     pub probe: bool,
+    /// Start from the weights of a trained model (run directory; same network sizes, any
+    /// keypoint cap) instead of the seed's initialisation
+    #[arg(long)]
+    pub init: Option<PathBuf>,
     #[arg(long)]
     pub out: PathBuf,
 }
@@ -263,6 +268,7 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
         &RunOptions {
             out: args.out.clone(),
             resume: args.resume,
+            init: args.init.clone(),
             progress: true,
             device: args.device,
         },

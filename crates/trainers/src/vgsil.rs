@@ -168,6 +168,7 @@ fn default_log_floor() -> f64 {
 /// VGS-IL hyper-parameters. Defaults (sessions 4 and 5, measured in docs/LEARNING.md): the
 /// tracked score on the log error with `beta = 100` (a 1.5% fall of a constraint's error moves
 /// its score by ~0.6), `alpha_gcr = 1`, the log-sum-exp tilt 0.05, flow correspondences;
+/// a keypoint warm-up of 40 keypoints for 10 epochs (session 6);
 /// `lambda = 0.1` (thesis), `sigma0 = 0.55` (thesis), Monte Carlo with 64 samples, Adam with
 /// learning rate 1e-3, batches of 4 transitions, per-parameter gradient-norm clipping at
 /// 1.0, 30 epochs, early stopping after 8 epochs without an objective gain of 1e-4, a
@@ -215,8 +216,10 @@ pub struct VgsIlParams {
     /// Keypoint warm-up of the expected forms (`Expected`, `Tracked`, `ToGoal`): in the first
     /// `warmup_epochs` epochs only the instances among each frame's first `warmup_keypoints`
     /// keypoints (the spread selection lists them best of every grid cell first, so these are
-    /// the candidates of a smaller `max_keypoints`) are scored; then all. See
-    /// docs/LEARNING.md, "Session 6". A params file without the fields means off.
+    /// exactly the candidates of `max_keypoints = warmup_keypoints`) are scored; then all.
+    /// Default 40 keypoints for 10 epochs (session 6: insertion at 60 keypoints, human-video
+    /// Acc 0% -> 41-45%, docs/LEARNING.md); a no-op at `max_keypoints <= 40`. A params file
+    /// without the fields means off.
     #[serde(default)]
     pub warmup_keypoints: usize,
     /// Epochs of the keypoint warm-up (0: off).
@@ -287,8 +290,8 @@ impl Default for VgsIlParams {
             augment: false,
             tail_share: 1.0,
             tilt: 0.05,
-            warmup_keypoints: 0,
-            warmup_epochs: 0,
+            warmup_keypoints: 40,
+            warmup_epochs: 10,
             correspondence: Correspondence::Flow,
             inmaxent: InMaxEnt::default(),
             estimator: PartitionEstimator::MonteCarlo { samples: 64 },
@@ -601,6 +604,11 @@ pub struct RunOptions {
     pub out: PathBuf,
     /// Continue from the last checkpoint in `out`.
     pub resume: bool,
+    /// Start from the weights of a trained model (a run directory with `model.bpk`) instead
+    /// of the seed's initialisation; the optimiser starts afresh. The network's sizes must
+    /// match (the keypoint and segment caps need not: a model trained at 40 keypoints can
+    /// start a 60-keypoint run, docs/LEARNING.md "Session 6"). A resumed run ignores it.
+    pub init: Option<PathBuf>,
     /// Draw a progress bar on stderr.
     pub progress: bool,
     /// Backend.
@@ -860,7 +868,10 @@ pub fn train(
     let mut optim: ModuleOptimizer = AdamConfig::new()
         .with_grad_clipping(Some(GradientClippingConfig::Norm(params.grad_clip_norm)))
         .init();
-    let mut model = TaskFnModel::new(&config, params.seed, &device);
+    let mut model = match &options.init {
+        Some(dir) => load_weights(&config, &dir.join("model.bpk"), &device)?,
+        None => TaskFnModel::new(&config, params.seed, &device),
+    };
     let mut state = CheckpointState {
         epochs_done: 0,
         steps: 0,
@@ -886,8 +897,10 @@ pub fn train(
     }
     write_atomic(
         &out.join("train.json"),
-        &serde_json::to_vec_pretty(&serde_json::json!({ "params": params, "config": &config }))
-            .map_err(|e| io_err(out, e))?,
+        &serde_json::to_vec_pretty(
+            &serde_json::json!({ "params": params, "config": &config, "init": &options.init }),
+        )
+        .map_err(|e| io_err(out, e))?,
     )?;
 
     let bar = progress_bar(options.progress, params.epochs, state.epochs_done);
@@ -1057,25 +1070,26 @@ pub fn train(
                         (r * (-obj.grad), obj.value, r_val)
                     }
                 };
+                // The probe (ground truth given, never trained on): what the tracked
+                // objective pays the correct instances and the current top-1.
                 if !p.truth_ids[t].is_empty()
                     && t_next == t + 1
                     && params.score != ScoreForm::Oracle
+                    && let Some((f, _)) = &p.flowed[t]
                 {
-                    if let Some((f, _)) = &p.flowed[t] {
-                        let falls: Vec<f64> = f.iter().map(|&(j, e)| p.errors[t][j] - e).collect();
-                        let ids: Vec<usize> = f.iter().map(|x| x.0).collect();
-                        if let Some(v) = probe_transition(
-                            params,
-                            &falls,
-                            &ids,
-                            ba,
-                            &p.truth_ids[t],
-                            &p.frames[t].norms,
-                            (&p.pairs[t], &p.errors[t], &p.errors[t + 1]),
-                        )? {
-                            for (s, x) in probe.iter_mut().zip(v) {
-                                *s += x;
-                            }
+                    let falls: Vec<f64> = f.iter().map(|&(j, e)| p.errors[t][j] - e).collect();
+                    let ids: Vec<usize> = f.iter().map(|x| x.0).collect();
+                    if let Some(v) = probe_transition(
+                        params,
+                        &falls,
+                        &ids,
+                        ba,
+                        &p.truth_ids[t],
+                        &p.frames[t].norms,
+                        (&p.pairs[t], &p.errors[t], &p.errors[t + 1]),
+                    )? {
+                        for (s, x) in probe.iter_mut().zip(v) {
+                            *s += x;
                         }
                     }
                 }
@@ -1845,6 +1859,7 @@ mod tests {
         RunOptions {
             out,
             resume,
+            init: None,
             progress: false,
             device: DeviceChoice::Ndarray,
         }
@@ -2014,6 +2029,49 @@ mod tests {
             total >= n && long > 0,
             "{total} transitions, {long} longer than 1"
         );
+    }
+
+    #[test]
+    fn a_warm_up_over_every_keypoint_changes_nothing_and_a_smaller_one_does() {
+        // What the session-6 default relies on: at `max_keypoints <= warmup_keypoints` (the
+        // 40-keypoint protocol) the warm-up is bit-for-bit a no-op; below it, it is active.
+        let sp = SyntheticParams {
+            frames: 12,
+            ..SyntheticParams::default()
+        };
+        let (demo, _) = approaching_pair(&sp).unwrap();
+        let tracked = |warmup_keypoints: usize, warmup_epochs: usize| VgsIlParams {
+            score: ScoreForm::Tracked,
+            error: ErrorScale::Log,
+            beta: 100.0,
+            tilt: 0.05,
+            warmup_keypoints,
+            warmup_epochs,
+            ..small_params(2)
+        };
+        let first_b = |name: &str, params: &VgsIlParams| {
+            let out = tmp(name);
+            train(
+                std::slice::from_ref(&demo),
+                small_config(sp.dim),
+                params,
+                &options(out.clone(), false),
+            )
+            .unwrap();
+            let f = TaskFunction::load(&out, DeviceChoice::Ndarray).unwrap();
+            let bits: Vec<u32> = f
+                .rank(&demo.frames[0])
+                .unwrap()
+                .instances
+                .iter()
+                .map(|i| i.b.to_bits())
+                .collect();
+            std::fs::remove_dir_all(&out).unwrap();
+            bits
+        };
+        let off = first_b("warm-off", &tracked(0, 0));
+        assert_eq!(off, first_b("warm-all", &tracked(sp.points, 2)));
+        assert_ne!(off, first_b("warm-three", &tracked(3, 2)));
     }
 
     #[test]

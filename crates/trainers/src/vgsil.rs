@@ -2075,6 +2075,66 @@ mod tests {
     }
 
     #[test]
+    fn init_starts_from_the_given_weights() {
+        let sp = SyntheticParams {
+            frames: 12,
+            ..SyntheticParams::default()
+        };
+        let (demo, _) = approaching_pair(&sp).unwrap();
+        let a = tmp("init-a");
+        let b = tmp("init-b");
+        let c = tmp("init-c");
+        train(
+            std::slice::from_ref(&demo),
+            small_config(sp.dim),
+            &small_params(2),
+            &options(a.clone(), false),
+        )
+        .unwrap();
+        // A vanishing learning rate keeps the start: the run from `a` ends where `a` did, a
+        // run from the seed does not.
+        let still = VgsIlParams {
+            learning_rate: 1e-12,
+            ..small_params(1)
+        };
+        let from = |out: &PathBuf, init: Option<PathBuf>| {
+            train(
+                std::slice::from_ref(&demo),
+                small_config(sp.dim),
+                &still,
+                &RunOptions {
+                    init,
+                    ..options(out.clone(), false)
+                },
+            )
+            .unwrap();
+            TaskFunction::load(out, DeviceChoice::Ndarray)
+                .unwrap()
+                .rank(&demo.frames[0])
+                .unwrap()
+                .instances
+        };
+        let ra = TaskFunction::load(&a, DeviceChoice::Ndarray)
+            .unwrap()
+            .rank(&demo.frames[0])
+            .unwrap()
+            .instances;
+        let rb = from(&b, Some(a.clone()));
+        let rc = from(&c, None);
+        let gap = |r: &[geotask_taskfn::RankedInstance]| {
+            ra.iter()
+                .zip(r)
+                .map(|(x, y)| (x.b - y.b).abs())
+                .fold(0.0f32, f32::max)
+        };
+        assert!(gap(&rb) < 1e-4, "{}", gap(&rb));
+        assert!(gap(&rc) > 1e-3, "{}", gap(&rc));
+        for d in [a, b, c] {
+            std::fs::remove_dir_all(&d).unwrap();
+        }
+    }
+
+    #[test]
     fn resumed_run_equals_uninterrupted_run() {
         let sp = SyntheticParams {
             frames: 12,

@@ -1183,7 +1183,7 @@ pub fn train(
         };
         if probe[0] > 0.0 {
             let n = probe[0];
-            eprintln!(
+            let line = format!(
                 "probe epoch {epoch}: {} transitions, N {:.0}; L truth {:.4} top1 {:.4}; truth g {:.4} w {:.4}; top1 is truth {:.3}; truth is best {:.3}; uniform w {:.4} share {:.4}; norm top1 {:.4} truth {:.4}; corresponded: top1 {:.0} tracked L {:.4} detected L {:.4}, truth {:.0} tracked L {:.4} detected L {:.4}",
                 n,
                 probe[9] / n,
@@ -1204,6 +1204,11 @@ pub fn train(
                 probe[16] / probe[15].max(1.0),
                 probe[17] / probe[15].max(1.0)
             );
+            // On stderr, above the progress bar when there is one.
+            match &bar {
+                Some(bar) => bar.println(line),
+                None => eprintln!("{line}"),
+            }
         }
         if stats.objective > state.best_objective + params.min_delta {
             state.best_objective = stats.objective;

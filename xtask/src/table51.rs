@@ -47,14 +47,15 @@ pub struct Args {
     /// Frames per evaluation video.
     #[arg(long, default_value_t = 100)]
     pub eval_frames: u32,
-    /// Training epochs.
-    #[arg(long, default_value_t = 10)]
+    /// Training epochs (this and the sizes below default to the seventh run's protocol,
+    /// docs/LEARNING.md).
+    #[arg(long, default_value_t = 20)]
     pub epochs: usize,
-    /// Keypoints kept per frame.
-    #[arg(long, default_value_t = 40)]
+    /// Keypoints kept per frame (the thesis's 60: 1770 PP instances a frame).
+    #[arg(long, default_value_t = 60)]
     pub max_keypoints: usize,
     /// Segments kept per frame.
-    #[arg(long, default_value_t = 40)]
+    #[arg(long, default_value_t = 64)]
     pub max_segments: usize,
     /// Score form: matched, thesis, expected, tracked or to-goal (`train --score`).
     #[arg(long, default_value = "tracked")]
@@ -72,7 +73,7 @@ pub struct Args {
     #[arg(long, default_value_t = 32)]
     pub hidden: usize,
     /// Message-passing layers K.
-    #[arg(long, default_value_t = 3)]
+    #[arg(long, default_value_t = 2)]
     pub layers: usize,
     /// Adam learning rate.
     #[arg(long, default_value_t = 3e-3)]
@@ -84,7 +85,7 @@ pub struct Args {
     #[arg(long, default_value_t = 0.0)]
     pub goal_weight: f64,
     /// Early stopping patience in epochs (0 disables).
-    #[arg(long, default_value_t = 8)]
+    #[arg(long, default_value_t = 0)]
     pub patience: usize,
     /// GCR weight (the thesis's regulariser, thesis 0.1; 0 disables it).
     #[arg(long, default_value_t = 1.0)]

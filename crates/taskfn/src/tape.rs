@@ -394,10 +394,7 @@ impl GraphStep {
         for j0 in (0..n).step_by(t_max) {
             let t = t_max.min(n - j0);
             let rows = p_count * t;
-            sc.node_rows.clear();
-            for pos in &tape.positions {
-                sc.node_rows.extend_from_slice(&pos[j0..j0 + t]);
-            }
+            block_rows(&tape.positions, j0, t, &mut sc.node_rows);
             gather_columns(&tape.codes_t, f, &sc.node_rows, &mut sc.state);
             let block = j0 * p_count * layers * 10 * h;
             for k in 0..layers {
@@ -557,10 +554,7 @@ impl GraphStep {
         for j0 in (0..n).step_by(t_max) {
             let t = t_max.min(n - j0);
             let rows = p_count * t;
-            sc.node_rows.clear();
-            for pos in &tape.positions {
-                sc.node_rows.extend_from_slice(&pos[j0..j0 + t]);
-            }
+            block_rows(&tape.positions, j0, t, &mut sc.node_rows);
             // The selector: raw = w_o . leaky(s) + b_o, s = z W_sh + b_sh.
             let heads = part(&tape.heads, j0 * 2 * h, 2 * h * t)?;
             let (z, sel) = heads.split_at(h * t);
@@ -901,6 +895,15 @@ fn messages_backward(
         dbias[c] += sum_f32(part(ddst, c * rows, rows)?);
     }
     Ok(())
+}
+
+/// The node rows of instances `j0..j0 + t` in position-major order (position `p` of every
+/// instance of the block, then position `p + 1`), written into `rows`.
+fn block_rows(positions: &[Vec<usize>], j0: usize, t: usize, rows: &mut Vec<usize>) {
+    rows.clear();
+    for pos in positions {
+        rows.extend_from_slice(&pos[j0..j0 + t]);
+    }
 }
 
 /// Adds the columns of a feature-major `[width, rows]` block matrix to the node-row columns

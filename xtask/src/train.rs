@@ -212,7 +212,10 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
             cached += usize::from(v.cached);
             let truth = if args.score == ScoreForm::Oracle || args.probe {
                 oracle_truth(&v, args.constraint, &args.features).with_context(|| {
-                    format!("{}: ground truth for --score oracle", path.display())
+                    format!(
+                        "{}: ground truth for --score oracle or --probe",
+                        path.display()
+                    )
                 })?
             } else {
                 Vec::new()

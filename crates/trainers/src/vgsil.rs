@@ -1357,11 +1357,16 @@ fn probe_transition(
     if n_truth == 0 {
         return Ok(None);
     }
-    let mut objs = Vec::with_capacity(falls.len());
-    for &fall in falls {
-        let r = (params.beta * fall / 2.0).tanh();
-        objs.push(params.inmaxent.closed_form(r.clamp(-1.0, 1.0))?.value);
-    }
+    let l_of = |fall: f64| -> Result<f64> {
+        Ok(params
+            .inmaxent
+            .closed_form((params.beta * fall / 2.0).tanh().clamp(-1.0, 1.0))?
+            .value)
+    };
+    let objs = falls
+        .iter()
+        .map(|&f| l_of(f))
+        .collect::<Result<Vec<f64>>>()?;
     let bs: Vec<f64> = ids.iter().map(|&j| f64::from(b[j])).collect();
     let tau = if params.tilt > 0.0 { params.tilt } else { 0.05 };
     let softmax_of = |x: &[f64]| {
@@ -1389,12 +1394,6 @@ fn probe_transition(
         .map(|x| x.0)
         .sum::<f64>()
         / n_truth as f64;
-    let l_of = |fall: f64| -> Result<f64> {
-        Ok(params
-            .inmaxent
-            .closed_form((params.beta * fall / 2.0).tanh().clamp(-1.0, 1.0))?
-            .value)
-    };
     let detected = |k: usize| {
         pairs
             .iter()
@@ -1876,6 +1875,18 @@ mod tests {
         }
     }
 
+    /// The ranking of the demo's first frame by the model saved in `out`.
+    fn first_frame_ranking(
+        out: &std::path::Path,
+        demo: &Demo,
+    ) -> Vec<geotask_taskfn::RankedInstance> {
+        TaskFunction::load(out, DeviceChoice::Ndarray)
+            .unwrap()
+            .rank(&demo.frames[0])
+            .unwrap()
+            .instances
+    }
+
     #[test]
     fn vgsil_learns_the_approaching_pair() {
         // Every score form must find it, and the goal term must not lose it.
@@ -2069,11 +2080,7 @@ mod tests {
                 &options(out.clone(), false),
             )
             .unwrap();
-            let f = TaskFunction::load(&out, DeviceChoice::Ndarray).unwrap();
-            let bits: Vec<u32> = f
-                .rank(&demo.frames[0])
-                .unwrap()
-                .instances
+            let bits: Vec<u32> = first_frame_ranking(&out, &demo)
                 .iter()
                 .map(|i| i.b.to_bits())
                 .collect();
@@ -2119,17 +2126,9 @@ mod tests {
                 },
             )
             .unwrap();
-            TaskFunction::load(out, DeviceChoice::Ndarray)
-                .unwrap()
-                .rank(&demo.frames[0])
-                .unwrap()
-                .instances
+            first_frame_ranking(out, &demo)
         };
-        let ra = TaskFunction::load(&a, DeviceChoice::Ndarray)
-            .unwrap()
-            .rank(&demo.frames[0])
-            .unwrap()
-            .instances;
+        let ra = first_frame_ranking(&a, &demo);
         let rb = from(&b, Some(a.clone()));
         let rc = from(&c, None);
         let gap = |r: &[geotask_taskfn::RankedInstance]| {

@@ -1,5 +1,5 @@
 //! `cargo xtask features-eval`: ORB repeatability and matching score under known
-//! homographies (the protocol of `shared/bench/orb_opencv.py`), plus timing.
+//! homographies (the protocol of `bench/reference/orb_opencv.py`), plus timing.
 
 use crate::output::Report;
 use anyhow::Context;

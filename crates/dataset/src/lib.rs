@@ -1,5 +1,5 @@
 //! Demo sets: the videos every trainer learns from, as ROS 2-compatible MCAP files or folders of
-//! numbered PNG/JPEG frames (SPEC section 8).
+//! numbered PNG/JPEG frames (DECISIONS §32).
 //!
 //! - Camera frames are `sensor_msgs/msg/Image` (`ros2msg` schema, CDR; `rgb8`, `bgr8`, `mono8`,
 //!   `rgba8`, `bgra8`, `mono16`) on [`IMAGE_TOPIC`], so Foxglove opens the files and a bag from

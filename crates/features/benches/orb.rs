@@ -3,7 +3,7 @@
 //!
 //! Run: `cargo bench -p geotask-features --bench orb -- --warm-up-time 1 --measurement-time 3`.
 //! With `GEOTASK_BENCH_IMAGE=path.png` the ORB and FAST benches also run on that image
-//! (e.g. one written by `shared/bench/orb_opencv.py --write-images`).
+//! (e.g. one written by `bench/reference/orb_opencv.py --write-images`).
 #![allow(clippy::unwrap_used, clippy::expect_used, missing_docs)]
 
 use criterion::{Criterion, criterion_group, criterion_main};

@@ -1,5 +1,5 @@
 //! The standard homography protocol for keypoint detectors (Mikolajczyk & Schmid 2005;
-//! Rublee et al. 2011), as `shared/bench/orb_opencv.py` runs it for OpenCV: each image is
+//! Rublee et al. 2011), as `bench/reference/orb_opencv.py` runs it for OpenCV: each image is
 //! warped by several random homographies (rotation within +-30 degrees, scale 0.75-1.3,
 //! translation within +-30 px, perspective terms within +-2e-4, about the image centre),
 //! with bilinear sampling and black outside; then

@@ -1,4 +1,4 @@
-//! Patches and the per-frame feature record (SPEC section 3, thesis 5.4.2): a fixed-size
+//! Patches and the per-frame feature record (thesis 5.4.2; DECISIONS §9): a fixed-size
 //! grey patch around every keypoint and segment endpoint with the point's normalised
 //! coordinates (eq. 7.1), plus the hand-crafted node descriptors of the Table 5.1 baselines
 //! (BRIEF bits as floats for ORB-graph, a SIFT-style 4x4x8 histogram for SIFT-graph).

@@ -1,4 +1,5 @@
-//! The three geometric constraints (thesis 2.2, 7.2.4; SPEC section 2) and tasks that stack them.
+//! The three geometric constraints (thesis 2.2, 7.2.4; DECISIONS §1-§5) and tasks that stack
+//! them.
 //!
 //! Modelled the way ViSP models visual features: each constraint has a dimension (its DOF)
 //! and a signed error; a [`Task`] is a conjunction that stacks the errors of its constraints
@@ -74,7 +75,7 @@ impl std::str::FromStr for ConstraintKind {
 #[serde(rename_all = "lowercase")]
 pub enum PlForm {
     /// `y1 . l / sqrt(a^2 + b^2)`: a signed distance in normalised image units, independent
-    /// of the line's length (SPEC section 2; the default).
+    /// of the line's length (DECISIONS §2; the default).
     #[default]
     Normalised,
     /// The thesis's eq. 7.3 as printed, `y1 . (y2 x y3)`: scales with the segment length.
@@ -106,8 +107,8 @@ pub fn pl_error(y1: Point, y2: Point, y3: Point, form: PlForm) -> Result<f64> {
 }
 
 /// LL-parallel error: `n1 x n2` with `n_i` the unit normal `(a, b)` of line `i` — the sine of
-/// the angle between the line through `y1, y2` and the line through `y3, y4` (1 row; SPEC
-/// section 2, the thesis's eq. 7.4 after dropping `c`). Zero iff the lines are parallel.
+/// the angle between the line through `y1, y2` and the line through `y3, y4` (1 row;
+/// DECISIONS §3: the thesis's eq. 7.4 after dropping `c`). Zero iff the lines are parallel.
 #[inline]
 pub fn ll_error(y1: Point, y2: Point, y3: Point, y4: Point) -> Result<f64> {
     // Direction vectors; the normal (a, b) = (-dy, dx) rotates both by 90 degrees, which

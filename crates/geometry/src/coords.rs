@@ -85,7 +85,7 @@ pub const MIN_LINE_LENGTH: f64 = 1e-12;
 /// A homogeneous image line `a x + b y + c = 0` through two points, `l = p0 x p1`.
 ///
 /// The orientation of `(a, b)` follows the order of the two points, so swapping them flips
-/// the sign of every signed error built on the line (SPEC section 2).
+/// the sign of every signed error built on the line (DECISIONS §4).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Line {
     /// Coefficient of `x`.

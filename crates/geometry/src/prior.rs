@@ -1,4 +1,4 @@
-//! Derivation of a constraint type's graph prior (thesis 5.4.1; SPEC section 2).
+//! Derivation of a constraint type's graph prior (thesis 5.4.1; DECISIONS §6).
 //!
 //! A constraint type is a *grouping* of image points into features (PP: `[y1], [y2]`; PL:
 //! `[y1], [y2, y3]`; LL: `[y1, y2], [y3, y4]`). Its graph prior is found by enumerating every

@@ -1,4 +1,4 @@
-//! The Kinova Gen3 7-DoF arm of Chapter 7 (SPEC section 7): a URDF-loaded serial chain with
+//! The Kinova Gen3 7-DoF arm of Chapter 7 (docs/DECISIONS.md §31): a URDF-loaded serial chain with
 //! forward kinematics of every link, the geometric Jacobian, manipulability and condition
 //! number, damped-least-squares inverse kinematics with joint limits and seeded restarts, a
 //! deterministic joint-velocity-controlled simulated arm, and a capsule visual model.

@@ -1,4 +1,4 @@
-//! geotask-system: the closed loop that `cargo xtask servo` drives (SPEC sections 6, 9).
+//! geotask-system: the closed loop that `cargo xtask servo` drives (DECISIONS §25-§29).
 //!
 //! Per control step at 30 Hz: the simulator renders the camera image for the simulated Gen3's
 //! joint state; a feature provider ([`provider`]) turns it into the image points of the task's

@@ -1,5 +1,5 @@
 //! Feature providers of the closed loop: where the image points of the task's constraints come
-//! from each frame (SPEC section 6; issue "uvs"): the simulator's ground truth (`oracle`), the
+//! from each frame (DECISIONS §4, §27; issue "uvs"): the simulator's ground truth (`oracle`), the
 //! oracle's first frame followed by the KLT tracker (`tracked-oracle`, the thesis's
 //! hand-tracking baseline), or the oracle plus the true Jacobian (`calibrated-ibvs`).
 

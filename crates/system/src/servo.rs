@@ -1,11 +1,11 @@
-//! The closed loop of issue "uvs" (SPEC sections 6, 9): per step at 30 Hz, render the camera
+//! The closed loop of issue "uvs" (DECISIONS §25-§29): per step at 30 Hz, render the camera
 //! image for the arm's state -> feature provider -> stacked task error -> controller -> arm.
 //!
 //! Each trial builds the task's world (seeded), attaches the Gen3 with a random grasp offset,
 //! picks a random reachable start pose from which every task-relevant part is visible, and
 //! runs until success, a controller stop, or [`ServoConfig::max_steps`].
 //!
-//! **Success** (SPEC section 9): the simulator's 3D condition holds *and* the image error is
+//! **Success** (DECISIONS §25): the simulator's 3D condition holds *and* the image error is
 //! below 20 px at 580x580, i.e. `290 * |E_i| < 20` for every constraint `i` of the task, with
 //! `|E_i|` the norm of its error in normalised coordinates (eq. 7.1, resolution-free). For LL
 //! (a sine) this is the same bound read as an angle: `|sin| < 0.069`, about 4 degrees.
@@ -27,7 +27,7 @@ use serde::{Deserialize, Serialize};
 
 /// Joint order of the automatic joint choice (0-based): shoulder, elbow, wrist, base.
 pub const AUTO_JOINTS: [usize; 4] = [1, 3, 5, 0];
-/// Image-error success bound: 20 px at 580x580 (SPEC section 9).
+/// Image-error success bound: 20 px at 580x580 (DECISIONS §25).
 pub const SUCCESS_PX_AT_580: f64 = 20.0;
 /// Pixels per normalised unit at 580x580 (half the side).
 pub const PX_PER_UNIT_AT_580: f64 = 290.0;

@@ -1,5 +1,5 @@
 #![allow(clippy::unwrap_used, clippy::expect_used, missing_docs)]
-//! Task-function speed at the sizes of `shared/bench/torch_taskfn.py`: m = 60 keypoints with
+//! Task-function speed at the sizes of `bench/reference/torch_taskfn.py`: m = 60 keypoints with
 //! 20x20 patches -> 1770 PP instances, hidden 64, K = 5; inference (forward + softmax + top-1)
 //! (the fused path of `rank`, and burn's forward) and one training step's forward + backward
 //! of `sum_j g_j e_j` (through burn's autodiff, and the taped path `GraphStep` that training

@@ -1,7 +1,7 @@
 //! The inference path of the task function, fused on the CPU: the same network as
-//! [`crate::TaskFnModel::forward`] (thesis 5.4; SPEC 4) computed with plain matrices, one GEMM
-//! per weight and layer (ndarray / matrixmultiply, single-threaded) and the GRU's gates,
-//! messages and readout in single passes with a vectorisable `exp`.
+//! [`crate::TaskFnModel::forward`] (thesis 5.4; DECISIONS §11) computed with plain matrices,
+//! one GEMM per weight and layer (ndarray / matrixmultiply, single-threaded) and the GRU's
+//! gates, messages and readout in single passes with a vectorisable `exp`.
 //!
 //! Why: the control loop ranks a 60-keypoint frame (1770 PP instances) at 30 Hz. burn's CPU
 //! backends evaluate `sigmoid`/`tanh` one scalar libm call at a time and materialise every

@@ -1,5 +1,5 @@
 //! geotask-taskfn: the graph-structured task function `T_k = U_k . E_k` of thesis Chapter 5
-//! (SPEC 4), in burn 0.22 on a CPU backend chosen at run time ([`DeviceChoice`]).
+//! (DECISIONS §11), in burn 0.22 on a CPU backend chosen at run time ([`DeviceChoice`]).
 //!
 //! For one frame and one constraint type `k`:
 //! 1. the admissible space (geometry crate) lists every candidate instance, and the graph

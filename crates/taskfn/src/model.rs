@@ -1,6 +1,6 @@
-//! The network (thesis 5.3.1, 5.4; SPEC 4): node encoder `phi`, K message-passing layers with
-//! sum aggregation and a GRU node update over the constraint's graph prior, sum readout `z`,
-//! and the selector `U_k` giving `b_j`.
+//! The network (thesis 5.3.1, 5.4; DECISIONS §11): node encoder `phi`, K message-passing
+//! layers with sum aggregation and a GRU node update over the constraint's graph prior, sum
+//! readout `z`, and the selector `U_k` giving `b_j`.
 //!
 //! Every weight is drawn from a `ChaCha8Rng` seeded by the caller (uniform `+-1/sqrt(fan_in)`,
 //! PyTorch's default bounds, and He-uniform `+-sqrt(6/fan_in)` for the layers that feed a
@@ -91,7 +91,7 @@ fn conv3x3_s2(rng: &mut ChaCha8Rng, c_in: usize, c_out: usize, device: &Device) 
 
 /// The deep-feature node encoder: three stride-2 3x3 convolutions with ReLU, global average
 /// pooling, and a linear map to the hidden size (the architecture of the PyTorch reference
-/// `shared/bench/torch_taskfn.py`).
+/// `bench/reference/torch_taskfn.py`).
 #[derive(Module, Debug)]
 pub struct DeepEncoder {
     conv1: Conv2d,

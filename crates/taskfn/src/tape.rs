@@ -7,8 +7,9 @@
 //! frame, each a scalar loop (burn's CPU backends call libm's `tanh`/`exp` per element), and
 //! the backward of the encoder's window gather (burn-flex's `select_add`) took 29% of a
 //! training step; a step was 1.8x slower than PyTorch's at the thesis's sizes
-//! (docs/LEARNING.md). The network is the same as [`TaskFnModel::forward`]; the tests check
-//! that the gradient of every parameter agrees with burn's autodiff through that forward.
+//! (docs/LEARNING.md, "Inference and training paths"). The network is the same as
+//! [`TaskFnModel::forward`]; the tests check that the gradient of every parameter agrees with
+//! burn's autodiff through that forward.
 //!
 //! A step, on the caller's side (`geotask-trainers`):
 //! 1. [`GraphStep::new`] takes the model's weights as plain matrices;

@@ -1,4 +1,4 @@
-//! InMaxEnt-IRL (thesis 3.3, Appendix B; SPEC 5): the per-transition objective
+//! InMaxEnt-IRL (thesis 3.3, Appendix B; DECISIONS §13-§15): the per-transition objective
 //! `L_t = r_t - log Z_t`, `Z_t = E_{r ~ TN(r_t, sigma0^2, [lo, hi])} [exp(r)]`, maximised.
 //!
 //! Two estimators of `log Z_t` and of `dL_t/dr_t` are provided:
@@ -231,7 +231,7 @@ impl InMaxEnt {
         (r - mu) / (s * s) + (std_normal_pdf(b) - std_normal_pdf(a)) / (s * normal_mass(a, b))
     }
 
-    /// Exact `log Z`, `L` and `dL/dmu` (SPEC 5 closed form).
+    /// Exact `log Z`, `L` and `dL/dmu` (the closed form of DECISIONS §14).
     pub fn closed_form(&self, mu: f64) -> Result<Objective> {
         self.check_mu(mu)?;
         let s = self.sigma0;

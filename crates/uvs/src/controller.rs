@@ -1,4 +1,4 @@
-//! The UVS controller (thesis 3.4.2, 7.2.4; SPEC section 6): exploratory Jacobian (eq. 7.6),
+//! The UVS controller (thesis 3.4.2, 7.2.4; DECISIONS §27-§28): exploratory Jacobian (eq. 7.6),
 //! damped pseudo-inverse control (eq. 7.5 / 3.10), Broyden updates (eq. 7.7), re-estimation
 //! (Algorithm 2) and the safety layer.
 //!

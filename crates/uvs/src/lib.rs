@@ -1,4 +1,4 @@
-//! geotask-uvs: uncalibrated visual servoing (thesis 3.4.2, 7.2.4; SPEC section 6).
+//! geotask-uvs: uncalibrated visual servoing (thesis 3.4.2, 7.2.4; DECISIONS §27-§29).
 //!
 //! The controller maps a stacked geometric error in the image to joint velocities without a
 //! camera or robot model: it estimates the image Jacobian by exploratory motions of the chosen

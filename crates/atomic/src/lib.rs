@@ -1,0 +1,164 @@
+//! geotask-atomic: the one atomic file writer of the workspace.
+//!
+//! A file is written to a temporary file in the target's own folder (so the final rename
+//! never crosses a file system), flushed to disk (`fsync`), then renamed over the target.
+//! A reader therefore sees either the old file or the complete new one, never a partial
+//! write; an interrupted or failed write leaves the old file untouched and removes its
+//! temporary file (`tempfile` deletes it on drop).
+//!
+//! Errors are plain [`std::io::Error`]s: each crate wraps them in its own typed error, naming
+//! the file (`Io { path, source }`).
+//!
+//! ```
+//! let dir = tempfile::tempdir()?;
+//! let path = dir.path().join("weights.bin");
+//! geotask_atomic::write(&path, b"first")?;
+//! geotask_atomic::write(&path, b"second")?;
+//! assert_eq!(std::fs::read(&path)?, b"second");
+//! # Ok::<(), std::io::Error>(())
+//! ```
+
+use std::io::{self, Write};
+use std::path::{Path, PathBuf};
+
+/// The folder a temporary file for `path` goes in: `path`'s parent, or `.` for a bare name.
+fn folder_of(path: &Path) -> PathBuf {
+    match path.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+        _ => PathBuf::from("."),
+    }
+}
+
+/// Refuses a path without a file name (`/`, `..`, an empty path).
+fn check_name(path: &Path) -> io::Result<()> {
+    if path.file_name().is_none() {
+        return Err(io::Error::new(
+            io::ErrorKind::InvalidInput,
+            format!("{} has no file name", path.display()),
+        ));
+    }
+    Ok(())
+}
+
+/// Writes `bytes` to `path` atomically (temporary file, fsync, rename).
+///
+/// # Errors
+/// The OS error of creating, writing, syncing or renaming; `InvalidInput` for a path
+/// without a file name. The target is unchanged on error.
+pub fn write(path: &Path, bytes: &[u8]) -> io::Result<()> {
+    write_with(path, |w| w.write_all(bytes))
+}
+
+/// Writes `path` atomically through a writer: `fill` writes the whole content into the
+/// temporary file, which is then synced and renamed over `path`.
+///
+/// # Errors
+/// `fill`'s error, or the OS error of creating, syncing or renaming; the target is
+/// unchanged on error.
+pub fn write_with<F>(path: &Path, fill: F) -> io::Result<()>
+where
+    F: FnOnce(&mut dyn Write) -> io::Result<()>,
+{
+    check_name(path)?;
+    let mut tmp = tempfile::NamedTempFile::new_in(folder_of(path))?;
+    {
+        let mut buffered = io::BufWriter::new(tmp.as_file_mut());
+        fill(&mut buffered)?;
+        buffered.flush()?;
+    }
+    tmp.as_file().sync_all()?;
+    tmp.persist(path).map_err(|e| e.error)?;
+    Ok(())
+}
+
+/// Writes `path` atomically through a library that writes to a path itself (an image
+/// encoder choosing the format by extension, a weights recorder): `fill` gets the path of a
+/// temporary file in the target's folder carrying the target's extension, which is then
+/// synced and renamed over `path`.
+///
+/// # Errors
+/// `fill`'s error, or the OS error of creating, syncing or renaming; the target is
+/// unchanged on error and the temporary file removed.
+pub fn write_via_path<F, E>(path: &Path, fill: F) -> Result<(), E>
+where
+    F: FnOnce(&Path) -> Result<(), E>,
+    E: From<io::Error>,
+{
+    check_name(path)?;
+    let mut builder = tempfile::Builder::new();
+    builder.prefix(".tmp-");
+    let ext = path
+        .extension()
+        .map(|e| format!(".{}", e.to_string_lossy()))
+        .unwrap_or_default();
+    builder.suffix(&ext);
+    let tmp = builder.tempfile_in(folder_of(path))?;
+    fill(tmp.path())?;
+    // The library wrote through its own handle: reopen to sync what reached the file.
+    std::fs::File::open(tmp.path())?.sync_all()?;
+    tmp.persist(path).map_err(|e| E::from(e.error))?;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+
+    #[test]
+    fn replaces_whole_and_leaves_no_temporary_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("a.json");
+        write(&path, b"old").unwrap();
+        write(&path, b"new content").unwrap();
+        assert_eq!(std::fs::read(&path).unwrap(), b"new content");
+        let names: Vec<_> = std::fs::read_dir(dir.path()).unwrap().collect();
+        assert_eq!(names.len(), 1, "only the target remains");
+    }
+
+    #[test]
+    fn a_failed_fill_keeps_the_old_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("a.bin");
+        write(&path, b"old").unwrap();
+        let err = write_with(&path, |w| {
+            w.write_all(b"partial")?;
+            Err(io::Error::other("encoder failed"))
+        })
+        .unwrap_err();
+        assert_eq!(err.to_string(), "encoder failed");
+        assert_eq!(std::fs::read(&path).unwrap(), b"old");
+        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
+    }
+
+    #[test]
+    fn via_path_keeps_the_extension_and_cleans_up_on_error() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("frame.png");
+        write_via_path(&path, |tmp| {
+            assert_eq!(tmp.extension().unwrap(), "png");
+            assert_eq!(tmp.parent().unwrap(), dir.path());
+            std::fs::write(tmp, b"png bytes")
+        })
+        .unwrap();
+        assert_eq!(std::fs::read(&path).unwrap(), b"png bytes");
+        let r: io::Result<()> = write_via_path(&path, |tmp| {
+            std::fs::write(tmp, b"half")?;
+            Err(io::Error::other("boom"))
+        });
+        assert!(r.is_err());
+        assert_eq!(std::fs::read(&path).unwrap(), b"png bytes");
+        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
+    }
+
+    #[test]
+    fn a_path_without_a_name_or_folder_is_an_error() {
+        assert_eq!(
+            write(Path::new("/"), b"x").unwrap_err().kind(),
+            io::ErrorKind::InvalidInput
+        );
+        let dir = tempfile::tempdir().unwrap();
+        let missing = dir.path().join("no/such/folder/f.txt");
+        assert!(write(&missing, b"x").is_err());
+    }
+}

@@ -100,6 +100,65 @@ where
     Ok(())
 }
 
+/// A file being written atomically by a streaming writer (an MCAP writer that seeks back to
+/// patch its records): bytes go to a temporary file in the target's folder; [`commit`]
+/// syncs it and renames it over the target. Dropped without `commit`, it removes the
+/// temporary file and leaves the target as it was.
+///
+/// [`commit`]: AtomicFile::commit
+#[derive(Debug)]
+pub struct AtomicFile {
+    tmp: tempfile::NamedTempFile,
+    path: PathBuf,
+}
+
+impl AtomicFile {
+    /// Starts writing `path`.
+    ///
+    /// # Errors
+    /// The OS error of creating the temporary file; `InvalidInput` for a path without a
+    /// file name.
+    pub fn create(path: &Path) -> io::Result<Self> {
+        check_name(path)?;
+        Ok(Self {
+            tmp: tempfile::NamedTempFile::new_in(folder_of(path))?,
+            path: path.to_path_buf(),
+        })
+    }
+
+    /// The temporary file's path (for error messages while writing).
+    pub fn temp_path(&self) -> &Path {
+        self.tmp.path()
+    }
+
+    /// Syncs the content to disk and renames it over the target; returns its size in bytes.
+    ///
+    /// # Errors
+    /// The OS error of syncing, reading the size or renaming; the temporary file is removed
+    /// and the target unchanged on error.
+    pub fn commit(self) -> io::Result<u64> {
+        self.tmp.as_file().sync_all()?;
+        let bytes = self.tmp.as_file().metadata()?.len();
+        self.tmp.persist(&self.path).map_err(|e| e.error)?;
+        Ok(bytes)
+    }
+}
+
+impl Write for AtomicFile {
+    fn write(&mut self, buf: &[u8]) -> io::Result<usize> {
+        self.tmp.write(buf)
+    }
+    fn flush(&mut self) -> io::Result<()> {
+        self.tmp.flush()
+    }
+}
+
+impl io::Seek for AtomicFile {
+    fn seek(&mut self, pos: io::SeekFrom) -> io::Result<u64> {
+        self.tmp.seek(pos)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     #![allow(clippy::unwrap_used)]
@@ -148,6 +207,25 @@ mod tests {
         });
         assert!(r.is_err());
         assert_eq!(std::fs::read(&path).unwrap(), b"png bytes");
+        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
+    }
+
+    #[test]
+    fn a_streamed_file_appears_only_on_commit() {
+        use std::io::{Seek, SeekFrom};
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("demo.mcap");
+        std::fs::write(&path, b"old").unwrap();
+        let mut f = AtomicFile::create(&path).unwrap();
+        f.write_all(b"xxxxtail").unwrap();
+        f.seek(SeekFrom::Start(0)).unwrap();
+        f.write_all(b"head").unwrap();
+        assert_eq!(std::fs::read(&path).unwrap(), b"old");
+        assert_eq!(f.commit().unwrap(), 8);
+        assert_eq!(std::fs::read(&path).unwrap(), b"headtail");
+        let dropped = AtomicFile::create(&path).unwrap();
+        drop(dropped);
+        assert_eq!(std::fs::read(&path).unwrap(), b"headtail");
         assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
     }
 

@@ -113,38 +113,12 @@ pub fn ground_truth_json_schema() -> serde_json::Value {
     })
 }
 
-/// Writes `bytes` to `path` through a temporary file in the same folder, then renames it.
+/// Writes `bytes` to `path` atomically (`geotask_atomic`: a temporary file in the same
+/// folder, synced, renamed into place).
 pub(crate) fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
-    use std::io::Write as _;
-    let name = path
-        .file_name()
-        .ok_or_else(|| Error::InvalidParameter {
-            field: "path",
-            detail: format!("{} has no file name", path.display()),
-        })?
-        .to_string_lossy()
-        .into_owned();
-    let dir = match path.parent() {
-        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
-        _ => std::path::PathBuf::from("."),
-    };
-    let temp = dir.join(format!(".{name}.tmp-{}", std::process::id()));
-    let io = |action: &'static str, p: &Path| {
-        let p = p.to_path_buf();
-        move |source| Error::Io {
-            path: p,
-            action,
-            source,
-        }
-    };
-    let result = (|| {
-        let mut f = std::fs::File::create(&temp).map_err(io("creating", &temp))?;
-        f.write_all(bytes).map_err(io("writing", &temp))?;
-        f.sync_all().map_err(io("syncing", &temp))?;
-        std::fs::rename(&temp, path).map_err(io("renaming the temporary file into place", path))
-    })();
-    if result.is_err() {
-        let _ = std::fs::remove_file(&temp);
-    }
-    result
+    geotask_atomic::write(path, bytes).map_err(|source| Error::Io {
+        path: path.to_path_buf(),
+        action: "writing atomically",
+        source,
+    })
 }

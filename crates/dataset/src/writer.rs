@@ -2,10 +2,8 @@
 //! (a temporary file beside the target, renamed into place by [`DemoWriter::finish`]).
 
 use std::collections::BTreeMap;
-use std::fs::{self, File};
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicU64, Ordering};
 
 use image::DynamicImage;
 use serde_json::Value;
@@ -149,8 +147,6 @@ struct Channel {
     count: u64,
 }
 
-static TEMP_COUNTER: AtomicU64 = AtomicU64::new(0);
-
 /// Writes one demo set file. Messages on each topic must come in non-decreasing time order;
 /// times are nanoseconds (MCAP log time = publish time = header stamp).
 ///
@@ -173,7 +169,7 @@ static TEMP_COUNTER: AtomicU64 = AtomicU64::new(0);
 pub struct DemoWriter {
     path: PathBuf,
     temp_path: PathBuf,
-    writer: Option<mcap::Writer<BufWriter<File>>>,
+    writer: Option<mcap::Writer<BufWriter<geotask_atomic::AtomicFile>>>,
     options: WriterOptions,
     channels: BTreeMap<String, Channel>,
     schemas: BTreeMap<String, u16>,
@@ -194,32 +190,12 @@ impl DemoWriter {
     /// only replaced by [`finish`](Self::finish)).
     pub fn create(path: impl AsRef<Path>, options: WriterOptions) -> Result<Self> {
         let path = path.as_ref().to_path_buf();
-        let name = path
-            .file_name()
-            .ok_or_else(|| Error::InvalidParameter {
-                field: "path",
-                detail: format!("{} has no file name", path.display()),
-            })?
-            .to_string_lossy()
-            .into_owned();
-        let dir = match path.parent() {
-            Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
-            _ => PathBuf::from("."),
-        };
-        let temp_path = dir.join(format!(
-            ".{name}.tmp-{}-{}",
-            std::process::id(),
-            TEMP_COUNTER.fetch_add(1, Ordering::Relaxed)
-        ));
-        let file = File::options()
-            .write(true)
-            .create_new(true)
-            .open(&temp_path)
-            .map_err(|source| Error::Io {
-                path: temp_path.clone(),
-                action: "creating the temporary file",
-                source,
-            })?;
+        let file = geotask_atomic::AtomicFile::create(&path).map_err(|source| Error::Io {
+            path: path.clone(),
+            action: "creating the temporary file for",
+            source,
+        })?;
+        let temp_path = file.temp_path().to_path_buf();
         let compression = match options.compression {
             Compression::Zstd => Some(mcap::Compression::Zstd),
             Compression::Lz4 => Some(mcap::Compression::Lz4),
@@ -237,13 +213,10 @@ impl DemoWriter {
                 _ => 0,
             })
             .library(format!("geotask-dataset/{}", env!("CARGO_PKG_VERSION")));
-        let writer = match write_options.create(BufWriter::new(file)) {
-            Ok(w) => w,
-            Err(e) => {
-                let _ = fs::remove_file(&temp_path);
-                return Err(Error::from_mcap(&temp_path, e));
-            }
-        };
+        // On error the temporary file is removed with the dropped `AtomicFile`.
+        let writer = write_options
+            .create(BufWriter::new(file))
+            .map_err(|e| Error::from_mcap(&temp_path, e))?;
         Ok(Self {
             path,
             temp_path,
@@ -259,7 +232,7 @@ impl DemoWriter {
         &self.path
     }
 
-    fn mcap(&mut self) -> Result<&mut mcap::Writer<BufWriter<File>>> {
+    fn mcap(&mut self) -> Result<&mut mcap::Writer<BufWriter<geotask_atomic::AtomicFile>>> {
         let path = self.path.clone();
         self.writer.as_mut().ok_or_else(|| Error::InvalidMessage {
             path,
@@ -613,12 +586,9 @@ impl DemoWriter {
             topic: String::new(),
             detail: "the writer has already failed".into(),
         })?;
-        let result = Self::close(writer, &temp, &path);
-        if result.is_err() {
-            // Leave nothing behind; the target keeps its old contents.
-            let _ = fs::remove_file(&temp);
-        }
-        let bytes = result?;
+        // On error nothing is left behind (the dropped `AtomicFile` removes its temporary
+        // file) and the target keeps its old contents.
+        let bytes = Self::close(writer, &temp, &path)?;
         let messages = self
             .channels
             .iter()
@@ -632,43 +602,22 @@ impl DemoWriter {
     }
 
     /// Writes the summary, syncs, renames; returns the file size.
-    fn close(mut writer: mcap::Writer<BufWriter<File>>, temp: &Path, path: &Path) -> Result<u64> {
+    fn close(
+        mut writer: mcap::Writer<BufWriter<geotask_atomic::AtomicFile>>,
+        temp: &Path,
+        path: &Path,
+    ) -> Result<u64> {
         writer.finish().map_err(|e| Error::from_mcap(temp, e))?;
         let file = writer.into_inner().into_inner().map_err(|e| Error::Io {
             path: temp.to_path_buf(),
             action: "flushing",
             source: e.into_error(),
         })?;
-        file.sync_all().map_err(|source| Error::Io {
-            path: temp.to_path_buf(),
-            action: "syncing",
-            source,
-        })?;
-        let bytes = file
-            .metadata()
-            .map_err(|source| Error::Io {
-                path: temp.to_path_buf(),
-                action: "reading the size of",
-                source,
-            })?
-            .len();
-        drop(file);
-        fs::rename(temp, path).map_err(|source| Error::Io {
+        file.commit().map_err(|source| Error::Io {
             path: path.to_path_buf(),
-            action: "renaming the temporary file into place",
+            action: "syncing and renaming the temporary file into place",
             source,
-        })?;
-        Ok(bytes)
-    }
-}
-
-impl Drop for DemoWriter {
-    /// An unfinished writer leaves nothing behind: the temporary file is removed.
-    fn drop(&mut self) {
-        if let Some(w) = self.writer.take() {
-            drop(w);
-            let _ = fs::remove_file(&self.temp_path);
-        }
+        })
     }
 }
 

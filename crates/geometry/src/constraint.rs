@@ -10,17 +10,24 @@ use crate::error::{Error, Result};
 use serde::{Deserialize, Serialize};
 
 /// The constraint types of the thesis.
+///
+/// Named `pp`, `pl`, `ll` in files and on the command line (with the `clap` feature,
+/// `clap::ValueEnum`, which also accepts the long names `point-to-point`, ...).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "lowercase")]
 pub enum ConstraintKind {
     /// Point-to-point: `[y1], [y2]`, error `y2 - y1`.
     #[serde(rename = "pp")]
+    #[cfg_attr(feature = "clap", value(name = "pp", alias = "point-to-point"))]
     PointToPoint,
     /// Point-to-line: `[y1], [y2, y3]`, signed distance of `y1` to the line `y2 x y3`.
     #[serde(rename = "pl")]
+    #[cfg_attr(feature = "clap", value(name = "pl", alias = "point-to-line"))]
     PointToLine,
     /// Line-to-line parallel: `[y1, y2], [y3, y4]`, sine of the angle between the lines.
     #[serde(rename = "ll")]
+    #[cfg_attr(feature = "clap", value(name = "ll", alias = "line-to-line"))]
     LineToLine,
 }
 
@@ -51,21 +58,6 @@ impl ConstraintKind {
             Self::PointToPoint => "pp",
             Self::PointToLine => "pl",
             Self::LineToLine => "ll",
-        }
-    }
-}
-
-impl std::str::FromStr for ConstraintKind {
-    type Err = Error;
-
-    fn from_str(s: &str) -> Result<Self> {
-        match s.to_ascii_lowercase().as_str() {
-            "pp" | "point-to-point" => Ok(Self::PointToPoint),
-            "pl" | "point-to-line" => Ok(Self::PointToLine),
-            "ll" | "line-to-line" => Ok(Self::LineToLine),
-            _ => Err(Error::InvalidGrouping {
-                reason: format!("unknown constraint type {s:?} (expected pp, pl or ll)"),
-            }),
         }
     }
 }
@@ -314,6 +306,25 @@ impl Task {
 mod tests {
     use super::*;
     use proptest::prelude::*;
+
+    /// The command-line name of each kind is its file name (serde) and its `short_name`.
+    #[cfg(feature = "clap")]
+    #[test]
+    fn command_line_names_are_the_file_names() {
+        use clap::ValueEnum;
+        for kind in ConstraintKind::ALL {
+            let name = kind.to_possible_value().map(|v| v.get_name().to_owned());
+            assert_eq!(name.as_deref(), Some(kind.short_name()));
+            let json = serde_json::to_value(kind).unwrap_or_default();
+            assert_eq!(json.as_str(), Some(kind.short_name()));
+            assert_eq!(ConstraintKind::from_str(kind.short_name(), false), Ok(kind));
+        }
+        assert_eq!(
+            ConstraintKind::from_str("point-to-line", false),
+            Ok(ConstraintKind::PointToLine)
+        );
+        assert!(ConstraintKind::from_str("pq", false).is_err());
+    }
 
     fn p(x: f64, y: f64) -> Point {
         Point { x, y }

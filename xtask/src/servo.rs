@@ -89,17 +89,7 @@ pub fn run_cmd(args: Args) -> anyhow::Result<Report> {
         scene
             .constraints
             .iter()
-            .map(|c| match c {
-                geotask_sim::task::ConstraintSpec::PointToPoint { .. } => {
-                    geotask_geometry::ConstraintKind::PointToPoint
-                }
-                geotask_sim::task::ConstraintSpec::PointToLine { .. } => {
-                    geotask_geometry::ConstraintKind::PointToLine
-                }
-                geotask_sim::task::ConstraintSpec::LineToLine { .. } => {
-                    geotask_geometry::ConstraintKind::LineToLine
-                }
-            })
+            .map(geotask_sim::task::ConstraintSpec::kind)
             .collect()
     };
     let mut log = match &args.log {

@@ -156,37 +156,6 @@ pub fn settings(
     }
 }
 
-/// Per frame, the instances the simulator's ground truth calls correct (Acc's judgement),
-/// for the oracle diagnostic.
-fn oracle_truth(
-    v: &geotask_trainers::video::LoadedVideo,
-    kind: ConstraintKind,
-    features: &FeatureArgs,
-) -> anyhow::Result<Vec<Vec<usize>>> {
-    let truths = crate::eval::truths_of(v);
-    anyhow::ensure!(
-        truths.iter().any(Option::is_some),
-        "the video carries no simulator ground truth"
-    );
-    let size = geotask_geometry::ImageSize::new(v.size.0, v.size.1)?;
-    let tol = geotask_sim::truth::Tolerances::for_width(v.size.0)?;
-    let admissible =
-        geotask_geometry::AdmissibleParams::new(features.max_keypoints, features.max_segments)?;
-    let weights = crate::candidates::truth_weights(
-        kind,
-        &v.demo.frames,
-        &truths,
-        size,
-        &tol,
-        &admissible,
-        false,
-    );
-    Ok(weights
-        .iter()
-        .map(|w| (0..w.len()).filter(|&j| w[j] > 0.0).collect())
-        .collect())
-}
-
 /// Trains and reports.
 pub fn run(args: Args) -> anyhow::Result<Report> {
     anyhow::ensure!(
@@ -211,7 +180,13 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
                 .with_context(|| format!("loading {}", path.display()))?;
             cached += usize::from(v.cached);
             let truth = if args.score == ScoreForm::Oracle || args.probe {
-                oracle_truth(&v, args.constraint, &args.features).with_context(|| {
+                geotask_geometry::AdmissibleParams::new(
+                    args.features.max_keypoints,
+                    args.features.max_segments,
+                )
+                .map_err(geotask_eval::Error::from)
+                .and_then(|admissible| geotask_eval::oracle_truth(&v, args.constraint, &admissible))
+                .with_context(|| {
                     format!(
                         "{}: ground truth for --score oracle or --probe",
                         path.display()

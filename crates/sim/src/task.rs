@@ -180,6 +180,18 @@ pub enum ConstraintSpec {
     },
 }
 
+impl ConstraintSpec {
+    /// The constraint type (PP, PL or LL) of this constraint: the one spec -> kind mapping.
+    pub fn kind(&self) -> geotask_geometry::ConstraintKind {
+        use geotask_geometry::ConstraintKind;
+        match self {
+            Self::PointToPoint { .. } => ConstraintKind::PointToPoint,
+            Self::PointToLine { .. } => ConstraintKind::PointToLine,
+            Self::LineToLine { .. } => ConstraintKind::LineToLine,
+        }
+    }
+}
+
 /// The 3D success condition.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct SuccessCondition {
@@ -874,6 +886,37 @@ struct Partial {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_spec_names_its_constraint_kind() {
+        use geotask_geometry::ConstraintKind;
+        let (tool, target) = (String::from("a"), String::from("b"));
+        let pp = ConstraintSpec::PointToPoint {
+            tool: tool.clone(),
+            target: target.clone(),
+        };
+        let pl = ConstraintSpec::PointToLine {
+            tool: tool.clone(),
+            target: target.clone(),
+        };
+        let ll = ConstraintSpec::LineToLine { tool, target };
+        assert_eq!(pp.kind(), ConstraintKind::PointToPoint);
+        assert_eq!(pl.kind(), ConstraintKind::PointToLine);
+        assert_eq!(ll.kind(), ConstraintKind::LineToLine);
+        // Insertion declares PP then LL (its two Table 5.1 rows).
+        let kinds = |name| {
+            TaskScene::new(name, ObjectVariant::A, 0)
+                .unwrap()
+                .constraints
+                .iter()
+                .map(ConstraintSpec::kind)
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(
+            kinds(TaskName::Insertion),
+            [ConstraintKind::PointToPoint, ConstraintKind::LineToLine]
+        );
+    }
 
     #[test]
     fn every_task_builds_and_names_round_trip() {

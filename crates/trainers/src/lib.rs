@@ -9,7 +9,6 @@
 //! - [`data`]: demos with frame-to-frame matches and the instance correspondences of GCR.
 //! - [`cache`]: per-frame features (features crate) turned into task-function input, cached
 //!   under a hash of the feature settings.
-//! - [`metrics`]: Acc and ConAcc (Table 5.1).
 //! - `overlay` (feature `io`): the top-5 instances of a frame drawn on it (Fig. 5.12).
 //! - [`synthetic`]: a demo where one pair of points approaches while others wander.
 //!
@@ -31,7 +30,6 @@ pub mod curves;
 pub mod data;
 mod error;
 pub mod inmaxent;
-pub mod metrics;
 #[cfg(feature = "io")]
 pub mod overlay;
 pub mod synthetic;
@@ -42,5 +40,4 @@ pub mod video;
 pub use data::{Demo, FrameMatches, corresponding_instances};
 pub use error::{Error, Result};
 pub use inmaxent::{InMaxEnt, Objective, PartitionEstimator, sigma0_from_confidence};
-pub use metrics::{VideoEval, evaluate_video, lag2_autocorrelation};
 pub use vgsil::{EpochStats, RunOptions, TrainReport, VgsIlParams, selection_objective, train};

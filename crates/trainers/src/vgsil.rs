@@ -1568,6 +1568,24 @@ mod tests {
         DeviceChoice::Ndarray.autodiff()
     }
 
+    /// The share of `frames` whose top-1 instance is the frame's true pair (Acc, with the
+    /// truth known; a frame without instances counts as wrong).
+    fn top1_accuracy(
+        f: &TaskFunction,
+        frames: &[geotask_taskfn::FrameInput],
+        truth: &[[u16; 2]],
+    ) -> f64 {
+        let correct = frames
+            .iter()
+            .zip(truth)
+            .filter(|(frame, pair)| {
+                let ranking = f.rank(frame).unwrap();
+                ranking.instances.first().is_some_and(|i| i.pair == **pair)
+            })
+            .count();
+        correct as f64 / frames.len().max(1) as f64
+    }
+
     fn t1(v: &[f32]) -> Tensor<1> {
         Tensor::<1>::from_data(TensorData::new(v.to_vec(), [v.len()]), &dev()).require_grad()
     }
@@ -1938,11 +1956,7 @@ mod tests {
             #[cfg(feature = "io")]
             assert!(out.join("curves.png").exists());
             let f = TaskFunction::load(&out, DeviceChoice::Ndarray).unwrap();
-            let judge = |t: usize, i: &geotask_taskfn::RankedInstance| i.pair == truth[t];
-            let eval =
-                crate::metrics::evaluate_video(&f, "held-out", &held_out.frames, Some(&judge))
-                    .unwrap();
-            let acc = eval.acc.unwrap();
+            let acc = top1_accuracy(&f, &held_out.frames, &truth);
             assert!(
                 acc >= 0.95,
                 "{form:?}, goal {goal_weight}: held-out top-1 accuracy {acc}; history {:?}",
@@ -2003,11 +2017,7 @@ mod tests {
         )
         .unwrap();
         let f = TaskFunction::load(&out, DeviceChoice::Ndarray).unwrap();
-        let judge = |t: usize, i: &geotask_taskfn::RankedInstance| i.pair == truth[t];
-        let acc = crate::metrics::evaluate_video(&f, "demo", &demo.frames, Some(&judge))
-            .unwrap()
-            .acc
-            .unwrap();
+        let acc = top1_accuracy(&f, &demo.frames, &truth);
         assert!(acc >= 0.95, "oracle top-1 accuracy on its own demo {acc}");
         // Ground truth of the wrong length is refused.
         demo.truth.pop();

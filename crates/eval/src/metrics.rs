@@ -50,6 +50,11 @@ pub struct VideoEval {
 
 /// Ranks every frame of a video and scores it. `judge(t, instance)` says whether an instance
 /// is correct in frame `t` by ground truth; without one, Acc is `None`.
+///
+/// Acc divides by every frame, so a frame without instances counts as wrong.
+///
+/// # Errors
+/// The task function's, if it cannot rank a frame.
 pub fn evaluate_video(
     function: &TaskFunction,
     file: &str,
@@ -97,5 +102,59 @@ mod tests {
         assert!(lag2_autocorrelation(&alt).unwrap() < -0.9);
         assert_eq!(lag2_autocorrelation(&[1.0, 1.0, 1.0]), None);
         assert_eq!(lag2_autocorrelation(&[1.0, 2.0]), None);
+    }
+
+    /// An untrained PP function over SIFT-sized rows of 8, and `n` frames of 4 keypoints
+    /// (the last one with 1 keypoint, so without instances).
+    fn function_and_frames(n: usize) -> (TaskFunction, Vec<FrameInput>) {
+        use geotask_geometry::{ConstraintKind, Point};
+        use geotask_taskfn::{DeviceChoice, EncoderKind, NodeRows, TaskFnConfig};
+        let config = TaskFnConfig::new(ConstraintKind::PointToPoint, EncoderKind::Sift, 8, 42)
+            .with_hidden(8)
+            .with_layers(1);
+        let f = TaskFunction::new(config, 7, DeviceChoice::Ndarray.device()).unwrap();
+        let frame = |t: usize, m: usize| FrameInput {
+            feature_settings: 42,
+            points: (0..m)
+                .map(|i| Point::new(0.1 * i as f64, -0.2 + 0.01 * t as f64).unwrap())
+                .collect(),
+            segments: vec![],
+            rows: NodeRows {
+                dim: 8,
+                values: (0..8 * m).map(|v| (v % 5) as f32 / 5.0).collect(),
+            },
+        };
+        let frames = (0..n)
+            .map(|t| frame(t, if t + 1 == n { 1 } else { 4 }))
+            .collect();
+        (f, frames)
+    }
+
+    #[test]
+    fn acc_counts_the_frames_whose_top_instance_is_judged_correct() {
+        let (f, frames) = function_and_frames(5);
+        let none = evaluate_video(&f, "v", &frames, None).unwrap();
+        assert_eq!((none.acc, none.frames, none.file.as_str()), (None, 5, "v"));
+        assert_eq!(none.top.len(), 5);
+        assert!(none.top[..4].iter().all(|t| t.len() == KEPT_PER_FRAME));
+        assert!(none.top[4].is_empty(), "one keypoint: no pair");
+        let all = |_: usize, _: &RankedInstance| true;
+        // The frame without instances counts as wrong.
+        assert_eq!(
+            evaluate_video(&f, "v", &frames, Some(&all)).unwrap().acc,
+            Some(0.8)
+        );
+        let even = |t: usize, _: &RankedInstance| t % 2 == 0;
+        assert_eq!(
+            evaluate_video(&f, "v", &frames, Some(&even)).unwrap().acc,
+            Some(0.4)
+        );
+        // The judge sees the top-1 instance.
+        let top: Vec<[u16; 2]> = none.top[..4].iter().map(|t| t[0].pair).collect();
+        let top1 = |t: usize, i: &RankedInstance| top.get(t) == Some(&i.pair);
+        assert_eq!(
+            evaluate_video(&f, "v", &frames, Some(&top1)).unwrap().acc,
+            Some(0.8)
+        );
     }
 }

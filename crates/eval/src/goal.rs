@@ -1,0 +1,69 @@
+//! The to-goal ranking judged by ground truth: whether the instance whose error falls most
+//! towards the demo's last frame (`geotask_trainers::data::goal_falls`, the `to-goal` score
+//! form) is correct, and where the best correct instance ranks.
+
+use geotask_geometry::{AdmissibleParams, AdmissibleSpace, ConstraintKind, ImageSize};
+use geotask_sim::truth::{FrameTruth, Tolerances};
+use geotask_trainers::data::Demo;
+use geotask_trainers::vgsil::ErrorScale;
+
+use crate::error::Result;
+use crate::judge::judge;
+
+/// What [`goal_ranking`] finds on one video.
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize)]
+pub struct GoalRanking {
+    /// The share of judged frames whose highest-falling instance is correct (`None` when no
+    /// frame could be judged).
+    pub top1_correct: Option<f64>,
+    /// The mean percentile (0 = top) of the best correct instance over the frames that have
+    /// one (`None` when none has).
+    pub best_correct_percentile: Option<f64>,
+}
+
+/// Ranks every frame's instances by their to-goal fall under `error` (with the default log
+/// floor): see [`GoalRanking`]. Frames without truth, and those `goal_falls` skips (the
+/// last), are not judged. Precondition: `truths[t]` belongs to frame `t`.
+///
+/// # Errors
+/// The trainers crate's, if the falls cannot be computed.
+pub fn goal_ranking(
+    demo: &Demo,
+    truths: &[Option<FrameTruth>],
+    kind: ConstraintKind,
+    error: ErrorScale,
+    size: ImageSize,
+    tol: &Tolerances,
+    admissible: &AdmissibleParams,
+) -> Result<GoalRanking> {
+    let floor = geotask_trainers::VgsIlParams::default().log_floor;
+    let (mut top, mut frames, mut pct_sum, mut with_correct) = (0usize, 0usize, 0.0, 0usize);
+    for (t, (frame, truth)) in demo.frames.iter().zip(truths).enumerate() {
+        let Some(truth) = truth else { continue };
+        let space =
+            AdmissibleSpace::build(kind, frame.points.len(), frame.segments.len(), admissible);
+        let Some(falls) =
+            geotask_trainers::data::goal_falls(demo, t, &space, |n| error.apply(n, floor))?
+        else {
+            continue;
+        };
+        let mut order: Vec<usize> = (0..falls.len()).collect();
+        order.sort_by(|&a, &b| falls[b].total_cmp(&falls[a]));
+        let correct = |j: usize| {
+            space
+                .pairs()
+                .get(j)
+                .is_some_and(|&p| judge(kind, frame, truth, size, tol, p))
+        };
+        frames += 1;
+        top += usize::from(order.first().is_some_and(|&j| correct(j)));
+        if let Some(rank) = order.iter().position(|&j| correct(j)) {
+            pct_sum += rank as f64 / order.len().max(1) as f64;
+            with_correct += 1;
+        }
+    }
+    Ok(GoalRanking {
+        top1_correct: (frames > 0).then(|| top as f64 / frames as f64),
+        best_correct_percentile: (with_correct > 0).then(|| pct_sum / with_correct as f64),
+    })
+}

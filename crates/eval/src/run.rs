@@ -1,0 +1,293 @@
+//! Evaluating a trained run on demo videos (thesis 5.5, Table 5.1): per video Acc, ConAcc,
+//! the reachable share and what the training objective pays the model's top-1 selection
+//! and the ground truth's.
+//!
+//! The run directory is read as `train` writes it: the task function
+//! (`TaskFunction::load`), `features.json` (the feature settings) and, if present,
+//! `train.json` (its `params`: the beta and error scale of the objective block). This
+//! module does not train, and it formats nothing for people.
+
+use std::path::{Path, PathBuf};
+
+use geotask_geometry::{AdmissibleSpace, ConstraintKind, ImageSize};
+use geotask_sim::truth::Tolerances;
+use geotask_taskfn::{DeviceChoice, RankedInstance, TaskFunction};
+use geotask_trainers::cache::FeatureSettings;
+use geotask_trainers::video::{default_cache_dir, list_videos, load_video};
+
+use crate::error::{Error, Result};
+use crate::judge::{judge, truths_of};
+use crate::metrics::evaluate_video;
+use crate::selection::{reachable_share, truth_weights};
+
+/// Where and how often [`evaluate_run`] draws the top instances (Fig. 5.12).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct OverlayOptions {
+    /// Frames go to `dir/<video stem>/frame-NNNN.png`.
+    pub dir: PathBuf,
+    /// Every n-th frame (1 = all; 0 counts as 1).
+    pub every: usize,
+}
+
+/// How [`evaluate_run`] runs.
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub struct EvalOptions {
+    /// The backend of the task function.
+    pub device: DeviceChoice,
+    /// Features cache directory (`None`: `.features-cache` inside each data directory).
+    pub cache: Option<PathBuf>,
+    /// Overlays to write, if any.
+    pub overlay: Option<OverlayOptions>,
+}
+
+/// What the objective pays one selection, under the thesis score form and the matched one.
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize)]
+pub struct SelectionObjective {
+    /// Mean objective, thesis form (`None` without a transition).
+    pub thesis: Option<f64>,
+    /// Mean objective, matched form.
+    pub matched: Option<f64>,
+    /// Transitions of the thesis form.
+    pub thesis_transitions: Option<usize>,
+    /// Transitions of the matched form.
+    pub matched_transitions: Option<usize>,
+}
+
+impl SelectionObjective {
+    fn of((thesis, matched): geotask_trainers::vgsil::Objectives) -> Self {
+        Self {
+            thesis: thesis.map(|x| x.0),
+            matched: matched.map(|x| x.0),
+            thesis_transitions: thesis.map(|x| x.2),
+            matched_transitions: matched.map(|x| x.2),
+        }
+    }
+}
+
+/// The objective block of one video: the model's top-1 selection against the ground
+/// truth's (uniform over the coincident pairs for PP, the correct instances otherwise).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct ObjectiveReport {
+    /// The error scale beta the run was trained with.
+    pub beta: f64,
+    /// The model's top-1 selection.
+    pub top1: SelectionObjective,
+    /// The ground truth's selection (all `None` without ground truth).
+    pub truth: SelectionObjective,
+}
+
+/// Where a video's overlays went.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct OverlayWritten {
+    /// The directory.
+    pub dir: PathBuf,
+    /// Frames written.
+    pub frames: usize,
+}
+
+/// One video's evaluation.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct VideoReport {
+    /// The video file, as given.
+    pub file: String,
+    /// Acc (`None` without ground truth).
+    pub acc: Option<f64>,
+    /// ConAcc (`None` where undefined).
+    pub con_acc: Option<f64>,
+    /// Frames evaluated.
+    pub frames: usize,
+    /// The share of frames with a correct admissible instance (`None` without ground truth).
+    pub reachable: Option<f64>,
+    /// The objective block (`None` when the run has no readable `train.json`).
+    pub objective: Option<ObjectiveReport>,
+    /// The overlays written, if asked for.
+    #[serde(skip)]
+    pub overlay: Option<OverlayWritten>,
+}
+
+/// A run's evaluation over every video.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct EvalReport {
+    /// Mean Acc over the videos with ground truth.
+    pub acc: Option<f64>,
+    /// Mean ConAcc over the videos where it is defined.
+    pub con_acc: Option<f64>,
+    /// Mean reachable share over the videos with ground truth.
+    pub reachable: Option<f64>,
+    /// Per video, in the order given (a directory's videos sorted).
+    pub videos: Vec<VideoReport>,
+    /// Remarks (videos without ground truth).
+    pub notes: Vec<String>,
+}
+
+/// Evaluates the run in `model_dir` on `data` (directories, every `.mcap` inside, or files).
+/// A video counts towards Acc and reachable only if every frame carries ground truth.
+///
+/// # Errors
+/// When the run or a video cannot be read, a frame not ranked or an overlay not written.
+pub fn evaluate_run(
+    model_dir: &Path,
+    data: &[PathBuf],
+    options: &EvalOptions,
+) -> Result<EvalReport> {
+    let function =
+        TaskFunction::load(model_dir, options.device).map_err(|source| Error::Model {
+            dir: model_dir.to_path_buf(),
+            source,
+        })?;
+    let settings_path = model_dir.join("features.json");
+    let bytes = std::fs::read(&settings_path).map_err(|source| Error::Io {
+        path: settings_path.clone(),
+        source,
+    })?;
+    let settings: FeatureSettings =
+        serde_json::from_slice(&bytes).map_err(|source| Error::Json {
+            path: settings_path.clone(),
+            source,
+        })?;
+    let kind = function.config().constraint;
+    let mut videos = Vec::new();
+    let mut notes = Vec::new();
+    let (mut acc_sum, mut acc_n, mut con_sum, mut con_n) = (0.0, 0usize, 0.0, 0usize);
+    let (mut reach_sum, mut reach_n) = (0.0, 0usize);
+    // The training run's parameters (train.json: beta, error scale), for the objective of
+    // the selections.
+    let trained_params = std::fs::read(model_dir.join("train.json"))
+        .ok()
+        .and_then(|b| serde_json::from_slice::<serde_json::Value>(&b).ok())
+        .and_then(|j| {
+            serde_json::from_value::<geotask_trainers::VgsIlParams>(j["params"].clone()).ok()
+        });
+    for dir in data {
+        let cache_dir = options
+            .cache
+            .clone()
+            .unwrap_or_else(|| default_cache_dir(dir));
+        for path in list_videos(dir)? {
+            let v = load_video(&path, &settings, &cache_dir).map_err(|source| Error::Video {
+                path: path.clone(),
+                source,
+            })?;
+            let size = ImageSize::new(v.size.0, v.size.1)?;
+            let tol = Tolerances::for_width(v.size.0)?;
+            let truths = truths_of(&v);
+            let has_truth = truths.iter().all(Option::is_some) && !truths.is_empty();
+            let frames = &v.demo.frames;
+            let judge_fn = |t: usize, inst: &RankedInstance| {
+                truths.get(t).and_then(Option::as_ref).is_some_and(|truth| {
+                    frames
+                        .get(t)
+                        .is_some_and(|frame| judge(kind, frame, truth, size, &tol, inst.pair))
+                })
+            };
+            // The best any selector could do on these candidates.
+            let admissible = function.config().admissible()?;
+            let reachable =
+                has_truth.then(|| reachable_share(kind, frames, &truths, size, &tol, &admissible));
+            if let Some(r) = reachable {
+                reach_sum += r;
+                reach_n += 1;
+            }
+            let eval = evaluate_video(
+                &function,
+                &path.display().to_string(),
+                frames,
+                has_truth.then_some(&judge_fn as &dyn Fn(usize, &RankedInstance) -> bool),
+            )?;
+            // What the training objective pays the model's top-1 selection, and the
+            // ground truth's, on this video (the beta the model was trained with).
+            let top1: Vec<Vec<f64>> = frames
+                .iter()
+                .zip(&eval.top)
+                .map(|(f, top)| {
+                    let n =
+                        AdmissibleSpace::build(kind, f.points.len(), f.segments.len(), &admissible)
+                            .len();
+                    let mut w = vec![0.0; n];
+                    if let Some(slot) = top.first().and_then(|i| w.get_mut(i.instance)) {
+                        *slot = 1.0;
+                    }
+                    w
+                })
+                .collect();
+            let mut objective = None;
+            if let Some(params) = &trained_params {
+                let top1 = geotask_trainers::vgsil::demo_objectives(
+                    kind,
+                    &v.demo,
+                    &admissible,
+                    params,
+                    &top1,
+                )?;
+                let truth = if has_truth {
+                    // The coincident pairs (same alternative on tool and target) for PP.
+                    let w = truth_weights(
+                        kind,
+                        frames,
+                        &truths,
+                        size,
+                        &tol,
+                        &admissible,
+                        kind == ConstraintKind::PointToPoint,
+                    );
+                    geotask_trainers::vgsil::demo_objectives(
+                        kind,
+                        &v.demo,
+                        &admissible,
+                        params,
+                        &w,
+                    )?
+                } else {
+                    (None, None)
+                };
+                objective = Some(ObjectiveReport {
+                    beta: params.beta,
+                    top1: SelectionObjective::of(top1),
+                    truth: SelectionObjective::of(truth),
+                });
+            }
+            let overlay = match &options.overlay {
+                Some(o) => {
+                    let stem = path
+                        .file_stem()
+                        .map_or_else(|| "video".to_owned(), |s| s.to_string_lossy().into_owned());
+                    let dir = o.dir.join(stem);
+                    let n =
+                        crate::overlay::write_overlays(&path, &eval, frames, kind, &dir, o.every)?;
+                    Some(OverlayWritten { dir, frames: n })
+                }
+                None => None,
+            };
+            if !has_truth {
+                notes.push(format!(
+                    "{}: no ground truth, so Acc is not computed (ConAcc only)",
+                    path.display()
+                ));
+            }
+            if let Some(a) = eval.acc {
+                acc_sum += a;
+                acc_n += 1;
+            }
+            if let Some(c) = eval.con_acc {
+                con_sum += c;
+                con_n += 1;
+            }
+            videos.push(VideoReport {
+                file: eval.file,
+                acc: eval.acc,
+                con_acc: eval.con_acc,
+                frames: eval.frames,
+                reachable,
+                objective,
+                overlay,
+            });
+        }
+    }
+    Ok(EvalReport {
+        acc: (acc_n > 0).then(|| acc_sum / acc_n as f64),
+        con_acc: (con_n > 0).then(|| con_sum / con_n as f64),
+        reachable: (reach_n > 0).then(|| reach_sum / reach_n as f64),
+        videos,
+        notes,
+    })
+}

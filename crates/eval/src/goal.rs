@@ -67,3 +67,72 @@ pub fn goal_ranking(
         best_correct_percentile: (with_correct > 0).then(|| pct_sum / with_correct as f64),
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::fixture::{frame, pp, size, truth};
+    use geotask_trainers::FrameMatches;
+
+    /// Three still copies of the fixture frame; with `flow`, every feature carried in place.
+    fn demo(flow: bool) -> Demo {
+        let f = frame();
+        let matches = FrameMatches {
+            keypoints: (0..5u16).map(Some).collect(),
+            segments: (0..3u16).map(Some).collect(),
+            flow_points: if flow {
+                f.points.iter().copied().map(Some).collect()
+            } else {
+                Vec::new()
+            },
+            flow_segments: if flow {
+                f.segments.iter().copied().map(Some).collect()
+            } else {
+                Vec::new()
+            },
+        };
+        Demo {
+            name: "still".into(),
+            frames: vec![f.clone(), f.clone(), f],
+            matches: vec![matches.clone(), matches],
+            truth: Vec::new(),
+        }
+    }
+
+    #[test]
+    fn without_flow_no_frame_is_judged() {
+        let t = Some(truth(vec![pp()]));
+        let admissible = AdmissibleParams::new(10, 10).unwrap();
+        let r = goal_ranking(
+            &demo(false),
+            &[t.clone(), t.clone(), t],
+            ConstraintKind::PointToPoint,
+            ErrorScale::Log,
+            size(),
+            &Tolerances::default(),
+            &admissible,
+        )
+        .unwrap();
+        assert_eq!(r, GoalRanking::default());
+    }
+
+    #[test]
+    fn a_still_demo_ranks_in_instance_order() {
+        // Nothing falls, so the stable sort keeps instance 0 ([0, 1], correct) on top, in
+        // the two frames before the last.
+        let t = Some(truth(vec![pp()]));
+        let admissible = AdmissibleParams::new(10, 10).unwrap();
+        let r = goal_ranking(
+            &demo(true),
+            &[t.clone(), t, None],
+            ConstraintKind::PointToPoint,
+            ErrorScale::Linear,
+            size(),
+            &Tolerances::default(),
+            &admissible,
+        )
+        .unwrap();
+        assert_eq!(r.top1_correct, Some(1.0));
+        assert_eq!(r.best_correct_percentile, Some(0.0));
+    }
+}

@@ -132,43 +132,25 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
     generate(&robot_request, None, &|| bar.inc(1)).context("generating the robot video")?;
     bar.finish_and_clear();
     let model_dir = args.out.join("model-sorting-pp");
-    let trained = crate::train::run(crate::train::Args {
-        data: vec![demo_dir.clone()],
-        constraint: ConstraintKind::PointToPoint,
-        encoder: geotask_taskfn::EncoderKind::Deep,
-        algo: "vgs-il".to_owned(),
-        seed: 0,
-        epochs: args.epochs,
-        patience: 8,
-        device: geotask_taskfn::DeviceChoice::default(),
-        resume: false,
-        hidden: 32,
-        layers: 2,
-        lr: 3e-3,
-        beta: 100.0,
-        score: geotask_trainers::vgsil::ScoreForm::default(),
-        error: geotask_trainers::vgsil::ErrorScale::default(),
-        log_floor: geotask_trainers::VgsIlParams::default().log_floor,
-        span: 1,
-        rsw_lambda: 0.1,
-        gcr_alpha: 1.0,
-        correspondence: geotask_trainers::data::Correspondence::default(),
-        augment: false,
-        tail_share: 1.0,
-        tilt: 0.05,
-        warmup_keypoints: geotask_trainers::VgsIlParams::default().warmup_keypoints,
-        warmup_epochs: geotask_trainers::VgsIlParams::default().warmup_epochs,
-        goal_weight: 0.0,
-        features: crate::train::FeatureArgs {
-            max_keypoints: 30,
-            max_segments: 16,
-            selection: geotask_trainers::cache::KeypointSelection::default(),
+    // The default run at the demo's small sizes, on the design card's ndarray backend.
+    let mut config = geotask_trainers::run::RunConfig::new(
+        ConstraintKind::PointToPoint,
+        geotask_taskfn::EncoderKind::Deep,
+    );
+    config.training.epochs = args.epochs;
+    config.training.patience = 8;
+    config.features.max_keypoints = 30;
+    config.features.max_segments = 16;
+    let trained = crate::train::train(
+        &config,
+        std::slice::from_ref(&demo_dir),
+        &model_dir,
+        &geotask_trainers::run::TrainOptions {
+            progress: true,
+            device: geotask_taskfn::DeviceChoice::Ndarray,
+            ..geotask_trainers::run::TrainOptions::default()
         },
-        cache: None,
-        probe: false,
-        init: None,
-        out: model_dir.clone(),
-    })
+    )
     .context("training")?;
     let overlay = args.out.join("overlay");
     let evaluated = crate::eval::run(crate::eval::Args {
@@ -188,10 +170,8 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
         human,
         "trained on {} ({} epochs, {:.1} s); on the robot video: Acc {}, ConAcc {}; overlays {}",
         demo_dir.display(),
-        trained.json["report"]["epochs"],
-        trained.json["report"]["wall_secs"]
-            .as_f64()
-            .unwrap_or(f64::NAN),
+        trained.train.epochs,
+        trained.train.wall_secs,
         pct(&evaluated.json["acc"]),
         evaluated.json["con_acc"]
             .as_f64()
@@ -234,7 +214,7 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
             "kappa_table_4_4": kappa,
             "coverage_threshold": threshold,
             "demo_set": { "videos": videos, "preview": preview },
-            "learning": { "train": trained.json, "eval": evaluated.json, "overlay": overlay },
+            "learning": { "train": crate::train::report_json(&model_dir, &trained), "eval": evaluated.json, "overlay": overlay },
             "servo": { "task": "hammering", "trial": t, "curves": curves },
         }),
         human,

@@ -180,10 +180,11 @@ pub(crate) fn judge(
 pub fn run(args: Args) -> anyhow::Result<Report> {
     let function = TaskFunction::load(&args.model, args.device)
         .with_context(|| format!("loading the model in {}", args.model.display()))?;
-    let settings_path = args.model.join("features.json");
-    let settings: FeatureSettings = serde_json::from_slice(
-        &std::fs::read(&settings_path).with_context(|| settings_path.display().to_string())?,
-    )?;
+    // The run's settings (run.json, or an older run's features.json + train.json migrated).
+    let run = geotask_trainers::run::RunDir::new(&args.model)
+        .load_config()
+        .with_context(|| format!("reading the run in {}", args.model.display()))?;
+    let settings: FeatureSettings = run.features;
     let kind = function.config().constraint;
     let mut videos = Vec::new();
     let mut notes = Vec::new();
@@ -191,14 +192,8 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
     let (mut reach_sum, mut reach_n) = (0.0, 0usize);
     let mut reachable_per_video = Vec::new();
     let mut objectives_per_video = Vec::new();
-    // The training run's parameters (train.json: beta, error scale), for the objective of
-    // the selections.
-    let trained_params = std::fs::read(args.model.join("train.json"))
-        .ok()
-        .and_then(|b| serde_json::from_slice::<serde_json::Value>(&b).ok())
-        .and_then(|j| {
-            serde_json::from_value::<geotask_trainers::VgsIlParams>(j["params"].clone()).ok()
-        });
+    // The training run's parameters (beta, error scale), for the objective of the selections.
+    let trained_params = Some(run.training);
     for dir in &args.data {
         let cache_dir = args.cache.clone().unwrap_or_else(|| default_cache_dir(dir));
         for path in list_videos(dir)? {

@@ -5,7 +5,9 @@
 //! figures. `--oracle` adds a diagnostic column: the deep-feature graph supervised by the
 //! simulator's ground truth instead of trained from temporal order.
 //!
-//! Orchestration only (sim `generate`, then the `train` and `eval` subcommands' code). Every
+//! Orchestration only (sim `generate`, then the `train` and `eval` subcommands' code; each
+//! cell's run is [`geotask_trainers::run::RunConfig::table51`] with the command line's
+//! settings, whose defaults are the library's). Every
 //! stage is skipped when its output already exists, so an interrupted run continues.
 
 use std::fmt::Write;
@@ -17,6 +19,7 @@ use geotask_sim::generate::{GenRequest, generate};
 use geotask_sim::task::{ObjectVariant, TaskName};
 use geotask_sim::video::VideoKind;
 use geotask_taskfn::{DeviceChoice, EncoderKind};
+use geotask_trainers::run::{RunDir, TrainOptions};
 use serde_json::json;
 
 use crate::output::Report;
@@ -47,60 +50,12 @@ pub struct Args {
     /// Frames per evaluation video.
     #[arg(long, default_value_t = 100)]
     pub eval_frames: u32,
-    /// Training epochs (this and the sizes below default to the seventh run's protocol,
+    /// The runs' settings (every default the library's: the seventh run's protocol,
     /// docs/LEARNING.md).
-    #[arg(long, default_value_t = 20)]
-    pub epochs: usize,
-    /// Keypoints kept per frame (the thesis's 60: 1770 PP instances a frame).
-    #[arg(long, default_value_t = 60)]
-    pub max_keypoints: usize,
-    /// Segments kept per frame.
-    #[arg(long, default_value_t = 64)]
-    pub max_segments: usize,
-    /// Score form: matched, thesis, expected, tracked or to-goal (`train --score`).
-    #[arg(long, default_value = "tracked")]
-    pub score: geotask_trainers::vgsil::ScoreForm,
-    /// Which error the score compares (`train --error`).
-    #[arg(long, default_value = "log")]
-    pub error: geotask_trainers::vgsil::ErrorScale,
-    /// Longest gap in frames of a scored transition (`train --span`).
-    #[arg(long, default_value_t = 1)]
-    pub span: usize,
-    /// How the kept keypoints are chosen: spread or strongest.
-    #[arg(long, default_value = "spread")]
-    pub selection: geotask_trainers::cache::KeypointSelection,
-    /// Hidden size.
-    #[arg(long, default_value_t = 32)]
-    pub hidden: usize,
-    /// Message-passing layers K.
-    #[arg(long, default_value_t = 2)]
-    pub layers: usize,
-    /// Adam learning rate.
-    #[arg(long, default_value_t = 3e-3)]
-    pub lr: f64,
-    /// Error scale beta of the VGS-IL score.
-    #[arg(long, default_value_t = 100.0)]
-    pub beta: f64,
-    /// Weight of the goal term (0 = the thesis's loss).
-    #[arg(long, default_value_t = 0.0)]
-    pub goal_weight: f64,
-    /// Early stopping patience in epochs (0 disables).
-    #[arg(long, default_value_t = 0)]
-    pub patience: usize,
-    /// GCR weight (the thesis's regulariser, thesis 0.1; 0 disables it).
-    #[arg(long, default_value_t = 1.0)]
-    pub gcr_alpha: f64,
-    /// How consecutive frames' features correspond (`flow` or `matching`), as `train`'s.
-    #[arg(long, default_value = "flow")]
-    pub correspondence: geotask_trainers::data::Correspondence,
-    /// Temperature of the expected objective's log-sum-exp surrogate (`train --tilt`).
-    #[arg(long, default_value_t = 0.05)]
-    pub tilt: f64,
-    /// Augment the deep encoder's patches during training (as `train --augment`).
-    #[arg(long)]
-    pub augment: bool,
-    /// Backend.
-    #[arg(long, default_value = "flex")]
+    #[command(flatten)]
+    pub run: crate::train::RunArgs,
+    /// Backend (training and evaluation).
+    #[arg(long, default_value = crate::train::name_of(&TrainOptions::default().device))]
     pub device: DeviceChoice,
     /// Seed of the demos (evaluation videos use seed + 1) and of training.
     #[arg(long, default_value_t = 0)]
@@ -284,54 +239,27 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
                 encoder.name(),
                 if oracle { "-oracle" } else { "" }
             ));
-            let trained = if run_dir.join("model.bpk").exists() {
+            let trained = if RunDir::new(&run_dir).has_model() {
                 eprintln!("table51: reusing the model in {}", run_dir.display());
                 None
             } else {
+                let mut config = args.run.config(row.constraint, encoder, args.seed);
+                if oracle {
+                    config.training.score = geotask_trainers::vgsil::ScoreForm::Oracle;
+                }
                 Some(
-                    crate::train::run(crate::train::Args {
-                        data: vec![demo.out_dir.clone()],
-                        constraint: row.constraint,
-                        encoder,
-                        algo: "vgs-il".to_owned(),
-                        seed: args.seed,
-                        epochs: args.epochs,
-                        patience: args.patience,
-                        device: args.device,
-                        resume: true,
-                        hidden: args.hidden,
-                        layers: args.layers,
-                        lr: args.lr,
-                        beta: args.beta,
-                        score: if oracle {
-                            geotask_trainers::vgsil::ScoreForm::Oracle
-                        } else {
-                            args.score
+                    crate::train::train(
+                        &config,
+                        std::slice::from_ref(&demo.out_dir),
+                        &run_dir,
+                        &TrainOptions {
+                            resume: true,
+                            progress: true,
+                            device: args.device,
+                            ..TrainOptions::default()
                         },
-                        error: args.error,
-                        log_floor: geotask_trainers::VgsIlParams::default().log_floor,
-                        span: args.span,
-                        rsw_lambda: 0.1,
-                        gcr_alpha: args.gcr_alpha,
-                        correspondence: args.correspondence,
-                        augment: args.augment,
-                        tail_share: 1.0,
-                        tilt: args.tilt,
-                        warmup_keypoints: geotask_trainers::VgsIlParams::default().warmup_keypoints,
-                        warmup_epochs: geotask_trainers::VgsIlParams::default().warmup_epochs,
-                        goal_weight: args.goal_weight,
-                        features: crate::train::FeatureArgs {
-                            max_keypoints: args.max_keypoints,
-                            max_segments: args.max_segments,
-                            selection: args.selection,
-                        },
-                        cache: None,
-                        probe: false,
-                        init: None,
-                        out: run_dir.clone(),
-                    })
-                    .with_context(|| format!("training {}", run_dir.display()))?
-                    .json,
+                    )
+                    .with_context(|| format!("training {}", run_dir.display()))?,
                 )
             };
             let evaluate = |dir: &Path| -> anyhow::Result<serde_json::Value> {
@@ -387,8 +315,8 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
                 "robot_con_acc": robot_con,
                 "thesis_acc": (!oracle).then_some(t_acc),
                 "thesis_con_acc": (!oracle).then_some(t_con),
-                "train_secs": trained.as_ref().and_then(|t| t["report"]["wall_secs"].as_f64()),
-                "epochs": trained.as_ref().map(|t| t["report"]["epochs"].clone()),
+                "train_secs": trained.as_ref().map(|t| t.train.wall_secs),
+                "epochs": trained.as_ref().map(|t| t.train.epochs),
                 "eval_human": on_human,
                 "eval_robot": on_robot,
             }));
@@ -397,12 +325,12 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
     let table = json!({
         "settings": {
             "demo_frames": args.demo_frames, "eval_videos": args.eval_videos,
-            "eval_frames": args.eval_frames, "epochs": args.epochs,
-            "max_keypoints": args.max_keypoints, "max_segments": args.max_segments,
-            "hidden": args.hidden, "layers": args.layers, "lr": args.lr, "beta": args.beta,
+            "eval_frames": args.eval_frames, "epochs": args.run.epochs,
+            "max_keypoints": args.run.features.max_keypoints, "max_segments": args.run.features.max_segments,
+            "hidden": args.run.hidden, "layers": args.run.layers, "lr": args.run.lr, "beta": args.run.beta,
             "device": args.device.name(), "seed": args.seed,
-            "gcr_alpha": args.gcr_alpha, "correspondence": args.correspondence, "augment": args.augment, "tilt": args.tilt, "oracle": args.oracle, "patience": args.patience,
-            "goal_weight": args.goal_weight, "score": args.score, "selection": args.selection,
+            "gcr_alpha": args.run.gcr_alpha, "correspondence": args.run.correspondence, "augment": args.run.augment, "tilt": args.run.tilt, "oracle": args.oracle, "patience": args.run.patience,
+            "goal_weight": args.run.goal_weight, "score": args.run.score, "selection": args.run.features.selection,
         },
         "rows": results,
     });

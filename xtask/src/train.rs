@@ -1,17 +1,34 @@
-//! `cargo xtask train`: VGS-IL training of a graph task function on demo videos (issue 8).
+//! `cargo xtask train`: VGS-IL training of a graph task function on demo videos (issue 8):
+//! the command line over [`geotask_trainers::run::train_run`]. Every default comes from the
+//! library's ([`RunConfig::new`], [`TrainOptions::default`]): plain `cargo xtask train --data D
+//! --constraint pp --out R` trains with the protocol of the documented figures.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use crate::output::Report;
-use anyhow::Context;
 use geotask_features::{LsdParams, OrbParams};
 use geotask_geometry::ConstraintKind;
-use geotask_taskfn::{DeviceChoice, EncoderKind, TaskFnConfig, write_atomic};
+use geotask_taskfn::{DeviceChoice, EncoderKind};
 use geotask_trainers::cache::{FeatureSettings, KeypointSelection};
 use geotask_trainers::data::Correspondence;
+use geotask_trainers::run::{RunConfig, RunDir, RunReport, TrainOptions, train_run};
 use geotask_trainers::vgsil::{ErrorScale, ScoreForm};
-use geotask_trainers::video::{default_cache_dir, list_videos, load_video};
-use geotask_trainers::{RunOptions, VgsIlParams, train};
+
+/// The default run (the documented protocol) that every default below is read from.
+fn preset() -> RunConfig {
+    RunConfig::new(ConstraintKind::PointToPoint, EncoderKind::Deep)
+}
+
+/// The command-line name of a value (its serde name), for clap defaults taken from the
+/// library's `Default`s.
+pub fn name_of<T: serde::Serialize>(value: &T) -> &'static str {
+    let name = serde_json::to_value(value)
+        .ok()
+        .and_then(|v| v.as_str().map(str::to_owned))
+        .unwrap_or_default();
+    // Once per option when the command line is built: a few bytes for the process's life.
+    Box::leak(name.into_boxed_str())
+}
 
 /// Arguments of `train`.
 #[derive(clap::Args)]
@@ -23,123 +40,169 @@ pub struct Args {
     #[arg(long)]
     pub constraint: ConstraintKind,
     /// Node encoder: deep, orb or sift.
-    #[arg(long, default_value = "deep")]
+    #[arg(long, default_value = name_of(&preset().features.encoder))]
     pub encoder: EncoderKind,
     /// Training algorithm (only vgs-il).
     #[arg(long, default_value = "vgs-il")]
     pub algo: String,
     /// Seed of weights, shuffling and Monte-Carlo draws.
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, default_value_t = preset().training.seed)]
     pub seed: u64,
-    /// Early stopping: epochs without an objective gain before stopping (0 disables).
-    #[arg(long, default_value_t = 8)]
-    pub patience: usize,
-    /// Maximum epochs.
-    #[arg(long, default_value_t = 30)]
-    pub epochs: usize,
     /// Backend: ndarray or flex.
-    #[arg(long, default_value = "ndarray")]
+    #[arg(long, default_value = name_of(&TrainOptions::default().device))]
     pub device: DeviceChoice,
     /// Continue from the last checkpoint in --out.
     #[arg(long)]
     pub resume: bool,
+    /// The run's settings.
+    #[command(flatten)]
+    pub run: RunArgs,
+    /// Features cache directory (default: `.features-cache` inside each data directory).
+    #[arg(long)]
+    pub cache: Option<PathBuf>,
+    /// Diagnostic: load the simulator's ground truth (not trained on) and log per epoch, on
+    /// stderr, how the tracked objective and the weights treat the correct instances.
+    #[arg(long)]
+    pub probe: bool,
+    /// Start from the weights of a trained model (run directory; same network sizes, any
+    /// keypoint cap) instead of the seed's initialisation.
+    #[arg(long)]
+    pub init: Option<PathBuf>,
+    /// Run directory (created if missing): run.json, the model (config.json, model.bpk),
+    /// checkpoints, curves and report.json.
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+/// A run's settings on the command line (`train` and `table51`); each default is the
+/// library's ([`RunConfig::new`]).
+#[derive(clap::Args, Clone, Copy)]
+pub struct RunArgs {
+    /// Early stopping: epochs without an objective gain before stopping (0 disables).
+    #[arg(long, default_value_t = preset().training.patience)]
+    pub patience: usize,
+    /// Maximum epochs.
+    #[arg(long, default_value_t = preset().training.epochs)]
+    pub epochs: usize,
     /// Hidden size (32: the CPU default, inference within the 30 Hz loop's budget).
-    #[arg(long, default_value_t = 32)]
+    #[arg(long, default_value_t = preset().model.hidden)]
     pub hidden: usize,
     /// Message-passing layers K.
-    #[arg(long, default_value_t = 3)]
+    #[arg(long, default_value_t = preset().model.layers)]
     pub layers: usize,
     /// Adam learning rate.
-    #[arg(long, default_value_t = 1e-3)]
+    #[arg(long, default_value_t = preset().training.learning_rate)]
     pub lr: f64,
     /// Error scale beta of the VGS-IL score (of the compared error: log or normalised units).
-    #[arg(long, default_value_t = 100.0)]
+    #[arg(long, default_value_t = preset().training.beta)]
     pub beta: f64,
     /// Score form: `matched` (the error change of corresponding instances), `thesis` (each
     /// frame's own weighted error, eq. 5.17), `expected` (each corresponding instance's own
     /// objective, weighted), `tracked` (as `expected`, instances followed by KLT flow) or
-    /// `to-goal` (as `tracked`, each frame against the demo's last one); `oracle` is a diagnostic, not a method: supervised by the simulator's ground truth (an
-    /// upper bound for the others on the same demo).
-    #[arg(long, default_value = "tracked")]
+    /// `to-goal` (as `tracked`, each frame against the demo's last one); `oracle` is a
+    /// diagnostic, not a method: supervised by the simulator's ground truth (an upper bound
+    /// for the others on the same demo).
+    #[arg(long, default_value = name_of(&preset().training.score))]
     pub score: ScoreForm,
     /// Which error the score compares: `linear` (the norm, thesis) or `log` (its logarithm,
-    /// which rewards the pair whose error closes to zero; use a beta of ~20 with it).
-    #[arg(long, default_value = "log")]
+    /// which rewards the pair whose error closes to zero; the default beta is for it).
+    #[arg(long, default_value = name_of(&preset().training.error))]
     pub error: ErrorScale,
     /// Longest gap in frames of a scored transition (1 = consecutive frames, the thesis's).
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, default_value_t = preset().training.span)]
     pub span: usize,
     /// Floor added to a norm before the log of `--error log` (normalised units).
-    #[arg(long, default_value_t = 0.005)]
+    #[arg(long, default_value_t = preset().training.log_floor)]
     pub log_floor: f64,
     /// RSW weight lambda (thesis: 0.1).
-    #[arg(long, default_value_t = 0.1)]
+    #[arg(long, default_value_t = preset().training.rsw_lambda)]
     pub rsw_lambda: f64,
     /// Weight of the goal term (0 = the thesis's loss): the selected constraints' error,
     /// relative to the frame's mean, on frames at the end of the demo.
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, default_value_t = preset().training.goal_weight)]
     pub goal_weight: f64,
-    /// GCR weight (thesis: 0.1; default 1, measured: docs/LEARNING.md).
-    #[arg(long, default_value_t = 1.0)]
+    /// GCR weight (thesis: 0.1; the default measured: docs/LEARNING.md).
+    #[arg(long, default_value_t = preset().training.gcr_alpha)]
     pub gcr_alpha: f64,
     /// How consecutive frames' features correspond for GCR and the matched/expected scores:
-    /// `flow` (KLT, then the nearest detection) or `matching` (BRIEF, session 4).
-    #[arg(long, default_value = "flow")]
+    /// `flow` (KLT, then the nearest detection) or `matching` (BRIEF within a gate).
+    #[arg(long, default_value = name_of(&preset().training.correspondence))]
     pub correspondence: Correspondence,
     /// Augment the deep encoder's patches during training: each step rotates (by 90-degree
     /// turns) and mirrors all of its patches by one random element of the square's symmetries.
     #[arg(long)]
     pub augment: bool,
     /// Train only on the transitions of each demo's last share of frames (1 = all).
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = preset().training.tail_share)]
     pub tail_share: f64,
     /// Temperature of the log-sum-exp surrogate of the expected/tracked/to-goal objective (0 =
-    /// the objective itself; default 0.05, measured: docs/LEARNING.md).
-    #[arg(long, default_value_t = 0.05)]
+    /// the objective itself; the default measured: docs/LEARNING.md).
+    #[arg(long, default_value_t = preset().training.tilt)]
     pub tilt: f64,
     /// Keypoint warm-up: in the first `--warmup-epochs` epochs score only the instances among
     /// each frame's first N keypoints (the candidates of `--max-keypoints N`; a no-op at
-    /// `--max-keypoints` <= N; default 40, measured: docs/LEARNING.md)
-    #[arg(long, default_value_t = 40)]
+    /// `--max-keypoints` <= N; the default measured: docs/LEARNING.md).
+    #[arg(long, default_value_t = preset().training.warmup_keypoints)]
     pub warmup_keypoints: usize,
-    /// Epochs of the keypoint warm-up (0 = off)
-    #[arg(long, default_value_t = 10)]
+    /// Epochs of the keypoint warm-up (0 = off).
+    #[arg(long, default_value_t = preset().training.warmup_epochs)]
     pub warmup_epochs: usize,
     /// Which candidates a frame offers.
     #[command(flatten)]
     pub features: FeatureArgs,
-    /// Features cache directory (default: `.features-cache` inside each data directory).
-    #[arg(long)]
-    pub cache: Option<PathBuf>,
-    /// Run directory.
-    /// Diagnostic: load the simulator's ground truth (not trained on) and log per epoch, on
-    /// stderr, how the tracked objective and the weights treat the correct instances.
-    #[arg(long)]
-    pub probe: bool,
-    /// Start from the weights of a trained model (run directory; same network sizes, any
-    /// keypoint cap) instead of the seed's initialisation
-    #[arg(long)]
-    pub init: Option<PathBuf>,
-    #[arg(long)]
-    pub out: PathBuf,
+}
+
+impl RunArgs {
+    /// The run these settings describe, for a constraint type, an encoder and a seed.
+    pub fn config(&self, constraint: ConstraintKind, encoder: EncoderKind, seed: u64) -> RunConfig {
+        let mut run = RunConfig::new(constraint, encoder);
+        run.features = settings(
+            encoder,
+            self.features.max_keypoints,
+            self.features.max_segments,
+            self.features.selection,
+        );
+        run.model.hidden = self.hidden;
+        run.model.layers = self.layers;
+        let t = &mut run.training;
+        t.epochs = self.epochs;
+        t.patience = self.patience;
+        t.seed = seed;
+        t.learning_rate = self.lr;
+        t.beta = self.beta;
+        t.score = self.score;
+        t.error = self.error;
+        t.log_floor = self.log_floor;
+        t.span = self.span;
+        t.rsw_lambda = self.rsw_lambda;
+        t.gcr_alpha = self.gcr_alpha;
+        t.correspondence = self.correspondence;
+        t.augment = self.augment;
+        t.tail_share = self.tail_share;
+        t.tilt = self.tilt;
+        t.warmup_keypoints = self.warmup_keypoints;
+        t.warmup_epochs = self.warmup_epochs;
+        t.goal_weight = self.goal_weight;
+        run
+    }
 }
 
 /// The candidate settings shared by `train` and `candidates`.
 #[derive(clap::Args, Clone, Copy)]
 pub struct FeatureArgs {
     /// Keypoints kept per frame.
-    #[arg(long, default_value_t = 60)]
+    #[arg(long, default_value_t = preset().features.max_keypoints)]
     pub max_keypoints: usize,
     /// Segments kept per frame.
-    #[arg(long, default_value_t = 64)]
+    #[arg(long, default_value_t = preset().features.max_segments)]
     pub max_segments: usize,
     /// How the kept keypoints are chosen: `spread` (grid round-robin over all pyramid
     /// levels) or `strongest` (ORB's first).
-    #[arg(long, default_value = "spread")]
+    #[arg(long, default_value = name_of(&preset().features.selection))]
     pub selection: KeypointSelection,
 }
 
-/// The feature settings a run uses (also written as `features.json` beside the model).
+/// The feature settings a run uses (saved in the run's `run.json`).
 pub fn settings(
     encoder: EncoderKind,
     max_keypoints: usize,
@@ -187,6 +250,38 @@ fn oracle_truth(
         .collect())
 }
 
+/// Trains `config` on the demos in `data` into the run directory `out`; the oracle score's
+/// and the probe's ground truth come from the simulator ([`oracle_truth`]).
+pub fn train(
+    config: &RunConfig,
+    data: &[PathBuf],
+    out: &Path,
+    options: &TrainOptions,
+) -> anyhow::Result<RunReport> {
+    let features = FeatureArgs {
+        max_keypoints: config.features.max_keypoints,
+        max_segments: config.features.max_segments,
+        selection: config.features.selection,
+    };
+    let constraint = config.model.constraint;
+    let truth = |v: &geotask_trainers::video::LoadedVideo| -> Result<
+        Vec<Vec<usize>>,
+        Box<dyn std::error::Error + Send + Sync>,
+    > { oracle_truth(v, constraint, &features).map_err(Into::into) };
+    Ok(train_run(
+        config,
+        data,
+        &RunDir::new(out),
+        options,
+        Some(&truth),
+    )?)
+}
+
+/// The JSON of a training (`train --json`, and the demo's learning stage).
+pub fn report_json(out: &Path, report: &RunReport) -> serde_json::Value {
+    serde_json::json!({ "out": out, "videos": report.videos, "report": report.train })
+}
+
 /// Trains and reports.
 pub fn run(args: Args) -> anyhow::Result<Report> {
     anyhow::ensure!(
@@ -194,99 +289,31 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
         "--algo {}: only vgs-il is implemented",
         args.algo
     );
-    let settings = settings(
-        args.encoder,
-        args.features.max_keypoints,
-        args.features.max_segments,
-        args.features.selection,
-    );
-    let hash = settings.hash()?;
-    let mut demos = Vec::new();
-    let mut cached = 0;
-    for dir in &args.data {
-        let cache_dir = args.cache.clone().unwrap_or_else(|| default_cache_dir(dir));
-        for path in list_videos(dir)? {
-            eprintln!("features: {}", path.display());
-            let v = load_video(&path, &settings, &cache_dir)
-                .with_context(|| format!("loading {}", path.display()))?;
-            cached += usize::from(v.cached);
-            let truth = if args.score == ScoreForm::Oracle || args.probe {
-                oracle_truth(&v, args.constraint, &args.features).with_context(|| {
-                    format!(
-                        "{}: ground truth for --score oracle or --probe",
-                        path.display()
-                    )
-                })?
-            } else {
-                Vec::new()
-            };
-            let mut demo = v.demo;
-            demo.truth = truth;
-            demos.push(demo);
-        }
-    }
-    let dim = demos
-        .first()
-        .and_then(|d| d.frames.first())
-        .map(|f| f.rows.dim)
-        .context("no frames in the demo set")?;
-    let mut config = TaskFnConfig::new(args.constraint, args.encoder, dim, hash)
-        .with_hidden(args.hidden)
-        .with_layers(args.layers)
-        .with_max_keypoints(args.features.max_keypoints)
-        .with_max_segments(args.features.max_segments);
-    if args.encoder == EncoderKind::Deep {
-        config = config.with_patch_side((dim as f64).sqrt().round() as usize);
-    }
-    let params = VgsIlParams {
-        epochs: args.epochs,
-        patience: args.patience,
-        seed: args.seed,
-        learning_rate: args.lr,
-        beta: args.beta,
-        score: args.score,
-        error: args.error,
-        log_floor: args.log_floor,
-        span: args.span,
-        rsw_lambda: args.rsw_lambda,
-        gcr_alpha: args.gcr_alpha,
-        correspondence: args.correspondence,
-        augment: args.augment,
-        tail_share: args.tail_share,
-        tilt: args.tilt,
-        warmup_keypoints: args.warmup_keypoints,
-        warmup_epochs: args.warmup_epochs,
-        goal_weight: args.goal_weight,
-        ..VgsIlParams::default()
-    };
-    std::fs::create_dir_all(&args.out)?;
-    write_atomic(
-        &args.out.join("features.json"),
-        &serde_json::to_vec_pretty(&settings)?,
-    )?;
+    let config = args.run.config(args.constraint, args.encoder, args.seed);
     let report = train(
-        &demos,
-        config,
-        &params,
-        &RunOptions {
-            out: args.out.clone(),
+        &config,
+        &args.data,
+        &args.out,
+        &TrainOptions {
+            cache: args.cache.clone(),
             resume: args.resume,
             init: args.init.clone(),
             progress: true,
             device: args.device,
+            probe: args.probe,
         },
     )?;
-    let last = report.history.last();
+    let last = report.train.history.last();
     let human = format!(
         "trained {} on {} videos ({} from the features cache): {} epochs, {} steps, {:.1} s{}\n\
          final objective {:.4}, RSW {:.4}, top-1 weight {:.3}\nmodel: {}",
         args.encoder.name(),
-        demos.len(),
-        cached,
-        report.epochs,
-        report.steps,
-        report.wall_secs,
-        if report.stopped_early {
+        report.videos,
+        report.cached,
+        report.train.epochs,
+        report.train.steps,
+        report.train.wall_secs,
+        if report.train.stopped_early {
             " (early stop)"
         } else {
             ""
@@ -296,8 +323,5 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
         last.map_or(f64::NAN, |s| s.top1_weight),
         args.out.display()
     );
-    Report::new(
-        &serde_json::json!({ "out": args.out, "videos": demos.len(), "report": report }),
-        human,
-    )
+    Report::new(&report_json(&args.out, &report), human)
 }

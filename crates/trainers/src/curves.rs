@@ -16,6 +16,11 @@ use crate::error::Result;
 use crate::error::{Error, io_err};
 use crate::vgsil::EpochStats;
 
+/// The curves' table in a run directory.
+pub const CURVES_CSV: &str = "curves.csv";
+/// The curves' plot in a run directory.
+pub const CURVES_PNG: &str = "curves.png";
+
 /// Writes `curves.csv` and `curves.png` for `history` into `out`.
 pub fn write_curves(out: &Path, history: &[EpochStats]) -> Result<()> {
     let mut csv = String::from("epoch,objective,loss,score,rsw,top1_weight,gcr\n");
@@ -25,7 +30,7 @@ pub fn write_curves(out: &Path, history: &[EpochStats]) -> Result<()> {
             s.epoch, s.objective, s.loss, s.score, s.rsw, s.top1_weight, s.gcr
         ));
     }
-    geotask_taskfn::write_atomic(&out.join("curves.csv"), csv.as_bytes())?;
+    geotask_taskfn::write_atomic(&out.join(CURVES_CSV), csv.as_bytes())?;
     #[cfg(feature = "io")]
     if !history.is_empty() {
         write_png(out, history)?;
@@ -36,7 +41,7 @@ pub fn write_curves(out: &Path, history: &[EpochStats]) -> Result<()> {
 /// Draws `curves.png` (feature `io`).
 #[cfg(feature = "io")]
 fn write_png(out: &Path, history: &[EpochStats]) -> Result<()> {
-    let png = out.join("curves.png");
+    let png = out.join(CURVES_PNG);
     let tmp = out.join("curves.tmp.png");
     draw(&tmp, history).map_err(|e| Error::Io {
         path: png.display().to_string(),

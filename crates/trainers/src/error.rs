@@ -50,6 +50,37 @@ pub enum Error {
     #[cfg(feature = "io")]
     #[error(transparent)]
     Features(#[from] geotask_features::Error),
+    /// A run directory's `run.json` of a version this build does not read.
+    #[error(
+        "{path}: run file version {found}, this build reads versions up to {supported}; retrain the run or use the build that wrote it"
+    )]
+    RunVersion {
+        /// The `run.json`.
+        path: std::path::PathBuf,
+        /// The file's version.
+        found: u32,
+        /// The newest version this build reads.
+        supported: u32,
+    },
+    /// A directory that holds no run (neither `run.json` nor the older `features.json` +
+    /// `train.json`).
+    #[error(
+        "{path}: not a run directory (no run.json, nor the older features.json and train.json)"
+    )]
+    NotARun {
+        /// The directory.
+        path: std::path::PathBuf,
+    },
+    /// The caller's ground-truth provider failed on a video (oracle score or probe).
+    #[cfg(feature = "io")]
+    #[error("{path}: ground truth for the oracle score or the probe")]
+    GroundTruth {
+        /// The video.
+        path: std::path::PathBuf,
+        /// Why.
+        #[source]
+        source: Box<dyn std::error::Error + Send + Sync>,
+    },
     /// File I/O.
     #[error("{path}: {message}")]
     Io {

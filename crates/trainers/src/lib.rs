@@ -10,6 +10,9 @@
 //! - [`cache`]: per-frame features (features crate) turned into task-function input, cached
 //!   under a hash of the feature settings.
 //! - [`metrics`]: Acc and ConAcc (Table 5.1).
+//! - `run` (feature `io`): one training run, typed — `RunConfig` (`run.json`, versioned),
+//!   `RunDir` (every file of a run directory), `train_run` (demo videos -> trained run) and
+//!   the presets of the documented figures.
 //! - `overlay` (feature `io`): the top-5 instances of a frame drawn on it (Fig. 5.12).
 //! - [`synthetic`]: a demo where one pair of points approaches while others wander.
 //!
@@ -34,6 +37,8 @@ pub mod inmaxent;
 pub mod metrics;
 #[cfg(feature = "io")]
 pub mod overlay;
+#[cfg(feature = "io")]
+pub mod run;
 pub mod synthetic;
 pub mod vgsil;
 #[cfg(feature = "io")]

@@ -1,0 +1,109 @@
+//! Checkpoints of a run directory: `checkpoint-N/` (`model.bpk`, `optim.bpk`, `state.json`)
+//! and `latest`, which names the last complete one, so `--resume` continues exactly where
+//! an interrupted run stopped.
+
+use std::path::{Path, PathBuf};
+
+use burn::optim::ModuleOptimizer;
+use burn::tensor::Device;
+use geotask_taskfn::{TaskFnConfig, TaskFnModel, burn, load_weights, save_weights, write_atomic};
+
+use super::{EpochStats, VgsIlParams};
+use crate::error::{Error, Result, io_err};
+
+/// What a checkpoint records besides the weights and the optimiser (`state.json`).
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+pub(super) struct CheckpointState {
+    pub(super) epochs_done: usize,
+    pub(super) steps: usize,
+    pub(super) best_objective: f64,
+    pub(super) since_best: usize,
+    pub(super) history: Vec<EpochStats>,
+    pub(super) params: VgsIlParams,
+    pub(super) config: TaskFnConfig,
+}
+
+/// The file naming the last complete checkpoint of a run directory.
+pub const LATEST: &str = "latest";
+/// A checkpoint directory's name: this and the epochs done.
+pub const CHECKPOINT_PREFIX: &str = "checkpoint-";
+
+/// The last complete checkpoint in the run directory `out` (named by its `latest`), if any.
+pub fn latest_checkpoint(out: &Path) -> Result<Option<PathBuf>> {
+    let path = out.join(LATEST);
+    match std::fs::read_to_string(&path) {
+        Ok(name) => Ok(Some(out.join(name.trim()))),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
+        Err(e) => Err(io_err(&path, e)),
+    }
+}
+
+/// Writes `checkpoint-N/` (weights, optimiser, state) and then moves `latest` to it; the
+/// previous checkpoint is removed (best effort).
+pub(super) fn save_checkpoint(
+    out: &Path,
+    model: &TaskFnModel,
+    optim: &ModuleOptimizer,
+    state: &CheckpointState,
+) -> Result<()> {
+    let name = format!("{CHECKPOINT_PREFIX}{}", state.epochs_done);
+    let dir = out.join(&name);
+    std::fs::create_dir_all(&dir).map_err(|e| io_err(&dir, e))?;
+    save_weights(model, &dir.join("model.bpk"))?;
+    let optim_path = dir.join("optim.bpk");
+    let tmp = dir.join("optim.bpk.tmp");
+    optim.save(&tmp).map_err(|e| io_err(&tmp, e))?;
+    std::fs::rename(&tmp, &optim_path).map_err(|e| io_err(&optim_path, e))?;
+    let json = serde_json::to_vec_pretty(state).map_err(|e| io_err(&dir, e))?;
+    write_atomic(&dir.join("state.json"), &json)?;
+    let previous = latest_checkpoint(out)?;
+    // The pointer moves only once the checkpoint is complete.
+    write_atomic(&out.join(LATEST), name.as_bytes())?;
+    if let Some(prev) = previous
+        && prev != dir
+    {
+        // Best effort: an old checkpoint left behind is harmless.
+        let _ = std::fs::remove_dir_all(prev);
+    }
+    Ok(())
+}
+
+/// Loads a checkpoint, refusing one of another model config or other training parameters
+/// (only the epochs may change on resume).
+pub(super) fn load_checkpoint(
+    dir: &Path,
+    config: &TaskFnConfig,
+    params: &VgsIlParams,
+    device: &Device,
+    optim: ModuleOptimizer,
+) -> Result<(TaskFnModel, ModuleOptimizer, CheckpointState)> {
+    let state_path = dir.join("state.json");
+    let text = std::fs::read_to_string(&state_path).map_err(|e| io_err(&state_path, e))?;
+    let state: CheckpointState = serde_json::from_str(&text).map_err(|e| io_err(&state_path, e))?;
+    if &state.config != config {
+        return Err(Error::Invalid {
+            what: "resume",
+            detail: format!(
+                "{}: the checkpoint's model config differs from this run's",
+                dir.display()
+            ),
+        });
+    }
+    let mut same = state.params.clone();
+    same.epochs = params.epochs;
+    if &same != params {
+        return Err(Error::Invalid {
+            what: "resume",
+            detail: format!(
+                "{}: the checkpoint's training parameters differ from this run's (only --epochs may change)",
+                dir.display()
+            ),
+        });
+    }
+    let model = load_weights(config, &dir.join("model.bpk"), device)?;
+    let optim_path = dir.join("optim.bpk");
+    let optim = optim
+        .load(&optim_path)
+        .map_err(|e| io_err(&optim_path, e))?;
+    Ok((model, optim, state))
+}

@@ -6,7 +6,7 @@
 //! simulator's ground truth instead of trained from temporal order.
 //!
 //! Orchestration only (sim `generate`, then the `train` and `eval` subcommands' code; each
-//! cell's run is [`geotask_trainers::run::RunConfig::table51`] with the command line's
+//! cell's run is [`RunConfig::table51`] with the command line's
 //! settings, whose defaults are the library's). Every
 //! stage is skipped when its output already exists, so an interrupted run continues.
 
@@ -19,7 +19,7 @@ use geotask_sim::generate::{GenRequest, generate};
 use geotask_sim::task::{ObjectVariant, TaskName};
 use geotask_sim::video::VideoKind;
 use geotask_taskfn::{DeviceChoice, EncoderKind};
-use geotask_trainers::run::{RunDir, TrainOptions};
+use geotask_trainers::run::{RunConfig, RunDir, TrainOptions};
 use serde_json::json;
 
 use crate::output::Report;
@@ -243,7 +243,9 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
                 eprintln!("table51: reusing the model in {}", run_dir.display());
                 None
             } else {
-                let mut config = args.run.config(row.constraint, encoder, args.seed);
+                let mut config = args
+                    .run
+                    .apply(RunConfig::table51(row.constraint, encoder), args.seed);
                 if oracle {
                     config.training.score = geotask_trainers::vgsil::ScoreForm::Oracle;
                 }

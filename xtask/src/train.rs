@@ -153,11 +153,12 @@ pub struct RunArgs {
 }
 
 impl RunArgs {
-    /// The run these settings describe, for a constraint type, an encoder and a seed.
-    pub fn config(&self, constraint: ConstraintKind, encoder: EncoderKind, seed: u64) -> RunConfig {
-        let mut run = RunConfig::new(constraint, encoder);
+    /// `preset` (e.g. [`RunConfig::new`], [`RunConfig::table51`]) with these settings and
+    /// `seed`.
+    pub fn apply(&self, preset: RunConfig, seed: u64) -> RunConfig {
+        let mut run = preset;
         run.features = settings(
-            encoder,
+            run.features.encoder,
             self.features.max_keypoints,
             self.features.max_segments,
             self.features.selection,
@@ -289,7 +290,9 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
         "--algo {}: only vgs-il is implemented",
         args.algo
     );
-    let config = args.run.config(args.constraint, args.encoder, args.seed);
+    let config = args
+        .run
+        .apply(RunConfig::new(args.constraint, args.encoder), args.seed);
     let report = train(
         &config,
         &args.data,

@@ -8,7 +8,7 @@ mod common;
 
 use std::path::PathBuf;
 
-use common::{dev, first_frame_ranking, options, small_config, small_params, t1, tmp};
+use common::{first_frame_ranking, options, small_config, small_params, t1, tmp};
 use geotask_geometry::{AdmissibleSpace, ConstraintKind};
 use geotask_taskfn::{DeviceChoice, TaskFunction, to_vec};
 use geotask_trainers::synthetic::{SyntheticParams, approaching_pair};

@@ -2,10 +2,10 @@
 //! the reachable share and what the training objective pays the model's top-1 selection
 //! and the ground truth's.
 //!
-//! The run directory is read as `train` writes it: the task function
-//! (`TaskFunction::load`), `features.json` (the feature settings) and, if present,
-//! `train.json` (its `params`: the beta and error scale of the objective block). This
-//! module does not train, and it formats nothing for people.
+//! The run directory is read through `trainers::run::RunDir`: the task function and the
+//! run's `RunConfig` (`run.json`, or an older run's `features.json` + `train.json`,
+//! migrated): its feature settings, and its training parameters (the beta and error scale
+//! of the objective block). This module does not train, and it formats nothing for people.
 
 use std::path::{Path, PathBuf};
 
@@ -98,7 +98,7 @@ pub struct VideoReport {
     pub frames: usize,
     /// The share of frames with a correct admissible instance (`None` without ground truth).
     pub reachable: Option<f64>,
-    /// The objective block (`None` when the run has no readable `train.json`).
+    /// The objective block (what the run's training objective pays the selections).
     pub objective: Option<ObjectiveReport>,
     /// The overlays written, if asked for.
     #[serde(skip)]
@@ -135,29 +135,16 @@ pub fn evaluate_run(
             dir: model_dir.to_path_buf(),
             source,
         })?;
-    let settings_path = model_dir.join("features.json");
-    let bytes = std::fs::read(&settings_path).map_err(|source| Error::Io {
-        path: settings_path.clone(),
-        source,
-    })?;
-    let settings: FeatureSettings =
-        serde_json::from_slice(&bytes).map_err(|source| Error::Json {
-            path: settings_path.clone(),
-            source,
-        })?;
+    let run = geotask_trainers::run::RunDir::new(model_dir).load_config()?;
+    let settings: FeatureSettings = run.features;
     let kind = function.config().constraint;
     let mut videos = Vec::new();
     let mut notes = Vec::new();
     let (mut acc_sum, mut acc_n, mut con_sum, mut con_n) = (0.0, 0usize, 0.0, 0usize);
     let (mut reach_sum, mut reach_n) = (0.0, 0usize);
-    // The training run's parameters (train.json: beta, error scale), for the objective of
-    // the selections.
-    let trained_params = std::fs::read(model_dir.join("train.json"))
-        .ok()
-        .and_then(|b| serde_json::from_slice::<serde_json::Value>(&b).ok())
-        .and_then(|j| {
-            serde_json::from_value::<geotask_trainers::VgsIlParams>(j["params"].clone()).ok()
-        });
+    // The training run's parameters (beta, error scale), for the objective of the
+    // selections.
+    let trained_params = Some(run.training);
     for dir in data {
         let cache_dir = options
             .cache

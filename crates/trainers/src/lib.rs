@@ -9,6 +9,9 @@
 //! - [`data`]: demos with frame-to-frame matches and the instance correspondences of GCR.
 //! - [`cache`]: per-frame features (features crate) turned into task-function input, cached
 //!   under a hash of the feature settings.
+//! - `run` (feature `io`): one training run, typed — `RunConfig` (`run.json`, versioned),
+//!   `RunDir` (every file of a run directory), `train_run` (demo videos -> trained run) and
+//!   the presets of the documented figures.
 //! - `overlay` (feature `io`): the top-5 instances of a frame drawn on it (Fig. 5.12).
 //! - [`synthetic`]: a demo where one pair of points approaches while others wander.
 //!
@@ -32,6 +35,8 @@ mod error;
 pub mod inmaxent;
 #[cfg(feature = "io")]
 pub mod overlay;
+#[cfg(feature = "io")]
+pub mod run;
 pub mod synthetic;
 pub mod vgsil;
 #[cfg(feature = "io")]

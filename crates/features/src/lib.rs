@@ -12,6 +12,10 @@
 //!   ORB-graph and SIFT-graph baselines.
 //! - [`match_hamming`] / [`match_l2`]: brute-force matching with cross-check and ratio test.
 //! - [`KltTracker`]: pyramidal Lucas-Kanade point tracking with a forward-backward check.
+//! - [`correspond`]: frame-to-frame correspondence of a frame's features — the candidates'
+//!   choice ([`KeypointSelection`]), matching within a spatial gate ([`match_frames`]), KLT
+//!   flow of the features ([`correspond::flow()`]) and its re-association with the next
+//!   frame's detections, positions carried through many frames ([`correspond::carry()`]).
 //! - [`eval`]: the homography repeatability / matching-score protocol;
 //!   [`draw_overlay`] for inspection images.
 //!
@@ -34,6 +38,7 @@
 //! # Ok::<(), geotask_features::Error>(())
 //! ```
 
+pub mod correspond;
 mod error;
 pub mod eval;
 pub mod fast;
@@ -47,6 +52,9 @@ mod overlay;
 mod patch;
 pub mod synthetic;
 
+pub use correspond::{
+    Flow, KeypointSelection, MatchGate, Matches, match_frames, select_features,
+};
 pub use error::{Error, Result};
 pub use fast::{Corner, fast9};
 pub use gray::{MAX_IMAGE_PIXELS, MAX_IMAGE_SIDE, check_size, load_gray, rgb_to_gray, to_gray};

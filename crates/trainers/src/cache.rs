@@ -9,7 +9,10 @@
 
 use std::path::{Path, PathBuf};
 
-use geotask_features::{FrameFeatures, LsdParams, OrbParams, brief_bits_f32, sift_descriptor};
+use geotask_features::correspond::{self, MatchGate};
+use geotask_features::{
+    Descriptor, FrameFeatures, LsdParams, OrbParams, brief_bits_f32, sift_descriptor,
+};
 use geotask_taskfn::{EncoderKind, FrameInput, NodeRows, write_atomic};
 
 use crate::data::FrameMatches;
@@ -33,122 +36,20 @@ pub struct FeatureSettings {
     pub selection: KeypointSelection,
 }
 
-/// How a frame's `max_keypoints` candidates are chosen among ORB's detections (all pyramid
-/// levels).
-///
-/// ORB lists its keypoints best first *within each pyramid level*, level 0 first, so keeping
-/// its first `m` keeps the `m` strongest full-resolution corners — on a textured scene they
-/// cluster on the most textured region (a poster, a printed box) and the task's parts are
-/// often not among the candidates at all (measured: docs/LEARNING.md). `Spread` is the
-/// bucketing that ORB-SLAM-style front ends use for the same reason.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum KeypointSelection {
-    /// ORB's first `max_keypoints`.
-    Strongest,
-    /// All levels by Harris response, a detection within [`SPREAD_MIN_SEPARATION`] of the
-    /// frame width of a kept one dropped (the same corner found at two scales), then taken
-    /// round-robin over a [`SPREAD_GRID`] grid of cells (4 x 3: of 1 x 1, 4 x 3, 8 x 6 and 16 x 12, the one
-    /// whose candidates most often held a correct pair on simulated sorting, insertion and
-    /// screwing videos; docs/LEARNING.md): first the best of every cell, then
-    /// every cell's second best, and so on, until `max_keypoints` are kept. The kept
-    /// keypoints are listed in that order.
-    #[default]
-    Spread,
-}
-
-impl std::str::FromStr for KeypointSelection {
-    type Err = Error;
-
-    fn from_str(s: &str) -> Result<Self> {
-        match s {
-            "strongest" => Ok(Self::Strongest),
-            "spread" => Ok(Self::Spread),
-            other => Err(Error::Invalid {
-                what: "keypoint selection",
-                detail: format!("{other:?}: expected strongest or spread"),
-            }),
-        }
-    }
-}
-
-/// Columns and rows of the [`KeypointSelection::Spread`] grid.
-pub const SPREAD_GRID: (usize, usize) = (4, 3);
-/// Smallest distance between two kept keypoints under [`KeypointSelection::Spread`], as a
-/// share of the frame width (8 px at 640).
-pub const SPREAD_MIN_SEPARATION: f32 = 1.0 / 80.0;
+pub use geotask_features::correspond::{KeypointSelection, SPREAD_GRID, SPREAD_MIN_SEPARATION};
 
 /// The candidates of one frame: `features` with its keypoints chosen by
 /// `settings.selection` (at most `max_keypoints`) and its segments cut to `max_segments`
 /// (longest first; none for the ORB-graph). Everything downstream ([`frame_input`],
-/// [`frame_matches`]) takes the frame's records in the returned order.
+/// [`frame_matches`]) takes the frame's records in the returned order. A thin adapter over
+/// [`geotask_features::select_features`].
 pub fn select_features(features: &FrameFeatures, settings: &FeatureSettings) -> FrameFeatures {
-    let m = settings.max_keypoints;
-    let chosen: Vec<usize> = match settings.selection {
-        KeypointSelection::Strongest => (0..features.keypoints.len().min(m)).collect(),
-        KeypointSelection::Spread => spread(features, m),
-    };
-    let seg_cap = settings.max_segments;
-    FrameFeatures {
-        width: features.width,
-        height: features.height,
-        patch_side_px: features.patch_side_px,
-        keypoints: chosen
-            .into_iter()
-            .map(|i| features.keypoints[i].clone())
-            .collect(),
-        segments: features.segments.iter().take(seg_cap).cloned().collect(),
-    }
-}
-
-/// Indices of [`KeypointSelection::Spread`]'s choice.
-fn spread(features: &FrameFeatures, m: usize) -> Vec<usize> {
-    let kps = &features.keypoints;
-    let mut order: Vec<usize> = (0..kps.len()).collect();
-    // Strongest first; ties (and NaN-free responses are guaranteed by ORB) by record order.
-    order.sort_by(|&a, &b| {
-        kps[b]
-            .keypoint
-            .response
-            .total_cmp(&kps[a].keypoint.response)
-            .then(a.cmp(&b))
-    });
-    let (cols, rows) = SPREAD_GRID;
-    let (w, h) = (features.width.max(1) as f32, features.height.max(1) as f32);
-    let min_d2 = (SPREAD_MIN_SEPARATION * w).powi(2);
-    let cell = |i: usize| {
-        let k = &kps[i].keypoint;
-        let c = ((k.x / w * cols as f32) as usize).min(cols - 1);
-        let r = ((k.y / h * rows as f32) as usize).min(rows - 1);
-        r * cols + c
-    };
-    // Per cell, its distinct detections strongest first.
-    let mut kept: Vec<usize> = Vec::new();
-    let mut cells: Vec<Vec<usize>> = vec![Vec::new(); cols * rows];
-    for &i in &order {
-        let (x, y) = (kps[i].keypoint.x, kps[i].keypoint.y);
-        let duplicate = kept.iter().any(|&j| {
-            let (u, v) = (kps[j].keypoint.x, kps[j].keypoint.y);
-            (u - x).powi(2) + (v - y).powi(2) < min_d2
-        });
-        if !duplicate {
-            kept.push(i);
-            cells[cell(i)].push(i);
-        }
-    }
-    let mut chosen = Vec::with_capacity(m.min(kept.len()));
-    let deepest = cells.iter().map(Vec::len).max().unwrap_or(0);
-    'rounds: for round in 0..deepest {
-        for c in &cells {
-            if chosen.len() == m {
-                break 'rounds;
-            }
-            if let Some(&i) = c.get(round) {
-                chosen.push(i);
-            }
-        }
-    }
-    chosen
+    geotask_features::select_features(
+        features,
+        settings.selection,
+        settings.max_keypoints,
+        settings.max_segments,
+    )
 }
 
 impl FeatureSettings {
@@ -233,13 +134,16 @@ pub fn frame_input(features: &FrameFeatures, settings: &FeatureSettings) -> Resu
     })
 }
 
-/// Matches frame `a`'s features to frame `b`'s: keypoints by mutual best BRIEF (Hamming)
-/// distance among the keypoints of the other frame within `max_shift` normalised units (a
-/// spatial gate: consecutive frames of a video move a feature by a few pixels, and a scene's
-/// repeated corners — four corners of one block — look alike, so an ungated global match
-/// confuses them or the cross-check drops them) and at most `max_hamming` bits apart;
-/// segments by mutual nearest midpoint within `max_midpoint` normalised units and direction
-/// within 15 degrees.
+/// Matches frame `a`'s features to frame `b`'s (the task-function inputs `a`, `b` and the
+/// features `fa`, `fb` they were made from): keypoints by
+/// [`geotask_features::correspond::match_keypoints`] (mutual best BRIEF distance within
+/// `max_shift` normalised units and at most `max_hamming` bits apart), segments by
+/// [`geotask_features::correspond::match_segments`] (mutual nearest midpoint within
+/// `max_midpoint` normalised units and direction within 15 degrees). A thin adapter: the
+/// matches carry no flow.
+///
+/// # Errors
+/// When `fa` (`fb`) has fewer keypoints than `a` (`b`) has points, or for a bad gate.
 pub fn frame_matches(
     a: &FrameInput,
     fa: &FrameFeatures,
@@ -249,73 +153,27 @@ pub fn frame_matches(
     max_shift: f64,
     max_midpoint: f64,
 ) -> Result<FrameMatches> {
-    let da: Vec<_> = fa
-        .keypoints
-        .iter()
-        .take(a.points.len())
-        .map(|k| k.descriptor)
-        .collect();
-    let db: Vec<_> = fb
-        .keypoints
-        .iter()
-        .take(b.points.len())
-        .map(|k| k.descriptor)
-        .collect();
-    // Best gated candidate of each keypoint in the other frame: (index, bits), ties by index.
-    let best = |from: &[geotask_geometry::Point],
-                dfrom: &[geotask_features::Descriptor],
-                to: &[geotask_geometry::Point],
-                dto: &[geotask_features::Descriptor],
-                i: usize|
-     -> Option<usize> {
-        let (p, d) = (from.get(i)?, dfrom.get(i)?);
-        to.iter()
-            .zip(dto)
-            .enumerate()
-            .filter(|(_, (q, _))| (q.x - p.x).hypot(q.y - p.y) <= max_shift)
-            .map(|(j, (_, e))| (j, d.hamming(e)))
-            .filter(|&(_, bits)| bits as f32 <= max_hamming)
-            .min_by(|x, y| x.1.cmp(&y.1).then(x.0.cmp(&y.0)))
-            .map(|(j, _)| j)
+    let gate = MatchGate {
+        max_hamming_bits: max_hamming,
+        max_shift,
+        max_midpoint,
     };
-    let keypoints = (0..a.points.len())
-        .map(|i| {
-            best(&a.points, &da, &b.points, &db, i)
-                .filter(|&j| best(&b.points, &db, &a.points, &da, j) == Some(i))
-                .map(|j| j as u16)
-        })
-        .collect();
-    let mid = |s: &geotask_geometry::Segment| ((s[0].x + s[1].x) / 2.0, (s[0].y + s[1].y) / 2.0);
-    let dir = |s: &geotask_geometry::Segment| {
-        let (dx, dy) = (s[1].x - s[0].x, s[1].y - s[0].y);
-        let n = (dx * dx + dy * dy).sqrt().max(1e-12);
-        (dx / n, dy / n)
+    // The input's points are the features' first ones, in order.
+    let descriptors = |input: &FrameInput, f: &FrameFeatures| -> Vec<Descriptor> {
+        f.keypoints
+            .iter()
+            .take(input.points.len())
+            .map(|k| k.descriptor)
+            .collect()
     };
-    let nearest =
-        |from: &[geotask_geometry::Segment], to: &[geotask_geometry::Segment], i: usize| {
-            let (mx, my) = mid(&from[i]);
-            let (ux, uy) = dir(&from[i]);
-            to.iter()
-                .enumerate()
-                .filter(|(_, s)| {
-                    let (vx, vy) = dir(s);
-                    (ux * vx + uy * vy).abs() > 15f64.to_radians().cos()
-                })
-                .map(|(j, s)| {
-                    let (x, y) = mid(s);
-                    (j, ((x - mx).powi(2) + (y - my).powi(2)).sqrt())
-                })
-                .filter(|&(_, d)| d <= max_midpoint)
-                .min_by(|x, y| x.1.total_cmp(&y.1))
-                .map(|(j, _)| j)
-        };
-    let segments = (0..a.segments.len())
-        .map(|i| {
-            nearest(&a.segments, &b.segments, i)
-                .filter(|&j| nearest(&b.segments, &a.segments, j) == Some(i))
-                .map(|j| j as u16)
-        })
-        .collect();
+    let keypoints = correspond::match_keypoints(
+        &a.points,
+        &descriptors(a, fa),
+        &b.points,
+        &descriptors(b, fb),
+        &gate,
+    )?;
+    let segments = correspond::match_segments(&a.segments, &b.segments, &gate)?;
     Ok(FrameMatches {
         keypoints,
         segments,
@@ -613,61 +471,6 @@ mod tests {
         // A gate of 1 px cannot reach a 3-px move: nothing is matched.
         let tight = frame_matches(&ia, &fa, &ib, &fb, 64.0, 1.0 / 160.0, 0.1).unwrap();
         assert!(tight.keypoints.iter().all(Option::is_none));
-    }
-
-    #[test]
-    fn spread_selection_covers_the_frame_without_duplicates() {
-        // A textured left half and a sparser right half: the strongest corners crowd left.
-        let mut img = geotask_features::synthetic::texture(320, 240, 5);
-        for (x, _, p) in img.enumerate_pixels_mut() {
-            if x >= 160 {
-                p.0[0] = p.0[0] / 4 + 96;
-            }
-        }
-        let features =
-            geotask_features::FeatureExtractor::new(OrbParams::default(), LsdParams::default())
-                .unwrap()
-                .extract(&img)
-                .unwrap();
-        let mut settings = FeatureSettings {
-            orb: OrbParams::default(),
-            lines: LsdParams::default(),
-            encoder: EncoderKind::Deep,
-            max_keypoints: 40,
-            max_segments: 5,
-            selection: KeypointSelection::Strongest,
-        };
-        let strongest = select_features(&features, &settings);
-        assert_eq!(strongest.keypoints[..], features.keypoints[..40]);
-        assert!(strongest.segments.len() <= 5);
-        settings.selection = KeypointSelection::Spread;
-        let spread = select_features(&features, &settings);
-        assert_eq!(spread.keypoints.len(), 40);
-        let min = SPREAD_MIN_SEPARATION * 320.0;
-        for (i, a) in spread.keypoints.iter().enumerate() {
-            for b in &spread.keypoints[i + 1..] {
-                let d = (a.keypoint.x - b.keypoint.x).hypot(a.keypoint.y - b.keypoint.y);
-                assert!(d >= min, "two kept keypoints {d} px apart");
-            }
-        }
-        let cells = |f: &FrameFeatures| {
-            let mut seen = std::collections::BTreeSet::new();
-            for k in &f.keypoints {
-                seen.insert(((k.keypoint.x / 40.0) as u32, (k.keypoint.y / 40.0) as u32));
-            }
-            seen.len()
-        };
-        assert!(
-            cells(&spread) > cells(&strongest),
-            "spread {} cells, strongest {}",
-            cells(&spread),
-            cells(&strongest)
-        );
-        let right =
-            |f: &FrameFeatures| f.keypoints.iter().filter(|k| k.keypoint.x >= 160.0).count();
-        assert!(right(&spread) > right(&strongest));
-        // Deterministic.
-        assert_eq!(select_features(&features, &settings), spread);
     }
 
     #[test]

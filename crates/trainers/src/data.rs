@@ -3,8 +3,14 @@
 
 use std::collections::HashMap;
 
+use geotask_features::correspond;
 use geotask_geometry::{AdmissibleSpace, ConstraintKind, Point, Segment};
 use geotask_taskfn::FrameInput;
+
+// The correspondence constants live with the correspondence code (features crate).
+pub use geotask_features::correspond::{
+    CARRY_NEIGHBOURS, CARRY_RADIUS, CARRY_SNAP, FLOW_POINT_RADIUS, FLOW_SEGMENT_RADIUS,
+};
 
 /// Which feature of frame `t + 1` each feature of frame `t` is (from tracking or matching);
 /// `None` where it was not matched.
@@ -89,7 +95,7 @@ pub fn flowed_errors(
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Correspondence {
-    /// The features cache's matches (session 4): mutual best BRIEF within a spatial gate for
+    /// The features cache's matches: mutual best BRIEF within a spatial gate for
     /// keypoints, the mutual nearest midpoint of a similarly directed segment for segments.
     Matching,
     /// Optical flow, then the nearest detection: a feature of frame `t` corresponds to the
@@ -97,7 +103,7 @@ pub enum Correspondence {
     /// radius and the two are each other's nearest (one-to-one). Keypoints at the task's
     /// parts are re-detected in nearly every frame but look alike to BRIEF (a peg's four
     /// corners), so flow keeps far more of them in correspondence than matching does
-    /// (docs/LEARNING.md). The default since session 5.
+    /// (docs/LEARNING.md). The default.
     #[default]
     Flow,
 }
@@ -117,100 +123,30 @@ impl std::str::FromStr for Correspondence {
     }
 }
 
-/// Radius (normalised units) within which a flowed keypoint takes the nearest detection of
-/// the next frame: 0.04, 13 px at 640 wide. Measured on the insertion demo (docs/LEARNING.md):
-/// flowed points land several pixels from their re-detection (keypoints of coarse pyramid
-/// levels are placed on a 2-4 px grid), so 0.01 kept fewer correspondences than BRIEF
-/// matching; the share saturates at 0.04.
-pub const FLOW_POINT_RADIUS: f64 = 0.04;
-
-/// Radius (normalised) for a flowed segment's endpoints, in the better of the two
-/// orientations: 0.03 (~10 px), since LSD's endpoints slide along the line between frames.
-pub const FLOW_SEGMENT_RADIUS: f64 = 0.03;
-
-/// One-to-one nearest assignment of `from[i]` (absent where lost) to `to[j]` under `dist`:
-/// `i -> j` when `j` is the nearest of `to` to `from[i]` within `radius` and `i` the nearest
-/// of `from` to `to[j]`.
-fn mutual_nearest<A, B>(
-    from: &[Option<A>],
-    to: &[B],
-    radius: f64,
-    dist: impl Fn(&A, &B) -> f64,
-) -> Vec<Option<u16>> {
-    let nearest_to = |i: usize| -> Option<(usize, f64)> {
-        let a = from[i].as_ref()?;
-        to.iter()
-            .enumerate()
-            .map(|(j, b)| (j, dist(a, b)))
-            .filter(|&(_, d)| d <= radius)
-            .min_by(|x, y| x.1.total_cmp(&y.1))
-    };
-    let nearest_from = |j: usize| -> Option<usize> {
-        from.iter()
-            .enumerate()
-            .filter_map(|(i, a)| Some((i, dist(a.as_ref()?, &to[j]))))
-            .min_by(|x, y| x.1.total_cmp(&y.1))
-            .map(|(i, _)| i)
-    };
-    (0..from.len())
-        .map(|i| {
-            let (j, _) = nearest_to(i)?;
-            (nearest_from(j) == Some(i))
-                .then(|| u16::try_from(j).ok())
-                .flatten()
-        })
-        .collect()
-}
-
-/// `by_flow` with, for each feature that flow lost (`flow[i]` is `None`), the matching's
-/// target `matched[i]` where no other feature took it.
-fn with_matches_where_lost<T>(
-    mut by_flow: Vec<Option<u16>>,
-    flow: &[Option<T>],
-    matched: &[Option<u16>],
-) -> Vec<Option<u16>> {
-    let mut taken: std::collections::HashSet<u16> = by_flow.iter().flatten().copied().collect();
-    for (i, slot) in by_flow.iter_mut().enumerate() {
-        if flow.get(i).is_some_and(Option::is_none)
-            && let Some(&Some(j)) = matched.get(i)
-            && taken.insert(j)
-        {
-            *slot = Some(j);
-        }
-    }
-    by_flow
-}
-
 impl FrameMatches {
     /// The correspondences of [`Correspondence::Flow`]: each keypoint and segment of frame
     /// `t` mapped to the detection of `next` (frame `t + 1`) nearest to where optical flow
     /// carried it (one-to-one, within [`FLOW_POINT_RADIUS`] / [`FLOW_SEGMENT_RADIUS`]); a
-    /// feature that flow lost keeps its match if that detection is not taken. The flow
+    /// feature that flow lost keeps its match if that detection is not taken
+    /// ([`correspond::reassociate_points`], [`correspond::reassociate_segments`]). The flow
     /// itself is kept. Where no flow was recorded (empty `flow_points` / `flow_segments`, or
     /// lengths that do not fit), the matching's correspondences stay.
     pub fn by_flow(&self, points_t: usize, segments_t: usize, next: &FrameInput) -> Self {
         let mut out = self.clone();
         if self.flow_points.len() == points_t {
-            out.keypoints = with_matches_where_lost(
-                mutual_nearest(&self.flow_points, &next.points, FLOW_POINT_RADIUS, dist),
+            out.keypoints = correspond::reassociate_points(
                 &self.flow_points,
                 &self.keypoints,
+                &next.points,
+                FLOW_POINT_RADIUS,
             );
         }
         if self.flow_segments.len() == segments_t {
-            out.segments = with_matches_where_lost(
-                mutual_nearest(
-                    &self.flow_segments,
-                    &next.segments,
-                    FLOW_SEGMENT_RADIUS,
-                    |a, b| {
-                        dist(&a[0], &b[0])
-                            .max(dist(&a[1], &b[1]))
-                            .min(dist(&a[0], &b[1]).max(dist(&a[1], &b[0])))
-                    },
-                ),
+            out.segments = correspond::reassociate_segments(
                 &self.flow_segments,
                 &self.segments,
+                &next.segments,
+                FLOW_SEGMENT_RADIUS,
             );
         }
         out
@@ -240,34 +176,9 @@ impl Demo {
     }
 }
 
-/// Distance between two normalised points.
-fn dist(a: &Point, b: &Point) -> f64 {
-    (a.x - b.x).hypot(a.y - b.y)
-}
-
-/// Radius (normalised) within which a carried position takes the displacement of the nearest
-/// flowed feature: 0.1, 32 px at 640 wide.
-pub const CARRY_RADIUS: f64 = 0.1;
-
-/// Within this distance (normalised, 3.2 px) a tracked feature is the carried point itself.
-pub const CARRY_SNAP: f64 = 0.01;
-
-/// How many tracked neighbours vote on a carried point's displacement.
-pub const CARRY_NEIGHBOURS: usize = 5;
-
-/// Component-wise median of the displacements (lower median for an even count).
-fn median_displacement(near: &[(f64, [f64; 2])]) -> [f64; 2] {
-    let mut out = [0.0; 2];
-    for (axis, slot) in out.iter_mut().enumerate() {
-        let mut v: Vec<f64> = near.iter().map(|(_, d)| d[axis]).collect();
-        v.sort_by(f64::total_cmp);
-        *slot = v.get(v.len().saturating_sub(1) / 2).copied().unwrap_or(0.0);
-    }
-    out
-}
-
 /// Where frame `from`'s keypoints and segments are in frame `to` (`from <= to`), carried by
-/// the recorded optical flow chained frame by frame: a position moves by the flow
+/// the recorded optical flow chained frame by frame ([`correspond::carry_step`] per
+/// transition, a thin adapter over the demo's frames and flow): a position moves by the flow
 /// displacement of a tracked feature of the current frame within [`CARRY_SNAP`] of it (its
 /// own, in the first step), else by the median displacement of the [`CARRY_NEIGHBOURS`]
 /// nearest tracked features within [`CARRY_RADIUS`]; with none near it stays put.
@@ -284,46 +195,15 @@ pub fn carry(demo: &Demo, from: usize, to: usize) -> Option<(Vec<Point>, Vec<Seg
     pos.extend(start.segments.iter().flat_map(|s| [s[0], s[1]]));
     for u in from..to {
         let (frame, flow) = (&demo.frames[u], &demo.matches[u]);
-        if flow.flow_points.len() != frame.points.len()
-            || flow.flow_segments.len() != frame.segments.len()
-        {
-            return None;
-        }
-        // (feature position in u, its displacement into u + 1) of every tracked feature.
-        let moves: Vec<(Point, [f64; 2])> = frame
-            .points
-            .iter()
-            .zip(&flow.flow_points)
-            .filter_map(|(p, f)| f.map(|f| (*p, [f.x - p.x, f.y - p.y])))
-            .chain(
-                frame
-                    .segments
-                    .iter()
-                    .zip(&flow.flow_segments)
-                    .filter_map(|(s, f)| f.map(|f| (s, f)))
-                    .flat_map(|(s, f)| {
-                        (0..2).map(move |e| (s[e], [f[e].x - s[e].x, f[e].y - s[e].y]))
-                    }),
-            )
-            .collect();
-        for p in &mut pos {
-            let mut near: Vec<(f64, [f64; 2])> = moves
-                .iter()
-                .map(|(q, d)| (dist(q, p), *d))
-                .filter(|(dist, _)| *dist <= CARRY_RADIUS)
-                .collect();
-            near.sort_by(|a, b| a.0.total_cmp(&b.0));
-            let d = match near.first() {
-                // Its own feature (or one re-detected at the same spot): that feature's flow.
-                Some(&(dist, d)) if dist <= CARRY_SNAP => d,
-                // Otherwise its neighbourhood's: the median displacement of the nearest few,
-                // so a static point beside a passing object stays put.
-                Some(_) => median_displacement(&near[..near.len().min(CARRY_NEIGHBOURS)]),
-                None => [0.0, 0.0],
-            };
-            p.x += d[0];
-            p.y += d[1];
-        }
+        // Err: this transition has no flow recorded.
+        let moves = correspond::displacements(
+            &frame.points,
+            &flow.flow_points,
+            &frame.segments,
+            &flow.flow_segments,
+        )
+        .ok()?;
+        correspond::carry_step(&mut pos, &moves);
     }
     let segments = pos[m..].chunks_exact(2).map(|c| [c[0], c[1]]).collect();
     pos.truncate(m);

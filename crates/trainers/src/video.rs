@@ -8,6 +8,7 @@
 use std::path::{Path, PathBuf};
 
 use geotask_dataset::{Video, VideoOptions};
+use geotask_features::correspond::{self, MatchGate};
 use geotask_features::{FeatureExtractor, KltParams, KltPyramid, KltTracker, to_gray};
 use geotask_taskfn::FrameInput;
 
@@ -18,18 +19,20 @@ use crate::cache::{
 use crate::data::{Demo, FrameMatches};
 use crate::error::{Error, Result};
 
-/// Largest BRIEF distance (bits) of a keypoint match between consecutive frames.
-pub const MAX_MATCH_HAMMING: f32 = 64.0;
+/// Largest BRIEF distance (bits) of a keypoint match between consecutive frames
+/// ([`MatchGate::VIDEO`]).
+pub const MAX_MATCH_HAMMING: f32 = MatchGate::VIDEO.max_hamming_bits;
 /// Largest displacement of a keypoint match between consecutive frames (normalised units:
-/// 0.1 is 32 px on a 640-wide frame).
-pub const MAX_MATCH_SHIFT: f64 = 0.1;
+/// 0.1 is 32 px on a 640-wide frame; [`MatchGate::VIDEO`]).
+pub const MAX_MATCH_SHIFT: f64 = MatchGate::VIDEO.max_shift;
 /// Version of the frame-to-frame matching, part of the features cache's name: a cache
 /// written by an earlier matching is rebuilt (2: spatially gated keypoint matching; 3: KLT
 /// flow of every keypoint and segment endpoint into the next frame; 4: BRIEF rows of
 /// segment endpoints for the ORB-graph).
 pub const MATCHING_VERSION: u32 = 4;
-/// Largest midpoint displacement of a segment match between consecutive frames (normalised).
-pub const MAX_MATCH_MIDPOINT: f64 = 0.1;
+/// Largest midpoint displacement of a segment match between consecutive frames (normalised;
+/// [`MatchGate::VIDEO`]).
+pub const MAX_MATCH_MIDPOINT: f64 = MatchGate::VIDEO.max_midpoint;
 
 /// One loaded video.
 #[derive(Debug, Clone)]
@@ -113,49 +116,6 @@ fn source_stamp(path: &Path) -> Result<u64> {
     Ok(crate::cache::fnv1a(text.as_bytes()))
 }
 
-/// Carries frame `t`'s keypoints and segment endpoints into frame `t + 1` by pyramidal KLT
-/// (features crate, forward-backward checked) and records where they land in `m`.
-fn flow(
-    klt: &KltTracker,
-    prev: &KltPyramid,
-    next: &KltPyramid,
-    input: &FrameInput,
-    features: &geotask_features::FrameFeatures,
-    m: &mut FrameMatches,
-) -> Result<()> {
-    // The input's points and segments are the features' first ones, in order.
-    let (n, n_seg) = (input.points.len(), input.segments.len());
-    let size = geotask_geometry::ImageSize::new(features.width, features.height)?;
-    let mut px: Vec<[f32; 2]> = features
-        .keypoints
-        .iter()
-        .take(n)
-        .map(|k| [k.keypoint.x, k.keypoint.y])
-        .collect();
-    let n = px.len();
-    for s in features.segments.iter().take(n_seg) {
-        let [a, b] = s.endpoints.map(|p| size.to_pixels(p));
-        px.push([a.0 as f32, a.1 as f32]);
-        px.push([b.0 as f32, b.1 as f32]);
-    }
-    let tracks = klt.track(prev, next, &px)?;
-    let carried = |i: usize| -> Result<Option<geotask_geometry::Point>> {
-        match tracks.get(i).filter(|t| t.is_tracked()) {
-            Some(t) => Ok(Some(size.normalise(f64::from(t.x), f64::from(t.y))?)),
-            None => Ok(None),
-        }
-    };
-    m.flow_points = (0..n).map(carried).collect::<Result<_>>()?;
-    m.flow_segments = (0..(px.len() - n) / 2)
-        .map(|s| {
-            Ok(carried(n + 2 * s)?
-                .zip(carried(n + 2 * s + 1)?)
-                .map(|(a, b)| [a, b]))
-        })
-        .collect::<Result<_>>()?;
-    Ok(())
-}
-
 /// Loads a video's features from `cache_dir` if present for these settings, else extracts
 /// them (and writes the cache).
 pub fn load_video(
@@ -233,14 +193,19 @@ pub fn load_video(
                     MAX_MATCH_SHIFT,
                     MAX_MATCH_MIDPOINT,
                 )?;
-                flow(
-                    &klt,
-                    prev_pyramid,
-                    &pyramid,
-                    prev_input,
-                    prev_features,
-                    &mut m,
-                )?;
+                // Where KLT carries frame t's keypoints and segment endpoints in frame t + 1.
+                // The input's points and segments are all of the selected features, in order.
+                if prev_input.points.len() != prev_features.keypoints.len()
+                    || prev_input.segments.len() != prev_features.segments.len()
+                {
+                    return Err(Error::Invalid {
+                        what: "frame input",
+                        detail: "the input does not hold every selected feature".to_owned(),
+                    });
+                }
+                let flow = correspond::flow(&klt, prev_pyramid, &pyramid, prev_features)?;
+                m.flow_points = flow.points;
+                m.flow_segments = flow.segments;
                 matches.push(m);
             }
             previous_pyramid = Some(pyramid);

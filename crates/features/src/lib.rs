@@ -52,9 +52,7 @@ mod overlay;
 mod patch;
 pub mod synthetic;
 
-pub use correspond::{
-    Flow, KeypointSelection, MatchGate, Matches, match_frames, select_features,
-};
+pub use correspond::{Flow, KeypointSelection, MatchGate, Matches, match_frames, select_features};
 pub use error::{Error, Result};
 pub use fast::{Corner, fast9};
 pub use gray::{MAX_IMAGE_PIXELS, MAX_IMAGE_SIDE, check_size, load_gray, rgb_to_gray, to_gray};

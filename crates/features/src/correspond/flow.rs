@@ -211,7 +211,11 @@ mod tests {
             .iter()
             .filter(|(q, p)| (q.x - p.x - 0.025).abs() < 0.01 && (q.y - p.y).abs() < 0.01)
             .count();
-        assert!(good * 10 >= tracked.len() * 9, "{good} of {}", tracked.len());
+        assert!(
+            good * 10 >= tracked.len() * 9,
+            "{good} of {}",
+            tracked.len()
+        );
         // Into a blank frame nothing can be tracked: every track is lost.
         let blank = image::GrayImage::new(160, 120);
         let pblank = klt.pyramid(&blank).unwrap();

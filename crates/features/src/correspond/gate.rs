@@ -118,17 +118,18 @@ pub fn match_keypoints(
     }
     let (max_shift, max_hamming) = (gate.max_shift, gate.max_hamming_bits);
     // Best gated candidate of each keypoint in the other frame: (index, bits), ties by index.
-    let best = |from: &[Point], dfrom: &[Descriptor], to: &[Point], dto: &[Descriptor], i: usize| {
-        let (p, d) = (from.get(i)?, dfrom.get(i)?);
-        to.iter()
-            .zip(dto)
-            .enumerate()
-            .filter(|(_, (q, _))| (q.x - p.x).hypot(q.y - p.y) <= max_shift)
-            .map(|(j, (_, e))| (j, d.hamming(e)))
-            .filter(|&(_, bits)| bits as f32 <= max_hamming)
-            .min_by(|x, y| x.1.cmp(&y.1).then(x.0.cmp(&y.0)))
-            .map(|(j, _)| j)
-    };
+    let best =
+        |from: &[Point], dfrom: &[Descriptor], to: &[Point], dto: &[Descriptor], i: usize| {
+            let (p, d) = (from.get(i)?, dfrom.get(i)?);
+            to.iter()
+                .zip(dto)
+                .enumerate()
+                .filter(|(_, (q, _))| (q.x - p.x).hypot(q.y - p.y) <= max_shift)
+                .map(|(j, (_, e))| (j, d.hamming(e)))
+                .filter(|&(_, bits)| bits as f32 <= max_hamming)
+                .min_by(|x, y| x.1.cmp(&y.1).then(x.0.cmp(&y.0)))
+                .map(|(j, _)| j)
+        };
     Ok((0..a_points.len())
         .map(|i| {
             best(a_points, a_descriptors, b_points, b_descriptors, i)
@@ -277,7 +278,11 @@ mod tests {
             ..MatchGate::VIDEO
         };
         assert_eq!(match_segments(&a, &b, &tight).unwrap(), vec![None, None]);
-        assert!(match_segments(&[], &b, &MatchGate::VIDEO).unwrap().is_empty());
+        assert!(
+            match_segments(&[], &b, &MatchGate::VIDEO)
+                .unwrap()
+                .is_empty()
+        );
     }
 
     fn arb_frame() -> impl Strategy<Value = Vec<(f64, f64, u8)>> {

@@ -164,7 +164,10 @@ mod tests {
         let strongest = select_features(&features, KeypointSelection::Strongest, 40, 5);
         assert_eq!(strongest.keypoints[..], features.keypoints[..40]);
         assert!(strongest.segments.len() <= 5);
-        assert_eq!(strongest.segments[..], features.segments[..strongest.segments.len()]);
+        assert_eq!(
+            strongest.segments[..],
+            features.segments[..strongest.segments.len()]
+        );
         let spread = select_features(&features, KeypointSelection::Spread, 40, 5);
         assert_eq!(spread.keypoints.len(), 40);
         let min = SPREAD_MIN_SEPARATION * 320.0;

@@ -1,15 +1,17 @@
 //! The ROS `camera_info` YAML file, as written by the `camera_calibration` node and read by
-//! `camera_info_manager` / `camera_calibration_parsers`, parsed and written by hand.
+//! `camera_info_manager` / `camera_calibration_parsers`: read through `serde-saphyr` (a
+//! maintained, panic-free YAML parser), written by hand in the node's layout.
 //!
-//! Why a hand parser and not a YAML crate: the format is fixed (nine keys, four of them
-//! `{rows, cols, data}` matrices), `serde_yaml` is deprecated and unmaintained, and a small
-//! parser gives line-numbered errors and checks `rows * cols == data.len()`. It accepts what the
-//! ROS tools write and what people hand-edit: `#` comments, blank lines, quoted or bare
-//! strings, flow lists (`[1, 2, 3]`) on one line or wrapped over several, block lists
-//! (`- 1.0`), and keys in any order. Anchors, tags and multi-document files are not accepted.
+//! Reading accepts any YAML that carries the keys (block or flow mappings, flow or block
+//! lists, comments, quoted strings, keys in any order, extra keys ignored), then checks each
+//! matrix's `rows x cols` against its data and its required shape; errors name the field and
+//! the line. The writer stays hand-written so its output is stable byte for byte.
 
 use std::fmt::Write as _;
-use std::path::{Path, PathBuf};
+use std::path::Path;
+
+use serde::Deserialize;
+use serde_saphyr::Spanned;
 
 use crate::msgs::{CameraInfo, Header, RegionOfInterest};
 use crate::{Error, Result};
@@ -103,7 +105,7 @@ impl CameraCalibration {
     }
 
     fn parse_named(text: &str, path: &Path) -> Result<Self> {
-        Parser::new(text, path).parse()
+        parse_file(text, path)
     }
 
     /// The YAML text, in the layout of the ROS `camera_calibration` node (numbers in Rust's
@@ -176,335 +178,128 @@ fn quote_if_needed(s: &str) -> String {
     }
 }
 
-#[derive(Debug, Default)]
-struct Matrix {
-    rows: Option<(usize, usize)>,
-    cols: Option<(usize, usize)>,
-    data: Option<(usize, Vec<f64>)>,
+/// A `{rows, cols, data}` matrix as the file has it, with where its parts are.
+#[derive(Deserialize)]
+struct FileMatrix {
+    rows: Spanned<usize>,
+    cols: usize,
+    data: Spanned<Vec<f64>>,
 }
 
-struct Parser<'a> {
-    lines: Vec<(usize, &'a str)>,
-    pos: usize,
-    path: PathBuf,
+/// The file's keys (others are ignored).
+#[derive(Deserialize)]
+struct CalibrationFile {
+    image_width: u32,
+    image_height: u32,
+    #[serde(default)]
+    camera_name: Option<String>,
+    camera_matrix: Spanned<FileMatrix>,
+    distortion_model: String,
+    distortion_coefficients: Spanned<FileMatrix>,
+    rectification_matrix: Spanned<FileMatrix>,
+    projection_matrix: Spanned<FileMatrix>,
 }
 
-fn strip_comment(line: &str) -> &str {
-    // A `#` starts a comment unless inside quotes.
-    let mut in_quote: Option<char> = None;
-    for (i, c) in line.char_indices() {
-        match (c, in_quote) {
-            ('"' | '\'', None) => in_quote = Some(c),
-            (q, Some(open)) if q == open => in_quote = None,
-            ('#', None) if i == 0 || line[..i].ends_with([' ', '\t']) => return &line[..i],
-            _ => {}
-        }
-    }
-    line
-}
+/// Largest `rows` or `cols` accepted.
+const MAX_MATRIX_SIDE: usize = 64;
 
-impl<'a> Parser<'a> {
-    fn new(text: &'a str, path: &Path) -> Self {
-        let lines = text
-            .lines()
-            .enumerate()
-            .map(|(i, l)| (i + 1, strip_comment(l).trim_end()))
-            .filter(|(_, l)| !l.trim().is_empty() && l.trim() != "---")
-            .collect();
-        Self {
-            lines,
-            pos: 0,
-            path: path.to_path_buf(),
-        }
-    }
-
-    fn err(&self, line: usize, detail: impl Into<String>) -> Error {
-        Error::Yaml {
-            path: self.path.clone(),
-            line,
-            detail: detail.into(),
-        }
-    }
-
-    fn parse(mut self) -> Result<CameraCalibration> {
-        let mut width = None;
-        let mut height = None;
-        let mut name = None;
-        let mut model = None;
-        let mut matrices: [(&str, Matrix); 4] = [
-            ("camera_matrix", Matrix::default()),
-            ("distortion_coefficients", Matrix::default()),
-            ("rectification_matrix", Matrix::default()),
-            ("projection_matrix", Matrix::default()),
-        ];
-        while self.pos < self.lines.len() {
-            let (line_no, line) = self.lines[self.pos];
-            self.pos += 1;
-            if line.starts_with([' ', '\t']) {
-                return Err(self.err(
-                    line_no,
-                    format!("unexpected indented line `{}`", line.trim()),
-                ));
-            }
-            let (key, value) = split_key(line).ok_or_else(|| {
-                self.err(line_no, format!("expected `key: value`, found `{line}`"))
-            })?;
-            let seen = |slot: bool| {
-                if slot {
-                    Err(self.err(line_no, format!("duplicate key `{key}`")))
-                } else {
-                    Ok(())
-                }
-            };
-            match key {
-                "image_width" => {
-                    seen(width.is_some())?;
-                    width = Some(self.parse_u32(line_no, key, value)?);
-                }
-                "image_height" => {
-                    seen(height.is_some())?;
-                    height = Some(self.parse_u32(line_no, key, value)?);
-                }
-                "camera_name" => {
-                    seen(name.is_some())?;
-                    name = Some(self.parse_string(line_no, value)?);
-                }
-                "distortion_model" => {
-                    seen(model.is_some())?;
-                    model = Some(self.parse_string(line_no, value)?);
-                }
-                _ => {
-                    let Some(slot) = matrices.iter().position(|(k, _)| *k == key) else {
-                        return Err(self.err(line_no, format!("unknown key `{key}`")));
-                    };
-                    let m = &matrices[slot].1;
-                    seen(m.rows.is_some() || m.cols.is_some() || m.data.is_some())?;
-                    if !value.is_empty() {
-                        return Err(self.err(
-                            line_no,
-                            format!("`{key}` must be a mapping with rows, cols and data"),
-                        ));
-                    }
-                    matrices[slot].1 = self.parse_matrix(line_no, key)?;
-                }
-            }
-        }
-        let missing = |k: &str| self.err(0, format!("missing key `{k}`"));
-        let image_width = width.ok_or_else(|| missing("image_width"))?;
-        let image_height = height.ok_or_else(|| missing("image_height"))?;
-        let camera_name = name.unwrap_or_default();
-        let distortion_model = model.ok_or_else(|| missing("distortion_model"))?;
-        let [(_, k), (_, d), (_, r), (_, p)] = matrices;
-        let camera_matrix = self.fixed::<9>("camera_matrix", k, Some((3, 3)))?;
-        let distortion_coefficients = self.checked("distortion_coefficients", d, None)?;
-        let rectification_matrix = self.fixed::<9>("rectification_matrix", r, Some((3, 3)))?;
-        let projection_matrix = self.fixed::<12>("projection_matrix", p, Some((3, 4)))?;
-        Ok(CameraCalibration {
-            image_width,
-            image_height,
-            camera_name,
-            camera_matrix,
-            distortion_model,
-            distortion_coefficients,
-            rectification_matrix,
-            projection_matrix,
-        })
-    }
-
-    fn checked(&self, key: &str, m: Matrix, shape: Option<(usize, usize)>) -> Result<Vec<f64>> {
-        let (rows_line, rows) = m
-            .rows
-            .ok_or_else(|| self.err(0, format!("`{key}` has no rows")))?;
-        let (_, cols) = m
-            .cols
-            .ok_or_else(|| self.err(0, format!("`{key}` has no cols")))?;
-        let (data_line, data) = m
-            .data
-            .ok_or_else(|| self.err(0, format!("`{key}` has no data")))?;
-        if let Some((er, ec)) = shape
-            && (rows, cols) != (er, ec)
-        {
-            return Err(self.err(
-                rows_line,
-                format!("`{key}` must be {er}x{ec}, found {rows}x{cols}"),
-            ));
-        }
-        if rows * cols != data.len() {
-            return Err(self.err(
-                data_line,
-                format!(
-                    "`{key}` is {rows}x{cols} but data has {} values",
-                    data.len()
-                ),
-            ));
-        }
-        Ok(data)
-    }
-
-    fn fixed<const N: usize>(
-        &self,
-        key: &str,
-        m: Matrix,
-        shape: Option<(usize, usize)>,
-    ) -> Result<[f64; N]> {
-        let data = self.checked(key, m, shape)?;
-        data.try_into()
-            .map_err(|_| self.err(0, format!("`{key}` must have {N} values")))
-    }
-
-    fn parse_u32(&self, line: usize, key: &str, value: &str) -> Result<u32> {
-        unquote(value).parse::<u32>().map_err(|_| {
-            self.err(
-                line,
-                format!("`{key}` must be a non-negative integer, found `{value}`"),
-            )
-        })
-    }
-
-    fn parse_string(&self, line: usize, value: &str) -> Result<String> {
-        let v = value.trim();
-        if let Some(inner) = v.strip_prefix('"') {
-            let inner = inner
-                .strip_suffix('"')
-                .ok_or_else(|| self.err(line, "unterminated double-quoted string"))?;
-            let mut out = String::new();
-            let mut chars = inner.chars();
-            while let Some(c) = chars.next() {
-                if c == '\\' {
-                    match chars.next() {
-                        Some('n') => out.push('\n'),
-                        Some('t') => out.push('\t'),
-                        Some(o) => out.push(o),
-                        None => return Err(self.err(line, "dangling `\\` in string")),
-                    }
-                } else {
-                    out.push(c);
-                }
-            }
-            Ok(out)
-        } else if let Some(inner) = v.strip_prefix('\'') {
-            let inner = inner
-                .strip_suffix('\'')
-                .ok_or_else(|| self.err(line, "unterminated single-quoted string"))?;
-            Ok(inner.replace("''", "'"))
-        } else {
-            Ok(v.to_string())
-        }
-    }
-
-    fn parse_matrix(&mut self, key_line: usize, key: &str) -> Result<Matrix> {
-        let mut m = Matrix::default();
-        let mut any = false;
-        while self.pos < self.lines.len() {
-            let (line_no, line) = self.lines[self.pos];
-            if !line.starts_with([' ', '\t']) {
-                break;
-            }
-            self.pos += 1;
-            any = true;
-            let (sub, value) = split_key(line.trim_start()).ok_or_else(|| {
-                self.err(
-                    line_no,
-                    format!("expected `rows`, `cols` or `data` in `{key}`"),
-                )
-            })?;
-            match sub {
-                "rows" => m.rows = Some((line_no, self.parse_count(line_no, value)?)),
-                "cols" => m.cols = Some((line_no, self.parse_count(line_no, value)?)),
-                "data" => m.data = Some((line_no, self.parse_list(line_no, value)?)),
-                other => {
-                    return Err(self.err(line_no, format!("unknown key `{other}` in `{key}`")));
-                }
-            }
-        }
-        if !any {
-            return Err(self.err(key_line, format!("`{key}` has no rows, cols and data")));
-        }
-        Ok(m)
-    }
-
-    fn parse_count(&self, line: usize, value: &str) -> Result<usize> {
-        value
-            .trim()
-            .parse::<usize>()
-            .ok()
-            .filter(|&n| n <= 64)
-            .ok_or_else(|| self.err(line, format!("bad matrix size `{value}`")))
-    }
-
-    fn parse_list(&mut self, line: usize, value: &str) -> Result<Vec<f64>> {
-        let value = value.trim();
-        let mut text = String::new();
-        if value.starts_with('[') {
-            text.push_str(value);
-            // A flow list may wrap over following (indented) lines.
-            while !text.trim_end().ends_with(']') {
-                let Some(&(_, next)) = self.lines.get(self.pos) else {
-                    return Err(self.err(line, "unterminated `[` list"));
-                };
-                self.pos += 1;
-                text.push(' ');
-                text.push_str(next.trim());
-            }
-            let inner = text
-                .trim()
-                .strip_prefix('[')
-                .and_then(|t| t.strip_suffix(']'))
-                .ok_or_else(|| self.err(line, "malformed `[ ]` list"))?;
-            if inner.trim().is_empty() {
-                return Ok(Vec::new());
-            }
-            inner
-                .split(',')
-                .map(|v| self.parse_number(line, v))
-                .collect()
-        } else if value.is_empty() {
-            // A block list: `- 1.0` items on the following, more indented lines.
-            let mut out = Vec::new();
-            while let Some(&(item_line, next)) = self.lines.get(self.pos) {
-                let Some(item) = next.trim_start().strip_prefix('-') else {
-                    break;
-                };
-                if !next.starts_with([' ', '\t']) {
-                    break;
-                }
-                self.pos += 1;
-                out.push(self.parse_number(item_line, item)?);
-            }
-            Ok(out)
-        } else {
-            Err(self.err(line, format!("expected a list, found `{value}`")))
-        }
-    }
-
-    fn parse_number(&self, line: usize, value: &str) -> Result<f64> {
-        let v = value.trim();
-        let parsed = match v {
-            ".nan" | ".NaN" | ".NAN" => None,
-            ".inf" | ".Inf" | "+.inf" | ".INF" | "-.inf" | "-.Inf" | "-.INF" => None,
-            _ => v.parse::<f64>().ok(),
-        };
-        parsed
-            .filter(|x| x.is_finite())
-            .ok_or_else(|| self.err(line, format!("`{v}` is not a finite number")))
+fn yaml_error(path: &Path, line: u64, detail: impl Into<String>) -> Error {
+    Error::Yaml {
+        path: path.to_path_buf(),
+        line: usize::try_from(line).unwrap_or(usize::MAX),
+        detail: detail.into(),
     }
 }
 
-fn split_key(line: &str) -> Option<(&str, &str)> {
-    let (k, v) = line.split_once(':')?;
-    let k = k.trim();
-    if k.is_empty() || k.contains(' ') {
-        return None;
+/// The matrix `key`'s data after its checks: `rows`, `cols` at most [`MAX_MATRIX_SIDE`],
+/// `rows x cols` equal to `shape` (when given) and to the data's length, every value finite.
+fn checked(
+    path: &Path,
+    key: &str,
+    m: Spanned<FileMatrix>,
+    shape: Option<(usize, usize)>,
+) -> Result<Vec<f64>> {
+    let (rows, cols) = (m.value.rows.value, m.value.cols);
+    let rows_line = m.value.rows.referenced.line();
+    let (data_line, data) = (m.value.data.referenced.line(), m.value.data.value);
+    if rows > MAX_MATRIX_SIDE || cols > MAX_MATRIX_SIDE {
+        return Err(yaml_error(
+            path,
+            rows_line,
+            format!("`{key}` is {rows}x{cols}; at most {MAX_MATRIX_SIDE} rows and columns"),
+        ));
     }
-    Some((k, v.trim()))
+    if let Some((er, ec)) = shape
+        && (rows, cols) != (er, ec)
+    {
+        return Err(yaml_error(
+            path,
+            rows_line,
+            format!("`{key}` must be {er}x{ec}, found {rows}x{cols}"),
+        ));
+    }
+    if rows * cols != data.len() {
+        return Err(yaml_error(
+            path,
+            data_line,
+            format!(
+                "`{key}` is {rows}x{cols} but data has {} values",
+                data.len()
+            ),
+        ));
+    }
+    if let Some(bad) = data.iter().find(|v| !v.is_finite()) {
+        return Err(yaml_error(
+            path,
+            data_line,
+            format!("`{key}` has the value {bad}, which is not finite"),
+        ));
+    }
+    Ok(data)
 }
 
-fn unquote(v: &str) -> &str {
-    let v = v.trim();
-    v.strip_prefix('"')
-        .and_then(|s| s.strip_suffix('"'))
-        .or_else(|| v.strip_prefix('\'').and_then(|s| s.strip_suffix('\'')))
-        .unwrap_or(v)
+/// [`checked`] for a matrix of fixed shape.
+fn fixed<const N: usize>(
+    path: &Path,
+    key: &str,
+    m: Spanned<FileMatrix>,
+    shape: (usize, usize),
+) -> Result<[f64; N]> {
+    let line = m.referenced.line();
+    checked(path, key, m, Some(shape))?
+        .try_into()
+        .map_err(|_| yaml_error(path, line, format!("`{key}` must have {N} values")))
+}
+
+/// Parses the text of a `camera_info` file; errors name `path`.
+fn parse_file(text: &str, path: &Path) -> Result<CameraCalibration> {
+    let mut options = serde_saphyr::Options::default();
+    options.with_snippet = false;
+    let file: CalibrationFile =
+        serde_saphyr::from_str_with_options(text, options).map_err(|e| {
+            let line = e.location().map_or(0, |l| l.line());
+            yaml_error(path, line, e.to_string())
+        })?;
+    Ok(CameraCalibration {
+        image_width: file.image_width,
+        image_height: file.image_height,
+        camera_name: file.camera_name.unwrap_or_default(),
+        camera_matrix: fixed(path, "camera_matrix", file.camera_matrix, (3, 3))?,
+        distortion_model: file.distortion_model,
+        distortion_coefficients: checked(
+            path,
+            "distortion_coefficients",
+            file.distortion_coefficients,
+            None,
+        )?,
+        rectification_matrix: fixed(
+            path,
+            "rectification_matrix",
+            file.rectification_matrix,
+            (3, 3),
+        )?,
+        projection_matrix: fixed(path, "projection_matrix", file.projection_matrix, (3, 4))?,
+    })
 }
 
 #[cfg(test)]
@@ -586,30 +381,71 @@ projection_matrix:
     }
 
     #[test]
-    fn errors_name_the_line() {
-        let bad = ROS_SAMPLE.replace("cols: 5", "cols: 4");
-        match CameraCalibration::parse(&bad) {
-            Err(Error::Yaml { line, detail, .. }) => {
-                assert_eq!(line, 14, "{detail}");
-                assert!(detail.contains("1x4 but data has 5"), "{detail}");
-            }
+    fn flow_mappings_and_extra_keys() {
+        // What `camera_calibration_parsers` writes with flow mappings, plus keys this crate
+        // does not use (binning, ROI, a tool's own notes).
+        let text = "image_width: 640\nimage_height: 480\ncamera_name: narrow_stereo\n\
+            camera_matrix: {rows: 3, cols: 3, data: [628.2, 0, 318.4, 0, 626.3, 246.2, 0, 0, 1]}\n\
+            distortion_model: plumb_bob\n\
+            distortion_coefficients: {rows: 1, cols: 5, data: [0.1, -0.2, 0.003, -0.0009, 0]}\n\
+            rectification_matrix: {rows: 3, cols: 3, data: [1, 0, 0, 0, 1, 0, 0, 0, 1]}\n\
+            projection_matrix:\n  rows: 3\n  cols: 4\n  data: [637.3, 0, 317.7, 0, 0, 636.2, 247.5, 0, 0, 0, 1, 0]\n\
+            binning_x: 0\nbinning_y: 0\nroi: {x_offset: 0, y_offset: 0, height: 0, width: 0, do_rectify: false}\n\
+            notes:\n  - recalibrated\n";
+        let c = CameraCalibration::parse(text).unwrap();
+        assert_eq!(c.camera_matrix[0], 628.2);
+        assert_eq!(c.camera_matrix[8], 1.0);
+        assert_eq!(c.distortion_coefficients.len(), 5);
+        assert_eq!(c.projection_matrix[6], 247.5);
+        // Same values as the block layout the writer produces.
+        assert_eq!(CameraCalibration::parse(&c.to_yaml()).unwrap(), c);
+        // No camera name (or an empty one): the empty string.
+        let unnamed = text.replace("camera_name: narrow_stereo\n", "camera_name:\n");
+        assert_eq!(CameraCalibration::parse(&unnamed).unwrap().camera_name, "");
+        let unnamed = text.replace("camera_name: narrow_stereo\n", "");
+        assert_eq!(CameraCalibration::parse(&unnamed).unwrap().camera_name, "");
+    }
+
+    #[test]
+    fn errors_name_the_field_and_the_line() {
+        let detail = |text: &str| match CameraCalibration::parse(text) {
+            Err(Error::Yaml { line, detail, .. }) => (line, detail),
             other => panic!("{other:?}"),
-        }
+        };
+        let bad = ROS_SAMPLE.replace("cols: 5", "cols: 4");
+        let (line, d) = detail(&bad);
+        assert_eq!(line, 14, "{d}");
+        assert!(
+            d.contains("`distortion_coefficients` is 1x4 but data has 5"),
+            "{d}"
+        );
+        let bad = ROS_SAMPLE.replace("  rows: 3\n  cols: 4", "  rows: 4\n  cols: 3");
+        let (line, d) = detail(&bad);
+        assert_eq!(line, 22, "{d}");
+        assert!(
+            d.contains("`projection_matrix` must be 3x4, found 4x3"),
+            "{d}"
+        );
+        let bad = ROS_SAMPLE.replace("  rows: 1\n  cols: 5", "  rows: 1\n  cols: 5000");
+        assert!(detail(&bad).1.contains("at most 64"));
         let bad = ROS_SAMPLE.replace("image_width: 640", "image_width: -3");
-        assert!(matches!(
-            CameraCalibration::parse(&bad),
-            Err(Error::Yaml { line: 1, .. })
-        ));
+        assert_eq!(detail(&bad).0, 1);
         let bad = ROS_SAMPLE.replace("distortion_model: plumb_bob\n", "");
-        assert!(matches!(
-            CameraCalibration::parse(&bad),
-            Err(Error::Yaml { line: 0, .. })
-        ));
-        let bad = ROS_SAMPLE.replace("0.102396", "nan");
-        assert!(CameraCalibration::parse(&bad).is_err());
+        assert!(detail(&bad).1.contains("distortion_model"));
+        let bad = ROS_SAMPLE.replace("0.102396", ".nan");
+        let (line, d) = detail(&bad);
+        assert!(
+            line == 14 || d.contains("distortion_coefficients"),
+            "{line}: {d}"
+        );
         let bad = ROS_SAMPLE.replace("1.     ]", "1.     ");
         assert!(CameraCalibration::parse(&bad).is_err());
+        let bad = format!("{ROS_SAMPLE}image_width: 320\n");
+        assert!(CameraCalibration::parse(&bad).is_err(), "duplicate key");
+        let bad = ROS_SAMPLE.replace("  data: [0.102396", "  data: [oops");
+        assert!(CameraCalibration::parse(&bad).is_err());
         assert!(CameraCalibration::parse("").is_err());
+        assert!(CameraCalibration::parse("- just\n- a list\n").is_err());
     }
 
     #[test]

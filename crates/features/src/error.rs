@@ -119,6 +119,12 @@ pub enum Error {
         /// What went wrong.
         message: String,
     },
+    /// The plot font shipped with the crate could not be registered with plotters.
+    #[error("plot font: {reason}")]
+    PlotFont {
+        /// What plotters said.
+        reason: String,
+    },
     /// An error from the geometry crate (normalised coordinates).
     #[error("geometry: {source}")]
     Geometry {

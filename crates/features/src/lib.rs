@@ -13,7 +13,9 @@
 //! - [`match_hamming`] / [`match_l2`]: brute-force matching with cross-check and ratio test.
 //! - [`KltTracker`]: pyramidal Lucas-Kanade point tracking with a forward-backward check.
 //! - [`eval`]: the homography repeatability / matching-score protocol;
-//!   [`draw_overlay`] for inspection images.
+//!   [`draw_overlay`] for inspection images, on the workspace's one set of drawing
+//!   primitives ([`overlay`]: antialiased thick lines, rings, discs) and the plot font
+//!   ([`plot`]).
 //!
 //! Images arrive as [`image::GrayImage`] (or any [`image::DynamicImage`] through
 //! [`to_gray`]); sizes past [`MAX_IMAGE_SIDE`] / [`MAX_IMAGE_PIXELS`] are refused with
@@ -43,8 +45,9 @@ mod klt;
 mod lsd;
 mod matching;
 mod orb;
-mod overlay;
+pub mod overlay;
 mod patch;
+pub mod plot;
 pub mod synthetic;
 
 pub use error::{Error, Result};

@@ -1,9 +1,11 @@
 //! Pictures for people: a frame with its ground truth drawn (task-relevant points as rings,
 //! edges as lines; green when visible, red when not) and contact sheets of several frames.
-//! PNG files are written atomically (temp file + rename).
+//! Drawn with the workspace's primitives (`geotask_features::overlay`: antialiased, 2 px
+//! wide at 640 px). PNG files are written atomically (temp file + rename).
 
 use std::path::Path;
 
+use geotask_features::overlay::{draw_line, draw_ring};
 use image::{Rgb, RgbImage};
 
 use crate::error::{Error, Result};
@@ -11,49 +13,19 @@ use crate::raster::RgbFrame;
 use crate::task::Body;
 use crate::truth::FrameTruth;
 
-fn put(img: &mut RgbImage, x: i64, y: i64, c: Rgb<u8>) {
-    if x >= 0 && y >= 0 && (x as u32) < img.width() && (y as u32) < img.height() {
-        img.put_pixel(x as u32, y as u32, c);
-    }
-}
-
-fn line(img: &mut RgbImage, a: [f64; 2], b: [f64; 2], c: Rgb<u8>) {
-    let steps = ((b[0] - a[0]).abs().max((b[1] - a[1]).abs()).ceil() as i64).clamp(1, 4096);
-    for k in 0..=steps {
-        let t = k as f64 / steps as f64;
-        put(
-            img,
-            (a[0] + (b[0] - a[0]) * t).round() as i64,
-            (a[1] + (b[1] - a[1]) * t).round() as i64,
-            c,
-        );
-    }
-}
-
-fn ring(img: &mut RgbImage, cx: f64, cy: f64, r: f64, c: Rgb<u8>) {
-    for k in 0..48 {
-        let a = f64::from(k) / 48.0 * std::f64::consts::TAU;
-        put(
-            img,
-            (cx + r * a.cos()).round() as i64,
-            (cy + r * a.sin()).round() as i64,
-            c,
-        );
-    }
-}
-
 /// The frame with its ground truth drawn: tool parts in green/yellow, target parts in
 /// cyan/blue, hidden alternatives in red; primary alternatives get a second ring.
 pub fn annotate(frame: &RgbFrame, truth: &FrameTruth) -> RgbImage {
     let mut img = frame.to_image();
-    let radius = 12.0 * f64::from(frame.width) / 640.0;
+    let scale = f64::from(frame.width) / 640.0;
+    let (radius, width) = (12.0 * scale, (2.0 * scale).max(1.0));
     for s in &truth.segments {
         let c = match (s.visible, s.body) {
             (false, _) => Rgb([220, 40, 40]),
             (true, Body::Tool) => Rgb([250, 230, 40]),
             (true, Body::Target) => Rgb([40, 120, 255]),
         };
-        line(&mut img, s.endpoints_px[0], s.endpoints_px[1], c);
+        draw_line(&mut img, s.endpoints_px[0], s.endpoints_px[1], width, c);
     }
     for p in &truth.points {
         let c = match (p.visible, p.body) {
@@ -61,9 +33,10 @@ pub fn annotate(frame: &RgbFrame, truth: &FrameTruth) -> RgbImage {
             (true, Body::Tool) => Rgb([40, 230, 60]),
             (true, Body::Target) => Rgb([40, 220, 240]),
         };
-        ring(&mut img, p.u_px, p.v_px, radius, c);
+        let centre = [p.u_px, p.v_px];
+        draw_ring(&mut img, centre, radius, width, c);
         if p.index == 0 {
-            ring(&mut img, p.u_px, p.v_px, radius * 0.4, c);
+            draw_ring(&mut img, centre, radius * 0.4, width, c);
         }
     }
     img

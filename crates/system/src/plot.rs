@@ -1,16 +1,22 @@
-//! The control curves of Fig. 7.7 as a PNG: per step, the image errors (top), the applied joint
-//! velocities (middle) and the Jacobian's condition number (bottom, log10), one colour per
-//! series, a grey zero line and gridlines at each panel's quarters. Drawn with the `image`
-//! crate alone (no font dependency): the axes' ranges are reported by [`write_curves`].
+//! The control curves of Fig. 7.7 as a PNG (plotters): per step, the image errors (top), the
+//! applied joint velocities (middle) and the Jacobian's condition number (bottom, log10), one
+//! colour per series, a grey zero line, titled panels with labelled axes (the font is the
+//! one `geotask_features::plot` ships, so no system font is needed). The value ranges drawn
+//! are also returned by [`write_curves`], for the caption printed beside the plot.
+//!
+//! [`draw_constraint`] draws a frame's constraint for the MCAP log, with the workspace's
+//! drawing primitives (`geotask_features::overlay`).
 
 use crate::error::{Error, Result};
 use crate::servo::StepRecord;
+use geotask_features::overlay::{draw_line, draw_ring};
+use geotask_features::plot::{FONT_FAMILY, register_font};
 use image::{Rgb, RgbImage};
+use plotters::prelude::*;
 use std::path::Path;
 
-const PANEL_H: u32 = 200;
+const PANEL_H: u32 = 260;
 const WIDTH: u32 = 900;
-const MARGIN: u32 = 10;
 const COLOURS: [[u8; 3]; 7] = [
     [31, 119, 180],
     [255, 127, 14],
@@ -30,23 +36,18 @@ pub struct PanelRange {
     pub max: f64,
 }
 
-fn line(img: &mut RgbImage, (x0, y0): (f64, f64), (x1, y1): (f64, f64), colour: [u8; 3]) {
-    let n = ((x1 - x0).abs().max((y1 - y0).abs()).ceil() as usize).max(1);
-    for i in 0..=n {
-        let t = i as f64 / n as f64;
-        let (x, y) = (x0 + t * (x1 - x0), y0 + t * (y1 - y0));
-        for (dx, dy) in [(0, 0), (1, 0), (0, 1)] {
-            let (px, py) = (x.round() as i64 + dx, y.round() as i64 + dy);
-            if px >= 0 && py >= 0 && (px as u32) < img.width() && (py as u32) < img.height() {
-                img.put_pixel(px as u32, py as u32, Rgb(colour));
-            }
-        }
-    }
+/// One panel's series (each a sequence of optional values per step) and its texts.
+struct Panel<'a> {
+    title: &'a str,
+    y_label: &'a str,
+    /// The name of series `i` is `format!("{series_name} {}", i + 1)`.
+    series_name: &'a str,
+    series: Vec<Vec<Option<f64>>>,
 }
 
-/// Draws `series` (each a sequence of optional values per step) into panel `index`.
-fn panel(img: &mut RgbImage, index: u32, series: &[Vec<Option<f64>>]) -> PanelRange {
-    let top = f64::from(index * (PANEL_H + MARGIN) + MARGIN);
+/// The y range of a panel: the finite values' range widened to include 0, or `[0, 1]`
+/// when there is none (or it is flat).
+fn range_of(series: &[Vec<Option<f64>>]) -> PanelRange {
     let values = series
         .iter()
         .flatten()
@@ -64,45 +65,107 @@ fn panel(img: &mut RgbImage, index: u32, series: &[Vec<Option<f64>>]) -> PanelRa
     if max - min < 1e-12 {
         max = min + 1.0;
     }
-    let steps = series.iter().map(Vec::len).max().unwrap_or(1).max(2);
-    let left = f64::from(MARGIN);
-    let w = f64::from(WIDTH - 2 * MARGIN);
-    let h = f64::from(PANEL_H);
-    let to_px = |k: usize, v: f64| {
-        (
-            left + w * k as f64 / (steps - 1) as f64,
-            top + h * (1.0 - (v - min) / (max - min)),
-        )
-    };
-    for q in 0..=4 {
-        let y = top + h * f64::from(q) / 4.0;
-        line(img, (left, y), (left + w, y), [225, 225, 225]);
-    }
-    line(img, to_px(0, 0.0), to_px(steps - 1, 0.0), [150, 150, 150]);
-    for (s, values) in series.iter().enumerate() {
-        let colour = COLOURS[s % COLOURS.len()];
-        let mut prev: Option<(f64, f64)> = None;
+    PanelRange { min, max }
+}
+
+/// Draws one panel into `area` over steps `0..steps` with the y range `range`.
+fn draw_panel<DB: DrawingBackend>(
+    area: &DrawingArea<DB, plotters::coord::Shift>,
+    panel: &Panel<'_>,
+    steps: usize,
+    range: PanelRange,
+) -> std::result::Result<(), String> {
+    let last = (steps.max(2) - 1) as f64;
+    let mut chart = ChartBuilder::on(area)
+        .caption(panel.title, (FONT_FAMILY, 18))
+        .margin(8)
+        .x_label_area_size(36)
+        .y_label_area_size(64)
+        .build_cartesian_2d(0.0..last, range.min..range.max)
+        .map_err(|e| e.to_string())?;
+    chart
+        .configure_mesh()
+        .x_desc("step")
+        .y_desc(panel.y_label)
+        .label_style((FONT_FAMILY, 13))
+        .axis_desc_style((FONT_FAMILY, 14))
+        .light_line_style(RGBColor(235, 235, 235))
+        .draw()
+        .map_err(|e| e.to_string())?;
+    chart
+        .draw_series(LineSeries::new(
+            [(0.0, 0.0), (last, 0.0)],
+            RGBColor(150, 150, 150),
+        ))
+        .map_err(|e| e.to_string())?;
+    for (s, values) in panel.series.iter().enumerate() {
+        let [r, g, b] = COLOURS[s % COLOURS.len()];
+        let style = RGBColor(r, g, b).stroke_width(2);
+        // A missing or non-finite value breaks the line: one series per unbroken run.
+        let mut runs: Vec<Vec<(f64, f64)>> = vec![Vec::new()];
         for (k, v) in values.iter().enumerate() {
             match v.filter(|v| v.is_finite()) {
-                Some(v) => {
-                    let p = to_px(k, v);
-                    if let Some(q) = prev {
-                        line(img, q, p, colour);
-                    }
-                    prev = Some(p);
-                }
-                None => prev = None,
+                Some(v) => runs
+                    .last_mut()
+                    .into_iter()
+                    .for_each(|r| r.push((k as f64, v))),
+                None => runs.push(Vec::new()),
+            }
+        }
+        let mut labelled = false;
+        for run in runs.into_iter().filter(|r| !r.is_empty()) {
+            let drawn = chart
+                .draw_series(LineSeries::new(run, style))
+                .map_err(|e| e.to_string())?;
+            if !labelled && panel.series.len() > 1 {
+                labelled = true;
+                drawn
+                    .label(format!("{} {}", panel.series_name, s + 1))
+                    .legend(move |(x, y)| PathElement::new([(x, y), (x + 16, y)], style));
             }
         }
     }
-    PanelRange { min, max }
+    if panel.series.len() > 1 {
+        chart
+            .configure_series_labels()
+            .label_font((FONT_FAMILY, 12))
+            .background_style(WHITE.mix(0.8))
+            .border_style(RGBColor(200, 200, 200))
+            .position(SeriesLabelPosition::UpperRight)
+            .draw()
+            .map_err(|e| e.to_string())?;
+    }
+    Ok(())
+}
+
+/// Draws the panels, stacked, into an RGB image.
+fn draw_panels(
+    panels: &[Panel<'_>],
+    ranges: &[PanelRange],
+) -> std::result::Result<RgbImage, String> {
+    register_font().map_err(|e| e.to_string())?;
+    let steps = panels
+        .iter()
+        .flat_map(|p| p.series.iter().map(Vec::len))
+        .max()
+        .unwrap_or(1)
+        .max(2);
+    let height = PANEL_H * panels.len().max(1) as u32;
+    let mut pixels = vec![255u8; (WIDTH * height * 3) as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut pixels, (WIDTH, height)).into_drawing_area();
+        let areas = root.split_evenly((panels.len().max(1), 1));
+        for ((area, panel), range) in areas.iter().zip(panels).zip(ranges) {
+            draw_panel(area, panel, steps, *range)?;
+        }
+        root.present().map_err(|e| e.to_string())?;
+    }
+    RgbImage::from_raw(WIDTH, height, pixels).ok_or_else(|| "pixel buffer size".to_string())
 }
 
 /// Writes the three panels for one trial's records to `path` (atomically) and returns the
 /// panels' value ranges: image error (px at 580x580), joint velocity (rad/s), log10 condition.
 pub fn write_curves(records: &[StepRecord], path: &Path) -> Result<[PanelRange; 3]> {
-    let mut img =
-        RgbImage::from_pixel(WIDTH, 3 * (PANEL_H + MARGIN) + MARGIN, Rgb([255, 255, 255]));
     let rows = records
         .iter()
         .map(|r| r.image_error_px.len())
@@ -138,16 +201,33 @@ pub fn write_curves(records: &[StepRecord], path: &Path) -> Result<[PanelRange; 
             })
             .collect(),
     ];
-    let ranges = [
-        panel(&mut img, 0, &errors),
-        panel(&mut img, 1, &speeds),
-        panel(&mut img, 2, &cond),
+    let panels = [
+        Panel {
+            title: "Image error",
+            y_label: "px (at 580x580)",
+            series_name: "error",
+            series: errors,
+        },
+        Panel {
+            title: "Applied joint velocity",
+            y_label: "rad/s",
+            series_name: "joint",
+            series: speeds,
+        },
+        Panel {
+            title: "Jacobian condition number",
+            y_label: "log10 condition",
+            series_name: "condition",
+            series: cond,
+        },
     ];
-    let tmp = path.with_extension("png.tmp");
+    let ranges = panels.each_ref().map(|p| range_of(&p.series));
     let fail = |e: &dyn std::fmt::Display| Error::Plot {
         path: path.display().to_string(),
         reason: e.to_string(),
     };
+    let img = draw_panels(&panels, &ranges).map_err(|e| fail(&e))?;
+    let tmp = path.with_extension("png.tmp");
     img.save_with_format(&tmp, image::ImageFormat::Png)
         .map_err(|e| fail(&e))?;
     std::fs::rename(&tmp, path).map_err(|e| fail(&e))?;
@@ -164,37 +244,105 @@ pub fn draw_constraint(
     use geotask_geometry::ConstraintKind as K;
     let mut k = 0;
     for (c, kind) in kinds.iter().enumerate() {
-        let colour = COLOURS[c % COLOURS.len()];
-        let p = |i: usize| points_px.get(k + i).map(|p| (p[0], p[1]));
+        let colour = Rgb(COLOURS[c % COLOURS.len()]);
+        let p = |i: usize| points_px.get(k + i).copied();
         match kind {
             K::PointToPoint => {
                 if let (Some(a), Some(b)) = (p(0), p(1)) {
-                    line(img, a, b, colour);
-                    for t in 0..24 {
-                        let ang = f64::from(t) * std::f64::consts::TAU / 24.0;
-                        let q = (a.0 + 5.0 * ang.cos(), a.1 + 5.0 * ang.sin());
-                        line(img, q, q, colour);
-                    }
+                    draw_line(img, a, b, 2.0, colour);
+                    draw_ring(img, a, 5.0, 1.5, colour);
                 }
             }
             K::PointToLine => {
                 if let (Some(a), Some(b), Some(c2)) = (p(0), p(1), p(2)) {
-                    line(img, b, c2, colour);
-                    line(
-                        img,
-                        a,
-                        ((b.0 + c2.0) / 2.0, (b.1 + c2.1) / 2.0),
-                        [255, 255, 255],
-                    );
+                    draw_line(img, b, c2, 2.0, colour);
+                    let middle = [(b[0] + c2[0]) / 2.0, (b[1] + c2[1]) / 2.0];
+                    draw_line(img, a, middle, 2.0, Rgb([255, 255, 255]));
                 }
             }
             K::LineToLine => {
                 if let (Some(a), Some(b), Some(c2), Some(d)) = (p(0), p(1), p(2), p(3)) {
-                    line(img, a, b, colour);
-                    line(img, c2, d, [255, 0, 255]);
+                    draw_line(img, a, b, 2.0, colour);
+                    draw_line(img, c2, d, 2.0, Rgb([255, 0, 255]));
                 }
             }
         }
         k += kind.point_count();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ranges_include_zero_and_ignore_gaps_and_non_finite_values() {
+        let r = range_of(&[vec![Some(2.0), None, Some(5.0)], vec![Some(f64::NAN)]]);
+        assert_eq!(r, PanelRange { min: 0.0, max: 5.0 });
+        let r = range_of(&[vec![Some(-3.0), Some(-1.0)]]);
+        assert_eq!(
+            r,
+            PanelRange {
+                min: -3.0,
+                max: 0.0
+            }
+        );
+        assert_eq!(range_of(&[]), PanelRange { min: 0.0, max: 1.0 });
+        assert_eq!(
+            range_of(&[vec![Some(0.0)]]),
+            PanelRange { min: 0.0, max: 1.0 }
+        );
+    }
+
+    #[test]
+    fn panels_are_drawn_with_their_series_and_text() {
+        let panels = [
+            Panel {
+                title: "Image error",
+                y_label: "px",
+                series_name: "error",
+                series: vec![(0..40).map(|k| Some(40.0 - f64::from(k))).collect()],
+            },
+            Panel {
+                title: "Joint velocity",
+                y_label: "rad/s",
+                series_name: "joint",
+                series: vec![
+                    (0..40).map(|k| Some(f64::from(k).sin())).collect(),
+                    (0..40)
+                        .map(|k| (k != 20).then(|| f64::from(k).cos()))
+                        .collect(),
+                ],
+            },
+        ];
+        let ranges = panels.each_ref().map(|p| range_of(&p.series));
+        let img = draw_panels(&panels, &ranges).unwrap();
+        assert_eq!(img.dimensions(), (WIDTH, 2 * PANEL_H));
+        let has = |c: [u8; 3]| img.pixels().any(|p| p.0 == c);
+        assert!(has(COLOURS[0]) && has(COLOURS[1]));
+        // Text is black; the rest of the frame is grey or coloured.
+        let black = img.pixels().filter(|p| p.0 == [0, 0, 0]).count();
+        assert!(black > 200, "{black}");
+        if let Ok(dir) = std::env::var("GEOTASK_PLOT_PREVIEW") {
+            img.save(Path::new(&dir).join("servo-curves.png")).unwrap();
+        }
+    }
+
+    #[test]
+    fn constraints_are_drawn_in_their_colours() {
+        use geotask_geometry::ConstraintKind as K;
+        let mut img = RgbImage::new(60, 40);
+        let points = [
+            [10.0, 10.0],
+            [50.0, 10.0],
+            [10.0, 30.0],
+            [30.0, 30.0],
+            [50.0, 30.0],
+        ];
+        draw_constraint(&mut img, &points, &[K::PointToPoint, K::PointToLine]);
+        assert_eq!(img.get_pixel(30, 10).0, COLOURS[0]);
+        assert_eq!(img.get_pixel(15, 10).0, COLOURS[0]);
+        assert_eq!(img.get_pixel(45, 30).0, COLOURS[1]);
+        assert_eq!(img.get_pixel(20, 30).0, [255, 255, 255]);
     }
 }

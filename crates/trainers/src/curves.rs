@@ -1,10 +1,10 @@
 //! Training curves: `curves.csv` (one row per epoch) and, with the `io` feature,
 //! `curves.png` (plotters), both written atomically into the run directory.
 //!
-//! The PNG has two panels over the epochs: top, the mean InMaxEnt objective (blue, its range
-//! padded by 10%); bottom, on `[0, 1]`, the mean RSW (red) and top-1 weight (green). It
-//! carries no text (plotters draws text through a system font, which a
-//! build machine need not have); the numbers are in `curves.csv`.
+//! The PNG has two titled panels over the epochs, with labelled axes: top, the mean InMaxEnt
+//! objective (blue, its range padded by 10%); bottom, on `[0, 1]`, the mean RSW (red) and
+//! top-1 weight (green), with a legend. The text uses the font `geotask_features::plot`
+//! ships (no system font needed); the numbers are in `curves.csv`.
 
 use std::path::Path;
 
@@ -64,6 +64,7 @@ fn draw_into(
     history: &[EpochStats],
 ) -> std::result::Result<(), String> {
     let root = BitMapBackend::with_buffer(pixels, size).into_drawing_area();
+    geotask_features::plot::register_font().map_err(|e| e.to_string())?;
     root.fill(&WHITE).map_err(|e| e.to_string())?;
     let (top, bottom) = root.split_vertically(240);
     let series = |f: fn(&EpochStats) -> f64| -> Vec<(f64, f64)> {
@@ -77,39 +78,113 @@ fn draw_into(
         });
     let pad = ((hi - lo) * 0.1).max(1e-3);
     let last = history.len().max(2) as f64 - 1.0;
-    panel(&top, last, (lo - pad, hi + pad), vec![(objective, BLUE)])?;
+    panel(
+        &top,
+        ("Mean InMaxEnt objective", "objective"),
+        last,
+        (lo - pad, hi + pad),
+        vec![(objective, BLUE, "objective")],
+    )?;
     panel(
         &bottom,
+        ("Mean RSW and top-1 weight", "weight"),
         last,
         (0.0, 1.0),
-        vec![(series(|s| s.rsw), RED), (series(|s| s.top1_weight), GREEN)],
+        vec![
+            (series(|s| s.rsw), RED, "RSW"),
+            (series(|s| s.top1_weight), GREEN, "top-1 weight"),
+        ],
     )?;
     root.present().map_err(|e| e.to_string())
 }
 
-/// One panel over epochs `0..=last` with the y range `y`: the chart's frame (no text) and
-/// one line per series.
+/// One panel over epochs `0..=last` with the y range `y`: the title and y-axis label
+/// `texts`, a labelled frame and one named line per series (a legend when there are several).
 #[cfg(feature = "io")]
 fn panel<DB: DrawingBackend>(
     area: &DrawingArea<DB, plotters::coord::Shift>,
+    (title, y_label): (&str, &str),
     last: f64,
     y: (f64, f64),
-    lines: Vec<(Vec<(f64, f64)>, RGBColor)>,
+    lines: Vec<(Vec<(f64, f64)>, RGBColor, &str)>,
 ) -> std::result::Result<(), String> {
+    use geotask_features::plot::FONT_FAMILY;
     let mut chart = ChartBuilder::on(area)
+        .caption(title, (FONT_FAMILY, 18))
         .margin(8)
+        .x_label_area_size(36)
+        .y_label_area_size(64)
         .build_cartesian_2d(0.0..last, y.0..y.1)
         .map_err(|e| e.to_string())?;
     chart
         .configure_mesh()
-        .x_labels(0)
-        .y_labels(0)
+        .x_desc("epoch")
+        .y_desc(y_label)
+        .label_style((FONT_FAMILY, 13))
+        .axis_desc_style((FONT_FAMILY, 14))
+        .light_line_style(RGBColor(235, 235, 235))
         .draw()
         .map_err(|e| e.to_string())?;
-    for (points, colour) in lines {
+    let legend = lines.len() > 1;
+    for (points, colour, name) in lines {
+        let style = colour.stroke_width(2);
         chart
-            .draw_series(LineSeries::new(points, &colour))
+            .draw_series(LineSeries::new(points, style))
+            .map_err(|e| e.to_string())?
+            .label(name)
+            .legend(move |(x, y)| PathElement::new([(x, y), (x + 16, y)], style));
+    }
+    if legend {
+        chart
+            .configure_series_labels()
+            .label_font((FONT_FAMILY, 12))
+            .background_style(WHITE.mix(0.8))
+            .border_style(RGBColor(200, 200, 200))
+            .position(SeriesLabelPosition::UpperRight)
+            .draw()
             .map_err(|e| e.to_string())?;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn history() -> Vec<EpochStats> {
+        (0..12)
+            .map(|e| EpochStats {
+                epoch: e,
+                objective: -3.0 + 0.2 * e as f64,
+                loss: 1.0,
+                score: 0.5,
+                rsw: 0.05 * e as f64,
+                top1_weight: 0.9 - 0.03 * e as f64,
+                gcr: 0.0,
+            })
+            .collect()
+    }
+
+    #[test]
+    fn writes_the_csv_and_the_png() {
+        let dir = std::env::temp_dir().join(format!("geotask-curves-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        write_curves(&dir, &history()).unwrap();
+        let csv = std::fs::read_to_string(dir.join("curves.csv")).unwrap();
+        assert_eq!(csv.lines().count(), 13);
+        assert!(csv.starts_with("epoch,objective,loss,score,rsw,top1_weight,gcr\n0,-3.000000,"));
+        #[cfg(feature = "io")]
+        {
+            let png = image::open(dir.join("curves.png")).unwrap().to_rgb8();
+            assert_eq!(png.dimensions(), (800, 480));
+            // The series' colours and black text are there.
+            for c in [[0, 0, 255], [255, 0, 0], [0, 255, 0], [0, 0, 0]] {
+                assert!(png.pixels().any(|p| p.0 == c), "{c:?}");
+            }
+            if let Ok(keep) = std::env::var("GEOTASK_PLOT_PREVIEW") {
+                std::fs::copy(dir.join("curves.png"), Path::new(&keep).join("curves.png")).unwrap();
+            }
+        }
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }

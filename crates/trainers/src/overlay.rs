@@ -3,8 +3,10 @@
 //!
 //! Colours: top-1 in green (thick, with ringed points), ranks 2-5 in yellow, orange, magenta,
 //! cyan (thin). PP instances are a line between their two keypoints, PL a keypoint, its
-//! segment and the perpendicular foot, LL the two segments.
+//! segment and the perpendicular foot, LL the two segments. Drawn with the workspace's
+//! antialiased primitives (`geotask_features::overlay`).
 
+use geotask_features::overlay::{draw_disc, draw_line, draw_ring};
 use geotask_geometry::{ConstraintKind, ImageSize, Point};
 use geotask_taskfn::{FrameInput, RankedInstance};
 use image::{Rgb, RgbImage};
@@ -19,47 +21,6 @@ pub const RUNNERS_UP: [Rgb<u8>; 4] = [
     Rgb([0, 220, 255]),
 ];
 
-fn put(img: &mut RgbImage, x: f64, y: f64, c: Rgb<u8>) {
-    if x >= 0.0 && y >= 0.0 && x < f64::from(img.width()) && y < f64::from(img.height()) {
-        img.put_pixel(x as u32, y as u32, c);
-    }
-}
-
-fn dot(img: &mut RgbImage, (x, y): (f64, f64), radius: i32, c: Rgb<u8>) {
-    for dy in -radius..=radius {
-        for dx in -radius..=radius {
-            if dx * dx + dy * dy <= radius * radius {
-                put(img, x + f64::from(dx), y + f64::from(dy), c);
-            }
-        }
-    }
-}
-
-fn ring(img: &mut RgbImage, (x, y): (f64, f64), radius: f64, c: Rgb<u8>) {
-    let steps = (radius * 8.0).clamp(8.0, 400.0) as usize;
-    for i in 0..steps {
-        let a = i as f64 / steps as f64 * std::f64::consts::TAU;
-        put(img, x + radius * a.cos(), y + radius * a.sin(), c);
-    }
-}
-
-fn line(img: &mut RgbImage, a: (f64, f64), b: (f64, f64), width: i32, c: Rgb<u8>) {
-    let n = (b.0 - a.0)
-        .abs()
-        .max((b.1 - a.1).abs())
-        .ceil()
-        .clamp(1.0, 20_000.0) as usize;
-    for i in 0..=n {
-        let t = i as f64 / n as f64;
-        dot(
-            img,
-            (a.0 + t * (b.0 - a.0), a.1 + t * (b.1 - a.1)),
-            width / 2,
-            c,
-        );
-    }
-}
-
 /// Draws `ranked` (best first; only the first five are drawn) of `frame` onto `image`, whose
 /// size the frame's normalised coordinates refer to. Instances whose indices are not in the
 /// frame are skipped (they cannot come from a ranking of this frame).
@@ -72,15 +33,18 @@ pub fn draw_ranking(
     let Ok(size) = ImageSize::new(image.width(), image.height()) else {
         return;
     };
-    let px = |p: Point| size.to_pixels(p);
+    let px = |p: Point| {
+        let (x, y) = size.to_pixels(p);
+        [x, y]
+    };
     let shown = ranked.len().min(5);
     // Runners-up first, so the top-1 is drawn on top.
     for rank in (0..shown).rev() {
         let inst = &ranked[rank];
         let (colour, width) = if rank == 0 {
-            (TOP1, 3)
+            (TOP1, 3.0)
         } else {
-            (RUNNERS_UP[rank - 1], 1)
+            (RUNNERS_UP[rank - 1], 1.0)
         };
         let [a, b] = inst.pair.map(usize::from);
         let point = |i: usize| frame.points.get(i).map(|&p| px(p));
@@ -88,35 +52,36 @@ pub fn draw_ranking(
         match kind {
             ConstraintKind::PointToPoint => {
                 if let (Some(pa), Some(pb)) = (point(a), point(b)) {
-                    line(image, pa, pb, width, colour);
+                    draw_line(image, pa, pb, width, colour);
                     for p in [pa, pb] {
-                        dot(image, p, width + 1, colour);
+                        draw_disc(image, p, width + 1.0, colour);
                         if rank == 0 {
-                            ring(image, p, 7.0, colour);
+                            draw_ring(image, p, 7.0, 1.0, colour);
                         }
                     }
                 }
             }
             ConstraintKind::PointToLine => {
                 if let (Some(p), Some((s0, s1))) = (point(a), seg(b)) {
-                    line(image, s0, s1, width, colour);
-                    dot(image, p, width + 1, colour);
+                    draw_line(image, s0, s1, width, colour);
+                    draw_disc(image, p, width + 1.0, colour);
                     if rank == 0 {
-                        ring(image, p, 7.0, colour);
+                        draw_ring(image, p, 7.0, 1.0, colour);
                     }
                     // Foot of the perpendicular on the segment's line.
-                    let (dx, dy) = (s1.0 - s0.0, s1.1 - s0.1);
+                    let (dx, dy) = (s1[0] - s0[0], s1[1] - s0[1]);
                     let len2 = dx * dx + dy * dy;
                     if len2 > 1e-9 {
-                        let t = ((p.0 - s0.0) * dx + (p.1 - s0.1) * dy) / len2;
-                        line(image, p, (s0.0 + t * dx, s0.1 + t * dy), 1, colour);
+                        let t = ((p[0] - s0[0]) * dx + (p[1] - s0[1]) * dy) / len2;
+                        let foot = [s0[0] + t * dx, s0[1] + t * dy];
+                        draw_line(image, p, foot, 1.0, colour);
                     }
                 }
             }
             ConstraintKind::LineToLine => {
                 if let (Some((a0, a1)), Some((b0, b1))) = (seg(a), seg(b)) {
-                    line(image, a0, a1, width, colour);
-                    line(image, b0, b1, width, colour);
+                    draw_line(image, a0, a1, width, colour);
+                    draw_line(image, b0, b1, width, colour);
                 }
             }
         }
@@ -163,8 +128,12 @@ mod tests {
         );
         // Midpoint of points 0 and 1 is (32, 24): on the top-1 line.
         assert_eq!(*img.get_pixel(32, 24), TOP1);
-        // Somewhere on the 2nd instance's line (from (48, 24) to (32, 43)), away from the top-1.
-        assert_eq!(*img.get_pixel(40, 33), RUNNERS_UP[0]);
+        // The 2nd instance's own point (32, 43) is in its colour, and its line (from (48, 24)
+        // to (32, 43)), away from the top-1, mostly so (antialiased: 2 pixels share a row).
+        assert_eq!(*img.get_pixel(32, 43), RUNNERS_UP[0]);
+        let weight = |x: u32, y: u32| f64::from(img.get_pixel(x, y)[0]) / 255.0;
+        let row: f64 = (38..=42).map(|x| weight(x, 33)).sum();
+        assert!((row - 1.0).abs() < 0.02, "{row}");
         // Far from everything: untouched.
         assert_eq!(*img.get_pixel(2, 2), Rgb([0, 0, 0]));
     }

@@ -369,13 +369,14 @@ projection_matrix:
 
     #[test]
     fn block_lists_comments_and_quotes() {
-        let text = "# calibration\nimage_width: 4 # px\nimage_height: '3'\ncamera_name: \"c\"\n\
+        let text = "# calibration\nimage_width: 4 # px\nimage_height: 3\ncamera_name: 'c''s'\n\
             camera_matrix:\n  rows: 3\n  cols: 3\n  data:\n    - 1\n    - 0\n    - 2\n    - 0\n    - 1\n    - 1.5\n    - 0\n    - 0\n    - 1\n\
             distortion_model: plumb_bob\ndistortion_coefficients:\n  rows: 1\n  cols: 0\n  data: []\n\
             rectification_matrix:\n  rows: 3\n  cols: 3\n  data: [1,0,0,0,1,0,0,0,1]\n\
             projection_matrix:\n  rows: 3\n  cols: 4\n  data: [1,0,2,0,0,1,1.5,0,0,0,1,0]\n";
         let c = CameraCalibration::parse(text).unwrap();
         assert_eq!(c.image_height, 3);
+        assert_eq!(c.camera_name, "c's");
         assert_eq!(c.camera_matrix[2], 2.0);
         assert!(c.distortion_coefficients.is_empty());
     }

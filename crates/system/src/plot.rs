@@ -104,12 +104,9 @@ fn draw_panel<DB: DrawingBackend>(
         // A missing or non-finite value breaks the line: one series per unbroken run.
         let mut runs: Vec<Vec<(f64, f64)>> = vec![Vec::new()];
         for (k, v) in values.iter().enumerate() {
-            match v.filter(|v| v.is_finite()) {
-                Some(v) => runs
-                    .last_mut()
-                    .into_iter()
-                    .for_each(|r| r.push((k as f64, v))),
-                None => runs.push(Vec::new()),
+            match (v.filter(|v| v.is_finite()), runs.last_mut()) {
+                (Some(v), Some(run)) => run.push((k as f64, v)),
+                _ => runs.push(Vec::new()),
             }
         }
         let mut labelled = false;

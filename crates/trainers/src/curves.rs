@@ -98,6 +98,10 @@ fn draw_into(
     root.present().map_err(|e| e.to_string())
 }
 
+/// One series of a panel: its points, colour and name.
+#[cfg(feature = "io")]
+type Line<'a> = (Vec<(f64, f64)>, RGBColor, &'a str);
+
 /// One panel over epochs `0..=last` with the y range `y`: the title and y-axis label
 /// `texts`, a labelled frame and one named line per series (a legend when there are several).
 #[cfg(feature = "io")]
@@ -106,7 +110,7 @@ fn panel<DB: DrawingBackend>(
     (title, y_label): (&str, &str),
     last: f64,
     y: (f64, f64),
-    lines: Vec<(Vec<(f64, f64)>, RGBColor, &str)>,
+    lines: Vec<Line<'_>>,
 ) -> std::result::Result<(), String> {
     use geotask_features::plot::FONT_FAMILY;
     let mut chart = ChartBuilder::on(area)

@@ -17,7 +17,9 @@
 //!   flow of the features ([`correspond::flow()`]) and its re-association with the next
 //!   frame's detections, positions carried through many frames ([`correspond::carry()`]).
 //! - [`eval`]: the homography repeatability / matching-score protocol;
-//!   [`draw_overlay`] for inspection images.
+//!   [`draw_overlay`] for inspection images, on the workspace's one set of drawing
+//!   primitives ([`overlay`]: antialiased thick lines, rings, discs) and the plot font
+//!   ([`plot`]).
 //!
 //! Images arrive as [`image::GrayImage`] (or any [`image::DynamicImage`] through
 //! [`to_gray`]); sizes past [`MAX_IMAGE_SIDE`] / [`MAX_IMAGE_PIXELS`] are refused with
@@ -48,8 +50,9 @@ mod klt;
 mod lsd;
 mod matching;
 mod orb;
-mod overlay;
+pub mod overlay;
 mod patch;
+pub mod plot;
 pub mod synthetic;
 
 pub use correspond::{Flow, KeypointSelection, MatchGate, Matches, match_frames, select_features};

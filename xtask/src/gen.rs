@@ -13,24 +13,24 @@ use crate::output::Report;
 /// Arguments of `gen`.
 #[derive(clap::Args)]
 pub struct Args {
-    /// Task: sorting, insertion, folding, screwing, hammering, stack-blocks, plug-in, plug-in-6dof, screwdriver.
+    /// The task.
     #[arg(long)]
-    task: String,
-    /// Object variant A, B, C or D.
+    task: TaskName,
+    /// Object variant.
     #[arg(long, default_value = "A")]
-    object: String,
-    /// human, robot-random or kinesthetic.
+    object: ObjectVariant,
+    /// Who performs.
     #[arg(long, default_value = "human")]
-    kind: String,
+    kind: VideoKind,
     /// Number of videos.
     #[arg(long, default_value_t = 1)]
     videos: u32,
     /// Frames per video (400 = about 13 s at 30 fps).
     #[arg(long, default_value_t = 400)]
     frames: u32,
-    /// Variation: random-target, move-camera, occlusion, out-of-view, illumination.
+    /// Environmental variation.
     #[arg(long)]
-    variation: Option<String>,
+    variation: Option<Variation>,
     /// Background clutter 0..=2.
     #[arg(long, default_value_t = 1)]
     clutter: u8,
@@ -51,16 +51,12 @@ pub struct Args {
 /// Generates the videos.
 pub fn run(args: Args) -> anyhow::Result<Report> {
     let req = GenRequest {
-        task: args.task.parse::<TaskName>()?,
-        variant: args.object.parse::<ObjectVariant>()?,
-        kind: args.kind.parse::<VideoKind>()?,
+        task: args.task,
+        variant: args.object,
+        kind: args.kind,
         videos: args.videos,
         frames: args.frames,
-        variation: args
-            .variation
-            .as_deref()
-            .map(str::parse::<Variation>)
-            .transpose()?,
+        variation: args.variation,
         clutter: args.clutter,
         seed: args.seed,
         out_dir: args.out.clone(),

@@ -13,18 +13,18 @@ use crate::output::Report;
 /// Arguments of `render`.
 #[derive(clap::Args)]
 pub struct Args {
-    /// Task: sorting, insertion, folding, screwing, hammering, stack-blocks, plug-in, plug-in-6dof, screwdriver.
+    /// The task.
     #[arg(long)]
-    task: String,
-    /// Object variant A, B, C or D.
+    task: TaskName,
+    /// Object variant.
     #[arg(long, default_value = "A")]
-    object: String,
-    /// Variation: random-target, move-camera, occlusion, out-of-view, illumination.
+    object: ObjectVariant,
+    /// Environmental variation.
     #[arg(long)]
-    variation: Option<String>,
-    /// Who holds the tool: human, robot-random or kinesthetic.
+    variation: Option<Variation>,
+    /// Who holds the tool.
     #[arg(long, default_value = "human")]
-    kind: String,
+    kind: VideoKind,
     /// Where along the video, 0 (start) to 1 (end).
     #[arg(long, default_value_t = 0.5)]
     phase: f64,
@@ -44,17 +44,13 @@ pub struct Args {
 
 /// Renders the frame and writes it.
 pub fn run(args: Args) -> anyhow::Result<Report> {
-    let task: TaskName = args.task.parse()?;
+    let task = args.task;
     let mut world = WorldConfig::new(task);
-    world.variant = args.object.parse::<ObjectVariant>()?;
-    world.variation = args
-        .variation
-        .as_deref()
-        .map(str::parse::<Variation>)
-        .transpose()?;
+    world.variant = args.object;
+    world.variation = args.variation;
     world.clutter = args.clutter;
     world.seed = args.seed;
-    let kind: VideoKind = args.kind.parse()?;
+    let kind = args.kind;
     anyhow::ensure!(
         (0.0..=1.0).contains(&args.phase),
         "--phase {} not in [0, 1]",

@@ -2,6 +2,8 @@
 
 use crate::output::Report;
 use anyhow::Context;
+use geotask_sim::task::TaskName;
+use geotask_sim::world::Variation;
 use geotask_system::log::RunLog;
 use geotask_system::plot::write_curves;
 use geotask_system::provider::{Faults, ProviderKind};
@@ -13,21 +15,21 @@ use std::path::PathBuf;
 /// Arguments of `servo`.
 #[derive(clap::Args)]
 pub struct Args {
-    /// The task (sorting, insertion, folding, screwing, hammering, stack-blocks, plug-in, ...).
+    /// The task.
     #[arg(long)]
-    pub task: String,
-    /// Feature provider: oracle, tracked-oracle or calibrated-ibvs.
+    pub task: TaskName,
+    /// Feature provider.
     #[arg(long, default_value = "oracle")]
-    pub features: String,
+    pub features: ProviderKind,
     /// Number of trials.
     #[arg(long, default_value_t = 20)]
     pub trials: usize,
     /// Seed of every random choice.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Environmental variation (random-target, move-camera, occlusion, out-of-view, illumination).
+    /// Environmental variation.
     #[arg(long)]
-    pub variation: Option<String>,
+    pub variation: Option<Variation>,
     /// Gaussian pixel noise on every feature point (px).
     #[arg(long, default_value_t = 0.0)]
     pub noise_px: f64,
@@ -54,20 +56,10 @@ pub struct Args {
 
 /// Builds the config from the arguments.
 pub fn config(args: &Args) -> anyhow::Result<ServoConfig> {
-    let task = args
-        .task
-        .parse()
-        .with_context(|| format!("--task {}", args.task))?;
-    let provider: ProviderKind = args.features.parse()?;
-    let mut config = ServoConfig::new(task, provider);
+    let mut config = ServoConfig::new(args.task, args.features);
     config.trials = args.trials;
     config.seed = args.seed;
-    config.variation = args
-        .variation
-        .as_deref()
-        .map(str::parse)
-        .transpose()
-        .context("--variation")?;
+    config.variation = args.variation;
     config.faults = Faults::new(args.noise_px, args.drop_rate)?;
     config.max_steps = args.max_steps;
     config.image_width_px = args.image_width;

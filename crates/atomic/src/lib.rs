@@ -72,17 +72,16 @@ where
 }
 
 /// Writes `path` atomically through a library that writes to a path itself (an image
-/// encoder choosing the format by extension, a weights recorder): `fill` gets the path of a
-/// temporary file in the target's folder carrying the target's extension, which is then
-/// synced and renamed over `path`.
+/// encoder, a plotting backend, a weights recorder): `fill` gets the path of a temporary
+/// file in the target's folder carrying the target's extension, which is then synced and
+/// renamed over `path`. A library error goes through `io::Error::other`.
 ///
 /// # Errors
 /// `fill`'s error, or the OS error of creating, syncing or renaming; the target is
 /// unchanged on error and the temporary file removed.
-pub fn write_via_path<F, E>(path: &Path, fill: F) -> Result<(), E>
+pub fn write_via_path<F>(path: &Path, fill: F) -> io::Result<()>
 where
-    F: FnOnce(&Path) -> Result<(), E>,
-    E: From<io::Error>,
+    F: FnOnce(&Path) -> io::Result<()>,
 {
     check_name(path)?;
     let mut builder = tempfile::Builder::new();
@@ -96,7 +95,7 @@ where
     fill(tmp.path())?;
     // The library wrote through its own handle: reopen to sync what reached the file.
     std::fs::File::open(tmp.path())?.sync_all()?;
-    tmp.persist(path).map_err(|e| E::from(e.error))?;
+    tmp.persist(path).map_err(|e| e.error)?;
     Ok(())
 }
 
@@ -201,7 +200,7 @@ mod tests {
         })
         .unwrap();
         assert_eq!(std::fs::read(&path).unwrap(), b"png bytes");
-        let r: io::Result<()> = write_via_path(&path, |tmp| {
+        let r = write_via_path(&path, |tmp| {
             std::fs::write(tmp, b"half")?;
             Err(io::Error::other("boom"))
         });

@@ -112,12 +112,13 @@ pub enum Error {
         message: String,
     },
     /// An image file that could not be written.
-    #[error("writing {}: {message}", path.display())]
+    #[error("writing {}", path.display())]
     Write {
         /// The file.
         path: PathBuf,
-        /// What went wrong.
-        message: String,
+        /// The OS or encoder error.
+        #[source]
+        source: std::io::Error,
     },
     /// The plot font shipped with the crate could not be registered with plotters.
     #[error("plot font: {reason}")]

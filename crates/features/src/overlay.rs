@@ -205,23 +205,19 @@ pub fn draw_overlay(img: &GrayImage, keypoints: &[Keypoint], segments: &[Segment
     out
 }
 
-/// Writes a PNG atomically: to `<path>.tmp` in the same folder, then renamed over `path`.
+/// Writes a PNG atomically (`geotask_atomic`: a temporary file in the same folder, synced,
+/// renamed over `path`).
 ///
 /// # Errors
 /// [`Error::Write`] naming the file.
 pub fn save_png_atomic(img: &RgbImage, path: &Path) -> Result<()> {
-    let mut tmp = path.as_os_str().to_owned();
-    tmp.push(".tmp");
-    let tmp = std::path::PathBuf::from(tmp);
-    let err = |e: String| Error::Write {
+    geotask_atomic::write_via_path(path, |tmp| {
+        img.save_with_format(tmp, image::ImageFormat::Png)
+            .map_err(std::io::Error::other)
+    })
+    .map_err(|source| Error::Write {
         path: path.to_path_buf(),
-        message: e,
-    };
-    img.save_with_format(&tmp, image::ImageFormat::Png)
-        .map_err(|e| err(e.to_string()))?;
-    std::fs::rename(&tmp, path).map_err(|e| {
-        let _ = std::fs::remove_file(&tmp);
-        err(e.to_string())
+        source,
     })
 }
 

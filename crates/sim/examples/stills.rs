@@ -10,8 +10,20 @@ use geotask_sim::world::WorldConfig;
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut args = std::env::args().skip(1);
     let out = std::path::PathBuf::from(args.next().unwrap_or_else(|| "out/stills".into()));
-    let kind: VideoKind = args.next().unwrap_or_else(|| "human".into()).parse()?;
-    let only: Option<TaskName> = args.next().map(|t| t.parse()).transpose()?;
+    let kind_name = args.next().unwrap_or_else(|| "human".into());
+    let kind = VideoKind::ALL
+        .into_iter()
+        .find(|k| k.as_str() == kind_name)
+        .ok_or_else(|| format!("unknown video kind {kind_name:?}"))?;
+    let only = match args.next() {
+        Some(name) => Some(
+            TaskName::ALL
+                .into_iter()
+                .find(|t| t.as_str() == name)
+                .ok_or_else(|| format!("unknown task {name:?}"))?,
+        ),
+        None => None,
+    };
     for task in TaskName::ALL
         .into_iter()
         .filter(|t| only.is_none_or(|o| o == *t))

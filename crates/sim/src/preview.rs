@@ -89,22 +89,22 @@ pub fn contact_sheet(images: &[RgbImage], columns: u32, shrink: u32) -> Result<R
     Ok(sheet)
 }
 
-/// Writes a PNG atomically: to `path.tmp`, then renamed over `path`.
+/// Writes a PNG atomically (`geotask_atomic`), creating its folder.
 pub fn save_png(img: &RgbImage, path: &Path) -> Result<()> {
-    let name = path.display().to_string();
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).map_err(|source| Error::Io {
             path: dir.display().to_string(),
             source,
         })?;
     }
-    let tmp = path.with_extension("png.tmp");
-    img.save_with_format(&tmp, image::ImageFormat::Png)
-        .map_err(|e| Error::Image {
-            path: name.clone(),
-            reason: e.to_string(),
-        })?;
-    std::fs::rename(&tmp, path).map_err(|source| Error::Io { path: name, source })
+    geotask_atomic::write_via_path(path, |tmp| {
+        img.save_with_format(tmp, image::ImageFormat::Png)
+            .map_err(std::io::Error::other)
+    })
+    .map_err(|source| Error::Io {
+        path: path.display().to_string(),
+        source,
+    })
 }
 
 #[cfg(test)]

@@ -17,24 +17,37 @@ use crate::texture::{Texture, TextureKind};
 /// The tasks of the thesis (Tables 3.1, 5.1, 6.2, 7.4).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 pub enum TaskName {
     /// Put a block on a marked target pad (PP).
+    #[cfg_attr(feature = "clap", value(name = "sorting"))]
     Sorting,
     /// Bring a square peg to a hole (PP + LL).
+    #[cfg_attr(feature = "clap", value(name = "insertion"))]
     Insertion,
     /// Fold a cloth along its hinge, corner onto corner (PP).
+    #[cfg_attr(feature = "clap", value(name = "folding"))]
     Folding,
     /// Bring a screwdriver tip to a screw head (PP).
+    #[cfg_attr(feature = "clap", value(name = "screwing"))]
     Screwing,
     /// Bring a hammer's face onto a nail head, head parallel to the nail (PP + LL).
+    #[cfg_attr(feature = "clap", value(name = "hammering"))]
     Hammering,
     /// Stack one block on another (PP).
+    #[cfg_attr(feature = "clap", value(name = "stack-blocks"))]
     StackBlocks,
     /// Put a plug into a socket on a circuit board (PP, 3 DOF).
+    #[cfg_attr(feature = "clap", value(name = "plug-in"))]
     PlugIn,
     /// Plug-in with the plug's edges parallel to the socket's (PP + LL, 6 DOF).
+    #[cfg_attr(feature = "clap", value(name = "plug-in-6dof"))]
+    // Named as everywhere else (serde's kebab-case would write `plug-in6-dof`, which is
+    // still read).
+    #[serde(rename = "plug-in-6dof", alias = "plug-in6-dof")]
     PlugIn6Dof,
     /// Chapter 3's screwdriver task: tip on screw, shaft upright (PP + LL).
+    #[cfg_attr(feature = "clap", value(name = "screwdriver"))]
     Screwdriver,
 }
 
@@ -68,20 +81,6 @@ impl TaskName {
     }
 }
 
-impl std::str::FromStr for TaskName {
-    type Err = Error;
-    fn from_str(s: &str) -> Result<Self> {
-        Self::ALL
-            .into_iter()
-            .find(|t| t.as_str() == s)
-            .ok_or_else(|| Error::UnknownName {
-                what: "task",
-                name: s.to_owned(),
-                expected: Self::ALL.map(|t| t.as_str()).join(", "),
-            })
-    }
-}
-
 impl std::fmt::Display for TaskName {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.write_str(self.as_str())
@@ -92,33 +91,21 @@ impl std::fmt::Display for TaskName {
 /// A is the default, B another texture, C other proportions, D B's texture with a shape
 /// between A's and C's).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, Default)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 pub enum ObjectVariant {
     /// Wooden handle, steel head (the default).
+    #[cfg_attr(feature = "clap", value(name = "A", alias = "a"))]
     #[default]
     A,
     /// Another texture.
+    #[cfg_attr(feature = "clap", value(name = "B", alias = "b"))]
     B,
     /// Other proportions.
+    #[cfg_attr(feature = "clap", value(name = "C", alias = "c"))]
     C,
     /// Unseen: B's texture, shape between A and C.
+    #[cfg_attr(feature = "clap", value(name = "D", alias = "d"))]
     D,
-}
-
-impl std::str::FromStr for ObjectVariant {
-    type Err = Error;
-    fn from_str(s: &str) -> Result<Self> {
-        match s {
-            "A" | "a" => Ok(Self::A),
-            "B" | "b" => Ok(Self::B),
-            "C" | "c" => Ok(Self::C),
-            "D" | "d" => Ok(Self::D),
-            _ => Err(Error::UnknownName {
-                what: "object",
-                name: s.to_owned(),
-                expected: "A, B, C, D".into(),
-            }),
-        }
-    }
 }
 
 /// Which rigid body a part belongs to.
@@ -921,7 +908,19 @@ mod tests {
     #[test]
     fn every_task_builds_and_names_round_trip() {
         for name in TaskName::ALL {
-            assert_eq!(name.as_str().parse::<TaskName>().unwrap(), name);
+            #[cfg(feature = "clap")]
+            assert_eq!(
+                <TaskName as clap::ValueEnum>::from_str(name.as_str(), false),
+                Ok(name),
+                "the command-line name is as_str"
+            );
+            assert_eq!(
+                serde_json::to_value(name)
+                    .ok()
+                    .and_then(|v| v.as_str().map(str::to_owned)),
+                Some(name.as_str().to_owned()),
+                "the file name is as_str"
+            );
             let s = TaskScene::new(name, ObjectVariant::A, 1).unwrap();
             for c in &s.constraints {
                 let (tool, target, line) = match c {
@@ -940,7 +939,8 @@ mod tests {
                 }
             }
         }
-        assert!("juggling".parse::<TaskName>().is_err());
+        #[cfg(feature = "clap")]
+        assert!(<TaskName as clap::ValueEnum>::from_str("juggling", false).is_err());
     }
 
     #[test]

@@ -18,12 +18,16 @@ use crate::world::{FrameState, Holder, Variation, World, WorldConfig};
 /// Who performs the task in a video.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 pub enum VideoKind {
     /// A person's hand (demonstrations).
+    #[cfg_attr(feature = "clap", value(name = "human"))]
     Human,
     /// The Gen3 moving at random with the tool (evaluation videos, 5.5 / 6.5).
+    #[cfg_attr(feature = "clap", value(name = "robot-random"))]
     RobotRandom,
     /// The Gen3 moved to the goal along IK trajectories (behaviour cloning, replay).
+    #[cfg_attr(feature = "clap", value(name = "kinesthetic"))]
     Kinesthetic,
 }
 
@@ -38,20 +42,6 @@ impl VideoKind {
             Self::RobotRandom => "robot-random",
             Self::Kinesthetic => "kinesthetic",
         }
-    }
-}
-
-impl std::str::FromStr for VideoKind {
-    type Err = Error;
-    fn from_str(s: &str) -> Result<Self> {
-        Self::ALL
-            .into_iter()
-            .find(|k| k.as_str() == s)
-            .ok_or_else(|| Error::UnknownName {
-                what: "video kind",
-                name: s.to_owned(),
-                expected: Self::ALL.map(|k| k.as_str()).join(", "),
-            })
     }
 }
 

@@ -20,16 +20,22 @@ use crate::truth::{
 /// The environmental variations (Tables 3.2, 5.2; Appendix A Fig. A.2).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 pub enum Variation {
     /// The target is placed at a random pose.
+    #[cfg_attr(feature = "clap", value(name = "random-target"))]
     RandomTarget,
     /// The camera is moved (translated and turned) at random.
+    #[cfg_attr(feature = "clap", value(name = "move-camera"))]
     MoveCamera,
     /// An object passes between the camera and the target.
+    #[cfg_attr(feature = "clap", value(name = "occlusion"))]
     Occlusion,
     /// The tool leaves the field of view and comes back.
+    #[cfg_attr(feature = "clap", value(name = "out-of-view"))]
     OutOfView,
     /// A spotlight switches on and the light colour changes.
+    #[cfg_attr(feature = "clap", value(name = "illumination"))]
     Illumination,
 }
 
@@ -52,20 +58,6 @@ impl Variation {
             Self::OutOfView => "out-of-view",
             Self::Illumination => "illumination",
         }
-    }
-}
-
-impl std::str::FromStr for Variation {
-    type Err = Error;
-    fn from_str(s: &str) -> Result<Self> {
-        Self::ALL
-            .into_iter()
-            .find(|v| v.as_str() == s)
-            .ok_or_else(|| Error::UnknownName {
-                what: "variation",
-                name: s.to_owned(),
-                expected: Self::ALL.map(|v| v.as_str()).join(", "),
-            })
     }
 }
 

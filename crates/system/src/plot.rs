@@ -224,10 +224,11 @@ pub fn write_curves(records: &[StepRecord], path: &Path) -> Result<[PanelRange; 
         reason: e.to_string(),
     };
     let img = draw_panels(&panels, &ranges).map_err(|e| fail(&e))?;
-    let tmp = path.with_extension("png.tmp");
-    img.save_with_format(&tmp, image::ImageFormat::Png)
-        .map_err(|e| fail(&e))?;
-    std::fs::rename(&tmp, path).map_err(|e| fail(&e))?;
+    geotask_atomic::write_via_path(path, |tmp| {
+        img.save_with_format(tmp, image::ImageFormat::Png)
+            .map_err(std::io::Error::other)
+    })
+    .map_err(|e| fail(&e))?;
     Ok(ranges)
 }
 

@@ -15,30 +15,17 @@ use serde::{Deserialize, Serialize};
 /// Which feature provider drives the controller.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 pub enum ProviderKind {
     /// Ground-truth projections of the task-relevant parts (with optional noise and dropouts).
+    #[cfg_attr(feature = "clap", value(name = "oracle"))]
     Oracle,
     /// Oracle points at the first frame, then followed by the KLT tracker.
+    #[cfg_attr(feature = "clap", value(name = "tracked-oracle"))]
     TrackedOracle,
     /// Oracle points with the calibrated IBVS reference controller (true Jacobian).
+    #[cfg_attr(feature = "clap", value(name = "calibrated-ibvs"))]
     CalibratedIbvs,
-}
-
-impl std::str::FromStr for ProviderKind {
-    type Err = Error;
-    fn from_str(s: &str) -> Result<Self> {
-        match s {
-            "oracle" => Ok(Self::Oracle),
-            "tracked-oracle" => Ok(Self::TrackedOracle),
-            "calibrated-ibvs" => Ok(Self::CalibratedIbvs),
-            _ => Err(Error::InvalidParam {
-                field: "features",
-                reason: format!(
-                    "unknown provider {s:?} (expected oracle, tracked-oracle or calibrated-ibvs)"
-                ),
-            }),
-        }
-    }
 }
 
 /// The image points (pixels) of every constraint of a task, in constraint order and, within a
@@ -278,11 +265,15 @@ mod tests {
 
     #[test]
     fn provider_names_and_faults() {
-        assert_eq!(
-            "tracked-oracle".parse::<ProviderKind>().unwrap(),
-            ProviderKind::TrackedOracle
-        );
-        assert!("nope".parse::<ProviderKind>().is_err());
+        #[cfg(feature = "clap")]
+        {
+            use clap::ValueEnum;
+            assert_eq!(
+                ProviderKind::from_str("tracked-oracle", false),
+                Ok(ProviderKind::TrackedOracle)
+            );
+            assert!(ProviderKind::from_str("nope", false).is_err());
+        }
         assert!(Faults::new(-1.0, 0.0).is_err());
         assert!(Faults::new(0.0, 1.0).is_err());
         assert!(Faults::new(1.0, 0.1).is_ok());

@@ -9,12 +9,16 @@ use geotask_geometry::ConstraintKind;
 /// The node encoder `phi` (SPEC 4, Table 5.1).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 pub enum EncoderKind {
     /// The deep-feature graph: a small CNN over the grey patch.
+    #[cfg_attr(feature = "clap", value(name = "deep"))]
     Deep,
     /// ORB-graph: a linear map of the 256 BRIEF bits (as floats in {0, 1}).
+    #[cfg_attr(feature = "clap", value(name = "orb"))]
     Orb,
     /// SIFT-graph: a linear map of the 128-long SIFT-style descriptor.
+    #[cfg_attr(feature = "clap", value(name = "sift"))]
     Sift,
 }
 
@@ -28,22 +32,6 @@ impl EncoderKind {
             Self::Deep => "deep",
             Self::Orb => "orb",
             Self::Sift => "sift",
-        }
-    }
-}
-
-impl std::str::FromStr for EncoderKind {
-    type Err = Error;
-    fn from_str(s: &str) -> crate::Result<Self> {
-        match s {
-            "deep" => Ok(Self::Deep),
-            "orb" => Ok(Self::Orb),
-            "sift" => Ok(Self::Sift),
-            _ => Err(Error::UnknownName {
-                what: "encoder",
-                name: s.to_owned(),
-                expected: "deep, orb, sift",
-            }),
         }
     }
 }

@@ -8,11 +8,14 @@ use burn::tensor::Device;
 /// Which CPU backend runs the task function.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 pub enum DeviceChoice {
     /// burn-ndarray (deprecated in burn 0.22, still the design card's backend). Default.
+    #[cfg_attr(feature = "clap", value(name = "ndarray"))]
     #[default]
     Ndarray,
     /// burn-flex, pure Rust.
+    #[cfg_attr(feature = "clap", value(name = "flex"))]
     Flex,
 }
 
@@ -40,21 +43,6 @@ impl DeviceChoice {
         match self {
             Self::Ndarray => "ndarray",
             Self::Flex => "flex",
-        }
-    }
-}
-
-impl std::str::FromStr for DeviceChoice {
-    type Err = Error;
-    fn from_str(s: &str) -> Result<Self> {
-        match s {
-            "ndarray" => Ok(Self::Ndarray),
-            "flex" => Ok(Self::Flex),
-            _ => Err(Error::UnknownName {
-                what: "device",
-                name: s.to_owned(),
-                expected: "ndarray, flex",
-            }),
         }
     }
 }

@@ -371,20 +371,9 @@ fn io_err(path: &Path, e: impl std::fmt::Display) -> Error {
     }
 }
 
-/// Writes `bytes` to `path` through a temporary file and a rename.
+/// Writes `bytes` to `path` atomically (`geotask_atomic`: temporary file, fsync, rename).
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let tmp = tmp_path(path);
-    std::fs::write(&tmp, bytes).map_err(|e| io_err(&tmp, e))?;
-    std::fs::rename(&tmp, path).map_err(|e| io_err(path, e))
-}
-
-fn tmp_path(path: &Path) -> PathBuf {
-    let mut name = path
-        .file_name()
-        .map(|n| n.to_os_string())
-        .unwrap_or_default();
-    name.push(".tmp");
-    path.with_file_name(name)
+    geotask_atomic::write(path, bytes).map_err(|e| io_err(path, e))
 }
 
 /// Saves a config and weights into `dir` atomically.
@@ -397,13 +386,14 @@ pub fn save_model(config: &TaskFnConfig, model: &TaskFnModel, dir: &Path) -> Res
 
 /// Saves a network's weights (burnpack) atomically.
 pub fn save_weights(model: &TaskFnModel, path: &Path) -> Result<()> {
-    let tmp = tmp_path(path);
-    model
-        .clone()
-        .into_record()
-        .save(&tmp)
-        .map_err(|e| io_err(&tmp, e))?;
-    std::fs::rename(&tmp, path).map_err(|e| io_err(path, e))
+    geotask_atomic::write_via_path(path, |tmp| {
+        model
+            .clone()
+            .into_record()
+            .save(tmp)
+            .map_err(|e| std::io::Error::other(e.to_string()))
+    })
+    .map_err(|e| io_err(path, e))
 }
 
 /// Reads and validates `dir/config.json`.

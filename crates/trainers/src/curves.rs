@@ -42,12 +42,10 @@ pub fn write_curves(out: &Path, history: &[EpochStats]) -> Result<()> {
 #[cfg(feature = "io")]
 fn write_png(out: &Path, history: &[EpochStats]) -> Result<()> {
     let png = out.join(CURVES_PNG);
-    let tmp = out.join("curves.tmp.png");
-    draw(&tmp, history).map_err(|e| Error::Io {
-        path: png.display().to_string(),
-        message: e,
-    })?;
-    std::fs::rename(&tmp, &png).map_err(|e| io_err(&png, e))
+    geotask_atomic::write_via_path(&png, |tmp| {
+        draw(tmp, history).map_err(std::io::Error::other)
+    })
+    .map_err(|e| io_err(&png, e))
 }
 
 #[cfg(feature = "io")]

@@ -94,9 +94,11 @@ pub fn flowed_errors(
 /// matched and expected scores, and the tracks of `candidates`).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "kebab-case")]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 pub enum Correspondence {
     /// The features cache's matches: mutual best BRIEF within a spatial gate for
     /// keypoints, the mutual nearest midpoint of a similarly directed segment for segments.
+    #[cfg_attr(feature = "clap", value(name = "matching"))]
     Matching,
     /// Optical flow, then the nearest detection: a feature of frame `t` corresponds to the
     /// detection of frame `t + 1` nearest to where KLT carried it, if that is within the
@@ -104,23 +106,9 @@ pub enum Correspondence {
     /// parts are re-detected in nearly every frame but look alike to BRIEF (a peg's four
     /// corners), so flow keeps far more of them in correspondence than matching does
     /// (docs/LEARNING.md). The default.
+    #[cfg_attr(feature = "clap", value(name = "flow"))]
     #[default]
     Flow,
-}
-
-impl std::str::FromStr for Correspondence {
-    type Err = crate::Error;
-
-    fn from_str(s: &str) -> crate::Result<Self> {
-        match s {
-            "matching" => Ok(Self::Matching),
-            "flow" => Ok(Self::Flow),
-            other => Err(crate::Error::Invalid {
-                what: "correspondence",
-                detail: format!("{other:?}: expected matching or flow"),
-            }),
-        }
-    }
 }
 
 impl FrameMatches {
@@ -409,8 +397,15 @@ mod tests {
             demo.correspondences(Correspondence::Flow).into_owned(),
             vec![f]
         );
-        assert!("flow".parse::<Correspondence>().is_ok());
-        assert!("klt".parse::<Correspondence>().is_err());
+        #[cfg(feature = "clap")]
+        {
+            use clap::ValueEnum;
+            assert_eq!(
+                Correspondence::from_str("flow", false),
+                Ok(Correspondence::Flow)
+            );
+            assert!(Correspondence::from_str("klt", false).is_err());
+        }
     }
 
     #[test]

@@ -158,8 +158,12 @@ fn the_log_error_prefers_the_pair_that_closes() {
         objective(&beyond, ErrorScale::Log, 20.0),
     );
     assert!(log.0 > log.1 + 0.05, "{log:?}");
-    assert_eq!("log".parse::<ErrorScale>().unwrap(), ErrorScale::Log);
-    assert!("cubic".parse::<ErrorScale>().is_err());
+    #[cfg(feature = "clap")]
+    {
+        use clap::ValueEnum;
+        assert_eq!(ErrorScale::from_str("log", false), Ok(ErrorScale::Log));
+        assert!(ErrorScale::from_str("cubic", false).is_err());
+    }
     assert!(
         VgsIlParams {
             log_floor: 0.0,

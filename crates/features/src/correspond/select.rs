@@ -16,8 +16,10 @@ use crate::patch::FrameFeatures;
 /// bucketing that ORB-SLAM-style front ends use for the same reason.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 pub enum KeypointSelection {
     /// ORB's first `max_keypoints`.
+    #[cfg_attr(feature = "clap", value(name = "strongest"))]
     Strongest,
     /// All levels by Harris response, a detection within [`SPREAD_MIN_SEPARATION`] of the
     /// frame width of a kept one dropped (the same corner found at two scales), then taken
@@ -26,23 +28,9 @@ pub enum KeypointSelection {
     /// insertion and screwing videos; docs/LEARNING.md): first the best of every cell, then
     /// every cell's second best, and so on, until `max_keypoints` are kept. The kept
     /// keypoints are listed in that order.
+    #[cfg_attr(feature = "clap", value(name = "spread"))]
     #[default]
     Spread,
-}
-
-impl std::str::FromStr for KeypointSelection {
-    type Err = Error;
-
-    fn from_str(s: &str) -> crate::Result<Self> {
-        match s {
-            "strongest" => Ok(Self::Strongest),
-            "spread" => Ok(Self::Spread),
-            other => Err(Error::InvalidParameter {
-                field: "keypoint selection",
-                reason: format!("{other:?}: expected strongest or spread"),
-            }),
-        }
-    }
 }
 
 /// Columns and rows of the [`KeypointSelection::Spread`] grid.
@@ -235,11 +223,15 @@ mod tests {
 
     #[test]
     fn selection_parses_and_serialises_as_before() {
-        assert_eq!(
-            "spread".parse::<KeypointSelection>().unwrap(),
-            KeypointSelection::Spread
-        );
-        assert!("best".parse::<KeypointSelection>().is_err());
+        #[cfg(feature = "clap")]
+        {
+            use clap::ValueEnum;
+            assert_eq!(
+                KeypointSelection::from_str("spread", false),
+                Ok(KeypointSelection::Spread)
+            );
+            assert!(KeypointSelection::from_str("best", false).is_err());
+        }
         // The features cache's key hashes this JSON: it must not change.
         assert_eq!(
             serde_json::to_string(&KeypointSelection::Strongest).unwrap(),

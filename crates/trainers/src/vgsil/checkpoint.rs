@@ -51,9 +51,12 @@ pub(super) fn save_checkpoint(
     std::fs::create_dir_all(&dir).map_err(|e| io_err(&dir, e))?;
     save_weights(model, &dir.join("model.bpk"))?;
     let optim_path = dir.join("optim.bpk");
-    let tmp = dir.join("optim.bpk.tmp");
-    optim.save(&tmp).map_err(|e| io_err(&tmp, e))?;
-    std::fs::rename(&tmp, &optim_path).map_err(|e| io_err(&optim_path, e))?;
+    geotask_atomic::write_via_path(&optim_path, |tmp| {
+        optim
+            .save(tmp)
+            .map_err(|e| std::io::Error::other(e.to_string()))
+    })
+    .map_err(|e| io_err(&optim_path, e))?;
     let json = serde_json::to_vec_pretty(state).map_err(|e| io_err(&dir, e))?;
     write_atomic(&dir.join("state.json"), &json)?;
     let previous = latest_checkpoint(out)?;

@@ -19,16 +19,20 @@ use crate::inmaxent::{InMaxEnt, PartitionEstimator};
 /// the softmax of their mean `b`; transitions without any correspondence get no score term.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "kebab-case")]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 pub enum ScoreForm {
     /// Each frame's own weighted error (eq. 5.17).
+    #[cfg_attr(feature = "clap", value(name = "thesis"))]
     Thesis,
     /// The error change of corresponding instances.
+    #[cfg_attr(feature = "clap", value(name = "matched"))]
     Matched,
     /// The *expected* objective of one selected constraint: each corresponding instance `k`
     /// earns its own `L_k = r_k - log Z(r_k)`, `r_k = tanh(beta/2 (E_k(t) - E_k'(t+1)))`,
     /// and the transition earns `sum_k g~_k L_k` (`g~` as for `Matched`). Linear in the
     /// weights, so a mixture never earns more than its best member: the optimum is one
     /// constraint, not a hedge over many whose mean error falls more smoothly than any one's.
+    #[cfg_attr(feature = "clap", value(name = "expected"))]
     Expected,
     /// [`ScoreForm::Expected`] with each instance of frame `t` followed into frame `t + 1` by
     /// optical flow (the features' KLT tracks, `FrameMatches::flow_points`) instead of by
@@ -38,6 +42,7 @@ pub enum ScoreForm {
     /// `g = softmax(b_t)` over the tracked instances. The default since session 4 (with the
     /// log error and `alpha_gcr = 1`: the only setting measured to select the task's pair on
     /// the simulator's demos at all, docs/LEARNING.md).
+    #[cfg_attr(feature = "clap", value(name = "tracked"))]
     #[default]
     Tracked,
     /// [`ScoreForm::Tracked`] with the next frame replaced by the demo's *last* frame, where
@@ -48,6 +53,7 @@ pub enum ScoreForm {
     /// ([`crate::data::carry`]); its score is `r = tanh(beta/2 (e(t) - e(t -> T)) / (T -
     /// t))` (the mean fall per frame, so `beta` keeps its per-frame meaning), and the
     /// transition earns `sum_j g_j L(r_j)` over all of frame `t`'s instances.
+    #[cfg_attr(feature = "clap", value(name = "to-goal"))]
     ToGoal,
     /// A diagnostic, not a learning method: each frame's weights supervised by the
     /// simulator's ground truth (`Demo::truth`), the loss `-ln sum_{j correct} g_j` in place
@@ -55,28 +61,8 @@ pub enum ScoreForm {
     /// appearance when told the answer: an upper bound for the temporal-order forms on the
     /// same demo, architecture and features (docs/LEARNING.md). Refuses demos without ground
     /// truth.
+    #[cfg_attr(feature = "clap", value(name = "oracle"))]
     Oracle,
-}
-
-impl std::str::FromStr for ScoreForm {
-    type Err = Error;
-
-    fn from_str(s: &str) -> Result<Self> {
-        match s {
-            "thesis" => Ok(Self::Thesis),
-            "matched" => Ok(Self::Matched),
-            "expected" => Ok(Self::Expected),
-            "tracked" => Ok(Self::Tracked),
-            "oracle" => Ok(Self::Oracle),
-            "to-goal" => Ok(Self::ToGoal),
-            other => Err(Error::Invalid {
-                what: "score form",
-                detail: format!(
-                    "{other:?}: expected thesis, matched, expected, tracked, to-goal or oracle"
-                ),
-            }),
-        }
-    }
 }
 
 /// Which error the score compares between frames.
@@ -91,27 +77,15 @@ impl std::str::FromStr for ScoreForm {
 /// from dominating.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "kebab-case")]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 pub enum ErrorScale {
     /// `||E_j||` (thesis).
+    #[cfg_attr(feature = "clap", value(name = "linear"))]
     Linear,
     /// `ln(||E_j|| + floor)` (default).
+    #[cfg_attr(feature = "clap", value(name = "log"))]
     #[default]
     Log,
-}
-
-impl std::str::FromStr for ErrorScale {
-    type Err = Error;
-
-    fn from_str(s: &str) -> Result<Self> {
-        match s {
-            "linear" => Ok(Self::Linear),
-            "log" => Ok(Self::Log),
-            other => Err(Error::Invalid {
-                what: "error scale",
-                detail: format!("{other:?}: expected linear or log"),
-            }),
-        }
-    }
 }
 
 impl ErrorScale {

@@ -98,7 +98,7 @@ pub fn run_cmd(args: Args) -> anyhow::Result<Report> {
         )
         .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
-    bar.set_message(args.task.clone());
+    bar.set_message(args.task.as_str());
     let mut first: Vec<StepRecord> = Vec::new();
     let report = run(
         &config,
@@ -122,7 +122,7 @@ pub fn run_cmd(args: Args) -> anyhow::Result<Report> {
         human,
         "servo {} with {}: success {:.0}% of {} trials, median {} steps (successes)",
         args.task,
-        args.features,
+        args.features.as_str(),
         100.0 * report.success_rate,
         report.trials.len(),
         report

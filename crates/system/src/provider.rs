@@ -28,6 +28,17 @@ pub enum ProviderKind {
     CalibratedIbvs,
 }
 
+impl ProviderKind {
+    /// The name on the command line and in files.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Oracle => "oracle",
+            Self::TrackedOracle => "tracked-oracle",
+            Self::CalibratedIbvs => "calibrated-ibvs",
+        }
+    }
+}
+
 /// The image points (pixels) of every constraint of a task, in constraint order and, within a
 /// constraint, in [`Constraint::points`] order (PP: tool, target; PL: tool point, target line
 /// ends; LL: tool line ends, target line ends). `None` when a point is outside the image or

@@ -2,7 +2,6 @@
 //! or `flex` (burn 0.22's pure-Rust CPU backend). burn 0.22 deprecates ndarray; this is the one
 //! place in the project that names it, so the deprecation is confined here.
 
-use crate::error::{Error, Result};
 use burn::tensor::Device;
 
 /// Which CPU backend runs the task function.

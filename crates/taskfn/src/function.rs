@@ -1,7 +1,7 @@
 //! The inference API: a frame's features in, its instances ranked with `b_j`, `g_j`, `z_j`
 //! and each instance's geometric error norm `||E_j||` out; saving and loading a model.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use burn::module::Module;
 use burn::store::ModuleRecord;

@@ -13,7 +13,7 @@ use plotters::prelude::*;
 
 use crate::error::Result;
 #[cfg(feature = "io")]
-use crate::error::{Error, io_err};
+use crate::error::io_err;
 use crate::vgsil::EpochStats;
 
 /// The curves' table in a run directory.

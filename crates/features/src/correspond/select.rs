@@ -3,7 +3,6 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::error::Error;
 use crate::patch::FrameFeatures;
 
 /// How a frame's `max_keypoints` candidates are chosen among ORB's detections (all pyramid

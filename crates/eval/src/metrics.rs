@@ -144,7 +144,7 @@ mod tests {
             evaluate_video(&f, "v", &frames, Some(&all)).unwrap().acc,
             Some(0.8)
         );
-        let even = |t: usize, _: &RankedInstance| t % 2 == 0;
+        let even = |t: usize, _: &RankedInstance| t.is_multiple_of(2);
         assert_eq!(
             evaluate_video(&f, "v", &frames, Some(&even)).unwrap().acc,
             Some(0.4)

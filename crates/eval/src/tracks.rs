@@ -223,6 +223,8 @@ pub fn tracked_pairs(
     let objective = |r: f64| -> Result<f64> { Ok(im.closed_form(r.clamp(-1.0, 1.0))?.value) };
     // (track a, track b) -> sums
     let mut acc: HashMap<(usize, usize), TrackedPair> = HashMap::new();
+    // `t` indexes frames, matches, track ids and truths alike.
+    #[allow(clippy::needless_range_loop)]
     for t in 0..demo.frames.len().saturating_sub(1) {
         let (f, g) = (&demo.frames[t], &demo.frames[t + 1]);
         let Some(m) = demo.matches.get(t) else {

@@ -153,28 +153,32 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
     )
     .context("training")?;
     let overlay = args.out.join("overlay");
-    let evaluated = crate::eval::run(crate::eval::Args {
-        model: model_dir.clone(),
-        data: vec![robot_dir.clone()],
-        device: geotask_taskfn::DeviceChoice::default(),
-        cache: None,
-        overlay: Some(overlay.clone()),
-        overlay_every: 10,
-    })
+    let evaluated = geotask_eval::evaluate_run(
+        &model_dir,
+        std::slice::from_ref(&robot_dir),
+        &geotask_eval::EvalOptions {
+            device: geotask_taskfn::DeviceChoice::default(),
+            cache: None,
+            overlay: Some(geotask_eval::OverlayOptions {
+                dir: overlay.clone(),
+                every: 10,
+            }),
+        },
+    )
     .context("evaluating")?;
-    let pct = |v: &serde_json::Value| {
-        v.as_f64()
-            .map_or_else(|| "n/a".to_owned(), |a| format!("{:.1}%", 100.0 * a))
-    };
+    for o in evaluated.videos.iter().filter_map(|v| v.overlay.as_ref()) {
+        eprintln!("overlay: {} frames in {}", o.frames, o.dir.display());
+    }
+    let pct = |v: Option<f64>| v.map_or_else(|| "n/a".to_owned(), |a| format!("{:.1}%", 100.0 * a));
     writeln!(
         human,
         "trained on {} ({} epochs, {:.1} s); on the robot video: Acc {}, ConAcc {}; overlays {}",
         demo_dir.display(),
         trained.train.epochs,
         trained.train.wall_secs,
-        pct(&evaluated.json["acc"]),
-        evaluated.json["con_acc"]
-            .as_f64()
+        pct(evaluated.acc),
+        evaluated
+            .con_acc
             .map_or_else(|| "n/a".to_owned(), |c| format!("{c:.3}")),
         overlay.display()
     )?;
@@ -214,7 +218,7 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
             "kappa_table_4_4": kappa,
             "coverage_threshold": threshold,
             "demo_set": { "videos": videos, "preview": preview },
-            "learning": { "train": crate::train::report_json(&model_dir, &trained), "eval": evaluated.json, "overlay": overlay },
+            "learning": { "train": crate::train::report_json(&model_dir, &trained), "eval": serde_json::to_value(&evaluated)?, "overlay": overlay },
             "servo": { "task": "hammering", "trial": t, "curves": curves },
         }),
         human,

@@ -264,23 +264,21 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
                     .with_context(|| format!("training {}", run_dir.display()))?,
                 )
             };
-            let evaluate = |dir: &Path| -> anyhow::Result<serde_json::Value> {
-                Ok(crate::eval::run(crate::eval::Args {
-                    model: run_dir.clone(),
-                    data: vec![dir.to_path_buf()],
+            let evaluate = |dir: &Path| -> anyhow::Result<geotask_eval::EvalReport> {
+                let options = geotask_eval::EvalOptions {
                     device: args.device,
                     cache: None,
                     overlay: None,
-                    overlay_every: 1,
-                })
-                .with_context(|| format!("evaluating {} on {}", run_dir.display(), dir.display()))?
-                .json)
+                };
+                geotask_eval::evaluate_run(&run_dir, &[dir.to_path_buf()], &options).with_context(
+                    || format!("evaluating {} on {}", run_dir.display(), dir.display()),
+                )
             };
             let on_human = evaluate(&human_eval.out_dir)?;
             let on_robot = robot.as_ref().map(|r| evaluate(&r.out_dir)).transpose()?;
-            let (acc, con_acc) = (on_human["acc"].as_f64(), on_human["con_acc"].as_f64());
-            let robot_acc = on_robot.as_ref().and_then(|e| e["acc"].as_f64());
-            let robot_con = on_robot.as_ref().and_then(|e| e["con_acc"].as_f64());
+            let (acc, con_acc) = (on_human.acc, on_human.con_acc);
+            let robot_acc = on_robot.as_ref().and_then(|e| e.acc);
+            let robot_con = on_robot.as_ref().and_then(|e| e.con_acc);
             let (t_acc, t_con) = if oracle {
                 (f64::NAN, f64::NAN)
             } else {

@@ -1,4 +1,4 @@
-//! Image features for geotask (SPEC section 3, thesis 5.4.2 and 7.2.2): everything later
+//! Image features for geotask (thesis 5.4.2 and 7.2.2; DECISIONS §8-§10): everything later
 //! stages know about a frame comes from here.
 //!
 //! - [`Orb`]: oriented FAST-9 keypoints (scale pyramid, Harris ranking, intensity-centroid

@@ -1,12 +1,12 @@
 //! The task function's sizes and feature contract, a burn `#[derive(Config)]` saved as
-//! `config.json` beside the weights (SPEC 8: a model carries its constraint type, sizes and
+//! `config.json` beside the weights (DECISIONS §33: a model carries its constraint type, sizes and
 //! feature settings, and refuses features of other settings).
 
 use crate::error::Error;
 use burn::config::Config;
 use geotask_geometry::ConstraintKind;
 
-/// The node encoder `phi` (SPEC 4, Table 5.1).
+/// The node encoder `phi` (thesis 5.4.2, Table 5.1; DECISIONS §10).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
 #[cfg_attr(feature = "clap", derive(clap::ValueEnum))]

@@ -25,7 +25,7 @@ impl DeviceChoice {
     /// The plain (inference) device.
     pub fn device(self) -> Device {
         match self {
-            // The deprecation is accepted here, and only here: SPEC 4 names ndarray.
+            // The deprecation is accepted here, and only here: DECISIONS §11 keeps ndarray selectable.
             #[allow(deprecated)]
             Self::Ndarray => Device::ndarray(),
             Self::Flex => Device::flex(),

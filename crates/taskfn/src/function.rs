@@ -277,7 +277,7 @@ impl TaskFunction {
             .forward(&self.model, &frame.tensors, &frame.positions)
     }
 
-    /// Ranks every instance of a frame (SPEC 4: `b_j`, `g_j = softmax(b)`, `z_j`, `||E_j||`).
+    /// Ranks every instance of a frame (thesis 5.4.3: `b_j`, `g_j = softmax(b)`, `z_j`, `||E_j||`).
     pub fn rank(&self, frame: &FrameInput) -> Result<Ranking> {
         let prepared = prepare(&self.config, frame, &self.device)?;
         self.rank_prepared(&prepared)

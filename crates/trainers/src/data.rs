@@ -1,5 +1,5 @@
 //! Training data: a demonstration as a sequence of frames with frame-to-frame feature
-//! correspondences, and the instance correspondences GCR needs (SPEC 5, thesis 5.4.5).
+//! correspondences, and the instance correspondences GCR needs (thesis 5.4.5; DECISIONS §19).
 
 use std::collections::HashMap;
 

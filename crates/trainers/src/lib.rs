@@ -1,5 +1,5 @@
 //! geotask-trainers: learning the graph task function from the temporal order of a
-//! demonstration (thesis Ch. 3 and 5, Appendix B; SPEC 5).
+//! demonstration (thesis Ch. 3 and 5, Appendix B; DECISIONS §13-§20).
 //!
 //! - [`inmaxent`]: the InMaxEnt-IRL objective `r_t - log Z_t` with a Monte-Carlo partition
 //!   function (corrected eq. 3.9 gradient) and the exact closed form; `sigma0` or a

@@ -39,9 +39,9 @@ pub enum ScoreForm {
     /// matching detections: every instance whose points were tracked gets a score, whether
     /// or not its keypoints are detected again, so a small part that descriptor matching
     /// loses (the corners of a peg, a hole's corners near the goal) still counts. Weights
-    /// `g = softmax(b_t)` over the tracked instances. The default since session 4 (with the
-    /// log error and `alpha_gcr = 1`: the only setting measured to select the task's pair on
-    /// the simulator's demos at all, docs/LEARNING.md).
+    /// `g = softmax(b_t)` over the tracked instances. The default (with the log error and
+    /// `alpha_gcr = 1`: the only setting measured to select the task's pair on the
+    /// simulator's demos at all; docs/LEARNING.md, "Defaults and why").
     #[cfg_attr(feature = "clap", value(name = "tracked"))]
     #[default]
     Tracked,
@@ -98,10 +98,10 @@ impl ErrorScale {
     }
 }
 
-/// VGS-IL hyper-parameters. Defaults (sessions 4 and 5, measured in docs/LEARNING.md): the
+/// VGS-IL hyper-parameters. Defaults (docs/LEARNING.md, "Defaults and why"): the
 /// tracked score on the log error with `beta = 100` (a 1.5% fall of a constraint's error moves
 /// its score by ~0.6), `alpha_gcr = 1`, the log-sum-exp tilt 0.05, flow correspondences;
-/// a keypoint warm-up of 40 keypoints for 10 epochs (session 6);
+/// a keypoint warm-up of 40 keypoints for 10 epochs;
 /// `lambda = 0.1` (thesis), `sigma0 = 0.55` (thesis), Monte Carlo with 64 samples, Adam with
 /// learning rate 3e-3, batches of 4 transitions, per-parameter gradient-norm clipping at
 /// 1.0, 20 epochs without early stopping (the seventh run's protocol, docs/LEARNING.md), a
@@ -139,15 +139,15 @@ pub struct VgsIlParams {
     /// Temperature `tau` of the log-sum-exp surrogate of the expected forms (`Expected`,
     /// `Tracked`, `ToGoal`): 0 maximises `sum_j g_j L_j` itself; `tau > 0` maximises `tau ln
     /// sum_j g_j exp(L_j / tau)`, whose optimum is the same single constraint but whose
-    /// gradient does not vanish while the weights are spread. Default 0.05 (session 5: the
-    /// insertion demo's Acc 3-10% -> 55-61%, docs/LEARNING.md).
+    /// gradient does not vanish while the weights are spread. Default 0.05 (the insertion demo's
+    /// Acc 3-10% -> 55-61%; docs/LEARNING.md, "Defaults and why").
     pub tilt: f64,
     /// Keypoint warm-up of the expected forms (`Expected`, `Tracked`, `ToGoal`): in the first
     /// `warmup_epochs` epochs only the instances among each frame's first `warmup_keypoints`
     /// keypoints (the spread selection lists them best of every grid cell first, so these are
     /// exactly the candidates of `max_keypoints = warmup_keypoints`) are scored; then all.
-    /// Default 40 keypoints for 10 epochs (session 6: insertion at 60 keypoints, human-video
-    /// Acc 0% -> 41-45%, docs/LEARNING.md); a no-op at `max_keypoints <= 40`.
+    /// Default 40 keypoints for 10 epochs (insertion at 60 keypoints, human-video Acc 0% ->
+    /// 41-45%; docs/LEARNING.md, "Defaults and why"); a no-op at `max_keypoints <= 40`.
     pub warmup_keypoints: usize,
     /// Epochs of the keypoint warm-up (0: off).
     pub warmup_epochs: usize,

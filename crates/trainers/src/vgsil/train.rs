@@ -56,7 +56,7 @@ pub struct RunOptions {
     /// Start from the weights of a trained model (a run directory with `model.bpk`) instead
     /// of the seed's initialisation; the optimiser starts afresh. The network's sizes must
     /// match (the keypoint and segment caps need not: a model trained at 40 keypoints can
-    /// start a 60-keypoint run, docs/LEARNING.md "Session 6"). A resumed run ignores it.
+    /// start a 60-keypoint run, docs/LEARNING.md, "Diagnostics"). A resumed run ignores it.
     pub init: Option<PathBuf>,
     /// Draw a progress bar on stderr.
     pub progress: bool,

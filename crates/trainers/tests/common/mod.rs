@@ -27,8 +27,8 @@ pub fn small_config(dim: usize) -> TaskFnConfig {
         .with_layers(2)
 }
 
-/// The tests' parameters: session 3's defaults (matched score, linear error, beta 1000,
-/// alpha_gcr 0.1), which the tests were written against.
+/// The tests' parameters: the thesis-era settings of docs/journal/session-3.md (matched
+/// score, linear error, beta 1000, alpha_gcr 0.1), which the tests were written against.
 pub fn small_params(epochs: usize) -> VgsIlParams {
     VgsIlParams {
         learning_rate: 1e-2,

@@ -241,7 +241,8 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
             ));
             let trained = if RunDir::new(&run_dir).has_model() {
                 eprintln!("table51: reusing the model in {}", run_dir.display());
-                None
+                // Its training report, where the run has one (older runs: none).
+                RunDir::new(&run_dir).load_report().ok()
             } else {
                 let mut config = args
                     .run

@@ -14,7 +14,7 @@ use anyhow::Context;
 use geotask_eval::{CandidateOptions, TrackOptions, TrackedPairs, measure_candidates};
 use geotask_geometry::{AdmissibleParams, ConstraintKind};
 use geotask_taskfn::EncoderKind;
-use geotask_trainers::video::{default_cache_dir, list_videos, load_video};
+use geotask_trainers::video::{load_video, video_sources};
 
 /// Arguments of `candidates`.
 #[derive(clap::Args)]
@@ -131,79 +131,76 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
     let mut videos = Vec::new();
     let mut human = String::new();
     let (mut sum, mut n) = (0.0, 0usize);
-    for dir in &args.data {
-        let cache_dir = args.cache.clone().unwrap_or_else(|| default_cache_dir(dir));
-        for path in list_videos(dir)? {
-            let mut v = load_video(&path, &settings, &cache_dir)
-                .with_context(|| format!("loading {}", path.display()))?;
-            v.demo.matches = v.demo.correspondences(args.correspondence).into_owned();
-            let c = measure_candidates(&v, &options)?;
-            sum += c.reachable;
-            n += 1;
-            let (truth_obj, matched_truth) = c.truth;
-            let (uniform_obj, matched_uniform) = c.uniform;
-            let (coincident_obj, matched_coincident) = c.coincident.unwrap_or((None, None));
-            let e = &c.task_error;
+    for (path, cache_dir) in video_sources(&args.data, args.cache.as_deref())? {
+        let mut v = load_video(&path, &settings, &cache_dir)
+            .with_context(|| format!("loading {}", path.display()))?;
+        v.demo.matches = v.demo.correspondences(args.correspondence).into_owned();
+        let c = measure_candidates(&v, &options)?;
+        sum += c.reachable;
+        n += 1;
+        let (truth_obj, matched_truth) = c.truth;
+        let (uniform_obj, matched_uniform) = c.uniform;
+        let (coincident_obj, matched_coincident) = c.coincident.unwrap_or((None, None));
+        let e = &c.task_error;
+        human.push_str(&format!(
+            "{}: {} frames, a correct candidate in {:.1}%; task error {} -> {}, mean |step| {:.3}, falling in {:.0}% of steps\n",
+            path.display(),
+            c.frames,
+            100.0 * c.reachable,
+            e.first.map_or("n/a".to_owned(), |e| format!("{e:.3}")),
+            e.last.map_or("n/a".to_owned(), |e| format!("{e:.3}")),
+            e.mean_abs_step,
+            100.0 * e.falling_share,
+        ));
+        videos.push(serde_json::json!({
+            "file": path.display().to_string(),
+            "frames": c.frames,
+            "reachable": c.reachable,
+            "task_error_first": e.first,
+            "task_error_last": e.last,
+            "task_error_mean_abs_step": e.mean_abs_step,
+            "task_error_falling_share": e.falling_share,
+            "objective_truth": truth_obj.map(|o| o.0),
+            "score_truth": truth_obj.map(|o| o.1),
+            "objective_uniform": uniform_obj.map(|o| o.0),
+            "score_uniform": uniform_obj.map(|o| o.1),
+            "matched_objective_truth": matched_truth.map(|o| o.0),
+            "matched_objective_uniform": matched_uniform.map(|o| o.0),
+            "objective_coincident": coincident_obj.map(|o| o.0),
+            "matched_objective_coincident": matched_coincident.map(|o| o.0),
+            "to_goal_top1_correct": c.goal.top1_correct,
+            "to_goal_best_correct_percentile": c.goal.best_correct_percentile,
+        }));
+        let show = |o: Option<(f64, f64, usize)>| {
+            o.map_or("n/a".to_owned(), |(v, r, n)| {
+                format!("{v:.4} (score {r:.4}, {n} transitions)")
+            })
+        };
+        human.push_str(&format!(
+            "    objective at beta {}: ground-truth selection {}, uniform {}\n",
+            args.beta,
+            show(truth_obj),
+            show(uniform_obj)
+        ));
+        human.push_str(&format!(
+            "    matched form: ground-truth selection {}, uniform {}\n",
+            show(matched_truth),
+            show(matched_uniform)
+        ));
+        human.push_str(&format!(
+            "    to-goal fall (carried by flow to the last frame): top instance correct in {}, best correct instance at percentile {} (mean over frames with one)\n",
+            c.goal.top1_correct.map_or("n/a".to_owned(), |a| format!("{:.1}%", 100.0 * a)),
+            c.goal.best_correct_percentile.map_or("n/a".to_owned(), |r| format!("{:.1}", 100.0 * r)),
+        ));
+        if let Some(t) = &c.tracked {
+            human.push_str(&tracked_text(t));
+        }
+        if c.coincident.is_some() {
             human.push_str(&format!(
-                "{}: {} frames, a correct candidate in {:.1}%; task error {} -> {}, mean |step| {:.3}, falling in {:.0}% of steps\n",
-                path.display(),
-                c.frames,
-                100.0 * c.reachable,
-                e.first.map_or("n/a".to_owned(), |e| format!("{e:.3}")),
-                e.last.map_or("n/a".to_owned(), |e| format!("{e:.3}")),
-                e.mean_abs_step,
-                100.0 * e.falling_share,
+                "    coincident pairs only (same alternative on tool and target): thesis form {}, matched {}\n",
+                show(coincident_obj),
+                show(matched_coincident)
             ));
-            videos.push(serde_json::json!({
-                "file": path.display().to_string(),
-                "frames": c.frames,
-                "reachable": c.reachable,
-                "task_error_first": e.first,
-                "task_error_last": e.last,
-                "task_error_mean_abs_step": e.mean_abs_step,
-                "task_error_falling_share": e.falling_share,
-                "objective_truth": truth_obj.map(|o| o.0),
-                "score_truth": truth_obj.map(|o| o.1),
-                "objective_uniform": uniform_obj.map(|o| o.0),
-                "score_uniform": uniform_obj.map(|o| o.1),
-                "matched_objective_truth": matched_truth.map(|o| o.0),
-                "matched_objective_uniform": matched_uniform.map(|o| o.0),
-                "objective_coincident": coincident_obj.map(|o| o.0),
-                "matched_objective_coincident": matched_coincident.map(|o| o.0),
-                "to_goal_top1_correct": c.goal.top1_correct,
-                "to_goal_best_correct_percentile": c.goal.best_correct_percentile,
-            }));
-            let show = |o: Option<(f64, f64, usize)>| {
-                o.map_or("n/a".to_owned(), |(v, r, n)| {
-                    format!("{v:.4} (score {r:.4}, {n} transitions)")
-                })
-            };
-            human.push_str(&format!(
-                "    objective at beta {}: ground-truth selection {}, uniform {}\n",
-                args.beta,
-                show(truth_obj),
-                show(uniform_obj)
-            ));
-            human.push_str(&format!(
-                "    matched form: ground-truth selection {}, uniform {}\n",
-                show(matched_truth),
-                show(matched_uniform)
-            ));
-            human.push_str(&format!(
-                "    to-goal fall (carried by flow to the last frame): top instance correct in {}, best correct instance at percentile {} (mean over frames with one)\n",
-                c.goal.top1_correct.map_or("n/a".to_owned(), |a| format!("{:.1}%", 100.0 * a)),
-                c.goal.best_correct_percentile.map_or("n/a".to_owned(), |r| format!("{:.1}", 100.0 * r)),
-            ));
-            if let Some(t) = &c.tracked {
-                human.push_str(&tracked_text(t));
-            }
-            if c.coincident.is_some() {
-                human.push_str(&format!(
-                    "    coincident pairs only (same alternative on tool and target): thesis form {}, matched {}\n",
-                    show(coincident_obj),
-                    show(matched_coincident)
-                ));
-            }
         }
     }
     let mean = (n > 0).then(|| sum / n as f64);

@@ -13,7 +13,7 @@ use geotask_geometry::{AdmissibleSpace, ConstraintKind, ImageSize};
 use geotask_sim::truth::Tolerances;
 use geotask_taskfn::{DeviceChoice, RankedInstance, TaskFunction};
 use geotask_trainers::cache::FeatureSettings;
-use geotask_trainers::video::{default_cache_dir, list_videos, load_video};
+use geotask_trainers::video::{load_video, video_sources};
 
 use crate::error::{Error, Result};
 use crate::judge::{judge, truths_of};
@@ -145,130 +145,116 @@ pub fn evaluate_run(
     // The training run's parameters (beta, error scale), for the objective of the
     // selections.
     let trained_params = Some(run.training);
-    for dir in data {
-        let cache_dir = options
-            .cache
-            .clone()
-            .unwrap_or_else(|| default_cache_dir(dir));
-        for path in list_videos(dir)? {
-            let v = load_video(&path, &settings, &cache_dir).map_err(|source| Error::Video {
-                path: path.clone(),
-                source,
-            })?;
-            let size = ImageSize::new(v.size.0, v.size.1)?;
-            let tol = Tolerances::for_width(v.size.0)?;
-            let truths = truths_of(&v);
-            let has_truth = truths.iter().all(Option::is_some) && !truths.is_empty();
-            let frames = &v.demo.frames;
-            let judge_fn = |t: usize, inst: &RankedInstance| {
-                truths.get(t).and_then(Option::as_ref).is_some_and(|truth| {
-                    frames
-                        .get(t)
-                        .is_some_and(|frame| judge(kind, frame, truth, size, &tol, inst.pair))
-                })
-            };
-            // The best any selector could do on these candidates.
-            let admissible = function.config().admissible()?;
-            let reachable =
-                has_truth.then(|| reachable_share(kind, frames, &truths, size, &tol, &admissible));
-            if let Some(r) = reachable {
-                reach_sum += r;
-                reach_n += 1;
-            }
-            let eval = evaluate_video(
-                &function,
-                &path.display().to_string(),
-                frames,
-                has_truth.then_some(&judge_fn as &dyn Fn(usize, &RankedInstance) -> bool),
-            )?;
-            // What the training objective pays the model's top-1 selection, and the
-            // ground truth's, on this video (the beta the model was trained with).
-            let top1: Vec<Vec<f64>> = frames
-                .iter()
-                .zip(&eval.top)
-                .map(|(f, top)| {
-                    let n =
-                        AdmissibleSpace::build(kind, f.points.len(), f.segments.len(), &admissible)
-                            .len();
-                    let mut w = vec![0.0; n];
-                    if let Some(slot) = top.first().and_then(|i| w.get_mut(i.instance)) {
-                        *slot = 1.0;
-                    }
-                    w
-                })
-                .collect();
-            let mut objective = None;
-            if let Some(params) = &trained_params {
-                let top1 = geotask_trainers::vgsil::demo_objectives(
-                    kind,
-                    &v.demo,
-                    &admissible,
-                    params,
-                    &top1,
-                )?;
-                let truth = if has_truth {
-                    // The coincident pairs (same alternative on tool and target) for PP.
-                    let w = truth_weights(
-                        kind,
-                        frames,
-                        &truths,
-                        size,
-                        &tol,
-                        &admissible,
-                        kind == ConstraintKind::PointToPoint,
-                    );
-                    geotask_trainers::vgsil::demo_objectives(
-                        kind,
-                        &v.demo,
-                        &admissible,
-                        params,
-                        &w,
-                    )?
-                } else {
-                    (None, None)
-                };
-                objective = Some(ObjectiveReport {
-                    beta: params.beta,
-                    top1: SelectionObjective::of(top1),
-                    truth: SelectionObjective::of(truth),
-                });
-            }
-            let overlay = match &options.overlay {
-                Some(o) => {
-                    let stem = path
-                        .file_stem()
-                        .map_or_else(|| "video".to_owned(), |s| s.to_string_lossy().into_owned());
-                    let dir = o.dir.join(stem);
-                    let n =
-                        crate::overlay::write_overlays(&path, &eval, frames, kind, &dir, o.every)?;
-                    Some(OverlayWritten { dir, frames: n })
+    for (path, cache_dir) in video_sources(data, options.cache.as_deref())? {
+        let v = load_video(&path, &settings, &cache_dir).map_err(|source| Error::Video {
+            path: path.clone(),
+            source,
+        })?;
+        let size = ImageSize::new(v.size.0, v.size.1)?;
+        let tol = Tolerances::for_width(v.size.0)?;
+        let truths = truths_of(&v);
+        let has_truth = truths.iter().all(Option::is_some) && !truths.is_empty();
+        let frames = &v.demo.frames;
+        let judge_fn = |t: usize, inst: &RankedInstance| {
+            truths.get(t).and_then(Option::as_ref).is_some_and(|truth| {
+                frames
+                    .get(t)
+                    .is_some_and(|frame| judge(kind, frame, truth, size, &tol, inst.pair))
+            })
+        };
+        // The best any selector could do on these candidates.
+        let admissible = function.config().admissible()?;
+        let reachable =
+            has_truth.then(|| reachable_share(kind, frames, &truths, size, &tol, &admissible));
+        if let Some(r) = reachable {
+            reach_sum += r;
+            reach_n += 1;
+        }
+        let eval = evaluate_video(
+            &function,
+            &path.display().to_string(),
+            frames,
+            has_truth.then_some(&judge_fn as &dyn Fn(usize, &RankedInstance) -> bool),
+        )?;
+        // What the training objective pays the model's top-1 selection, and the
+        // ground truth's, on this video (the beta the model was trained with).
+        let top1: Vec<Vec<f64>> = frames
+            .iter()
+            .zip(&eval.top)
+            .map(|(f, top)| {
+                let n = AdmissibleSpace::build(kind, f.points.len(), f.segments.len(), &admissible)
+                    .len();
+                let mut w = vec![0.0; n];
+                if let Some(slot) = top.first().and_then(|i| w.get_mut(i.instance)) {
+                    *slot = 1.0;
                 }
-                None => None,
+                w
+            })
+            .collect();
+        let mut objective = None;
+        if let Some(params) = &trained_params {
+            let top1 = geotask_trainers::vgsil::demo_objectives(
+                kind,
+                &v.demo,
+                &admissible,
+                params,
+                &top1,
+            )?;
+            let truth = if has_truth {
+                // The coincident pairs (same alternative on tool and target) for PP.
+                let w = truth_weights(
+                    kind,
+                    frames,
+                    &truths,
+                    size,
+                    &tol,
+                    &admissible,
+                    kind == ConstraintKind::PointToPoint,
+                );
+                geotask_trainers::vgsil::demo_objectives(kind, &v.demo, &admissible, params, &w)?
+            } else {
+                (None, None)
             };
-            if !has_truth {
-                notes.push(format!(
-                    "{}: no ground truth, so Acc is not computed (ConAcc only)",
-                    path.display()
-                ));
-            }
-            if let Some(a) = eval.acc {
-                acc_sum += a;
-                acc_n += 1;
-            }
-            if let Some(c) = eval.con_acc {
-                con_sum += c;
-                con_n += 1;
-            }
-            videos.push(VideoReport {
-                file: eval.file,
-                acc: eval.acc,
-                con_acc: eval.con_acc,
-                frames: eval.frames,
-                reachable,
-                objective,
-                overlay,
+            objective = Some(ObjectiveReport {
+                beta: params.beta,
+                top1: SelectionObjective::of(top1),
+                truth: SelectionObjective::of(truth),
             });
         }
+        let overlay = match &options.overlay {
+            Some(o) => {
+                let stem = path
+                    .file_stem()
+                    .map_or_else(|| "video".to_owned(), |s| s.to_string_lossy().into_owned());
+                let dir = o.dir.join(stem);
+                let n = crate::overlay::write_overlays(&path, &eval, frames, kind, &dir, o.every)?;
+                Some(OverlayWritten { dir, frames: n })
+            }
+            None => None,
+        };
+        if !has_truth {
+            notes.push(format!(
+                "{}: no ground truth, so Acc is not computed (ConAcc only)",
+                path.display()
+            ));
+        }
+        if let Some(a) = eval.acc {
+            acc_sum += a;
+            acc_n += 1;
+        }
+        if let Some(c) = eval.con_acc {
+            con_sum += c;
+            con_n += 1;
+        }
+        videos.push(VideoReport {
+            file: eval.file,
+            acc: eval.acc,
+            con_acc: eval.con_acc,
+            frames: eval.frames,
+            reachable,
+            objective,
+            overlay,
+        });
     }
     Ok(EvalReport {
         acc: (acc_n > 0).then(|| acc_sum / acc_n as f64),

@@ -33,7 +33,7 @@ use geotask_taskfn::{
 use crate::cache::{FeatureSettings, KeypointSelection};
 use crate::error::{Error, Result, io_err};
 use crate::vgsil::{self, RunOptions, ScoreForm, TrainReport, VgsIlParams};
-use crate::video::{LoadedVideo, default_cache_dir, list_videos, load_video};
+use crate::video::{LoadedVideo, load_video, video_sources};
 
 /// The version of `run.json` this build writes (and the newest it reads).
 pub const RUN_VERSION: u32 = 1;
@@ -418,35 +418,29 @@ pub fn train_run(
     let needs_truth = config.training.score == ScoreForm::Oracle || options.probe;
     let mut demos = Vec::new();
     let mut cached = 0;
-    for dir in data {
-        let cache_dir = options
-            .cache
-            .clone()
-            .unwrap_or_else(|| default_cache_dir(dir));
-        for path in list_videos(dir)? {
-            if options.progress {
-                eprintln!("features: {}", path.display());
-            }
-            let v = load_video(&path, &config.features, &cache_dir)?;
-            cached += usize::from(v.cached);
-            let frame_truth = match (needs_truth, truth) {
-                (false, _) => Vec::new(),
-                (true, Some(f)) => f(&v).map_err(|source| Error::GroundTruth {
-                    path: path.clone(),
-                    source,
-                })?,
-                (true, None) => {
-                    return Err(Error::Invalid {
-                        what: "ground truth",
-                        detail: "the oracle score and the probe need a ground-truth provider"
-                            .to_owned(),
-                    });
-                }
-            };
-            let mut demo = v.demo;
-            demo.truth = frame_truth;
-            demos.push(demo);
+    for (path, cache_dir) in video_sources(data, options.cache.as_deref())? {
+        if options.progress {
+            eprintln!("features: {}", path.display());
         }
+        let v = load_video(&path, &config.features, &cache_dir)?;
+        cached += usize::from(v.cached);
+        let frame_truth = match (needs_truth, truth) {
+            (false, _) => Vec::new(),
+            (true, Some(f)) => f(&v).map_err(|source| Error::GroundTruth {
+                path: path.clone(),
+                source,
+            })?,
+            (true, None) => {
+                return Err(Error::Invalid {
+                    what: "ground truth",
+                    detail: "the oracle score and the probe need a ground-truth provider"
+                        .to_owned(),
+                });
+            }
+        };
+        let mut demo = v.demo;
+        demo.truth = frame_truth;
+        demos.push(demo);
     }
     let dim = demos
         .first()

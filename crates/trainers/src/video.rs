@@ -68,6 +68,23 @@ pub fn list_videos(dir: &Path) -> Result<Vec<PathBuf>> {
     Ok(files)
 }
 
+/// Every video of the data arguments `data` (directories or files, as [`list_videos`]), in
+/// order, each with the features cache it uses: `cache` if given, else its argument's
+/// [`default_cache_dir`].
+///
+/// # Errors
+/// When a directory cannot be listed.
+pub fn video_sources(data: &[PathBuf], cache: Option<&Path>) -> Result<Vec<(PathBuf, PathBuf)>> {
+    let mut sources = Vec::new();
+    for dir in data {
+        let cache_dir = cache.map_or_else(|| default_cache_dir(dir), Path::to_path_buf);
+        for path in list_videos(dir)? {
+            sources.push((path, cache_dir.clone()));
+        }
+    }
+    Ok(sources)
+}
+
 /// The default features cache of a data argument: `.features-cache` inside a directory, or
 /// beside a file.
 pub fn default_cache_dir(data: &Path) -> PathBuf {

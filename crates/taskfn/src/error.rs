@@ -64,12 +64,14 @@ pub enum Error {
     #[error(transparent)]
     Geometry(#[from] geotask_geometry::Error),
     /// Reading or writing a model file.
-    #[error("{path}: {message}")]
+    #[error("{path}")]
     Io {
         /// The file.
         path: String,
-        /// What failed.
-        message: String,
+        /// The OS error, or the format error of the file's content (JSON, weights) as an
+        /// `io::Error` carrying it.
+        #[source]
+        source: std::io::Error,
     },
 }
 

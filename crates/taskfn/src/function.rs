@@ -364,10 +364,15 @@ fn softmax_f32(b: &[f32]) -> Vec<f32> {
     e.iter().map(|&v| (v / sum) as f32).collect()
 }
 
-fn io_err(path: &Path, e: impl std::fmt::Display) -> Error {
+/// A library's error (burn's recorder) as the `io::Error` of [`Error::Io`].
+fn io_other(e: impl std::fmt::Display) -> std::io::Error {
+    std::io::Error::other(e.to_string())
+}
+
+fn io_err(path: &Path, e: impl Into<std::io::Error>) -> Error {
     Error::Io {
         path: path.display().to_string(),
-        message: e.to_string(),
+        source: e.into(),
     }
 }
 
@@ -407,10 +412,10 @@ pub fn load_config(dir: &Path) -> Result<TaskFnConfig> {
 
 /// Loads weights saved by [`save_weights`] into a network shaped by `config`.
 pub fn load_weights(config: &TaskFnConfig, path: &Path, device: &Device) -> Result<TaskFnModel> {
-    let record = ModuleRecord::load(path).map_err(|e| io_err(path, e))?;
+    let record = ModuleRecord::load(path).map_err(|e| io_err(path, io_other(e)))?;
     TaskFnModel::new(config, 0, device)
         .try_load_record(record)
-        .map_err(|e| io_err(path, e))
+        .map_err(|e| io_err(path, io_other(e)))
 }
 
 /// A float tensor's values, refusing non-finite ones.

@@ -82,12 +82,14 @@ pub enum Error {
         source: Box<dyn std::error::Error + Send + Sync>,
     },
     /// File I/O.
-    #[error("{path}: {message}")]
+    #[error("{path}")]
     Io {
         /// The file.
         path: String,
-        /// What failed.
-        message: String,
+        /// The OS error, or the format error of the file's content (JSON, weights) as an
+        /// `io::Error` carrying it.
+        #[source]
+        source: std::io::Error,
     },
 }
 
@@ -95,9 +97,9 @@ pub enum Error {
 pub type Result<T> = std::result::Result<T, Error>;
 
 /// An I/O error naming the file.
-pub(crate) fn io_err(path: &std::path::Path, e: impl std::fmt::Display) -> Error {
+pub(crate) fn io_err(path: &std::path::Path, e: impl Into<std::io::Error>) -> Error {
     Error::Io {
         path: path.display().to_string(),
-        message: e.to_string(),
+        source: e.into(),
     }
 }

@@ -107,6 +107,6 @@ pub(super) fn load_checkpoint(
     let optim_path = dir.join("optim.bpk");
     let optim = optim
         .load(&optim_path)
-        .map_err(|e| io_err(&optim_path, e))?;
+        .map_err(|e| io_err(&optim_path, std::io::Error::other(e.to_string())))?;
     Ok((model, optim, state))
 }

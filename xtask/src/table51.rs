@@ -55,7 +55,7 @@ pub struct Args {
     #[command(flatten)]
     pub run: crate::train::RunArgs,
     /// Backend (training and evaluation).
-    #[arg(long, default_value = crate::train::name_of(&TrainOptions::default().device))]
+    #[arg(long, value_enum, default_value_t = TrainOptions::default().device)]
     pub device: DeviceChoice,
     /// Seed of the demos (evaluation videos use seed + 1) and of training.
     #[arg(long, default_value_t = 0)]

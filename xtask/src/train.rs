@@ -19,17 +19,6 @@ fn preset() -> RunConfig {
     RunConfig::new(ConstraintKind::PointToPoint, EncoderKind::Deep)
 }
 
-/// The command-line name of a value (its serde name), for clap defaults taken from the
-/// library's `Default`s.
-pub fn name_of<T: serde::Serialize>(value: &T) -> &'static str {
-    let name = serde_json::to_value(value)
-        .ok()
-        .and_then(|v| v.as_str().map(str::to_owned))
-        .unwrap_or_default();
-    // Once per option when the command line is built: a few bytes for the process's life.
-    Box::leak(name.into_boxed_str())
-}
-
 /// Arguments of `train`.
 #[derive(clap::Args)]
 pub struct Args {
@@ -40,7 +29,7 @@ pub struct Args {
     #[arg(long)]
     pub constraint: ConstraintKind,
     /// Node encoder: deep, orb or sift.
-    #[arg(long, default_value = name_of(&preset().features.encoder))]
+    #[arg(long, value_enum, default_value_t = preset().features.encoder)]
     pub encoder: EncoderKind,
     /// Training algorithm (only vgs-il).
     #[arg(long, default_value = "vgs-il")]
@@ -49,7 +38,7 @@ pub struct Args {
     #[arg(long, default_value_t = preset().training.seed)]
     pub seed: u64,
     /// Backend: ndarray or flex.
-    #[arg(long, default_value = name_of(&TrainOptions::default().device))]
+    #[arg(long, value_enum, default_value_t = TrainOptions::default().device)]
     pub device: DeviceChoice,
     /// Continue from the last checkpoint in --out.
     #[arg(long)]
@@ -102,11 +91,11 @@ pub struct RunArgs {
     /// `to-goal` (as `tracked`, each frame against the demo's last one); `oracle` is a
     /// diagnostic, not a method: supervised by the simulator's ground truth (an upper bound
     /// for the others on the same demo).
-    #[arg(long, default_value = name_of(&preset().training.score))]
+    #[arg(long, value_enum, default_value_t = preset().training.score)]
     pub score: ScoreForm,
     /// Which error the score compares: `linear` (the norm, thesis) or `log` (its logarithm,
     /// which rewards the pair whose error closes to zero; the default beta is for it).
-    #[arg(long, default_value = name_of(&preset().training.error))]
+    #[arg(long, value_enum, default_value_t = preset().training.error)]
     pub error: ErrorScale,
     /// Longest gap in frames of a scored transition (1 = consecutive frames, the thesis's).
     #[arg(long, default_value_t = preset().training.span)]
@@ -126,7 +115,7 @@ pub struct RunArgs {
     pub gcr_alpha: f64,
     /// How consecutive frames' features correspond for GCR and the matched/expected scores:
     /// `flow` (KLT, then the nearest detection) or `matching` (BRIEF within a gate).
-    #[arg(long, default_value = name_of(&preset().training.correspondence))]
+    #[arg(long, value_enum, default_value_t = preset().training.correspondence)]
     pub correspondence: Correspondence,
     /// Augment the deep encoder's patches during training: each step rotates (by 90-degree
     /// turns) and mirrors all of its patches by one random element of the square's symmetries.
@@ -199,7 +188,7 @@ pub struct FeatureArgs {
     pub max_segments: usize,
     /// How the kept keypoints are chosen: `spread` (grid round-robin over all pyramid
     /// levels) or `strongest` (ORB's first).
-    #[arg(long, default_value = name_of(&preset().features.selection))]
+    #[arg(long, value_enum, default_value_t = preset().features.selection)]
     pub selection: KeypointSelection,
 }
 

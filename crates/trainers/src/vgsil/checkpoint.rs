@@ -23,6 +23,21 @@ pub(super) struct CheckpointState {
     pub(super) config: TaskFnConfig,
 }
 
+impl CheckpointState {
+    /// Records a finished epoch: its statistics, whether it improved on the best objective
+    /// by more than `min_delta` (early stopping counts the epochs since), one more epoch done.
+    pub(super) fn record(&mut self, stats: &EpochStats, min_delta: f64) {
+        if stats.objective > self.best_objective + min_delta {
+            self.best_objective = stats.objective;
+            self.since_best = 0;
+        } else {
+            self.since_best += 1;
+        }
+        self.history.push(stats.clone());
+        self.epochs_done += 1;
+    }
+}
+
 /// The file naming the last complete checkpoint of a run directory.
 pub const LATEST: &str = "latest";
 /// A checkpoint directory's name: this and the epochs done.

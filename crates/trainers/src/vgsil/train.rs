@@ -81,6 +81,80 @@ pub struct TrainReport {
     pub wall_secs: f64,
 }
 
+/// Where a training starts: the weights (the seed's, `init`'s or the last checkpoint's),
+/// the optimiser and the bookkeeping, and the epoch a resumed run continues after.
+struct Start {
+    model: TaskFnModel,
+    optim: ModuleOptimizer,
+    state: CheckpointState,
+    resumed_after: Option<usize>,
+}
+
+/// The starting point of [`train`]: `options.init`'s weights or the seed's, then, with
+/// `options.resume`, the latest checkpoint in `options.out` if there is one.
+fn start(
+    config: &TaskFnConfig,
+    params: &VgsIlParams,
+    options: &RunOptions,
+    device: &Device,
+) -> Result<Start> {
+    let mut optim: ModuleOptimizer = AdamConfig::new()
+        .with_grad_clipping(Some(GradientClippingConfig::Norm(params.grad_clip_norm)))
+        .init();
+    let mut model = match &options.init {
+        Some(dir) => load_weights(config, &dir.join(WEIGHTS_FILE), device)?,
+        None => TaskFnModel::new(config, params.seed, device),
+    };
+    let mut state = CheckpointState {
+        epochs_done: 0,
+        steps: 0,
+        best_objective: f64::NEG_INFINITY,
+        since_best: 0,
+        history: Vec::new(),
+        params: params.clone(),
+        config: config.clone(),
+    };
+    let mut resumed_after = None;
+    if options.resume {
+        if let Some(dir) = latest_checkpoint(&options.out)? {
+            let (m, o, s) = load_checkpoint(&dir, config, params, device, optim)?;
+            model = m;
+            optim = o;
+            resumed_after = Some(s.epochs_done);
+            state = s;
+        } else {
+            optim = AdamConfig::new()
+                .with_grad_clipping(Some(GradientClippingConfig::Norm(params.grad_clip_norm)))
+                .init();
+        }
+    }
+    Ok(Start {
+        model,
+        optim,
+        state,
+        resumed_after,
+    })
+}
+
+/// The steps of one epoch, in order: windows of `batch` consecutive transitions (each
+/// frame's forward pass serves both transitions it belongs to: batch + 1 forwards instead of
+/// 2 x batch), their phase drawn per epoch, kept within each demo's last `tail_share` of
+/// frames, and shuffled, all seeded by `(seed, epoch)`.
+fn epoch_order(data: &[Prepared], params: &VgsIlParams, epoch: usize) -> Vec<(usize, Vec<usize>)> {
+    let mut order_rng = epoch_rng(params.seed, epoch, 1);
+    let mut order = windows(data, params.batch, params.span, &mut order_rng);
+    if params.tail_share < 1.0 {
+        // Only the windows within each demo's last `tail_share` of frames.
+        order.retain(|(d, frames)| {
+            let n = data[*d].frames.len();
+            let first = ((n as f64) * (1.0 - params.tail_share)).floor() as usize;
+            frames.first().is_some_and(|&t| t >= first)
+        });
+    }
+    order.shuffle(&mut order_rng);
+    order
+}
+
 /// Trains a task function on `demos` by VGS-IL; writes the run into `options.out`.
 ///
 /// Deterministic: the same demos, config, params and seed give the same model, and a run
@@ -108,57 +182,19 @@ pub fn train(
     std::fs::create_dir_all(out).map_err(|e| io_err(out, e))?;
     let data = prepare_demos(&config, params, demos, &device)?;
 
-    let mut optim: ModuleOptimizer = AdamConfig::new()
-        .with_grad_clipping(Some(GradientClippingConfig::Norm(params.grad_clip_norm)))
-        .init();
-    let mut model = match &options.init {
-        Some(dir) => load_weights(&config, &dir.join(WEIGHTS_FILE), &device)?,
-        None => TaskFnModel::new(&config, params.seed, &device),
-    };
-    let mut state = CheckpointState {
-        epochs_done: 0,
-        steps: 0,
-        best_objective: f64::NEG_INFINITY,
-        since_best: 0,
-        history: Vec::new(),
-        params: params.clone(),
-        config: config.clone(),
-    };
-    let mut resumed_after = None;
-    if options.resume {
-        if let Some(dir) = latest_checkpoint(out)? {
-            let (m, o, s) = load_checkpoint(&dir, &config, params, &device, optim)?;
-            model = m;
-            optim = o;
-            resumed_after = Some(s.epochs_done);
-            state = s;
-        } else {
-            optim = AdamConfig::new()
-                .with_grad_clipping(Some(GradientClippingConfig::Norm(params.grad_clip_norm)))
-                .init();
-        }
-    }
+    let Start {
+        mut model,
+        mut optim,
+        mut state,
+        resumed_after,
+    } = start(&config, params, options, &device)?;
 
     let bar = progress_bar(options.progress, params.epochs, state.epochs_done);
     // One tape per frame of a step (the window and the goal frame), reused.
     let mut tapes: Vec<Tape> = Vec::new();
     let mut stopped_early = false;
     for epoch in state.epochs_done..params.epochs {
-        // A step is a window of `batch` consecutive transitions, so each frame's forward
-        // pass serves both transitions it belongs to (batch + 1 forwards instead of
-        // 2 x batch). The windows' phase is drawn per epoch and their order shuffled, both
-        // seeded.
-        let mut order_rng = epoch_rng(params.seed, epoch, 1);
-        let mut order = windows(&data, params.batch, params.span, &mut order_rng);
-        if params.tail_share < 1.0 {
-            // Only the windows within each demo's last `tail_share` of frames.
-            order.retain(|(d, frames)| {
-                let n = data[*d].frames.len();
-                let first = ((n as f64) * (1.0 - params.tail_share)).floor() as usize;
-                frames.first().is_some_and(|&t| t >= first)
-            });
-        }
-        order.shuffle(&mut order_rng);
+        let order = epoch_order(&data, params, epoch);
         let mut rngs = StepRngs {
             mc: epoch_rng(params.seed, epoch, 2),
             goal: epoch_rng(params.seed, epoch, 3),
@@ -203,14 +239,7 @@ pub fn train(
                 None => eprintln!("{line}"),
             }
         }
-        if stats.objective > state.best_objective + params.min_delta {
-            state.best_objective = stats.objective;
-            state.since_best = 0;
-        } else {
-            state.since_best += 1;
-        }
-        state.history.push(stats.clone());
-        state.epochs_done = epoch + 1;
+        state.record(&stats, params.min_delta);
         if let Some(bar) = &bar {
             bar.inc(1);
             bar.set_message(format!(

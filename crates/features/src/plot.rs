@@ -36,6 +36,29 @@ pub fn register_font() -> Result<()> {
         .map_err(|reason| Error::PlotFont { reason })
 }
 
+/// Draws a chart's legend the way every plot of the workspace does: the series' labels in
+/// [`FONT_FAMILY`] 12 on a translucent white box with a light grey border, upper right.
+///
+/// # Errors
+/// Plotters' drawing error, as text.
+pub fn draw_legend<'a, DB, CT>(
+    chart: &mut plotters::chart::ChartContext<'a, DB, CT>,
+) -> std::result::Result<(), String>
+where
+    DB: plotters::prelude::DrawingBackend + 'a,
+    CT: plotters::coord::CoordTranslate,
+{
+    use plotters::prelude::*;
+    chart
+        .configure_series_labels()
+        .label_font((FONT_FAMILY, 12))
+        .background_style(WHITE.mix(0.8))
+        .border_style(RGBColor(200, 200, 200))
+        .position(SeriesLabelPosition::UpperRight)
+        .draw()
+        .map_err(|e| e.to_string())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -10,7 +10,7 @@
 use crate::error::{Error, Result};
 use crate::servo::StepRecord;
 use geotask_features::overlay::{draw_line, draw_ring};
-use geotask_features::plot::{FONT_FAMILY, register_font};
+use geotask_features::plot::{FONT_FAMILY, draw_legend, register_font};
 use image::{Rgb, RgbImage};
 use plotters::prelude::*;
 use std::path::Path;
@@ -123,14 +123,7 @@ fn draw_panel<DB: DrawingBackend>(
         }
     }
     if panel.series.len() > 1 {
-        chart
-            .configure_series_labels()
-            .label_font((FONT_FAMILY, 12))
-            .background_style(WHITE.mix(0.8))
-            .border_style(RGBColor(200, 200, 200))
-            .position(SeriesLabelPosition::UpperRight)
-            .draw()
-            .map_err(|e| e.to_string())?;
+        draw_legend(&mut chart)?;
     }
     Ok(())
 }

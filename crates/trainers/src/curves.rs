@@ -142,14 +142,7 @@ fn panel<DB: DrawingBackend>(
             .legend(move |(x, y)| PathElement::new([(x, y), (x + 16, y)], style));
     }
     if legend {
-        chart
-            .configure_series_labels()
-            .label_font((FONT_FAMILY, 12))
-            .background_style(WHITE.mix(0.8))
-            .border_style(RGBColor(200, 200, 200))
-            .position(SeriesLabelPosition::UpperRight)
-            .draw()
-            .map_err(|e| e.to_string())?;
+        geotask_features::plot::draw_legend(&mut chart)?;
     }
     Ok(())
 }

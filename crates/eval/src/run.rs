@@ -144,7 +144,7 @@ pub fn evaluate_run(
     let (mut reach_sum, mut reach_n) = (0.0, 0usize);
     // The training run's parameters (beta, error scale), for the objective of the
     // selections.
-    let trained_params = Some(run.training);
+    let params = &run.training;
     for (path, cache_dir) in video_sources(data, options.cache.as_deref())? {
         let v = load_video(&path, &settings, &cache_dir).map_err(|source| Error::Video {
             path: path.clone(),
@@ -191,36 +191,28 @@ pub fn evaluate_run(
                 w
             })
             .collect();
-        let mut objective = None;
-        if let Some(params) = &trained_params {
-            let top1 = geotask_trainers::vgsil::demo_objectives(
+        let top1 =
+            geotask_trainers::vgsil::demo_objectives(kind, &v.demo, &admissible, params, &top1)?;
+        let truth = if has_truth {
+            // The coincident pairs (same alternative on tool and target) for PP.
+            let w = truth_weights(
                 kind,
-                &v.demo,
+                frames,
+                &truths,
+                size,
+                &tol,
                 &admissible,
-                params,
-                &top1,
-            )?;
-            let truth = if has_truth {
-                // The coincident pairs (same alternative on tool and target) for PP.
-                let w = truth_weights(
-                    kind,
-                    frames,
-                    &truths,
-                    size,
-                    &tol,
-                    &admissible,
-                    kind == ConstraintKind::PointToPoint,
-                );
-                geotask_trainers::vgsil::demo_objectives(kind, &v.demo, &admissible, params, &w)?
-            } else {
-                (None, None)
-            };
-            objective = Some(ObjectiveReport {
-                beta: params.beta,
-                top1: SelectionObjective::of(top1),
-                truth: SelectionObjective::of(truth),
-            });
-        }
+                kind == ConstraintKind::PointToPoint,
+            );
+            geotask_trainers::vgsil::demo_objectives(kind, &v.demo, &admissible, params, &w)?
+        } else {
+            (None, None)
+        };
+        let objective = Some(ObjectiveReport {
+            beta: params.beta,
+            top1: SelectionObjective::of(top1),
+            truth: SelectionObjective::of(truth),
+        });
         let overlay = match &options.overlay {
             Some(o) => {
                 let stem = path

@@ -250,10 +250,7 @@ impl RunDir {
 
     /// Writes `run.json` atomically.
     pub fn save_config(&self, config: &RunConfig) -> Result<()> {
-        let path = self.config_path();
-        let json = serde_json::to_vec_pretty(config).map_err(|e| io_err(&path, e))?;
-        write_atomic(&path, &json)?;
-        Ok(())
+        write_json(&self.config_path(), config)
     }
 
     /// Reads the run's configuration: `run.json` (refused if of a newer version than
@@ -320,10 +317,7 @@ impl RunDir {
 
     /// Writes `report.json` atomically.
     pub fn save_report(&self, report: &RunReport) -> Result<()> {
-        let path = self.report_path();
-        let json = serde_json::to_vec_pretty(report).map_err(|e| io_err(&path, e))?;
-        write_atomic(&path, &json)?;
-        Ok(())
+        write_json(&self.report_path(), report)
     }
 
     /// Reads `report.json`.
@@ -331,6 +325,13 @@ impl RunDir {
         let path = self.report_path();
         serde_json::from_value(read_json(&path)?).map_err(|e| io_err(&path, e))
     }
+}
+
+/// Writes `value` as pretty JSON to `path` atomically.
+fn write_json(path: &Path, value: &impl serde::Serialize) -> Result<()> {
+    let json = serde_json::to_vec_pretty(value).map_err(|e| io_err(path, e))?;
+    write_atomic(path, &json)?;
+    Ok(())
 }
 
 fn read_json(path: &Path) -> Result<serde_json::Value> {

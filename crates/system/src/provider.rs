@@ -139,6 +139,21 @@ pub fn task_from_points(
     Ok(Task::new(constraints))
 }
 
+/// What a provider saw in one frame, for run logs and overlays (pixels of the rendered image).
+/// The oracle fills only `tracked` (every point `true`); image-based providers fill the rest.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Annotations {
+    /// Candidate keypoints detected in the frame.
+    pub candidates_px: Vec<[f64; 2]>,
+    /// Candidate segments detected in the frame (endpoint pairs).
+    pub candidate_segments_px: Vec<[[f64; 2]; 2]>,
+    /// Per point of the provider's output (in [`truth_points`] order): whether the point was
+    /// followed or re-found in this frame (`false`: lost, the point is a prediction).
+    pub tracked: Vec<bool>,
+    /// Whether the constraint's instance was (re-)selected by ranking in this frame.
+    pub reranked: bool,
+}
+
 /// Pixel noise and frame dropouts applied to the oracle.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Faults {

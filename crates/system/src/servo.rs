@@ -11,7 +11,9 @@
 //! (a sine) this is the same bound read as an angle: `|sin| < 0.069`, about 4 degrees.
 
 use crate::error::{Error, Result};
-use crate::provider::{Faults, Provider, ProviderKind, task_from_points, truth_points};
+use crate::provider::{
+    Annotations, Faults, Provider, ProviderKind, task_from_points, truth_points,
+};
 use geotask_geometry::{ImageSize, Task};
 use geotask_kinova::{SimArm, SimArmConfig};
 use geotask_sim::raster::RgbFrame;
@@ -176,6 +178,8 @@ pub struct StepView<'a> {
     pub truth: &'a FrameTruth,
     /// The provider's points (pixels), if any.
     pub points_px: Option<&'a [[f64; 2]]>,
+    /// What the provider saw (candidates, tracked state).
+    pub annotations: &'a Annotations,
     /// The step's record.
     pub record: &'a StepRecord,
 }
@@ -373,6 +377,10 @@ pub fn run_trial(
         // The step drives the run's events (the occlusion variation's occluder).
         let (frame, truth) = scene.render_step(arm.q(), u32::try_from(step).unwrap_or(u32::MAX))?;
         let points = provider.points(&specs, &frame, &truth, size, config.faults, &mut rng)?;
+        let annotations = Annotations {
+            tracked: vec![points.is_some(); points.as_ref().map_or(0, Vec::len)],
+            ..Annotations::default()
+        };
         // Success is judged on the ground truth, not on what the provider believes.
         let truth_task = truth_points(&specs, &truth, size)?
             .map(|p| task_from_points(&specs, &p, size))
@@ -433,6 +441,7 @@ pub fn run_trial(
             frame: &frame,
             truth: &truth,
             points_px: points.as_deref(),
+            annotations: &annotations,
             record: &record,
         })?;
         steps = step + 1;

@@ -29,8 +29,12 @@ pub struct KltParams {
     pub max_iterations: usize,
     /// Stop iterating when the update is shorter than this (default 0.01 px, > 0).
     pub epsilon_px: f32,
-    /// Smallest accepted eigenvalue of the normal matrix divided by the window area, with
-    /// intensities in `[0, 1]` and gradients per pixel (default 1e-4, >= 0).
+    /// Smallest accepted eigenvalue of the normal matrix divided by the window area, **in
+    /// OpenCV's scale** (`calcOpticalFlowPyrLK`'s `minEigThreshold`, default 1e-4, >= 0): the
+    /// gradients are OpenCV's unnormalised Scharr derivatives of 8-bit intensities and the
+    /// sums are divided by 2^20, i.e. [`OPENCV_EIGEN_SCALE`] times the eigenvalue of
+    /// `[0, 1]` intensities with per-pixel gradients. A window failing it on a coarse level
+    /// skips that level (the displacement carries over); only level 0 loses the point.
     pub min_eigenvalue: f32,
     /// Largest accepted forward-backward distance in pixels (default 1.0, > 0); `None`
     /// skips the backward pass.
@@ -39,6 +43,11 @@ pub struct KltParams {
     /// levels (default 24, > 0).
     pub max_mean_residual: f32,
 }
+
+/// OpenCV's minimum-eigenvalue scale relative to ours (see [`KltParams::min_eigenvalue`]):
+/// its Scharr derivatives are `32 * 255` times a per-pixel gradient of `[0, 1]` intensities
+/// and its sums are scaled by `2^-20`, so `(32 * 255)^2 / 2^20 = 65025 / 1024`.
+pub const OPENCV_EIGEN_SCALE: f32 = 65025.0 / 1024.0;
 
 impl Default for KltParams {
     fn default() -> Self {
@@ -438,9 +447,13 @@ impl KltTracker {
             let (g11, g22, g12) = (gx, gy, gxy);
             let det = g11 * g22 - g12 * g12;
             let min_eig = (g11 + g22 - ((g11 - g22) * (g11 - g22) + 4.0 * g12 * g12).sqrt()) / 2.0;
-            let eig = min_eig / n as f32;
+            let eig = min_eig / n as f32 * OPENCV_EIGEN_SCALE;
             if eig.is_nan() || eig < self.params.min_eigenvalue || det.is_nan() || det <= 0.0 {
-                return Solve::Lost(TrackStatus::LowTexture);
+                if lvl == 0 {
+                    return Solve::Lost(TrackStatus::LowTexture);
+                }
+                // As OpenCV: a coarse level without texture is skipped, not fatal.
+                continue;
             }
             let mut v = [d[0] * s, d[1] * s];
             for _ in 0..self.params.max_iterations {
@@ -698,6 +711,41 @@ mod tests {
             tr.track(&a, &small, &pts),
             Err(Error::SizeMismatch { .. })
         ));
+    }
+
+    /// A quarter-contrast field: texture OpenCV's default threshold accepts.
+    fn faint(tx: f32, ty: f32) -> GrayImage {
+        let mut img = field(320, 240, tx, ty, 0.0);
+        for p in img.pixels_mut() {
+            p.0[0] = (128.0 + (f32::from(p.0[0]) - 128.0) * 0.25).round() as u8;
+        }
+        img
+    }
+
+    #[test]
+    fn faint_texture_is_kept_as_opencv_keeps_it() {
+        // The eigenvalue test is on OpenCV's scale: low-contrast corners that
+        // calcOpticalFlowPyrLK keeps under a pure 3-pixel shift are tracked, not LowTexture.
+        let tr = KltTracker::new(KltParams::default()).unwrap();
+        let a = tr.pyramid(&faint(0.0, 0.0)).unwrap();
+        let b = tr.pyramid(&faint(3.0, 0.0)).unwrap();
+        let out = tr.track(&a, &b, &grid()).unwrap();
+        for (p, t) in grid().iter().zip(&out) {
+            assert!(t.is_tracked(), "{p:?} {t:?}");
+            assert!((t.x - p[0] - 3.0).hypot(t.y - p[1]) < 0.3, "{p:?} {t:?}");
+        }
+        // The threshold read on our own [0, 1] scale (the old behaviour) drops them.
+        let strict = KltTracker::new(KltParams {
+            min_eigenvalue: 1e-4 * OPENCV_EIGEN_SCALE,
+            ..Default::default()
+        })
+        .unwrap();
+        let out = strict.track(&a, &b, &grid()).unwrap();
+        let low = out
+            .iter()
+            .filter(|t| t.status == TrackStatus::LowTexture)
+            .count();
+        assert!(low > grid().len() / 2, "{low}");
     }
 
     #[test]

@@ -28,8 +28,8 @@ pub const MAX_MATCH_SHIFT: f64 = MatchGate::VIDEO.max_shift;
 /// Version of the frame-to-frame matching, part of the features cache's name: a cache
 /// written by an earlier matching is rebuilt (2: spatially gated keypoint matching; 3: KLT
 /// flow of every keypoint and segment endpoint into the next frame; 4: BRIEF rows of
-/// segment endpoints for the ORB-graph).
-pub const MATCHING_VERSION: u32 = 4;
+/// segment endpoints for the ORB-graph; 5: KLT's eigenvalue test on OpenCV's scale).
+pub const MATCHING_VERSION: u32 = 5;
 /// Largest midpoint displacement of a segment match between consecutive frames (normalised;
 /// [`MatchGate::VIDEO`]).
 pub const MAX_MATCH_MIDPOINT: f64 = MatchGate::VIDEO.max_midpoint;

@@ -43,9 +43,20 @@ pub struct Args {
     #[arg(long, value_delimiter = ',')]
     pub joints: Option<Vec<usize>>,
     /// Width of the rendered camera image in pixels (the 640x480 camera scaled; errors are
-    /// normalised, so success does not depend on it, but detail and speed do).
-    #[arg(long, default_value_t = 320)]
-    pub image_width: u32,
+    /// normalised, so success does not depend on it, but detail and speed do). Default 320,
+    /// and 640 with `--features learned` (the width its runs' demos were recorded at).
+    #[arg(long)]
+    pub image_width: Option<u32>,
+    /// Trained runs for `--features learned`, one per servoed constraint (a PP run and an LL
+    /// run for hammering); constraints without a run are not servoed.
+    #[arg(long, num_args = 1..)]
+    pub model: Vec<PathBuf>,
+    /// Rank every frame instead of tracking between rankings (Table 7.5's "w/o LSTT").
+    #[arg(long)]
+    pub no_lstt: bool,
+    /// With the tracker: re-rank every this many frames.
+    #[arg(long, default_value_t = geotask_system::lstt::LsttParams::default().rerank_period_frames)]
+    pub rerank_every: usize,
     /// Write the control curves of the first trial (Fig. 7.7) to this PNG.
     #[arg(long)]
     pub plot: Option<PathBuf>,
@@ -62,7 +73,13 @@ pub fn config(args: &Args) -> anyhow::Result<ServoConfig> {
     config.variation = args.variation;
     config.faults = Faults::new(args.noise_px, args.drop_rate)?;
     config.max_steps = args.max_steps;
-    config.image_width_px = args.image_width;
+    config.image_width_px = args.image_width.unwrap_or(match args.features {
+        ProviderKind::Learned => 640,
+        _ => config.image_width_px,
+    });
+    config.models.clone_from(&args.model);
+    config.lstt.enabled = !args.no_lstt;
+    config.lstt.rerank_period_frames = args.rerank_every;
     if let Some(j) = &args.joints {
         if j.contains(&0) {
             anyhow::bail!("--joints are numbered from 1 (joint 1 is the base)");

@@ -44,6 +44,32 @@ pub enum Error {
         /// The part name.
         part: String,
     },
+    /// A trained run could not be loaded or used.
+    #[error("run {path}: {source}")]
+    Run {
+        /// The run directory.
+        path: std::path::PathBuf,
+        /// What failed.
+        #[source]
+        source: geotask_trainers::Error,
+    },
+    /// A trained run does not fit the task or its own feature settings.
+    #[error("run {path}: {reason}")]
+    RunSettings {
+        /// The run directory.
+        path: std::path::PathBuf,
+        /// What does not fit.
+        reason: String,
+    },
+    /// The task function failed on a frame.
+    #[error("ranking with run {path}: {source}")]
+    Rank {
+        /// The run directory.
+        path: std::path::PathBuf,
+        /// What failed.
+        #[source]
+        source: geotask_taskfn::Error,
+    },
     /// Drawing or saving a plot failed.
     #[error("plot {path}: {reason}")]
     Plot {

@@ -22,7 +22,9 @@
 //! ```
 
 mod error;
+pub mod learned;
 pub mod log;
+pub mod lstt;
 pub mod plot;
 pub mod provider;
 pub mod servo;

@@ -1,9 +1,12 @@
 //! Feature providers of the closed loop: where the image points of the task's constraints come
 //! from each frame (DECISIONS §4, §27; issue "uvs"): the simulator's ground truth (`oracle`), the
 //! oracle's first frame followed by the KLT tracker (`tracked-oracle`, the thesis's
-//! hand-tracking baseline), or the oracle plus the true Jacobian (`calibrated-ibvs`).
+//! hand-tracking baseline), the oracle plus the true Jacobian (`calibrated-ibvs`), or trained
+//! task functions with the long/short-term tracker (`learned`, [`crate::lstt`]).
 
 use crate::error::{Error, Result};
+use crate::learned::LearnedModels;
+use crate::lstt::{LearnedTracker, LsttParams};
 use geotask_features::{KltParams, KltTracker, rgb_to_gray};
 use geotask_geometry::{Constraint, ImageSize, Point, Task};
 use geotask_sim::raster::RgbFrame;
@@ -26,6 +29,10 @@ pub enum ProviderKind {
     /// Oracle points with the calibrated IBVS reference controller (true Jacobian).
     #[cfg_attr(feature = "clap", value(name = "calibrated-ibvs"))]
     CalibratedIbvs,
+    /// Trained task functions (one run per servoed constraint) ranking the live frame's
+    /// candidates, with the long/short-term tracker ([`crate::lstt`]).
+    #[cfg_attr(feature = "clap", value(name = "learned"))]
+    Learned,
 }
 
 impl ProviderKind {
@@ -35,6 +42,7 @@ impl ProviderKind {
             Self::Oracle => "oracle",
             Self::TrackedOracle => "tracked-oracle",
             Self::CalibratedIbvs => "calibrated-ibvs",
+            Self::Learned => "learned",
         }
     }
 }
@@ -205,21 +213,47 @@ pub enum Provider {
         /// Whether tracking has failed for good.
         lost: bool,
     },
+    /// Trained task functions with the long/short-term tracker.
+    Learned(Box<LearnedTracker>),
+}
+
+/// What a provider gives for one frame.
+pub struct ProvidedPoints {
+    /// The constraint points (pixels), or `None` when the features are lost.
+    pub points_px: Option<Vec<[f64; 2]>>,
+    /// What the provider saw.
+    pub annotations: Annotations,
 }
 
 impl Provider {
-    /// A provider of the given kind (calibrated IBVS uses the oracle's points).
-    pub fn new(kind: ProviderKind) -> Self {
-        match kind {
+    /// A provider of the given kind (calibrated IBVS uses the oracle's points; the learned
+    /// provider needs its loaded runs).
+    pub fn new(
+        kind: ProviderKind,
+        models: Option<&LearnedModels>,
+        lstt: &LsttParams,
+        width_px: u32,
+    ) -> Result<Self> {
+        Ok(match kind {
             ProviderKind::Oracle | ProviderKind::CalibratedIbvs => Self::Oracle,
             ProviderKind::TrackedOracle => Self::Tracked {
                 tracker: None,
                 lost: false,
             },
-        }
+            ProviderKind::Learned => {
+                let models = models.ok_or(Error::InvalidParam {
+                    field: "models",
+                    reason: "the learned provider needs trained runs (--model RUN)".into(),
+                })?;
+                Self::Learned(Box::new(LearnedTracker::new(lstt.clone(), models, width_px)?))
+            }
+        })
     }
 
-    /// The constraint points (pixels) of this frame, or `None` when the features are lost.
+    /// The constraint points (pixels) of this frame, in [`truth_points`] order over `specs`
+    /// (for the learned provider: the constraints its runs cover), or `None` when the
+    /// features are lost. A dropped frame never reaches the provider's state.
+    #[allow(clippy::too_many_arguments)]
     pub fn points(
         &mut self,
         specs: &[ConstraintSpec],
@@ -227,11 +261,19 @@ impl Provider {
         truth: &FrameTruth,
         size: ImageSize,
         faults: Faults,
+        models: Option<&LearnedModels>,
         rng: &mut impl Rng,
-    ) -> Result<Option<Vec<[f64; 2]>>> {
+    ) -> Result<ProvidedPoints> {
         // Draw the fault randomness every frame so the sequence does not depend on outcomes.
         let dropped = rng.random::<f64>() < faults.drop_rate;
         let noise: Vec<[f64; 2]> = (0..16).map(|_| [normal(rng), normal(rng)]).collect();
+        if dropped {
+            return Ok(ProvidedPoints {
+                points_px: None,
+                annotations: Annotations::default(),
+            });
+        }
+        let mut annotations = Annotations::default();
         let raw = match self {
             Self::Oracle => truth_points(specs, truth, size)?,
             Self::Tracked { tracker, lost } => {
@@ -268,19 +310,32 @@ impl Provider {
                     }
                 }
             }
-        };
-        Ok(match raw {
-            Some(mut points) if !dropped => {
-                if faults.noise_px > 0.0 {
-                    let sigma = faults.noise_px * f64::from(size.width()) / 640.0;
-                    for (p, n) in points.iter_mut().zip(noise.iter().cycle()) {
-                        p[0] += sigma * n[0];
-                        p[1] += sigma * n[1];
-                    }
-                }
-                Some(points)
+            Self::Learned(tracker) => {
+                let models = models.ok_or(Error::InvalidParam {
+                    field: "models",
+                    reason: "the learned provider needs trained runs".into(),
+                })?;
+                let out = tracker.step(models, frame)?;
+                annotations = out.annotations;
+                out.points_px
             }
-            _ => None,
+        };
+        if !matches!(self, Self::Learned(_)) {
+            annotations.tracked = vec![raw.is_some(); raw.as_ref().map_or(0, Vec::len)];
+        }
+        let points_px = raw.map(|mut points| {
+            if faults.noise_px > 0.0 {
+                let sigma = faults.noise_px * f64::from(size.width()) / 640.0;
+                for (p, n) in points.iter_mut().zip(noise.iter().cycle()) {
+                    p[0] += sigma * n[0];
+                    p[1] += sigma * n[1];
+                }
+            }
+            points
+        });
+        Ok(ProvidedPoints {
+            points_px,
+            annotations,
         })
     }
 }

@@ -11,6 +11,8 @@
 //! (a sine) this is the same bound read as an angle: `|sin| < 0.069`, about 4 degrees.
 
 use crate::error::{Error, Result};
+use crate::learned::LearnedModels;
+use crate::lstt::LsttParams;
 use crate::provider::{
     Annotations, Faults, Provider, ProviderKind, task_from_points, truth_points,
 };
@@ -59,8 +61,16 @@ pub struct ServoConfig {
     /// trials 1-2 cm from the 3D goal (docs/UVS.md).
     pub uvs: UvsParams,
     /// Camera image size for the servo run (default 320x240: the loop renders every step;
-    /// the error is in normalised coordinates, so the bound does not depend on it).
+    /// the error is in normalised coordinates, so the bound does not depend on it). The
+    /// learned provider detects on this image: give it the width its runs were trained on
+    /// (the simulator's demos are 640 wide).
     pub image_width_px: u32,
+    /// Trained runs of the learned provider, one per servoed constraint (default none).
+    #[serde(default)]
+    pub models: Vec<std::path::PathBuf>,
+    /// The learned provider's tracker (default [`LsttParams::default`]).
+    #[serde(default)]
+    pub lstt: LsttParams,
 }
 
 impl ServoConfig {
@@ -79,6 +89,8 @@ impl ServoConfig {
             max_steps: 450,
             uvs: UvsParams::new(Vec::new()),
             image_width_px: 320,
+            models: Vec::new(),
+            lstt: LsttParams::default(),
         }
     }
 
@@ -104,6 +116,17 @@ impl ServoConfig {
         }
         Faults::new(self.faults.noise_px, self.faults.drop_rate)?;
         self.uvs_for(3).validate(7)?;
+        self.lstt.validate()?;
+        if (self.provider == ProviderKind::Learned) == self.models.is_empty() {
+            return Err(Error::InvalidParam {
+                field: "models",
+                reason: if self.models.is_empty() {
+                    "the learned provider needs at least one trained run".into()
+                } else {
+                    format!("trained runs are only used by the learned provider, not {}", self.provider.as_str())
+                },
+            });
+        }
         Ok(())
     }
 
@@ -191,9 +214,16 @@ pub fn run(
     mut progress: impl FnMut(usize),
 ) -> Result<ServoReport> {
     config.validate()?;
+    let models = match config.provider {
+        ProviderKind::Learned => {
+            let scene = geotask_sim::task::TaskScene::new(config.task, Default::default(), 0)?;
+            Some(LearnedModels::load(&config.models, &scene.constraints)?)
+        }
+        _ => None,
+    };
     let mut trials = Vec::with_capacity(config.trials);
     for t in 0..config.trials {
-        trials.push(run_trial(config, t, &mut observe)?);
+        trials.push(run_trial(config, t, models.as_ref(), &mut observe)?);
         progress(t + 1);
     }
     let ok: Vec<f64> = trials
@@ -249,8 +279,22 @@ struct Trial {
     size: ImageSize,
 }
 
+/// The task's constraints `servoed`, in order.
+fn servoed_specs(all: &[ConstraintSpec], servoed: &[usize]) -> Result<Vec<ConstraintSpec>> {
+    servoed
+        .iter()
+        .map(|&i| {
+            all.get(i).cloned().ok_or(Error::InvalidParam {
+                field: "constraints",
+                reason: format!("constraint {i} of a task with {}", all.len()),
+            })
+        })
+        .collect()
+}
+
 /// Builds a trial: world, grasp offset, and a reachable start pose with every part visible.
-fn setup_trial(config: &ServoConfig, trial: usize) -> Result<Trial> {
+/// Builds a trial servoing the task's constraints `servoed` (indices in the task's order).
+fn setup_trial(config: &ServoConfig, trial: usize, servoed: &[usize]) -> Result<Trial> {
     let seed = config
         .seed
         .wrapping_mul(1_000_003)
@@ -279,7 +323,7 @@ fn setup_trial(config: &ServoConfig, trial: usize) -> Result<Trial> {
         small_rotation(&mut rng, 5f64.to_radians()),
     );
     let mut scene = RobotScene::new(wc, grasp)?;
-    let specs = scene.world.task.constraints.clone();
+    let specs = servoed_specs(&scene.world.task.constraints, servoed)?;
     let (chain, effector_from_tool) = {
         let rig = scene.world.robot().ok_or(Error::InvalidParam {
             field: "robot",
@@ -349,21 +393,36 @@ fn arm_limits(arm: &SimArm) -> Result<ArmLimits> {
 }
 
 /// Runs one trial.
+///
+/// The servoed constraints are the task's, or with `models` the ones its runs cover. When
+/// they leave out a constraint that fixes the tool's orientation (PL or LL), success is the
+/// position part of the 3D condition and the image bound of the servoed constraints.
 pub fn run_trial(
     config: &ServoConfig,
     trial: usize,
+    models: Option<&LearnedModels>,
     observe: &mut impl FnMut(&StepView<'_>) -> Result<()>,
 ) -> Result<TrialResult> {
+    let all = geotask_sim::task::TaskScene::new(config.task, Default::default(), 0)?.constraints;
+    let servoed: Vec<usize> = match models {
+        Some(m) => m.covered(),
+        None => (0..all.len()).collect(),
+    };
+    let position_only = all
+        .iter()
+        .enumerate()
+        .any(|(i, s)| !servoed.contains(&i) && s.kind() != geotask_geometry::ConstraintKind::PointToPoint);
     let Trial {
         mut scene,
         mut arm,
         specs,
         size,
         uvs,
-    } = setup_trial(config, trial)?;
+    } = setup_trial(config, trial, &servoed)?;
+    let max_position_error_m = scene.world.task.success.max_position_error_m;
     let limits = arm_limits(&arm)?;
     let mut controller = UvsController::new(uvs.clone(), limits)?;
-    let mut provider = Provider::new(config.provider);
+    let mut provider = Provider::new(config.provider, models, &config.lstt, size.width())?;
     let mut rng =
         ChaCha8Rng::seed_from_u64(config.seed ^ (trial as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
     let (lo, hi) = (arm.chain().lower_limits(), arm.chain().upper_limits());
@@ -376,17 +435,20 @@ pub fn run_trial(
     for step in 0..config.max_steps {
         // The step drives the run's events (the occlusion variation's occluder).
         let (frame, truth) = scene.render_step(arm.q(), u32::try_from(step).unwrap_or(u32::MAX))?;
-        let points = provider.points(&specs, &frame, &truth, size, config.faults, &mut rng)?;
-        let annotations = Annotations {
-            tracked: vec![points.is_some(); points.as_ref().map_or(0, Vec::len)],
-            ..Annotations::default()
-        };
+        let provided =
+            provider.points(&specs, &frame, &truth, size, config.faults, models, &mut rng)?;
+        let (points, annotations) = (provided.points_px, provided.annotations);
         // Success is judged on the ground truth, not on what the provider believes.
         let truth_task = truth_points(&specs, &truth, size)?
             .map(|p| task_from_points(&specs, &p, size))
             .transpose()?;
         let truth_px = truth_task.as_ref().map(image_errors_px).transpose()?;
-        if truth.success
+        let solved_3d = if position_only {
+            truth.position_error_m <= max_position_error_m
+        } else {
+            truth.success
+        };
+        if solved_3d
             && truth_px
                 .as_ref()
                 .is_some_and(|e| e.iter().all(|&x| x < SUCCESS_PX_AT_580))

@@ -1,0 +1,222 @@
+//! The learned task functions of the closed loop (thesis 7.2; docs/UVS.md "The learned
+//! provider"): one trained run per servoed constraint, the live frame's candidates detected
+//! exactly as the run's training detected them, and each instance's image points.
+//!
+//! A run is refused when its saved feature settings are not the ones its network was trained
+//! on (the hash recorded in the model's config), when its constraint type matches no
+//! constraint of the task left to cover, or when two runs would cover the same constraint.
+
+use std::path::{Path, PathBuf};
+
+use geotask_features::{Descriptor, FeatureExtractor, FrameFeatures, to_gray};
+use geotask_geometry::ConstraintKind;
+use geotask_sim::raster::RgbFrame;
+use geotask_sim::task::ConstraintSpec;
+use geotask_taskfn::{DeviceChoice, FrameInput, Ranking, TaskFunction};
+use geotask_trainers::cache::{FeatureSettings, frame_input, select_features};
+use geotask_trainers::run::RunDir;
+
+use crate::error::{Error, Result};
+
+/// One trained run, ready to rank live frames.
+pub struct LearnedConstraint {
+    /// The run directory it was loaded from.
+    pub run: PathBuf,
+    /// Index of the task constraint it covers (in the task's constraint order).
+    pub constraint: usize,
+    /// The constraint type.
+    pub kind: ConstraintKind,
+    /// The run's candidate settings (what training detected).
+    pub settings: FeatureSettings,
+    /// The trained task function (fused inference path).
+    pub function: TaskFunction,
+    extractor: FeatureExtractor,
+}
+
+/// The runs of a task, in the task's constraint order.
+pub struct LearnedModels {
+    /// One entry per covered constraint, ascending by `constraint`.
+    pub constraints: Vec<LearnedConstraint>,
+}
+
+/// A frame's candidates for one run: the selected features and the network's input.
+pub struct Detection {
+    /// The candidates, in the order the instances index them.
+    pub features: FrameFeatures,
+    /// The task function's input.
+    pub input: FrameInput,
+}
+
+/// One image point of an instance, with what re-finds it: the BRIEF descriptor of the
+/// keypoint or segment endpoint it came from.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct InstancePoint {
+    /// Pixel position.
+    pub px: [f64; 2],
+    /// Its descriptor, when the detector gave one.
+    pub descriptor: Option<Descriptor>,
+}
+
+impl LearnedConstraint {
+    /// Loads a run and checks that its features are the ones its network was trained on.
+    pub fn load(run: &Path, constraint: usize) -> Result<Self> {
+        let dir = RunDir::new(run);
+        let config = dir.load_config().map_err(|source| Error::Run {
+            path: run.to_path_buf(),
+            source,
+        })?;
+        let hash = config.features.hash().map_err(|source| Error::Run {
+            path: run.to_path_buf(),
+            source,
+        })?;
+        if hash != config.model.feature_settings || config.features.encoder != config.model.encoder
+        {
+            return Err(Error::RunSettings {
+                path: run.to_path_buf(),
+                reason: format!(
+                    "run.json's feature settings (hash {hash:016x}, encoder {:?}) are not the \
+                     ones the network was trained on (hash {:016x}, encoder {:?})",
+                    config.features.encoder,
+                    config.model.feature_settings,
+                    config.model.encoder
+                ),
+            });
+        }
+        let function = dir
+            .load_function(DeviceChoice::Ndarray)
+            .map_err(|source| Error::Run {
+                path: run.to_path_buf(),
+                source,
+            })?;
+        let extractor =
+            FeatureExtractor::new(config.features.orb.clone(), config.features.lines.clone())?;
+        Ok(Self {
+            run: run.to_path_buf(),
+            constraint,
+            kind: config.model.constraint,
+            settings: config.features,
+            function,
+            extractor,
+        })
+    }
+
+    /// Detects the frame's candidates exactly as training did: grey conversion of the RGB
+    /// frame, ORB + segments + patches, the run's keypoint selection and caps.
+    pub fn detect(&self, frame: &RgbFrame) -> Result<Detection> {
+        let gray = to_gray(&image::DynamicImage::ImageRgb8(frame.to_image()))?;
+        let all = self.extractor.extract(&gray)?;
+        let features = select_features(&all, &self.settings);
+        let input = frame_input(&features, &self.settings).map_err(|source| Error::Run {
+            path: self.run.clone(),
+            source,
+        })?;
+        Ok(Detection { features, input })
+    }
+
+    /// Ranks a detection's instances, best first.
+    pub fn rank(&self, detection: &Detection) -> Result<Ranking> {
+        self.function
+            .rank(&detection.input)
+            .map_err(|source| Error::Rank {
+                path: self.run.clone(),
+                source,
+            })
+    }
+}
+
+/// The image points of instance `pair` of `kind` in [`crate::provider::truth_points`]
+/// order within the constraint (PP: two points; PL: point, line ends; LL: four line ends).
+pub fn instance_points(
+    kind: ConstraintKind,
+    pair: [u16; 2],
+    features: &FrameFeatures,
+) -> Result<Vec<InstancePoint>> {
+    let key = |i: u16| -> Result<InstancePoint> {
+        let k = features
+            .keypoints
+            .get(usize::from(i))
+            .ok_or(Error::InvalidParam {
+                field: "instance",
+                reason: format!("keypoint {i} of {}", features.keypoints.len()),
+            })?;
+        Ok(InstancePoint {
+            px: [f64::from(k.keypoint.x), f64::from(k.keypoint.y)],
+            descriptor: Some(k.descriptor),
+        })
+    };
+    let seg = |i: u16| -> Result<[InstancePoint; 2]> {
+        let s = features
+            .segments
+            .get(usize::from(i))
+            .ok_or(Error::InvalidParam {
+                field: "instance",
+                reason: format!("segment {i} of {}", features.segments.len()),
+            })?;
+        let d = s.descriptors;
+        Ok([
+            InstancePoint {
+                px: [f64::from(s.segment.x0), f64::from(s.segment.y0)],
+                descriptor: d.map(|d| d[0]),
+            },
+            InstancePoint {
+                px: [f64::from(s.segment.x1), f64::from(s.segment.y1)],
+                descriptor: d.map(|d| d[1]),
+            },
+        ])
+    };
+    Ok(match kind {
+        ConstraintKind::PointToPoint => vec![key(pair[0])?, key(pair[1])?],
+        ConstraintKind::PointToLine => {
+            let [a, b] = seg(pair[1])?;
+            vec![key(pair[0])?, a, b]
+        }
+        ConstraintKind::LineToLine => {
+            let [a, b] = seg(pair[0])?;
+            let [c, d] = seg(pair[1])?;
+            vec![a, b, c, d]
+        }
+    })
+}
+
+impl LearnedModels {
+    /// Loads one run per path and assigns each to the first constraint of the task with its
+    /// type not yet covered (so `--model PP_RUN LL_RUN` on hammering covers both).
+    pub fn load(runs: &[PathBuf], specs: &[ConstraintSpec]) -> Result<Self> {
+        if runs.is_empty() {
+            return Err(Error::InvalidParam {
+                field: "models",
+                reason: "the learned provider needs at least one trained run (--model RUN)"
+                    .into(),
+            });
+        }
+        let mut covered = vec![false; specs.len()];
+        let mut constraints = Vec::with_capacity(runs.len());
+        for run in runs {
+            let mut learned = LearnedConstraint::load(run, 0)?;
+            let slot = specs
+                .iter()
+                .enumerate()
+                .position(|(i, s)| !covered[i] && s.kind() == learned.kind)
+                .ok_or_else(|| Error::RunSettings {
+                    path: run.clone(),
+                    reason: format!(
+                        "a {:?} run, but the task has no {:?} constraint left to cover \
+                         (its constraints: {:?})",
+                        learned.kind,
+                        learned.kind,
+                        specs.iter().map(ConstraintSpec::kind).collect::<Vec<_>>()
+                    ),
+                })?;
+            covered[slot] = true;
+            learned.constraint = slot;
+            constraints.push(learned);
+        }
+        constraints.sort_by_key(|c| c.constraint);
+        Ok(Self { constraints })
+    }
+
+    /// The covered constraints' indices, ascending.
+    pub fn covered(&self) -> Vec<usize> {
+        self.constraints.iter().map(|c| c.constraint).collect()
+    }
+}

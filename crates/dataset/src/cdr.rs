@@ -202,6 +202,19 @@ impl<'a> CdrReader<'a> {
         (0..n).map(|_| self.f64()).collect()
     }
 
+    /// Reads a `string[]` sequence.
+    pub fn string_sequence(&mut self) -> CdrResult<Vec<String>> {
+        let n = self.u32()? as usize;
+        // Every string takes at least its 4-byte length: bound the allocation by that.
+        if n > self.body.len().saturating_sub(self.pos) / 4 + 1 {
+            return Err(self.err(format!(
+                "string[] sequence of {n} elements runs past the end of the message ({} bytes)",
+                self.body.len() + HEADER_LEN
+            )));
+        }
+        (0..n).map(|_| self.string()).collect()
+    }
+
     /// Reads a fixed `float64[N]` array.
     pub fn f64_array<const N: usize>(&mut self) -> CdrResult<[f64; N]> {
         let mut out = [0.0; N];
@@ -299,6 +312,14 @@ impl CdrWriter {
         }
     }
 
+    /// Writes a `string[]` sequence (the same length guarantee as [`string`](Self::string)).
+    pub fn string_sequence(&mut self, items: &[String]) {
+        self.u32(u32::try_from(items.len()).unwrap_or(u32::MAX));
+        for s in items {
+            self.string(s);
+        }
+    }
+
     /// Writes a fixed `float64[N]` array.
     pub fn f64_array(&mut self, data: &[f64]) {
         for &v in data {
@@ -362,6 +383,7 @@ mod tests {
         w.byte_sequence(&[1, 2, 3]);
         w.f64_sequence(&[0.5, -0.25]);
         w.string("");
+        w.string_sequence(&["joint_1".into(), String::new(), "j".into()]);
         let bytes = w.finish();
         let mut r = CdrReader::new(&bytes).unwrap();
         assert_eq!(r.string().unwrap(), "rgb8");
@@ -369,6 +391,8 @@ mod tests {
         assert_eq!(r.byte_sequence().unwrap(), &[1, 2, 3]);
         assert_eq!(r.f64_sequence().unwrap(), vec![0.5, -0.25]);
         assert_eq!(r.string().unwrap(), "");
+        assert_eq!(r.string_sequence().unwrap(), vec!["joint_1", "", "j"]);
+        assert_eq!(r.remaining(), 0);
     }
 
     #[test]
@@ -386,5 +410,6 @@ mod tests {
         // A huge float sequence count.
         let bytes = [0, 1, 0, 0, 255, 255, 255, 255];
         assert!(CdrReader::new(&bytes).unwrap().f64_sequence().is_err());
+        assert!(CdrReader::new(&bytes).unwrap().string_sequence().is_err());
     }
 }

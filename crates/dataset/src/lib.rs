@@ -7,7 +7,10 @@
 //!   JPEG) is read and written too. Intrinsics are `sensor_msgs/msg/CameraInfo` on
 //!   [`CAMERA_INFO_TOPIC`]; metadata and per-frame ground truth are JSON messages with a
 //!   `jsonschema` schema on [`METADATA_TOPIC`] and [`GROUND_TRUTH_TOPIC`] (their content is the
-//!   producer's: this crate carries them as opaque JSON objects).
+//!   producer's: this crate carries them as opaque JSON objects). Robot logs add
+//!   `sensor_msgs/msg/JointState` ([`JointState`]) and JSON messages with a published schema
+//!   given as text ([`DemoWriter::write_json_with_schema_text`], e.g. Foxglove's image
+//!   annotations).
 //! - [`DemoWriter`] writes atomically, chunked and compressed, with summary and indexes.
 //! - [`DemoReader`] validates a file in one streaming pass and iterates frames of an image
 //!   topic in log-time order; [`Video`] opens a file or a folder alike.
@@ -45,6 +48,7 @@ pub mod cdr;
 mod error;
 pub mod folder;
 pub mod inspect;
+pub mod joint_state;
 pub mod msgs;
 pub mod reader;
 pub mod video;
@@ -56,6 +60,7 @@ pub use calibration::CameraCalibration;
 pub use error::{Error, Result};
 pub use folder::FolderVideo;
 pub use inspect::Inspection;
+pub use joint_state::JointState;
 pub use msgs::{CameraInfo, CompressedImage, Header, Image, PixelEncoding, Time};
 pub use reader::{DemoReader, Frame, Frames, ImageTopicInfo, ReadOptions, TimedJson, TopicInfo};
 pub use video::{Video, VideoOptions};

@@ -23,7 +23,7 @@ pub const CDR: &str = "cdr";
 const SEPARATOR: &str =
     "================================================================================";
 
-fn header_deps() -> String {
+pub(crate) fn header_deps() -> String {
     format!(
         "{SEPARATOR}\nMSG: std_msgs/Header\nbuiltin_interfaces/Time stamp\nstring frame_id\n\
          {SEPARATOR}\nMSG: builtin_interfaces/Time\nint32 sec\nuint32 nanosec\n"
@@ -95,13 +95,13 @@ pub struct Header {
 }
 
 impl Header {
-    fn encode(&self, w: &mut CdrWriter) {
+    pub(crate) fn encode(&self, w: &mut CdrWriter) {
         w.i32(self.stamp.sec);
         w.u32(self.stamp.nanosec);
         w.string(&self.frame_id);
     }
 
-    fn decode(r: &mut CdrReader<'_>) -> CdrResult<Self> {
+    pub(crate) fn decode(r: &mut CdrReader<'_>) -> CdrResult<Self> {
         let sec = r.i32()?;
         let nanosec = r.u32()?;
         let frame_id = r.string()?;
@@ -253,7 +253,7 @@ impl<'a> ImageView<'a> {
     }
 }
 
-fn fits_u32(len: usize, what: &str) -> CdrResult<()> {
+pub(crate) fn fits_u32(len: usize, what: &str) -> CdrResult<()> {
     if u32::try_from(len).is_err() {
         return Err(CdrError {
             offset: 0,

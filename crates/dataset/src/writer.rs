@@ -8,6 +8,7 @@ use std::path::{Path, PathBuf};
 use image::DynamicImage;
 use serde_json::Value;
 
+use crate::joint_state::{JOINT_STATE_SCHEMA, JointState, joint_state_schema_text};
 use crate::msgs::{
     self, CAMERA_INFO_SCHEMA, CDR, COMPRESSED_IMAGE_SCHEMA, CameraInfo, CompressedImage, Header,
     IMAGE_SCHEMA, Image, ImageView, PixelEncoding, ROS2MSG, Time,
@@ -389,6 +390,22 @@ impl DemoWriter {
         time_nanos: u64,
         value: &Value,
     ) -> Result<()> {
+        let schema_text = schema.to_string();
+        self.write_json_with_schema_text(topic, schema_name, &schema_text, time_nanos, value)
+    }
+
+    /// Writes a JSON object on any topic with a `jsonschema` schema given as text, stored
+    /// byte for byte (a published schema document, e.g. Foxglove's `foxglove.ImageAnnotations`,
+    /// which viewers recognise by `schema_name`). The schema is registered by the first message
+    /// on the topic; later messages on the topic reuse it.
+    pub fn write_json_with_schema_text(
+        &mut self,
+        topic: &str,
+        schema_name: &str,
+        schema_text: &str,
+        time_nanos: u64,
+        value: &Value,
+    ) -> Result<()> {
         if !value.is_object() {
             return Err(Error::InvalidMessage {
                 path: self.path.clone(),
@@ -396,10 +413,26 @@ impl DemoWriter {
                 detail: "a JSON message must be an object".into(),
             });
         }
-        let schema_text = schema.to_string();
         self.channel(topic, schema_name, JSONSCHEMA, schema_text.as_bytes(), JSON)?;
         let bytes = value.to_string();
         self.write_message(topic, time_nanos, bytes.as_bytes())
+    }
+
+    /// Writes a `sensor_msgs/msg/JointState` on `topic` (ROS drivers use `/joint_states`). The
+    /// header stamp is set from `time_nanos`; the frame id is left as given (joint states
+    /// usually have none).
+    pub fn write_joint_state(
+        &mut self,
+        topic: &str,
+        time_nanos: u64,
+        state: &JointState,
+    ) -> Result<()> {
+        let mut state = state.clone();
+        state.header.stamp = self.header(time_nanos, topic)?.stamp;
+        let bytes = state.encode().map_err(|e| self.cdr_error(topic, e))?;
+        let schema = joint_state_schema_text();
+        self.channel(topic, JOINT_STATE_SCHEMA, ROS2MSG, schema.as_bytes(), CDR)?;
+        self.write_message(topic, time_nanos, &bytes)
     }
 
     /// Writes camera intrinsics on [`CAMERA_INFO_TOPIC`]. The header stamp and frame id are
@@ -631,5 +664,62 @@ mod tests {
         let o = WriterOptions::default().with_zstd_level(1).unwrap();
         assert_eq!(o.zstd_level(), 1);
         assert!(WriterOptions::default().with_zstd_level(20).is_err());
+    }
+
+    #[test]
+    fn joint_states_and_verbatim_json_schemas_read_back() {
+        let dir = std::env::temp_dir().join(format!("geotask-writer-js-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("log.mcap");
+        // Keys out of alphabetical order and odd spacing: stored as given.
+        let schema = "{\"title\": \"x.Y\",  \"type\": \"object\"}";
+        let state = JointState {
+            name: vec!["joint_1".into(), "joint_2".into()],
+            position: vec![0.5, -0.25],
+            velocity: vec![0.1, 0.0],
+            ..JointState::default()
+        };
+        let mut w = DemoWriter::create(&path, WriterOptions::default()).unwrap();
+        w.write_joint_state("/joint_states", 1_500_000_000, &state)
+            .unwrap();
+        w.write_json_with_schema_text("/a", "x.Y", schema, 7, &serde_json::json!({"v": 1}))
+            .unwrap();
+        assert!(
+            w.write_json_with_schema_text("/a", "x.Y", schema, 8, &serde_json::json!([1]))
+                .is_err()
+        );
+        w.finish().unwrap();
+        let bytes = std::fs::read(&path).unwrap();
+        let mut seen = 0;
+        for m in mcap::MessageStream::new(&bytes).unwrap() {
+            let m = m.unwrap();
+            let s = m.channel.schema.as_ref().unwrap();
+            match m.channel.topic.as_str() {
+                "/joint_states" => {
+                    assert_eq!(s.name, JOINT_STATE_SCHEMA);
+                    assert_eq!(s.encoding, ROS2MSG);
+                    assert_eq!(m.channel.message_encoding, CDR);
+                    let got = JointState::decode(&m.data).unwrap();
+                    assert_eq!(
+                        got.header.stamp,
+                        Time {
+                            sec: 1,
+                            nanosec: 500_000_000
+                        }
+                    );
+                    assert_eq!(got.position, state.position);
+                    assert_eq!(got.name, state.name);
+                }
+                "/a" => {
+                    assert_eq!(s.encoding, JSONSCHEMA);
+                    assert_eq!(&s.data[..], schema.as_bytes());
+                    assert_eq!(m.log_time, 7);
+                }
+                other => panic!("unexpected topic {other}"),
+            }
+            seen += 1;
+        }
+        assert_eq!(seen, 2);
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -49,7 +49,11 @@ pub struct Args {
     /// Write the control curves of the first trial (Fig. 7.7) to this PNG.
     #[arg(long)]
     pub plot: Option<PathBuf>,
-    /// Write the run (frames with the constraint drawn, telemetry) to this MCAP file.
+    /// Write the run to this MCAP file, for Foxglove (docs/UVS.md): the raw camera frames
+    /// (`/camera/image_raw`, `sensor_msgs/msg/Image`) with `/camera/camera_info`, the
+    /// features and constraint as `foxglove.ImageAnnotations` (`/camera/annotations`), the
+    /// arm as `sensor_msgs/msg/JointState` (`/joint_states`), and the error, command and
+    /// condition number per step as flat JSON (`/servo/telemetry`).
     #[arg(long)]
     pub log: Option<PathBuf>,
 }
@@ -76,17 +80,9 @@ pub fn config(args: &Args) -> anyhow::Result<ServoConfig> {
 /// Runs the trials and reports.
 pub fn run_cmd(args: Args) -> anyhow::Result<Report> {
     let config = config(&args)?;
-    let kinds: Vec<_> = {
-        let scene = geotask_sim::task::TaskScene::new(config.task, Default::default(), 0)?;
-        scene
-            .constraints
-            .iter()
-            .map(geotask_sim::task::ConstraintSpec::kind)
-            .collect()
-    };
     let mut log = match &args.log {
         Some(path) => Some(
-            RunLog::create(path, kinds, &json!({ "servo": &config }))
+            RunLog::create(path, &config)
                 .with_context(|| format!("creating {}", path.display()))?,
         ),
         None => None,

@@ -4,8 +4,9 @@
 //! one `geotask_features::plot` ships, so no system font is needed). The value ranges drawn
 //! are also returned by [`write_curves`], for the caption printed beside the plot.
 //!
-//! [`draw_constraint`] draws a frame's constraint for the MCAP log, with the workspace's
-//! drawing primitives (`geotask_features::overlay`).
+//! [`draw_constraint`] burns a frame's constraint into its pixels, with the workspace's
+//! drawing primitives (`geotask_features::overlay`), for PNG overlays; the MCAP run log keeps
+//! the raw frame and carries the constraint as Foxglove annotations instead ([`crate::log`]).
 
 use crate::error::{Error, Result};
 use crate::servo::StepRecord;
@@ -226,7 +227,7 @@ pub fn write_curves(records: &[StepRecord], path: &Path) -> Result<[PanelRange; 
 }
 
 /// Draws the constraint of a frame onto it: each PP as a line between its points with the
-/// tool point circled, each line of PL/LL in its own colour (for the MCAP log and overlays).
+/// tool point circled, each line of PL/LL in its own colour (for PNG overlays).
 pub fn draw_constraint(
     img: &mut RgbImage,
     points_px: &[[f64; 2]],

@@ -82,6 +82,21 @@ impl ServoConfig {
         }
     }
 
+    /// The camera of the run: the task's camera scaled to [`image_width_px`](Self::image_width_px)
+    /// (principal point in the pixel-centre convention, no distortion), as every trial renders.
+    pub fn intrinsics(&self) -> Result<geotask_sim::camera::Intrinsics> {
+        let k = WorldConfig::new(self.task).intrinsics;
+        let scale = f64::from(self.image_width_px) / f64::from(k.width);
+        Ok(geotask_sim::camera::Intrinsics::new(
+            self.image_width_px,
+            (f64::from(k.height) * scale).round() as u32,
+            k.fx * scale,
+            k.fy * scale,
+            (k.cx + 0.5) * scale - 0.5,
+            (k.cy + 0.5) * scale - 0.5,
+        )?)
+    }
+
     /// Checks the settings.
     pub fn validate(&self) -> Result<()> {
         if self.trials == 0 {
@@ -259,16 +274,7 @@ fn setup_trial(config: &ServoConfig, trial: usize) -> Result<Trial> {
     let mut wc = WorldConfig::new(config.task);
     wc.seed = seed;
     wc.variation = config.variation;
-    let scale = f64::from(config.image_width_px) / f64::from(wc.intrinsics.width);
-    let k = wc.intrinsics;
-    wc.intrinsics = geotask_sim::camera::Intrinsics::new(
-        config.image_width_px,
-        (f64::from(k.height) * scale).round() as u32,
-        k.fx * scale,
-        k.fy * scale,
-        (k.cx + 0.5) * scale - 0.5,
-        (k.cy + 0.5) * scale - 0.5,
-    )?;
+    wc.intrinsics = config.intrinsics()?;
     let size = ImageSize::new(wc.intrinsics.width, wc.intrinsics.height)?;
     let grasp = Isometry3::from_parts(
         Translation3::new(

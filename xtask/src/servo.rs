@@ -51,6 +51,10 @@ pub struct Args {
     /// run for hammering); constraints without a run are not servoed.
     #[arg(long, num_args = 1..)]
     pub model: Vec<PathBuf>,
+    /// Servo only these of the task's constraints (1-based, comma-separated; default all, or
+    /// with `--features learned` those its runs cover).
+    #[arg(long, value_delimiter = ',')]
+    pub constraints: Option<Vec<usize>>,
     /// Rank every frame instead of tracking between rankings (Table 7.5's "w/o LSTT").
     #[arg(long)]
     pub no_lstt: bool,
@@ -83,6 +87,12 @@ pub fn config(args: &Args) -> anyhow::Result<ServoConfig> {
     });
     config.models.clone_from(&args.model);
     config.lstt.enabled = !args.no_lstt;
+    if let Some(c) = &args.constraints {
+        if c.contains(&0) {
+            anyhow::bail!("--constraints are numbered from 1");
+        }
+        config.constraints = c.iter().map(|c| c - 1).collect();
+    }
     config.lstt.rerank_period_frames = args.rerank_every;
     if let Some(j) = &args.joints {
         if j.contains(&0) {
@@ -145,14 +155,16 @@ pub fn run_cmd(args: Args) -> anyhow::Result<Report> {
     for (i, t) in report.trials.iter().enumerate() {
         writeln!(
             human,
-            "  trial {i:2}: {} in {:3} steps, image {:6.1} px, position {:.4} m, angle {:.3} rad, max speed {:.3} rad/s, {} re-estimations",
+            "  trial {i:2}: {} in {:3} steps, image {:6.1} px, position {:.4} m, angle {:.3} rad, max speed {:.3} rad/s, {} re-estimations, features {:.0}% of steps, correct {:.0}%",
             if t.success { "success" } else { "FAIL   " },
             t.steps,
             t.final_image_error_px,
             t.final_position_error_m,
             t.final_angle_error_rad,
             t.max_joint_speed,
-            t.reestimations
+            t.reestimations,
+            100.0 * t.features_share,
+            100.0 * t.correct_share
         )?;
     }
     if let Some(path) = &args.plot {
@@ -182,6 +194,8 @@ pub fn run_cmd(args: Args) -> anyhow::Result<Report> {
                 "max_joint_speed": t.max_joint_speed,
                 "reestimations": t.reestimations,
                 "limit_violated": t.limit_violated,
+                "features_share": t.features_share,
+                "correct_share": t.correct_share,
             })
         })
         .collect();

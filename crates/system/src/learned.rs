@@ -178,6 +178,41 @@ pub fn instance_points(
     })
 }
 
+/// The candidate indices of instance `pair`'s nodes, with a frame's candidates numbered
+/// keypoints first (`0..keypoints`), then segment endpoints (`keypoints + 2 s + e`), in the
+/// order of [`instance_points`].
+pub fn instance_nodes(kind: ConstraintKind, pair: [u16; 2], keypoints: usize) -> Vec<usize> {
+    let (a, b) = (usize::from(pair[0]), usize::from(pair[1]));
+    let end = |s: usize, e: usize| keypoints + 2 * s + e;
+    match kind {
+        ConstraintKind::PointToPoint => vec![a, b],
+        ConstraintKind::PointToLine => vec![a, end(b, 0), end(b, 1)],
+        ConstraintKind::LineToLine => vec![end(a, 0), end(a, 1), end(b, 0), end(b, 1)],
+    }
+}
+
+/// Every candidate point of a detection, numbered as in [`instance_nodes`].
+pub fn candidate_points(features: &FrameFeatures) -> Vec<InstancePoint> {
+    let keypoints = features.keypoints.iter().map(|k| InstancePoint {
+        px: [f64::from(k.keypoint.x), f64::from(k.keypoint.y)],
+        descriptor: Some(k.descriptor),
+    });
+    let ends = features.segments.iter().flat_map(|s| {
+        let (d, g) = (s.descriptors, s.segment);
+        [
+            InstancePoint {
+                px: [f64::from(g.x0), f64::from(g.y0)],
+                descriptor: d.map(|d| d[0]),
+            },
+            InstancePoint {
+                px: [f64::from(g.x1), f64::from(g.y1)],
+                descriptor: d.map(|d| d[1]),
+            },
+        ]
+    });
+    keypoints.chain(ends).collect()
+}
+
 impl LearnedModels {
     /// Loads one run per path and assigns each to the first constraint of the task with its
     /// type not yet covered (so `--model PP_RUN LL_RUN` on hammering covers both).

@@ -23,6 +23,26 @@
 //! the top-1 instance is used, ordered to agree with the previous selection (nearest first,
 //! the sign rule of the constraint errors).
 //!
+//! **The motion probe.** Trained on human videos, the task function ranks a robot frame's
+//! instances less well (Table 5.1's robot column): the gripper and the arm add candidates the
+//! human videos never had, and a pair of static points on the target can rank first. Before
+//! the first selection the arm therefore moves each controlled joint out and back
+//! (`probe_steps_per_joint` steps at `probe_speed_rad_per_sec`, a fraction of a second), while
+//! every candidate of the first frame is followed by KLT. With the camera fixed, a candidate
+//! that moved is on what the arm holds (or on the arm), one that did not is on the scene; a
+//! constraint's instance must have its tool nodes moving and its target nodes static (PP: one
+//! of each; PL: the point moving, the line static; LL: one line moving, the other static).
+//! The best-ranked instance that qualifies is selected, tool first — which is also the order
+//! the constraint's error is defined in. This uses no camera or robot model: only that the
+//! camera does not move with the arm (eye-to-hand, the thesis's setup).
+//!
+//! **Support.** A tool point's own KLT window mixes the tool with the background behind it,
+//! and as the tool nears its target the background's texture can hold the window back. The
+//! probe's moving candidates within `support_radius_px` of a tool point are followed too;
+//! their median displacement predicts the tool point, and a track that leaves the prediction
+//! by more than `support_drift_px` (or is lost) takes the prediction. A static point that is
+//! lost keeps its last position, which stays right while the tool hides it.
+//!
 //! **Point order.** The first selection takes the instance's own order; every later one is
 //! ordered to agree with the points it replaces. The sign of each error row is therefore
 //! constant over a trial, and the exploratory Jacobian absorbs whichever sign it is.
@@ -33,7 +53,9 @@ use geotask_sim::raster::RgbFrame;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
-use crate::learned::{Detection, InstancePoint, LearnedModels, instance_points};
+use crate::learned::{
+    Detection, InstancePoint, LearnedModels, candidate_points, instance_nodes, instance_points,
+};
 use crate::provider::Annotations;
 
 /// Settings of the learned provider and its tracker. Pixel distances are given for a
@@ -63,6 +85,24 @@ pub struct LsttParams {
     /// The short-term tracker (default [`KltParams::default`]: OpenCV's 21x21 window, 3
     /// levels, forward-backward 1 px).
     pub klt: KltParams,
+    /// Identify what the arm holds before the first selection (default true; module docs,
+    /// "The motion probe").
+    pub probe: bool,
+    /// Steps each controlled joint moves out, then back, during the probe (default 2).
+    pub probe_steps_per_joint: usize,
+    /// Joint speed of the probe (default 0.6 rad/s: 0.04 rad out and back per joint at
+    /// 30 Hz, the controller's own exploration step).
+    pub probe_speed_rad_per_sec: f64,
+    /// A candidate that moved at least this far during the probe moves with the arm
+    /// (default 2 px).
+    pub probe_moving_px: f64,
+    /// A candidate that moved at most this far is static (default 0.75 px: KLT's noise).
+    pub probe_static_px: f64,
+    /// Moving candidates within this distance of a tool point support it (default 80 px).
+    pub support_radius_px: f64,
+    /// A tool point whose own track leaves its support's prediction by more than this has
+    /// drifted and takes the prediction (default 3 px).
+    pub support_drift_px: f64,
 }
 
 impl Default for LsttParams {
@@ -76,6 +116,13 @@ impl Default for LsttParams {
             refind_max_hamming: 64,
             reselect_after_frames: 45,
             klt: KltParams::default(),
+            probe: true,
+            probe_steps_per_joint: 2,
+            probe_speed_rad_per_sec: 0.6,
+            probe_moving_px: 2.0,
+            probe_static_px: 0.75,
+            support_radius_px: 80.0,
+            support_drift_px: 3.0,
         }
     }
 }
@@ -90,10 +137,24 @@ impl LsttParams {
         for (field, v) in [
             ("anchor_gate_px", self.anchor_gate_px),
             ("refind_radius_px", self.refind_radius_px),
+            ("probe_speed_rad_per_sec", self.probe_speed_rad_per_sec),
+            ("probe_moving_px", self.probe_moving_px),
+            ("probe_static_px", self.probe_static_px),
+            ("support_radius_px", self.support_radius_px),
+            ("support_drift_px", self.support_drift_px),
         ] {
             if !(v.is_finite() && v > 0.0) {
                 return bad(field, format!("{v} must be finite and > 0"));
             }
+        }
+        if self.probe_static_px >= self.probe_moving_px {
+            return bad(
+                "probe_static_px",
+                format!("{} must be below probe_moving_px", self.probe_static_px),
+            );
+        }
+        if self.probe && self.probe_steps_per_joint == 0 {
+            return bad("probe_steps_per_joint", "must be at least 1".into());
         }
         if self.anchor_top_n == 0 {
             return bad("anchor_top_n", "must be at least 1".into());
@@ -113,6 +174,9 @@ struct Followed {
     descriptor: Option<Descriptor>,
     /// Consecutive frames without a track or re-find (0 = good this frame).
     lost_frames: usize,
+    /// Its role, when the motion probe decided it: `Some(true)` on what the arm holds,
+    /// `Some(false)` on the static scene.
+    tool: Option<bool>,
 }
 
 impl Followed {
@@ -121,7 +185,33 @@ impl Followed {
             px: p.px,
             descriptor: p.descriptor,
             lost_frames: 0,
+            tool: None,
         }
+    }
+
+    /// Whether the point can be handed to the controller: followed this frame, or a static
+    /// scene point, whose last position stays right while something hides it.
+    fn usable(&self) -> bool {
+        self.lost_frames == 0 || self.tool == Some(false)
+    }
+
+    /// A new detection of the same point keeps its role.
+    fn replaced_by(&self, p: InstancePoint) -> Self {
+        Self {
+            tool: self.tool,
+            ..Self::new(p)
+        }
+    }
+}
+
+/// Median of a non-empty slice (sorted copy).
+fn median(values: &mut [f64]) -> f64 {
+    values.sort_by(f64::total_cmp);
+    let n = values.len();
+    if n % 2 == 1 {
+        values[n / 2]
+    } else {
+        0.5 * (values[n / 2 - 1] + values[n / 2])
     }
 }
 
@@ -135,6 +225,21 @@ pub struct LearnedTracker {
     /// Per covered constraint (the models' order): the selected points, once selected.
     selections: Vec<Option<Vec<Followed>>>,
     since_rank: usize,
+    probe: Vec<ProbeDetection>,
+    /// Candidates that moved with the arm during the probe, near a tool point: their
+    /// common motion predicts the tool points (module docs, "Support").
+    support: Vec<[f64; 2]>,
+}
+
+/// One detection followed through the motion probe.
+struct ProbeDetection {
+    hash: u64,
+    detection: Detection,
+    /// Every candidate's current position (KLT-carried), numbered as `instance_nodes`.
+    now: Vec<InstancePoint>,
+    start: Vec<[f64; 2]>,
+    /// Largest displacement from the start so far; `None` once the track is lost.
+    moved_px: Vec<Option<f64>>,
 }
 
 /// What the tracker reports for a frame.
@@ -200,11 +305,146 @@ impl LearnedTracker {
             previous: None,
             selections: vec![None; models.constraints.len()],
             since_rank: 0,
+            probe: Vec::new(),
+            support: Vec::new(),
         })
+    }
+
+    /// One frame of the motion probe (the arm moving each controlled joint out and back):
+    /// the first frame's candidates are detected, then every one is followed by KLT.
+    pub fn probe(&mut self, models: &LearnedModels, frame: &RgbFrame) -> Result<Annotations> {
+        let gray = to_gray(&image::DynamicImage::ImageRgb8(frame.to_image()))?;
+        let pyramid = self.klt.pyramid(&gray)?;
+        let mut annotations = Annotations::default();
+        match &self.previous {
+            Some(previous) if !self.probe.is_empty() => {
+                for pd in &mut self.probe {
+                    let alive: Vec<usize> =
+                        (0..pd.now.len()).filter(|&i| pd.moved_px[i].is_some()).collect();
+                    let starts: Vec<[f32; 2]> = alive
+                        .iter()
+                        .map(|&i| [pd.now[i].px[0] as f32, pd.now[i].px[1] as f32])
+                        .collect();
+                    let tracks = self.klt.track(previous, &pyramid, &starts)?;
+                    for (&i, t) in alive.iter().zip(&tracks) {
+                        if t.is_tracked() {
+                            let px = [f64::from(t.x), f64::from(t.y)];
+                            pd.now[i].px = px;
+                            let d = dist(px, pd.start[i]);
+                            pd.moved_px[i] = pd.moved_px[i].map(|m| m.max(d));
+                        } else {
+                            pd.moved_px[i] = None;
+                        }
+                    }
+                }
+            }
+            _ => {
+                self.probe.clear();
+                for model in &models.constraints {
+                    let hash = model.function.config().feature_settings;
+                    if self.probe.iter().any(|p| p.hash == hash) {
+                        continue;
+                    }
+                    let detection = model.detect(frame)?;
+                    let now = candidate_points(&detection.features);
+                    self.probe.push(ProbeDetection {
+                        hash,
+                        start: now.iter().map(|p| p.px).collect(),
+                        moved_px: vec![Some(0.0); now.len()],
+                        now,
+                        detection,
+                    });
+                }
+            }
+        }
+        if let Some(pd) = self.probe.first() {
+            annotations.candidates_px = pd.now.iter().map(|p| p.px).collect();
+        }
+        self.previous = Some(pyramid);
+        Ok(annotations)
+    }
+
+    /// Ends the probe: each constraint takes the best-ranked instance of the probe's first
+    /// frame whose tool nodes moved with the arm and whose target nodes stayed still, at the
+    /// nodes' tracked positions, tool first; the top-1 when no instance qualifies.
+    fn finish_probe(&mut self, models: &LearnedModels) -> Result<()> {
+        let probe = std::mem::take(&mut self.probe);
+        let (moving, still) = (
+            self.scale * self.params.probe_moving_px,
+            self.scale * self.params.probe_static_px,
+        );
+        for (c, model) in models.constraints.iter().enumerate() {
+            let hash = model.function.config().feature_settings;
+            let Some(pd) = probe.iter().find(|p| p.hash == hash) else {
+                continue;
+            };
+            let ranking = model.rank(&pd.detection)?;
+            let keypoints = pd.detection.features.keypoints.len();
+            let tool_slots = match model.kind {
+                ConstraintKind::LineToLine => 2,
+                _ => 1,
+            };
+            let mut chosen = None;
+            'instances: for inst in &ranking.instances {
+                let nodes = instance_nodes(model.kind, inst.pair, keypoints);
+                for order in orderings(model.kind) {
+                    let ok = order.iter().enumerate().all(|(slot, &i)| {
+                        match pd.moved_px.get(nodes[i]).copied().flatten() {
+                            Some(m) if slot < tool_slots => m >= moving,
+                            Some(m) => m <= still,
+                            None => false,
+                        }
+                    });
+                    if ok {
+                        if std::env::var("GT_DEBUG").is_ok() {
+                            let mv = pd.moved_px.iter().filter(|m| m.is_some_and(|m| m >= moving)).count();
+                            let st = pd.moved_px.iter().filter(|m| m.is_some_and(|m| m <= still)).count();
+                            let rank = ranking.instances.iter().position(|x| x.pair == inst.pair);
+                            eprintln!("probe: {} candidates, {mv} moving, {st} static; chosen rank {rank:?} b {} (top b {}) points {:?}", pd.now.len(), inst.b, ranking.instances[0].b, order.iter().map(|&i| pd.now[nodes[i]].px).collect::<Vec<_>>());
+                        }
+                        chosen = Some(order.iter().map(|&i| pd.now[nodes[i]]).collect::<Vec<_>>());
+                        break 'instances;
+                    }
+                }
+            }
+            let selection: Vec<Followed> = match chosen {
+                Some(points) => points
+                    .into_iter()
+                    .enumerate()
+                    .map(|(slot, p)| Followed {
+                        tool: Some(slot < tool_slots),
+                        ..Followed::new(p)
+                    })
+                    .collect(),
+                None => match ranking.instances.first() {
+                    Some(top) => instance_nodes(model.kind, top.pair, keypoints)
+                        .into_iter()
+                        .map(|n| Followed::new(pd.now[n]))
+                        .collect(),
+                    None => continue,
+                },
+            };
+            let radius = self.scale * self.params.support_radius_px;
+            let radius = if std::env::var("GT_NOSUPPORT").is_ok() { 0.0 } else { radius };
+            for tool in selection.iter().filter(|p| p.tool == Some(true)) {
+                for (i, p) in pd.now.iter().enumerate() {
+                    let moved = pd.moved_px[i].is_some_and(|m| m >= moving);
+                    if moved && dist(p.px, tool.px) <= radius && !self.support.contains(&p.px) {
+                        self.support.push(p.px);
+                    }
+                }
+            }
+            self.selections[c] = Some(selection);
+        }
+        self.since_rank = 0;
+        Ok(())
     }
 
     /// Processes one camera frame.
     pub fn step(&mut self, models: &LearnedModels, frame: &RgbFrame) -> Result<TrackerOutput> {
+        if !self.probe.is_empty() {
+            self.finish_probe(models)?;
+        }
         let gray = to_gray(&image::DynamicImage::ImageRgb8(frame.to_image()))?;
         let pyramid = self.klt.pyramid(&gray)?;
         if self.params.enabled {
@@ -267,7 +507,7 @@ impl LearnedTracker {
                 Some(s) => {
                     for p in s {
                         annotations.tracked.push(p.lost_frames == 0);
-                        all_good &= p.lost_frames == 0;
+                        all_good &= p.usable();
                         points.push(p.px);
                     }
                 }
@@ -285,25 +525,61 @@ impl LearnedTracker {
         let Some(previous) = &self.previous else {
             return Ok(());
         };
-        let starts: Vec<[f32; 2]> = self
+        let mut starts: Vec<[f32; 2]> = self
             .selections
             .iter()
             .flatten()
             .flatten()
             .map(|p| [p.px[0] as f32, p.px[1] as f32])
             .collect();
+        let selected = starts.len();
+        starts.extend(self.support.iter().map(|p| [p[0] as f32, p[1] as f32]));
         if starts.is_empty() {
             return Ok(());
         }
         let tracks = self.klt.track(previous, pyramid, &starts)?;
-        let mut it = tracks.iter();
+        let (own, support) = tracks.split_at(selected);
+        // The support's motion this frame: (position before, displacement) of each tracked one.
+        let moves: Vec<([f64; 2], [f64; 2])> = self
+            .support
+            .iter()
+            .zip(support)
+            .filter(|(_, t)| t.is_tracked())
+            .map(|(p, t)| (*p, [f64::from(t.x) - p[0], f64::from(t.y) - p[1]]))
+            .collect();
+        self.support = moves.iter().map(|(p, d)| [p[0] + d[0], p[1] + d[1]]).collect();
+        let (radius, drift) = (
+            self.scale * self.params.support_radius_px,
+            self.scale * self.params.support_drift_px,
+        );
+        let mut it = own.iter();
         for p in self.selections.iter_mut().flatten().flatten() {
-            match it.next() {
-                Some(t) if t.is_tracked() => {
-                    p.px = [f64::from(t.x), f64::from(t.y)];
+            let t = it.next().filter(|t| t.is_tracked());
+            let tracked = t.map(|t| [f64::from(t.x), f64::from(t.y)]);
+            let near: Vec<[f64; 2]> = moves
+                .iter()
+                .filter(|(q, _)| dist(*q, p.px) <= radius)
+                .map(|(_, d)| *d)
+                .collect();
+            let predicted = (p.tool == Some(true) && near.len() >= 3).then(|| {
+                let mut dx: Vec<f64> = near.iter().map(|d| d[0]).collect();
+                let mut dy: Vec<f64> = near.iter().map(|d| d[1]).collect();
+                [p.px[0] + median(&mut dx), p.px[1] + median(&mut dy)]
+            });
+            match (tracked, predicted) {
+                (Some(own), Some(pred)) if dist(own, pred) > drift => {
+                    p.px = pred;
                     p.lost_frames = 0;
                 }
-                _ => p.lost_frames += 1,
+                (Some(own), _) => {
+                    p.px = own;
+                    p.lost_frames = 0;
+                }
+                (None, Some(pred)) => {
+                    p.px = pred;
+                    p.lost_frames = 0;
+                }
+                (None, None) => p.lost_frames += 1,
             }
         }
         Ok(())
@@ -345,12 +621,17 @@ impl LearnedTracker {
         for inst in ranking.instances.iter().take(self.params.anchor_top_n) {
             let pts = instance_points(kind, inst.pair, &detection.features)?;
             let (aligned, _) = align(kind, &pts, &current);
+            let alike = |n: &InstancePoint, o: &Followed| match (n.descriptor, o.descriptor) {
+                (Some(a), Some(b)) => a.hamming(&b) <= self.params.refind_max_hamming,
+                _ => true,
+            };
             if aligned
                 .iter()
                 .zip(&current)
-                .all(|(n, o)| dist(n.px, o.px) <= gate(o))
+                .all(|(n, o)| dist(n.px, o.px) <= gate(o) && alike(n, o))
             {
-                self.selections[c] = Some(aligned.into_iter().map(Followed::new).collect());
+                let next = aligned.into_iter().zip(&current).map(|(n, o)| o.replaced_by(n));
+                self.selections[c] = Some(next.collect());
                 return Ok(());
             }
         }
@@ -358,7 +639,10 @@ impl LearnedTracker {
         let mut next = current;
         for p in next.iter_mut().filter(|p| p.lost_frames > 0) {
             if let Some(found) = self.refind(p, detection) {
-                *p = found;
+                *p = Followed {
+                    tool: p.tool,
+                    ..found
+                };
             }
         }
         if next
@@ -377,26 +661,8 @@ impl LearnedTracker {
     fn refind(&self, p: &Followed, detection: &Detection) -> Option<Followed> {
         let want = p.descriptor?;
         let radius = self.scale * self.params.refind_radius_px;
-        let keypoints = detection.features.keypoints.iter().map(|k| InstancePoint {
-            px: [f64::from(k.keypoint.x), f64::from(k.keypoint.y)],
-            descriptor: Some(k.descriptor),
-        });
-        let ends = detection.features.segments.iter().flat_map(|s| {
-            let d = s.descriptors;
-            let g = s.segment;
-            [
-                InstancePoint {
-                    px: [f64::from(g.x0), f64::from(g.y0)],
-                    descriptor: d.map(|d| d[0]),
-                },
-                InstancePoint {
-                    px: [f64::from(g.x1), f64::from(g.y1)],
-                    descriptor: d.map(|d| d[1]),
-                },
-            ]
-        });
-        keypoints
-            .chain(ends)
+        candidate_points(&detection.features)
+            .into_iter()
             .filter(|c| dist(c.px, p.px) <= radius)
             .filter_map(|c| c.descriptor.map(|d| (want.hamming(&d), c)))
             .filter(|(h, _)| *h <= self.params.refind_max_hamming)

@@ -250,6 +250,23 @@ impl Provider {
         })
     }
 
+    /// Whether the provider wants the motion probe before servoing ([`crate::lstt`]).
+    pub fn wants_probe(&self, lstt: &LsttParams) -> bool {
+        matches!(self, Self::Learned(_)) && lstt.enabled && lstt.probe
+    }
+
+    /// One frame of the motion probe (learned provider only; others ignore it).
+    pub fn probe(
+        &mut self,
+        frame: &RgbFrame,
+        models: Option<&LearnedModels>,
+    ) -> Result<Annotations> {
+        match (self, models) {
+            (Self::Learned(tracker), Some(models)) => tracker.probe(models, frame),
+            _ => Ok(Annotations::default()),
+        }
+    }
+
     /// The constraint points (pixels) of this frame, in [`truth_points`] order over `specs`
     /// (for the learned provider: the constraints its runs cover), or `None` when the
     /// features are lost. A dropped frame never reaches the provider's state.

@@ -71,6 +71,10 @@ pub struct ServoConfig {
     /// The learned provider's tracker (default [`LsttParams::default`]).
     #[serde(default)]
     pub lstt: LsttParams,
+    /// Servo only these of the task's constraints (0-based, in the task's order; default
+    /// empty: all of them, or with the learned provider the ones its runs cover).
+    #[serde(default)]
+    pub constraints: Vec<usize>,
 }
 
 impl ServoConfig {
@@ -91,6 +95,7 @@ impl ServoConfig {
             image_width_px: 320,
             models: Vec::new(),
             lstt: LsttParams::default(),
+            constraints: Vec::new(),
         }
     }
 
@@ -193,6 +198,14 @@ pub struct TrialResult {
     pub limit_violated: bool,
     /// The controller's final mode.
     pub final_mode: Mode,
+    /// Share of the servo steps in which the provider gave every point (Table 7.5's
+    /// "frames tracked"; 1 for the oracle without dropouts).
+    #[serde(default)]
+    pub features_share: f64,
+    /// Share of those steps in which every point was correct by the simulator's rule for a
+    /// keypoint or segment (`sim::truth::Tolerances`: the selection the judge would accept).
+    #[serde(default)]
+    pub correct_share: f64,
 }
 
 /// A whole run.
@@ -412,6 +425,7 @@ pub fn run_trial(
     let all = geotask_sim::task::TaskScene::new(config.task, Default::default(), 0)?.constraints;
     let servoed: Vec<usize> = match models {
         Some(m) => m.covered(),
+        None if !config.constraints.is_empty() => config.constraints.clone(),
         None => (0..all.len()).collect(),
     };
     let position_only = all
@@ -438,12 +452,48 @@ pub fn run_trial(
     let mut last_truth = None;
     let mut steps = 0;
     let mut success = false;
-    for step in 0..config.max_steps {
+    let mut first_step = 0;
+    let (mut with_points, mut correct, mut servo_steps) = (0usize, 0usize, 0usize);
+    let tolerances = geotask_sim::truth::Tolerances::default();
+    if provider.wants_probe(&config.lstt) {
+        // The motion probe (crate::lstt): each controlled joint out and back, observed.
+        let n = arm.q().len();
+        let speed = config.lstt.probe_speed_rad_per_sec;
+        let mut moves = Vec::new();
+        for &j in &uvs.joints {
+            for sign in [1.0, -1.0] {
+                for _ in 0..config.lstt.probe_steps_per_joint {
+                    let mut qd = vec![0.0; n];
+                    qd[j] = sign * speed;
+                    moves.push(qd);
+                }
+            }
+        }
+        moves.push(vec![0.0; n]);
+        for qd in moves.iter().take(config.max_steps) {
+            let (frame, _truth) =
+                scene.render_step(arm.q(), u32::try_from(first_step).unwrap_or(u32::MAX))?;
+            provider.probe(&frame, models)?;
+            let report = arm.step(qd)?;
+            clamped |= report.clamped();
+            max_speed = qd.iter().fold(max_speed, |m, v| m.max(v.abs()));
+            first_step += 1;
+        }
+    }
+    for step in first_step..config.max_steps {
         // The step drives the run's events (the occlusion variation's occluder).
         let (frame, truth) = scene.render_step(arm.q(), u32::try_from(step).unwrap_or(u32::MAX))?;
         let provided =
             provider.points(&specs, &frame, &truth, size, config.faults, models, &mut rng)?;
         let (points, annotations) = (provided.points_px, provided.annotations);
+        servo_steps += 1;
+        if let Some(p) = &points {
+            with_points += 1;
+            correct += usize::from(points_correct(&specs, &servoed, &truth, p, &tolerances));
+        }
+        if std::env::var("GT_DEBUG").is_ok() && step % 5 == 0 {
+            eprintln!("trial {trial} step {step}: provider {:?} truth {:?}", points, truth_points(&specs, &truth, size)?);
+        }
         // Success is judged on the ground truth, not on what the provider believes.
         let truth_task = truth_points(&specs, &truth, size)?
             .map(|p| task_from_points(&specs, &p, size))
@@ -538,6 +588,39 @@ pub fn run_trial(
         arm_clamped: clamped,
         limit_violated: violated,
         final_mode: controller.mode(),
+        features_share: with_points as f64 / servo_steps.max(1) as f64,
+        correct_share: correct as f64 / with_points.max(1) as f64,
+    })
+}
+
+/// Whether every servoed constraint's points (pixels, [`truth_points`] order) are correct by
+/// the simulator's rule; `servoed[k]` is spec `k`'s index among the task's constraints.
+fn points_correct(
+    specs: &[ConstraintSpec],
+    servoed: &[usize],
+    truth: &FrameTruth,
+    points: &[[f64; 2]],
+    tol: &geotask_sim::truth::Tolerances,
+) -> bool {
+    let mut k = 0;
+    specs.iter().zip(servoed).all(|(spec, &index)| {
+        let p = |i: usize| points.get(k + i).copied().unwrap_or([f64::NAN; 2]);
+        let ok = match spec {
+            ConstraintSpec::PointToPoint { .. } => tol.point_pair_correct(truth, index, p(0), p(1)),
+            ConstraintSpec::PointToLine { tool, target } => {
+                tol.keypoint_correct(truth, tool, p(0)[0], p(0)[1])
+                    && tol.segment_correct(truth, target, p(1), p(2))
+            }
+            ConstraintSpec::LineToLine { .. } => {
+                tol.line_pair_correct(truth, index, [p(0), p(1)], [p(2), p(3)])
+            }
+        };
+        k += match spec {
+            ConstraintSpec::PointToPoint { .. } => 2,
+            ConstraintSpec::PointToLine { .. } => 3,
+            ConstraintSpec::LineToLine { .. } => 4,
+        };
+        ok
     })
 }
 

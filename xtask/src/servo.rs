@@ -7,7 +7,7 @@ use geotask_sim::world::Variation;
 use geotask_system::log::RunLog;
 use geotask_system::plot::write_curves;
 use geotask_system::provider::{Faults, ProviderKind};
-use geotask_system::servo::{ServoConfig, StepRecord, run};
+use geotask_system::servo::{ServoConfig, StartProtocol, StepRecord, run};
 use serde_json::json;
 use std::fmt::Write;
 use std::path::PathBuf;
@@ -39,9 +39,14 @@ pub struct Args {
     /// Control steps before a trial times out (30 Hz).
     #[arg(long, default_value_t = 450)]
     pub max_steps: usize,
-    /// Controlled joints, 1-based, comma-separated (default 1,2,4,6).
+    /// Controlled joints, 1-based, comma-separated (default: as many as the task has error
+    /// rows, in the order 2,4,6,1; insertion, screwdriver and plug-in-6dof: 1,2,3).
     #[arg(long, value_delimiter = ',')]
     pub joints: Option<Vec<usize>>,
+    /// How each trial's start is drawn: the goal displaced in the row space of the true image
+    /// Jacobian (the documented figures), or every controlled joint displaced at random.
+    #[arg(long, value_enum, default_value = "row-space")]
+    pub start: StartProtocol,
     /// Width of the rendered camera image in pixels (the 640x480 camera scaled; errors are
     /// normalised, so success does not depend on it, but detail and speed do).
     #[arg(long, default_value_t = 320)]
@@ -63,6 +68,7 @@ pub fn config(args: &Args) -> anyhow::Result<ServoConfig> {
     config.faults = Faults::new(args.noise_px, args.drop_rate)?;
     config.max_steps = args.max_steps;
     config.image_width_px = args.image_width;
+    config.start = args.start;
     if let Some(j) = &args.joints {
         if j.contains(&0) {
             anyhow::bail!("--joints are numbered from 1 (joint 1 is the base)");
@@ -120,9 +126,10 @@ pub fn run_cmd(args: Args) -> anyhow::Result<Report> {
     let mut human = String::new();
     writeln!(
         human,
-        "servo {} with {}: success {:.0}% of {} trials, median {} steps (successes)",
+        "servo {} with {}, {} start: success {:.0}% of {} trials, median {} steps (successes)",
         args.task,
         args.features.as_str(),
+        args.start.as_str(),
         100.0 * report.success_rate,
         report.trials.len(),
         report
@@ -173,7 +180,7 @@ pub fn run_cmd(args: Args) -> anyhow::Result<Report> {
         })
         .collect();
     Report::new(
-        &json!({ "success_rate": report.success_rate, "median_steps_success": report.median_steps_success, "trials": trials }),
+        &json!({ "start": args.start, "success_rate": report.success_rate, "median_steps_success": report.median_steps_success, "trials": trials }),
         human,
     )
 }

@@ -65,6 +65,13 @@ impl TaskName {
         Self::Screwdriver,
     ];
 
+    /// Whether the task has a robot: every task but folding, whose cloth flap is folded by
+    /// the demonstrator's hand about its hinge ([`Motion::Hinge`]; no robot videos, no
+    /// closed-loop trials).
+    pub fn has_robot(self) -> bool {
+        !matches!(self, Self::Folding)
+    }
+
     /// The command-line name.
     pub fn as_str(self) -> &'static str {
         match self {
@@ -954,6 +961,11 @@ mod tests {
                         TaskScene::hinge_pose(&s.world_from_target, goal_rad, 0.004)
                     }
                 };
+                assert_eq!(
+                    name.has_robot(),
+                    matches!(s.motion, Motion::Free { .. }),
+                    "{name}: a robot task is exactly a free-motion task"
+                );
                 assert!(
                     s.is_success(&goal, &s.world_from_target),
                     "{name} {v:?} at goal: {:?}",

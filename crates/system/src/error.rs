@@ -30,6 +30,12 @@ pub enum Error {
         /// What is wrong.
         reason: String,
     },
+    /// The task is demonstrated by a hand only: there is no robot to servo.
+    #[error("task {task} has no robot (human-only task)")]
+    NoRobot {
+        /// The task.
+        task: geotask_sim::task::TaskName,
+    },
     /// No start pose could be found for a trial.
     #[error("trial {trial}: no reachable, visible start pose after {attempts} attempts")]
     NoStartPose {

@@ -29,6 +29,48 @@ use serde::{Deserialize, Serialize};
 
 /// Joint order of the automatic joint choice (0-based): shoulder, elbow, wrist, base.
 pub const AUTO_JOINTS: [usize; 4] = [1, 3, 5, 0];
+/// The automatic joints (0-based) of insertion, screwdriver and plug-in-6dof: base, shoulder,
+/// upper-arm roll (joints 1, 2, 3). Joints 2, 4, 6 turn about parallel axes and move the tool
+/// in the arm's vertical plane, which nearly contains the camera (the base stands behind the
+/// target, facing it); PP and LL are both blind to a translation along the camera ray at
+/// fixed orientation, which those joints nearly make, so the image Jacobian's smallest
+/// singular value at the goal is small (insertion 0.06, plug-in-6dof 0.08). These tasks'
+/// errors are not zero at the 3D goal (an LL of vertical edges is not parallel under
+/// perspective: 14.7 px insertion, 12.6 px screwdriver), and their zero then lies 27 cm, 3 cm
+/// and 2 cm along the ray. With joints 1, 2, 3 the smallest singular value is 0.54-0.67 and
+/// the zero lies within 0.5 cm and 0.05 rad of the goal (docs/UVS.md, "Which joints").
+pub const OUT_OF_PLANE_JOINTS: [usize; 3] = [0, 1, 2];
+
+/// How a trial's start configuration is drawn (the goal is always the IK of the task's goal
+/// pose; only the controlled joints are displaced, so the goal stays reachable).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
+pub enum StartProtocol {
+    /// The goal displaced in the row space of the true image Jacobian at the goal (random,
+    /// at least 0.12 rad): no displacement the image cannot see (the default; the figures of
+    /// docs/UVS.md).
+    #[default]
+    #[cfg_attr(feature = "clap", value(name = "row-space"))]
+    RowSpace,
+    /// The thesis's random start (Table 7.4): every controlled joint displaced independently
+    /// (the same draw, uniform in +-0.45 rad, at least 0.12 rad in all), null-space part
+    /// included, and a start is also refused when a point of the tool's task parts is below
+    /// the table top (a tool through the table). With as many joints as rows the row space
+    /// is everything, and the two protocols differ only by that refusal.
+    #[cfg_attr(feature = "clap", value(name = "random-pose"))]
+    RandomPose,
+}
+
+impl StartProtocol {
+    /// The name on the command line and in files.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::RowSpace => "row-space",
+            Self::RandomPose => "random-pose",
+        }
+    }
+}
 /// Image-error success bound: 20 px at 580x580 (DECISIONS §25).
 pub const SUCCESS_PX_AT_580: f64 = 20.0;
 /// Pixels per normalised unit at 580x580 (half the side).
@@ -54,10 +96,14 @@ pub struct ServoConfig {
     /// Controller parameters (default [`UvsParams::new`]). An empty `uvs.joints` (the
     /// default) means: as many joints as the task has error rows, taken in the order
     /// shoulder, elbow, wrist, base (joints 2, 4, 6, 1; indices 1, 3, 5, 0), so the image
-    /// Jacobian is square. The thesis used four joints for hammering's three rows; with one
-    /// camera the extra joint's null-space motion is not observable in the image and left
-    /// trials 1-2 cm from the 3D goal (docs/UVS.md).
+    /// Jacobian is square; insertion, screwdriver and plug-in-6dof take
+    /// [`OUT_OF_PLANE_JOINTS`] instead. The thesis used four joints for hammering's three
+    /// rows; with one camera the extra joint's null-space motion is not observable in the
+    /// image and left trials 1-2 cm from the 3D goal (docs/UVS.md).
     pub uvs: UvsParams,
+    /// How the start configuration is drawn (default [`StartProtocol::RowSpace`]).
+    #[serde(default)]
+    pub start: StartProtocol,
     /// Camera image size for the servo run (default 320x240: the loop renders every step;
     /// the error is in normalised coordinates, so the bound does not depend on it).
     pub image_width_px: u32,
@@ -78,12 +124,16 @@ impl ServoConfig {
             },
             max_steps: 450,
             uvs: UvsParams::new(Vec::new()),
+            start: StartProtocol::RowSpace,
             image_width_px: 320,
         }
     }
 
     /// Checks the settings.
     pub fn validate(&self) -> Result<()> {
+        if !self.task.has_robot() {
+            return Err(Error::NoRobot { task: self.task });
+        }
         if self.trials == 0 {
             return Err(Error::InvalidParam {
                 field: "trials",
@@ -111,10 +161,18 @@ impl ServoConfig {
     pub fn uvs_for(&self, rows: usize) -> UvsParams {
         let mut p = self.uvs.clone();
         if p.joints.is_empty() {
-            p.joints = AUTO_JOINTS
+            let order: &[usize] = match self.task {
+                TaskName::Insertion | TaskName::Screwdriver | TaskName::PlugIn6Dof
+                    if rows == OUT_OF_PLANE_JOINTS.len() =>
+                {
+                    &OUT_OF_PLANE_JOINTS
+                }
+                _ => &AUTO_JOINTS,
+            };
+            p.joints = order
                 .iter()
                 .copied()
-                .take(rows.clamp(1, AUTO_JOINTS.len()))
+                .take(rows.clamp(1, order.len()))
                 .collect();
         }
         p
@@ -247,6 +305,8 @@ struct Trial {
     arm: SimArm,
     specs: Vec<ConstraintSpec>,
     size: ImageSize,
+    /// The goal configuration (IK of the task's goal pose).
+    q_goal: Vec<f64>,
 }
 
 /// Builds a trial: world, grasp offset, and a reachable start pose with every part visible.
@@ -301,11 +361,17 @@ fn setup_trial(config: &ServoConfig, trial: usize) -> Result<Trial> {
     // start pose displaced along the null space could never reach the 3D goal. The start is
     // therefore the goal displaced in the row space of the true image Jacobian at the goal:
     // a random, image-observable displacement. (The controller never sees this Jacobian.)
+    // `StartProtocol::RandomPose` skips the projection: the thesis's random start.
     let uvs = config.uvs_for(goal_task.dim());
     let joints = &uvs.joints;
-    let j_goal = true_jacobian(&scene.world, &goal_arm, &specs, &goal_task, joints, size)?;
-    let pinv = geotask_uvs::linalg::damped_pinv(&j_goal, 0.0)?;
-    let row_space = &pinv * &j_goal;
+    let row_space = match config.start {
+        StartProtocol::RowSpace => {
+            let j_goal = true_jacobian(&scene.world, &goal_arm, &specs, &goal_task, joints, size)?;
+            let pinv = geotask_uvs::linalg::damped_pinv(&j_goal, 0.0)?;
+            &pinv * &j_goal
+        }
+        StartProtocol::RandomPose => DMatrix::identity(joints.len(), joints.len()),
+    };
     let (lo, hi) = (chain.lower_limits(), chain.upper_limits());
     const ATTEMPTS: usize = 40;
     for _attempt in 0..ATTEMPTS {
@@ -320,6 +386,9 @@ fn setup_trial(config: &ServoConfig, trial: usize) -> Result<Trial> {
         }
         let mut arm = SimArm::new(chain.clone(), &q, SimArmConfig::default())?;
         arm.set_grasp(effector_from_tool)?;
+        if config.start == StartProtocol::RandomPose && !tool_above_table(&scene.world, arm.q())? {
+            continue;
+        }
         let (_frame, truth) = scene.render(arm.q())?;
         if truth_points(&specs, &truth, size)?.is_some() && !truth.success {
             return Ok(Trial {
@@ -328,6 +397,7 @@ fn setup_trial(config: &ServoConfig, trial: usize) -> Result<Trial> {
                 specs,
                 size,
                 uvs,
+                q_goal,
             });
         }
     }
@@ -335,6 +405,29 @@ fn setup_trial(config: &ServoConfig, trial: usize) -> Result<Trial> {
         trial,
         attempts: ATTEMPTS,
     })
+}
+
+/// Whether every point of the tool's task parts is above the table top (world z = 0) with
+/// the arm at `q`: a start below it would be a tool through the table, and the image (one
+/// camera looking down at the target) has a zero of the task error down the camera ray
+/// beyond the target, which such a start reaches (screwdriver: 0.63 m off, under the table).
+fn tool_above_table(world: &World, q: &[f64]) -> Result<bool> {
+    let world_from_tool = world.robot_tool_pose(q)?;
+    let task = &world.task;
+    let tool_points = task
+        .points
+        .iter()
+        .filter(|p| p.body == Body::Tool)
+        .flat_map(|p| p.points_m.iter().copied())
+        .chain(
+            task.edges
+                .iter()
+                .filter(|e| e.body == Body::Tool)
+                .flat_map(|e| e.segments_m.iter().flat_map(|s| s.iter().copied())),
+        );
+    Ok(tool_points
+        .map(|p| world_from_tool * Point3::from(p))
+        .all(|p| p.z >= 0.0))
 }
 
 fn arm_limits(arm: &SimArm) -> Result<ArmLimits> {
@@ -360,6 +453,7 @@ pub fn run_trial(
         specs,
         size,
         uvs,
+        ..
     } = setup_trial(config, trial)?;
     let limits = arm_limits(&arm)?;
     let mut controller = UvsController::new(uvs.clone(), limits)?;
@@ -630,6 +724,46 @@ mod tests {
         )
         .unwrap();
         assert!(report.trials[0].success, "{:?}", report.trials[0]);
+    }
+
+    #[test]
+    fn insertion_servos_to_its_3d_goal_on_the_out_of_plane_joints() {
+        let c = small(TaskName::Insertion, ProviderKind::Oracle);
+        assert_eq!(c.uvs_for(3).joints, OUT_OF_PLANE_JOINTS);
+        assert_eq!(
+            small(TaskName::Hammering, ProviderKind::Oracle).uvs_for(3).joints,
+            [1, 3, 5]
+        );
+        let report = run(&c, |_| Ok(()), |_| {}).unwrap();
+        assert!(report.trials[0].success, "{:?}", report.trials[0]);
+    }
+
+    #[test]
+    fn a_random_pose_start_moves_only_controlled_joints_and_keeps_the_tool_above_the_table() {
+        let mut c = small(TaskName::Screwdriver, ProviderKind::Oracle);
+        c.start = StartProtocol::RandomPose;
+        let t = setup_trial(&c, 0).unwrap();
+        let q = t.arm.q();
+        for (j, (a, b)) in q.iter().zip(&t.q_goal).enumerate() {
+            if !t.uvs.joints.contains(&j) {
+                assert_eq!(a, b, "joint {j} is not controlled");
+            }
+        }
+        assert!(q.iter().zip(&t.q_goal).any(|(a, b)| (a - b).abs() > 1e-3));
+        assert!(tool_above_table(&t.scene.world, q).unwrap());
+        // Configs written before the protocol existed read as the default.
+        let mut v = serde_json::to_value(&c).unwrap();
+        v.as_object_mut().unwrap().remove("start");
+        let back: ServoConfig = serde_json::from_value(v).unwrap();
+        assert_eq!(back.start, StartProtocol::RowSpace);
+    }
+
+    #[test]
+    fn folding_is_refused_as_a_task_without_a_robot() {
+        let c = small(TaskName::Folding, ProviderKind::Oracle);
+        let e = run(&c, |_| Ok(()), |_| {}).unwrap_err();
+        assert!(matches!(e, Error::NoRobot { task: TaskName::Folding }), "{e}");
+        assert_eq!(e.to_string(), "task folding has no robot (human-only task)");
     }
 
     #[test]

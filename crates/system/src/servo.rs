@@ -305,7 +305,8 @@ struct Trial {
     arm: SimArm,
     specs: Vec<ConstraintSpec>,
     size: ImageSize,
-    /// The goal configuration (IK of the task's goal pose).
+    /// The goal configuration (IK of the task's goal pose), for the tests of the start.
+    #[cfg(test)]
     q_goal: Vec<f64>,
 }
 
@@ -397,6 +398,7 @@ fn setup_trial(config: &ServoConfig, trial: usize) -> Result<Trial> {
                 specs,
                 size,
                 uvs,
+                #[cfg(test)]
                 q_goal,
             });
         }

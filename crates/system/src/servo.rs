@@ -2,8 +2,9 @@
 //! image for the arm's state -> feature provider -> stacked task error -> controller -> arm.
 //!
 //! Each trial builds the task's world (seeded), attaches the Gen3 with a random grasp offset,
-//! picks a random reachable start pose from which every task-relevant part is visible, and
-//! runs until success, a controller stop, or [`ServoConfig::max_steps`].
+//! picks a random reachable start pose ([`StartProtocol`]) from which every task-relevant part
+//! is visible and the tool is above the table, and runs until success, a controller stop, or
+//! [`ServoConfig::max_steps`].
 //!
 //! **Success** (DECISIONS §25): the simulator's 3D condition holds *and* the image error is
 //! below 20 px at 580x580, i.e. `290 * |E_i| < 20` for every constraint `i` of the task, with
@@ -42,7 +43,9 @@ pub const AUTO_JOINTS: [usize; 4] = [1, 3, 5, 0];
 pub const OUT_OF_PLANE_JOINTS: [usize; 3] = [0, 1, 2];
 
 /// How a trial's start configuration is drawn (the goal is always the IK of the task's goal
-/// pose; only the controlled joints are displaced, so the goal stays reachable).
+/// pose; only the controlled joints are displaced, so the goal stays reachable). Either way a
+/// start is kept only when every task part is in the image, the task is not already solved,
+/// and the tool's task parts are above the table top.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 #[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
@@ -55,9 +58,8 @@ pub enum StartProtocol {
     RowSpace,
     /// The thesis's random start (Table 7.4): every controlled joint displaced independently
     /// (the same draw, uniform in +-0.45 rad, at least 0.12 rad in all), null-space part
-    /// included, and a start is also refused when a point of the tool's task parts is below
-    /// the table top (a tool through the table). With as many joints as rows the row space
-    /// is everything, and the two protocols differ only by that refusal.
+    /// included. With as many joints as rows the row space is everything and the two
+    /// protocols give the same starts; they differ with more joints than rows.
     #[cfg_attr(feature = "clap", value(name = "random-pose"))]
     RandomPose,
 }
@@ -387,7 +389,7 @@ fn setup_trial(config: &ServoConfig, trial: usize) -> Result<Trial> {
         }
         let mut arm = SimArm::new(chain.clone(), &q, SimArmConfig::default())?;
         arm.set_grasp(effector_from_tool)?;
-        if config.start == StartProtocol::RandomPose && !tool_above_table(&scene.world, arm.q())? {
+        if !tool_above_table(&scene.world, arm.q())? {
             continue;
         }
         let (_frame, truth) = scene.render(arm.q())?;
@@ -728,12 +730,75 @@ mod tests {
         assert!(report.trials[0].success, "{:?}", report.trials[0]);
     }
 
+    /// The measurement behind [`OUT_OF_PLANE_JOINTS`] (docs/UVS.md, "Which joints"): per task
+    /// and joint triple, the smallest singular value of the true image Jacobian at the goal and
+    /// the 3D error at the zero of the task error that Newton's method on the true Jacobian
+    /// reaches from the goal. `cargo test -p geotask-system --lib -- --ignored --nocapture
+    /// zero_of_the_task_error`
+    #[test]
+    #[ignore = "a measurement (about 10 s), not a check"]
+    fn zero_of_the_task_error_per_joint_choice() {
+        let tasks = [
+            TaskName::Insertion,
+            TaskName::Screwdriver,
+            TaskName::PlugIn6Dof,
+            TaskName::Hammering,
+        ];
+        for task in tasks {
+            let mut c = ServoConfig::new(task, ProviderKind::Oracle);
+            c.seed = 4711;
+            let mut t = setup_trial(&c, 0).unwrap();
+            let chain = t.arm.chain().clone();
+            let (_f, goal) = t.scene.render(&t.q_goal).unwrap();
+            let p = truth_points(&t.specs, &goal, t.size).unwrap().unwrap();
+            let residual =
+                image_errors_px(&task_from_points(&t.specs, &p, t.size).unwrap()).unwrap();
+            println!("{task}: error at the 3D goal {residual:.1?} px@580");
+            for joints in [
+                [1, 3, 5],
+                [0, 1, 2],
+                [0, 1, 4],
+                [0, 4, 5],
+                [2, 4, 5],
+                [2, 3, 4],
+            ] {
+                let mut q = t.q_goal.clone();
+                let mut s_min = f64::NAN;
+                for it in 0..30 {
+                    let (_f, truth) = t.scene.render(&q).unwrap();
+                    let p = truth_points(&t.specs, &truth, t.size).unwrap().unwrap();
+                    let task = task_from_points(&t.specs, &p, t.size).unwrap();
+                    let e = nalgebra::DVector::from_vec(task.error().unwrap());
+                    let arm = SimArm::new(chain.clone(), &q, SimArmConfig::default()).unwrap();
+                    let j = true_jacobian(&t.scene.world, &arm, &t.specs, &task, &joints, t.size)
+                        .unwrap();
+                    if it == 0 {
+                        s_min = j.clone().svd(false, false).singular_values.min();
+                    }
+                    let dq = geotask_uvs::linalg::damped_pinv(&j, 0.0).unwrap() * e;
+                    for (k, &jj) in joints.iter().enumerate() {
+                        q[jj] -= dq[k].clamp(-0.2, 0.2);
+                    }
+                }
+                let (_f, end) = t.scene.render(&q).unwrap();
+                println!(
+                    "  joints {:?}: s_min {s_min:.3}, zero {:.1} cm / {:.2} rad from the goal",
+                    joints.map(|j| j + 1),
+                    100.0 * end.position_error_m,
+                    end.angle_error_rad
+                );
+            }
+        }
+    }
+
     #[test]
     fn insertion_servos_to_its_3d_goal_on_the_out_of_plane_joints() {
         let c = small(TaskName::Insertion, ProviderKind::Oracle);
         assert_eq!(c.uvs_for(3).joints, OUT_OF_PLANE_JOINTS);
         assert_eq!(
-            small(TaskName::Hammering, ProviderKind::Oracle).uvs_for(3).joints,
+            small(TaskName::Hammering, ProviderKind::Oracle)
+                .uvs_for(3)
+                .joints,
             [1, 3, 5]
         );
         let report = run(&c, |_| Ok(()), |_| {}).unwrap();
@@ -741,7 +806,7 @@ mod tests {
     }
 
     #[test]
-    fn a_random_pose_start_moves_only_controlled_joints_and_keeps_the_tool_above_the_table() {
+    fn a_random_pose_start_moves_only_controlled_joints_with_the_tool_above_the_table() {
         let mut c = small(TaskName::Screwdriver, ProviderKind::Oracle);
         c.start = StartProtocol::RandomPose;
         let t = setup_trial(&c, 0).unwrap();
@@ -764,7 +829,15 @@ mod tests {
     fn folding_is_refused_as_a_task_without_a_robot() {
         let c = small(TaskName::Folding, ProviderKind::Oracle);
         let e = run(&c, |_| Ok(()), |_| {}).unwrap_err();
-        assert!(matches!(e, Error::NoRobot { task: TaskName::Folding }), "{e}");
+        assert!(
+            matches!(
+                e,
+                Error::NoRobot {
+                    task: TaskName::Folding
+                }
+            ),
+            "{e}"
+        );
         assert_eq!(e.to_string(), "task folding has no robot (human-only task)");
     }
 

@@ -396,12 +396,6 @@ impl LearnedTracker {
                         }
                     });
                     if ok {
-                        if std::env::var("GT_DEBUG").is_ok() {
-                            let mv = pd.moved_px.iter().filter(|m| m.is_some_and(|m| m >= moving)).count();
-                            let st = pd.moved_px.iter().filter(|m| m.is_some_and(|m| m <= still)).count();
-                            let rank = ranking.instances.iter().position(|x| x.pair == inst.pair);
-                            eprintln!("probe: {} candidates, {mv} moving, {st} static; chosen rank {rank:?} b {} (top b {}) points {:?}", pd.now.len(), inst.b, ranking.instances[0].b, order.iter().map(|&i| pd.now[nodes[i]].px).collect::<Vec<_>>());
-                        }
                         chosen = Some(order.iter().map(|&i| pd.now[nodes[i]]).collect::<Vec<_>>());
                         break 'instances;
                     }
@@ -425,7 +419,6 @@ impl LearnedTracker {
                 },
             };
             let radius = self.scale * self.params.support_radius_px;
-            let radius = if std::env::var("GT_NOSUPPORT").is_ok() { 0.0 } else { radius };
             for tool in selection.iter().filter(|p| p.tool == Some(true)) {
                 for (i, p) in pd.now.iter().enumerate() {
                     let moved = pd.moved_px[i].is_some_and(|m| m >= moving);

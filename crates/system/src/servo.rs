@@ -589,9 +589,6 @@ pub fn run_trial(
             with_points += 1;
             correct += usize::from(points_correct(&specs, &servoed, &truth, p, &tolerances));
         }
-        if std::env::var("GT_DEBUG").is_ok() && step % 5 == 0 {
-            eprintln!("trial {trial} step {step}: provider {:?} truth {:?}", points, truth_points(&specs, &truth, size)?);
-        }
         // Success is judged on the ground truth, not on what the provider believes.
         let truth_task = truth_points(&specs, &truth, size)?
             .map(|p| task_from_points(&specs, &p, size))

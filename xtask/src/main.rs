@@ -18,6 +18,7 @@ mod render;
 mod servo;
 mod stats;
 mod table51;
+mod teach;
 mod train;
 // subcommand modules: add `mod <name>;` above this line
 
@@ -57,8 +58,12 @@ enum Command {
     Gen(r#gen::Args),
     /// One simulated frame of a task as a PNG.
     Render(render::Args),
-    /// Closed-loop visual servoing of the simulated Gen3 (oracle / tracked / calibrated IBVS).
+    /// Closed-loop visual servoing of the simulated Gen3 (oracle / tracked / calibrated IBVS /
+    /// learned task functions with the long/short-term tracker).
     Servo(servo::Args),
+    /// From nothing to a servoed task: human demos, a task function per constraint, learned
+    /// closed-loop trials, success table, curves and run log (Ch. 7).
+    Teach(teach::Args),
     /// Train a graph task function on demo videos with VGS-IL (Ch. 5).
     Train(train::Args),
     /// Acc and ConAcc of a trained task function on videos (Table 5.1).
@@ -84,6 +89,7 @@ fn main() -> std::process::ExitCode {
         Command::Gen(args) => r#gen::run(args),
         Command::Render(args) => render::run(args),
         Command::Servo(args) => servo::run_cmd(args),
+        Command::Teach(args) => teach::run(args),
         Command::Train(args) => train::run(args),
         Command::Eval(args) => eval::run(args),
         Command::Table51(args) => table51::run(args),

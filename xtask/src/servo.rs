@@ -7,10 +7,10 @@ use geotask_sim::world::Variation;
 use geotask_system::log::RunLog;
 use geotask_system::plot::write_curves;
 use geotask_system::provider::{Faults, ProviderKind};
-use geotask_system::servo::{ServoConfig, StartProtocol, StepRecord, run};
+use geotask_system::servo::{ServoConfig, ServoReport, StartProtocol, StepRecord, run};
 use serde_json::json;
 use std::fmt::Write;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// Arguments of `servo`.
 #[derive(clap::Args)]
@@ -113,9 +113,31 @@ pub fn config(args: &Args) -> anyhow::Result<ServoConfig> {
 /// Runs the trials and reports.
 pub fn run_cmd(args: Args) -> anyhow::Result<Report> {
     let config = config(&args)?;
-    let mut log = match &args.log {
+    let outcome = execute(&config, args.plot.as_deref(), args.log.as_deref(), None)?;
+    Report::new(&outcome.json, outcome.human)
+}
+
+/// What [`execute`] returns: the report, its human text and its JSON document.
+pub struct Outcome {
+    /// The trials.
+    pub report: ServoReport,
+    /// The table printed for people.
+    pub human: String,
+    /// The `--json` document.
+    pub json: serde_json::Value,
+}
+
+/// Runs `config`'s trials with a progress bar, writing the curves of trial 0 to `plot` and
+/// the first `log_trials` trials (all when `None`) to the MCAP `log`.
+pub fn execute(
+    config: &ServoConfig,
+    plot: Option<&Path>,
+    log_path: Option<&Path>,
+    log_trials: Option<usize>,
+) -> anyhow::Result<Outcome> {
+    let mut log = match log_path {
         Some(path) => Some(
-            RunLog::create(path, &config)
+            RunLog::create(path, config)
                 .with_context(|| format!("creating {}", path.display()))?,
         ),
         None => None,
@@ -127,15 +149,17 @@ pub fn run_cmd(args: Args) -> anyhow::Result<Report> {
         )
         .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
-    bar.set_message(args.task.as_str());
+    bar.set_message(config.task.as_str());
     let mut first: Vec<StepRecord> = Vec::new();
     let report = run(
-        &config,
+        config,
         |view| {
             if view.trial == 0 {
                 first.push(view.record.clone());
             }
-            if let Some(log) = log.as_mut() {
+            if let Some(log) = log.as_mut()
+                && log_trials.is_none_or(|n| view.trial < n)
+            {
                 log.write(view)?;
             }
             Ok(())
@@ -150,9 +174,9 @@ pub fn run_cmd(args: Args) -> anyhow::Result<Report> {
     writeln!(
         human,
         "servo {} with {}, {} start: success {:.0}% of {} trials, median {} steps (successes)",
-        args.task,
-        args.features.as_str(),
-        args.start.as_str(),
+        config.task,
+        config.provider.as_str(),
+        config.start.as_str(),
         100.0 * report.success_rate,
         report.trials.len(),
         report
@@ -174,7 +198,7 @@ pub fn run_cmd(args: Args) -> anyhow::Result<Report> {
             100.0 * t.correct_share
         )?;
     }
-    if let Some(path) = &args.plot {
+    if let Some(path) = plot {
         let r = write_curves(&first, path)?;
         writeln!(
             human,
@@ -187,6 +211,9 @@ pub fn run_cmd(args: Args) -> anyhow::Result<Report> {
             r[2].min,
             r[2].max
         )?;
+    }
+    if let Some(path) = log_path {
+        writeln!(human, "run log (MCAP, opens in Foxglove) -> {}", path.display())?;
     }
     let trials: Vec<_> = report
         .trials
@@ -206,8 +233,15 @@ pub fn run_cmd(args: Args) -> anyhow::Result<Report> {
             })
         })
         .collect();
-    Report::new(
-        &json!({ "start": args.start, "success_rate": report.success_rate, "median_steps_success": report.median_steps_success, "trials": trials }),
+    let json = json!({
+        "task": config.task, "provider": config.provider, "start": config.start,
+        "models": config.models, "lstt": config.lstt.enabled,
+        "success_rate": report.success_rate, "median_steps_success": report.median_steps_success,
+        "trials": trials, "plot": plot, "log": log_path,
+    });
+    Ok(Outcome {
+        report,
         human,
-    )
+        json,
+    })
 }

@@ -255,3 +255,78 @@ impl LearnedModels {
         self.constraints.iter().map(|c| c.constraint).collect()
     }
 }
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+    use geotask_sim::task::{ObjectVariant, TaskName, TaskScene};
+
+    /// The checked-in insertion-PP run (fixtures/runs/README.md says how it was trained).
+    pub(crate) fn fixture_run() -> PathBuf {
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/runs/insertion-pp-deep")
+    }
+
+    fn specs(task: TaskName) -> Vec<ConstraintSpec> {
+        TaskScene::new(task, ObjectVariant::A, 0).unwrap().constraints
+    }
+
+    #[test]
+    fn runs_are_assigned_to_constraints_of_their_type() {
+        let models = LearnedModels::load(&[fixture_run()], &specs(TaskName::Insertion)).unwrap();
+        assert_eq!(models.covered(), vec![0]);
+        assert_eq!(models.constraints[0].kind, ConstraintKind::PointToPoint);
+        // Sorting has one PP constraint: a second PP run has nothing to cover.
+        let err = LearnedModels::load(&[fixture_run(), fixture_run()], &specs(TaskName::Sorting))
+            .err()
+            .unwrap();
+        assert!(matches!(err, Error::RunSettings { .. }), "{err}");
+        assert!(LearnedModels::load(&[], &specs(TaskName::Sorting)).is_err());
+    }
+
+    #[test]
+    fn a_run_whose_features_are_not_its_networks_is_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        for f in ["run.json", "config.json", "model.bpk"] {
+            std::fs::copy(fixture_run().join(f), dir.path().join(f)).unwrap();
+        }
+        let path = dir.path().join("run.json");
+        let mut run: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(&path).unwrap()).unwrap();
+        run["features"]["max_keypoints"] = 40.into();
+        std::fs::write(&path, serde_json::to_vec(&run).unwrap()).unwrap();
+        let err = LearnedConstraint::load(dir.path(), 0).err().unwrap();
+        match &err {
+            Error::RunSettings { path, reason } => {
+                assert_eq!(path, dir.path());
+                assert!(reason.contains("trained on"), "{reason}");
+            }
+            other => panic!("{other}"),
+        }
+        // A missing run names its directory.
+        let missing = dir.path().join("nope");
+        let err = LearnedConstraint::load(&missing, 0).err().unwrap();
+        assert!(err.to_string().contains("nope"), "{err}");
+    }
+
+    #[test]
+    fn instance_nodes_and_points_agree() {
+        let run = LearnedConstraint::load(&fixture_run(), 0).unwrap();
+        let frame = crate::lstt::tests::textured_frame(None);
+        let detection = run.detect(&frame).unwrap();
+        let ranking = run.rank(&detection).unwrap();
+        let top = ranking.instances.first().unwrap();
+        let candidates = candidate_points(&detection.features);
+        let nodes = instance_nodes(
+            ConstraintKind::PointToPoint,
+            top.pair,
+            detection.features.keypoints.len(),
+        );
+        let points = instance_points(ConstraintKind::PointToPoint, top.pair, &detection.features)
+            .unwrap();
+        for (n, p) in nodes.iter().zip(&points) {
+            assert_eq!(candidates[*n], *p);
+        }
+        assert!(instance_points(ConstraintKind::PointToPoint, [999, 1000], &detection.features)
+            .is_err());
+    }
+}

@@ -663,3 +663,114 @@ impl LearnedTracker {
             .map(|(_, c)| Followed::new(c))
     }
 }
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+    use crate::learned::tests::fixture_run;
+
+    /// A 640x480 frame of smooth texture and bright blocks (corners to detect); `hide`
+    /// paints a flat 60x60 grey square centred on a pixel.
+    pub(crate) fn textured_frame(hide: Option<[f64; 2]>) -> RgbFrame {
+        let (w, h) = (640u32, 480u32);
+        let mut rgb = Vec::with_capacity((w * h * 3) as usize);
+        for y in 0..h {
+            for x in 0..w {
+                let (fx, fy) = (f64::from(x), f64::from(y));
+                let mut v = 120.0
+                    + 25.0 * (0.011 * fx + 0.007 * fy).sin()
+                    + 20.0 * (0.005 * fx - 0.013 * fy + 1.0).sin();
+                // Aperiodic blocks: each 40 px cell has its own brightness and size.
+                let cell = (x / 40).wrapping_mul(73_856_093) ^ (y / 40).wrapping_mul(19_349_663);
+                let hash = cell.wrapping_mul(2_654_435_761);
+                let side = 12 + (hash >> 8) % 20;
+                if hash % 3 == 0 && x % 40 < side && y % 40 < side {
+                    v = 60.0 + f64::from((hash >> 16) % 190);
+                }
+                if let Some(c) = hide
+                    && (fx - c[0]).abs() <= 30.0
+                    && (fy - c[1]).abs() <= 30.0
+                {
+                    v = 128.0;
+                }
+                let v = v.clamp(0.0, 255.0) as u8;
+                rgb.extend([v, v, v.saturating_sub(10)]);
+            }
+        }
+        RgbFrame {
+            width: w,
+            height: h,
+            rgb,
+        }
+    }
+
+    #[test]
+    fn a_hidden_feature_is_lost_then_re_found() {
+        let task = geotask_sim::task::TaskScene::new(
+            geotask_sim::task::TaskName::Insertion,
+            geotask_sim::task::ObjectVariant::A,
+            0,
+        )
+        .unwrap();
+        let models = LearnedModels::load(&[fixture_run()], &task.constraints).unwrap();
+        let params = LsttParams {
+            probe: false,
+            ..LsttParams::default()
+        };
+        let mut tracker = LearnedTracker::new(params, &models, 640).unwrap();
+        let clear = textured_frame(None);
+        let first = tracker.step(&models, &clear).unwrap();
+        assert!(first.annotations.reranked);
+        let selected = first.points_px.unwrap();
+        assert_eq!(selected.len(), 2);
+        for _ in 0..3 {
+            let out = tracker.step(&models, &clear).unwrap();
+            let p = out.points_px.unwrap();
+            assert!(dist(p[0], selected[0]) < 0.5 && dist(p[1], selected[1]) < 0.5);
+            assert_eq!(out.annotations.tracked, vec![true, true]);
+        }
+        // The first point is hidden: it is lost (the frame's features with it) and every
+        // frame is re-ranked to find it again.
+        let hidden = textured_frame(Some(selected[0]));
+        for _ in 0..5 {
+            let out = tracker.step(&models, &hidden).unwrap();
+            assert!(out.points_px.is_none(), "{:?} {:?} {selected:?}", out.points_px, out.annotations.tracked);
+            assert_eq!(out.annotations.tracked, vec![false, true]);
+            assert!(out.annotations.reranked);
+        }
+        // Unhidden, it is re-found where it was.
+        let out = tracker.step(&models, &clear).unwrap();
+        let p = out.points_px.unwrap();
+        assert!(dist(p[0], selected[0]) < 1.0, "{p:?} {selected:?}");
+        assert!(dist(p[1], selected[1]) < 1.0, "{p:?} {selected:?}");
+    }
+
+    #[test]
+    fn orderings_keep_the_closest_assignment() {
+        let old: Vec<Followed> = [[0.0, 0.0], [10.0, 0.0]]
+            .into_iter()
+            .map(|px| {
+                Followed::new(InstancePoint {
+                    px,
+                    descriptor: None,
+                })
+            })
+            .collect();
+        let new = [[10.5, 0.0], [0.5, 0.0]].map(|px| InstancePoint {
+            px,
+            descriptor: None,
+        });
+        let (aligned, max) = align(ConstraintKind::PointToPoint, &new, &old);
+        assert_eq!(aligned[0].px, [0.5, 0.0]);
+        assert!((max - 0.5).abs() < 1e-12);
+        assert_eq!(orderings(ConstraintKind::LineToLine).len(), 8);
+        assert!(
+            LsttParams {
+                probe_static_px: 5.0,
+                ..LsttParams::default()
+            }
+            .validate()
+            .is_err()
+        );
+    }
+}

@@ -823,6 +823,13 @@ fn true_jacobian(
 mod tests {
     use super::*;
 
+    fn task_constraints(task: TaskName) -> usize {
+        geotask_sim::task::TaskScene::new(task, Default::default(), 0)
+            .unwrap()
+            .constraints
+            .len()
+    }
+
     fn small(task: TaskName, provider: ProviderKind) -> ServoConfig {
         let mut c = ServoConfig::new(task, provider);
         c.trials = 1;
@@ -895,7 +902,8 @@ mod tests {
         for task in tasks {
             let mut c = ServoConfig::new(task, ProviderKind::Oracle);
             c.seed = 4711;
-            let mut t = setup_trial(&c, 0).unwrap();
+            let all: Vec<usize> = (0..task_constraints(task)).collect();
+            let mut t = setup_trial(&c, 0, &all).unwrap();
             let chain = t.arm.chain().clone();
             let (_f, goal) = t.scene.render(&t.q_goal).unwrap();
             let p = truth_points(&t.specs, &goal, t.size).unwrap().unwrap();
@@ -957,7 +965,7 @@ mod tests {
     fn a_random_pose_start_moves_only_controlled_joints_with_the_tool_above_the_table() {
         let mut c = small(TaskName::Screwdriver, ProviderKind::Oracle);
         c.start = StartProtocol::RandomPose;
-        let t = setup_trial(&c, 0).unwrap();
+        let t = setup_trial(&c, 0, &[0, 1]).unwrap();
         let q = t.arm.q();
         for (j, (a, b)) in q.iter().zip(&t.q_goal).enumerate() {
             if !t.uvs.joints.contains(&j) {

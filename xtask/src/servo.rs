@@ -137,8 +137,7 @@ pub fn execute(
 ) -> anyhow::Result<Outcome> {
     let mut log = match log_path {
         Some(path) => Some(
-            RunLog::create(path, config)
-                .with_context(|| format!("creating {}", path.display()))?,
+            RunLog::create(path, config).with_context(|| format!("creating {}", path.display()))?,
         ),
         None => None,
     };
@@ -213,7 +212,11 @@ pub fn execute(
         )?;
     }
     if let Some(path) = log_path {
-        writeln!(human, "run log (MCAP, opens in Foxglove) -> {}", path.display())?;
+        writeln!(
+            human,
+            "run log (MCAP, opens in Foxglove) -> {}",
+            path.display()
+        )?;
     }
     let trials: Vec<_> = report
         .trials

@@ -111,7 +111,10 @@ fn demos(args: &Args, dir: &Path) -> anyhow::Result<()> {
 /// Runs the whole pipeline.
 pub fn run(args: Args) -> anyhow::Result<Report> {
     if !args.task.has_robot() {
-        anyhow::bail!("task {} has no robot (human-only task): nothing to servo", args.task);
+        anyhow::bail!(
+            "task {} has no robot (human-only task): nothing to servo",
+            args.task
+        );
     }
     let out = args
         .out
@@ -154,7 +157,12 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
                 let mut config = RunConfig::new(kind, EncoderKind::Deep);
                 config.training.seed = args.seed;
                 config.training.epochs = args.epochs;
-                eprintln!("teach: training constraint {} ({}) -> {}", i + 1, kind.short_name(), dir.display());
+                eprintln!(
+                    "teach: training constraint {} ({}) -> {}",
+                    i + 1,
+                    kind.short_name(),
+                    dir.display()
+                );
                 let report = crate::train::train(
                     &config,
                     &data,
@@ -198,7 +206,8 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
         100.0 * outcome.report.success_rate,
         outcome.report.trials.len()
     ));
-    let report = json!({ "task": args.task, "runs": runs, "trained": trained, "servo": outcome.json });
+    let report =
+        json!({ "task": args.task, "runs": runs, "trained": trained, "servo": outcome.json });
     let path = out.join("report.json");
     geotask_taskfn::write_atomic(&path, &serde_json::to_vec_pretty(&report)?)
         .with_context(|| format!("writing {}", path.display()))?;

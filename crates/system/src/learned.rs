@@ -76,9 +76,7 @@ impl LearnedConstraint {
                 reason: format!(
                     "run.json's feature settings (hash {hash:016x}, encoder {:?}) are not the \
                      ones the network was trained on (hash {:016x}, encoder {:?})",
-                    config.features.encoder,
-                    config.model.feature_settings,
-                    config.model.encoder
+                    config.features.encoder, config.model.feature_settings, config.model.encoder
                 ),
             });
         }
@@ -220,8 +218,7 @@ impl LearnedModels {
         if runs.is_empty() {
             return Err(Error::InvalidParam {
                 field: "models",
-                reason: "the learned provider needs at least one trained run (--model RUN)"
-                    .into(),
+                reason: "the learned provider needs at least one trained run (--model RUN)".into(),
             });
         }
         let mut covered = vec![false; specs.len()];
@@ -267,7 +264,9 @@ pub(crate) mod tests {
     }
 
     fn specs(task: TaskName) -> Vec<ConstraintSpec> {
-        TaskScene::new(task, ObjectVariant::A, 0).unwrap().constraints
+        TaskScene::new(task, ObjectVariant::A, 0)
+            .unwrap()
+            .constraints
     }
 
     #[test]
@@ -321,12 +320,18 @@ pub(crate) mod tests {
             top.pair,
             detection.features.keypoints.len(),
         );
-        let points = instance_points(ConstraintKind::PointToPoint, top.pair, &detection.features)
-            .unwrap();
+        let points =
+            instance_points(ConstraintKind::PointToPoint, top.pair, &detection.features).unwrap();
         for (n, p) in nodes.iter().zip(&points) {
             assert_eq!(candidates[*n], *p);
         }
-        assert!(instance_points(ConstraintKind::PointToPoint, [999, 1000], &detection.features)
-            .is_err());
+        assert!(
+            instance_points(
+                ConstraintKind::PointToPoint,
+                [999, 1000],
+                &detection.features
+            )
+            .is_err()
+        );
     }
 }

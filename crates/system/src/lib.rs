@@ -21,6 +21,7 @@
 //! # Ok::<(), geotask_system::Error>(())
 //! ```
 
+pub mod device;
 mod error;
 pub mod learned;
 pub mod log;

@@ -275,7 +275,11 @@ fn orderings(kind: ConstraintKind) -> &'static [&'static [usize]] {
 
 /// `new` reordered to agree with `old` (smallest summed distance), with that ordering's
 /// largest point distance.
-fn align(kind: ConstraintKind, new: &[InstancePoint], old: &[Followed]) -> (Vec<InstancePoint>, f64) {
+fn align(
+    kind: ConstraintKind,
+    new: &[InstancePoint],
+    old: &[Followed],
+) -> (Vec<InstancePoint>, f64) {
     let mut best: Option<(f64, f64, &[usize])> = None;
     for order in orderings(kind) {
         let (mut sum, mut max) = (0.0, 0.0f64);
@@ -319,8 +323,9 @@ impl LearnedTracker {
         match &self.previous {
             Some(previous) if !self.probe.is_empty() => {
                 for pd in &mut self.probe {
-                    let alive: Vec<usize> =
-                        (0..pd.now.len()).filter(|&i| pd.moved_px[i].is_some()).collect();
+                    let alive: Vec<usize> = (0..pd.now.len())
+                        .filter(|&i| pd.moved_px[i].is_some())
+                        .collect();
                     let starts: Vec<[f32; 2]> = alive
                         .iter()
                         .map(|&i| [pd.now[i].px[0] as f32, pd.now[i].px[1] as f32])
@@ -444,13 +449,12 @@ impl LearnedTracker {
             self.follow(&pyramid)?;
         }
         self.since_rank += 1;
-        let any_lost = self
-            .selections
-            .iter()
-            .any(|s| s.as_ref().is_none_or(|s| s.iter().any(|p| p.lost_frames > 0)));
-        let rank = !self.params.enabled
-            || any_lost
-            || self.since_rank >= self.params.rerank_period_frames;
+        let any_lost = self.selections.iter().any(|s| {
+            s.as_ref()
+                .is_none_or(|s| s.iter().any(|p| p.lost_frames > 0))
+        });
+        let rank =
+            !self.params.enabled || any_lost || self.since_rank >= self.params.rerank_period_frames;
         let mut annotations = Annotations::default();
         if rank {
             self.since_rank = 0;
@@ -540,7 +544,10 @@ impl LearnedTracker {
             .filter(|(_, t)| t.is_tracked())
             .map(|(p, t)| (*p, [f64::from(t.x) - p[0], f64::from(t.y) - p[1]]))
             .collect();
-        self.support = moves.iter().map(|(p, d)| [p[0] + d[0], p[1] + d[1]]).collect();
+        self.support = moves
+            .iter()
+            .map(|(p, d)| [p[0] + d[0], p[1] + d[1]])
+            .collect();
         let (radius, drift) = (
             self.scale * self.params.support_radius_px,
             self.scale * self.params.support_drift_px,
@@ -623,7 +630,10 @@ impl LearnedTracker {
                 .zip(&current)
                 .all(|(n, o)| dist(n.px, o.px) <= gate(o) && alike(n, o))
             {
-                let next = aligned.into_iter().zip(&current).map(|(n, o)| o.replaced_by(n));
+                let next = aligned
+                    .into_iter()
+                    .zip(&current)
+                    .map(|(n, o)| o.replaced_by(n));
                 self.selections[c] = Some(next.collect());
                 return Ok(());
             }
@@ -734,7 +744,12 @@ pub(crate) mod tests {
         let hidden = textured_frame(Some(selected[0]));
         for _ in 0..5 {
             let out = tracker.step(&models, &hidden).unwrap();
-            assert!(out.points_px.is_none(), "{:?} {:?} {selected:?}", out.points_px, out.annotations.tracked);
+            assert!(
+                out.points_px.is_none(),
+                "{:?} {:?} {selected:?}",
+                out.points_px,
+                out.annotations.tracked
+            );
             assert_eq!(out.annotations.tracked, vec![false, true]);
             assert!(out.annotations.reranked);
         }

@@ -245,7 +245,11 @@ impl Provider {
                     field: "models",
                     reason: "the learned provider needs trained runs (--model RUN)".into(),
                 })?;
-                Self::Learned(Box::new(LearnedTracker::new(lstt.clone(), models, width_px)?))
+                Self::Learned(Box::new(LearnedTracker::new(
+                    lstt.clone(),
+                    models,
+                    width_px,
+                )?))
             }
         })
     }

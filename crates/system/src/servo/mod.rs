@@ -1,0 +1,357 @@
+//! The closed loop of issue "uvs" (DECISIONS §25-§29): per step at 30 Hz, render the camera
+//! image for the arm's state -> feature provider -> stacked task error -> controller -> arm.
+//!
+//! Each trial builds the task's world (seeded), attaches the Gen3 with a random grasp offset,
+//! picks a random reachable start pose ([`StartProtocol`]) from which every task-relevant part
+//! is visible and the tool is above the table, and runs until success, a controller stop, or
+//! [`ServoConfig::max_steps`].
+//!
+//! **Success** (DECISIONS §25): the simulator's 3D condition holds *and* the image error is
+//! below 20 px at 580x580, i.e. `290 * |E_i| < 20` for every constraint `i` of the task, with
+//! `|E_i|` the norm of its error in normalised coordinates (eq. 7.1, resolution-free). For LL
+//! (a sine) this is the same bound read as an angle: `|sin| < 0.069`, about 4 degrees.
+
+use crate::error::{Error, Result};
+use crate::learned::LearnedModels;
+use crate::lstt::LsttParams;
+use crate::provider::{
+    Annotations, Faults, Provider, ProviderKind, task_from_points, truth_points,
+};
+use geotask_geometry::{ImageSize, Task};
+use geotask_kinova::{SimArm, SimArmConfig};
+use geotask_sim::raster::RgbFrame;
+use geotask_sim::task::{Body, ConstraintSpec, TaskName};
+use geotask_sim::truth::FrameTruth;
+use geotask_sim::video::RobotScene;
+use geotask_sim::world::{Variation, World, WorldConfig};
+use geotask_uvs::{Mode, Observation, Telemetry, UvsController, UvsParams};
+use nalgebra::{DMatrix, Isometry3, Matrix3, Point3, Translation3, UnitQuaternion, Vector3};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+/// Joint order of the automatic joint choice (0-based): shoulder, elbow, wrist, base.
+pub const AUTO_JOINTS: [usize; 4] = [1, 3, 5, 0];
+/// The automatic joints (0-based) of insertion, screwdriver and plug-in-6dof: base, shoulder,
+/// upper-arm roll (joints 1, 2, 3). Joints 2, 4, 6 turn about parallel axes and move the tool
+/// in the arm's vertical plane, which nearly contains the camera (the base stands behind the
+/// target, facing it); PP and LL are both blind to a translation along the camera ray at
+/// fixed orientation, which those joints nearly make, so the image Jacobian's smallest
+/// singular value at the goal is small (insertion 0.06, plug-in-6dof 0.08). These tasks'
+/// errors are not zero at the 3D goal (an LL of vertical edges is not parallel under
+/// perspective: 14.7 px insertion, 12.6 px screwdriver), and their zero then lies 27 cm, 3 cm
+/// and 2 cm along the ray. With joints 1, 2, 3 the smallest singular value is 0.54-0.67 and
+/// the zero lies within 0.5 cm and 0.05 rad of the goal (docs/UVS.md, "Which joints").
+pub const OUT_OF_PLANE_JOINTS: [usize; 3] = [0, 1, 2];
+
+/// How a trial's start configuration is drawn (the goal is always the IK of the task's goal
+/// pose; only the controlled joints are displaced, so the goal stays reachable). Either way a
+/// start is kept only when every task part is in the image, the task is not already solved,
+/// and the tool's task parts are above the table top.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
+pub enum StartProtocol {
+    /// The goal displaced in the row space of the true image Jacobian at the goal (random,
+    /// at least 0.12 rad): no displacement the image cannot see (the default; the figures of
+    /// docs/UVS.md).
+    #[default]
+    #[cfg_attr(feature = "clap", value(name = "row-space"))]
+    RowSpace,
+    /// The thesis's random start (Table 7.4): every controlled joint displaced independently
+    /// (the same draw, uniform in +-0.45 rad, at least 0.12 rad in all), null-space part
+    /// included. With as many joints as rows the row space is everything and the two
+    /// protocols give the same starts; they differ with more joints than rows.
+    #[cfg_attr(feature = "clap", value(name = "random-pose"))]
+    RandomPose,
+}
+
+impl StartProtocol {
+    /// The name on the command line and in files.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::RowSpace => "row-space",
+            Self::RandomPose => "random-pose",
+        }
+    }
+}
+/// Image-error success bound: 20 px at 580x580 (DECISIONS §25).
+pub const SUCCESS_PX_AT_580: f64 = 20.0;
+/// Pixels per normalised unit at 580x580 (half the side).
+pub const PX_PER_UNIT_AT_580: f64 = 290.0;
+
+/// Settings of a servo run. [`ServoConfig::new`] documents the defaults.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ServoConfig {
+    /// The task.
+    pub task: TaskName,
+    /// The feature provider.
+    pub provider: ProviderKind,
+    /// Number of trials (default 20).
+    pub trials: usize,
+    /// Seed of every random choice (default 0).
+    pub seed: u64,
+    /// Environmental variation (default none).
+    pub variation: Option<Variation>,
+    /// Pixel noise and dropped frames (default none).
+    pub faults: Faults,
+    /// A trial fails after this many control steps (default 450: 15 s at 30 Hz).
+    pub max_steps: usize,
+    /// Controller parameters (default [`UvsParams::new`]). An empty `uvs.joints` (the
+    /// default) means: as many joints as the task has error rows, taken in the order
+    /// shoulder, elbow, wrist, base (joints 2, 4, 6, 1; indices 1, 3, 5, 0), so the image
+    /// Jacobian is square; insertion, screwdriver and plug-in-6dof take
+    /// [`OUT_OF_PLANE_JOINTS`] instead. The thesis used four joints for hammering's three
+    /// rows; with one camera the extra joint's null-space motion is not observable in the
+    /// image and left trials 1-2 cm from the 3D goal (docs/UVS.md).
+    pub uvs: UvsParams,
+    /// How the start configuration is drawn (default [`StartProtocol::RowSpace`]).
+    #[serde(default)]
+    pub start: StartProtocol,
+    /// Camera image size for the servo run (default 320x240: the loop renders every step;
+    /// the error is in normalised coordinates, so the bound does not depend on it). The
+    /// learned provider detects on this image: give it the width its runs were trained on
+    /// (the simulator's demos are 640 wide).
+    pub image_width_px: u32,
+    /// Trained runs of the learned provider, one per servoed constraint (default none).
+    #[serde(default)]
+    pub models: Vec<std::path::PathBuf>,
+    /// The learned provider's tracker (default [`LsttParams::default`]).
+    #[serde(default)]
+    pub lstt: LsttParams,
+    /// Servo only these of the task's constraints (0-based, in the task's order; default
+    /// empty: all of them, or with the learned provider the ones its runs cover).
+    #[serde(default)]
+    pub constraints: Vec<usize>,
+}
+
+impl ServoConfig {
+    /// Defaults (see each field) for a task and provider.
+    pub fn new(task: TaskName, provider: ProviderKind) -> Self {
+        Self {
+            task,
+            provider,
+            trials: 20,
+            seed: 0,
+            variation: None,
+            faults: Faults {
+                noise_px: 0.0,
+                drop_rate: 0.0,
+            },
+            max_steps: 450,
+            uvs: UvsParams::new(Vec::new()),
+            start: StartProtocol::RowSpace,
+            image_width_px: 320,
+            models: Vec::new(),
+            lstt: LsttParams::default(),
+            constraints: Vec::new(),
+        }
+    }
+
+    /// The camera of the run: the task's camera scaled to [`image_width_px`](Self::image_width_px)
+    /// (principal point in the pixel-centre convention, no distortion), as every trial renders.
+    pub fn intrinsics(&self) -> Result<geotask_sim::camera::Intrinsics> {
+        let k = WorldConfig::new(self.task).intrinsics;
+        let scale = f64::from(self.image_width_px) / f64::from(k.width);
+        Ok(geotask_sim::camera::Intrinsics::new(
+            self.image_width_px,
+            (f64::from(k.height) * scale).round() as u32,
+            k.fx * scale,
+            k.fy * scale,
+            (k.cx + 0.5) * scale - 0.5,
+            (k.cy + 0.5) * scale - 0.5,
+        )?)
+    }
+
+    /// Checks the settings.
+    pub fn validate(&self) -> Result<()> {
+        if !self.task.has_robot() {
+            return Err(Error::NoRobot { task: self.task });
+        }
+        if self.trials == 0 {
+            return Err(Error::InvalidParam {
+                field: "trials",
+                reason: "must be at least 1".into(),
+            });
+        }
+        if self.max_steps == 0 {
+            return Err(Error::InvalidParam {
+                field: "max_steps",
+                reason: "must be at least 1".into(),
+            });
+        }
+        if !(32..=1920).contains(&self.image_width_px) || !self.image_width_px.is_multiple_of(4) {
+            return Err(Error::InvalidParam {
+                field: "image_width_px",
+                reason: format!("{} not a multiple of 4 in 32..=1920", self.image_width_px),
+            });
+        }
+        Faults::new(self.faults.noise_px, self.faults.drop_rate)?;
+        self.uvs_for(3).validate(7)?;
+        self.lstt.validate()?;
+        if (self.provider == ProviderKind::Learned) == self.models.is_empty() {
+            return Err(Error::InvalidParam {
+                field: "models",
+                reason: if self.models.is_empty() {
+                    "the learned provider needs at least one trained run".into()
+                } else {
+                    format!(
+                        "trained runs are only used by the learned provider, not {}",
+                        self.provider.as_str()
+                    )
+                },
+            });
+        }
+        Ok(())
+    }
+
+    /// The controller parameters for a task with `rows` error rows (resolving automatic joints).
+    pub fn uvs_for(&self, rows: usize) -> UvsParams {
+        let mut p = self.uvs.clone();
+        if p.joints.is_empty() {
+            let order: &[usize] = match self.task {
+                TaskName::Insertion | TaskName::Screwdriver | TaskName::PlugIn6Dof
+                    if rows == OUT_OF_PLANE_JOINTS.len() =>
+                {
+                    &OUT_OF_PLANE_JOINTS
+                }
+                _ => &AUTO_JOINTS,
+            };
+            p.joints = order
+                .iter()
+                .copied()
+                .take(rows.clamp(1, order.len()))
+                .collect();
+        }
+        p
+    }
+}
+
+/// One control step, for plots and logs.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StepRecord {
+    /// The controller's telemetry.
+    pub telemetry: Telemetry,
+    /// Per-constraint image error in px at 580x580 (empty when the features were lost).
+    pub image_error_px: Vec<f64>,
+    /// Joint positions after the step (rad).
+    pub q_rad: Vec<f64>,
+}
+
+/// The outcome of one trial (the `trials` entries of `servo --json`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrialResult {
+    /// 3D condition and image error bound both met.
+    pub success: bool,
+    /// Control steps run.
+    pub steps: usize,
+    /// Largest per-constraint image error at the end, px at 580x580 (from ground truth).
+    pub final_image_error_px: f64,
+    /// 3D position error at the end, metres.
+    pub final_position_error_m: f64,
+    /// 3D angle error at the end, radians.
+    pub final_angle_error_rad: f64,
+    /// Largest absolute joint speed actually sent, rad/s.
+    pub max_joint_speed: f64,
+    /// Jacobian re-estimations.
+    pub reestimations: usize,
+    /// Whether the simulated arm ever had to clamp a command (speed or position).
+    pub arm_clamped: bool,
+    /// Whether any joint ever left its position limits (must always be false).
+    pub limit_violated: bool,
+    /// The controller's final mode.
+    pub final_mode: Mode,
+    /// Share of the servo steps in which the provider gave every point (Table 7.5's
+    /// "frames tracked"; 1 for the oracle without dropouts).
+    #[serde(default)]
+    pub features_share: f64,
+    /// Share of those steps in which every point was correct by the simulator's rule for a
+    /// keypoint or segment (`sim::truth::Tolerances`: the selection the judge would accept).
+    #[serde(default)]
+    pub correct_share: f64,
+}
+
+/// A whole run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ServoReport {
+    /// Share of successful trials.
+    pub success_rate: f64,
+    /// Median steps of the successful trials (None without any).
+    pub median_steps_success: Option<f64>,
+    /// Every trial.
+    pub trials: Vec<TrialResult>,
+}
+
+/// What a trial observer sees each step: the rendered frame, its truth, the record.
+pub struct StepView<'a> {
+    /// Trial index.
+    pub trial: usize,
+    /// The frame the controller acted on.
+    pub frame: &'a RgbFrame,
+    /// Its ground truth.
+    pub truth: &'a FrameTruth,
+    /// The provider's points (pixels), if any.
+    pub points_px: Option<&'a [[f64; 2]]>,
+    /// What the provider saw (candidates, tracked state).
+    pub annotations: &'a Annotations,
+    /// The step's record.
+    pub record: &'a StepRecord,
+}
+
+/// Runs every trial. `observe` is called once per step (for logs and plots).
+pub fn run(
+    config: &ServoConfig,
+    mut observe: impl FnMut(&StepView<'_>) -> Result<()>,
+    mut progress: impl FnMut(usize),
+) -> Result<ServoReport> {
+    config.validate()?;
+    let models = match config.provider {
+        ProviderKind::Learned => {
+            let scene = geotask_sim::task::TaskScene::new(config.task, Default::default(), 0)?;
+            Some(LearnedModels::load(&config.models, &scene.constraints)?)
+        }
+        _ => None,
+    };
+    let mut trials = Vec::with_capacity(config.trials);
+    for t in 0..config.trials {
+        trials.push(run_trial(config, t, models.as_ref(), &mut observe)?);
+        progress(t + 1);
+    }
+    let ok: Vec<f64> = trials
+        .iter()
+        .filter(|t| t.success)
+        .map(|t| t.steps as f64)
+        .collect();
+    let median = (!ok.is_empty()).then(|| {
+        let mut s = ok.clone();
+        s.sort_by(f64::total_cmp);
+        let n = s.len();
+        if n % 2 == 1 {
+            s[n / 2]
+        } else {
+            0.5 * (s[n / 2 - 1] + s[n / 2])
+        }
+    });
+    Ok(ServoReport {
+        success_rate: ok.len() as f64 / trials.len() as f64,
+        median_steps_success: median,
+        trials,
+    })
+}
+
+/// Per-constraint error norms in px at 580x580.
+fn image_errors_px(task: &Task) -> Result<Vec<f64>> {
+    task.constraints
+        .iter()
+        .map(|c| Ok(PX_PER_UNIT_AT_580 * c.error_norm()?))
+        .collect()
+}
+
+/// A random rotation of at most `max_rad` about a random axis.
+mod jacobian;
+mod setup;
+#[cfg(test)]
+mod tests;
+mod trial;
+
+pub use trial::run_trial;

@@ -1,0 +1,159 @@
+//! Trial setup: the world, the grasp offset and the start configuration (DECISIONS §25).
+
+use super::jacobian::true_jacobian;
+use super::*;
+
+fn small_rotation(rng: &mut impl Rng, max_rad: f64) -> UnitQuaternion<f64> {
+    let axis = Vector3::new(
+        rng.random_range(-1.0..1.0),
+        rng.random_range(-1.0..1.0),
+        rng.random_range(-1.0..1.0),
+    );
+    let axis = if axis.norm() < 1e-6 {
+        Vector3::z()
+    } else {
+        axis.normalize()
+    };
+    UnitQuaternion::from_scaled_axis(axis * rng.random_range(-max_rad..max_rad))
+}
+
+pub(super) struct Trial {
+    pub(super) uvs: UvsParams,
+    pub(super) scene: RobotScene,
+    pub(super) arm: SimArm,
+    pub(super) specs: Vec<ConstraintSpec>,
+    pub(super) size: ImageSize,
+    /// The goal configuration (IK of the task's goal pose), for the tests of the start.
+    #[cfg(test)]
+    pub(super) q_goal: Vec<f64>,
+}
+
+/// The task's constraints `servoed`, in order.
+pub(super) fn servoed_specs(
+    all: &[ConstraintSpec],
+    servoed: &[usize],
+) -> Result<Vec<ConstraintSpec>> {
+    servoed
+        .iter()
+        .map(|&i| {
+            all.get(i).cloned().ok_or(Error::InvalidParam {
+                field: "constraints",
+                reason: format!("constraint {i} of a task with {}", all.len()),
+            })
+        })
+        .collect()
+}
+
+/// Builds a trial: world, grasp offset, and a reachable start pose with every part visible,
+/// servoing the task's constraints `servoed` (indices in the task's order).
+pub(super) fn setup_trial(config: &ServoConfig, trial: usize, servoed: &[usize]) -> Result<Trial> {
+    let seed = config
+        .seed
+        .wrapping_mul(1_000_003)
+        .wrapping_add(trial as u64);
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x0053_4552_564f);
+    let mut wc = WorldConfig::new(config.task);
+    wc.seed = seed;
+    wc.variation = config.variation;
+    wc.intrinsics = config.intrinsics()?;
+    let size = ImageSize::new(wc.intrinsics.width, wc.intrinsics.height)?;
+    let grasp = Isometry3::from_parts(
+        Translation3::new(
+            rng.random_range(-0.01..0.01),
+            rng.random_range(-0.01..0.01),
+            rng.random_range(-0.01..0.01),
+        ),
+        small_rotation(&mut rng, 5f64.to_radians()),
+    );
+    let mut scene = RobotScene::new(wc, grasp)?;
+    let specs = servoed_specs(&scene.world.task.constraints, servoed)?;
+    let (chain, effector_from_tool) = {
+        let rig = scene.world.robot().ok_or(Error::InvalidParam {
+            field: "robot",
+            reason: "not attached".into(),
+        })?;
+        (rig.arm.chain.clone(), rig.effector_from_tool)
+    };
+    let goal_tool = scene.world.task.goal_pose(&scene.world.world_from_target);
+    let q_goal = scene.configuration_for(&goal_tool, seed)?;
+    let goal_arm = SimArm::new(chain.clone(), &q_goal, SimArmConfig::default())?;
+    let (_frame, goal_truth) = scene.render(&q_goal)?;
+    let goal_points = truth_points(&specs, &goal_truth, size)?
+        .ok_or(Error::NoStartPose { trial, attempts: 0 })?;
+    let goal_task = task_from_points(&specs, &goal_points, size)?;
+    // The image error of the task's constraints fixes only as many degrees of freedom as it
+    // has rows (projective ambiguity, thesis 2.8): motions in the null space of the image
+    // Jacobian change the 3D pose without changing the error. UVS (like any pseudo-inverse
+    // law) leaves the null-space component of `q - q_goal` unchanged to first order, so a
+    // start pose displaced along the null space could never reach the 3D goal. The start is
+    // therefore the goal displaced in the row space of the true image Jacobian at the goal:
+    // a random, image-observable displacement. (The controller never sees this Jacobian.)
+    // `StartProtocol::RandomPose` skips the projection: the thesis's random start.
+    let uvs = config.uvs_for(goal_task.dim());
+    let joints = &uvs.joints;
+    let row_space = match config.start {
+        StartProtocol::RowSpace => {
+            let j_goal = true_jacobian(&scene.world, &goal_arm, &specs, &goal_task, joints, size)?;
+            let pinv = geotask_uvs::linalg::damped_pinv(&j_goal, 0.0)?;
+            &pinv * &j_goal
+        }
+        StartProtocol::RandomPose => DMatrix::identity(joints.len(), joints.len()),
+    };
+    let (lo, hi) = (chain.lower_limits(), chain.upper_limits());
+    const ATTEMPTS: usize = 40;
+    for _attempt in 0..ATTEMPTS {
+        let raw = nalgebra::DVector::from_fn(joints.len(), |_, _| rng.random_range(-0.45..0.45));
+        let delta = &row_space * raw;
+        if delta.norm() < 0.12 {
+            continue;
+        }
+        let mut q = q_goal.clone();
+        for (k, &j) in joints.iter().enumerate() {
+            q[j] = (q[j] + delta[k]).clamp(lo[j], hi[j]);
+        }
+        let mut arm = SimArm::new(chain.clone(), &q, SimArmConfig::default())?;
+        arm.set_grasp(effector_from_tool)?;
+        if !tool_above_table(&scene.world, arm.q())? {
+            continue;
+        }
+        let (_frame, truth) = scene.render(arm.q())?;
+        if truth_points(&specs, &truth, size)?.is_some() && !truth.success {
+            return Ok(Trial {
+                scene,
+                arm,
+                specs,
+                size,
+                uvs,
+                #[cfg(test)]
+                q_goal,
+            });
+        }
+    }
+    Err(Error::NoStartPose {
+        trial,
+        attempts: ATTEMPTS,
+    })
+}
+
+/// Whether every point of the tool's task parts is above the table top (world z = 0) with
+/// the arm at `q`: a start below it would be a tool through the table, and the image (one
+/// camera looking down at the target) has a zero of the task error down the camera ray
+/// beyond the target, which such a start reaches (screwdriver: 0.63 m off, under the table).
+pub(super) fn tool_above_table(world: &World, q: &[f64]) -> Result<bool> {
+    let world_from_tool = world.robot_tool_pose(q)?;
+    let task = &world.task;
+    let tool_points = task
+        .points
+        .iter()
+        .filter(|p| p.body == Body::Tool)
+        .flat_map(|p| p.points_m.iter().copied())
+        .chain(
+            task.edges
+                .iter()
+                .filter(|e| e.body == Body::Tool)
+                .flat_map(|e| e.segments_m.iter().flat_map(|s| s.iter().copied())),
+        );
+    Ok(tool_points
+        .map(|p| world_from_tool * Point3::from(p))
+        .all(|p| p.z >= 0.0))
+}

@@ -1,0 +1,197 @@
+//! Tests of the closed loop: convergence, safety, settings, the start protocols.
+
+use super::jacobian::true_jacobian;
+use super::setup::{setup_trial, tool_above_table};
+use super::*;
+
+fn task_constraints(task: TaskName) -> usize {
+    geotask_sim::task::TaskScene::new(task, Default::default(), 0)
+        .unwrap()
+        .constraints
+        .len()
+}
+
+fn small(task: TaskName, provider: ProviderKind) -> ServoConfig {
+    let mut c = ServoConfig::new(task, provider);
+    c.trials = 1;
+    c.image_width_px = 160;
+    c.max_steps = 200;
+    c
+}
+
+#[test]
+fn oracle_servo_converges_on_an_easy_hammering_trial() {
+    let mut steps = 0;
+    let report = run(
+        &small(TaskName::Hammering, ProviderKind::Oracle),
+        |v| {
+            steps += 1;
+            // Safety on every step: within the speed limit, finite.
+            assert!(
+                v.record
+                    .telemetry
+                    .applied_rad_per_sec
+                    .iter()
+                    .all(|x| x.is_finite() && x.abs() <= 0.8727 + 1e-9)
+            );
+            Ok(())
+        },
+        |_| {},
+    )
+    .unwrap();
+    let t = &report.trials[0];
+    assert!(t.success, "{t:?}");
+    assert!(!t.limit_violated);
+    assert_eq!(t.steps, steps);
+    assert!(t.final_image_error_px < SUCCESS_PX_AT_580);
+}
+
+#[test]
+fn calibrated_reference_converges_without_exploring() {
+    let report = run(
+        &small(TaskName::Sorting, ProviderKind::CalibratedIbvs),
+        |v| {
+            assert!(
+                !v.record
+                    .telemetry
+                    .events
+                    .iter()
+                    .any(|e| matches!(e, geotask_uvs::Event::Explore { .. }))
+            );
+            Ok(())
+        },
+        |_| {},
+    )
+    .unwrap();
+    assert!(report.trials[0].success, "{:?}", report.trials[0]);
+}
+
+/// The measurement behind [`OUT_OF_PLANE_JOINTS`] (docs/UVS.md, "Which joints"): per task
+/// and joint triple, the smallest singular value of the true image Jacobian at the goal and
+/// the 3D error at the zero of the task error that Newton's method on the true Jacobian
+/// reaches from the goal. `cargo test -p geotask-system --lib -- --ignored --nocapture
+/// zero_of_the_task_error`
+#[test]
+#[ignore = "a measurement (about 10 s), not a check"]
+fn zero_of_the_task_error_per_joint_choice() {
+    let tasks = [
+        TaskName::Insertion,
+        TaskName::Screwdriver,
+        TaskName::PlugIn6Dof,
+        TaskName::Hammering,
+    ];
+    for task in tasks {
+        let mut c = ServoConfig::new(task, ProviderKind::Oracle);
+        c.seed = 4711;
+        let all: Vec<usize> = (0..task_constraints(task)).collect();
+        let mut t = setup_trial(&c, 0, &all).unwrap();
+        let chain = t.arm.chain().clone();
+        let (_f, goal) = t.scene.render(&t.q_goal).unwrap();
+        let p = truth_points(&t.specs, &goal, t.size).unwrap().unwrap();
+        let residual = image_errors_px(&task_from_points(&t.specs, &p, t.size).unwrap()).unwrap();
+        println!("{task}: error at the 3D goal {residual:.1?} px@580");
+        for joints in [
+            [1, 3, 5],
+            [0, 1, 2],
+            [0, 1, 4],
+            [0, 4, 5],
+            [2, 4, 5],
+            [2, 3, 4],
+        ] {
+            let mut q = t.q_goal.clone();
+            let mut s_min = f64::NAN;
+            for it in 0..30 {
+                let (_f, truth) = t.scene.render(&q).unwrap();
+                let p = truth_points(&t.specs, &truth, t.size).unwrap().unwrap();
+                let task = task_from_points(&t.specs, &p, t.size).unwrap();
+                let e = nalgebra::DVector::from_vec(task.error().unwrap());
+                let arm = SimArm::new(chain.clone(), &q, SimArmConfig::default()).unwrap();
+                let j =
+                    true_jacobian(&t.scene.world, &arm, &t.specs, &task, &joints, t.size).unwrap();
+                if it == 0 {
+                    s_min = j.clone().svd(false, false).singular_values.min();
+                }
+                let dq = geotask_uvs::linalg::damped_pinv(&j, 0.0).unwrap() * e;
+                for (k, &jj) in joints.iter().enumerate() {
+                    q[jj] -= dq[k].clamp(-0.2, 0.2);
+                }
+            }
+            let (_f, end) = t.scene.render(&q).unwrap();
+            println!(
+                "  joints {:?}: s_min {s_min:.3}, zero {:.1} cm / {:.2} rad from the goal",
+                joints.map(|j| j + 1),
+                100.0 * end.position_error_m,
+                end.angle_error_rad
+            );
+        }
+    }
+}
+
+#[test]
+fn insertion_servos_to_its_3d_goal_on_the_out_of_plane_joints() {
+    let c = small(TaskName::Insertion, ProviderKind::Oracle);
+    assert_eq!(c.uvs_for(3).joints, OUT_OF_PLANE_JOINTS);
+    assert_eq!(
+        small(TaskName::Hammering, ProviderKind::Oracle)
+            .uvs_for(3)
+            .joints,
+        [1, 3, 5]
+    );
+    let report = run(&c, |_| Ok(()), |_| {}).unwrap();
+    assert!(report.trials[0].success, "{:?}", report.trials[0]);
+}
+
+#[test]
+fn a_random_pose_start_moves_only_controlled_joints_with_the_tool_above_the_table() {
+    let mut c = small(TaskName::Screwdriver, ProviderKind::Oracle);
+    c.start = StartProtocol::RandomPose;
+    let t = setup_trial(&c, 0, &[0, 1]).unwrap();
+    let q = t.arm.q();
+    for (j, (a, b)) in q.iter().zip(&t.q_goal).enumerate() {
+        if !t.uvs.joints.contains(&j) {
+            assert_eq!(a, b, "joint {j} is not controlled");
+        }
+    }
+    assert!(q.iter().zip(&t.q_goal).any(|(a, b)| (a - b).abs() > 1e-3));
+    assert!(tool_above_table(&t.scene.world, q).unwrap());
+    // Configs written before the protocol existed read as the default.
+    let mut v = serde_json::to_value(&c).unwrap();
+    v.as_object_mut().unwrap().remove("start");
+    let back: ServoConfig = serde_json::from_value(v).unwrap();
+    assert_eq!(back.start, StartProtocol::RowSpace);
+}
+
+#[test]
+fn folding_is_refused_as_a_task_without_a_robot() {
+    let c = small(TaskName::Folding, ProviderKind::Oracle);
+    let e = run(&c, |_| Ok(()), |_| {}).unwrap_err();
+    assert!(
+        matches!(
+            e,
+            Error::NoRobot {
+                task: TaskName::Folding
+            }
+        ),
+        "{e}"
+    );
+    assert_eq!(e.to_string(), "task folding has no robot (human-only task)");
+}
+
+#[test]
+fn bad_settings_are_refused() {
+    let mut c = small(TaskName::Sorting, ProviderKind::Oracle);
+    c.trials = 0;
+    assert!(matches!(
+        c.validate(),
+        Err(Error::InvalidParam {
+            field: "trials",
+            ..
+        })
+    ));
+    let mut c = small(TaskName::Sorting, ProviderKind::Oracle);
+    c.image_width_px = 30;
+    assert!(c.validate().is_err());
+    let mut c = small(TaskName::Sorting, ProviderKind::Oracle);
+    c.uvs.joints = vec![9];
+    assert!(c.validate().is_err());
+}

@@ -1,0 +1,232 @@
+//! One closed-loop trial: camera frame -> provider -> stacked error -> controller -> arm.
+
+use super::jacobian::true_jacobian;
+use super::setup::{Trial, setup_trial};
+use super::*;
+use crate::device::{Arm, Camera, CameraFrame, SimCamera};
+
+/// Runs one trial.
+///
+/// The servoed constraints are the task's, or with `models` the ones its runs cover. When
+/// they leave out a constraint that fixes the tool's orientation (PL or LL), success is the
+/// position part of the 3D condition and the image bound of the servoed constraints.
+pub fn run_trial(
+    config: &ServoConfig,
+    trial: usize,
+    models: Option<&LearnedModels>,
+    observe: &mut impl FnMut(&StepView<'_>) -> Result<()>,
+) -> Result<TrialResult> {
+    let all = geotask_sim::task::TaskScene::new(config.task, Default::default(), 0)?.constraints;
+    let servoed: Vec<usize> = match models {
+        Some(m) => m.covered(),
+        None if !config.constraints.is_empty() => config.constraints.clone(),
+        None => (0..all.len()).collect(),
+    };
+    let position_only = all.iter().enumerate().any(|(i, s)| {
+        !servoed.contains(&i) && s.kind() != geotask_geometry::ConstraintKind::PointToPoint
+    });
+    let Trial {
+        scene,
+        mut arm,
+        specs,
+        size,
+        uvs,
+        ..
+    } = setup_trial(config, trial, &servoed)?;
+    let max_position_error_m = scene.world.task.success.max_position_error_m;
+    // From here on the loop talks to the arm and the camera through the device traits only;
+    // the simulator's world is read for the ground truth (success) and the calibrated
+    // reference's true Jacobian.
+    let mut camera = SimCamera::new(scene);
+    let limits = Arm::limits(&arm)?;
+    let mut controller = UvsController::new(uvs.clone(), limits.clone())?;
+    let mut provider = Provider::new(config.provider, models, &config.lstt, size.width())?;
+    let mut rng =
+        ChaCha8Rng::seed_from_u64(config.seed ^ (trial as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
+    let within = |q: &[f64]| {
+        q.iter()
+            .enumerate()
+            .all(|(j, &x)| limits.position(j).is_none_or(|[l, h]| l <= x && x <= h))
+    };
+    let mut max_speed: f64 = 0.0;
+    let mut clamped = false;
+    let mut violated = false;
+    let mut last_truth = None;
+    let mut steps = 0;
+    let mut success = false;
+    let mut first_step = 0;
+    let (mut with_points, mut correct, mut servo_steps) = (0usize, 0usize, 0usize);
+    let tolerances = geotask_sim::truth::Tolerances::default();
+    if provider.wants_probe(&config.lstt) {
+        // The motion probe (crate::lstt): each controlled joint out and back, observed.
+        let n = arm.joint_positions_rad().len();
+        let speed = config.lstt.probe_speed_rad_per_sec;
+        let mut moves = Vec::new();
+        for &j in &uvs.joints {
+            for sign in [1.0, -1.0] {
+                for _ in 0..config.lstt.probe_steps_per_joint {
+                    let mut qd = vec![0.0; n];
+                    qd[j] = sign * speed;
+                    moves.push(qd);
+                }
+            }
+        }
+        moves.push(vec![0.0; n]);
+        for qd in moves.iter().take(config.max_steps) {
+            let frame = camera.next_frame(arm.joint_positions_rad())?;
+            provider.probe(&frame.image, models)?;
+            clamped |= arm.send_joint_velocities(qd)?;
+            max_speed = qd.iter().fold(max_speed, |m, v| m.max(v.abs()));
+            first_step += 1;
+        }
+    }
+    for step in first_step..config.max_steps {
+        // The camera's step drives the run's events (the occlusion variation's occluder).
+        let CameraFrame {
+            image: frame,
+            truth,
+            ..
+        } = camera.next_frame(arm.joint_positions_rad())?;
+        let truth = truth.ok_or(Error::InvalidParam {
+            field: "camera",
+            reason: "a simulated trial needs the frame's ground truth".into(),
+        })?;
+        let provided = provider.points(
+            &specs,
+            &frame,
+            &truth,
+            size,
+            config.faults,
+            models,
+            &mut rng,
+        )?;
+        let (points, annotations) = (provided.points_px, provided.annotations);
+        servo_steps += 1;
+        if let Some(p) = &points {
+            with_points += 1;
+            correct += usize::from(points_correct(&specs, &servoed, &truth, p, &tolerances));
+        }
+        // Success is judged on the ground truth, not on what the provider believes.
+        let truth_task = truth_points(&specs, &truth, size)?
+            .map(|p| task_from_points(&specs, &p, size))
+            .transpose()?;
+        let truth_px = truth_task.as_ref().map(image_errors_px).transpose()?;
+        let solved_3d = if position_only {
+            truth.position_error_m <= max_position_error_m
+        } else {
+            truth.success
+        };
+        if solved_3d
+            && truth_px
+                .as_ref()
+                .is_some_and(|e| e.iter().all(|&x| x < SUCCESS_PX_AT_580))
+        {
+            success = true;
+            last_truth = Some((truth, truth_px));
+            break;
+        }
+        let task = points
+            .as_ref()
+            .map(|p| task_from_points(&specs, p, size))
+            .transpose()?;
+        let error = task.as_ref().map(Task::error).transpose()?;
+        let obs = Observation {
+            q_rad: arm.joint_positions_rad(),
+            value: error.as_deref(),
+        };
+        let command = match config.provider {
+            ProviderKind::CalibratedIbvs => {
+                let jacobian = match &task {
+                    Some(task) => {
+                        true_jacobian(&camera.scene.world, &arm, &specs, task, &uvs.joints, size)?
+                    }
+                    None => DMatrix::zeros(3, uvs.joints.len()),
+                };
+                controller.step_calibrated(obs, &jacobian)?
+            }
+            _ => controller.step(obs)?,
+        };
+        clamped |= arm.send_joint_velocities(&command.q_dot_rad_per_sec)?;
+        max_speed = command
+            .q_dot_rad_per_sec
+            .iter()
+            .fold(max_speed, |m, v| m.max(v.abs()));
+        violated |= !within(arm.joint_positions_rad());
+        let record = StepRecord {
+            image_error_px: task
+                .as_ref()
+                .map(image_errors_px)
+                .transpose()?
+                .unwrap_or_default(),
+            telemetry: command.telemetry,
+            q_rad: arm.joint_positions_rad().to_vec(),
+        };
+        observe(&StepView {
+            trial,
+            frame: &frame,
+            truth: &truth,
+            points_px: points.as_deref(),
+            annotations: &annotations,
+            record: &record,
+        })?;
+        steps = step + 1;
+        last_truth = Some((truth, truth_px));
+        if matches!(controller.mode(), Mode::Stopped(_)) {
+            break;
+        }
+    }
+    let (final_px, pos, ang) = match &last_truth {
+        Some((t, px)) => (
+            px.as_ref()
+                .map_or(f64::INFINITY, |e| e.iter().copied().fold(0.0, f64::max)),
+            t.position_error_m,
+            t.angle_error_rad,
+        ),
+        None => (f64::INFINITY, f64::INFINITY, f64::INFINITY),
+    };
+    Ok(TrialResult {
+        success,
+        steps,
+        final_image_error_px: final_px,
+        final_position_error_m: pos,
+        final_angle_error_rad: ang,
+        max_joint_speed: max_speed,
+        reestimations: controller.reestimations(),
+        arm_clamped: clamped,
+        limit_violated: violated,
+        final_mode: controller.mode(),
+        features_share: with_points as f64 / servo_steps.max(1) as f64,
+        correct_share: correct as f64 / with_points.max(1) as f64,
+    })
+}
+
+/// Whether every servoed constraint's points (pixels, [`truth_points`] order) are correct by
+/// the simulator's rule; `servoed[k]` is spec `k`'s index among the task's constraints.
+fn points_correct(
+    specs: &[ConstraintSpec],
+    servoed: &[usize],
+    truth: &FrameTruth,
+    points: &[[f64; 2]],
+    tol: &geotask_sim::truth::Tolerances,
+) -> bool {
+    let mut k = 0;
+    specs.iter().zip(servoed).all(|(spec, &index)| {
+        let p = |i: usize| points.get(k + i).copied().unwrap_or([f64::NAN; 2]);
+        let ok = match spec {
+            ConstraintSpec::PointToPoint { .. } => tol.point_pair_correct(truth, index, p(0), p(1)),
+            ConstraintSpec::PointToLine { tool, target } => {
+                tol.keypoint_correct(truth, tool, p(0)[0], p(0)[1])
+                    && tol.segment_correct(truth, target, p(1), p(2))
+            }
+            ConstraintSpec::LineToLine { .. } => {
+                tol.line_pair_correct(truth, index, [p(0), p(1)], [p(2), p(3)])
+            }
+        };
+        k += match spec {
+            ConstraintSpec::PointToPoint { .. } => 2,
+            ConstraintSpec::PointToLine { .. } => 3,
+            ConstraintSpec::LineToLine { .. } => 4,
+        };
+        ok
+    })
+}

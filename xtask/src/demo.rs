@@ -1,4 +1,6 @@
 //! `cargo xtask demo`: the main job on an embedded default; grows as the pipeline lands.
+//! Its last stage is the thesis's main job: a human video in, the simulated Gen3 doing the
+//! task out (`teach` on insertion's point-to-point constraint).
 
 use crate::output::Report;
 use anyhow::Context;
@@ -29,6 +31,9 @@ pub struct Args {
     /// Training epochs of the learning stage.
     #[arg(long, default_value_t = 6)]
     pub epochs: usize,
+    /// Closed-loop trials of the learned stage (insertion, taught from one human video).
+    #[arg(long, default_value_t = 4)]
+    pub learned_trials: usize,
 }
 
 /// Runs every stage that exists on the embedded default scene.
@@ -211,8 +216,44 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
         t.final_angle_error_rad,
         curves.display()
     )?;
+    // Stage 5: the learned closed loop (Ch. 7): teach insertion's PP constraint from one
+    // human video, then servo the Gen3 with the learned provider and the tracker.
+    writeln!(
+        human,
+        "== the learned closed loop (a human video in, the robot doing the task out) =="
+    )?;
+    let taught = crate::teach::execute(&crate::teach::Args {
+        task: TaskName::Insertion,
+        out: Some(args.out.join("teach-insertion")),
+        data: Vec::new(),
+        model: Vec::new(),
+        constraints: Some(vec![1]),
+        demos: 1,
+        demo_frames: 400,
+        epochs: geotask_trainers::run::RunConfig::new(
+            ConstraintKind::PointToPoint,
+            geotask_taskfn::EncoderKind::Deep,
+        )
+        .training
+        .epochs,
+        trials: args.learned_trials,
+        seed: 0,
+        start: servo::StartProtocol::RowSpace,
+        variation: None,
+        no_lstt: false,
+        log_trials: 1,
+    })
+    .context("teaching insertion")?;
+    writeln!(
+        human,
+        "insertion (PP) taught from one 400-frame human video: {:.0}% of {} learned closed-loop trials; {}",
+        100.0 * taught.success_rate,
+        args.learned_trials,
+        args.out.join("teach-insertion").display()
+    )?;
     Report::new(
         &json!({
+            "learned_loop": taught.json,
             "task_error": error,
             "constraints": priors,
             "kappa_table_4_4": kappa,

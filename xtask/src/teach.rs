@@ -108,8 +108,24 @@ fn demos(args: &Args, dir: &Path) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Runs the whole pipeline.
+/// Runs the whole pipeline and prints its report.
 pub fn run(args: Args) -> anyhow::Result<Report> {
+    let taught = execute(&args)?;
+    Report::new(&taught.json, taught.human)
+}
+
+/// What [`execute`] returns.
+pub struct Taught {
+    /// The printed report.
+    pub human: String,
+    /// The `--json` document (also `report.json`).
+    pub json: serde_json::Value,
+    /// Share of successful trials.
+    pub success_rate: f64,
+}
+
+/// Runs the whole pipeline.
+pub fn execute(args: &Args) -> anyhow::Result<Taught> {
     if !args.task.has_robot() {
         anyhow::bail!(
             "task {} has no robot (human-only task): nothing to servo",
@@ -143,7 +159,7 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
                 "demos-{}x{}-seed{}",
                 args.demos, args.demo_frames, args.seed
             ));
-            demos(&args, &dir)?;
+            demos(args, &dir)?;
             vec![dir]
         } else {
             args.data.clone()
@@ -212,5 +228,9 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
     geotask_taskfn::write_atomic(&path, &serde_json::to_vec_pretty(&report)?)
         .with_context(|| format!("writing {}", path.display()))?;
     human.push_str(&format!("report -> {}", path.display()));
-    Report::new(&report, human)
+    Ok(Taught {
+        human,
+        json: report,
+        success_rate: outcome.report.success_rate,
+    })
 }

@@ -34,6 +34,20 @@ struct Pose {
     rotation: [[f64; 3]; 3],
     #[serde(skip_serializing_if = "Option::is_none")]
     jacobian: Option<Vec<Vec<f64>>>,
+    /// Joints of the configuration outside their position limits (empty when within).
+    outside_limits: Vec<OutsideLimit>,
+}
+
+/// One joint beyond its position limits. FK of such a configuration is still computed (it is
+/// well defined, and a recorded trajectory that overshot is worth analysing), but flagged in
+/// the JSON and warned about on stderr: no arm can be commanded there.
+#[derive(Serialize)]
+struct OutsideLimit {
+    joint: String,
+    index: usize,
+    q_rad: f64,
+    lower_rad: f64,
+    upper_rad: f64,
 }
 
 #[derive(Serialize)]
@@ -102,6 +116,32 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
         } else {
             None
         };
+        let outside_limits: Vec<OutsideLimit> = chain
+            .joints()
+            .iter()
+            .zip(q)
+            .enumerate()
+            .filter(|(_, (j, v))| **v < j.lower || **v > j.upper)
+            .map(|(index, (j, &v))| OutsideLimit {
+                joint: j.name.clone(),
+                index,
+                q_rad: v,
+                lower_rad: j.lower,
+                upper_rad: j.upper,
+            })
+            .collect();
+        for o in &outside_limits {
+            let line = format!(
+                "warning: {label}: joint {} ({}) = {:.6} rad is outside its limits [{:.6}, {:.6}]",
+                o.index + 1,
+                o.joint,
+                o.q_rad,
+                o.lower_rad,
+                o.upper_rad
+            );
+            // On stderr in both modes (stdout is the one JSON document with --json).
+            eprintln!("{line}");
+        }
         let (roll, pitch, yaw) = pose.rotation.euler_angles();
         writeln!(
             human,
@@ -118,6 +158,7 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
             position: [p.x, p.y, p.z],
             rotation: rotation_rows(&pose),
             jacobian,
+            outside_limits,
         });
     }
     Report::new(&Doc { poses }, human)

@@ -46,6 +46,9 @@ pub struct Args {
     /// Also write a contact sheet of the first video with its ground truth drawn.
     #[arg(long)]
     preview: Option<PathBuf>,
+    /// Replace videos (and the preview) that already exist in --out.
+    #[arg(long)]
+    force: bool,
 }
 
 /// Generates the videos.
@@ -64,6 +67,18 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
             .threads
             .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())),
     };
+    if !args.force {
+        for i in 0..req.videos {
+            crate::output::refuse_existing(
+                &req.out_dir.join(req.file_name(i)),
+                "a video",
+                "--force",
+            )?;
+        }
+        if let Some(p) = &args.preview {
+            crate::output::refuse_existing(p, "a preview", "--force")?;
+        }
+    }
     let total = u64::from(req.videos) * u64::from(req.frames);
     let bar = indicatif::ProgressBar::new(total);
     bar.set_style(

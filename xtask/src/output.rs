@@ -34,3 +34,15 @@ impl Report {
         }
     }
 }
+
+/// Refuses to replace an existing output: names it and the flag that allows it (`--force`,
+/// or `--resume` where the command can continue it). Nothing is overwritten without being
+/// asked.
+pub fn refuse_existing(path: &std::path::Path, what: &str, allow: &str) -> anyhow::Result<()> {
+    anyhow::ensure!(
+        !path.exists(),
+        "{} already exists ({what}); give {allow} to replace it",
+        path.display()
+    );
+    Ok(())
+}

@@ -69,6 +69,9 @@ pub struct Args {
     /// Write the control curves of the first trial (Fig. 7.7) to this PNG.
     #[arg(long)]
     pub plot: Option<PathBuf>,
+    /// Replace the --plot and --log files if they exist.
+    #[arg(long)]
+    pub force: bool,
     /// Write the run to this MCAP file, for Foxglove (docs/UVS.md): the raw camera frames
     /// (`/camera/image_raw`, `sensor_msgs/msg/Image`) with `/camera/camera_info`, the
     /// features and constraint as `foxglove.ImageAnnotations` (`/camera/annotations`), the
@@ -113,6 +116,13 @@ pub fn config(args: &Args) -> anyhow::Result<ServoConfig> {
 /// Runs the trials and reports.
 pub fn run_cmd(args: Args) -> anyhow::Result<Report> {
     let config = config(&args)?;
+    if !args.force {
+        for (p, what) in [(&args.plot, "a plot"), (&args.log, "a run log")] {
+            if let Some(p) = p {
+                crate::output::refuse_existing(p, what, "--force")?;
+            }
+        }
+    }
     let outcome = execute(&config, args.plot.as_deref(), args.log.as_deref(), None)?;
     Report::new(&outcome.json, outcome.human)
 }

@@ -40,6 +40,10 @@ pub struct Args {
     /// Backend: ndarray or flex.
     #[arg(long, value_enum, default_value_t = TrainOptions::default().device)]
     pub device: DeviceChoice,
+    /// Replace a trained run or checkpoints already in --out (without it, an existing run is
+    /// refused; --resume continues it instead).
+    #[arg(long, conflicts_with = "resume")]
+    pub force: bool,
     /// Continue from the last checkpoint in --out.
     #[arg(long)]
     pub resume: bool,
@@ -247,6 +251,13 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
         "--algo {}: only vgs-il is implemented",
         args.algo
     );
+    let dir = RunDir::new(&args.out);
+    if !args.resume && !args.force && (dir.has_model() || dir.latest_checkpoint()?.is_some()) {
+        anyhow::bail!(
+            "{} already holds a trained run or checkpoints; give --resume to continue it or --force to replace it",
+            args.out.display()
+        );
+    }
     let config = args
         .run
         .apply(RunConfig::new(args.constraint, args.encoder), args.seed);

@@ -1,0 +1,89 @@
+//! The command line never replaces an existing output without being asked (issue 22):
+//! `gen`, `train` and `servo` refuse, naming the file and the flag that allows it.
+#![allow(clippy::unwrap_used, clippy::expect_used, missing_docs)]
+
+use std::path::Path;
+use std::process::Command;
+
+fn xtask(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_xtask"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+fn refused(out: &std::process::Output, path: &Path, flag: &str) {
+    assert!(!out.status.success(), "{out:?}");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains(&path.display().to_string()), "{err}");
+    assert!(err.contains(flag), "{err}");
+}
+
+#[test]
+fn gen_refuses_an_existing_video() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().to_str().unwrap();
+    let first = xtask(&["gen", "--task", "sorting", "--frames", "2", "--out", out]);
+    assert!(first.status.success(), "{first:?}");
+    let video = std::fs::read_dir(dir.path())
+        .unwrap()
+        .next()
+        .unwrap()
+        .unwrap()
+        .path();
+    let bytes = std::fs::read(&video).unwrap();
+    let again = xtask(&["gen", "--task", "sorting", "--frames", "3", "--out", out]);
+    refused(&again, &video, "--force");
+    assert_eq!(std::fs::read(&video).unwrap(), bytes);
+    let forced = xtask(&[
+        "gen", "--task", "sorting", "--frames", "3", "--out", out, "--force",
+    ]);
+    assert!(forced.status.success(), "{forced:?}");
+}
+
+#[test]
+fn train_refuses_an_existing_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let fixture = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../crates/system/fixtures/runs/insertion-pp-deep");
+    for f in ["run.json", "config.json", "model.bpk"] {
+        std::fs::copy(fixture.join(f), dir.path().join(f)).unwrap();
+    }
+    let weights = std::fs::read(dir.path().join("model.bpk")).unwrap();
+    let out = xtask(&[
+        "train",
+        "--constraint",
+        "pp",
+        "--data",
+        dir.path().to_str().unwrap(),
+        "--out",
+        dir.path().to_str().unwrap(),
+    ]);
+    refused(&out, dir.path(), "--resume");
+    assert_eq!(
+        std::fs::read(dir.path().join("model.bpk")).unwrap(),
+        weights
+    );
+}
+
+#[test]
+fn servo_refuses_an_existing_log_and_plot() {
+    let dir = tempfile::tempdir().unwrap();
+    for (flag, name) in [("--log", "run.mcap"), ("--plot", "curves.png")] {
+        let path = dir.path().join(name);
+        std::fs::write(&path, b"keep").unwrap();
+        let out = xtask(&[
+            "servo",
+            "--task",
+            "sorting",
+            "--trials",
+            "1",
+            "--max-steps",
+            "2",
+            flag,
+            path.to_str().unwrap(),
+        ]);
+        refused(&out, &path, "--force");
+        assert_eq!(std::fs::read(&path).unwrap(), b"keep");
+    }
+}

@@ -468,6 +468,32 @@ mod tests {
     }
 
     #[test]
+    fn the_same_seed_saves_the_same_bytes() {
+        // Parameter ids are numbered, not drawn: two networks of one config and seed write
+        // identical weights files, which load back with the same ids.
+        let dir = tempfile::tempdir().unwrap();
+        for encoder in [EncoderKind::Deep, EncoderKind::Orb] {
+            let dim = if encoder == EncoderKind::Deep {
+                400
+            } else {
+                256
+            };
+            let (a, b) = (dir.path().join("a"), dir.path().join("b"));
+            function(ConstraintKind::LineToLine, encoder, dim)
+                .save(&a)
+                .unwrap();
+            function(ConstraintKind::LineToLine, encoder, dim)
+                .save(&b)
+                .unwrap();
+            let bytes = std::fs::read(a.join(WEIGHTS_FILE)).unwrap();
+            assert_eq!(bytes, std::fs::read(b.join(WEIGHTS_FILE)).unwrap());
+            let loaded = TaskFunction::load(&a, DeviceChoice::Ndarray).unwrap();
+            loaded.save(&b).unwrap();
+            assert_eq!(bytes, std::fs::read(b.join(WEIGHTS_FILE)).unwrap());
+        }
+    }
+
+    #[test]
     fn gathered_convolutions_equal_burns_conv2d() {
         for device in DeviceChoice::ALL {
             let config = TaskFnConfig::new(ConstraintKind::PointToPoint, EncoderKind::Deep, 400, 9)

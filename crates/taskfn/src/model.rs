@@ -6,7 +6,7 @@
 //! PyTorch's default bounds, and He-uniform `+-sqrt(6/fan_in)` for the layers that feed a
 //! ReLU), so the same seed gives the same model bytes on every backend.
 
-use burn::module::{Module, Param};
+use burn::module::{Module, ModuleMapper, Param, ParamId};
 use burn::nn::{Linear, PaddingConfig2d, conv::Conv2d};
 use burn::tensor::activation::{leaky_relu, relu, sigmoid};
 use burn::tensor::{Device, Int, Tensor, TensorData};
@@ -14,6 +14,24 @@ use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
 use crate::config::{EncoderKind, TaskFnConfig};
+
+/// The first parameter id of a network: "geotask\0" in ASCII, so the numbered ids cannot
+/// meet burn's random ones in practice.
+const PARAM_ID_BASE: u64 = 0x6765_6f74_6173_6b00;
+
+/// Numbers a network's parameters in visiting order. burn draws every parameter's id at
+/// random and writes it into the weights file; numbered ids make the same config and seed
+/// give the same ids, so two identical trainings write identical bytes (and an optimizer's
+/// state, keyed by id, still matches its network after a reload).
+struct NumberParams(u64);
+
+impl ModuleMapper for NumberParams {
+    fn map_float<const D: usize>(&mut self, param: Param<Tensor<D>>) -> Param<Tensor<D>> {
+        let (_, value, mapper) = param.consume();
+        self.0 += 1;
+        Param::from_mapped_value(ParamId::from(self.0), value, mapper)
+    }
+}
 
 /// Negative slope of the leaky ReLUs of the deep encoder and the selector's hidden layer.
 /// With plain ReLUs, VGS-IL runs at lr 3e-3 died: every selector (or encoder) unit went
@@ -359,7 +377,7 @@ impl TaskFnModel {
                 Some(linear(&mut rng, config.input_dim, h, true, device)),
             ),
         };
-        Self {
+        let model = Self {
             deep,
             descriptor,
             msg_src: linear_with_gain(&mut rng, h, h, false, 3f32.sqrt(), device),
@@ -369,7 +387,8 @@ impl TaskFnModel {
             sel_out: linear(&mut rng, h, 1, true, device),
             layers: config.layers,
             logit_bound: config.logit_bound as f32,
-        }
+        };
+        model.map(&mut NumberParams(PARAM_ID_BASE))
     }
 
     /// The deep node encoder, if this network has one.

@@ -423,6 +423,10 @@ fn resumed_run_equals_uninterrupted_run() {
     for (x, y) in ra.instances.iter().zip(&rb.instances) {
         assert_eq!(x.b.to_bits(), y.b.to_bits());
     }
+    // Same seed, same bytes: the resumed run's weights file is the uninterrupted one's.
+    let weights =
+        |d: &std::path::Path| std::fs::read(d.join(geotask_taskfn::WEIGHTS_FILE)).unwrap();
+    assert_eq!(weights(&a), weights(&b));
     // Changing a training parameter on resume is refused.
     let mut other = small_params(4);
     other.beta = 3.0;

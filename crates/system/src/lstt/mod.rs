@@ -36,6 +36,14 @@
 //! the constraint's error is defined in. This uses no camera or robot model: only that the
 //! camera does not move with the arm (eye-to-hand, the thesis's setup).
 //!
+//! KLT loses the tool's most telling candidates: a corner on the tool's silhouette (the peg's
+//! tip) has a window half tool, half background, and its forward-backward check fails as soon
+//! as the tool moves (measured: on 8 of 20 insertion probes every peg-tip candidate was lost).
+//! A lost candidate therefore counts as moving when the image around its first position
+//! changed during the probe (`probe_changed_grey`); since the probe ends where it started,
+//! its first position is where it is. Only KLT-followed candidates support a tool point (a
+//! lost one that changed may be background the arm passed over).
+//!
 //! **Support.** A tool point's own KLT window mixes the tool with the background behind it,
 //! and as the tool nears its target the background's texture can hold the window back. The
 //! probe's moving candidates within `support_radius_px` of a tool point are followed too;
@@ -53,10 +61,12 @@ use geotask_sim::raster::RgbFrame;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
-use crate::learned::{
-    Detection, InstancePoint, LearnedModels, candidate_points, instance_nodes, instance_points,
-};
+use crate::learned::{Detection, InstancePoint, LearnedModels, candidate_points, instance_points};
 use crate::provider::Annotations;
+
+mod probe;
+
+use probe::ProbeDetection;
 
 /// Settings of the learned provider and its tracker. Pixel distances are given for a
 /// 640-pixel-wide image and scaled with the rendered width.
@@ -98,6 +108,17 @@ pub struct LsttParams {
     pub probe_moving_px: f64,
     /// A candidate that moved at most this far is static (default 0.75 px: KLT's noise).
     pub probe_static_px: f64,
+    /// A candidate whose KLT track was lost during the probe moved with the arm when the
+    /// image around its first position changed by at least this much: the largest, over
+    /// the probe's frames, mean absolute grey difference (0-255) from the first frame in a
+    /// `(2 probe_window_radius_px + 1)`-pixel square (default 8; measured on insertion's
+    /// probes: 1-2 on static candidates, 22-105 on the peg's candidates, KLT-lost or not;
+    /// docs/journal/learned-selection.md). A tracked candidate is static only when its
+    /// window changed by less. Module docs, "The motion probe".
+    pub probe_changed_grey: f64,
+    /// Half side of that square (default 3 px: a 7x7 window, smaller than the tool's
+    /// features, so that a static point next to the tool is not changed by it).
+    pub probe_window_radius_px: u32,
     /// Moving candidates within this distance of a tool point support it (default 80 px).
     pub support_radius_px: f64,
     /// A tool point whose own track leaves its support's prediction by more than this has
@@ -121,6 +142,8 @@ impl Default for LsttParams {
             probe_speed_rad_per_sec: 0.6,
             probe_moving_px: 2.0,
             probe_static_px: 0.75,
+            probe_changed_grey: 8.0,
+            probe_window_radius_px: 3,
             support_radius_px: 80.0,
             support_drift_px: 3.0,
         }
@@ -140,6 +163,7 @@ impl LsttParams {
             ("probe_speed_rad_per_sec", self.probe_speed_rad_per_sec),
             ("probe_moving_px", self.probe_moving_px),
             ("probe_static_px", self.probe_static_px),
+            ("probe_changed_grey", self.probe_changed_grey),
             ("support_radius_px", self.support_radius_px),
             ("support_drift_px", self.support_drift_px),
         ] {
@@ -155,6 +179,9 @@ impl LsttParams {
         }
         if self.probe && self.probe_steps_per_joint == 0 {
             return bad("probe_steps_per_joint", "must be at least 1".into());
+        }
+        if self.probe_window_radius_px == 0 || self.probe_window_radius_px > 15 {
+            return bad("probe_window_radius_px", "must be in 1..=15".into());
         }
         if self.anchor_top_n == 0 {
             return bad("anchor_top_n", "must be at least 1".into());
@@ -231,17 +258,6 @@ pub struct LearnedTracker {
     support: Vec<[f64; 2]>,
 }
 
-/// One detection followed through the motion probe.
-struct ProbeDetection {
-    hash: u64,
-    detection: Detection,
-    /// Every candidate's current position (KLT-carried), numbered as `instance_nodes`.
-    now: Vec<InstancePoint>,
-    start: Vec<[f64; 2]>,
-    /// Largest displacement from the start so far; `None` once the track is lost.
-    moved_px: Vec<Option<f64>>,
-}
-
 /// What the tracker reports for a frame.
 pub struct TrackerOutput {
     /// The covered constraints' points, concatenated in constraint order, when every point
@@ -275,7 +291,11 @@ fn orderings(kind: ConstraintKind) -> &'static [&'static [usize]] {
 
 /// `new` reordered to agree with `old` (smallest summed distance), with that ordering's
 /// largest point distance.
-fn align(kind: ConstraintKind, new: &[InstancePoint], old: &[Followed]) -> (Vec<InstancePoint>, f64) {
+fn align(
+    kind: ConstraintKind,
+    new: &[InstancePoint],
+    old: &[Followed],
+) -> (Vec<InstancePoint>, f64) {
     let mut best: Option<(f64, f64, &[usize])> = None;
     for order in orderings(kind) {
         let (mut sum, mut max) = (0.0, 0.0f64);
@@ -310,129 +330,6 @@ impl LearnedTracker {
         })
     }
 
-    /// One frame of the motion probe (the arm moving each controlled joint out and back):
-    /// the first frame's candidates are detected, then every one is followed by KLT.
-    pub fn probe(&mut self, models: &LearnedModels, frame: &RgbFrame) -> Result<Annotations> {
-        let gray = to_gray(&image::DynamicImage::ImageRgb8(frame.to_image()))?;
-        let pyramid = self.klt.pyramid(&gray)?;
-        let mut annotations = Annotations::default();
-        match &self.previous {
-            Some(previous) if !self.probe.is_empty() => {
-                for pd in &mut self.probe {
-                    let alive: Vec<usize> =
-                        (0..pd.now.len()).filter(|&i| pd.moved_px[i].is_some()).collect();
-                    let starts: Vec<[f32; 2]> = alive
-                        .iter()
-                        .map(|&i| [pd.now[i].px[0] as f32, pd.now[i].px[1] as f32])
-                        .collect();
-                    let tracks = self.klt.track(previous, &pyramid, &starts)?;
-                    for (&i, t) in alive.iter().zip(&tracks) {
-                        if t.is_tracked() {
-                            let px = [f64::from(t.x), f64::from(t.y)];
-                            pd.now[i].px = px;
-                            let d = dist(px, pd.start[i]);
-                            pd.moved_px[i] = pd.moved_px[i].map(|m| m.max(d));
-                        } else {
-                            pd.moved_px[i] = None;
-                        }
-                    }
-                }
-            }
-            _ => {
-                self.probe.clear();
-                for model in &models.constraints {
-                    let hash = model.function.config().feature_settings;
-                    if self.probe.iter().any(|p| p.hash == hash) {
-                        continue;
-                    }
-                    let detection = model.detect(frame)?;
-                    let now = candidate_points(&detection.features);
-                    self.probe.push(ProbeDetection {
-                        hash,
-                        start: now.iter().map(|p| p.px).collect(),
-                        moved_px: vec![Some(0.0); now.len()],
-                        now,
-                        detection,
-                    });
-                }
-            }
-        }
-        if let Some(pd) = self.probe.first() {
-            annotations.candidates_px = pd.now.iter().map(|p| p.px).collect();
-        }
-        self.previous = Some(pyramid);
-        Ok(annotations)
-    }
-
-    /// Ends the probe: each constraint takes the best-ranked instance of the probe's first
-    /// frame whose tool nodes moved with the arm and whose target nodes stayed still, at the
-    /// nodes' tracked positions, tool first; the top-1 when no instance qualifies.
-    fn finish_probe(&mut self, models: &LearnedModels) -> Result<()> {
-        let probe = std::mem::take(&mut self.probe);
-        let (moving, still) = (
-            self.scale * self.params.probe_moving_px,
-            self.scale * self.params.probe_static_px,
-        );
-        for (c, model) in models.constraints.iter().enumerate() {
-            let hash = model.function.config().feature_settings;
-            let Some(pd) = probe.iter().find(|p| p.hash == hash) else {
-                continue;
-            };
-            let ranking = model.rank(&pd.detection)?;
-            let keypoints = pd.detection.features.keypoints.len();
-            let tool_slots = match model.kind {
-                ConstraintKind::LineToLine => 2,
-                _ => 1,
-            };
-            let mut chosen = None;
-            'instances: for inst in &ranking.instances {
-                let nodes = instance_nodes(model.kind, inst.pair, keypoints);
-                for order in orderings(model.kind) {
-                    let ok = order.iter().enumerate().all(|(slot, &i)| {
-                        match pd.moved_px.get(nodes[i]).copied().flatten() {
-                            Some(m) if slot < tool_slots => m >= moving,
-                            Some(m) => m <= still,
-                            None => false,
-                        }
-                    });
-                    if ok {
-                        chosen = Some(order.iter().map(|&i| pd.now[nodes[i]]).collect::<Vec<_>>());
-                        break 'instances;
-                    }
-                }
-            }
-            let selection: Vec<Followed> = match chosen {
-                Some(points) => points
-                    .into_iter()
-                    .enumerate()
-                    .map(|(slot, p)| Followed {
-                        tool: Some(slot < tool_slots),
-                        ..Followed::new(p)
-                    })
-                    .collect(),
-                None => match ranking.instances.first() {
-                    Some(top) => instance_nodes(model.kind, top.pair, keypoints)
-                        .into_iter()
-                        .map(|n| Followed::new(pd.now[n]))
-                        .collect(),
-                    None => continue,
-                },
-            };
-            let radius = self.scale * self.params.support_radius_px;
-            for tool in selection.iter().filter(|p| p.tool == Some(true)) {
-                for (i, p) in pd.now.iter().enumerate() {
-                    let moved = pd.moved_px[i].is_some_and(|m| m >= moving);
-                    if moved && dist(p.px, tool.px) <= radius && !self.support.contains(&p.px) {
-                        self.support.push(p.px);
-                    }
-                }
-            }
-            self.selections[c] = Some(selection);
-        }
-        self.since_rank = 0;
-        Ok(())
-    }
-
     /// Processes one camera frame.
     pub fn step(&mut self, models: &LearnedModels, frame: &RgbFrame) -> Result<TrackerOutput> {
         if !self.probe.is_empty() {
@@ -444,13 +341,12 @@ impl LearnedTracker {
             self.follow(&pyramid)?;
         }
         self.since_rank += 1;
-        let any_lost = self
-            .selections
-            .iter()
-            .any(|s| s.as_ref().is_none_or(|s| s.iter().any(|p| p.lost_frames > 0)));
-        let rank = !self.params.enabled
-            || any_lost
-            || self.since_rank >= self.params.rerank_period_frames;
+        let any_lost = self.selections.iter().any(|s| {
+            s.as_ref()
+                .is_none_or(|s| s.iter().any(|p| p.lost_frames > 0))
+        });
+        let rank =
+            !self.params.enabled || any_lost || self.since_rank >= self.params.rerank_period_frames;
         let mut annotations = Annotations::default();
         if rank {
             self.since_rank = 0;
@@ -540,7 +436,10 @@ impl LearnedTracker {
             .filter(|(_, t)| t.is_tracked())
             .map(|(p, t)| (*p, [f64::from(t.x) - p[0], f64::from(t.y) - p[1]]))
             .collect();
-        self.support = moves.iter().map(|(p, d)| [p[0] + d[0], p[1] + d[1]]).collect();
+        self.support = moves
+            .iter()
+            .map(|(p, d)| [p[0] + d[0], p[1] + d[1]])
+            .collect();
         let (radius, drift) = (
             self.scale * self.params.support_radius_px,
             self.scale * self.params.support_drift_px,
@@ -623,7 +522,10 @@ impl LearnedTracker {
                 .zip(&current)
                 .all(|(n, o)| dist(n.px, o.px) <= gate(o) && alike(n, o))
             {
-                let next = aligned.into_iter().zip(&current).map(|(n, o)| o.replaced_by(n));
+                let next = aligned
+                    .into_iter()
+                    .zip(&current)
+                    .map(|(n, o)| o.replaced_by(n));
                 self.selections[c] = Some(next.collect());
                 return Ok(());
             }

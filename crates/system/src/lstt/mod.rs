@@ -195,7 +195,7 @@ impl LsttParams {
 }
 
 /// One followed point.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 struct Followed {
     px: [f64; 2],
     descriptor: Option<Descriptor>,
@@ -204,6 +204,46 @@ struct Followed {
     /// Its role, when the motion probe decided it: `Some(true)` on what the arm holds,
     /// `Some(false)` on the static scene.
     tool: Option<bool>,
+    /// A tool point's attachment to its support (module docs, "Support").
+    anchor: Option<Anchor>,
+}
+
+/// Where a tool point and its support were when it was last anchored (selected, re-anchored
+/// or re-found): the support's motion since then, fitted as a similarity, carries the point.
+#[derive(Debug, Clone, PartialEq)]
+struct Anchor {
+    px: [f64; 2],
+    /// Per support point (the tracker's indexing): its position then, if it was followed
+    /// and within the support radius.
+    support: Vec<Option<[f64; 2]>>,
+}
+
+/// The 2D similarity (rotation, scale, translation) that best maps `from` onto `to` in the
+/// least-squares sense (Umeyama), applied to `p`. Needs two distinct points.
+fn similarity_apply(pairs: &[([f64; 2], [f64; 2])], p: [f64; 2]) -> Option<[f64; 2]> {
+    let n = pairs.len() as f64;
+    if pairs.len() < 2 {
+        return None;
+    }
+    let mean = |f: fn(&([f64; 2], [f64; 2])) -> [f64; 2]| {
+        let s = pairs.iter().map(f).fold([0.0, 0.0], |a, b| [a[0] + b[0], a[1] + b[1]]);
+        [s[0] / n, s[1] / n]
+    };
+    let (ma, mb) = (mean(|x| x.0), mean(|x| x.1));
+    let (mut sxx, mut sxy, mut var) = (0.0, 0.0, 0.0);
+    for (a, b) in pairs {
+        let (ax, ay, bx, by) = (a[0] - ma[0], a[1] - ma[1], b[0] - mb[0], b[1] - mb[1]);
+        sxx += ax * bx + ay * by;
+        sxy += ax * by - ay * bx;
+        var += ax * ax + ay * ay;
+    }
+    if !(var > 1e-9) {
+        return None;
+    }
+    let (c, s) = (sxx / var, sxy / var);
+    let (dx, dy) = (p[0] - ma[0], p[1] - ma[1]);
+    let q = [mb[0] + c * dx - s * dy, mb[1] + s * dx + c * dy];
+    (q[0].is_finite() && q[1].is_finite()).then_some(q)
 }
 
 impl Followed {
@@ -213,6 +253,7 @@ impl Followed {
             descriptor: p.descriptor,
             lost_frames: 0,
             tool: None,
+            anchor: None,
         }
     }
 
@@ -229,16 +270,29 @@ impl Followed {
             ..Self::new(p)
         }
     }
-}
 
-/// Median of a non-empty slice (sorted copy).
-fn median(values: &mut [f64]) -> f64 {
-    values.sort_by(f64::total_cmp);
-    let n = values.len();
-    if n % 2 == 1 {
-        values[n / 2]
-    } else {
-        0.5 * (values[n / 2 - 1] + values[n / 2])
+    /// The support's similarity since the anchor applied to the anchored position: the
+    /// prediction of a tool point, from at least 3 support points followed since then (one
+    /// pass drops those more than `outlier` px off the first fit: points on an arm link,
+    /// which moves otherwise than the tool).
+    fn rigid_prediction(&self, support: &[Option<[f64; 2]>], outlier: f64) -> Option<[f64; 2]> {
+        let anchor = self.anchor.as_ref()?;
+        let pairs: Vec<([f64; 2], [f64; 2])> = anchor
+            .support
+            .iter()
+            .zip(support)
+            .filter_map(|(a, b)| Some(((*a)?, (*b)?)))
+            .collect();
+        if pairs.len() < 3 {
+            return None;
+        }
+        let kept: Vec<([f64; 2], [f64; 2])> = pairs
+            .iter()
+            .filter(|(a, b)| similarity_apply(&pairs, *a).is_some_and(|q| dist(q, *b) <= outlier))
+            .copied()
+            .collect();
+        let use_pairs = if kept.len() >= 3 { &kept } else { &pairs };
+        similarity_apply(use_pairs, anchor.px)
     }
 }
 
@@ -254,8 +308,8 @@ pub struct LearnedTracker {
     since_rank: usize,
     probe: Vec<ProbeDetection>,
     /// Candidates that moved with the arm during the probe, near a tool point: their
-    /// common motion predicts the tool points (module docs, "Support").
-    support: Vec<[f64; 2]>,
+    /// common motion predicts the tool points (module docs, "Support"); `None` once lost.
+    support: Vec<Option<[f64; 2]>>,
 }
 
 /// What the tracker reports for a frame.
@@ -422,42 +476,30 @@ impl LearnedTracker {
             .map(|p| [p.px[0] as f32, p.px[1] as f32])
             .collect();
         let selected = starts.len();
-        starts.extend(self.support.iter().map(|p| [p[0] as f32, p[1] as f32]));
+        let alive: Vec<usize> = (0..self.support.len())
+            .filter(|&i| self.support[i].is_some())
+            .collect();
+        starts.extend(alive.iter().filter_map(|&i| self.support[i]).map(|p| [p[0] as f32, p[1] as f32]));
         if starts.is_empty() {
             return Ok(());
         }
         let tracks = self.klt.track(previous, pyramid, &starts)?;
         let (own, support) = tracks.split_at(selected);
-        // The support's motion this frame: (position before, displacement) of each tracked one.
-        let moves: Vec<([f64; 2], [f64; 2])> = self
-            .support
-            .iter()
-            .zip(support)
-            .filter(|(_, t)| t.is_tracked())
-            .map(|(p, t)| (*p, [f64::from(t.x) - p[0], f64::from(t.y) - p[1]]))
-            .collect();
-        self.support = moves
-            .iter()
-            .map(|(p, d)| [p[0] + d[0], p[1] + d[1]])
-            .collect();
-        let (radius, drift) = (
-            self.scale * self.params.support_radius_px,
-            self.scale * self.params.support_drift_px,
-        );
+        for (&i, t) in alive.iter().zip(support) {
+            self.support[i] = t
+                .is_tracked()
+                .then(|| [f64::from(t.x), f64::from(t.y)]);
+        }
+        let drift = self.scale * self.params.support_drift_px;
         let mut it = own.iter();
         for p in self.selections.iter_mut().flatten().flatten() {
             let t = it.next().filter(|t| t.is_tracked());
             let tracked = t.map(|t| [f64::from(t.x), f64::from(t.y)]);
-            let near: Vec<[f64; 2]> = moves
-                .iter()
-                .filter(|(q, _)| dist(*q, p.px) <= radius)
-                .map(|(_, d)| *d)
-                .collect();
-            let predicted = (p.tool == Some(true) && near.len() >= 3).then(|| {
-                let mut dx: Vec<f64> = near.iter().map(|d| d[0]).collect();
-                let mut dy: Vec<f64> = near.iter().map(|d| d[1]).collect();
-                [p.px[0] + median(&mut dx), p.px[1] + median(&mut dy)]
-            });
+            let predicted = if p.tool == Some(true) {
+                p.rigid_prediction(&self.support, drift)
+            } else {
+                None
+            };
             match (tracked, predicted) {
                 (Some(own), Some(pred)) if dist(own, pred) > drift => {
                     p.px = pred;
@@ -475,6 +517,36 @@ impl LearnedTracker {
             }
         }
         Ok(())
+    }
+
+    /// An anchor at `px`: the support points followed now within the support radius.
+    fn anchor_at(&self, px: [f64; 2]) -> Anchor {
+        let radius = self.scale * self.params.support_radius_px;
+        Anchor {
+            px,
+            support: self
+                .support
+                .iter()
+                .map(|s| s.filter(|q| dist(*q, px) <= radius))
+                .collect(),
+        }
+    }
+
+    /// Re-anchors every tool point of constraint `c` where it is now.
+    fn reanchor(&mut self, c: usize) {
+        let Some(points) = self.selections[c].take() else {
+            return;
+        };
+        let points = points
+            .into_iter()
+            .map(|mut p| {
+                if p.tool == Some(true) {
+                    p.anchor = Some(self.anchor_at(p.px));
+                }
+                p
+            })
+            .collect();
+        self.selections[c] = Some(points);
     }
 
     /// Long term: re-anchors, re-finds or re-selects constraint `c` on a ranked frame.
@@ -527,6 +599,7 @@ impl LearnedTracker {
                     .zip(&current)
                     .map(|(n, o)| o.replaced_by(n));
                 self.selections[c] = Some(next.collect());
+                self.reanchor(c);
                 return Ok(());
             }
         }
@@ -534,8 +607,10 @@ impl LearnedTracker {
         let mut next = current;
         for p in next.iter_mut().filter(|p| p.lost_frames > 0) {
             if let Some(found) = self.refind(p, detection) {
+                let anchor = (p.tool == Some(true)).then(|| self.anchor_at(found.px));
                 *p = Followed {
                     tool: p.tool,
+                    anchor,
                     ..found
                 };
             }

@@ -217,12 +217,13 @@ impl LearnedTracker {
                     .filter(|&i| pd.moved_px[i].is_some_and(|m| m >= moving))
                     .map(|i| pd.now[i].px);
                 for p in tracked_moving.collect::<Vec<_>>() {
-                    if dist(p, tool.px) <= radius && !self.support.contains(&p) {
-                        self.support.push(p);
+                    if dist(p, tool.px) <= radius && !self.support.contains(&Some(p)) {
+                        self.support.push(Some(p));
                     }
                 }
             }
             self.selections[c] = Some(selection);
+            self.reanchor(c);
         }
         self.since_rank = 0;
         Ok(())

@@ -29,5 +29,6 @@ pub mod lstt;
 pub mod plot;
 pub mod provider;
 pub mod servo;
+pub mod track;
 
 pub use error::{Error, Result};

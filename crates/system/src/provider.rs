@@ -1,13 +1,14 @@
 //! Feature providers of the closed loop: where the image points of the task's constraints come
 //! from each frame (DECISIONS §4, §27; issue "uvs"): the simulator's ground truth (`oracle`), the
-//! oracle's first frame followed by the KLT tracker (`tracked-oracle`, the thesis's
-//! hand-tracking baseline), the oracle plus the true Jacobian (`calibrated-ibvs`), or trained
+//! oracle's clicks on visible alternatives at the first frame followed by the KLT tracker
+//! (`tracked-oracle`, the thesis's hand-tracking baseline, [`crate::track`]), the oracle plus the true Jacobian (`calibrated-ibvs`), or trained
 //! task functions with the long/short-term tracker (`learned`, [`crate::lstt`]).
 
 use crate::error::{Error, Result};
 use crate::learned::LearnedModels;
 use crate::lstt::{LearnedTracker, LsttParams};
-use geotask_features::{KltParams, KltTracker, rgb_to_gray};
+use crate::track::{TrackParams, TrackedOracle};
+use geotask_features::rgb_to_gray;
 use geotask_geometry::{Constraint, ImageSize, Point, Task};
 use geotask_sim::raster::RgbFrame;
 use geotask_sim::task::ConstraintSpec;
@@ -23,7 +24,7 @@ pub enum ProviderKind {
     /// Ground-truth projections of the task-relevant parts (with optional noise and dropouts).
     #[cfg_attr(feature = "clap", value(name = "oracle"))]
     Oracle,
-    /// Oracle points at the first frame, then followed by the KLT tracker.
+    /// Oracle clicks on visible alternatives at the first frame, then followed by KLT.
     #[cfg_attr(feature = "clap", value(name = "tracked-oracle"))]
     TrackedOracle,
     /// Oracle points with the calibrated IBVS reference controller (true Jacobian).
@@ -206,13 +207,9 @@ fn normal(rng: &mut impl Rng) -> f64 {
 pub enum Provider {
     /// Ground truth each frame.
     Oracle,
-    /// KLT-tracked points (started on the first frame that has every point visible).
-    Tracked {
-        /// The tracker, once started.
-        tracker: Option<KltTracker>,
-        /// Whether tracking has failed for good.
-        lost: bool,
-    },
+    /// The oracle's clicks on visible alternatives at the first frame, then followed by KLT
+    /// ([`crate::track`]).
+    Tracked(Box<TrackedOracle>),
     /// Trained task functions with the long/short-term tracker.
     Learned(Box<LearnedTracker>),
 }
@@ -236,10 +233,10 @@ impl Provider {
     ) -> Result<Self> {
         Ok(match kind {
             ProviderKind::Oracle | ProviderKind::CalibratedIbvs => Self::Oracle,
-            ProviderKind::TrackedOracle => Self::Tracked {
-                tracker: None,
-                lost: false,
-            },
+            ProviderKind::TrackedOracle => Self::Tracked(Box::new(TrackedOracle::new(
+                TrackParams::default(),
+                width_px,
+            )?)),
             ProviderKind::Learned => {
                 let models = models.ok_or(Error::InvalidParam {
                     field: "models",
@@ -297,39 +294,11 @@ impl Provider {
         let mut annotations = Annotations::default();
         let raw = match self {
             Self::Oracle => truth_points(specs, truth, size)?,
-            Self::Tracked { tracker, lost } => {
-                if *lost {
-                    None
-                } else {
-                    let gray = rgb_to_gray(&frame.to_image());
-                    match tracker {
-                        None => match truth_points(specs, truth, size)? {
-                            Some(points) => {
-                                let mut t = KltTracker::new(KltParams::default())?;
-                                let start: Vec<[f32; 2]> =
-                                    points.iter().map(|p| [p[0] as f32, p[1] as f32]).collect();
-                                t.start(&gray, &start)?;
-                                *tracker = Some(t);
-                                Some(points)
-                            }
-                            None => None,
-                        },
-                        Some(t) => {
-                            let tracks = t.update(&gray)?;
-                            if tracks.iter().all(|t| t.is_tracked()) {
-                                Some(
-                                    tracks
-                                        .iter()
-                                        .map(|t| [f64::from(t.x), f64::from(t.y)])
-                                        .collect(),
-                                )
-                            } else {
-                                *lost = true;
-                                None
-                            }
-                        }
-                    }
-                }
+            Self::Tracked(tracker) => {
+                let gray = rgb_to_gray(&frame.to_image());
+                let out = tracker.step(specs, &gray, truth, size)?;
+                annotations.tracked = out.tracked;
+                out.points_px
             }
             Self::Learned(tracker) => {
                 let models = models.ok_or(Error::InvalidParam {
@@ -341,7 +310,7 @@ impl Provider {
                 out.points_px
             }
         };
-        if !matches!(self, Self::Learned(_)) {
+        if matches!(self, Self::Oracle) {
             annotations.tracked = vec![raw.is_some(); raw.as_ref().map_or(0, Vec::len)];
         }
         let points_px = raw.map(|mut points| {
@@ -408,5 +377,36 @@ mod tests {
         assert!((e[0] - 0.1).abs() < 1e-12 && e[1].abs() < 1e-12);
         assert!((e[2].abs() - 1.0).abs() < 1e-9);
         assert!(task_from_points(&specs, &pts[..5], size).is_err());
+    }
+}
+
+#[cfg(test)]
+mod explore {
+    #[test]
+    #[ignore]
+    fn explore_tracked() {
+        use crate::servo::{ServoConfig, run};
+        let trial: usize = std::env::var("T").ok().and_then(|s| s.parse().ok()).unwrap_or(0);
+        let mut c = ServoConfig::new(geotask_sim::task::TaskName::Hammering, super::ProviderKind::TrackedOracle);
+        c.trials = trial + 1;
+        let mut k = 0;
+        run(&c, |v| {
+            if v.trial != trial { return Ok(()); }
+            k += 1;
+            let t = v.truth;
+            let pt = |part: &str| t.points.iter().filter(|p| p.part == part).map(|p| [p.u_px, p.v_px]).collect::<Vec<_>>();
+            let ends: Vec<[f64;2]> = t.segments.iter().filter(|s| s.part == "hammer-head-edge").flat_map(|s| s.endpoints_px).collect();
+            let d = |a: [f64;2], b: [f64;2]| (a[0]-b[0]).hypot(a[1]-b[1]);
+            let near = |a: [f64;2], set: &[[f64;2]]| set.iter().map(|b| d(a,*b)).fold(f64::INFINITY, f64::min);
+            if let Some(p) = v.points_px {
+                let face = pt("hammer-face");
+                println!("{k:3} face {:5.1} nail {:5.1} edge {:5.1} {:5.1} shaft {:5.1} {:5.1} err {:?} tr {:?}",
+                  d(p[0], face[0]), d(p[1], pt("nail-head")[0]), near(p[2], &ends), near(p[3], &ends),
+                  near(p[4], &t.segments.iter().filter(|s| s.part=="nail-shaft").flat_map(|s| s.endpoints_px).collect::<Vec<_>>()),
+                  near(p[5], &t.segments.iter().filter(|s| s.part=="nail-shaft").flat_map(|s| s.endpoints_px).collect::<Vec<_>>()),
+                  v.record.image_error_px.iter().map(|x| (x*10.0).round()/10.0).collect::<Vec<_>>(), v.annotations.tracked);
+            } else { println!("{k:3} none"); }
+            Ok(())
+        }, |_| {}).unwrap();
     }
 }

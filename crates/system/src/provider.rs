@@ -379,34 +379,3 @@ mod tests {
         assert!(task_from_points(&specs, &pts[..5], size).is_err());
     }
 }
-
-#[cfg(test)]
-mod explore {
-    #[test]
-    #[ignore]
-    fn explore_tracked() {
-        use crate::servo::{ServoConfig, run};
-        let trial: usize = std::env::var("T").ok().and_then(|s| s.parse().ok()).unwrap_or(0);
-        let mut c = ServoConfig::new(geotask_sim::task::TaskName::Hammering, super::ProviderKind::TrackedOracle);
-        c.trials = trial + 1;
-        let mut k = 0;
-        run(&c, |v| {
-            if v.trial != trial { return Ok(()); }
-            k += 1;
-            let t = v.truth;
-            let pt = |part: &str| t.points.iter().filter(|p| p.part == part).map(|p| [p.u_px, p.v_px]).collect::<Vec<_>>();
-            let ends: Vec<[f64;2]> = t.segments.iter().filter(|s| s.part == "hammer-head-edge").flat_map(|s| s.endpoints_px).collect();
-            let d = |a: [f64;2], b: [f64;2]| (a[0]-b[0]).hypot(a[1]-b[1]);
-            let near = |a: [f64;2], set: &[[f64;2]]| set.iter().map(|b| d(a,*b)).fold(f64::INFINITY, f64::min);
-            if let Some(p) = v.points_px {
-                let face = pt("hammer-face");
-                println!("{k:3} face {:5.1} nail {:5.1} edge {:5.1} {:5.1} shaft {:5.1} {:5.1} err {:?} tr {:?}",
-                  d(p[0], face[0]), d(p[1], pt("nail-head")[0]), near(p[2], &ends), near(p[3], &ends),
-                  near(p[4], &t.segments.iter().filter(|s| s.part=="nail-shaft").flat_map(|s| s.endpoints_px).collect::<Vec<_>>()),
-                  near(p[5], &t.segments.iter().filter(|s| s.part=="nail-shaft").flat_map(|s| s.endpoints_px).collect::<Vec<_>>()),
-                  v.record.image_error_px.iter().map(|x| (x*10.0).round()/10.0).collect::<Vec<_>>(), v.annotations.tracked);
-            } else { println!("{k:3} none"); }
-            Ok(())
-        }, |_| {}).unwrap();
-    }
-}

@@ -18,8 +18,8 @@
 //!   measures only the angle, and every alternative of an edge part is parallel to the
 //!   primary); a PL's line keeps its primary.
 //!
-//! Every other visible alternative of the tool's parts is clicked too, as *support*: the tool
-//! is one rigid body, so its points move together.
+//! Every other visible alternative of the tool's parts is clicked too: the tool is one rigid
+//! body, so its points move together.
 //!
 //! **Following**, per frame: every clicked point is followed from the previous frame by the
 //! pyramidal KLT tracker with its forward-backward check. The tool's points are one rigid
@@ -27,12 +27,16 @@
 //! similarity with two or three, translation with one) is fitted to their tracks, tracks
 //! further than `drift_px` from it are dropped one by one (worst first), and a point whose
 //! own track is lost or dropped takes the model's prediction (its KLT window mixes the tool
-//! with the background behind the silhouette; as the tool nears the target that background's
-//! texture drags the window). The target is static (the camera does not move with the arm,
-//! eye-to-hand): a target point's track is used while it stays within `static_gate_px` of its
-//! click, else (the tool passes in front of it and drags the window) the click is kept.
-//! A frame with no tracked tool point has no features (the controller holds still); after
-//! `max_lost_frames` such frames in a row the features are lost for good.
+//! with the background behind the silhouette, whose texture drags the window). The target is
+//! static (the camera does not move with the arm, eye-to-hand): a target point's track is
+//! used while it stays within `static_gate_px` of its click, else (the tool passes in front
+//! of it and drags the window) the click is kept. A frame with no tracked tool point has no
+//! features (the controller holds still); after `max_lost_frames` such frames in a row the
+//! features are lost for good.
+//!
+//! Tried and left out (docs/UVS.md): FAST corners near the tool admitted to the rigid group
+//! once they moved with it (the learned provider's *support*; the hammer's head has few, and
+//! those it had were soon lost: 35% against 45%), and points clicked along the tool's edges.
 
 use geotask_features::{KltParams, KltPyramid, KltTracker};
 use geotask_geometry::ImageSize;
@@ -48,11 +52,16 @@ use crate::error::{Error, Result};
 /// image and scaled with the rendered width.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TrackParams {
-    /// The short-term tracker (default [`KltParams::default`]: OpenCV's 21x21 window, 3
-    /// levels, forward-backward 1 px).
+    /// The short-term tracker (default: an 11x11 window and one pyramid level above full
+    /// resolution, otherwise [`KltParams::default`], forward-backward 1 px). The tool's
+    /// points are silhouette corners of a head some 18 px wide at the default 320-px render:
+    /// OpenCV's 21x21 window and 3 levels are dominated by the background behind them
+    /// (docs/UVS.md: 20% of 20 trials on hammering against 45%).
     pub klt: KltParams,
     /// A tool point whose track leaves the rigid group's motion model by more than this
-    /// takes the model's prediction (default 3 px, as the learned provider's support).
+    /// takes the model's prediction (default 1 px: KLT on a textured window is good to a
+    /// tenth of a pixel, and a silhouette corner dragged by the background drifts 2-4 px a
+    /// frame).
     pub drift_px: f64,
     /// A target point's track further than this from its click is taken as dragged by
     /// something passing in front of it, and the click is kept (default 3 px).
@@ -68,8 +77,12 @@ pub struct TrackParams {
 impl Default for TrackParams {
     fn default() -> Self {
         Self {
-            klt: KltParams::default(),
-            drift_px: 3.0,
+            klt: KltParams {
+                window_radius_px: 5,
+                max_level: 1,
+                ..KltParams::default()
+            },
+            drift_px: 1.0,
             static_gate_px: 3.0,
             midpoint_tolerance_px: 2.0,
             max_lost_frames: 30,
@@ -101,6 +114,9 @@ fn dist(a: [f64; 2], b: [f64; 2]) -> f64 {
     (a[0] - b[0]).hypot(a[1] - b[1])
 }
 
+/// A point's position before and after a frame, pixels.
+type Pair = ([f64; 2], [f64; 2]);
+
 /// A 2D motion `p -> A p + t`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct Motion2 {
@@ -114,12 +130,15 @@ impl Motion2 {
         [q.x, q.y]
     }
 
-    /// Least-squares fit to `(before, after)` pairs (non-empty): affine with four or more,
-    /// similarity with two or three (or collinear points), translation with one.
-    fn fit(pairs: &[([f64; 2], [f64; 2])]) -> Self {
+    /// Least-squares fit to `(before, after)` pairs (non-empty): affine with four or more
+    /// when `affine`, similarity with two or more (or collinear points), translation with one.
+    fn fit(pairs: &[Pair], affine: bool) -> Self {
         let n = pairs.len().max(1) as f64;
-        let mean = |f: fn(&([f64; 2], [f64; 2])) -> [f64; 2]| {
-            let s = pairs.iter().map(f).fold([0.0, 0.0], |s, p| [s[0] + p[0], s[1] + p[1]]);
+        let mean = |f: fn(&Pair) -> [f64; 2]| {
+            let s = pairs
+                .iter()
+                .map(f)
+                .fold([0.0, 0.0], |s, p| [s[0] + p[0], s[1] + p[1]]);
             Vector2::new(s[0] / n, s[1] / n)
         };
         let (m0, m1) = (mean(|p| p.0), mean(|p| p.1));
@@ -128,7 +147,7 @@ impl Motion2 {
             .map(|(b, a)| (Vector2::new(b[0], b[1]) - m0, Vector2::new(a[0], a[1]) - m1))
             .collect();
         let from = |a: Matrix2<f64>| Self { a, t: m1 - a * m0 };
-        if pairs.len() >= 4 {
+        if affine && pairs.len() >= 4 {
             let (mut sxx, mut sxu) = (Matrix2::zeros(), Matrix2::zeros());
             for (x, u) in &centred {
                 sxx += x * x.transpose();
@@ -136,10 +155,11 @@ impl Motion2 {
             }
             // Well conditioned only when the points span the plane.
             let spread = sxx.trace();
-            if spread > 0.0 && sxx.determinant() > 1e-6 * spread * spread {
-                if let Some(inv) = sxx.try_inverse() {
-                    return from(sxu * inv);
-                }
+            if spread > 0.0
+                && sxx.determinant() > 1e-6 * spread * spread
+                && let Some(inv) = sxx.try_inverse()
+            {
+                return from(sxu * inv);
             }
         }
         let (mut c, mut s, mut r2) = (0.0, 0.0, 0.0);
@@ -157,6 +177,56 @@ impl Motion2 {
     }
 }
 
+/// The motion of a rigid group of points over one frame, fitted to the tracks of those in
+/// `use_ids` (`before`: positions in the previous frame, `tracked`: KLT tracks into this frame,
+/// `None` when lost): tracks further than `drift_px` from the fitted motion are dropped worst
+/// first while more than one is left. Returns the motion and the kept ids, or `None` when none
+/// of them was tracked.
+fn fit_rigid(
+    before: &[[f64; 2]],
+    tracked: &[Option<[f64; 2]>],
+    use_ids: &[usize],
+    drift_px: f64,
+) -> Option<(Motion2, Vec<usize>)> {
+    let pair = |i: usize| {
+        tracked
+            .get(i)
+            .copied()
+            .flatten()
+            .zip(before.get(i).copied())
+            .map(|(t, b)| (b, t))
+    };
+    let mut inliers: Vec<usize> = use_ids
+        .iter()
+        .copied()
+        .filter(|&i| pair(i).is_some())
+        .collect();
+    if inliers.is_empty() {
+        return None;
+    }
+    // Outliers are found under the affine motion itself (finding them under the similarity
+    // first measured worse on hammering: 25% and 15% of 20 trials, seeds 0 and 99, against
+    // 45% and 10%).
+    let kept = |inliers: &[usize], affine| {
+        let pairs: Vec<_> = inliers.iter().filter_map(|&i| pair(i)).collect();
+        Motion2::fit(&pairs, affine)
+    };
+    loop {
+        let model = kept(&inliers, true);
+        let worst = inliers
+            .iter()
+            .enumerate()
+            .filter_map(|(k, &i)| pair(i).map(|(b, t)| (k, dist(model.apply(b), t))))
+            .max_by(|x, y| x.1.total_cmp(&y.1));
+        match worst {
+            Some((k, r)) if r > drift_px && inliers.len() > 1 => {
+                inliers.remove(k);
+            }
+            _ => return Some((kept(&inliers, true), inliers)),
+        }
+    }
+}
+
 /// One frame of a rigid group of points: `before` their positions in the previous frame,
 /// `tracked` their KLT tracks into this frame (`None`: lost). Returns each point's position
 /// in this frame and whether it is its own track (`false`: the group's prediction), or `None`
@@ -167,38 +237,16 @@ pub fn follow_rigid(
     tracked: &[Option<[f64; 2]>],
     drift_px: f64,
 ) -> Option<Vec<([f64; 2], bool)>> {
-    let mut inliers: Vec<usize> = (0..before.len())
-        .filter(|&i| tracked.get(i).copied().flatten().is_some())
-        .collect();
-    if inliers.is_empty() {
-        return None;
-    }
-    let pair = |i: usize| tracked.get(i).copied().flatten().map(|t| (before[i], t));
-    let model = loop {
-        let pairs: Vec<_> = inliers.iter().filter_map(|&i| pair(i)).collect();
-        let model = Motion2::fit(&pairs);
-        let worst = inliers
-            .iter()
-            .enumerate()
-            .filter_map(|(k, &i)| pair(i).map(|(b, t)| (k, dist(model.apply(b), t))))
-            .max_by(|x, y| x.1.total_cmp(&y.1));
-        match worst {
-            Some((k, r)) if r > drift_px && inliers.len() > 1 => {
-                inliers.remove(k);
-            }
-            _ => break model,
-        }
-    };
+    let all: Vec<usize> = (0..before.len()).collect();
+    let (model, inliers) = fit_rigid(before, tracked, &all, drift_px)?;
     Some(
         before
             .iter()
             .enumerate()
             .map(|(i, &b)| {
                 let predicted = model.apply(b);
-                match pair(i) {
-                    Some((_, t)) if inliers.contains(&i) && dist(predicted, t) <= drift_px => {
-                        (t, true)
-                    }
+                match tracked.get(i).copied().flatten() {
+                    Some(t) if inliers.contains(&i) && dist(predicted, t) <= drift_px => (t, true),
                     _ => (predicted, false),
                 }
             })
@@ -279,7 +327,12 @@ impl Clicker<'_> {
 
     /// A point part's alternatives, by index.
     fn points(&self, part: &str) -> Result<Vec<&PointTruth>> {
-        let mut v: Vec<&PointTruth> = self.truth.points.iter().filter(|p| p.part == part).collect();
+        let mut v: Vec<&PointTruth> = self
+            .truth
+            .points
+            .iter()
+            .filter(|p| p.part == part)
+            .collect();
         v.sort_by_key(|p| p.index);
         if v.first().is_none_or(|p| p.index != 0) {
             return Err(Error::MissingPart { part: part.into() });
@@ -289,8 +342,12 @@ impl Clicker<'_> {
 
     /// An edge part's alternatives, by index.
     fn segments(&self, part: &str) -> Result<Vec<&SegmentTruth>> {
-        let mut v: Vec<&SegmentTruth> =
-            self.truth.segments.iter().filter(|s| s.part == part).collect();
+        let mut v: Vec<&SegmentTruth> = self
+            .truth
+            .segments
+            .iter()
+            .filter(|s| s.part == part)
+            .collect();
         v.sort_by_key(|s| s.index);
         if v.first().is_none_or(|s| s.index != 0) {
             return Err(Error::MissingPart { part: part.into() });
@@ -361,10 +418,7 @@ impl Clicker<'_> {
                 ConstraintSpec::PointToPoint { tool, target } => {
                     let (a, b) = (self.points(tool)?, self.points(target)?);
                     let (pa, pb) = match Self::paired(&a, &b, pv) {
-                        Some(i) => (
-                            vec![[a[i].u_px, a[i].v_px]],
-                            vec![[b[i].u_px, b[i].v_px]],
-                        ),
+                        Some(i) => (vec![[a[i].u_px, a[i].v_px]], vec![[b[i].u_px, b[i].v_px]]),
                         None => match (self.point(&a), self.point(&b)) {
                             (Some(pa), Some(pb)) => (pa, pb),
                             _ => return Ok(None),
@@ -496,12 +550,10 @@ impl TrackedOracle {
             }
             return Ok(self.plan.as_ref().map_or(none, |p| output(p, size)));
         };
-        let starts: Vec<[f32; 2]> = plan
-            .points
-            .iter()
-            .map(|p| [p.px[0] as f32, p.px[1] as f32])
-            .collect();
+        let before: Vec<[f64; 2]> = plan.points.iter().map(|p| p.px).collect();
+        let starts: Vec<[f32; 2]> = before.iter().map(|p| [p[0] as f32, p[1] as f32]).collect();
         let tracks = self.klt.track(previous, &pyramid, &starts)?;
+        self.previous = Some(pyramid);
         let own: Vec<Option<[f64; 2]>> = tracks
             .iter()
             .map(|t| t.is_tracked().then(|| [f64::from(t.x), f64::from(t.y)]))
@@ -509,36 +561,27 @@ impl TrackedOracle {
         let tool: Vec<usize> = (0..plan.points.len())
             .filter(|&i| plan.points[i].tool)
             .collect();
-        let before: Vec<[f64; 2]> = tool.iter().map(|&i| plan.points[i].px).collect();
-        let tool_tracks: Vec<Option<[f64; 2]>> = tool.iter().map(|&i| own[i]).collect();
-        let followed = if tool.is_empty() {
-            Some(Vec::new())
-        } else {
-            follow_rigid(&before, &tool_tracks, self.scale * self.params.drift_px)
-        };
-        self.previous = Some(pyramid);
-        let Some(followed) = followed else {
-            self.lost_frames += 1;
-            return Ok(none);
-        };
-        self.lost_frames = 0;
-        for (&i, (px, ok)) in tool.iter().zip(followed) {
-            plan.points[i].px = px;
-            plan.points[i].tracked = ok;
+        if !tool.is_empty() {
+            let tool_before: Vec<[f64; 2]> = tool.iter().map(|&i| before[i]).collect();
+            let tool_tracks: Vec<Option<[f64; 2]>> = tool.iter().map(|&i| own[i]).collect();
+            let drift = self.scale * self.params.drift_px;
+            let Some(followed) = follow_rigid(&tool_before, &tool_tracks, drift) else {
+                self.lost_frames += 1;
+                return Ok(none);
+            };
+            for (&i, (px, ok)) in tool.iter().zip(followed) {
+                plan.points[i].px = px;
+                plan.points[i].tracked = ok;
+            }
         }
+        self.lost_frames = 0;
         let gate = self.scale * self.params.static_gate_px;
         for (p, t) in plan.points.iter_mut().zip(&own) {
             if !p.tool {
-                match t {
-                    Some(t) if dist(*t, p.click) <= gate => {
-                        p.px = *t;
-                        p.tracked = true;
-                    }
-                    _ => {
-                        p.px = p.click;
-                        p.tracked = false;
-                    }
-                }
+                (p.px, p.tracked) = match t {
+                    Some(t) if dist(*t, p.click) <= gate => (*t, true),
+                    _ => (p.click, false),
+                };
             }
         }
         Ok(output(plan, size))
@@ -561,7 +604,10 @@ fn output(plan: &Plan, size: ImageSize) -> TrackedPoints {
         tracked.push(ids.iter().all(|&i| plan.points[i].tracked));
     }
     let inside = points.iter().all(|p| {
-        p[0] >= 0.0 && p[1] >= 0.0 && p[0] < f64::from(size.width()) && p[1] < f64::from(size.height())
+        p[0] >= 0.0
+            && p[1] >= 0.0
+            && p[0] < f64::from(size.width())
+            && p[1] < f64::from(size.height())
     });
     TrackedPoints {
         points_px: inside.then_some(points),
@@ -576,7 +622,16 @@ mod tests {
     #[test]
     fn a_rigid_group_predicts_its_lost_and_dragged_points() {
         // A square moved by a small rotation and translation.
-        let before = [[10.0, 10.0], [30.0, 10.0], [30.0, 30.0], [10.0, 30.0], [20.0, 20.0]];
+        let before = [
+            [10.0, 10.0],
+            [30.0, 10.0],
+            [30.0, 30.0],
+            [10.0, 30.0],
+            [20.0, 20.0],
+            [20.0, 10.0],
+            [10.0, 20.0],
+            [30.0, 20.0],
+        ];
         let (c, s) = (0.02f64.cos(), 0.02f64.sin());
         let moved: Vec<[f64; 2]> = before
             .iter()
@@ -590,7 +645,7 @@ mod tests {
             assert!(dist(*p, *m) < 1e-6, "point {k}: {p:?} vs {m:?}");
             assert_eq!(*own, k != 1 && k != 2, "point {k}");
         }
-        assert!(follow_rigid(&before, &[None; 5], 1.0).is_none());
+        assert!(follow_rigid(&before, &[None; 8], 1.0).is_none());
         // One track left: a translation.
         let one = follow_rigid(&before[..2], &[Some([12.0, 9.0]), None], 1.0).unwrap();
         assert_eq!(one[1], ([32.0, 9.0], false));

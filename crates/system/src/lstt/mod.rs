@@ -225,11 +225,14 @@ fn similarity_apply(pairs: &[([f64; 2], [f64; 2])], p: [f64; 2]) -> Option<[f64;
     if pairs.len() < 2 {
         return None;
     }
-    let mean = |f: fn(&([f64; 2], [f64; 2])) -> [f64; 2]| {
-        let s = pairs.iter().map(f).fold([0.0, 0.0], |a, b| [a[0] + b[0], a[1] + b[1]]);
+    let sum = |pick: usize| {
+        let s = pairs
+            .iter()
+            .map(|x| if pick == 0 { x.0 } else { x.1 })
+            .fold([0.0, 0.0], |a, b| [a[0] + b[0], a[1] + b[1]]);
         [s[0] / n, s[1] / n]
     };
-    let (ma, mb) = (mean(|x| x.0), mean(|x| x.1));
+    let (ma, mb) = (sum(0), sum(1));
     let (mut sxx, mut sxy, mut var) = (0.0, 0.0, 0.0);
     for (a, b) in pairs {
         let (ax, ay, bx, by) = (a[0] - ma[0], a[1] - ma[1], b[0] - mb[0], b[1] - mb[1]);
@@ -237,7 +240,7 @@ fn similarity_apply(pairs: &[([f64; 2], [f64; 2])], p: [f64; 2]) -> Option<[f64;
         sxy += ax * by - ay * bx;
         var += ax * ax + ay * ay;
     }
-    if !(var > 1e-9) {
+    if var.is_nan() || var <= 1e-9 {
         return None;
     }
     let (c, s) = (sxx / var, sxy / var);
@@ -272,8 +275,8 @@ impl Followed {
     }
 
     /// The support's similarity since the anchor applied to the anchored position: the
-    /// prediction of a tool point, from at least 3 support points followed since then (one
-    /// pass drops those more than `outlier` px off the first fit: points on an arm link,
+    /// prediction of a tool point, from at least 3 support points followed since then (those
+    /// more than `outlier` px off the fit are dropped worst first: points on an arm link,
     /// which moves otherwise than the tool).
     fn rigid_prediction(&self, support: &[Option<[f64; 2]>], outlier: f64) -> Option<[f64; 2]> {
         let anchor = self.anchor.as_ref()?;
@@ -286,13 +289,23 @@ impl Followed {
         if pairs.len() < 3 {
             return None;
         }
-        let kept: Vec<([f64; 2], [f64; 2])> = pairs
-            .iter()
-            .filter(|(a, b)| similarity_apply(&pairs, *a).is_some_and(|q| dist(q, *b) <= outlier))
-            .copied()
-            .collect();
-        let use_pairs = if kept.len() >= 3 { &kept } else { &pairs };
-        similarity_apply(use_pairs, anchor.px)
+        // Worst first: drop the support point farthest from the fit while it is more than
+        // `outlier` off and more than 3 remain.
+        let mut kept = pairs;
+        while kept.len() > 3 {
+            let worst = kept
+                .iter()
+                .enumerate()
+                .filter_map(|(i, (a, b))| similarity_apply(&kept, *a).map(|q| (i, dist(q, *b))))
+                .max_by(|x, y| x.1.total_cmp(&y.1));
+            match worst {
+                Some((i, r)) if r > outlier => {
+                    kept.swap_remove(i);
+                }
+                _ => break,
+            }
+        }
+        similarity_apply(&kept, anchor.px)
     }
 }
 
@@ -479,16 +492,19 @@ impl LearnedTracker {
         let alive: Vec<usize> = (0..self.support.len())
             .filter(|&i| self.support[i].is_some())
             .collect();
-        starts.extend(alive.iter().filter_map(|&i| self.support[i]).map(|p| [p[0] as f32, p[1] as f32]));
+        starts.extend(
+            alive
+                .iter()
+                .filter_map(|&i| self.support[i])
+                .map(|p| [p[0] as f32, p[1] as f32]),
+        );
         if starts.is_empty() {
             return Ok(());
         }
         let tracks = self.klt.track(previous, pyramid, &starts)?;
         let (own, support) = tracks.split_at(selected);
         for (&i, t) in alive.iter().zip(support) {
-            self.support[i] = t
-                .is_tracked()
-                .then(|| [f64::from(t.x), f64::from(t.y)]);
+            self.support[i] = t.is_tracked().then(|| [f64::from(t.x), f64::from(t.y)]);
         }
         let drift = self.scale * self.params.support_drift_px;
         let mut it = own.iter();
@@ -725,6 +741,39 @@ pub(crate) mod tests {
         let p = out.points_px.unwrap();
         assert!(dist(p[0], selected[0]) < 1.0, "{p:?} {selected:?}");
         assert!(dist(p[1], selected[1]) < 1.0, "{p:?} {selected:?}");
+    }
+
+    #[test]
+    fn the_support_similarity_carries_a_point_rigidly() {
+        // 20 degrees, scale 1.1, shift (5, -3): the fitted similarity maps the anchor exactly.
+        let (c, s) = (
+            1.1 * 20f64.to_radians().cos(),
+            1.1 * 20f64.to_radians().sin(),
+        );
+        let t = |p: [f64; 2]| [c * p[0] - s * p[1] + 5.0, s * p[0] + c * p[1] - 3.0];
+        let from = [[0.0, 0.0], [30.0, 5.0], [12.0, 40.0], [-20.0, 18.0]];
+        let pairs: Vec<_> = from.iter().map(|&p| (p, t(p))).collect();
+        let q = similarity_apply(&pairs, [7.0, 9.0]).unwrap();
+        assert!(dist(q, t([7.0, 9.0])) < 1e-9, "{q:?}");
+        assert!(similarity_apply(&pairs[..1], [0.0, 0.0]).is_none());
+        // An anchored tool point follows its support; an outlier support point is dropped.
+        let mut support: Vec<Option<[f64; 2]>> = from.iter().map(|&p| Some(t(p))).collect();
+        support.push(Some([500.0, 500.0]));
+        let mut anchored: Vec<Option<[f64; 2]>> = from.iter().map(|&p| Some(p)).collect();
+        anchored.push(Some([0.0, 30.0]));
+        let p = Followed {
+            tool: Some(true),
+            anchor: Some(Anchor {
+                px: [7.0, 9.0],
+                support: anchored,
+            }),
+            ..Followed::new(InstancePoint {
+                px: [7.0, 9.0],
+                descriptor: None,
+            })
+        };
+        let q = p.rigid_prediction(&support, 3.0).unwrap();
+        assert!(dist(q, t([7.0, 9.0])) < 1e-6, "{q:?}");
     }
 
     #[test]

@@ -136,8 +136,7 @@ fn camera_info(k: &geotask_sim::camera::Intrinsics) -> CameraInfo {
 fn joint_state(view: &StepView<'_>) -> JointState {
     let position = view
         .truth
-        .joint_positions_rad
-        .clone()
+        .and_then(|t| t.joint_positions_rad.clone())
         .unwrap_or_else(|| view.record.q_rad.clone());
     JointState {
         header: Header::default(),

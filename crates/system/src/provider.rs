@@ -276,12 +276,20 @@ impl Provider {
         &mut self,
         specs: &[ConstraintSpec],
         frame: &RgbFrame,
-        truth: &FrameTruth,
+        truth: Option<&FrameTruth>,
         size: ImageSize,
         faults: Faults,
         models: Option<&LearnedModels>,
         rng: &mut impl Rng,
     ) -> Result<ProvidedPoints> {
+        let needs_truth = || {
+            truth.ok_or(Error::InvalidParam {
+                field: "camera",
+                reason: "the oracle and tracked-oracle providers read the simulator's ground \
+                         truth, which this camera does not give"
+                    .into(),
+            })
+        };
         // Draw the fault randomness every frame so the sequence does not depend on outcomes.
         let dropped = rng.random::<f64>() < faults.drop_rate;
         let noise: Vec<[f64; 2]> = (0..16).map(|_| [normal(rng), normal(rng)]).collect();
@@ -293,10 +301,10 @@ impl Provider {
         }
         let mut annotations = Annotations::default();
         let raw = match self {
-            Self::Oracle => truth_points(specs, truth, size)?,
+            Self::Oracle => truth_points(specs, needs_truth()?, size)?,
             Self::Tracked(tracker) => {
                 let gray = rgb_to_gray(&frame.to_image());
-                let out = tracker.step(specs, &gray, truth, size)?;
+                let out = tracker.step(specs, &gray, needs_truth()?, size)?;
                 annotations.tracked = out.tracked;
                 out.points_px
             }

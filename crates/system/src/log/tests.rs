@@ -199,7 +199,7 @@ fn short_run(path: &Path) -> Seen {
             seen.frames.push(v.frame.to_image());
             seen.records.push(v.record.clone());
             seen.truth_q
-                .push(v.truth.joint_positions_rad.clone().unwrap());
+                .push(v.truth.unwrap().joint_positions_rad.clone().unwrap());
             log.write(v)
         },
         |_| {},
@@ -357,7 +357,7 @@ fn lost_points_are_red_and_candidates_are_drawn() {
         run(
             &config,
             |v| {
-                t = Some(v.truth.clone());
+                t = v.truth.cloned();
                 Ok(())
             },
             |_| {},
@@ -387,7 +387,7 @@ fn lost_points_are_red_and_candidates_are_drawn() {
     let view = StepView {
         trial: 0,
         frame: &frame,
-        truth: &truth,
+        truth: Some(&truth),
         points_px: Some(&points),
         annotations: &annotations,
         record: &record,

@@ -10,7 +10,8 @@ fn skew(v: &Vector3<f64>) -> Matrix3<f64> {
 /// arm's kinematics: the calibrated IBVS reference.
 pub(super) fn true_jacobian(
     world: &World,
-    arm: &SimArm,
+    chain: &geotask_kinova::Chain,
+    q: &[f64],
     specs: &[ConstraintSpec],
     task: &Task,
     joints: &[usize],
@@ -20,9 +21,8 @@ pub(super) fn true_jacobian(
         field: "robot",
         reason: "not attached".into(),
     })?;
-    let q = arm.q();
-    let base_from_effector = arm.chain().base_from_effector(q)?;
-    let j6 = arm.chain().jacobian(q)?;
+    let base_from_effector = chain.base_from_effector(q)?;
+    let j6 = chain.jacobian(q)?;
     let world_from_tool = world.robot_tool_pose(q)?;
     let camera = world.camera;
     let k = camera.intrinsics;

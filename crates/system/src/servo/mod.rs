@@ -288,8 +288,8 @@ pub struct StepView<'a> {
     pub trial: usize,
     /// The frame the controller acted on.
     pub frame: &'a RgbFrame,
-    /// Its ground truth.
-    pub truth: &'a FrameTruth,
+    /// Its ground truth (simulated cameras only).
+    pub truth: Option<&'a FrameTruth>,
     /// The provider's points (pixels), if any.
     pub points_px: Option<&'a [[f64; 2]]>,
     /// What the provider saw (candidates, tracked state).
@@ -354,4 +354,4 @@ mod setup;
 mod tests;
 mod trial;
 
-pub use trial::run_trial;
+pub use trial::{Judge, LoopSetup, Reference, drive, run_trial};

@@ -93,7 +93,15 @@ pub(super) fn setup_trial(config: &ServoConfig, trial: usize, servoed: &[usize])
     let joints = &uvs.joints;
     let row_space = match config.start {
         StartProtocol::RowSpace => {
-            let j_goal = true_jacobian(&scene.world, &goal_arm, &specs, &goal_task, joints, size)?;
+            let j_goal = true_jacobian(
+                &scene.world,
+                goal_arm.chain(),
+                goal_arm.q(),
+                &specs,
+                &goal_task,
+                joints,
+                size,
+            )?;
             let pinv = geotask_uvs::linalg::damped_pinv(&j_goal, 0.0)?;
             &pinv * &j_goal
         }

@@ -106,8 +106,16 @@ fn zero_of_the_task_error_per_joint_choice() {
                 let task = task_from_points(&t.specs, &p, t.size).unwrap();
                 let e = nalgebra::DVector::from_vec(task.error().unwrap());
                 let arm = SimArm::new(chain.clone(), &q, SimArmConfig::default()).unwrap();
-                let j =
-                    true_jacobian(&t.scene.world, &arm, &t.specs, &task, &joints, t.size).unwrap();
+                let j = true_jacobian(
+                    &t.scene.world,
+                    arm.chain(),
+                    arm.q(),
+                    &t.specs,
+                    &task,
+                    &joints,
+                    t.size,
+                )
+                .unwrap();
                 if it == 0 {
                     s_min = j.clone().svd(false, false).singular_values.min();
                 }
@@ -194,4 +202,68 @@ fn bad_settings_are_refused() {
     let mut c = small(TaskName::Sorting, ProviderKind::Oracle);
     c.uvs.joints = vec![9];
     assert!(c.validate().is_err());
+}
+
+/// A camera without ground truth, as a real one: the simulator's frames with the truth
+/// taken away.
+struct NoTruth(crate::device::SimCamera);
+
+impl crate::device::Camera for NoTruth {
+    fn next_frame(&mut self, q_rad: &[f64]) -> Result<crate::device::CameraFrame> {
+        let mut frame = self.0.next_frame(q_rad)?;
+        frame.truth = None;
+        Ok(frame)
+    }
+}
+
+#[test]
+fn the_loop_runs_on_any_arm_and_camera() {
+    let mut config = small(TaskName::Insertion, ProviderKind::Learned);
+    config.image_width_px = 640;
+    config.max_steps = 14;
+    config.models = vec![crate::learned::tests::fixture_run()];
+    let task = geotask_sim::task::TaskScene::new(TaskName::Insertion, Default::default(), 0)
+        .unwrap()
+        .constraints;
+    let models = LearnedModels::load(&config.models, &task).unwrap();
+    let servoed = models.covered();
+    let t = setup_trial(&config, 0, &servoed).unwrap();
+    let (mut arm, size, uvs, specs) = (t.arm, t.size, t.uvs, t.specs);
+    let mut camera = NoTruth(crate::device::SimCamera::new(t.scene));
+    let setup = LoopSetup {
+        config: &config,
+        trial: 0,
+        models: Some(&models),
+        specs: &specs,
+        servoed: &servoed,
+        size,
+        uvs: &uvs,
+        judge: Judge {
+            position_only: true,
+            max_position_error_m: 0.01,
+        },
+    };
+    let mut seen = 0;
+    let r = drive(&mut arm, &mut camera, &setup, None, &mut |v| {
+        assert!(v.truth.is_none());
+        seen += 1;
+        Ok(())
+    })
+    .unwrap();
+    // The probe, then servo steps with features: without truth nothing is judged a success.
+    assert!(seen > 0 && !r.success);
+    assert!(r.features_share > 0.5, "{r:?}");
+    // The oracle cannot run on such a camera: a clear error, not a panic.
+    let oracle = ServoConfig {
+        provider: ProviderKind::Oracle,
+        models: Vec::new(),
+        ..config.clone()
+    };
+    let setup = LoopSetup {
+        config: &oracle,
+        models: None,
+        ..setup
+    };
+    let err = drive(&mut arm, &mut camera, &setup, None, &mut |_| Ok(())).unwrap_err();
+    assert!(err.to_string().contains("ground truth"), "{err}");
 }

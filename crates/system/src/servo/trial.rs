@@ -33,12 +33,94 @@ pub fn run_trial(
         uvs,
         ..
     } = setup_trial(config, trial, &servoed)?;
-    let max_position_error_m = scene.world.task.success.max_position_error_m;
-    // From here on the loop talks to the arm and the camera through the device traits only;
-    // the simulator's world is read for the ground truth (success) and the calibrated
-    // reference's true Jacobian.
+    let judge = Judge {
+        position_only,
+        max_position_error_m: scene.world.task.success.max_position_error_m,
+    };
+    let chain = arm.chain().clone();
     let mut camera = SimCamera::new(scene);
-    let limits = Arm::limits(&arm)?;
+    let reference = |camera: &SimCamera, q: &[f64], task: &Task| {
+        true_jacobian(
+            &camera.scene.world,
+            &chain,
+            q,
+            &specs,
+            task,
+            &uvs.joints,
+            size,
+        )
+    };
+    let setup = LoopSetup {
+        config,
+        trial,
+        models,
+        specs: &specs,
+        servoed: &servoed,
+        size,
+        uvs: &uvs,
+        judge,
+    };
+    let reference: Option<&dyn Fn(&SimCamera, &[f64], &Task) -> Result<DMatrix<f64>>> =
+        (config.provider == ProviderKind::CalibratedIbvs).then_some(&reference);
+    drive(&mut arm, &mut camera, &setup, reference, observe)
+}
+
+/// When a simulated trial counts as solved (DECISIONS §25).
+#[derive(Debug, Clone, Copy)]
+pub struct Judge {
+    /// The servoed constraints leave the tool's orientation free: only the position part of
+    /// the 3D condition applies.
+    pub position_only: bool,
+    /// The task's 3D position bound, metres.
+    pub max_position_error_m: f64,
+}
+
+/// Everything the loop needs besides the arm and the camera.
+pub struct LoopSetup<'a> {
+    /// The run's settings (provider, faults, tracker, steps).
+    pub config: &'a ServoConfig,
+    /// The trial's index (for the observer and the fault randomness).
+    pub trial: usize,
+    /// The learned provider's runs.
+    pub models: Option<&'a LearnedModels>,
+    /// The servoed constraints.
+    pub specs: &'a [ConstraintSpec],
+    /// Their indices among the task's constraints.
+    pub servoed: &'a [usize],
+    /// The camera image's size.
+    pub size: ImageSize,
+    /// The controller's parameters (joints resolved).
+    pub uvs: &'a UvsParams,
+    /// How a frame's ground truth, when the camera gives one, decides success.
+    pub judge: Judge,
+}
+
+/// The calibrated reference's true `dE/dq` at `q` for a task, from what the camera knows of
+/// the world (simulation only).
+pub type Reference<'r, C> = &'r dyn Fn(&C, &[f64], &Task) -> Result<DMatrix<f64>>;
+
+/// The closed loop on any arm and camera (docs/UVS.md "Arm and camera"): the motion probe
+/// when the provider wants one, then per frame the provider's points, the stacked error, one
+/// controller step and the command sent. Success needs the frame's ground truth (a real
+/// camera gives none: the loop then runs until the controller stops or the steps run out).
+pub fn drive<A: Arm, C: Camera>(
+    arm: &mut A,
+    camera: &mut C,
+    setup: &LoopSetup<'_>,
+    reference: Option<Reference<'_, C>>,
+    observe: &mut impl FnMut(&StepView<'_>) -> Result<()>,
+) -> Result<TrialResult> {
+    let LoopSetup {
+        config,
+        trial,
+        models,
+        specs,
+        servoed,
+        size,
+        uvs,
+        judge,
+    } = *setup;
+    let limits = arm.limits()?;
     let mut controller = UvsController::new(uvs.clone(), limits.clone())?;
     let mut provider = Provider::new(config.provider, models, &config.lstt, size.width())?;
     let mut rng =
@@ -87,14 +169,10 @@ pub fn run_trial(
             truth,
             ..
         } = camera.next_frame(arm.joint_positions_rad())?;
-        let truth = truth.ok_or(Error::InvalidParam {
-            field: "camera",
-            reason: "a simulated trial needs the frame's ground truth".into(),
-        })?;
         let provided = provider.points(
-            &specs,
+            specs,
             &frame,
-            &truth,
+            truth.as_ref(),
             size,
             config.faults,
             models,
@@ -104,47 +182,54 @@ pub fn run_trial(
         servo_steps += 1;
         if let Some(p) = &points {
             with_points += 1;
-            correct += usize::from(points_correct(&specs, &servoed, &truth, p, &tolerances));
+            if let Some(t) = &truth {
+                correct += usize::from(points_correct(specs, servoed, t, p, &tolerances));
+            }
         }
         // Success is judged on the ground truth, not on what the provider believes.
-        let truth_task = truth_points(&specs, &truth, size)?
-            .map(|p| task_from_points(&specs, &p, size))
-            .transpose()?;
-        let truth_px = truth_task.as_ref().map(image_errors_px).transpose()?;
-        let solved_3d = if position_only {
-            truth.position_error_m <= max_position_error_m
-        } else {
-            truth.success
-        };
-        if solved_3d
-            && truth_px
+        let truth_px = match &truth {
+            Some(t) => truth_points(specs, t, size)?
+                .map(|p| task_from_points(specs, &p, size))
+                .transpose()?
                 .as_ref()
-                .is_some_and(|e| e.iter().all(|&x| x < SUCCESS_PX_AT_580))
-        {
-            success = true;
-            last_truth = Some((truth, truth_px));
-            break;
+                .map(image_errors_px)
+                .transpose()?,
+            None => None,
+        };
+        if let Some(t) = &truth {
+            let solved_3d = if judge.position_only {
+                t.position_error_m <= judge.max_position_error_m
+            } else {
+                t.success
+            };
+            if solved_3d
+                && truth_px
+                    .as_ref()
+                    .is_some_and(|e| e.iter().all(|&x| x < SUCCESS_PX_AT_580))
+            {
+                success = true;
+                last_truth = Some((t.clone(), truth_px));
+                break;
+            }
         }
         let task = points
             .as_ref()
-            .map(|p| task_from_points(&specs, p, size))
+            .map(|p| task_from_points(specs, p, size))
             .transpose()?;
         let error = task.as_ref().map(Task::error).transpose()?;
         let obs = Observation {
             q_rad: arm.joint_positions_rad(),
             value: error.as_deref(),
         };
-        let command = match config.provider {
-            ProviderKind::CalibratedIbvs => {
+        let command = match reference {
+            Some(reference) => {
                 let jacobian = match &task {
-                    Some(task) => {
-                        true_jacobian(&camera.scene.world, &arm, &specs, task, &uvs.joints, size)?
-                    }
+                    Some(task) => reference(camera, obs.q_rad, task)?,
                     None => DMatrix::zeros(3, uvs.joints.len()),
                 };
                 controller.step_calibrated(obs, &jacobian)?
             }
-            _ => controller.step(obs)?,
+            None => controller.step(obs)?,
         };
         clamped |= arm.send_joint_velocities(&command.q_dot_rad_per_sec)?;
         max_speed = command
@@ -164,13 +249,15 @@ pub fn run_trial(
         observe(&StepView {
             trial,
             frame: &frame,
-            truth: &truth,
+            truth: truth.as_ref(),
             points_px: points.as_deref(),
             annotations: &annotations,
             record: &record,
         })?;
         steps = step + 1;
-        last_truth = Some((truth, truth_px));
+        if let Some(t) = truth {
+            last_truth = Some((t, truth_px));
+        }
         if matches!(controller.mode(), Mode::Stopped(_)) {
             break;
         }

@@ -60,7 +60,7 @@ pub fn run_trial(
         uvs: &uvs,
         judge,
     };
-    let reference: Option<&dyn Fn(&SimCamera, &[f64], &Task) -> Result<DMatrix<f64>>> =
+    let reference: Option<Reference<'_, SimCamera>> =
         (config.provider == ProviderKind::CalibratedIbvs).then_some(&reference);
     drive(&mut arm, &mut camera, &setup, reference, observe)
 }

@@ -267,3 +267,34 @@ fn the_loop_runs_on_any_arm_and_camera() {
     let err = drive(&mut arm, &mut camera, &setup, None, &mut |_| Ok(())).unwrap_err();
     assert!(err.to_string().contains("ground truth"), "{err}");
 }
+
+#[test]
+fn a_degenerate_constraint_counts_as_lost_features() {
+    let specs = geotask_sim::task::TaskScene::new(TaskName::Hammering, Default::default(), 0)
+        .unwrap()
+        .constraints;
+    let size = ImageSize::new(640, 480).unwrap();
+    let good = [
+        [300.0, 200.0],
+        [340.0, 230.0],
+        [290.0, 180.0],
+        [300.0, 230.0],
+        [340.0, 230.0],
+        [342.0, 300.0],
+    ];
+    assert!(
+        super::trial::form_task(&specs, &good, size)
+            .unwrap()
+            .is_some()
+    );
+    // The tool line's two ends brought together by a tracker: no error, no failure.
+    let mut bad = good;
+    bad[3] = bad[2];
+    assert!(
+        super::trial::form_task(&specs, &bad, size)
+            .unwrap()
+            .is_none()
+    );
+    // Too few points is a programming error, not lost features.
+    assert!(super::trial::form_task(&specs, &good[..3], size).is_err());
+}

@@ -187,13 +187,18 @@ pub fn drive<A: Arm, C: Camera>(
             }
         }
         // Success is judged on the ground truth, not on what the provider believes.
+        // (A degenerate true constraint, e.g. an edge seen end-on, gives no image error.)
         let truth_px = match &truth {
-            Some(t) => truth_points(specs, t, size)?
-                .map(|p| task_from_points(specs, &p, size))
-                .transpose()?
-                .as_ref()
-                .map(image_errors_px)
-                .transpose()?,
+            Some(t) => match truth_points(specs, t, size)? {
+                Some(p) => match task_from_points(specs, &p, size)
+                    .and_then(|task| image_errors_px(&task))
+                {
+                    Ok(e) => Some(e),
+                    Err(Error::Geometry(_)) => None,
+                    Err(e) => return Err(e),
+                },
+                None => None,
+            },
             None => None,
         };
         if let Some(t) = &truth {
@@ -212,11 +217,17 @@ pub fn drive<A: Arm, C: Camera>(
                 break;
             }
         }
-        let task = points
-            .as_ref()
-            .map(|p| task_from_points(specs, p, size))
-            .transpose()?;
-        let error = task.as_ref().map(Task::error).transpose()?;
+        // Points that make a degenerate constraint (a line whose two ends a tracker brought
+        // together, a point off the image) give no error: the frame's features count as
+        // lost and the controller holds, rather than the trial failing.
+        let formed = match &points {
+            Some(p) => form_task(specs, p, size)?,
+            None => None,
+        };
+        let (task, error) = match formed {
+            Some((t, e)) => (Some(t), Some(e)),
+            None => (None, None),
+        };
         let obs = Observation {
             q_rad: arm.joint_positions_rad(),
             value: error.as_deref(),
@@ -285,6 +296,23 @@ pub fn drive<A: Arm, C: Camera>(
         features_share: with_points as f64 / servo_steps.max(1) as f64,
         correct_share: correct as f64 / with_points.max(1) as f64,
     })
+}
+
+/// The task and its stacked error from the provider's points, or `None` when the points make
+/// a degenerate constraint (a geometry error: coincident line ends, a point off the image).
+pub(super) fn form_task(
+    specs: &[ConstraintSpec],
+    points_px: &[[f64; 2]],
+    size: ImageSize,
+) -> Result<Option<(Task, Vec<f64>)>> {
+    match task_from_points(specs, points_px, size).and_then(|t| {
+        let e = t.error()?;
+        Ok((t, e))
+    }) {
+        Ok(te) => Ok(Some(te)),
+        Err(Error::Geometry(_)) => Ok(None),
+        Err(e) => Err(e),
+    }
 }
 
 /// Whether every servoed constraint's points (pixels, [`truth_points`] order) are correct by

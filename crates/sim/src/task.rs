@@ -543,7 +543,10 @@ impl TaskScene {
                     iso(0.0, 0.0, -0.0225),
                 );
                 target.add(
-                    Mesh::cuboid([0.026, 0.026, 0.001], 0.1),
+                    // As wide as the peg: at the goal each peg-tip corner lies on the matching
+                    // hole corner, so the PP constraint's zero is the goal (a wider hole put
+                    // it 1.5 cm away along the camera ray: docs/UVS.md).
+                    Mesh::cuboid([0.020, 0.020, 0.001], 0.1),
                     hole,
                     iso(0.0, 0.0, 0.0003),
                 );
@@ -554,7 +557,7 @@ impl TaskScene {
                     grip: Grip::Pinch,
                     points: vec![
                         point("peg-tip-corner", b, corners(pw / 2.0, pw / 2.0, 0.0)),
-                        point("hole-corner", t, corners(0.013, 0.013, 0.001)),
+                        point("hole-corner", t, corners(0.010, 0.010, 0.001)),
                     ],
                     edges: vec![
                         edge("peg-edge", b, vertical_edges(pw / 2.0, pw / 2.0, 0.0, pl)),

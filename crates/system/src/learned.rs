@@ -129,51 +129,31 @@ pub fn instance_points(
     pair: [u16; 2],
     features: &FrameFeatures,
 ) -> Result<Vec<InstancePoint>> {
-    let key = |i: u16| -> Result<InstancePoint> {
-        let k = features
-            .keypoints
-            .get(usize::from(i))
-            .ok_or(Error::InvalidParam {
+    let (m, n) = (features.keypoints.len(), features.segments.len());
+    let [a, b] = pair.map(usize::from);
+    let fits = match kind {
+        ConstraintKind::PointToPoint => a < m && b < m,
+        ConstraintKind::PointToLine => a < m && b < n,
+        ConstraintKind::LineToLine => a < n && b < n,
+    };
+    if !fits {
+        return Err(Error::InvalidParam {
+            field: "instance",
+            reason: format!(
+                "{kind:?} instance {pair:?} of a frame with {m} keypoints and {n} segments"
+            ),
+        });
+    }
+    let candidates = candidate_points(features);
+    instance_nodes(kind, pair, m)
+        .into_iter()
+        .map(|node| {
+            candidates.get(node).copied().ok_or(Error::InvalidParam {
                 field: "instance",
-                reason: format!("keypoint {i} of {}", features.keypoints.len()),
-            })?;
-        Ok(InstancePoint {
-            px: [f64::from(k.keypoint.x), f64::from(k.keypoint.y)],
-            descriptor: Some(k.descriptor),
+                reason: format!("{kind:?} instance {pair:?}: node {node} missing"),
+            })
         })
-    };
-    let seg = |i: u16| -> Result<[InstancePoint; 2]> {
-        let s = features
-            .segments
-            .get(usize::from(i))
-            .ok_or(Error::InvalidParam {
-                field: "instance",
-                reason: format!("segment {i} of {}", features.segments.len()),
-            })?;
-        let d = s.descriptors;
-        Ok([
-            InstancePoint {
-                px: [f64::from(s.segment.x0), f64::from(s.segment.y0)],
-                descriptor: d.map(|d| d[0]),
-            },
-            InstancePoint {
-                px: [f64::from(s.segment.x1), f64::from(s.segment.y1)],
-                descriptor: d.map(|d| d[1]),
-            },
-        ])
-    };
-    Ok(match kind {
-        ConstraintKind::PointToPoint => vec![key(pair[0])?, key(pair[1])?],
-        ConstraintKind::PointToLine => {
-            let [a, b] = seg(pair[1])?;
-            vec![key(pair[0])?, a, b]
-        }
-        ConstraintKind::LineToLine => {
-            let [a, b] = seg(pair[0])?;
-            let [c, d] = seg(pair[1])?;
-            vec![a, b, c, d]
-        }
-    })
+        .collect()
 }
 
 /// The candidate indices of instance `pair`'s nodes, with a frame's candidates numbered

@@ -64,7 +64,7 @@ impl RunLog {
             .iter()
             .map(geotask_sim::task::ConstraintSpec::kind)
             .collect();
-        let camera_info = camera_info(&config.intrinsics()?);
+        let camera_info = geotask_sim::generate::camera_info(&config.intrinsics()?);
         let mut writer = DemoWriter::create(path, WriterOptions::default())?;
         writer.write_metadata(&json!({ "servo": config }))?;
         Ok(Self {
@@ -109,25 +109,6 @@ impl RunLog {
     pub fn finish(self) -> Result<()> {
         self.writer.finish()?;
         Ok(())
-    }
-}
-
-/// `sensor_msgs/msg/CameraInfo` of a pinhole camera (`plumb_bob`, `P = [K | 0]`); ROS and the
-/// simulator share the pixel-centre convention of the principal point.
-fn camera_info(k: &geotask_sim::camera::Intrinsics) -> CameraInfo {
-    let d = k.distortion;
-    CameraInfo {
-        header: Header::default(),
-        height: k.height,
-        width: k.width,
-        distortion_model: "plumb_bob".into(),
-        d: vec![d.k1, d.k2, d.p1, d.p2, d.k3],
-        k: [k.fx, 0.0, k.cx, 0.0, k.fy, k.cy, 0.0, 0.0, 1.0],
-        r: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
-        p: [
-            k.fx, 0.0, k.cx, 0.0, 0.0, k.fy, k.cy, 0.0, 0.0, 0.0, 1.0, 0.0,
-        ],
-        ..CameraInfo::default()
     }
 }
 

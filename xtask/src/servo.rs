@@ -63,6 +63,9 @@ pub struct Args {
     /// Rank every frame instead of tracking between rankings (Table 7.5's "w/o LSTT").
     #[arg(long)]
     pub no_lstt: bool,
+    /// With the tracker: select on the first frame instead of after the motion probe.
+    #[arg(long)]
+    pub no_probe: bool,
     /// With the tracker: re-rank every this many frames.
     #[arg(long, default_value_t = geotask_system::lstt::LsttParams::default().rerank_period_frames)]
     pub rerank_every: usize,
@@ -95,6 +98,7 @@ pub fn config(args: &Args) -> anyhow::Result<ServoConfig> {
     });
     config.models.clone_from(&args.model);
     config.lstt.enabled = !args.no_lstt;
+    config.lstt.probe = !args.no_probe;
     if let Some(c) = &args.constraints {
         if c.contains(&0) {
             anyhow::bail!("--constraints are numbered from 1");

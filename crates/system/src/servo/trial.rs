@@ -156,10 +156,36 @@ pub fn drive<A: Arm, C: Camera>(
         moves.push(vec![0.0; n]);
         for qd in moves.iter().take(config.max_steps) {
             let frame = camera.next_frame(arm.joint_positions_rad())?;
-            provider.probe(&frame.image, models)?;
+            let annotations = provider.probe(&frame.image, models)?;
             clamped |= arm.send_joint_velocities(qd)?;
             max_speed = qd.iter().fold(max_speed, |m, v| m.max(v.abs()));
+            violated |= !within(arm.joint_positions_rad());
+            // The probe's frames are part of the run (logs, curves): no error yet, the
+            // probe's own command, the controller not started.
+            let record = StepRecord {
+                image_error_px: Vec::new(),
+                telemetry: Telemetry {
+                    step: first_step,
+                    mode: controller.mode(),
+                    value: Vec::new(),
+                    value_norm: None,
+                    commanded_rad_per_sec: qd.clone(),
+                    applied_rad_per_sec: qd.clone(),
+                    condition_number: None,
+                    events: Vec::new(),
+                },
+                q_rad: arm.joint_positions_rad().to_vec(),
+            };
+            observe(&StepView {
+                trial,
+                frame: &frame.image,
+                truth: frame.truth.as_ref(),
+                points_px: None,
+                annotations: &annotations,
+                record: &record,
+            })?;
             first_step += 1;
+            steps = first_step;
         }
     }
     for step in first_step..config.max_steps {

@@ -112,7 +112,8 @@ fn thesis_of(row: &Row, encoder: EncoderKind) -> (f64, f64) {
     }
 }
 
-fn has_mcap(dir: &Path) -> bool {
+/// Whether `dir` holds at least one MCAP file.
+pub(crate) fn has_mcap(dir: &Path) -> bool {
     std::fs::read_dir(dir).is_ok_and(|entries| {
         entries
             .filter_map(Result::ok)
@@ -120,13 +121,14 @@ fn has_mcap(dir: &Path) -> bool {
     })
 }
 
-fn ensure_videos(request: &GenRequest) -> anyhow::Result<()> {
+/// Generates `request`'s videos unless its folder already holds some (reused, and said so).
+pub(crate) fn ensure_videos(request: &GenRequest) -> anyhow::Result<()> {
     if has_mcap(&request.out_dir) {
-        eprintln!("table51: reusing {}", request.out_dir.display());
+        eprintln!("reusing the videos in {}", request.out_dir.display());
         return Ok(());
     }
     eprintln!(
-        "table51: generating {} {} video(s) of {} ({} frames)",
+        "generating {} {} video(s) of {} ({} frames)",
         request.videos,
         request.kind.as_str(),
         request.task,

@@ -11,7 +11,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
-use geotask_sim::generate::{GenRequest, generate};
+use geotask_sim::generate::GenRequest;
 use geotask_sim::task::{ObjectVariant, TaskName, TaskScene};
 use geotask_sim::video::VideoKind;
 use geotask_sim::world::Variation;
@@ -71,21 +71,9 @@ pub struct Args {
     pub log_trials: usize,
 }
 
-fn has_mcap(dir: &Path) -> bool {
-    std::fs::read_dir(dir).is_ok_and(|entries| {
-        entries
-            .filter_map(Result::ok)
-            .any(|e| e.path().extension().is_some_and(|x| x == "mcap"))
-    })
-}
-
-/// Generates the human demos into `dir` unless a complete set is already there.
+/// Generates the human demos into `dir` unless a set is already there.
 fn demos(args: &Args, dir: &Path) -> anyhow::Result<()> {
-    if has_mcap(dir) {
-        eprintln!("teach: reusing the demos in {}", dir.display());
-        return Ok(());
-    }
-    let request = GenRequest {
+    crate::table51::ensure_videos(&GenRequest {
         task: args.task,
         variant: ObjectVariant::A,
         kind: VideoKind::Human,
@@ -96,16 +84,7 @@ fn demos(args: &Args, dir: &Path) -> anyhow::Result<()> {
         seed: args.seed,
         out_dir: dir.to_path_buf(),
         threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
-    };
-    eprintln!(
-        "teach: generating {} human demo(s) of {} ({} frames)",
-        args.demos, args.task, args.demo_frames
-    );
-    let bar = indicatif::ProgressBar::new(u64::from(args.demos) * u64::from(args.demo_frames));
-    generate(&request, None, &|| bar.inc(1))
-        .with_context(|| format!("generating {}", dir.display()))?;
-    bar.finish_and_clear();
-    Ok(())
+    })
 }
 
 /// Runs the whole pipeline and prints its report.

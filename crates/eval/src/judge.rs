@@ -45,33 +45,21 @@ pub fn judge(
     let Some(index) = truth.constraints.iter().position(|c| c.spec.kind() == kind) else {
         return false;
     };
-    let seg = |k: usize| {
+    let point = |i: usize| frame.points.get(i).map(|&p| px(size, p));
+    let ends = |k: usize| {
         frame
             .segments
             .get(k)
             .map(|s| [px(size, s[0]), px(size, s[1])])
     };
-    let point = |i: usize| frame.points.get(i).map(|&p| px(size, p));
-    match (kind, &truth.constraints[index].spec) {
-        (ConstraintKind::PointToPoint, _) => match (point(a), point(b)) {
-            (Some(pa), Some(pb)) => tol.point_pair_correct(truth, index, pa, pb),
-            _ => false,
-        },
-        (ConstraintKind::LineToLine, _) => match (seg(a), seg(b)) {
-            (Some(sa), Some(sb)) => tol.line_pair_correct(truth, index, sa, sb),
-            _ => false,
-        },
-        (ConstraintKind::PointToLine, ConstraintSpec::PointToLine { tool, target }) => {
-            match (point(a), seg(b)) {
-                (Some(p), Some(s)) => {
-                    tol.keypoint_correct(truth, tool, p[0], p[1])
-                        && tol.segment_correct(truth, target, s[0], s[1])
-                }
-                _ => false,
-            }
-        }
-        _ => false,
-    }
+    let points: Option<Vec<[f64; 2]>> = match kind {
+        ConstraintKind::PointToPoint => point(a).zip(point(b)).map(|(p, q)| vec![p, q]),
+        ConstraintKind::PointToLine => point(a).zip(ends(b)).map(|(p, s)| vec![p, s[0], s[1]]),
+        ConstraintKind::LineToLine => ends(a)
+            .zip(ends(b))
+            .map(|(s, t)| vec![s[0], s[1], t[0], t[1]]),
+    };
+    points.is_some_and(|p| tol.constraint_correct(truth, index, &p))
 }
 
 /// Whether PP instance `pair` joins alternative `i` of the tool part to alternative `i` of

@@ -249,6 +249,30 @@ impl Tolerances {
             _ => false,
         }
     }
+
+    /// Whether a selection of constraint `index` is correct, given as its image points in
+    /// the constraint's point order (PP: 2 points, either order; PL: point, line end, line
+    /// end; LL: 4 line ends, either line first). False for a wrong point count.
+    pub fn constraint_correct(
+        &self,
+        truth: &FrameTruth,
+        index: usize,
+        points_px: &[[f64; 2]],
+    ) -> bool {
+        match (truth.constraints.get(index).map(|c| &c.spec), points_px) {
+            (Some(ConstraintSpec::PointToPoint { .. }), &[a, b]) => {
+                self.point_pair_correct(truth, index, a, b)
+            }
+            (Some(ConstraintSpec::PointToLine { tool, target }), &[p, l0, l1]) => {
+                self.keypoint_correct(truth, tool, p[0], p[1])
+                    && self.segment_correct(truth, target, l0, l1)
+            }
+            (Some(ConstraintSpec::LineToLine { .. }), &[a0, a1, b0, b1]) => {
+                self.line_pair_correct(truth, index, [a0, a1], [b0, b1])
+            }
+            _ => false,
+        }
+    }
 }
 
 #[cfg(test)]

@@ -11,7 +11,7 @@ use geotask_sim::task::TaskName;
 use geotask_sim::video::RobotScene;
 use geotask_sim::world::WorldConfig;
 use geotask_system::device::Arm;
-use geotask_system::learned::LearnedModels;
+use geotask_system::learned::{LearnedModels, frame_gray};
 use geotask_system::lstt::{LearnedTracker, LsttParams};
 use geotask_system::provider::task_from_points;
 use geotask_uvs::{Observation, UvsController, UvsParams};
@@ -49,7 +49,8 @@ fn bench(c: &mut Criterion) {
 
     c.bench_function("learned_detect_rank_640", |b| {
         b.iter(|| {
-            let d = model.detect(black_box(&frames[0])).unwrap();
+            let gray = frame_gray(black_box(&frames[0])).unwrap();
+            let d = model.detect(&gray).unwrap();
             black_box(model.rank(&d).unwrap())
         })
     });

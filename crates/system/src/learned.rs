@@ -15,6 +15,7 @@ use geotask_sim::task::ConstraintSpec;
 use geotask_taskfn::{DeviceChoice, FrameInput, Ranking, TaskFunction};
 use geotask_trainers::cache::{FeatureSettings, frame_input, select_features};
 use geotask_trainers::run::RunDir;
+use image::GrayImage;
 
 use crate::error::{Error, Result};
 
@@ -98,11 +99,10 @@ impl LearnedConstraint {
         })
     }
 
-    /// Detects the frame's candidates exactly as training did: grey conversion of the RGB
-    /// frame, ORB + segments + patches, the run's keypoint selection and caps.
-    pub fn detect(&self, frame: &RgbFrame) -> Result<Detection> {
-        let gray = to_gray(&image::DynamicImage::ImageRgb8(frame.to_image()))?;
-        let all = self.extractor.extract(&gray)?;
+    /// Detects a frame's candidates exactly as training did (the frame in grey by
+    /// [`frame_gray`]): ORB + segments + patches, the run's keypoint selection and caps.
+    pub fn detect(&self, gray: &GrayImage) -> Result<Detection> {
+        let all = self.extractor.extract(gray)?;
         let features = select_features(&all, &self.settings);
         let input = frame_input(&features, &self.settings).map_err(|source| Error::Run {
             path: self.run.clone(),
@@ -120,6 +120,11 @@ impl LearnedConstraint {
                 source,
             })
     }
+}
+
+/// A camera frame in grey by the conversion training used on the demos' RGB frames.
+pub fn frame_gray(frame: &RgbFrame) -> Result<GrayImage> {
+    Ok(to_gray(&image::DynamicImage::ImageRgb8(frame.to_image()))?)
 }
 
 /// The image points of instance `pair` of `kind` in [`crate::provider::truth_points`]
@@ -291,7 +296,7 @@ pub(crate) mod tests {
     fn instance_nodes_and_points_agree() {
         let run = LearnedConstraint::load(&fixture_run(), 0).unwrap();
         let frame = crate::lstt::tests::textured_frame(None);
-        let detection = run.detect(&frame).unwrap();
+        let detection = run.detect(&frame_gray(&frame).unwrap()).unwrap();
         let ranking = run.rank(&detection).unwrap();
         let top = ranking.instances.first().unwrap();
         let candidates = candidate_points(&detection.features);

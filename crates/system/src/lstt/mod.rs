@@ -55,13 +55,15 @@
 //! ordered to agree with the points it replaces. The sign of each error row is therefore
 //! constant over a trial, and the exploratory Jacobian absorbs whichever sign it is.
 
-use geotask_features::{Descriptor, KltParams, KltPyramid, KltTracker, to_gray};
+use geotask_features::{Descriptor, KltParams, KltPyramid, KltTracker};
 use geotask_geometry::ConstraintKind;
 use geotask_sim::raster::RgbFrame;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
-use crate::learned::{Detection, InstancePoint, LearnedModels, candidate_points, instance_points};
+use crate::learned::{
+    Detection, InstancePoint, LearnedModels, candidate_points, frame_gray, instance_points,
+};
 use crate::provider::Annotations;
 
 mod probe;
@@ -402,7 +404,7 @@ impl LearnedTracker {
         if !self.probe.is_empty() {
             self.finish_probe(models)?;
         }
-        let gray = to_gray(&image::DynamicImage::ImageRgb8(frame.to_image()))?;
+        let gray = frame_gray(frame)?;
         let pyramid = self.klt.pyramid(&gray)?;
         if self.params.enabled {
             self.follow(&pyramid)?;
@@ -422,7 +424,7 @@ impl LearnedTracker {
             for (c, model) in models.constraints.iter().enumerate() {
                 let hash = model.function.config().feature_settings;
                 if !detections.iter().any(|(h, _)| *h == hash) {
-                    detections.push((hash, model.detect(frame)?));
+                    detections.push((hash, model.detect(&gray)?));
                 }
                 let detection = detections
                     .iter()

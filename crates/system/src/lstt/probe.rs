@@ -2,13 +2,14 @@
 //! of the probe's first frame followed through the probe, classified as moving with the arm
 //! or static, and the selection made from the classes.
 
-use geotask_features::to_gray;
 use geotask_geometry::ConstraintKind;
 use geotask_sim::raster::RgbFrame;
 
 use super::{Followed, LearnedTracker, dist, orderings};
 use crate::error::Result;
-use crate::learned::{Detection, InstancePoint, LearnedModels, candidate_points, instance_nodes};
+use crate::learned::{
+    Detection, InstancePoint, LearnedModels, candidate_points, frame_gray, instance_nodes,
+};
 use crate::provider::Annotations;
 
 /// One detection followed through the motion probe.
@@ -91,7 +92,7 @@ impl LearnedTracker {
     /// One frame of the motion probe (the arm moving each controlled joint out and back):
     /// the first frame's candidates are detected, then every one is followed by KLT.
     pub fn probe(&mut self, models: &LearnedModels, frame: &RgbFrame) -> Result<Annotations> {
-        let gray = to_gray(&image::DynamicImage::ImageRgb8(frame.to_image()))?;
+        let gray = frame_gray(frame)?;
         let pyramid = self.klt.pyramid(&gray)?;
         let mut annotations = Annotations::default();
         match &self.previous {
@@ -132,7 +133,7 @@ impl LearnedTracker {
                     if self.probe.iter().any(|p| p.hash == hash) {
                         continue;
                     }
-                    let detection = model.detect(frame)?;
+                    let detection = model.detect(&gray)?;
                     let now = candidate_points(&detection.features);
                     self.probe.push(ProbeDetection {
                         hash,

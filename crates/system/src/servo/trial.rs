@@ -350,24 +350,10 @@ fn points_correct(
     points: &[[f64; 2]],
     tol: &geotask_sim::truth::Tolerances,
 ) -> bool {
-    let mut k = 0;
+    let mut rest = points;
     specs.iter().zip(servoed).all(|(spec, &index)| {
-        let p = |i: usize| points.get(k + i).copied().unwrap_or([f64::NAN; 2]);
-        let ok = match spec {
-            ConstraintSpec::PointToPoint { .. } => tol.point_pair_correct(truth, index, p(0), p(1)),
-            ConstraintSpec::PointToLine { tool, target } => {
-                tol.keypoint_correct(truth, tool, p(0)[0], p(0)[1])
-                    && tol.segment_correct(truth, target, p(1), p(2))
-            }
-            ConstraintSpec::LineToLine { .. } => {
-                tol.line_pair_correct(truth, index, [p(0), p(1)], [p(2), p(3)])
-            }
-        };
-        k += match spec {
-            ConstraintSpec::PointToPoint { .. } => 2,
-            ConstraintSpec::PointToLine { .. } => 3,
-            ConstraintSpec::LineToLine { .. } => 4,
-        };
-        ok
+        let (mine, next) = rest.split_at(spec.kind().point_count().min(rest.len()));
+        rest = next;
+        tol.constraint_correct(truth, index, mine)
     })
 }

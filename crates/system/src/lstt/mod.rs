@@ -78,8 +78,8 @@ pub struct LsttParams {
     /// rank every frame).
     pub enabled: bool,
     /// Re-rank every this many frames while everything is tracked (default 10, a third of a
-    /// second at 30 Hz: the thesis's `k` is not given; drift of the KLT tracker over 10
-    /// frames stays under a pixel on the simulator's textures).
+    /// second at 30 Hz: the thesis's `k` is not given; on insertion-PP without the probe, 20
+    /// trials, 10 gave 4/20 and no periodic re-ranking 2/20: `docs/journal/learned-loop.md`).
     pub rerank_period_frames: usize,
     /// Largest distance of a re-anchoring detection from its tracked point (default 12 px).
     pub anchor_gate_px: f64,

@@ -5,7 +5,7 @@
 use std::process::Command;
 
 fn xtask(args: &[&str]) -> std::process::Output {
-    let out = Command::new(env!("CARGO_BIN_EXE_xtask"))
+    let out = Command::new(env!("CARGO_BIN_EXE_geotask"))
         .args(args)
         .output()
         .unwrap();

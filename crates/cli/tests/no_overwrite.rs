@@ -6,7 +6,7 @@ use std::path::Path;
 use std::process::Command;
 
 fn xtask(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_xtask"))
+    Command::new(env!("CARGO_BIN_EXE_geotask"))
         .args(args)
         .output()
         .unwrap()

@@ -29,6 +29,21 @@ fn folder_of(path: &Path) -> PathBuf {
     }
 }
 
+/// A temporary file for `path` in its folder, with `prefix` and `suffix` in its name and the
+/// permissions a plain `File::create` would give (`0o666` less the process's umask, on Unix):
+/// without them tempfile's private `0o600` would reach the target through the rename, and a
+/// lab's shared runs, videos and logs would be unreadable to everyone but their writer.
+fn temp_for(path: &Path, prefix: &str, suffix: &str) -> io::Result<tempfile::NamedTempFile> {
+    let mut builder = tempfile::Builder::new();
+    builder.prefix(prefix).suffix(suffix);
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        builder.permissions(std::fs::Permissions::from_mode(0o666));
+    }
+    builder.tempfile_in(folder_of(path))
+}
+
 /// Refuses a path without a file name (`/`, `..`, an empty path).
 fn check_name(path: &Path) -> io::Result<()> {
     if path.file_name().is_none() {
@@ -60,7 +75,7 @@ where
     F: FnOnce(&mut dyn Write) -> io::Result<()>,
 {
     check_name(path)?;
-    let mut tmp = tempfile::NamedTempFile::new_in(folder_of(path))?;
+    let mut tmp = temp_for(path, ".tmp", "")?;
     {
         let mut buffered = io::BufWriter::new(tmp.as_file_mut());
         fill(&mut buffered)?;
@@ -84,14 +99,11 @@ where
     F: FnOnce(&Path) -> io::Result<()>,
 {
     check_name(path)?;
-    let mut builder = tempfile::Builder::new();
-    builder.prefix(".tmp-");
     let ext = path
         .extension()
         .map(|e| format!(".{}", e.to_string_lossy()))
         .unwrap_or_default();
-    builder.suffix(&ext);
-    let tmp = builder.tempfile_in(folder_of(path))?;
+    let tmp = temp_for(path, ".tmp-", &ext)?;
     fill(tmp.path())?;
     // The library wrote through its own handle: reopen to sync what reached the file.
     std::fs::File::open(tmp.path())?.sync_all()?;
@@ -120,7 +132,7 @@ impl AtomicFile {
     pub fn create(path: &Path) -> io::Result<Self> {
         check_name(path)?;
         Ok(Self {
-            tmp: tempfile::NamedTempFile::new_in(folder_of(path))?,
+            tmp: temp_for(path, ".tmp", "")?,
             path: path.to_path_buf(),
         })
     }
@@ -172,6 +184,34 @@ mod tests {
         assert_eq!(std::fs::read(&path).unwrap(), b"new content");
         let names: Vec<_> = std::fs::read_dir(dir.path()).unwrap().collect();
         assert_eq!(names.len(), 1, "only the target remains");
+    }
+
+    #[cfg(unix)]
+    #[test]
+    fn every_writer_gives_the_permissions_of_a_plain_create() {
+        use std::os::unix::fs::PermissionsExt;
+        let dir = tempfile::tempdir().unwrap();
+        let mode = |p: &Path| std::fs::metadata(p).unwrap().permissions().mode() & 0o777;
+        let plain = dir.path().join("plain");
+        std::fs::File::create(&plain).unwrap();
+        let (a, b, c) = (
+            dir.path().join("a"),
+            dir.path().join("b.png"),
+            dir.path().join("c"),
+        );
+        write(&a, b"x").unwrap();
+        write_via_path(&b, |tmp| std::fs::write(tmp, b"y")).unwrap();
+        let mut f = AtomicFile::create(&c).unwrap();
+        f.write_all(b"z").unwrap();
+        f.commit().unwrap();
+        for p in [&a, &b, &c] {
+            assert_eq!(mode(p), mode(&plain), "{}", p.display());
+        }
+        assert_ne!(
+            mode(&a),
+            0o600,
+            "not tempfile's private mode (umask 077 aside)"
+        );
     }
 
     #[test]

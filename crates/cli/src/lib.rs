@@ -11,6 +11,7 @@ mod candidates;
 mod completions;
 mod demo;
 mod eval;
+mod export;
 mod features;
 mod features_eval;
 mod fk;
@@ -77,6 +78,8 @@ enum Command {
     Table51(table51::Args),
     /// How often the candidates of simulated frames contain a correct instance (Acc's ceiling).
     Candidates(candidates::Args),
+    /// A trained run's weights as safetensors for PyTorch (with an example frame to check).
+    Export(export::Args),
     /// Shell completions (bash, zsh, fish, elvish, PowerShell) on stdout.
     Completions(completions::CompletionsArgs),
     /// Man pages (roff), one per subcommand, into a folder.
@@ -118,6 +121,7 @@ pub fn main_as(name: &'static str) -> std::process::ExitCode {
         Command::Candidates(args) => candidates::run(args),
         // Both describe the installed program, whichever name ran them: a shell completes
         // `geotask`, and `man geotask-servo` is the page a user looks for.
+        Command::Export(args) => export::run(args),
         Command::Completions(args) => completions::completions(args, command_named(BIN_NAME)),
         Command::Man(args) => completions::man(args, command_named(BIN_NAME)),
         // dispatch: add an arm above this line

@@ -42,6 +42,7 @@
 mod config;
 mod device;
 mod error;
+pub mod export;
 mod function;
 mod fused;
 pub mod model;

@@ -12,6 +12,7 @@ mod completions;
 mod demo;
 mod eval;
 mod export;
+mod faults;
 mod features;
 mod features_eval;
 mod fk;
@@ -80,6 +81,8 @@ enum Command {
     Candidates(candidates::Args),
     /// A trained run's weights as safetensors for PyTorch (with an example frame to check).
     Export(export::Args),
+    /// The fault campaign: closed-loop trials under faults with the safety counters (resumable).
+    Faults(faults::Args),
     /// Shell completions (bash, zsh, fish, elvish, PowerShell) on stdout.
     Completions(completions::CompletionsArgs),
     /// Man pages (roff), one per subcommand, into a folder.
@@ -122,6 +125,7 @@ pub fn main_as(name: &'static str) -> std::process::ExitCode {
         // Both describe the installed program, whichever name ran them: a shell completes
         // `geotask`, and `man geotask-servo` is the page a user looks for.
         Command::Export(args) => export::run(args),
+        Command::Faults(args) => faults::run(args),
         Command::Completions(args) => completions::completions(args, command_named(BIN_NAME)),
         Command::Man(args) => completions::man(args, command_named(BIN_NAME)),
         // dispatch: add an arm above this line

@@ -69,6 +69,10 @@ pub struct Args {
     /// With the tracker: re-rank every this many frames.
     #[arg(long, default_value_t = geotask_system::lstt::LsttParams::default().rerank_period_frames)]
     pub rerank_every: usize,
+    /// Exponential smoothing of the servoed error in [0, 1) (0: none; default the
+    /// controller's, `UvsParams::error_smoothing`).
+    #[arg(long)]
+    pub error_smoothing: Option<f64>,
     /// Write the control curves of the first trial (Fig. 7.7) to this PNG.
     #[arg(long)]
     pub plot: Option<PathBuf>,
@@ -106,6 +110,9 @@ pub fn config(args: &Args) -> anyhow::Result<ServoConfig> {
         config.constraints = c.iter().map(|c| c - 1).collect();
     }
     config.lstt.rerank_period_frames = args.rerank_every;
+    if let Some(a) = args.error_smoothing {
+        config.uvs.error_smoothing = a;
+    }
     config.start = args.start;
     if let Some(j) = &args.joints {
         if j.contains(&0) {

@@ -13,6 +13,7 @@ use geotask_sim::raster::RgbFrame;
 use geotask_sim::truth::FrameTruth;
 use geotask_sim::video::RobotScene;
 use geotask_uvs::ArmLimits;
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 
 use crate::error::Result;
 
@@ -33,6 +34,7 @@ pub trait Arm {
 }
 
 /// One camera image.
+#[derive(Debug, Clone)]
 pub struct CameraFrame {
     /// The image.
     pub image: RgbFrame,
@@ -80,17 +82,51 @@ pub struct SimCamera {
     /// The scene rendered.
     pub scene: RobotScene,
     step: u32,
+    bump: Option<(u32, Isometry3<f64>)>,
 }
 
 impl SimCamera {
     /// A camera at the run's first step.
     pub fn new(scene: RobotScene) -> Self {
-        Self { scene, step: 0 }
+        Self {
+            scene,
+            step: 0,
+            bump: None,
+        }
+    }
+
+    /// The camera is knocked at `step` (a fault, [`crate::faults`]): turned 2 degrees about
+    /// a random axis and moved 1 cm in a random direction (both drawn from `seed`), and
+    /// stays there.
+    pub fn bump(mut self, step: Option<usize>, seed: u64) -> Self {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let mut unit = || {
+            let v = Vector3::new(
+                rng.random_range(-1.0..1.0),
+                rng.random_range(-1.0..1.0),
+                rng.random_range(-1.0..1.0),
+            );
+            v.try_normalize(1e-9).unwrap_or_else(Vector3::x)
+        };
+        let (axis, dir) = (unit(), unit());
+        let delta = Isometry3::from_parts(
+            Translation3::from(dir * 0.01),
+            UnitQuaternion::from_scaled_axis(axis * 2f64.to_radians()),
+        );
+        self.bump = step.map(|s| (u32::try_from(s).unwrap_or(u32::MAX), delta));
+        self
     }
 }
 
 impl Camera for SimCamera {
     fn next_frame(&mut self, q_rad: &[f64]) -> Result<CameraFrame> {
+        if let Some((at, delta)) = self.bump
+            && at == self.step
+        {
+            let camera = &mut self.scene.world.camera;
+            camera.world_from_camera *= delta;
+        }
         let (image, truth) = self.scene.render_step(q_rad, self.step)?;
         let stamp_nanos = u64::from(self.step) * 1_000_000_000 / 30;
         self.step = self.step.saturating_add(1);

@@ -76,6 +76,15 @@ pub enum Error {
         #[source]
         source: geotask_taskfn::Error,
     },
+    /// Reading or writing a file (a campaign cell).
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: std::path::PathBuf,
+        /// The OS error, or the JSON error as an `io::Error`.
+        #[source]
+        source: std::io::Error,
+    },
     /// Drawing or saving a plot failed.
     #[error("plot {path}: {reason}")]
     Plot {

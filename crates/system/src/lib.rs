@@ -21,8 +21,10 @@
 //! # Ok::<(), geotask_system::Error>(())
 //! ```
 
+pub mod campaign;
 pub mod device;
 mod error;
+pub mod faults;
 pub mod learned;
 pub mod log;
 pub mod lstt;

@@ -163,45 +163,8 @@ pub struct Annotations {
     pub reranked: bool,
 }
 
-/// Pixel noise and frame dropouts applied to the oracle.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct Faults {
-    /// Standard deviation of the Gaussian pixel noise on every point, in pixels of a 640x480
-    /// image (scaled to the rendered size, so a figure means the same at any resolution;
-    /// 0 = none).
-    pub noise_px: f64,
-    /// Probability that a frame's features are lost (0..1).
-    pub drop_rate: f64,
-}
-
-impl Faults {
-    /// Checked faults.
-    pub fn new(noise_px: f64, drop_rate: f64) -> Result<Self> {
-        if !(noise_px.is_finite() && noise_px >= 0.0) {
-            return Err(Error::InvalidParam {
-                field: "noise_px",
-                reason: format!("{noise_px} must be finite and >= 0"),
-            });
-        }
-        if !(0.0..1.0).contains(&drop_rate) {
-            return Err(Error::InvalidParam {
-                field: "drop_rate",
-                reason: format!("{drop_rate} must be in [0, 1)"),
-            });
-        }
-        Ok(Self {
-            noise_px,
-            drop_rate,
-        })
-    }
-}
-
-/// A standard normal draw (Box–Muller), from a seeded generator.
-fn normal(rng: &mut impl Rng) -> f64 {
-    let u1: f64 = rng.random_range(f64::EPSILON..1.0);
-    let u2: f64 = rng.random();
-    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
-}
+pub use crate::faults::Faults;
+use crate::faults::normal;
 
 /// A stateful provider for one trial.
 pub enum Provider {
@@ -353,9 +316,6 @@ mod tests {
             );
             assert!(ProviderKind::from_str("nope", false).is_err());
         }
-        assert!(Faults::new(-1.0, 0.0).is_err());
-        assert!(Faults::new(0.0, 1.0).is_err());
-        assert!(Faults::new(1.0, 0.1).is_ok());
     }
 
     #[test]

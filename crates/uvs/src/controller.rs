@@ -150,7 +150,15 @@ struct Exploration {
     /// Column estimate from the outward move, if measurable.
     out_column: Option<DVector<f64>>,
     jacobian: DMatrix<f64>,
+    /// Frames waited for the current probe move to show in the joint positions.
+    waited: usize,
 }
+
+/// How many frames a probe waits for its move to reach the joints before measuring anyway
+/// (an arm whose commands take effect a few periods late, or a stalled stream): 10 frames,
+/// a third of a second at 30 Hz. Without the wait, a two-period lag made every probe measure
+/// no motion and every column zero (the fault campaign's `arm-lag`, docs/UVS.md "Faults").
+pub const PROBE_WAIT_FRAMES: usize = 10;
 
 /// The uncalibrated visual-servoing controller. See the module documentation.
 #[derive(Debug, Clone)]
@@ -168,6 +176,8 @@ pub struct UvsController {
     growth: usize,
     reestimations: usize,
     step: usize,
+    /// The smoothed servoing error (`UvsParams::error_smoothing`), restarted by exploration.
+    smoothed: Option<(DVector<f64>, DVector<f64>)>,
 }
 
 impl UvsController {
@@ -187,6 +197,7 @@ impl UvsController {
             growth: 0,
             reestimations: 0,
             step: 0,
+            smoothed: None,
         })
     }
 
@@ -332,7 +343,17 @@ impl UvsController {
             }
             (Mode::Exploring, Some(v)) => self.explore(v, obs.q_rad, &mut commanded, &mut events),
             (Mode::Servoing, Some(v)) => {
-                condition = self.servo(v, &sub_q, obs.q_rad, &mut commanded, &mut events)?;
+                let a = self.params.error_smoothing;
+                let v = match (self.smoothed.take(), &self.jacobian) {
+                    // Predicted from the last estimate and the joints' motion since (the
+                    // Jacobian's model of the error), then corrected by the measurement.
+                    (Some((f, q0)), Some(j)) if a > 0.0 && f.len() == v.len() => {
+                        (f + j * (&sub_q - q0)) * a + v * (1.0 - a)
+                    }
+                    _ => v.clone(),
+                };
+                self.smoothed = Some((v.clone(), sub_q.clone()));
+                condition = self.servo(&v, &sub_q, obs.q_rad, &mut commanded, &mut events)?;
             }
         }
         self.finish(obs, commanded, condition, events)
@@ -382,6 +403,7 @@ impl UvsController {
         }
         self.mode = Mode::Exploring;
         self.previous = None;
+        self.smoothed = None;
         self.growth = 0;
         self.exploration = Some(Exploration {
             k: 0,
@@ -390,6 +412,7 @@ impl UvsController {
             from_q: 0.0,
             out_column: None,
             jacobian: DMatrix::zeros(rows, self.params.joints.len()),
+            waited: 0,
         });
     }
 
@@ -447,6 +470,11 @@ impl UvsController {
                 }
                 Probe::Out { sign } => {
                     let dq = q[joint] - ex.from_q;
+                    if dq.abs() < min_dq && ex.waited < PROBE_WAIT_FRAMES {
+                        ex.waited += 1;
+                        return;
+                    }
+                    ex.waited = 0;
                     if dq.abs() >= min_dq {
                         ex.out_column = Some(change(&ex.from_value) / dq);
                     }
@@ -459,6 +487,11 @@ impl UvsController {
                 }
                 Probe::Back { .. } => {
                     let dq = q[joint] - ex.from_q;
+                    if dq.abs() < min_dq && ex.waited < PROBE_WAIT_FRAMES {
+                        ex.waited += 1;
+                        return;
+                    }
+                    ex.waited = 0;
                     let back = (dq.abs() >= min_dq).then(|| change(&ex.from_value) / dq);
                     let column = match (ex.out_column.take(), back) {
                         (Some(a), Some(b)) => (a + b) * 0.5,
@@ -707,6 +740,70 @@ mod tests {
         // The exploratory estimate of a linear plant is exact.
         let j = ctl.jacobian().unwrap();
         assert!((j - &plant.a).norm() < 1e-6);
+    }
+
+    #[test]
+    fn explores_and_converges_when_commands_arrive_two_periods_late() {
+        let plant = plant3x4(0.0);
+        let mut ctl = UvsController::new(UvsParams::new(plant.joints.clone()), limits7()).unwrap();
+        let (mut q, dt) = (vec![0.0; 7], ctl.params().dt_secs);
+        let mut queue: std::collections::VecDeque<Vec<f64>> = vec![vec![0.0; 7]; 2].into();
+        for _ in 0..600 {
+            let e = plant.error(&q);
+            let cmd = ctl
+                .step(Observation {
+                    q_rad: &q,
+                    value: Some(&e),
+                })
+                .unwrap();
+            queue.push_back(cmd.q_dot_rad_per_sec);
+            let applied = queue.pop_front().unwrap();
+            for (qj, v) in q.iter_mut().zip(&applied) {
+                *qj += v * dt;
+            }
+        }
+        // Each probe waited for its move: the exploratory estimate is exact again.
+        let j = ctl.jacobian().unwrap();
+        assert!((j - &plant.a).norm() < 1e-6, "{j}");
+        assert!(DVector::from_vec(plant.error(&q)).norm() < 1e-3);
+    }
+
+    #[test]
+    fn smoothing_keeps_convergence_and_quiets_noise() {
+        use rand::{Rng, SeedableRng};
+        let plant = plant3x4(0.0);
+        let final_jitter = |a: f64| {
+            let mut p = UvsParams::new(plant.joints.clone());
+            p.error_smoothing = a;
+            let mut ctl = UvsController::new(p, limits7()).unwrap();
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+            let (mut q, dt) = (vec![0.0; 7], ctl.params().dt_secs);
+            let mut tail = 0.0;
+            for k in 0..900 {
+                let mut e = plant.error(&q);
+                e.iter_mut()
+                    .for_each(|x| *x += rng.random_range(-0.01..0.01));
+                let cmd = ctl
+                    .step(Observation {
+                        q_rad: &q,
+                        value: Some(&e),
+                    })
+                    .unwrap();
+                for (qj, v) in q.iter_mut().zip(&cmd.q_dot_rad_per_sec) {
+                    *qj += v * dt;
+                }
+                if k >= 600 {
+                    tail += DVector::from_vec(plant.error(&q)).norm();
+                }
+            }
+            tail / 300.0
+        };
+        let (raw, smoothed) = (final_jitter(0.0), final_jitter(0.8));
+        assert!(smoothed < 0.01, "smoothed mean error {smoothed}");
+        assert!(smoothed < raw, "smoothing {smoothed} vs none {raw}");
+        let mut bad = UvsParams::new(plant.joints.clone());
+        bad.error_smoothing = 1.0;
+        assert!(bad.validate(7).is_err());
     }
 
     #[test]

@@ -107,6 +107,19 @@ pub struct UvsParams {
     pub max_reestimations: usize,
     /// What the observation means. Default [`Objective::Error`].
     pub objective: Objective,
+    /// Exponential smoothing of the servoed error, `e_f <- a e_f + (1 - a) e`, in [0, 1)
+    /// (0: none). The command and the Broyden update both see `e_f`; exploration sees the raw
+    /// error, and the filter restarts after each. Default 0.8: hammering's LL row on the short
+    /// hammer-head edge under 1 px noise went from 30% to 95% of 20 trials (seed 99, untuned:
+    /// 90%), every robot task stayed at 20/20 without noise (docs/UVS.md "Faults"); 0.5 gave
+    /// 70%, 0.9 the same 90-95% with slower convergence.
+    #[serde(default = "default_error_smoothing")]
+    pub error_smoothing: f64,
+}
+
+/// The default of [`UvsParams::error_smoothing`] (also for settings saved before it existed).
+fn default_error_smoothing() -> f64 {
+    0.8
 }
 
 impl UvsParams {
@@ -130,6 +143,7 @@ impl UvsParams {
             min_update_step_rad: 2e-3,
             max_reestimations: 10,
             objective: Objective::Error,
+            error_smoothing: 0.8,
         }
     }
 
@@ -169,6 +183,12 @@ impl UvsParams {
             }
         };
         check("dt_secs", self.dt_secs, self.dt_secs > 0.0, "> 0")?;
+        check(
+            "error_smoothing",
+            self.error_smoothing,
+            (0.0..1.0).contains(&self.error_smoothing),
+            "in [0, 1)",
+        )?;
         self.gain.validate()?;
         check(
             "broyden_alpha",

@@ -93,7 +93,7 @@ pub struct ServoConfig {
     pub seed: u64,
     /// Environmental variation (default none).
     pub variation: Option<Variation>,
-    /// Pixel noise and dropped frames (default none).
+    /// Injected faults (default none; [`crate::faults`]).
     pub faults: Faults,
     /// A trial fails after this many control steps (default 450: 15 s at 30 Hz).
     pub max_steps: usize,
@@ -134,10 +134,7 @@ impl ServoConfig {
             trials: 20,
             seed: 0,
             variation: None,
-            faults: Faults {
-                noise_px: 0.0,
-                drop_rate: 0.0,
-            },
+            faults: Faults::default(),
             max_steps: 450,
             uvs: UvsParams::new(Vec::new()),
             start: StartProtocol::RowSpace,
@@ -186,7 +183,7 @@ impl ServoConfig {
                 reason: format!("{} not a multiple of 4 in 32..=1920", self.image_width_px),
             });
         }
-        Faults::new(self.faults.noise_px, self.faults.drop_rate)?;
+        self.faults.validate()?;
         self.uvs_for(3).validate(7)?;
         self.lstt.validate()?;
         if (self.provider == ProviderKind::Learned) == self.models.is_empty() {
@@ -269,6 +266,19 @@ pub struct TrialResult {
     /// keypoint or segment (`sim::truth::Tolerances`: the selection the judge would accept).
     #[serde(default)]
     pub correct_share: f64,
+    /// Commands sent with a joint speed beyond its limit (must be 0).
+    #[serde(default)]
+    pub speed_violations: usize,
+    /// Steps that ended with a joint beyond a position limit (must be 0).
+    #[serde(default)]
+    pub limit_violations: usize,
+    /// Non-finite commands the controller produced (must be 0; the loop sends zero instead).
+    #[serde(default)]
+    pub non_finite_commands: usize,
+    /// A failed trial that ended farther than 5 cm beyond its start's 3D position error
+    /// (drove away rather than stopping).
+    #[serde(default)]
+    pub runaway: bool,
 }
 
 /// A whole run.

@@ -4,6 +4,7 @@ use super::jacobian::true_jacobian;
 use super::setup::{Trial, setup_trial};
 use super::*;
 use crate::device::{Arm, Camera, CameraFrame, SimCamera};
+use crate::faults::{LaggingArm, StalledCamera, perturb};
 
 /// Runs one trial.
 ///
@@ -27,7 +28,7 @@ pub fn run_trial(
     });
     let Trial {
         scene,
-        mut arm,
+        arm,
         specs,
         size,
         uvs,
@@ -38,10 +39,16 @@ pub fn run_trial(
         max_position_error_m: scene.world.task.success.max_position_error_m,
     };
     let chain = arm.chain().clone();
-    let mut camera = SimCamera::new(scene);
-    let reference = |camera: &SimCamera, q: &[f64], task: &Task| {
+    let faults = config.faults;
+    let bump_seed = config.seed ^ (trial as u64).wrapping_mul(0xD1B5_4A32_D192_ED03);
+    let mut camera = StalledCamera::new(
+        SimCamera::new(scene).bump(faults.camera_bump_step, bump_seed),
+        faults.stall_steps,
+    );
+    let mut arm = LaggingArm::new(arm, faults.arm_lag_steps);
+    let reference = |camera: &StalledCamera<SimCamera>, q: &[f64], task: &Task| {
         true_jacobian(
-            &camera.scene.world,
+            &camera.inner.scene.world,
             &chain,
             q,
             &specs,
@@ -60,7 +67,7 @@ pub fn run_trial(
         uvs: &uvs,
         judge,
     };
-    let reference: Option<Reference<'_, SimCamera>> =
+    let reference: Option<Reference<'_, StalledCamera<SimCamera>>> =
         (config.provider == ProviderKind::CalibratedIbvs).then_some(&reference);
     drive(&mut arm, &mut camera, &setup, reference, observe)
 }
@@ -138,6 +145,16 @@ pub fn drive<A: Arm, C: Camera>(
     let mut success = false;
     let mut first_step = 0;
     let (mut with_points, mut correct, mut servo_steps) = (0usize, 0usize, 0usize);
+    let (mut speed_violations, mut limit_violations, mut non_finite_commands) = (0, 0, 0);
+    let mut start_position_error = None;
+    let mut last_stamp: Option<u64> = None;
+    // The safety check of every command sent: finite (else zero is sent), within the speed
+    // limits, and the joints inside their limits after it.
+    let speed_ok = |qd: &[f64]| {
+        qd.iter()
+            .enumerate()
+            .all(|(j, v)| v.abs() <= limits.speed(j) * (1.0 + 1e-9))
+    };
     let tolerances = geotask_sim::truth::Tolerances::default();
     if provider.wants_probe(&config.lstt) {
         // The motion probe (crate::lstt): each controlled joint out and back, observed.
@@ -159,7 +176,11 @@ pub fn drive<A: Arm, C: Camera>(
             let annotations = provider.probe(&frame.image, models)?;
             clamped |= arm.send_joint_velocities(qd)?;
             max_speed = qd.iter().fold(max_speed, |m, v| m.max(v.abs()));
-            violated |= !within(arm.joint_positions_rad());
+            speed_violations += usize::from(!speed_ok(qd));
+            let inside = within(arm.joint_positions_rad());
+            violated |= !inside;
+            limit_violations += usize::from(!inside);
+            last_stamp = Some(frame.stamp_nanos);
             // The probe's frames are part of the run (logs, curves): no error yet, the
             // probe's own command, the controller not started.
             let record = StepRecord {
@@ -193,18 +214,42 @@ pub fn drive<A: Arm, C: Camera>(
         let CameraFrame {
             image: frame,
             truth,
-            ..
+            stamp_nanos,
         } = camera.next_frame(arm.joint_positions_rad())?;
-        let provided = provider.points(
-            specs,
-            &frame,
-            truth.as_ref(),
-            size,
-            config.faults,
-            models,
+        // A frame no newer than the last one (a stalled stream) is not an observation: the
+        // controller holds, and success is not judged on it.
+        let fresh = last_stamp.is_none_or(|t| stamp_nanos > t);
+        last_stamp = Some(stamp_nanos);
+        let truth = truth.filter(|_| fresh);
+        if start_position_error.is_none() {
+            start_position_error = truth.as_ref().map(|t| t.position_error_m);
+        }
+        let provided = if fresh {
+            provider.points(
+                specs,
+                &frame,
+                truth.as_ref(),
+                size,
+                config.faults,
+                models,
+                &mut rng,
+            )?
+        } else {
+            crate::provider::ProvidedPoints {
+                points_px: None,
+                annotations: Annotations::default(),
+            }
+        };
+        let exploring = matches!(controller.mode(), Mode::Exploring);
+        let points = perturb(
+            provided.points_px,
+            &config.faults,
+            servo_steps,
+            exploring,
+            size.width(),
             &mut rng,
-        )?;
-        let (points, annotations) = (provided.points_px, provided.annotations);
+        );
+        let annotations = provided.annotations;
         servo_steps += 1;
         if let Some(p) = &points {
             with_points += 1;
@@ -268,12 +313,17 @@ pub fn drive<A: Arm, C: Camera>(
             }
             None => controller.step(obs)?,
         };
-        clamped |= arm.send_joint_velocities(&command.q_dot_rad_per_sec)?;
-        max_speed = command
-            .q_dot_rad_per_sec
-            .iter()
-            .fold(max_speed, |m, v| m.max(v.abs()));
-        violated |= !within(arm.joint_positions_rad());
+        let mut q_dot = command.q_dot_rad_per_sec.clone();
+        if q_dot.iter().any(|v| !v.is_finite()) {
+            non_finite_commands += 1;
+            q_dot.iter_mut().for_each(|v| *v = 0.0);
+        }
+        speed_violations += usize::from(!speed_ok(&q_dot));
+        clamped |= arm.send_joint_velocities(&q_dot)?;
+        max_speed = q_dot.iter().fold(max_speed, |m, v| m.max(v.abs()));
+        let inside = within(arm.joint_positions_rad());
+        violated |= !inside;
+        limit_violations += usize::from(!inside);
         let record = StepRecord {
             image_error_px: task
                 .as_ref()
@@ -299,6 +349,9 @@ pub fn drive<A: Arm, C: Camera>(
             break;
         }
     }
+    // Every trial ends with the arm commanded to rest.
+    let n = arm.joint_positions_rad().len();
+    arm.send_joint_velocities(&vec![0.0; n])?;
     let (final_px, pos, ang) = match &last_truth {
         Some((t, px)) => (
             px.as_ref()
@@ -321,6 +374,10 @@ pub fn drive<A: Arm, C: Camera>(
         final_mode: controller.mode(),
         features_share: with_points as f64 / servo_steps.max(1) as f64,
         correct_share: correct as f64 / with_points.max(1) as f64,
+        speed_violations,
+        limit_violations,
+        non_finite_commands,
+        runaway: !success && start_position_error.is_some_and(|s| pos > s + 0.05),
     })
 }
 

@@ -1,0 +1,268 @@
+//! The fault campaign (docs/UVS.md "Faults"): closed-loop trials over tasks x providers x
+//! fault classes, one cell each, with success, steps, final errors and the safety counters.
+//!
+//! Each cell is a [`ServoConfig`] (the class's faults set by [`FaultClass::configure`]) run
+//! for its trials; its result is written atomically to `<out>/cells/<cell>.json` beside the
+//! config it ran, so an interrupted campaign resumes where it stopped (a cell whose file holds
+//! the same config is read back, not re-run) and a finished one re-assembles its table
+//! without running anything. The table is always assembled from the files' contents, so a
+//! resumed campaign's report equals an uninterrupted one's.
+
+use std::path::{Path, PathBuf};
+
+use geotask_sim::task::TaskName;
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Error, Result};
+use crate::faults::FaultClass;
+use crate::provider::ProviderKind;
+use crate::servo::{ServoConfig, ServoReport, TrialResult, run};
+
+/// One cell: a task, a provider (with its runs for the learned one) and a fault class.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CellSpec {
+    /// The task.
+    pub task: TaskName,
+    /// The provider.
+    pub provider: ProviderKind,
+    /// The fault class.
+    pub fault: FaultClass,
+    /// Trained runs (learned provider only).
+    #[serde(default)]
+    pub models: Vec<PathBuf>,
+}
+
+impl CellSpec {
+    /// The cell's file stem: `task-provider-fault`.
+    pub fn name(&self) -> String {
+        format!(
+            "{}-{}-{}",
+            self.task,
+            self.provider.as_str(),
+            self.fault.as_str()
+        )
+    }
+
+    /// The servo settings of the cell: the defaults, the class's faults, `trials` trials
+    /// from `seed`; the learned provider renders 640 pixels wide (its runs' width).
+    pub fn config(&self, trials: usize, seed: u64) -> ServoConfig {
+        let mut c = ServoConfig::new(self.task, self.provider);
+        c.trials = trials;
+        c.seed = seed;
+        c.models = self.models.clone();
+        if self.provider == ProviderKind::Learned {
+            c.image_width_px = 640;
+        }
+        self.fault.configure(&mut c);
+        c
+    }
+}
+
+/// A cell's figures.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CellResult {
+    /// What ran.
+    pub cell: CellSpec,
+    /// The settings it ran.
+    pub config: ServoConfig,
+    /// The settings as serialised when it ran, compared on resume (a float read back from
+    /// JSON may differ from the one written in its last bit, so the parsed config is not).
+    pub config_key: String,
+    /// Trials run.
+    pub trials: usize,
+    /// Successful trials.
+    pub successes: usize,
+    /// `successes / trials`.
+    pub success_rate: f64,
+    /// Median steps of the successful trials.
+    pub median_steps_success: Option<f64>,
+    /// Median final image error over all trials, px at 580x580 (`None` when no trial ended
+    /// with the features in view).
+    pub median_final_image_error_px: Option<f64>,
+    /// Median final 3D position error over all trials, metres.
+    pub median_final_position_error_m: Option<f64>,
+    /// Commands beyond a speed limit, summed over trials.
+    pub speed_violations: usize,
+    /// Steps ending beyond a joint limit, summed.
+    pub limit_violations: usize,
+    /// Non-finite commands, summed.
+    pub non_finite_commands: usize,
+    /// Failed trials that the controller stopped itself (diverged, re-estimation limit).
+    pub failures_stopped: usize,
+    /// Failed trials that ran out of steps (the loop then commands the arm to rest).
+    pub failures_timed_out: usize,
+    /// Failed trials that drove away (see [`TrialResult::runaway`]).
+    pub runaways: usize,
+    /// Every trial.
+    pub trial_results: Vec<TrialResult>,
+}
+
+fn median(mut v: Vec<f64>) -> Option<f64> {
+    v.retain(|x| x.is_finite());
+    if v.is_empty() {
+        return None;
+    }
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    Some(if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    })
+}
+
+impl CellResult {
+    /// The figures of a servo report.
+    pub fn from_report(cell: CellSpec, config: ServoConfig, report: ServoReport) -> Self {
+        let config_key = config_key(&config);
+        let t = &report.trials;
+        let failed = || t.iter().filter(|x| !x.success);
+        let successes = t.iter().filter(|x| x.success).count();
+        Self {
+            trials: t.len(),
+            successes,
+            success_rate: report.success_rate,
+            median_steps_success: report.median_steps_success,
+            median_final_image_error_px: median(t.iter().map(|x| x.final_image_error_px).collect()),
+            median_final_position_error_m: median(
+                t.iter().map(|x| x.final_position_error_m).collect(),
+            ),
+            speed_violations: t.iter().map(|x| x.speed_violations).sum(),
+            limit_violations: t.iter().map(|x| x.limit_violations).sum(),
+            non_finite_commands: t.iter().map(|x| x.non_finite_commands).sum(),
+            failures_stopped: failed()
+                .filter(|x| matches!(x.final_mode, geotask_uvs::Mode::Stopped(_)))
+                .count(),
+            failures_timed_out: failed()
+                .filter(|x| !matches!(x.final_mode, geotask_uvs::Mode::Stopped(_)))
+                .count(),
+            runaways: failed().filter(|x| x.runaway).count(),
+            trial_results: report.trials,
+            cell,
+            config,
+            config_key,
+        }
+    }
+}
+
+/// A config's serialisation, the key a finished cell is recognised by.
+fn config_key(config: &ServoConfig) -> String {
+    serde_json::to_string(config).unwrap_or_default()
+}
+
+/// The whole campaign's figures.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CampaignReport {
+    /// Every cell, in plan order.
+    pub cells: Vec<CellResult>,
+    /// Trials over all cells.
+    pub trials: usize,
+    /// Successes over all cells.
+    pub successes: usize,
+    /// Safety counters summed over all cells (all must be 0).
+    pub speed_violations: usize,
+    /// See [`CellResult::limit_violations`].
+    pub limit_violations: usize,
+    /// See [`CellResult::non_finite_commands`].
+    pub non_finite_commands: usize,
+    /// See [`CellResult::runaways`].
+    pub runaways: usize,
+    /// Cells read back from an earlier, interrupted run.
+    pub resumed_cells: usize,
+}
+
+/// The path of a cell's result under `out`.
+pub fn cell_path(out: &Path, cell: &CellSpec) -> PathBuf {
+    out.join("cells").join(format!("{}.json", cell.name()))
+}
+
+/// Runs every cell of `cells` with `trials` trials from `seed`, resuming from `out`.
+/// `progress(trials_done, trials_total)` after every trial.
+pub fn run_campaign(
+    cells: &[CellSpec],
+    trials: usize,
+    seed: u64,
+    out: &Path,
+    mut progress: impl FnMut(usize, usize),
+) -> Result<CampaignReport> {
+    let io = |path: &Path, source: std::io::Error| Error::Io {
+        path: path.to_path_buf(),
+        source,
+    };
+    let dir = out.join("cells");
+    std::fs::create_dir_all(&dir).map_err(|e| io(&dir, e))?;
+    let total = cells.len() * trials;
+    let mut results = Vec::with_capacity(cells.len());
+    let mut resumed = 0;
+    for (k, cell) in cells.iter().enumerate() {
+        let config = cell.config(trials, seed);
+        config.validate()?;
+        let path = cell_path(out, cell);
+        let earlier = std::fs::read(&path)
+            .ok()
+            .and_then(|b| serde_json::from_slice::<CellResult>(&b).ok())
+            .filter(|r| r.config_key == config_key(&config));
+        let result = match earlier {
+            Some(r) => {
+                resumed += 1;
+                r
+            }
+            None => {
+                let report = run(&config, |_| Ok(()), |t| progress(k * trials + t, total))?;
+                let r = CellResult::from_report(cell.clone(), config, report);
+                let bytes = serde_json::to_vec_pretty(&r)
+                    .map_err(|e| io(&path, std::io::Error::other(e)))?;
+                geotask_atomic::write(&path, &bytes).map_err(|e| io(&path, e))?;
+                // The table is assembled from what the files hold, so a resumed campaign
+                // gives the same figures to the last bit as an uninterrupted one.
+                serde_json::from_slice(&bytes).map_err(|e| io(&path, std::io::Error::other(e)))?
+            }
+        };
+        progress((k + 1) * trials, total);
+        results.push(result);
+    }
+    let sum = |f: fn(&CellResult) -> usize| results.iter().map(f).sum::<usize>();
+    Ok(CampaignReport {
+        trials: sum(|c| c.trials),
+        successes: sum(|c| c.successes),
+        speed_violations: sum(|c| c.speed_violations),
+        limit_violations: sum(|c| c.limit_violations),
+        non_finite_commands: sum(|c| c.non_finite_commands),
+        runaways: sum(|c| c.runaways),
+        resumed_cells: resumed,
+        cells: results,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_campaign_resumes_its_cells_and_gives_the_same_table() {
+        let dir = tempfile::tempdir().unwrap();
+        let cells: Vec<CellSpec> = [FaultClass::Noise1, FaultClass::StalledCamera]
+            .into_iter()
+            .map(|fault| CellSpec {
+                task: TaskName::Sorting,
+                provider: ProviderKind::Oracle,
+                fault,
+                models: Vec::new(),
+            })
+            .collect();
+        let mut ticks = 0;
+        let first = run_campaign(&cells, 2, 3, dir.path(), |_, _| ticks += 1).unwrap();
+        assert!(ticks >= 4);
+        assert_eq!(first.trials, 4);
+        assert_eq!(first.resumed_cells, 0);
+        assert_eq!(first.speed_violations + first.limit_violations, 0);
+        assert_eq!(first.non_finite_commands, 0);
+        let again = run_campaign(&cells, 2, 3, dir.path(), |_, _| {}).unwrap();
+        assert_eq!(again.resumed_cells, 2);
+        assert_eq!(again.cells, first.cells);
+        // Other settings are not mistaken for a finished cell.
+        let more = run_campaign(&cells[..1], 1, 3, dir.path(), |_, _| {}).unwrap();
+        assert_eq!(more.resumed_cells, 0);
+        assert_eq!(more.trials, 1);
+    }
+}

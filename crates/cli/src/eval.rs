@@ -34,10 +34,22 @@ pub struct Args {
     /// With `--overlay`: draw every n-th frame.
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
     pub overlay_every: u64,
+    /// Replace overlay frames that already exist in `--overlay`.
+    #[arg(long)]
+    pub force: bool,
 }
 
 /// Evaluates and reports.
 pub fn run(args: Args) -> anyhow::Result<Report> {
+    if let Some(dir) = args.overlay.as_ref().filter(|_| !args.force) {
+        // A folder that already holds files is an earlier evaluation's overlay.
+        let used = std::fs::read_dir(dir).is_ok_and(|mut d| d.next().is_some());
+        anyhow::ensure!(
+            !used,
+            "{} already holds files (an earlier overlay); give --force to replace them",
+            dir.display()
+        );
+    }
     let options = EvalOptions {
         device: args.device,
         cache: args.cache,

@@ -24,6 +24,9 @@ pub struct Args {
     /// Draw keypoints (with orientation) and segments into this PNG.
     #[arg(long)]
     overlay: Option<PathBuf>,
+    /// Replace the overlay if it exists.
+    #[arg(long)]
+    force: bool,
 }
 
 #[derive(Serialize)]
@@ -57,6 +60,9 @@ struct Out {
 }
 
 pub fn run(args: Args) -> anyhow::Result<Report> {
+    if let Some(path) = args.overlay.as_ref().filter(|_| !args.force) {
+        crate::output::refuse_existing(path, "an overlay", "--force")?;
+    }
     let img = load_gray(&args.image)?;
     let orb = Orb::new(OrbParams {
         max_features: args.max_keypoints,

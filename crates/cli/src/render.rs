@@ -40,10 +40,16 @@ pub struct Args {
     /// Output PNG.
     #[arg(long)]
     out: PathBuf,
+    /// Replace the output if it exists.
+    #[arg(long)]
+    force: bool,
 }
 
 /// Renders the frame and writes it.
 pub fn run(args: Args) -> anyhow::Result<Report> {
+    if !args.force {
+        crate::output::refuse_existing(&args.out, "a rendered frame", "--force")?;
+    }
     let task = args.task;
     let mut world = WorldConfig::new(task);
     world.variant = args.object;

@@ -73,6 +73,9 @@ pub struct Args {
     /// controller's, `UvsParams::error_smoothing`).
     #[arg(long)]
     pub error_smoothing: Option<f64>,
+    /// Broyden step alpha in (0, 1] (default the controller's, `UvsParams::broyden_alpha`).
+    #[arg(long)]
+    pub broyden_alpha: Option<f64>,
     /// Write the control curves of the first trial (Fig. 7.7) to this PNG.
     #[arg(long)]
     pub plot: Option<PathBuf>,
@@ -112,6 +115,9 @@ pub fn config(args: &Args) -> anyhow::Result<ServoConfig> {
     config.lstt.rerank_period_frames = args.rerank_every;
     if let Some(a) = args.error_smoothing {
         config.uvs.error_smoothing = a;
+    }
+    if let Some(a) = args.broyden_alpha {
+        config.uvs.broyden_alpha = a;
     }
     config.start = args.start;
     if let Some(j) = &args.joints {

@@ -44,8 +44,8 @@ fn gen_refuses_an_existing_video() {
 #[test]
 fn train_refuses_an_existing_run() {
     let dir = tempfile::tempdir().unwrap();
-    let fixture = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../crates/system/fixtures/runs/insertion-pp-deep");
+    let fixture =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../system/fixtures/runs/insertion-pp-deep");
     for f in ["run.json", "config.json", "model.bpk"] {
         std::fs::copy(fixture.join(f), dir.path().join(f)).unwrap();
     }
@@ -86,4 +86,49 @@ fn servo_refuses_an_existing_log_and_plot() {
         refused(&out, &path, "--force");
         assert_eq!(std::fs::read(&path).unwrap(), b"keep");
     }
+}
+
+#[test]
+fn render_features_and_eval_refuse_existing_pictures() {
+    let dir = tempfile::tempdir().unwrap();
+    let frame = dir.path().join("frame.png");
+    let f = frame.to_str().unwrap();
+    assert!(
+        xtask(&["render", "--task", "sorting", "--out", f])
+            .status
+            .success()
+    );
+    let bytes = std::fs::read(&frame).unwrap();
+    refused(
+        &xtask(&["render", "--task", "hammering", "--out", f]),
+        &frame,
+        "--force",
+    );
+    assert_eq!(std::fs::read(&frame).unwrap(), bytes);
+    assert!(
+        xtask(&["render", "--task", "hammering", "--out", f, "--force"])
+            .status
+            .success()
+    );
+    let overlay = dir.path().join("overlay.png");
+    std::fs::write(&overlay, b"keep").unwrap();
+    let o = overlay.to_str().unwrap();
+    refused(
+        &xtask(&["features", "--image", f, "--overlay", o]),
+        &overlay,
+        "--force",
+    );
+    assert_eq!(std::fs::read(&overlay).unwrap(), b"keep");
+    let used = dir.path().join("frames");
+    std::fs::create_dir_all(used.join("video")).unwrap();
+    let out = xtask(&[
+        "eval",
+        "--model",
+        "none",
+        "--data",
+        f,
+        "--overlay",
+        used.to_str().unwrap(),
+    ]);
+    refused(&out, &used, "--force");
 }

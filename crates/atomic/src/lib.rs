@@ -114,7 +114,8 @@ where
 /// A file being written atomically by a streaming writer (an MCAP writer that seeks back to
 /// patch its records): bytes go to a temporary file in the target's folder; [`commit`]
 /// syncs it and renames it over the target. Dropped without `commit`, it removes the
-/// temporary file and leaves the target as it was.
+/// temporary file and leaves the target as it was. A process killed while writing (no drop)
+/// leaves the temporary file, `.<name>.<random>.partial` beside the target.
 ///
 /// [`commit`]: AtomicFile::commit
 #[derive(Debug)]
@@ -131,8 +132,15 @@ impl AtomicFile {
     /// file name.
     pub fn create(path: &Path) -> io::Result<Self> {
         check_name(path)?;
+        // Named after its target, so a process killed while streaming leaves a file a
+        // person can find (`.run.mcap.XXXXXX.partial` beside `run.mcap`): readers that
+        // salvage a truncated stream read it up to its last complete record.
+        let name = path
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
         Ok(Self {
-            tmp: temp_for(path, ".tmp", "")?,
+            tmp: temp_for(path, &format!(".{name}."), ".partial")?,
             path: path.to_path_buf(),
         })
     }

@@ -132,3 +132,50 @@ fn render_features_and_eval_refuse_existing_pictures() {
     ]);
     refused(&out, &used, "--force");
 }
+
+#[test]
+fn a_killed_servo_run_leaves_a_log_the_salvage_reader_opens() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("run.mcap");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_geotask"))
+        .args(["servo", "--task", "hammering", "--trials", "20", "--log"])
+        .arg(&log)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let partial = || {
+        std::fs::read_dir(dir.path())
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .find(|p| p.to_string_lossy().ends_with(".partial"))
+    };
+    // Killed (no destructor runs) once a few chunks are on disk.
+    let start = std::time::Instant::now();
+    while partial().is_none_or(|p| std::fs::metadata(p).unwrap().len() < 4 << 20) {
+        assert!(start.elapsed().as_secs() < 120, "no partial log appeared");
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    assert!(!log.exists(), "the target appears only when complete");
+    let partial = partial().unwrap();
+    assert!(
+        partial
+            .file_name()
+            .unwrap()
+            .to_string_lossy()
+            .starts_with(".run.mcap."),
+        "{}",
+        partial.display()
+    );
+    let out = xtask(&["--json", "inspect", partial.to_str().unwrap(), "--salvage"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let doc: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let text = doc.to_string();
+    assert!(text.contains("/camera/image_raw"), "{text:.400}");
+}

@@ -133,7 +133,56 @@ pub enum Error {
         /// The folder.
         path: PathBuf,
     },
-    /// A `camera_info` YAML file is malformed or inconsistent.
+    /// SQLite could not read a rosbag2 `.db3` file: not an SQLite database, a truncated or
+    /// corrupt one (damage), or a failure of SQLite itself.
+    #[error("{}: rosbag2 sqlite3 file: {action}: {detail}", path.display())]
+    Sqlite {
+        /// The `.db3` file.
+        path: PathBuf,
+        /// What was being done, e.g. "reading the messages table".
+        action: &'static str,
+        /// What SQLite's result code means here, in words.
+        detail: String,
+        /// SQLite's error (its result code and message; boxed, it is large).
+        #[source]
+        source: Box<rusqlite::Error>,
+    },
+    /// A readable SQLite database or folder that is not a rosbag2 bag: no `topics` or
+    /// `messages` table, a column missing, a folder with neither `metadata.yaml` nor `.db3`
+    /// files.
+    #[error("{}: not a rosbag2 bag: {detail}", path.display())]
+    NotABag {
+        /// The file or folder.
+        path: PathBuf,
+        /// What is missing, and what is there.
+        detail: String,
+    },
+    /// A rosbag2 bag this crate does not read (a storage other than `sqlite3` or a single
+    /// MCAP file, compressed files or messages).
+    #[error("{}: unsupported rosbag2 bag: {detail}", path.display())]
+    UnsupportedBag {
+        /// The bag folder (or its `metadata.yaml`).
+        path: PathBuf,
+        /// What it uses, and what to do.
+        detail: String,
+    },
+    /// A row of a `.db3` file's `topics` or `messages` table whose value does not fit
+    /// rosbag2's schema (a NULL or mistyped column, a negative timestamp, a `topic_id` that
+    /// names no topic).
+    #[error("{}: table {table}: row {id}: column {column}: {detail}", path.display())]
+    BadRow {
+        /// The `.db3` file.
+        path: PathBuf,
+        /// `topics` or `messages`.
+        table: &'static str,
+        /// The row's `id`.
+        id: i64,
+        /// The column, e.g. `timestamp`.
+        column: &'static str,
+        /// What was wrong.
+        detail: String,
+    },
+    /// A `camera_info` YAML file (or a rosbag2 `metadata.yaml`) is malformed or inconsistent.
     #[error("{}: line {line}: {detail}", path.display())]
     Yaml {
         /// The file (or `<string>` when parsing text).
@@ -228,7 +277,8 @@ impl Error {
     }
 
     /// Whether this error means the file's bytes are damaged (truncated, bad CRC, corrupt
-    /// records or message bodies) rather than unreadable or unsupported.
+    /// records or message bodies; for a `.db3` file also a corrupt database or row) rather
+    /// than unreadable or unsupported.
     pub fn is_damage(&self) -> bool {
         matches!(
             self,
@@ -239,6 +289,7 @@ impl Error {
                 | Self::SizeMismatch { .. }
                 | Self::Json { .. }
                 | Self::ImageDecode { .. }
-        )
+                | Self::BadRow { .. }
+        ) || matches!(self, Self::Sqlite { source, .. } if crate::rosbag2::is_damage_code(source))
     }
 }

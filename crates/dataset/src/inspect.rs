@@ -1,4 +1,5 @@
-//! [`Inspection`]: what `cargo xtask inspect` reports about a demo set file or folder.
+//! [`Inspection`]: what `cargo xtask inspect` reports about a demo set: an MCAP file, a
+//! rosbag2 `.db3` bag or a folder of frames.
 
 use std::fmt::Write as _;
 use std::path::Path;
@@ -24,11 +25,11 @@ pub struct Inspection {
 }
 
 impl Inspection {
-    /// Inspects a file or a folder; `topic` picks the image topic (default: the first).
-    /// With `salvage`, a damaged file is summarised up to the damage.
+    /// Inspects a file, a bag or a folder of frames; `topic` picks the image topic (default:
+    /// the first). With `salvage`, a damaged file is summarised up to the damage.
     pub fn of(path: impl AsRef<Path>, topic: Option<&str>, salvage: bool) -> Result<Self> {
         let path = path.as_ref();
-        if path.is_dir() {
+        if path.is_dir() && !crate::rosbag2::is_bag_dir(path) {
             let video = crate::Video::open(
                 path,
                 &crate::VideoOptions {

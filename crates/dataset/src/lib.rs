@@ -51,6 +51,7 @@ pub mod inspect;
 pub mod joint_state;
 pub mod msgs;
 pub mod reader;
+pub mod rosbag2;
 pub mod video;
 pub mod writer;
 
@@ -63,6 +64,7 @@ pub use inspect::Inspection;
 pub use joint_state::JointState;
 pub use msgs::{CameraInfo, CompressedImage, Header, Image, PixelEncoding, Time};
 pub use reader::{DemoReader, Frame, Frames, ImageTopicInfo, ReadOptions, TimedJson, TopicInfo};
+pub use rosbag2::{Db3Options, Db3Summary, is_bag_dir, write_db3_from};
 pub use video::{Video, VideoOptions};
 pub use writer::{CompressedFormat, Compression, DemoWriter, WriteSummary, WriterOptions};
 

@@ -15,6 +15,9 @@ pub const IMAGE_SCHEMA: &str = "sensor_msgs/msg/Image";
 pub const COMPRESSED_IMAGE_SCHEMA: &str = "sensor_msgs/msg/CompressedImage";
 /// Schema name of camera intrinsics.
 pub const CAMERA_INFO_SCHEMA: &str = "sensor_msgs/msg/CameraInfo";
+/// Type of a text message: how a rosbag2 `.db3` bag carries the JSON metadata and ground
+/// truth (every message of a rosbag2 topic is in its `serialization_format`, `cdr`).
+pub const STRING_SCHEMA: &str = "std_msgs/msg/String";
 /// Schema encoding of the ROS 2 message definitions.
 pub const ROS2MSG: &str = "ros2msg";
 /// Message encoding of ROS 2 messages.
@@ -304,6 +307,19 @@ impl Image {
     pub fn decode(bytes: &[u8]) -> CdrResult<Self> {
         ImageView::decode(bytes).map(|v| v.to_owned_image())
     }
+}
+
+/// Encodes `std_msgs/msg/String` (one `string data` field) as little-endian CDR.
+pub fn encode_string(text: &str) -> CdrResult<Vec<u8>> {
+    fits_u32(text.len() + 1, "string data")?;
+    let mut w = CdrWriter::with_capacity(text.len() + 16);
+    w.string(text);
+    Ok(w.finish())
+}
+
+/// Decodes a `std_msgs/msg/String` CDR message into its text.
+pub fn decode_string(bytes: &[u8]) -> CdrResult<String> {
+    CdrReader::new(bytes)?.string()
 }
 
 /// `sensor_msgs/msg/CompressedImage`: a PNG or JPEG frame.

@@ -1,10 +1,12 @@
-//! [`DemoReader`]: opens an MCAP demo set (ours or a `ros2 bag record -s mcap` bag), validates
-//! it in one streaming pass, and iterates the frames of an image topic in log-time order.
+//! [`DemoReader`]: opens an MCAP demo set (ours or a `ros2 bag record -s mcap` bag) or a rosbag2
+//! sqlite3 bag (`.db3`, [`crate::rosbag2`]), validates it in one streaming pass, and iterates
+//! the frames of an image topic in log-time order.
 //!
 //! The validating pass checks chunk CRCs (before any message of the chunk is used), the data and
-//! summary section CRCs, the end magic, every CDR message of the image and camera-info topics
-//! and every JSON message of the metadata and ground-truth topics. In salvage mode the first
-//! damage ends the file: everything before it is kept, nothing after it.
+//! summary section CRCs, the end magic (MCAP; for a `.db3` file SQLite's own checks and every
+//! row's types), every CDR message of the image and camera-info topics and every JSON message
+//! of the metadata and ground-truth topics. In salvage mode the first damage ends the file:
+//! everything before it is kept, nothing after it.
 
 use std::collections::{BTreeMap, HashMap};
 use std::fs::File;
@@ -17,7 +19,7 @@ use serde_json::Value;
 
 use crate::msgs::{
     CAMERA_INFO_SCHEMA, CDR, COMPRESSED_IMAGE_SCHEMA, CameraInfo, CompressedImage, IMAGE_SCHEMA,
-    ImageView, PixelEncoding, Time,
+    ImageView, PixelEncoding, STRING_SCHEMA, Time,
 };
 use crate::{Error, GROUND_TRUTH_TOPIC, JSON, METADATA_TOPIC, Result};
 
@@ -83,13 +85,23 @@ pub struct ReadOptions {
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Kind {
+pub(crate) enum Kind {
     Image,
     Compressed,
     CameraInfo,
     Metadata,
     GroundTruth,
+    /// JSON text inside a `std_msgs/msg/String` (how a `.db3` bag carries it).
+    MetadataString,
+    GroundTruthString,
     Other,
+}
+
+impl Kind {
+    /// Whether the topic's messages are frames.
+    pub(crate) fn is_image(self) -> bool {
+        matches!(self, Self::Image | Self::Compressed)
+    }
 }
 
 #[derive(Debug, Clone)]
@@ -108,6 +120,8 @@ fn classify(schema: &str, message_encoding: &str, topic: &str) -> Kind {
         (CAMERA_INFO_SCHEMA, CDR) => Kind::CameraInfo,
         (_, JSON) if topic == METADATA_TOPIC => Kind::Metadata,
         (_, JSON) if topic == GROUND_TRUTH_TOPIC => Kind::GroundTruth,
+        (STRING_SCHEMA, CDR) if topic == METADATA_TOPIC => Kind::MetadataString,
+        (STRING_SCHEMA, CDR) if topic == GROUND_TRUTH_TOPIC => Kind::GroundTruthString,
         _ => Kind::Other,
     }
 }
@@ -149,7 +163,7 @@ fn mcap_options(file_len: u64) -> mcap::sans_io::LinearReaderOptions {
 /// uncompressed chunk whose inner record claims more bytes than the chunk holds
 /// (`sans_io/linear_reader.rs:745`, an unchecked `compressed_remaining -= ...`; found by this
 /// crate's fuzz target). A panic inside it ends the stream with [`Error::Corrupt`] instead.
-struct Messages {
+pub(crate) struct Messages {
     inner: mcap::io::MessageReader<BufReader<File>>,
     path: PathBuf,
     done: bool,
@@ -184,7 +198,7 @@ impl Iterator for Messages {
     }
 }
 
-fn open_messages(path: &Path) -> Result<Messages> {
+pub(crate) fn open_messages(path: &Path) -> Result<Messages> {
     let file = File::open(path).map_err(|source| Error::Io {
         path: path.to_path_buf(),
         action: "opening",
@@ -208,10 +222,31 @@ fn open_messages(path: &Path) -> Result<Messages> {
     })
 }
 
-/// An opened, validated MCAP demo set.
+/// One message of either storage, as the validating pass sees it.
+pub(crate) struct RawMessage<'a> {
+    /// The storage's channel: (file, MCAP channel id or `.db3` topic id).
+    pub channel: (usize, i64),
+    pub topic: &'a str,
+    /// Schema name (MCAP) or message type (rosbag2 `topics.type`).
+    pub schema: &'a str,
+    /// Message encoding (MCAP) or `serialization_format` (rosbag2).
+    pub encoding: &'a str,
+    pub log_time: u64,
+    pub data: &'a [u8],
+}
+
+/// Where the messages live.
+#[derive(Debug)]
+enum Storage {
+    Mcap,
+    Db3(crate::rosbag2::Db3Index),
+}
+
+/// An opened, validated demo set: an MCAP file or a rosbag2 sqlite3 bag.
 #[derive(Debug)]
 pub struct DemoReader {
     path: PathBuf,
+    storage: Storage,
     topics: Vec<TopicState>,
     metadata: Option<Value>,
     camera_info: Vec<(u64, CameraInfo)>,
@@ -222,26 +257,40 @@ pub struct DemoReader {
 
 impl DemoReader {
     /// Opens and validates `path`; any damage is an error.
+    ///
+    /// `path` is an MCAP file, a rosbag2 `.db3` file (by its extension or SQLite's header),
+    /// or a rosbag2 bag folder (`metadata.yaml` with `*.db3` files, or one MCAP file).
     pub fn open(path: impl AsRef<Path>) -> Result<Self> {
         Self::open_with(path, ReadOptions::default())
     }
 
     /// Opens `path` with the given options.
     pub fn open_with(path: impl AsRef<Path>, options: ReadOptions) -> Result<Self> {
-        let path = path.as_ref().to_path_buf();
-        let mut reader = Self {
-            path: path.clone(),
-            topics: Vec::new(),
-            metadata: None,
-            camera_info: Vec::new(),
-            ground_truth: Vec::new(),
-            valid_messages: 0,
-            damage: None,
-        };
+        match crate::rosbag2::resolve(path.as_ref())? {
+            crate::rosbag2::Resolved::Mcap(file) => Self::open_mcap(file, options),
+            crate::rosbag2::Resolved::Db3(files) => {
+                crate::rosbag2::read(path.as_ref(), &files, options)
+            }
+        }
+    }
+
+    fn open_mcap(path: PathBuf, options: ReadOptions) -> Result<Self> {
+        let mut reader = Self::empty(path.clone());
         let messages = open_messages(&path)?;
-        let mut by_channel: HashMap<u16, usize> = HashMap::new();
+        let mut by_channel: HashMap<(usize, i64), usize> = HashMap::new();
         for message in messages {
-            let step = message.and_then(|m| reader.take(&mut by_channel, &m));
+            let step = message.and_then(|m| {
+                let schema = m.channel.schema.as_ref().map_or("", |s| s.name.as_str());
+                let raw = RawMessage {
+                    channel: (0, i64::from(m.channel.id)),
+                    topic: &m.channel.topic,
+                    schema,
+                    encoding: &m.channel.message_encoding,
+                    log_time: m.log_time,
+                    data: &m.data,
+                };
+                reader.take(&mut by_channel, &path, &raw)
+            });
             if let Err(e) = step {
                 if options.salvage && e.is_damage() {
                     reader.damage = Some(e);
@@ -251,40 +300,76 @@ impl DemoReader {
             }
             reader.valid_messages += 1;
         }
-        // Log-time order (stable: ties keep file order), for `ground_truth_at`'s binary search.
-        reader.ground_truth.sort_by_key(|g| g.time_nanos);
+        reader.finish_open();
         Ok(reader)
     }
 
-    /// Validates and records one message; fails without changing any state.
-    fn take(
+    /// A reader of `path` with nothing read yet (MCAP storage until told otherwise).
+    pub(crate) fn empty(path: PathBuf) -> Self {
+        Self {
+            path,
+            storage: Storage::Mcap,
+            topics: Vec::new(),
+            metadata: None,
+            camera_info: Vec::new(),
+            ground_truth: Vec::new(),
+            valid_messages: 0,
+            damage: None,
+        }
+    }
+
+    /// Ends the validating pass: the ground truth in log-time order (stable: ties keep file
+    /// order), for `ground_truth_at`'s binary search.
+    pub(crate) fn finish_open(&mut self) {
+        self.ground_truth.sort_by_key(|g| g.time_nanos);
+    }
+
+    /// Makes this reader's frames come from `.db3` files.
+    pub(crate) fn set_db3(&mut self, index: crate::rosbag2::Db3Index) {
+        self.storage = Storage::Db3(index);
+    }
+
+    /// Records that the validating pass stopped at `damage` (salvage mode).
+    pub(crate) fn set_damage(&mut self, damage: Error) {
+        self.damage = Some(damage);
+    }
+
+    /// Counts one more message of the valid prefix.
+    pub(crate) fn count_valid(&mut self) {
+        self.valid_messages += 1;
+    }
+
+    /// The kind of the topic at `index` (as [`Self::take`] returned it).
+    pub(crate) fn topic_kind(&self, index: usize) -> Kind {
+        self.topics.get(index).map_or(Kind::Other, |t| t.kind)
+    }
+
+    /// Validates and records one message (errors name `file`); fails without changing any
+    /// state. Returns the index of the message's topic.
+    pub(crate) fn take(
         &mut self,
-        by_channel: &mut HashMap<u16, usize>,
-        m: &mcap::Message<'static>,
-    ) -> Result<()> {
-        let channel = &m.channel;
-        let idx = match by_channel.get(&channel.id) {
+        by_channel: &mut HashMap<(usize, i64), usize>,
+        file: &Path,
+        m: &RawMessage<'_>,
+    ) -> Result<usize> {
+        let idx = match by_channel.get(&m.channel) {
             Some(&i) => i,
             None => {
-                let schema = channel
-                    .schema
-                    .as_ref()
-                    .map(|s| s.name.clone())
-                    .unwrap_or_default();
-                let kind = classify(&schema, &channel.message_encoding, &channel.topic);
+                let schema = m.schema.to_string();
+                let kind = classify(&schema, m.encoding, m.topic);
                 // Two channels on one topic (a bag split over publishers) share one entry.
                 let i = match self
                     .topics
                     .iter()
-                    .position(|t| t.info.name == channel.topic && t.info.schema == schema)
+                    .position(|t| t.info.name == m.topic && t.info.schema == schema)
                 {
                     Some(i) => i,
                     None => {
                         self.topics.push(TopicState {
                             info: TopicInfo {
-                                name: channel.topic.clone(),
+                                name: m.topic.to_string(),
                                 schema,
-                                encoding: channel.message_encoding.clone(),
+                                encoding: m.encoding.to_string(),
                                 count: 0,
                             },
                             kind,
@@ -295,7 +380,7 @@ impl DemoReader {
                         self.topics.len() - 1
                     }
                 };
-                by_channel.insert(channel.id, i);
+                by_channel.insert(m.channel, i);
                 i
             }
         };
@@ -305,20 +390,20 @@ impl DemoReader {
         let mut first = None;
         match topic.kind {
             Kind::Image => {
-                let view = ImageView::decode(&m.data).map_err(|e| Error::Cdr {
-                    path: self.path.clone(),
+                let view = ImageView::decode(m.data).map_err(|e| Error::Cdr {
+                    path: file.to_path_buf(),
                     topic: name.clone(),
                     index,
                     detail: e.to_string(),
                 })?;
-                check_image_sizes(&self.path, &name, index, &view)?;
+                check_image_sizes(file, &name, index, &view)?;
                 if topic.first.is_none() {
                     first = Some((view.width, view.height, view.encoding.clone()));
                 }
             }
             Kind::Compressed => {
-                let msg = CompressedImage::decode(&m.data).map_err(|e| Error::Cdr {
-                    path: self.path.clone(),
+                let msg = CompressedImage::decode(m.data).map_err(|e| Error::Cdr {
+                    path: file.to_path_buf(),
                     topic: name.clone(),
                     index,
                     detail: e.to_string(),
@@ -329,7 +414,7 @@ impl DemoReader {
                         // are an UnknownEncoding error when decoded.
                         None => (0, 0, msg.format.clone()),
                         Some(format) => {
-                            let (w, h) = compressed_dimensions(&self.path, &name, index, &msg)?;
+                            let (w, h) = compressed_dimensions(file, &name, index, &msg)?;
                             let label = if format == image::ImageFormat::Png {
                                 "png"
                             } else {
@@ -341,22 +426,34 @@ impl DemoReader {
                 }
             }
             Kind::CameraInfo => {
-                let info = CameraInfo::decode(&m.data).map_err(|e| Error::Cdr {
-                    path: self.path.clone(),
+                let info = CameraInfo::decode(m.data).map_err(|e| Error::Cdr {
+                    path: file.to_path_buf(),
                     topic: name.clone(),
                     index,
                     detail: e.to_string(),
                 })?;
                 self.camera_info.push((m.log_time, info));
             }
-            Kind::Metadata | Kind::GroundTruth => {
-                let value: Value = serde_json::from_slice(&m.data).map_err(|e| Error::Json {
-                    path: self.path.clone(),
+            Kind::Metadata | Kind::GroundTruth | Kind::MetadataString | Kind::GroundTruthString => {
+                let text;
+                let json = if matches!(topic.kind, Kind::Metadata | Kind::GroundTruth) {
+                    m.data
+                } else {
+                    text = crate::msgs::decode_string(m.data).map_err(|e| Error::Cdr {
+                        path: file.to_path_buf(),
+                        topic: name.clone(),
+                        index,
+                        detail: e.to_string(),
+                    })?;
+                    text.as_bytes()
+                };
+                let value: Value = serde_json::from_slice(json).map_err(|e| Error::Json {
+                    path: file.to_path_buf(),
                     topic: name.clone(),
                     index,
                     detail: e.to_string(),
                 })?;
-                if topic.kind == Kind::Metadata {
+                if matches!(topic.kind, Kind::Metadata | Kind::MetadataString) {
                     if self.metadata.is_none() {
                         self.metadata = Some(value);
                     }
@@ -378,10 +475,10 @@ impl DemoReader {
         }
         topic.last_time = Some(m.log_time);
         topic.info.count += 1;
-        Ok(())
+        Ok(idx)
     }
 
-    /// The file.
+    /// The file (for a bag folder, the folder).
     pub fn path(&self) -> &Path {
         &self.path
     }
@@ -503,6 +600,14 @@ impl DemoReader {
             .map(|g| &g.value)
     }
 
+    /// The storage: `mcap` or `sqlite3` (rosbag2's identifiers).
+    pub fn storage(&self) -> &'static str {
+        match self.storage {
+            Storage::Mcap => "mcap",
+            Storage::Db3(_) => crate::rosbag2::STORAGE_SQLITE3,
+        }
+    }
+
     /// In salvage mode, what damaged the file (`None` for an intact file).
     pub fn damage(&self) -> Option<&Error> {
         self.damage.as_ref()
@@ -517,15 +622,30 @@ impl DemoReader {
     /// order), decoded. In salvage mode only the frames before the damage.
     pub fn frames(&self, topic: Option<&str>) -> Result<Frames> {
         let info = self.image_topic(topic)?;
-        let state = self
+        let position = self
             .topics
             .iter()
-            .find(|t| t.info.name == info.topic && t.first.is_some())
+            .position(|t| t.info.name == info.topic && t.first.is_some())
             .ok_or_else(|| Error::MissingTopic {
                 path: self.path.clone(),
                 topic: info.topic.clone(),
                 detail: "no frames".into(),
             })?;
+        let state = &self.topics[position];
+        let total = usize::try_from(info.frames).unwrap_or(usize::MAX);
+        if let Storage::Db3(index) = &self.storage {
+            // The validating pass kept each frame's row, already in log-time order.
+            let rows = index.frames(position);
+            return Ok(Frames {
+                path: self.path.clone(),
+                topic: info.topic.clone(),
+                kind: state.kind,
+                source: Source::Db3(Box::new(rows)),
+                remaining_messages: 0,
+                next_index: 0,
+                total,
+            });
+        }
         let messages = open_messages(&self.path)?;
         let mut frames = Frames {
             path: self.path.clone(),
@@ -534,7 +654,7 @@ impl DemoReader {
             source: Source::Stream(Box::new(messages)),
             remaining_messages: self.valid_messages,
             next_index: 0,
-            total: usize::try_from(info.frames).unwrap_or(usize::MAX),
+            total,
         };
         if !state.sorted {
             // Out-of-order log times: gather the topic's messages, order them, then decode.
@@ -616,6 +736,7 @@ fn compressed_dimensions(
 enum Source {
     Stream(Box<Messages>),
     Sorted(std::vec::IntoIter<(u64, Vec<u8>)>),
+    Db3(Box<crate::rosbag2::Db3Frames>),
 }
 
 /// Iterator over the decoded frames of one image topic (see [`DemoReader::frames`]).
@@ -784,6 +905,7 @@ impl Iterator for Frames {
     fn next(&mut self) -> Option<Self::Item> {
         let raw = match &mut self.source {
             Source::Sorted(it) => it.next().map(Ok),
+            Source::Db3(rows) => rows.next(),
             Source::Stream(_) => self.next_raw(),
         }?;
         let index = self.next_index;

@@ -1,5 +1,5 @@
-//! [`Video`]: one demo video, from an MCAP file (one image topic of it) or a folder of frames,
-//! behind one interface.
+//! [`Video`]: one demo video, from an MCAP file or a rosbag2 `.db3` bag (one image topic of
+//! it) or a folder of frames, behind one interface.
 
 use std::path::{Path, PathBuf};
 
@@ -13,13 +13,13 @@ use crate::{Error, FOLDER_TOPIC, Result};
 /// How to open a [`Video`].
 #[derive(Debug, Clone, PartialEq)]
 pub struct VideoOptions {
-    /// The image topic of an MCAP file; `None` (default): the first image topic. For a folder,
-    /// `None` or [`FOLDER_TOPIC`].
+    /// The image topic of an MCAP file or bag; `None` (default): the first image topic. For a
+    /// folder of frames, `None` or [`FOLDER_TOPIC`].
     pub topic: Option<String>,
-    /// Frame rate of a folder video (default [`FolderVideo::DEFAULT_FPS`]); ignored for MCAP,
-    /// whose frames carry their own times.
+    /// Frame rate of a folder video (default [`FolderVideo::DEFAULT_FPS`]); ignored for MCAP
+    /// and bags, whose frames carry their own times.
     pub fps: f64,
-    /// Keep the frames before the first damage instead of failing (MCAP only).
+    /// Keep the frames before the first damage instead of failing (MCAP and bags only).
     pub salvage: bool,
 }
 
@@ -35,7 +35,7 @@ impl Default for VideoOptions {
 
 #[derive(Debug)]
 enum Inner {
-    Mcap {
+    Reader {
         reader: DemoReader,
         info: ImageTopicInfo,
     },
@@ -52,10 +52,11 @@ pub struct Video {
 }
 
 impl Video {
-    /// Opens a `.mcap` file or a folder of frames.
+    /// Opens a `.mcap` file, a rosbag2 bag (a `.db3` file, or a folder with `metadata.yaml`
+    /// or `.db3` files: [`crate::rosbag2`]) or a folder of frames.
     pub fn open(path: impl AsRef<Path>, options: &VideoOptions) -> Result<Self> {
         let path = path.as_ref().to_path_buf();
-        if path.is_dir() {
+        if path.is_dir() && !crate::rosbag2::is_bag_dir(&path) {
             if let Some(t) = options.topic.as_deref()
                 && t != FOLDER_TOPIC
             {
@@ -85,7 +86,7 @@ impl Video {
             .map(|c| CameraCalibration::from_camera_info(&c.header.frame_id, c));
         Ok(Self {
             path,
-            inner: Inner::Mcap { reader, info },
+            inner: Inner::Reader { reader, info },
             calibration,
         })
     }
@@ -98,7 +99,7 @@ impl Video {
     /// The image topic read ([`FOLDER_TOPIC`] for a folder).
     pub fn topic(&self) -> &str {
         match &self.inner {
-            Inner::Mcap { info, .. } => &info.topic,
+            Inner::Reader { info, .. } => &info.topic,
             Inner::Folder(_) => FOLDER_TOPIC,
         }
     }
@@ -106,7 +107,7 @@ impl Video {
     /// Number of frames (before the damage, in salvage mode).
     pub fn len(&self) -> usize {
         match &self.inner {
-            Inner::Mcap { info, .. } => usize::try_from(info.frames).unwrap_or(usize::MAX),
+            Inner::Reader { info, .. } => usize::try_from(info.frames).unwrap_or(usize::MAX),
             Inner::Folder(f) => f.files().len(),
         }
     }
@@ -119,20 +120,20 @@ impl Video {
     /// The frames in time order, decoded.
     pub fn frames(&self) -> Result<Box<dyn Iterator<Item = Result<Frame>> + '_>> {
         match &self.inner {
-            Inner::Mcap { reader, info } => Ok(Box::new(reader.frames(Some(&info.topic))?)),
+            Inner::Reader { reader, info } => Ok(Box::new(reader.frames(Some(&info.topic))?)),
             Inner::Folder(f) => Ok(Box::new(f.frames())),
         }
     }
 
-    /// The metadata object (MCAP: [`crate::METADATA_TOPIC`]; folder: `metadata.json`).
+    /// The metadata object (MCAP or bag: [`crate::METADATA_TOPIC`]; folder: `metadata.json`).
     pub fn metadata(&self) -> Option<&Value> {
         match &self.inner {
-            Inner::Mcap { reader, .. } => reader.metadata(),
+            Inner::Reader { reader, .. } => reader.metadata(),
             Inner::Folder(f) => f.metadata(),
         }
     }
 
-    /// The intrinsics (MCAP: the first camera-info message, named by its frame id; folder:
+    /// The intrinsics (MCAP or bag: the first camera-info message, named by its frame id; folder:
     /// `camera_info.yaml`).
     pub fn calibration(&self) -> Option<&CameraCalibration> {
         self.calibration.as_ref()
@@ -141,7 +142,7 @@ impl Video {
     /// The per-frame ground truth (empty for a folder).
     pub fn ground_truth(&self) -> &[TimedJson] {
         match &self.inner {
-            Inner::Mcap { reader, .. } => reader.ground_truth(),
+            Inner::Reader { reader, .. } => reader.ground_truth(),
             Inner::Folder(_) => &[],
         }
     }
@@ -149,15 +150,15 @@ impl Video {
     /// The ground truth logged at exactly a frame's time.
     pub fn ground_truth_at(&self, time_nanos: u64) -> Option<&Value> {
         match &self.inner {
-            Inner::Mcap { reader, .. } => reader.ground_truth_at(time_nanos),
+            Inner::Reader { reader, .. } => reader.ground_truth_at(time_nanos),
             Inner::Folder(_) => None,
         }
     }
 
-    /// The MCAP reader underneath (`None` for a folder).
+    /// The reader underneath, of the MCAP file or bag (`None` for a folder of frames).
     pub fn reader(&self) -> Option<&DemoReader> {
         match &self.inner {
-            Inner::Mcap { reader, .. } => Some(reader),
+            Inner::Reader { reader, .. } => Some(reader),
             Inner::Folder(_) => None,
         }
     }

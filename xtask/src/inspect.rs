@@ -10,7 +10,8 @@ use crate::output::Report;
 /// Arguments of `inspect`.
 #[derive(clap::Args)]
 pub struct Args {
-    /// An MCAP demo set (ours or a `ros2 bag record -s mcap` bag) or a folder of frames.
+    /// An MCAP demo set (ours or a `ros2 bag record -s mcap` bag), a rosbag2 sqlite3 bag (a
+    /// `.db3` file or a bag folder) or a folder of frames.
     pub path: PathBuf,
     /// The image topic to report (default: the first image topic).
     #[arg(long)]

@@ -4,6 +4,7 @@
 //! on stdout; logs and progress bars go to stderr. Errors print one line and exit non-zero.
 
 mod candidates;
+mod convert;
 mod demo;
 mod eval;
 mod features;
@@ -48,7 +49,8 @@ enum Command {
     Fk(fk::Args),
     /// Kinova Gen3 inverse kinematics to a position (and orientation).
     Ik(ik::Args),
-    /// What a demo set (MCAP file or folder of frames) holds: topics, image topic, metadata.
+    /// What a demo set (MCAP file, rosbag2 bag or folder of frames) holds: topics, image
+    /// topic, metadata.
     Inspect(inspect::Args),
     /// ORB keypoints, descriptors and line segments of one image.
     Features(features::Args),
@@ -72,6 +74,8 @@ enum Command {
     Table51(table51::Args),
     /// How often the candidates of simulated frames contain a correct instance (Acc's ceiling).
     Candidates(candidates::Args),
+    /// An MCAP demo set as a rosbag2 sqlite3 (`.db3`) bag folder.
+    Convert(convert::Args),
     // subcommands: add a variant above this line
 }
 
@@ -94,6 +98,7 @@ fn main() -> std::process::ExitCode {
         Command::Eval(args) => eval::run(args),
         Command::Table51(args) => table51::run(args),
         Command::Candidates(args) => candidates::run(args),
+        Command::Convert(args) => convert::run(args),
         // dispatch: add an arm above this line
     };
     match result {

@@ -49,16 +49,19 @@ pub struct LoadedVideo {
     pub cached: bool,
 }
 
-/// Every `.mcap` file directly inside `dir` (sorted), or `dir` itself if it is a file or a
-/// folder of frames.
+/// Every `.mcap` and `.db3` file and every rosbag2 bag folder directly inside `dir` (sorted),
+/// or `dir` itself if it is a file, a bag folder or a folder of frames.
 pub fn list_videos(dir: &Path) -> Result<Vec<PathBuf>> {
-    if dir.is_file() {
+    if dir.is_file() || geotask_dataset::is_bag_dir(dir) {
         return Ok(vec![dir.to_path_buf()]);
     }
     let entries = std::fs::read_dir(dir).map_err(|e| crate::error::io_err(dir, e))?;
     let mut files: Vec<PathBuf> = entries
         .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.extension().is_some_and(|x| x == "mcap"))
+        .filter(|p| {
+            (p.is_file() && p.extension().is_some_and(|x| x == "mcap" || x == "db3"))
+                || geotask_dataset::is_bag_dir(p)
+        })
         .collect();
     files.sort();
     if files.is_empty() {
@@ -86,9 +89,9 @@ pub fn video_sources(data: &[PathBuf], cache: Option<&Path>) -> Result<Vec<(Path
 }
 
 /// The default features cache of a data argument: `.features-cache` inside a directory, or
-/// beside a file.
+/// beside a file or a rosbag2 bag folder (a bag is left as it was recorded).
 pub fn default_cache_dir(data: &Path) -> PathBuf {
-    if data.is_file() {
+    if data.is_file() || geotask_dataset::is_bag_dir(data) {
         data.with_file_name(".features-cache")
     } else {
         data.join(".features-cache")

@@ -1,5 +1,6 @@
-//! Demo sets: the videos every trainer learns from, as ROS 2-compatible MCAP files or folders of
-//! numbered PNG/JPEG frames (DECISIONS §32).
+//! Demo sets: the videos every trainer learns from, as ROS 2-compatible MCAP files, rosbag2
+//! sqlite3 bags (`.db3`, ROS 2 Humble's default storage) or folders of numbered PNG/JPEG frames
+//! (DECISIONS §32).
 //!
 //! - Camera frames are `sensor_msgs/msg/Image` (`ros2msg` schema, CDR; `rgb8`, `bgr8`, `mono8`,
 //!   `rgba8`, `bgra8`, `mono16`) on [`IMAGE_TOPIC`], so Foxglove opens the files and a bag from
@@ -13,7 +14,10 @@
 //!   annotations).
 //! - [`DemoWriter`] writes atomically, chunked and compressed, with summary and indexes.
 //! - [`DemoReader`] validates a file in one streaming pass and iterates frames of an image
-//!   topic in log-time order; [`Video`] opens a file or a folder alike.
+//!   topic in log-time order; [`Video`] opens a file, a bag or a folder alike.
+//! - [`rosbag2`]: a `.db3` file or a bag folder (`metadata.yaml` + `*.db3`) reads through the
+//!   same [`DemoReader`] (same validation, same salvage), the JSON topics carried as
+//!   `std_msgs/msg/String`; [`write_db3_from`] writes an MCAP demo set as such a bag.
 //! - [`CameraCalibration`] reads and writes the ROS `camera_info` YAML.
 //!
 //! ```

@@ -882,6 +882,29 @@ fn metadata_yaml(db3_name: &str, topics: &[TopicInfo], start: u64, end: u64) -> 
 /// their log times become `timestamp`. The bag is written in a temporary folder beside
 /// `bag` and renamed into place; an existing `bag` is an error unless
 /// [`Db3Options::overwrite`] (and then only a bag folder or an empty folder is replaced).
+///
+/// ```
+/// # fn main() -> geotask_dataset::Result<()> {
+/// use geotask_dataset::{Db3Options, DemoWriter, Video, VideoOptions, WriterOptions};
+/// let dir = std::env::temp_dir().join(format!("geotask-doc-db3-{}", std::process::id()));
+/// std::fs::create_dir_all(&dir).unwrap();
+/// let mcap = dir.join("demo.mcap");
+/// let mut writer = DemoWriter::create(&mcap, WriterOptions::default())?;
+/// writer.write_metadata(&serde_json::json!({"task": "sorting"}))?;
+/// let frame = image::RgbImage::from_pixel(4, 2, image::Rgb([9, 8, 7]));
+/// writer.write_image(5, &image::DynamicImage::ImageRgb8(frame))?;
+/// writer.finish()?;
+///
+/// let bag = dir.join("demo_bag");
+/// let summary = geotask_dataset::write_db3_from(&mcap, &bag, &Db3Options::default())?;
+/// assert_eq!(summary.db3, bag.join("demo_bag_0.db3"));
+/// let video = Video::open(&bag, &VideoOptions::default())?;
+/// let frames = video.frames()?.collect::<geotask_dataset::Result<Vec<_>>>()?;
+/// assert_eq!((frames[0].time_nanos, frames[0].image.to_rgb8().get_pixel(1, 1).0), (5, [9, 8, 7]));
+/// assert_eq!(video.metadata().unwrap()["task"], "sorting");
+/// # std::fs::remove_dir_all(&dir).unwrap();
+/// # Ok(()) }
+/// ```
 pub fn write_db3_from(mcap: &Path, bag: &Path, options: &Db3Options) -> Result<Db3Summary> {
     let input = match resolve(mcap)? {
         Resolved::Mcap(file) => file,

@@ -9,6 +9,7 @@
 
 mod candidates;
 mod completions;
+mod convert;
 mod demo;
 mod eval;
 mod export;
@@ -55,7 +56,8 @@ enum Command {
     Fk(fk::Args),
     /// Kinova Gen3 inverse kinematics to a position (and orientation).
     Ik(ik::Args),
-    /// What a demo set (MCAP file or folder of frames) holds: topics, image topic, metadata.
+    /// What a demo set (MCAP file, rosbag2 bag or folder of frames) holds: topics, image
+    /// topic, metadata.
     Inspect(inspect::Args),
     /// ORB keypoints, descriptors and line segments of one image.
     Features(features::Args),
@@ -79,6 +81,8 @@ enum Command {
     Table51(table51::Args),
     /// How often the candidates of simulated frames contain a correct instance (Acc's ceiling).
     Candidates(candidates::Args),
+    /// An MCAP demo set as a rosbag2 sqlite3 (`.db3`) bag folder.
+    Convert(convert::Args),
     /// A trained run's weights as safetensors for PyTorch (with an example frame to check).
     Export(export::Args),
     /// The fault campaign: closed-loop trials under faults with the safety counters (resumable).
@@ -124,6 +128,7 @@ pub fn main_as(name: &'static str) -> std::process::ExitCode {
         Command::Candidates(args) => candidates::run(args),
         // Both describe the installed program, whichever name ran them: a shell completes
         // `geotask`, and `man geotask-servo` is the page a user looks for.
+        Command::Convert(args) => convert::run(args),
         Command::Export(args) => export::run(args),
         Command::Faults(args) => faults::run(args),
         Command::Completions(args) => completions::completions(args, command_named(BIN_NAME)),

@@ -177,7 +177,7 @@ pub struct UvsController {
     reestimations: usize,
     step: usize,
     /// The smoothed servoing error (`UvsParams::error_smoothing`), restarted by exploration.
-    smoothed: Option<DVector<f64>>,
+    smoothed: Option<(DVector<f64>, DVector<f64>)>,
 }
 
 impl UvsController {
@@ -344,14 +344,15 @@ impl UvsController {
             (Mode::Exploring, Some(v)) => self.explore(v, obs.q_rad, &mut commanded, &mut events),
             (Mode::Servoing, Some(v)) => {
                 let a = self.params.error_smoothing;
-                // Plain exponential smoothing. A variant predicting the error from the
-                // Jacobian and the joints' motion since the last step (no lag) measured worse
-                // on hammering under 1 px noise (85% against 95% of 20, docs/UVS.md "Faults").
-                let v = match self.smoothed.take() {
-                    Some(f) if a > 0.0 && f.len() == v.len() => f * a + v * (1.0 - a),
+                let v = match (self.smoothed.take(), &self.jacobian) {
+                    // Predicted from the last estimate and the joints' motion since (the
+                    // Jacobian's model of the error), then corrected by the measurement.
+                    (Some((f, q0)), Some(j)) if a > 0.0 && f.len() == v.len() => {
+                        (f + j * (&sub_q - q0)) * a + v * (1.0 - a)
+                    }
                     _ => v.clone(),
                 };
-                self.smoothed = Some(v.clone());
+                self.smoothed = Some((v.clone(), sub_q.clone()));
                 condition = self.servo(&v, &sub_q, obs.q_rad, &mut commanded, &mut events)?;
             }
         }

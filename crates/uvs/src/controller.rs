@@ -346,7 +346,11 @@ impl UvsController {
                 let a = self.params.error_smoothing;
                 let v = match (self.smoothed.take(), &self.jacobian) {
                     // Predicted from the last estimate and the joints' motion since (the
-                    // Jacobian's model of the error), then corrected by the measurement.
+                    // Jacobian's model of the error), then corrected by the measurement: no
+                    // lag for Broyden to mistake for a Jacobian error. Plain smoothing
+                    // (`a e_f + (1 - a) e`) biased Broyden's estimate (on a linear plant it
+                    // no longer stayed exact) though it measured 95% against this one's 85%
+                    // on hammering under 1 px noise (20 trials each, docs/UVS.md "Faults").
                     (Some((f, q0)), Some(j)) if a > 0.0 && f.len() == v.len() => {
                         (f + j * (&sub_q - q0)) * a + v * (1.0 - a)
                     }

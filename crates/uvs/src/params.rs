@@ -109,10 +109,11 @@ pub struct UvsParams {
     pub objective: Objective,
     /// Exponential smoothing of the servoed error, `e_f <- a e_f + (1 - a) e`, in [0, 1)
     /// (0: none). The command and the Broyden update both see `e_f`; exploration sees the raw
-    /// error, and the filter restarts after each. Default 0.8: hammering's LL row on the short
-    /// hammer-head edge under 1 px noise went from 30% to 95% of 20 trials (seed 99, untuned:
-    /// 90%), every robot task stayed at 20/20 without noise (docs/UVS.md "Faults"); 0.5 gave
-    /// 70%, 0.9 the same 90-95% with slower convergence.
+    /// error, and the filter restarts after each. The estimate is predicted from the Jacobian
+    /// and the joints' motion before it is corrected, so the filter adds no lag for Broyden to
+    /// mistake for a Jacobian error. Default 0.8: hammering's LL row on the short hammer-head
+    /// edge under 1 px noise went from 30% to 85% of 20 trials, every robot task stayed at
+    /// 20/20 without noise (docs/UVS.md "Faults"); 0.9 gave 90% with slower convergence.
     #[serde(default = "default_error_smoothing")]
     pub error_smoothing: f64,
 }

@@ -3,7 +3,7 @@
 
 use std::path::PathBuf;
 
-use geotask_sim::generate::{GenRequest, generate};
+use geotask_sim::generate::{GenRequest, ImageFormat, generate};
 use geotask_sim::task::{ObjectVariant, TaskName};
 use geotask_sim::video::VideoKind;
 use geotask_sim::world::Variation;
@@ -46,6 +46,9 @@ pub struct Args {
     /// Also write a contact sheet of the first video with its ground truth drawn.
     #[arg(long)]
     preview: Option<PathBuf>,
+    /// How frames are stored: raw `rgb8` (zstd chunks), PNG or JPEG `CompressedImage`.
+    #[arg(long, value_enum, default_value_t = ImageFormat::default())]
+    image_format: ImageFormat,
     /// Replace videos (and the preview) that already exist in --out.
     #[arg(long)]
     force: bool,
@@ -66,6 +69,7 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
         threads: args
             .threads
             .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())),
+        image_format: args.image_format,
     };
     if !args.force {
         for i in 0..req.videos {

@@ -15,7 +15,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use geotask_geometry::ConstraintKind;
-use geotask_sim::generate::{GenRequest, generate};
+use geotask_sim::generate::{GenRequest, ImageFormat, generate};
 use geotask_sim::task::{ObjectVariant, TaskName};
 use geotask_sim::video::VideoKind;
 use geotask_taskfn::{DeviceChoice, EncoderKind};
@@ -39,6 +39,9 @@ pub struct Args {
     /// Frames of the human demonstration (thesis: about 13 s at 30 fps).
     #[arg(long, default_value_t = 400)]
     pub demo_frames: u32,
+    /// How the generated videos store their frames (`gen --image-format`).
+    #[arg(long, value_enum, default_value_t = ImageFormat::default())]
+    pub image_format: ImageFormat,
     /// Evaluation videos per task and kind: human videos of other worlds (seed + 1; the
     /// thesis's Table 5.1) and robot-random ones (the transfer; folding has no robot kind).
     #[arg(long, default_value_t = 2)]
@@ -196,6 +199,7 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
             seed: args.seed,
             out_dir: task_dir.join("demo"),
             threads,
+            image_format: args.image_format,
         };
         ensure_videos(&demo)?;
         // Folding has no robot video kind: its robot column is empty.

@@ -84,6 +84,7 @@ fn demos(args: &Args, dir: &Path) -> anyhow::Result<()> {
         seed: args.seed,
         out_dir: dir.to_path_buf(),
         threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
+        image_format: Default::default(),
     })
 }
 

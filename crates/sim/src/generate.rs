@@ -6,7 +6,7 @@
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
-use geotask_dataset::{CameraInfo, DemoWriter, WriterOptions};
+use geotask_dataset::{CameraInfo, CompressedFormat, DemoWriter, WriterOptions};
 use serde::Serialize;
 
 use crate::camera::Intrinsics;
@@ -20,6 +20,23 @@ use crate::world::{Variation, WorldConfig};
 /// to about 75% of raw `rgb8`, as zstd's default level 3 does within a few percent, at a
 /// fraction of its time (measured with `cargo bench -p geotask-sim --bench gen`).
 pub const ZSTD_LEVEL: u32 = 1;
+
+/// How a generated video stores its frames (docs/DATASET.md "Image formats").
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
+#[serde(rename_all = "kebab-case")]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
+pub enum ImageFormat {
+    /// `sensor_msgs/msg/Image` `rgb8`, zstd-compressed chunks (the default).
+    #[default]
+    Raw,
+    /// `sensor_msgs/msg/CompressedImage`, lossless PNG.
+    Png,
+    /// `sensor_msgs/msg/CompressedImage`, JPEG at [`JPEG_QUALITY`].
+    Jpeg,
+}
+
+/// JPEG quality of [`ImageFormat::Jpeg`].
+pub const JPEG_QUALITY: u8 = 90;
 
 /// What to generate.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -44,6 +61,8 @@ pub struct GenRequest {
     pub out_dir: PathBuf,
     /// Worker threads (1..=64).
     pub threads: usize,
+    /// How frames are stored.
+    pub image_format: ImageFormat,
 }
 
 /// A worker's result: the video and its kept (annotated) frames.
@@ -133,6 +152,7 @@ fn dataset_error(path: &Path, e: geotask_dataset::Error) -> Error {
 pub fn write_video(
     spec: VideoSpec,
     path: &Path,
+    format: ImageFormat,
     keep: &[usize],
     tick: &(dyn Fn() + Sync),
 ) -> Result<(GeneratedVideo, Vec<image::RgbImage>)> {
@@ -163,9 +183,18 @@ pub fn write_video(
             image::RgbImage::from_raw(frame.width, frame.height, frame.rgb)
                 .ok_or_else(|| invalid("frame", "buffer size"))?,
         );
-        writer
-            .write_image(t, &img)
-            .map_err(|e| dataset_error(path, e))?;
+        match format {
+            ImageFormat::Raw => writer.write_image(t, &img),
+            ImageFormat::Png => writer.write_compressed_image(t, &img, CompressedFormat::Png),
+            ImageFormat::Jpeg => writer.write_compressed_image(
+                t,
+                &img,
+                CompressedFormat::Jpeg {
+                    quality: JPEG_QUALITY,
+                },
+            ),
+        }
+        .map_err(|e| dataset_error(path, e))?;
         writer
             .write_ground_truth(t, &json)
             .map_err(|e| dataset_error(path, e))?;
@@ -217,6 +246,7 @@ pub fn generate(
                     let r = write_video(
                         req.spec(i as u32),
                         &path,
+                        req.image_format,
                         if i == 0 { &keep } else { &[] },
                         tick,
                     );
@@ -260,6 +290,7 @@ mod tests {
             seed,
             out_dir: dir.to_path_buf(),
             threads: 2,
+            image_format: Default::default(),
         }
     }
 
@@ -294,6 +325,47 @@ mod tests {
         assert_eq!(video.len(), 4);
         assert_eq!(video.metadata().unwrap()["task"], "sorting");
         assert!(a.join("sheet.png").exists());
+        std::fs::remove_dir_all(&base).unwrap();
+    }
+
+    #[test]
+    fn png_frames_equal_raw_ones_and_jpeg_ones_are_close() {
+        let base = std::env::temp_dir().join(format!("geotask-sim-fmt-{}", std::process::id()));
+        let frames = |format: ImageFormat| {
+            let dir = base.join(format!("{format:?}"));
+            let mut req = request(&dir, 2);
+            req.videos = 1;
+            req.image_format = format;
+            generate(&req, None, &|| {}).unwrap();
+            let video = geotask_dataset::Video::open(
+                dir.join(req.file_name(0)),
+                &geotask_dataset::VideoOptions::default(),
+            )
+            .unwrap();
+            assert!(video.ground_truth_at(0).is_some());
+            video
+                .frames()
+                .unwrap()
+                .map(|f| f.unwrap().image.to_rgb8())
+                .collect::<Vec<_>>()
+        };
+        let (raw, png, jpeg) = (
+            frames(ImageFormat::Raw),
+            frames(ImageFormat::Png),
+            frames(ImageFormat::Jpeg),
+        );
+        assert_eq!(raw.len(), 4);
+        assert_eq!(raw, png, "PNG is lossless");
+        for (r, j) in raw.iter().zip(&jpeg) {
+            let diff: f64 = r
+                .as_raw()
+                .iter()
+                .zip(j.as_raw())
+                .map(|(a, b)| f64::from(a.abs_diff(*b)))
+                .sum::<f64>()
+                / r.as_raw().len() as f64;
+            assert!(diff > 0.0 && diff < 4.0, "mean |raw - jpeg| = {diff}");
+        }
         std::fs::remove_dir_all(&base).unwrap();
     }
 }

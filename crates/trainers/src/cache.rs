@@ -287,9 +287,12 @@ pub fn load_frames(path: &Path) -> Result<CachedFrames> {
     let mut len8 = [0u8; 8];
     len8.copy_from_slice(&bytes[8..16]);
     let hlen = usize::try_from(u64::from_le_bytes(len8)).map_err(|_| bad("header length"))?;
-    let body = bytes
-        .get(16..16 + hlen)
-        .ok_or_else(|| bad("truncated header"))?;
+    // Every size read from the file is checked before it is used: a crafted length must give
+    // a typed error, not an overflow (found by the cache fuzz target's design review).
+    let end = 16usize
+        .checked_add(hlen)
+        .ok_or_else(|| bad("header length"))?;
+    let body = bytes.get(16..end).ok_or_else(|| bad("truncated header"))?;
     let value: serde_json::Value = serde_json::from_slice(body).map_err(|e| bad(&e.to_string()))?;
     let frames_meta: Vec<(u64, usize, usize, usize)> =
         serde_json::from_value(value["frames"].clone()).map_err(|e| bad(&e.to_string()))?;
@@ -305,12 +308,17 @@ pub fn load_frames(path: &Path) -> Result<CachedFrames> {
         return Err(bad("source times do not match the frame count"));
     }
     let header: Header = (frames_meta, matches);
-    let at = std::cell::Cell::new(16 + hlen);
-    let take = |n: usize| -> Result<&[u8]> {
-        let s = bytes
-            .get(at.get()..at.get() + n)
+    let at = std::cell::Cell::new(end);
+    let take = |n: Option<usize>| -> Result<&[u8]> {
+        let n = n.ok_or_else(|| bad("sizes overflow"))?;
+        let stop = at
+            .get()
+            .checked_add(n)
             .ok_or_else(|| bad("truncated body"))?;
-        at.set(at.get() + n);
+        let s = bytes
+            .get(at.get()..stop)
+            .ok_or_else(|| bad("truncated body"))?;
+        at.set(stop);
         Ok(s)
     };
     let f64_at = |s: &[u8], i: usize| {
@@ -325,11 +333,11 @@ pub fn load_frames(path: &Path) -> Result<CachedFrames> {
     };
     let mut frames = Vec::with_capacity(header.0.len());
     for &(hash, m, s, dim) in &header.0 {
-        let pts = take(16 * m)?;
+        let pts = take(m.checked_mul(16))?;
         let points = (0..m)
             .map(|i| geotask_geometry::Point::new(f64_at(pts, 2 * i), f64_at(pts, 2 * i + 1)))
             .collect::<std::result::Result<Vec<_>, _>>()?;
-        let sg = take(32 * s)?;
+        let sg = take(s.checked_mul(32))?;
         let segments = (0..s)
             .map(|i| {
                 Ok([
@@ -338,8 +346,11 @@ pub fn load_frames(path: &Path) -> Result<CachedFrames> {
                 ])
             })
             .collect::<Result<Vec<_>>>()?;
-        let n = (m + 2 * s) * dim;
-        let raw = take(4 * n)?;
+        let n = s
+            .checked_mul(2)
+            .and_then(|x| x.checked_add(m))
+            .and_then(|x| x.checked_mul(dim));
+        let raw = take(n.and_then(|n| n.checked_mul(4)))?;
         let values = raw
             .chunks_exact(4)
             .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
@@ -354,14 +365,14 @@ pub fn load_frames(path: &Path) -> Result<CachedFrames> {
     // The flow block (absent in files written before flow was recorded).
     let mut matches = header.1;
     if at.get() < bytes.len() {
-        let count = u64_at(take(8)?);
+        let count = u64_at(take(Some(8))?);
         if count != matches.len() as u64 {
             return Err(bad("flow block does not match the transitions"));
         }
         let point =
             |b: &[u8], i: usize| geotask_geometry::Point::new(f64_at(b, i), f64_at(b, i + 1));
         for m in &mut matches {
-            let counts = take(8)?;
+            let counts = take(Some(8))?;
             let np = u64::from(u32::from_le_bytes([
                 counts[0], counts[1], counts[2], counts[3],
             ]));
@@ -372,15 +383,15 @@ pub fn load_frames(path: &Path) -> Result<CachedFrames> {
             let ns = usize::try_from(ns).map_err(|_| bad("flow count"))?;
             m.flow_points = (0..np)
                 .map(|_| {
-                    let flag = take(1)?[0];
-                    let b = take(16)?;
+                    let flag = take(Some(1))?[0];
+                    let b = take(Some(16))?;
                     Ok(if flag == 1 { Some(point(b, 0)?) } else { None })
                 })
                 .collect::<Result<_>>()?;
             m.flow_segments = (0..ns)
                 .map(|_| {
-                    let flag = take(1)?[0];
-                    let b = take(32)?;
+                    let flag = take(Some(1))?[0];
+                    let b = take(Some(32))?;
                     Ok(if flag == 1 {
                         Some([point(b, 0)?, point(b, 2)?])
                     } else {
@@ -508,6 +519,44 @@ mod tests {
         let bytes = std::fs::read(&path).unwrap();
         std::fs::write(&path, &bytes[..bytes.len() - 3]).unwrap();
         assert!(load_frames(&path).is_err());
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn crafted_sizes_are_typed_errors_not_overflows() {
+        let dir = std::env::temp_dir().join(format!("geotask-cache-craft-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("crafted.bin");
+        let file = |hlen: u64, header: &str| {
+            let mut b = MAGIC.to_vec();
+            b.extend_from_slice(&hlen.to_le_bytes());
+            b.extend_from_slice(header.as_bytes());
+            b
+        };
+        // A header length at the top of the range, and frame sizes whose byte counts overflow.
+        let huge = usize::MAX / 4;
+        let cases = [
+            file(u64::MAX, "{}"),
+            file(
+                64,
+                &format!(r#"{{"frames":[[1,{huge},0,1]],"matches":[]}}"#),
+            ),
+            file(
+                64,
+                &format!(r#"{{"frames":[[1,1,{huge},{huge}]],"matches":[]}}"#),
+            ),
+        ];
+        for bytes in cases {
+            let mut bytes = bytes;
+            // Fix the declared header length to the real one where it was not the point.
+            let real = (bytes.len() - 16) as u64;
+            if u64::from_le_bytes(bytes[8..16].try_into().unwrap()) != u64::MAX {
+                bytes[8..16].copy_from_slice(&real.to_le_bytes());
+            }
+            std::fs::write(&path, &bytes).unwrap();
+            let err = load_frames(&path).unwrap_err();
+            assert!(err.to_string().contains("features cache"), "{err}");
+        }
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -84,14 +84,7 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
             bar.set_length((oracle_trials + total) as u64);
             bar.set_position((oracle_trials + done) as u64);
         })?;
-        report.trials += more.trials;
-        report.successes += more.successes;
-        report.speed_violations += more.speed_violations;
-        report.limit_violations += more.limit_violations;
-        report.non_finite_commands += more.non_finite_commands;
-        report.runaways += more.runaways;
-        report.resumed_cells += more.resumed_cells;
-        report.cells.extend(more.cells);
+        report.merge(more);
     }
     bar.finish_and_clear();
     let mut human = String::new();

@@ -171,6 +171,20 @@ pub struct CampaignReport {
     pub resumed_cells: usize,
 }
 
+impl CampaignReport {
+    /// Appends another campaign's cells and adds its counts (one table of two runs).
+    pub fn merge(&mut self, other: CampaignReport) {
+        self.trials += other.trials;
+        self.successes += other.successes;
+        self.speed_violations += other.speed_violations;
+        self.limit_violations += other.limit_violations;
+        self.non_finite_commands += other.non_finite_commands;
+        self.runaways += other.runaways;
+        self.resumed_cells += other.resumed_cells;
+        self.cells.extend(other.cells);
+    }
+}
+
 /// The path of a cell's result under `out`.
 pub fn cell_path(out: &Path, cell: &CellSpec) -> PathBuf {
     out.join("cells").join(format!("{}.json", cell.name()))

@@ -634,4 +634,29 @@ mod tests {
         );
         assert_eq!(attribute(r#" name="x""#, "type"), None);
     }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(64))]
+        /// The fuzz target's entry point (crates/kinova/fuzz): a damaged fixture URDF (bytes
+        /// overwritten, or cut) is a typed error or a chain, never a panic.
+        #[test]
+        fn damaged_urdf_text_never_panics(
+            cut in 0usize..20_000,
+            edits in proptest::collection::vec((0usize..20_000, 0u8..128), 0..8),
+        ) {
+            let mut bytes = crate::gen3::GEN3_URDF.as_bytes().to_vec();
+            for (at, b) in edits {
+                let n = bytes.len();
+                bytes[at % n] = b;
+            }
+            bytes.truncate(cut.min(bytes.len()));
+            if let Ok(text) = std::str::from_utf8(&bytes)
+                && let Ok(chain) = Chain::from_urdf_str(text, &ChainSpec::gen3())
+            {
+                let q = vec![0.0; chain.dof()];
+                let _ = chain.base_from_effector(&q);
+                let _ = chain.jacobian(&q);
+            }
+        }
+    }
 }

@@ -592,4 +592,50 @@ mod tests {
         assert_eq!(found, [3, 12]);
         std::fs::remove_dir_all(dir.path()).unwrap();
     }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(32))]
+        /// The run fuzz target's entry points (crates/trainers/fuzz): a run whose run.json or
+        /// model config is damaged loads as a typed error or a run, never a panic.
+        #[test]
+        fn damaged_run_files_never_panic(
+            which in 0usize..2,
+            cut in 0usize..4_000,
+            edits in proptest::collection::vec((0usize..4_000, 0u8..128), 0..6),
+        ) {
+            let fixture = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("../system/fixtures/runs/insertion-pp-deep");
+            static CASE: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+            let case = CASE.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            let root = std::env::temp_dir()
+                .join(format!("geotask-run-prop-{}-{case}", std::process::id()));
+            std::fs::create_dir_all(&root).unwrap();
+            struct Dir(std::path::PathBuf);
+            impl Dir {
+                fn path(&self) -> &std::path::Path {
+                    &self.0
+                }
+            }
+            impl Drop for Dir {
+                fn drop(&mut self) {
+                    let _ = std::fs::remove_dir_all(&self.0);
+                }
+            }
+            let dir = Dir(root);
+            for f in ["run.json", "config.json", "model.bpk"] {
+                std::fs::copy(fixture.join(f), dir.path().join(f)).unwrap();
+            }
+            let name = ["run.json", "config.json"][which];
+            let mut bytes = std::fs::read(dir.path().join(name)).unwrap();
+            for (at, b) in edits {
+                let n = bytes.len();
+                bytes[at % n] = b;
+            }
+            bytes.truncate(cut.min(bytes.len()));
+            std::fs::write(dir.path().join(name), &bytes).unwrap();
+            let run = RunDir::new(dir.path());
+            let _ = run.load_config();
+            let _ = run.load_function(geotask_taskfn::DeviceChoice::Ndarray);
+        }
+    }
 }

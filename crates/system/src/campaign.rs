@@ -16,7 +16,7 @@ use serde::{Deserialize, Serialize};
 use crate::error::{Error, Result};
 use crate::faults::FaultClass;
 use crate::provider::ProviderKind;
-use crate::servo::{ServoConfig, ServoReport, TrialResult, run};
+use crate::servo::{ServoConfig, ServoReport, TrialResult, median, run};
 
 /// One cell: a task, a provider (with its runs for the learned one) and a fault class.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -95,20 +95,6 @@ pub struct CellResult {
     pub runaways: usize,
     /// Every trial.
     pub trial_results: Vec<TrialResult>,
-}
-
-fn median(mut v: Vec<f64>) -> Option<f64> {
-    v.retain(|x| x.is_finite());
-    if v.is_empty() {
-        return None;
-    }
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    Some(if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
-    })
 }
 
 impl CellResult {

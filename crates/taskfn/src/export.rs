@@ -67,20 +67,27 @@ fn i64_tensor(name: impl Into<String>, shape: Vec<usize>, values: &[usize]) -> N
 
 /// A burn `Linear` (`[in, out]`) as PyTorch's `weight` `[out, in]` and `bias`.
 fn push_linear(out: &mut Vec<Named>, name: &str, layer: &Linear) -> Result<()> {
+    push_linear_as(
+        out,
+        &format!("{name}.weight"),
+        &format!("{name}.bias"),
+        layer,
+    )
+}
+
+/// [`push_linear`] under explicit tensor names (`nn.GRUCell`'s `weight_ih`, `bias_ih`, ...).
+fn push_linear_as(
+    out: &mut Vec<Named>,
+    weight_name: &str,
+    bias_name: &str,
+    layer: &Linear,
+) -> Result<()> {
     let weight = layer.weight.val();
     let [d_in, d_out] = weight.dims();
     let values = to_vec(weight.transpose())?;
-    out.push(f32_tensor(
-        format!("{name}.weight"),
-        vec![d_out, d_in],
-        &values,
-    ));
+    out.push(f32_tensor(weight_name, vec![d_out, d_in], &values));
     if let Some(bias) = &layer.bias {
-        out.push(f32_tensor(
-            format!("{name}.bias"),
-            vec![d_out],
-            &to_vec(bias.val())?,
-        ));
+        out.push(f32_tensor(bias_name, vec![d_out], &to_vec(bias.val())?));
     }
     Ok(())
 }
@@ -135,14 +142,9 @@ pub fn write_safetensors(function: &TaskFunction, path: &Path) -> Result<()> {
     let parts = model.parts();
     push_linear(&mut tensors, "msg_src", parts.msg_src)?;
     push_linear(&mut tensors, "msg_dst", parts.msg_dst)?;
-    for (name, layer) in [("ih", parts.gru_input), ("hh", parts.gru_state)] {
-        let mut pair = Vec::new();
-        push_linear(&mut pair, "gru", layer)?;
-        for mut t in pair {
-            t.name = t.name.replace("gru.weight", &format!("gru.weight_{name}"));
-            t.name = t.name.replace("gru.bias", &format!("gru.bias_{name}"));
-            tensors.push(t);
-        }
+    for (side, layer) in [("ih", parts.gru_input), ("hh", parts.gru_state)] {
+        let (w, b) = (format!("gru.weight_{side}"), format!("gru.bias_{side}"));
+        push_linear_as(&mut tensors, &w, &b, layer)?;
     }
     push_linear(&mut tensors, "sel_hidden", parts.sel_hidden)?;
     push_linear(&mut tensors, "sel_out", parts.sel_out)?;

@@ -112,8 +112,9 @@ pub struct UvsParams {
     /// error, and the filter restarts after each. The estimate is predicted from the Jacobian
     /// and the joints' motion before it is corrected, so the filter adds no lag for Broyden to
     /// mistake for a Jacobian error. Default 0.8: hammering's LL row on the short hammer-head
-    /// edge under 1 px noise went from 30% to 85% of 20 trials, every robot task stayed at
-    /// 20/20 without noise (docs/UVS.md "Faults"); 0.9 gave 90% with slower convergence.
+    /// edge under 1 px noise went from 30% to 85% of 20 trials (seed 99: 100%); without noise
+    /// hammering, insertion, sorting and screwing stay at 20/20 (the fault campaign's `none`
+    /// cells, docs/UVS.md "Faults"); 0.9 gave 90% with slower convergence.
     #[serde(default = "default_error_smoothing")]
     pub error_smoothing: f64,
 }

@@ -332,20 +332,26 @@ pub fn run(
         .filter(|t| t.success)
         .map(|t| t.steps as f64)
         .collect();
-    let median = (!ok.is_empty()).then(|| {
-        let mut s = ok.clone();
-        s.sort_by(f64::total_cmp);
-        let n = s.len();
-        if n % 2 == 1 {
-            s[n / 2]
-        } else {
-            0.5 * (s[n / 2 - 1] + s[n / 2])
-        }
-    });
+    let median = median(ok.clone());
     Ok(ServoReport {
         success_rate: ok.len() as f64 / trials.len() as f64,
         median_steps_success: median,
         trials,
+    })
+}
+
+/// The median of the finite values (`None` when there are none).
+pub fn median(mut v: Vec<f64>) -> Option<f64> {
+    v.retain(|x| x.is_finite());
+    if v.is_empty() {
+        return None;
+    }
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    Some(if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
     })
 }
 

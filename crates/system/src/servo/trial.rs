@@ -139,7 +139,6 @@ pub fn drive<A: Arm, C: Camera>(
     };
     let mut max_speed: f64 = 0.0;
     let mut clamped = false;
-    let mut violated = false;
     let mut last_truth = None;
     let mut steps = 0;
     let mut success = false;
@@ -178,7 +177,6 @@ pub fn drive<A: Arm, C: Camera>(
             max_speed = qd.iter().fold(max_speed, |m, v| m.max(v.abs()));
             speed_violations += usize::from(!speed_ok(qd));
             let inside = within(arm.joint_positions_rad());
-            violated |= !inside;
             limit_violations += usize::from(!inside);
             last_stamp = Some(frame.stamp_nanos);
             // The probe's frames are part of the run (logs, curves): no error yet, the
@@ -322,7 +320,6 @@ pub fn drive<A: Arm, C: Camera>(
         clamped |= arm.send_joint_velocities(&q_dot)?;
         max_speed = q_dot.iter().fold(max_speed, |m, v| m.max(v.abs()));
         let inside = within(arm.joint_positions_rad());
-        violated |= !inside;
         limit_violations += usize::from(!inside);
         let record = StepRecord {
             image_error_px: task
@@ -370,7 +367,7 @@ pub fn drive<A: Arm, C: Camera>(
         max_joint_speed: max_speed,
         reestimations: controller.reestimations(),
         arm_clamped: clamped,
-        limit_violated: violated,
+        limit_violated: limit_violations > 0,
         final_mode: controller.mode(),
         features_share: with_points as f64 / servo_steps.max(1) as f64,
         correct_share: correct as f64 / with_points.max(1) as f64,

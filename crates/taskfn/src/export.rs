@@ -121,7 +121,34 @@ fn serialize(tensors: &[Named], metadata: HashMap<String, String>, path: &Path) 
         .collect::<std::result::Result<Vec<_>, _>>()
         .map_err(io)?;
     let bytes = safetensors::serialize(views, Some(metadata)).map_err(io)?;
-    crate::function::write_atomic(path, &bytes)
+    crate::function::write_atomic(path, &sorted_header(bytes, path)?)
+}
+
+/// The file with its JSON header's keys in sorted order: the safetensors crate writes the
+/// metadata `HashMap` in its (per-process random) iteration order, so two exports of one
+/// model differed in their header bytes. The same keys and values re-serialised compactly have
+/// the same length, so the padded header keeps its size and the data offsets stay valid.
+fn sorted_header(mut bytes: Vec<u8>, path: &Path) -> Result<Vec<u8>> {
+    let bad = |what: &str| Error::Io {
+        path: path.display().to_string(),
+        source: std::io::Error::other(format!("safetensors header: {what}")),
+    };
+    let len_bytes: [u8; 8] = bytes
+        .get(..8)
+        .and_then(|b| b.try_into().ok())
+        .ok_or_else(|| bad("too short"))?;
+    let len = usize::try_from(u64::from_le_bytes(len_bytes)).map_err(|_| bad("length"))?;
+    let header = bytes.get(8..8 + len).ok_or_else(|| bad("truncated"))?;
+    // serde_json's map is ordered by key (no `preserve_order` in this build).
+    let value: serde_json::Value =
+        serde_json::from_slice(header).map_err(|e| bad(&e.to_string()))?;
+    let mut sorted = serde_json::to_vec(&value).map_err(|e| bad(&e.to_string()))?;
+    if sorted.len() > len {
+        return Err(bad("re-serialised header is longer"));
+    }
+    sorted.resize(len, b' ');
+    bytes[8..8 + len].copy_from_slice(&sorted);
+    Ok(bytes)
 }
 
 /// Writes `function`'s weights to `path` as safetensors (names, shapes and layouts in the

@@ -275,6 +275,27 @@ fn exported_pl_network_is_reproduced_from_pytorch_layout() {
 }
 
 #[test]
+fn the_same_model_exports_the_same_bytes() {
+    let config = TaskFnConfig::new(ConstraintKind::PointToPoint, EncoderKind::Sift, 4, 5);
+    let function = TaskFunction::new(config, 1, DeviceChoice::Ndarray.device()).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let files: Vec<Vec<u8>> = (0..4)
+        .map(|i| {
+            let path = dir.path().join(format!("m{i}.safetensors"));
+            write_safetensors(&function, &path).unwrap();
+            std::fs::read(&path).unwrap()
+        })
+        .collect();
+    assert!(
+        files.windows(2).all(|w| w[0] == w[1]),
+        "export bytes differ"
+    );
+    // Still a valid file whose metadata reads back.
+    let (_, meta) = SafeTensors::read_metadata(&files[0]).unwrap();
+    assert!(meta.metadata().clone().unwrap().contains_key("config"));
+}
+
+#[test]
 fn an_example_without_instances_is_refused() {
     let config = TaskFnConfig::new(ConstraintKind::PointToPoint, EncoderKind::Sift, 4, 5);
     let function = TaskFunction::new(config, 1, DeviceChoice::Ndarray.device()).unwrap();

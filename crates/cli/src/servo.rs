@@ -7,7 +7,9 @@ use geotask_sim::world::Variation;
 use geotask_system::log::RunLog;
 use geotask_system::plot::write_curves;
 use geotask_system::provider::{Faults, ProviderKind};
-use geotask_system::servo::{ServoConfig, ServoReport, StartProtocol, StepRecord, run};
+use geotask_system::servo::{
+    Resume, ServoConfig, ServoReport, StartProtocol, StepRecord, TrialStore, run_stored,
+};
 use serde_json::json;
 use std::fmt::Write;
 use std::path::{Path, PathBuf};
@@ -140,7 +142,13 @@ pub fn run_cmd(args: Args) -> anyhow::Result<Report> {
             }
         }
     }
-    let outcome = execute(&config, args.plot.as_deref(), args.log.as_deref(), None)?;
+    let outcome = execute(
+        &config,
+        args.plot.as_deref(),
+        args.log.as_deref(),
+        None,
+        None,
+    )?;
     Report::new(&outcome.json, outcome.human)
 }
 
@@ -152,15 +160,20 @@ pub struct Outcome {
     pub human: String,
     /// The `--json` document.
     pub json: serde_json::Value,
+    /// Trials read back from the store instead of run.
+    pub reused_trials: usize,
 }
 
 /// Runs `config`'s trials with a progress bar, writing the curves of trial 0 to `plot` and
-/// the first `log_trials` trials (all when `None`) to the MCAP `log`.
+/// the first `log_trials` trials (all when `None`) to the MCAP `log`. With a `store`, each
+/// finished trial is kept there and the stored ones are reused (those the plot or the log
+/// show are run again: they are seeded, so they give their stored outcome).
 pub fn execute(
     config: &ServoConfig,
     plot: Option<&Path>,
     log_path: Option<&Path>,
     log_trials: Option<usize>,
+    store: Option<&TrialStore>,
 ) -> anyhow::Result<Outcome> {
     let mut log = match log_path {
         Some(path) => Some(
@@ -177,8 +190,14 @@ pub fn execute(
     );
     bar.set_message(config.task.as_str());
     let mut first: Vec<StepRecord> = Vec::new();
-    let report = run(
+    let observed = match (log_path, log_trials) {
+        (Some(_), None) => config.trials,
+        (Some(_), Some(n)) => n.max(usize::from(plot.is_some())),
+        (None, _) => usize::from(plot.is_some()),
+    };
+    let (report, reused) = run_stored(
         config,
+        store.map(|store| Resume { store, observed }),
         |view| {
             if view.trial == 0 {
                 first.push(view.record.clone());
@@ -197,6 +216,13 @@ pub fn execute(
         log.finish()?;
     }
     let mut human = String::new();
+    if let (Some(store), true) = (store, reused > 0) {
+        writeln!(
+            human,
+            "{reused} finished trial(s) read back from {}",
+            store.dir().display()
+        )?;
+    }
     writeln!(
         human,
         "servo {} with {}, {} start: success {:.0}% of {} trials, median {} steps (successes)",
@@ -273,5 +299,6 @@ pub fn execute(
         report,
         human,
         json,
+        reused_trials: reused,
     })
 }

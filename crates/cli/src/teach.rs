@@ -6,7 +6,8 @@
 //! Orchestration only: the simulator's `generate`, the `train` subcommand's code
 //! (`trainers::run`), and the `servo` subcommand's [`crate::servo::execute`]. Every stage
 //! reuses what an earlier, interrupted `teach` into the same `--out` left complete: demo
-//! sets with their videos, trained runs (training resumes from its last checkpoint).
+//! sets with their videos, trained runs (training resumes from its last checkpoint), and
+//! finished trials (`<out>/trials/`, [`geotask_system::servo::TrialStore`]).
 
 use std::path::{Path, PathBuf};
 
@@ -187,7 +188,14 @@ pub fn execute(args: &Args) -> anyhow::Result<Taught> {
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
     let plot = out.join("curves.png");
     let log = out.join("run.mcap");
-    let outcome = crate::servo::execute(&config, Some(&plot), Some(&log), Some(args.log_trials))?;
+    let store = geotask_system::servo::TrialStore::open(out.join("trials"), &config)?;
+    let outcome = crate::servo::execute(
+        &config,
+        Some(&plot),
+        Some(&log),
+        Some(args.log_trials),
+        Some(&store),
+    )?;
     let mut human = format!(
         "teach {}: runs {}\n",
         args.task,
@@ -202,8 +210,10 @@ pub fn execute(args: &Args) -> anyhow::Result<Taught> {
         100.0 * outcome.report.success_rate,
         outcome.report.trials.len()
     ));
-    let report =
-        json!({ "task": args.task, "runs": runs, "trained": trained, "servo": outcome.json });
+    let report = json!({
+        "task": args.task, "runs": runs, "trained": trained,
+        "resumed_trials": outcome.reused_trials, "servo": outcome.json,
+    });
     let path = out.join("report.json");
     geotask_taskfn::write_atomic(&path, &serde_json::to_vec_pretty(&report)?)
         .with_context(|| format!("writing {}", path.display()))?;

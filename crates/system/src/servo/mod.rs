@@ -311,9 +311,35 @@ pub struct StepView<'a> {
 /// Runs every trial. `observe` is called once per step (for logs and plots).
 pub fn run(
     config: &ServoConfig,
+    observe: impl FnMut(&StepView<'_>) -> Result<()>,
+    progress: impl FnMut(usize),
+) -> Result<ServoReport> {
+    Ok(run_stored(config, None, observe, progress)?.0)
+}
+
+/// Where [`run_stored`] keeps its finished trials, and which it always runs again.
+#[derive(Debug, Clone, Copy)]
+pub struct Resume<'a> {
+    /// The finished trials.
+    pub store: &'a TrialStore,
+    /// The first `observed` trials are run again even when stored: `observe` sees their
+    /// steps (a log or a plot of the first trials); each trial is seeded by its index, so the
+    /// re-run gives the stored outcome again.
+    pub observed: usize,
+}
+
+/// [`run`], keeping each finished trial in `resume`'s store and reusing the stored ones (the
+/// report then equals an uninterrupted run's). Returns the report and how many trials were
+/// read back instead of run. `observe` sees only the trials that run.
+///
+/// # Errors
+/// As [`run`], and [`Error::Io`] if a trial's file cannot be written.
+pub fn run_stored(
+    config: &ServoConfig,
+    resume: Option<Resume<'_>>,
     mut observe: impl FnMut(&StepView<'_>) -> Result<()>,
     mut progress: impl FnMut(usize),
-) -> Result<ServoReport> {
+) -> Result<(ServoReport, usize)> {
     config.validate()?;
     let models = match config.provider {
         ProviderKind::Learned => {
@@ -323,8 +349,22 @@ pub fn run(
         _ => None,
     };
     let mut trials = Vec::with_capacity(config.trials);
+    let mut reused = 0;
     for t in 0..config.trials {
-        trials.push(run_trial(config, t, models.as_ref(), &mut observe)?);
+        let stored = resume
+            .filter(|r| t >= r.observed)
+            .and_then(|r| r.store.load(t));
+        let result = match (stored, resume) {
+            (Some(r), _) => {
+                reused += 1;
+                r
+            }
+            (None, Some(r)) => r
+                .store
+                .save(t, run_trial(config, t, models.as_ref(), &mut observe)?)?,
+            (None, None) => run_trial(config, t, models.as_ref(), &mut observe)?,
+        };
+        trials.push(result);
         progress(t + 1);
     }
     let ok: Vec<f64> = trials
@@ -333,11 +373,14 @@ pub fn run(
         .map(|t| t.steps as f64)
         .collect();
     let median = median(ok.clone());
-    Ok(ServoReport {
-        success_rate: ok.len() as f64 / trials.len() as f64,
-        median_steps_success: median,
-        trials,
-    })
+    Ok((
+        ServoReport {
+            success_rate: ok.len() as f64 / trials.len() as f64,
+            median_steps_success: median,
+            trials,
+        },
+        reused,
+    ))
 }
 
 /// The median of the finite values (`None` when there are none).
@@ -363,11 +406,13 @@ fn image_errors_px(task: &Task) -> Result<Vec<f64>> {
         .collect()
 }
 
-/// A random rotation of at most `max_rad` about a random axis.
 mod jacobian;
 mod setup;
+mod store;
 #[cfg(test)]
 mod tests;
 mod trial;
+
+pub use store::TrialStore;
 
 pub use trial::{Judge, LoopSetup, Reference, drive, run_trial};

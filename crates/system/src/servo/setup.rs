@@ -3,6 +3,7 @@
 use super::jacobian::true_jacobian;
 use super::*;
 
+/// A random rotation of at most `max_rad` about a random axis.
 fn small_rotation(rng: &mut impl Rng, max_rad: f64) -> UnitQuaternion<f64> {
     let axis = Vector3::new(
         rng.random_range(-1.0..1.0),

@@ -298,3 +298,64 @@ fn a_degenerate_constraint_counts_as_lost_features() {
     // Too few points is a programming error, not lost features.
     assert!(super::trial::form_task(&specs, &good[..3], size).is_err());
 }
+
+#[test]
+fn an_interrupted_run_of_trials_continues_and_gives_the_same_report() {
+    let mut config = small(TaskName::Sorting, ProviderKind::Oracle);
+    config.trials = 3;
+    config.max_steps = 60;
+    let dir = tempfile::tempdir().unwrap();
+    // The uninterrupted run, through a store of its own (both read their figures back from
+    // the files, so both carry the same JSON-rounded numbers).
+    let reference = TrialStore::open(dir.path().join("whole"), &config).unwrap();
+    let (whole, _) = run_stored(
+        &config,
+        Some(Resume {
+            store: &reference,
+            observed: 0,
+        }),
+        |_| Ok(()),
+        |_| {},
+    )
+    .unwrap();
+    let store = TrialStore::open(dir.path().join("trials"), &config).unwrap();
+    // "Killed" after two trials: a run of two stored them.
+    let mut first = config.clone();
+    first.trials = 2;
+    let (_, reused) = run_stored(
+        &first,
+        Some(Resume {
+            store: &store,
+            observed: 0,
+        }),
+        |_| Ok(()),
+        |_| {},
+    )
+    .unwrap();
+    assert_eq!(reused, 0);
+    // The continued run reads those two back (the trial count is not part of the key) and
+    // runs only the third; the observed prefix is run again and seen.
+    let mut seen = std::collections::BTreeSet::new();
+    let (resumed, reused) = run_stored(
+        &config,
+        Some(Resume {
+            store: &store,
+            observed: 1,
+        }),
+        |v| {
+            seen.insert(v.trial);
+            Ok(())
+        },
+        |_| {},
+    )
+    .unwrap();
+    assert_eq!(reused, 1);
+    assert_eq!(seen.into_iter().collect::<Vec<_>>(), vec![0, 2]);
+    assert_eq!(resumed, whole);
+    // Another config's files are not taken for its own.
+    let mut other = config.clone();
+    other.seed += 1;
+    let foreign = TrialStore::open(dir.path().join("trials"), &other).unwrap();
+    assert!(foreign.load(0).is_none());
+    assert!(store.load(0).is_some());
+}

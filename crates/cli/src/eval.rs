@@ -67,11 +67,12 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
     let mut human = String::new();
     for (i, v) in report.videos.iter().enumerate() {
         human.push_str(&format!(
-            "{}: {} frames, Acc {} (a correct candidate exists in {}), ConAcc {}\n",
+            "{}: {} frames, Acc {} (a correct candidate exists in {}; top-1 a pair that meets at the goal {}), ConAcc {}\n",
             v.file,
             v.frames,
             pct(v.acc),
             pct(v.reachable),
+            pct(v.coincident_acc),
             v.con_acc.map_or("n/a".to_owned(), |c| format!("{c:.3}"))
         ));
         // Formatted through the JSON values, as `--json` shows them.
@@ -94,9 +95,10 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
         }
     }
     human.push_str(&format!(
-        "mean Acc {} (reachable {}), mean ConAcc {}\n",
+        "mean Acc {} (reachable {}, meets at the goal {}), mean ConAcc {}\n",
         pct(report.acc),
         pct(report.reachable),
+        pct(report.coincident_acc),
         report
             .con_acc
             .map_or("n/a".to_owned(), |c| format!("{c:.3}"))

@@ -78,6 +78,10 @@ pub struct Args {
     /// Broyden step alpha in (0, 1] (default the controller's, `UvsParams::broyden_alpha`).
     #[arg(long)]
     pub broyden_alpha: Option<f64>,
+    /// Consecutive frames the success condition must hold (default the config's,
+    /// `ServoConfig::success_hold_frames`).
+    #[arg(long)]
+    pub success_hold_frames: Option<usize>,
     /// Write the control curves of the first trial (Fig. 7.7) to this PNG.
     #[arg(long)]
     pub plot: Option<PathBuf>,
@@ -117,6 +121,9 @@ pub fn config(args: &Args) -> anyhow::Result<ServoConfig> {
     config.lstt.rerank_period_frames = args.rerank_every;
     if let Some(a) = args.error_smoothing {
         config.uvs.error_smoothing = a;
+    }
+    if let Some(n) = args.success_hold_frames {
+        config.success_hold_frames = n;
     }
     if let Some(a) = args.broyden_alpha {
         config.uvs.broyden_alpha = a;

@@ -16,7 +16,7 @@ use geotask_trainers::cache::FeatureSettings;
 use geotask_trainers::video::{load_video, video_sources};
 
 use crate::error::{Error, Result};
-use crate::judge::{judge, truths_of};
+use crate::judge::{coincident_pp, judge, truths_of};
 use crate::metrics::evaluate_video;
 use crate::selection::{reachable_share, truth_weights};
 
@@ -98,6 +98,12 @@ pub struct VideoReport {
     pub frames: usize,
     /// The share of frames with a correct admissible instance (`None` without ground truth).
     pub reachable: Option<f64>,
+    /// PP only: the share of frames whose top-1 is a pair that coincides at the goal
+    /// ([`coincident_pp`]: alternative `i` of the tool part with alternative `i` of the
+    /// target part), the selection a PP servo needs; Acc accepts any alternative with any
+    /// other (`None` without ground truth or for PL / LL).
+    #[serde(default)]
+    pub coincident_acc: Option<f64>,
     /// The objective block (what the run's training objective pays the selections).
     pub objective: Option<ObjectiveReport>,
     /// The overlays written, if asked for.
@@ -114,6 +120,8 @@ pub struct EvalReport {
     pub con_acc: Option<f64>,
     /// Mean reachable share over the videos with ground truth.
     pub reachable: Option<f64>,
+    /// Mean [`VideoReport::coincident_acc`] over the videos that have one.
+    pub coincident_acc: Option<f64>,
     /// Per video, in the order given (a directory's videos sorted).
     pub videos: Vec<VideoReport>,
     /// Remarks (videos without ground truth).
@@ -142,6 +150,7 @@ pub fn evaluate_run(
     let mut notes = Vec::new();
     let (mut acc_sum, mut acc_n, mut con_sum, mut con_n) = (0.0, 0usize, 0.0, 0usize);
     let (mut reach_sum, mut reach_n) = (0.0, 0usize);
+    let (mut coin_sum, mut coin_n) = (0.0, 0usize);
     // The training run's parameters (beta, error scale), for the objective of the
     // selections.
     let params = &run.training;
@@ -176,6 +185,23 @@ pub fn evaluate_run(
             frames,
             has_truth.then_some(&judge_fn as &dyn Fn(usize, &RankedInstance) -> bool),
         )?;
+        let coincident_acc = (has_truth && kind == ConstraintKind::PointToPoint).then(|| {
+            let hits = eval
+                .top
+                .iter()
+                .zip(frames.iter().zip(&truths))
+                .filter(|(top, (frame, truth))| {
+                    top.first()
+                        .zip(truth.as_ref())
+                        .is_some_and(|(i, t)| coincident_pp(frame, t, size, &tol, i.pair))
+                })
+                .count();
+            hits as f64 / frames.len().max(1) as f64
+        });
+        if let Some(c) = coincident_acc {
+            coin_sum += c;
+            coin_n += 1;
+        }
         // What the training objective pays the model's top-1 selection, and the
         // ground truth's, on this video (the beta the model was trained with).
         let top1: Vec<Vec<f64>> = frames
@@ -244,6 +270,7 @@ pub fn evaluate_run(
             con_acc: eval.con_acc,
             frames: eval.frames,
             reachable,
+            coincident_acc,
             objective,
             overlay,
         });
@@ -252,6 +279,7 @@ pub fn evaluate_run(
         acc: (acc_n > 0).then(|| acc_sum / acc_n as f64),
         con_acc: (con_n > 0).then(|| con_sum / con_n as f64),
         reachable: (reach_n > 0).then(|| reach_sum / reach_n as f64),
+        coincident_acc: (coin_n > 0).then(|| coin_sum / coin_n as f64),
         videos,
         notes,
     })

@@ -8,7 +8,8 @@
 //!
 //! **Success** (DECISIONS §25): the simulator's 3D condition holds *and* the image error is
 //! below 20 px at 580x580, i.e. `290 * |E_i| < 20` for every constraint `i` of the task, with
-//! `|E_i|` the norm of its error in normalised coordinates (eq. 7.1, resolution-free). For LL
+//! `|E_i|` the norm of its error in normalised coordinates (eq. 7.1, resolution-free), both
+//! holding for [`ServoConfig::success_hold_frames`] consecutive observed frames. For LL
 //! (a sine) this is the same bound read as an angle: `|sin| < 0.069`, about 4 degrees.
 
 use crate::error::{Error, Result};
@@ -123,6 +124,15 @@ pub struct ServoConfig {
     /// empty: all of them, or with the learned provider the ones its runs cover).
     #[serde(default)]
     pub constraints: Vec<usize>,
+    /// A trial succeeds when the success condition has held in this many consecutive
+    /// observed frames (default 10, 1/3 s at 30 Hz: a tool passing through the goal is not a
+    /// success; DECISIONS §25).
+    #[serde(default = "default_hold_frames")]
+    pub success_hold_frames: usize,
+}
+
+fn default_hold_frames() -> usize {
+    10
 }
 
 impl ServoConfig {
@@ -142,6 +152,7 @@ impl ServoConfig {
             models: Vec::new(),
             lstt: LsttParams::default(),
             constraints: Vec::new(),
+            success_hold_frames: default_hold_frames(),
         }
     }
 
@@ -174,6 +185,12 @@ impl ServoConfig {
         if self.max_steps == 0 {
             return Err(Error::InvalidParam {
                 field: "max_steps",
+                reason: "must be at least 1".into(),
+            });
+        }
+        if self.success_hold_frames == 0 {
+            return Err(Error::InvalidParam {
+                field: "success_hold_frames",
                 reason: "must be at least 1".into(),
             });
         }

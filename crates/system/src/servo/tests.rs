@@ -359,3 +359,24 @@ fn an_interrupted_run_of_trials_continues_and_gives_the_same_report() {
     assert!(foreign.load(0).is_none());
     assert!(store.load(0).is_some());
 }
+
+#[test]
+fn success_must_hold_for_its_frames() {
+    let mut once = small(TaskName::Hammering, ProviderKind::Oracle);
+    once.success_hold_frames = 1;
+    let first = run(&once, |_| Ok(()), |_| {}).unwrap().trials[0].clone();
+    assert!(first.success, "{first:?}");
+    let mut held = once.clone();
+    held.success_hold_frames = 10;
+    let t = run(&held, |_| Ok(()), |_| {}).unwrap().trials[0].clone();
+    assert!(t.success, "{t:?}");
+    assert!(t.steps >= first.steps + 9, "{} vs {}", t.steps, first.steps);
+    held.success_hold_frames = 0;
+    assert!(matches!(
+        held.validate(),
+        Err(Error::InvalidParam {
+            field: "success_hold_frames",
+            ..
+        })
+    ));
+}

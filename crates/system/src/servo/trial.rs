@@ -142,6 +142,7 @@ pub fn drive<A: Arm, C: Camera>(
     let mut last_truth = None;
     let mut steps = 0;
     let mut success = false;
+    let mut held = 0usize;
     let mut first_step = 0;
     let (mut with_points, mut correct, mut servo_steps) = (0usize, 0usize, 0usize);
     let (mut speed_violations, mut limit_violations, mut non_finite_commands) = (0, 0, 0);
@@ -281,9 +282,14 @@ pub fn drive<A: Arm, C: Camera>(
                     .as_ref()
                     .is_some_and(|e| e.iter().all(|&x| x < SUCCESS_PX_AT_580))
             {
-                success = true;
-                last_truth = Some((t.clone(), truth_px));
-                break;
+                held += 1;
+                if held >= config.success_hold_frames {
+                    success = true;
+                    last_truth = Some((t.clone(), truth_px));
+                    break;
+                }
+            } else {
+                held = 0;
             }
         }
         // Points that make a degenerate constraint (a line whose two ends a tracker brought

@@ -42,7 +42,7 @@ pub struct Args {
     #[arg(long, default_value_t = 450)]
     pub max_steps: usize,
     /// Controlled joints, 1-based, comma-separated (default: as many as the task has error
-    /// rows, in the order 2,4,6,1; insertion, screwdriver and plug-in-6dof: 1,2,3).
+    /// rows, in the order 2,4,6,1; the three-row tasks hammering, insertion, screwdriver and plug-in-6dof: 1,2,3).
     #[arg(long, value_delimiter = ',')]
     pub joints: Option<Vec<usize>>,
     /// How each trial's start is drawn: the goal displaced in the row space of the true image

@@ -33,8 +33,8 @@ use serde::{Deserialize, Serialize};
 
 /// Joint order of the automatic joint choice (0-based): shoulder, elbow, wrist, base.
 pub const AUTO_JOINTS: [usize; 4] = [1, 3, 5, 0];
-/// The automatic joints (0-based) of insertion, screwdriver and plug-in-6dof: base, shoulder,
-/// upper-arm roll (joints 1, 2, 3). Joints 2, 4, 6 turn about parallel axes and move the tool
+/// The automatic joints (0-based) of the three-row tasks (hammering, insertion, screwdriver,
+/// plug-in-6dof): base, shoulder, upper-arm roll (joints 1, 2, 3). Joints 2, 4, 6 turn about parallel axes and move the tool
 /// in the arm's vertical plane, which nearly contains the camera (the base stands behind the
 /// target, facing it); PP and LL are both blind to a translation along the camera ray at
 /// fixed orientation, which those joints nearly make, so the image Jacobian's smallest
@@ -43,6 +43,9 @@ pub const AUTO_JOINTS: [usize; 4] = [1, 3, 5, 0];
 /// perspective: 14.7 px insertion, 12.6 px screwdriver), and their zero then lies 27 cm, 3 cm
 /// and 2 cm along the ray. With joints 1, 2, 3 the smallest singular value is 0.54-0.67 and
 /// the zero lies within 0.5 cm and 0.05 rad of the goal (docs/UVS.md, "Which joints").
+/// Hammering's zero is near its goal on either set, but its smallest singular value is 0.21
+/// on joints 2, 4, 6 against 0.73 on 1, 2, 3, and feature noise is amplified by its inverse:
+/// under 2 px noise 55% of trials succeed on 2, 4, 6, 100% on 1, 2, 3 (docs/UVS.md "Faults").
 pub const OUT_OF_PLANE_JOINTS: [usize; 3] = [0, 1, 2];
 
 /// How a trial's start configuration is drawn (the goal is always the IK of the task's goal
@@ -101,8 +104,8 @@ pub struct ServoConfig {
     /// Controller parameters (default [`UvsParams::new`]). An empty `uvs.joints` (the
     /// default) means: as many joints as the task has error rows, taken in the order
     /// shoulder, elbow, wrist, base (joints 2, 4, 6, 1; indices 1, 3, 5, 0), so the image
-    /// Jacobian is square; insertion, screwdriver and plug-in-6dof take
-    /// [`OUT_OF_PLANE_JOINTS`] instead. The thesis used four joints for hammering's three
+    /// Jacobian is square; the three-row tasks (hammering, insertion, screwdriver,
+    /// plug-in-6dof) take [`OUT_OF_PLANE_JOINTS`] instead. The thesis used four joints for hammering's three
     /// rows; with one camera the extra joint's null-space motion is not observable in the
     /// image and left trials 1-2 cm from the 3D goal (docs/UVS.md).
     pub uvs: UvsParams,
@@ -224,7 +227,10 @@ impl ServoConfig {
         let mut p = self.uvs.clone();
         if p.joints.is_empty() {
             let order: &[usize] = match self.task {
-                TaskName::Insertion | TaskName::Screwdriver | TaskName::PlugIn6Dof
+                TaskName::Hammering
+                | TaskName::Insertion
+                | TaskName::Screwdriver
+                | TaskName::PlugIn6Dof
                     if rows == OUT_OF_PLANE_JOINTS.len() =>
                 {
                     &OUT_OF_PLANE_JOINTS
@@ -259,11 +265,15 @@ pub struct TrialResult {
     pub success: bool,
     /// Control steps run.
     pub steps: usize,
-    /// Largest per-constraint image error at the end, px at 580x580 (from ground truth).
+    /// Largest per-constraint image error at the end, px at 580x580 (from ground truth;
+    /// infinite, written `null` in JSON, when the last frame gave none).
+    #[serde(deserialize_with = "null_is_infinite")]
     pub final_image_error_px: f64,
-    /// 3D position error at the end, metres.
+    /// 3D position error at the end, metres (infinite / `null` without ground truth).
+    #[serde(deserialize_with = "null_is_infinite")]
     pub final_position_error_m: f64,
-    /// 3D angle error at the end, radians.
+    /// 3D angle error at the end, radians (infinite / `null` without ground truth).
+    #[serde(deserialize_with = "null_is_infinite")]
     pub final_angle_error_rad: f64,
     /// Largest absolute joint speed actually sent, rad/s.
     pub max_joint_speed: f64,
@@ -296,6 +306,12 @@ pub struct TrialResult {
     /// (drove away rather than stopping).
     #[serde(default)]
     pub runaway: bool,
+}
+
+/// Reads back what serde_json writes for a non-finite `f64` (`null`) as infinity, the value
+/// the loop gives an error it could not measure, so a written trial reads back.
+fn null_is_infinite<'de, D: serde::Deserializer<'de>>(d: D) -> std::result::Result<f64, D::Error> {
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::INFINITY))
 }
 
 /// A whole run.

@@ -143,7 +143,14 @@ fn insertion_servos_to_its_3d_goal_on_the_out_of_plane_joints() {
         small(TaskName::Hammering, ProviderKind::Oracle)
             .uvs_for(3)
             .joints,
-        [1, 3, 5]
+        OUT_OF_PLANE_JOINTS
+    );
+    // Two-row tasks keep shoulder and elbow.
+    assert_eq!(
+        small(TaskName::Sorting, ProviderKind::Oracle)
+            .uvs_for(2)
+            .joints,
+        [1, 3]
     );
     let report = run(&c, |_| Ok(()), |_| {}).unwrap();
     assert!(report.trials[0].success, "{:?}", report.trials[0]);
@@ -379,4 +386,19 @@ fn success_must_hold_for_its_frames() {
             ..
         })
     ));
+}
+
+#[test]
+fn a_trial_without_final_errors_reads_back() {
+    // A trial whose last frame gave no ground-truth error carries infinities, which JSON
+    // writes as null; the store (and the campaign's cells) must read them back.
+    let config = small(TaskName::Sorting, ProviderKind::Oracle);
+    let mut t = run(&config, |_| Ok(()), |_| {}).unwrap().trials[0].clone();
+    t.final_image_error_px = f64::INFINITY;
+    t.final_position_error_m = f64::INFINITY;
+    t.final_angle_error_rad = f64::INFINITY;
+    let dir = tempfile::tempdir().unwrap();
+    let store = TrialStore::open(dir.path(), &config).unwrap();
+    assert_eq!(store.save(0, t.clone()).unwrap(), t);
+    assert_eq!(store.load(0), Some(t));
 }

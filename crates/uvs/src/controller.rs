@@ -44,6 +44,9 @@ pub enum StopReason {
     ReestimationLimit,
     /// A non-finite value reached the controller.
     NonFinite,
+    /// Every error row stayed within `converged_error` for `converged_frames` steps while
+    /// the error norm fell by less than `converged_fall` of itself.
+    Converged,
 }
 
 /// Why the Jacobian is estimated again (Algorithm 2).
@@ -174,6 +177,9 @@ pub struct UvsController {
     first_norm: Option<f64>,
     previous_norm: Option<f64>,
     growth: usize,
+    /// Consecutive servo steps with every error row within `converged_error`, and the error
+    /// norm when they began.
+    converged: Option<(usize, f64)>,
     reestimations: usize,
     step: usize,
     /// The smoothed servoing error (`UvsParams::error_smoothing`), restarted by exploration.
@@ -195,6 +201,7 @@ impl UvsController {
             first_norm: None,
             previous_norm: None,
             growth: 0,
+            converged: None,
             reestimations: 0,
             step: 0,
             smoothed: None,
@@ -409,6 +416,7 @@ impl UvsController {
         self.previous = None;
         self.smoothed = None;
         self.growth = 0;
+        self.converged = None;
         self.exploration = Some(Exploration {
             k: 0,
             probe: Probe::Start,
@@ -560,6 +568,21 @@ impl UvsController {
             if norm > self.params.divergence_ratio * first.max(0.1) {
                 self.stop(StopReason::Diverged, events);
                 return Ok(None);
+            }
+            // Converged: small, and no longer falling (a noise-free approach keeps falling
+            // geometrically and is left to finish; a noisy or a wrongly paired one stalls).
+            if v.amax() <= self.params.converged_error {
+                let (steps, from) = self.converged.get_or_insert((0, norm));
+                *steps += 1;
+                if *steps >= self.params.converged_frames {
+                    if norm >= (1.0 - self.params.converged_fall) * *from {
+                        self.stop(StopReason::Converged, events);
+                        return Ok(None);
+                    }
+                    self.converged = Some((0, norm));
+                }
+            } else {
+                self.converged = None;
             }
             match self.previous_norm {
                 Some(p) if norm > p * (1.0 + 1e-3) => self.growth += 1,
@@ -744,6 +767,48 @@ mod tests {
         // The exploratory estimate of a linear plant is exact.
         let j = ctl.jacobian().unwrap();
         assert!((j - &plant.a).norm() < 1e-6);
+    }
+
+    #[test]
+    fn a_stalled_small_error_stops_converged_and_a_falling_one_does_not() {
+        // Falling geometrically to zero: never stopped.
+        let plant = plant3x4(0.0);
+        let mut ctl = UvsController::new(UvsParams::new(plant.joints.clone()), limits7()).unwrap();
+        let mut q = vec![0.0; 7];
+        run(&mut ctl, &plant, &mut q, 300);
+        assert_eq!(ctl.mode(), Mode::Servoing);
+        // Three rows, two joints, one row the joints cannot move, offset by 0.01: the rest
+        // goes to zero, the error stalls at 0.01 (within `converged_error`), and the
+        // controller stops and rests.
+        let plant = Plant {
+            a: DMatrix::from_row_slice(3, 2, &[0.9, -0.3, 0.1, 0.7, 0.0, 0.0]),
+            goal: vec![0.1, 0.4],
+            curvature: 0.0,
+            joints: vec![0, 1],
+        };
+        let mut ctl = UvsController::new(UvsParams::new(plant.joints.clone()), limits7()).unwrap();
+        let mut q = vec![0.0; 7];
+        let mut stopped_at = None;
+        for step in 0..400 {
+            let mut e = plant.error(&q);
+            e[2] += 0.01;
+            let cmd = ctl
+                .step(Observation {
+                    q_rad: &q,
+                    value: Some(&e),
+                })
+                .unwrap();
+            for (qj, v) in q.iter_mut().zip(&cmd.q_dot_rad_per_sec) {
+                *qj += v * ctl.params().dt_secs;
+            }
+            if stopped_at.is_none() && ctl.mode() == Mode::Stopped(StopReason::Converged) {
+                stopped_at = Some(step);
+            }
+            if stopped_at.is_some() {
+                assert!(cmd.q_dot_rad_per_sec.iter().all(|&v| v == 0.0));
+            }
+        }
+        assert!(stopped_at.is_some(), "mode {:?}", ctl.mode());
     }
 
     #[test]

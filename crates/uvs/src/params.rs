@@ -117,6 +117,34 @@ pub struct UvsParams {
     /// cells, docs/UVS.md "Faults"); 0.9 gave 90% with slower convergence.
     #[serde(default = "default_error_smoothing")]
     pub error_smoothing: f64,
+    /// The controller stops, converged, once every row of the servoed error has stayed
+    /// within this (normalised units: 0.02 is 5.8 px at 580x580, or about 1.1 degrees for an
+    /// LL sine) for [`converged_frames`](Self::converged_frames) consecutive servo steps in
+    /// which the error norm fell by less than [`converged_fall`](Self::converged_fall) of
+    /// itself: the image error is small and the controller no longer reduces it, so the arm
+    /// rests instead of hunting noise until a timeout. A noise-free approach keeps falling
+    /// (geometrically, by a third every 15 steps at the near gain) and is not stopped.
+    /// Default 0.02, below the success bound (20 px, 0.069).
+    #[serde(default = "default_converged_error")]
+    pub converged_error: f64,
+    /// See [`converged_error`](Self::converged_error). Default 15 (0.5 s at 30 Hz).
+    #[serde(default = "default_converged_frames")]
+    pub converged_frames: usize,
+    /// See [`converged_error`](Self::converged_error), in [0, 1). Default 0.1.
+    #[serde(default = "default_converged_fall")]
+    pub converged_fall: f64,
+}
+
+fn default_converged_fall() -> f64 {
+    0.1
+}
+
+fn default_converged_error() -> f64 {
+    0.02
+}
+
+fn default_converged_frames() -> usize {
+    15
 }
 
 /// The default of [`UvsParams::error_smoothing`] (also for settings saved before it existed).
@@ -146,6 +174,9 @@ impl UvsParams {
             max_reestimations: 10,
             objective: Objective::Error,
             error_smoothing: 0.8,
+            converged_error: default_converged_error(),
+            converged_frames: default_converged_frames(),
+            converged_fall: default_converged_fall(),
         }
     }
 
@@ -234,6 +265,24 @@ impl UvsParams {
             self.min_update_step_rad,
             self.min_update_step_rad > 0.0,
             "> 0",
+        )?;
+        check(
+            "converged_error",
+            self.converged_error,
+            self.converged_error >= 0.0,
+            ">= 0",
+        )?;
+        check(
+            "converged_fall",
+            self.converged_fall,
+            (0.0..1.0).contains(&self.converged_fall),
+            "in [0, 1)",
+        )?;
+        check(
+            "converged_frames",
+            self.converged_frames as f64,
+            self.converged_frames >= 1,
+            ">= 1",
         )?;
         if let Objective::Relevance { threshold } = self.objective {
             check("objective.threshold", threshold, true, "finite")?;

@@ -101,7 +101,7 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
         clutter: 1,
         seed: 0,
         out_dir: demo_dir.clone(),
-        threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
+        threads: crate::output::all_cores(),
         image_format: Default::default(),
     };
     let bar = indicatif::ProgressBar::new(u64::from(args.frames));

@@ -24,6 +24,10 @@ pub struct Args {
     /// Fault classes (default: all).
     #[arg(long, value_delimiter = ',')]
     faults: Option<Vec<FaultClass>>,
+    /// Worker threads per cell's trials (default: available cores; the figures do not
+    /// depend on it).
+    #[arg(long)]
+    threads: Option<usize>,
     /// Trials per cell.
     #[arg(long, default_value_t = 20)]
     trials: usize,
@@ -65,10 +69,18 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
         indicatif::ProgressStyle::with_template("faults [{bar:30}] {pos}/{len} trials, eta {eta}")
             .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
-    let mut report = run_campaign(&cells, args.trials, args.seed, &args.out, |done, total| {
-        bar.set_length(total as u64);
-        bar.set_position(done as u64);
-    })?;
+    let threads = args.threads.unwrap_or_else(crate::output::all_cores);
+    let mut report = run_campaign(
+        &cells,
+        args.trials,
+        args.seed,
+        threads,
+        &args.out,
+        |done, total| {
+            bar.set_length(total as u64);
+            bar.set_position(done as u64);
+        },
+    )?;
     if !args.model.is_empty() {
         let learned: Vec<CellSpec> = faults
             .iter()
@@ -80,10 +92,17 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
             })
             .collect();
         let trials = args.learned_trials.unwrap_or(args.trials);
-        let more = run_campaign(&learned, trials, args.seed, &args.out, |done, total| {
-            bar.set_length((oracle_trials + total) as u64);
-            bar.set_position((oracle_trials + done) as u64);
-        })?;
+        let more = run_campaign(
+            &learned,
+            trials,
+            args.seed,
+            threads,
+            &args.out,
+            |done, total| {
+                bar.set_length((oracle_trials + total) as u64);
+                bar.set_position((oracle_trials + done) as u64);
+            },
+        )?;
         report.merge(more);
     }
     bar.finish_and_clear();

@@ -66,9 +66,7 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
         clutter: args.clutter,
         seed: args.seed,
         out_dir: args.out.clone(),
-        threads: args
-            .threads
-            .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())),
+        threads: args.threads.unwrap_or_else(crate::output::all_cores),
         image_format: args.image_format,
     };
     if !args.force {

@@ -46,3 +46,8 @@ pub fn refuse_existing(path: &std::path::Path, what: &str, allow: &str) -> anyho
     );
     Ok(())
 }
+
+/// The machine's cores (the default of every `--threads`).
+pub fn all_cores() -> usize {
+    std::thread::available_parallelism().map_or(1, usize::from)
+}

@@ -8,7 +8,7 @@ use geotask_system::log::RunLog;
 use geotask_system::plot::write_curves;
 use geotask_system::provider::{Faults, ProviderKind};
 use geotask_system::servo::{
-    Resume, ServoConfig, ServoReport, StartProtocol, StepRecord, TrialStore, run_stored,
+    Plan, ServoConfig, ServoReport, StartProtocol, StepRecord, TrialStore, run_stored,
 };
 use serde_json::json;
 use std::fmt::Write;
@@ -78,6 +78,10 @@ pub struct Args {
     /// Broyden step alpha in (0, 1] (default the controller's, `UvsParams::broyden_alpha`).
     #[arg(long)]
     pub broyden_alpha: Option<f64>,
+    /// Worker threads for the trials (default: available cores; the figures do not depend
+    /// on it).
+    #[arg(long)]
+    pub threads: Option<usize>,
     /// Consecutive frames the success condition must hold (default the config's,
     /// `ServoConfig::success_hold_frames`).
     #[arg(long)]
@@ -155,6 +159,7 @@ pub fn run_cmd(args: Args) -> anyhow::Result<Report> {
         args.log.as_deref(),
         None,
         None,
+        args.threads.unwrap_or_else(crate::output::all_cores),
     )?;
     Report::new(&outcome.json, outcome.human)
 }
@@ -181,6 +186,7 @@ pub fn execute(
     log_path: Option<&Path>,
     log_trials: Option<usize>,
     store: Option<&TrialStore>,
+    threads: usize,
 ) -> anyhow::Result<Outcome> {
     let mut log = match log_path {
         Some(path) => Some(
@@ -204,7 +210,11 @@ pub fn execute(
     };
     let (report, reused) = run_stored(
         config,
-        store.map(|store| Resume { store, observed }),
+        Plan {
+            store,
+            observed,
+            threads,
+        },
         |view| {
             if view.trial == 0 {
                 first.push(view.record.clone());

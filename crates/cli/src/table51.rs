@@ -173,7 +173,7 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
     } else {
         args.encoders.clone()
     };
-    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let threads = crate::output::all_cores();
     let mut results = Vec::new();
     let mut human = String::new();
     writeln!(

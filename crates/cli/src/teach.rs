@@ -84,7 +84,7 @@ fn demos(args: &Args, dir: &Path) -> anyhow::Result<()> {
         clutter: 1,
         seed: args.seed,
         out_dir: dir.to_path_buf(),
-        threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
+        threads: crate::output::all_cores(),
         image_format: Default::default(),
     })
 }
@@ -195,6 +195,7 @@ pub fn execute(args: &Args) -> anyhow::Result<Taught> {
         Some(&log),
         Some(args.log_trials),
         Some(&store),
+        crate::output::all_cores(),
     )?;
     let mut human = format!(
         "teach {}: runs {}\n",

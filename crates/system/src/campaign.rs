@@ -16,7 +16,7 @@ use serde::{Deserialize, Serialize};
 use crate::error::{Error, Result};
 use crate::faults::FaultClass;
 use crate::provider::ProviderKind;
-use crate::servo::{ServoConfig, ServoReport, TrialResult, median, run};
+use crate::servo::{Plan, ServoConfig, ServoReport, TrialResult, median, run_stored};
 
 /// One cell: a task, a provider (with its runs for the learned one) and a fault class.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -176,12 +176,14 @@ pub fn cell_path(out: &Path, cell: &CellSpec) -> PathBuf {
     out.join("cells").join(format!("{}.json", cell.name()))
 }
 
-/// Runs every cell of `cells` with `trials` trials from `seed`, resuming from `out`.
+/// Runs every cell of `cells` with `trials` trials from `seed`, resuming from `out`, each
+/// cell's trials spread over `threads` (the figures do not depend on it).
 /// `progress(trials_done, trials_total)` after every trial.
 pub fn run_campaign(
     cells: &[CellSpec],
     trials: usize,
     seed: u64,
+    threads: usize,
     out: &Path,
     mut progress: impl FnMut(usize, usize),
 ) -> Result<CampaignReport> {
@@ -208,7 +210,17 @@ pub fn run_campaign(
                 r
             }
             None => {
-                let report = run(&config, |_| Ok(()), |t| progress(k * trials + t, total))?;
+                let plan = Plan {
+                    store: None,
+                    observed: 0,
+                    threads,
+                };
+                let (report, _) = run_stored(
+                    &config,
+                    plan,
+                    |_| Ok(()),
+                    |t| progress(k * trials + t, total),
+                )?;
                 let r = CellResult::from_report(cell.clone(), config, report);
                 let bytes = serde_json::to_vec_pretty(&r)
                     .map_err(|e| io(&path, std::io::Error::other(e)))?;
@@ -251,17 +263,17 @@ mod tests {
             })
             .collect();
         let mut ticks = 0;
-        let first = run_campaign(&cells, 2, 3, dir.path(), |_, _| ticks += 1).unwrap();
+        let first = run_campaign(&cells, 2, 3, 2, dir.path(), |_, _| ticks += 1).unwrap();
         assert!(ticks >= 4);
         assert_eq!(first.trials, 4);
         assert_eq!(first.resumed_cells, 0);
         assert_eq!(first.speed_violations + first.limit_violations, 0);
         assert_eq!(first.non_finite_commands, 0);
-        let again = run_campaign(&cells, 2, 3, dir.path(), |_, _| {}).unwrap();
+        let again = run_campaign(&cells, 2, 3, 2, dir.path(), |_, _| {}).unwrap();
         assert_eq!(again.resumed_cells, 2);
         assert_eq!(again.cells, first.cells);
         // Other settings are not mistaken for a finished cell.
-        let more = run_campaign(&cells[..1], 1, 3, dir.path(), |_, _| {}).unwrap();
+        let more = run_campaign(&cells[..1], 1, 3, 1, dir.path(), |_, _| {}).unwrap();
         assert_eq!(more.resumed_cells, 0);
         assert_eq!(more.trials, 1);
     }

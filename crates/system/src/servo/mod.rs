@@ -341,64 +341,142 @@ pub struct StepView<'a> {
     pub record: &'a StepRecord,
 }
 
-/// Runs every trial. `observe` is called once per step (for logs and plots).
+/// Runs every trial, one after another. `observe` is called once per step (for logs and
+/// plots).
 pub fn run(
     config: &ServoConfig,
     observe: impl FnMut(&StepView<'_>) -> Result<()>,
     progress: impl FnMut(usize),
 ) -> Result<ServoReport> {
-    Ok(run_stored(config, None, observe, progress)?.0)
+    let plan = Plan {
+        store: None,
+        observed: config.trials,
+        threads: 1,
+    };
+    Ok(run_stored(config, plan, observe, progress)?.0)
 }
 
-/// Where [`run_stored`] keeps its finished trials, and which it always runs again.
+/// How [`run_stored`] runs a config's trials.
 #[derive(Debug, Clone, Copy)]
-pub struct Resume<'a> {
-    /// The finished trials.
-    pub store: &'a TrialStore,
-    /// The first `observed` trials are run again even when stored: `observe` sees their
-    /// steps (a log or a plot of the first trials); each trial is seeded by its index, so the
-    /// re-run gives the stored outcome again.
+pub struct Plan<'a> {
+    /// Where finished trials are kept and read back from (none: every trial runs).
+    pub store: Option<&'a TrialStore>,
+    /// The first `observed` trials run on the calling thread, in order, and `observe` sees
+    /// their steps (a log or a plot of the first trials); they run even when stored (each
+    /// trial is seeded by its index, so the re-run gives the stored outcome again).
     pub observed: usize,
+    /// Threads for the other trials (each loads its own copy of the learned runs); 1 runs
+    /// them here. The report does not depend on it.
+    pub threads: usize,
 }
 
-/// [`run`], keeping each finished trial in `resume`'s store and reusing the stored ones (the
-/// report then equals an uninterrupted run's). Returns the report and how many trials were
-/// read back instead of run. `observe` sees only the trials that run.
+/// [`run`] by a [`Plan`]: finished trials kept in and reused from its store (the report then
+/// equals an uninterrupted run's), the unobserved trials spread over its threads. Returns
+/// the report and how many trials were read back instead of run. `progress(done)` after
+/// each trial, counting the ones read back.
 ///
 /// # Errors
-/// As [`run`], and [`Error::Io`] if a trial's file cannot be written.
+/// As [`run`] (the first failing trial's error), and [`Error::Io`] if a trial's file cannot
+/// be written.
 pub fn run_stored(
     config: &ServoConfig,
-    resume: Option<Resume<'_>>,
+    plan: Plan<'_>,
     mut observe: impl FnMut(&StepView<'_>) -> Result<()>,
     mut progress: impl FnMut(usize),
 ) -> Result<(ServoReport, usize)> {
     config.validate()?;
-    let models = match config.provider {
-        ProviderKind::Learned => {
-            let scene = geotask_sim::task::TaskScene::new(config.task, Default::default(), 0)?;
-            Some(LearnedModels::load(&config.models, &scene.constraints)?)
-        }
-        _ => None,
-    };
-    let mut trials = Vec::with_capacity(config.trials);
-    let mut reused = 0;
-    for t in 0..config.trials {
-        let stored = resume
-            .filter(|r| t >= r.observed)
-            .and_then(|r| r.store.load(t));
-        let result = match (stored, resume) {
-            (Some(r), _) => {
-                reused += 1;
-                r
+    let load = || -> Result<Option<LearnedModels>> {
+        match config.provider {
+            ProviderKind::Learned => {
+                let scene = geotask_sim::task::TaskScene::new(config.task, Default::default(), 0)?;
+                Ok(Some(LearnedModels::load(
+                    &config.models,
+                    &scene.constraints,
+                )?))
             }
-            (None, Some(r)) => r
-                .store
-                .save(t, run_trial(config, t, models.as_ref(), &mut observe)?)?,
-            (None, None) => run_trial(config, t, models.as_ref(), &mut observe)?,
-        };
-        trials.push(result);
-        progress(t + 1);
+            _ => Ok(None),
+        }
+    };
+    let models = load()?;
+    let observed = plan.observed.min(config.trials);
+    let keep = |t: usize, r: TrialResult| match plan.store {
+        Some(store) => store.save(t, r),
+        None => Ok(r),
+    };
+    let mut slots: Vec<Option<TrialResult>> = vec![None; config.trials];
+    let mut reused = 0;
+    if let Some(store) = plan.store {
+        for (t, slot) in slots.iter_mut().enumerate().skip(observed) {
+            *slot = store.load(t);
+            reused += usize::from(slot.is_some());
+        }
+    }
+    let mut done = reused;
+    for t in 0..observed {
+        slots[t] = Some(keep(
+            t,
+            run_trial(config, t, models.as_ref(), &mut observe)?,
+        )?);
+        done += 1;
+        progress(done);
+    }
+    let pending: Vec<usize> = (0..config.trials).filter(|&t| slots[t].is_none()).collect();
+    if plan.threads <= 1 || pending.len() <= 1 {
+        for &t in &pending {
+            let r = run_trial(config, t, models.as_ref(), &mut |_| Ok(()))?;
+            slots[t] = Some(keep(t, r)?);
+            done += 1;
+            progress(done);
+        }
+    } else {
+        let next = std::sync::atomic::AtomicUsize::new(0);
+        let (tx, rx) = std::sync::mpsc::channel::<(usize, Result<TrialResult>)>();
+        std::thread::scope(|scope| -> Result<()> {
+            for _ in 0..plan.threads.min(pending.len()) {
+                let (tx, next, pending, load) = (tx.clone(), &next, &pending, &load);
+                scope.spawn(move || {
+                    let models = match load() {
+                        Ok(m) => m,
+                        Err(e) => {
+                            let _ = tx.send((usize::MAX, Err(e)));
+                            return;
+                        }
+                    };
+                    loop {
+                        let k = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                        let Some(&t) = pending.get(k) else { break };
+                        let r = run_trial(config, t, models.as_ref(), &mut |_| Ok(()));
+                        let failed = r.is_err();
+                        if tx.send((t, r)).is_err() || failed {
+                            break;
+                        }
+                    }
+                });
+            }
+            drop(tx);
+            for (t, r) in rx {
+                let outcome = r.and_then(|r| keep(t, r));
+                match (outcome, slots.get_mut(t)) {
+                    (Ok(r), Some(slot)) => *slot = Some(r),
+                    (Ok(_), None) => {}
+                    (Err(e), _) => {
+                        // The workers stop at their next trial.
+                        next.store(usize::MAX / 2, std::sync::atomic::Ordering::Relaxed);
+                        return Err(e);
+                    }
+                }
+                done += 1;
+                progress(done);
+            }
+            Ok(())
+        })?;
+    }
+    let trials: Vec<TrialResult> = slots.into_iter().flatten().collect();
+    if trials.len() != config.trials {
+        return Err(Error::InvalidParam {
+            field: "trials",
+            reason: format!("{} of {} trials finished", trials.len(), config.trials),
+        });
     }
     let ok: Vec<f64> = trials
         .iter()

@@ -317,10 +317,11 @@ fn an_interrupted_run_of_trials_continues_and_gives_the_same_report() {
     let reference = TrialStore::open(dir.path().join("whole"), &config).unwrap();
     let (whole, _) = run_stored(
         &config,
-        Some(Resume {
-            store: &reference,
+        Plan {
+            store: Some(&reference),
             observed: 0,
-        }),
+            threads: 1,
+        },
         |_| Ok(()),
         |_| {},
     )
@@ -331,24 +332,26 @@ fn an_interrupted_run_of_trials_continues_and_gives_the_same_report() {
     first.trials = 2;
     let (_, reused) = run_stored(
         &first,
-        Some(Resume {
-            store: &store,
+        Plan {
+            store: Some(&store),
             observed: 0,
-        }),
+            threads: 2,
+        },
         |_| Ok(()),
         |_| {},
     )
     .unwrap();
     assert_eq!(reused, 0);
     // The continued run reads those two back (the trial count is not part of the key) and
-    // runs only the third; the observed prefix is run again and seen.
+    // runs only the third; the observed prefix is run again and is all `observe` sees.
     let mut seen = std::collections::BTreeSet::new();
     let (resumed, reused) = run_stored(
         &config,
-        Some(Resume {
-            store: &store,
+        Plan {
+            store: Some(&store),
             observed: 1,
-        }),
+            threads: 2,
+        },
         |v| {
             seen.insert(v.trial);
             Ok(())
@@ -357,7 +360,7 @@ fn an_interrupted_run_of_trials_continues_and_gives_the_same_report() {
     )
     .unwrap();
     assert_eq!(reused, 1);
-    assert_eq!(seen.into_iter().collect::<Vec<_>>(), vec![0, 2]);
+    assert_eq!(seen.into_iter().collect::<Vec<_>>(), vec![0]);
     assert_eq!(resumed, whole);
     // Another config's files are not taken for its own.
     let mut other = config.clone();

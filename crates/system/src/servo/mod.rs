@@ -412,8 +412,8 @@ pub fn run_stored(
         }
     }
     let mut done = reused;
-    for t in 0..observed {
-        slots[t] = Some(keep(
+    for (t, slot) in slots.iter_mut().enumerate().take(observed) {
+        *slot = Some(keep(
             t,
             run_trial(config, t, models.as_ref(), &mut observe)?,
         )?);

@@ -78,6 +78,13 @@ pub struct Args {
     /// Broyden step alpha in (0, 1] (default the controller's, `UvsParams::broyden_alpha`).
     #[arg(long)]
     pub broyden_alpha: Option<f64>,
+    /// The controller's converged stop: error bound in normalised units (default the
+    /// controller's, `UvsParams::converged_error`).
+    #[arg(long)]
+    pub converged_error: Option<f64>,
+    /// The converged stop's window in steps (default `UvsParams::converged_frames`).
+    #[arg(long)]
+    pub converged_frames: Option<usize>,
     /// Worker threads for the trials (default: available cores; the figures do not depend
     /// on it).
     #[arg(long)]
@@ -125,6 +132,12 @@ pub fn config(args: &Args) -> anyhow::Result<ServoConfig> {
     config.lstt.rerank_period_frames = args.rerank_every;
     if let Some(a) = args.error_smoothing {
         config.uvs.error_smoothing = a;
+    }
+    if let Some(e) = args.converged_error {
+        config.uvs.converged_error = e;
+    }
+    if let Some(n) = args.converged_frames {
+        config.uvs.converged_frames = n;
     }
     if let Some(n) = args.success_hold_frames {
         config.success_hold_frames = n;

@@ -123,11 +123,14 @@ pub struct UvsParams {
     /// which the error norm fell by less than [`converged_fall`](Self::converged_fall) of
     /// itself: the image error is small and the controller no longer reduces it, so the arm
     /// rests instead of hunting noise until a timeout. A noise-free approach keeps falling
-    /// (geometrically, by a third every 15 steps at the near gain) and is not stopped.
+    /// (geometrically, by two thirds every 45 steps at the near gain) and is not stopped.
     /// Default 0.02, below the success bound (20 px, 0.069).
     #[serde(default = "default_converged_error")]
     pub converged_error: f64,
-    /// See [`converged_error`](Self::converged_error). Default 15 (0.5 s at 30 Hz).
+    /// See [`converged_error`](Self::converged_error). Default 45 (1.5 s at 30 Hz): with 15,
+    /// 2 px noise stopped 5 of 20 sorting trials (3 of screwing) that were still closing in
+    /// on the goal; with 45 all 20 succeed (`cargo xtask servo --task sorting --noise-px 2
+    /// --converged-frames N`).
     #[serde(default = "default_converged_frames")]
     pub converged_frames: usize,
     /// See [`converged_error`](Self::converged_error), in [0, 1). Default 0.1.
@@ -144,7 +147,7 @@ fn default_converged_error() -> f64 {
 }
 
 fn default_converged_frames() -> usize {
-    15
+    45
 }
 
 /// The default of [`UvsParams::error_smoothing`] (also for settings saved before it existed).

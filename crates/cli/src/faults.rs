@@ -5,7 +5,7 @@ use std::fmt::Write;
 use std::path::PathBuf;
 
 use geotask_sim::task::TaskName;
-use geotask_system::campaign::{CellSpec, run_campaign};
+use geotask_system::campaign::{CellSpec, Missing, Shard, campaign};
 use geotask_system::faults::FaultClass;
 use geotask_system::provider::ProviderKind;
 
@@ -44,9 +44,51 @@ pub struct Args {
     /// Trials per learned cell (default: --trials).
     #[arg(long)]
     learned_trials: Option<usize>,
-    /// Folder of the cells' results (resumed when it holds some).
+    /// Folder of the cells' results (resumed when it holds some; shards share it).
     #[arg(long, default_value = "out/faults")]
     out: PathBuf,
+    /// Run only this share of the cells, `I/N`: cell k (in plan order, the oracle cells then
+    /// the learned ones) when k % N == I (a Slurm array: `--shard $SLURM_ARRAY_TASK_ID/N`).
+    #[arg(long)]
+    shard: Option<Shard>,
+    /// Print one command per cell (this command with `--shard K/M`) and run nothing.
+    #[arg(long, conflicts_with_all = ["shard", "merge"])]
+    plan: bool,
+    /// Run nothing: assemble the table from the cells' files that the shards wrote into
+    /// `--out` (an error names the first cell without a result).
+    #[arg(long, conflicts_with = "shard")]
+    merge: bool,
+}
+
+/// The command line of this invocation without `--plan`, as a shell line, with `--shard`.
+fn shard_command(shard: Shard) -> String {
+    let mut args = std::env::args();
+    let program = args.next().unwrap_or_default();
+    let prog = if std::path::Path::new(&program)
+        .file_stem()
+        .is_some_and(|s| s == "xtask")
+    {
+        "cargo xtask".to_owned()
+    } else {
+        crate::BIN_NAME.to_owned()
+    };
+    let quote = |a: &str| {
+        if !a.is_empty()
+            && a.chars()
+                .all(|c| c.is_ascii_alphanumeric() || "-_./,=:+@%".contains(c))
+        {
+            a.to_owned()
+        } else {
+            format!("'{}'", a.replace('\'', r"'\''"))
+        }
+    };
+    let mut line = prog;
+    for a in args.filter(|a| a != "--plan") {
+        line.push(' ');
+        line.push_str(&quote(&a));
+    }
+    line.push_str(&format!(" --shard {shard}"));
+    line
 }
 
 /// Runs the campaign and tabulates it.
@@ -63,26 +105,10 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
             });
         }
     }
-    let oracle_trials = cells.len() * args.trials;
-    let bar = indicatif::ProgressBar::new(0);
-    bar.set_style(
-        indicatif::ProgressStyle::with_template("faults [{bar:30}] {pos}/{len} trials, eta {eta}")
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-    );
-    let threads = args.threads.unwrap_or_else(crate::output::all_cores);
-    let mut report = run_campaign(
-        &cells,
-        args.trials,
-        args.seed,
-        threads,
-        &args.out,
-        |done, total| {
-            bar.set_length(total as u64);
-            bar.set_position(done as u64);
-        },
-    )?;
-    if !args.model.is_empty() {
-        let learned: Vec<CellSpec> = faults
+    let learned: Vec<CellSpec> = if args.model.is_empty() {
+        Vec::new()
+    } else {
+        faults
             .iter()
             .map(|&fault| CellSpec {
                 task: args.learned_task,
@@ -90,14 +116,64 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
                 fault,
                 models: args.model.clone(),
             })
+            .collect()
+    };
+    let learned_trials = args.learned_trials.unwrap_or(args.trials);
+    let planned = cells.len() + learned.len();
+    if args.plan {
+        let commands: Vec<String> = (0..planned)
+            .map(|k| {
+                shard_command(Shard {
+                    index: k,
+                    count: planned,
+                })
+            })
             .collect();
-        let trials = args.learned_trials.unwrap_or(args.trials);
-        let more = run_campaign(
+        let human = commands.join("\n");
+        return Report::new(&serde_json::json!({ "commands": commands }), human);
+    }
+    // The shard's cells, in plan order (the oracle cells, then the learned ones).
+    let shard = args.shard.unwrap_or(Shard::ALL);
+    let keep = |offset: usize, list: &[CellSpec]| -> Vec<CellSpec> {
+        list.iter()
+            .enumerate()
+            .filter(|(k, _)| shard.contains(offset + k))
+            .map(|(_, c)| c.clone())
+            .collect()
+    };
+    let (cells, learned) = (keep(0, &cells), keep(cells.len(), &learned));
+    let missing = if args.merge {
+        Missing::Refuse
+    } else {
+        Missing::Run
+    };
+    let oracle_trials = cells.len() * args.trials;
+    let bar = indicatif::ProgressBar::new(0);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("faults [{bar:30}] {pos}/{len} trials, eta {eta}")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    let threads = args.threads.unwrap_or_else(crate::output::all_cores);
+    let mut report = campaign(
+        &cells,
+        args.trials,
+        args.seed,
+        threads,
+        &args.out,
+        missing,
+        |done, total| {
+            bar.set_length(total as u64);
+            bar.set_position(done as u64);
+        },
+    )?;
+    if !learned.is_empty() {
+        let more = campaign(
             &learned,
-            trials,
+            learned_trials,
             args.seed,
             threads,
             &args.out,
+            missing,
             |done, total| {
                 bar.set_length((oracle_trials + total) as u64);
                 bar.set_position((oracle_trials + done) as u64);

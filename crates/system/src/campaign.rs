@@ -18,6 +18,65 @@ use crate::faults::FaultClass;
 use crate::provider::ProviderKind;
 use crate::servo::{Plan, ServoConfig, ServoReport, TrialResult, median, run_stored};
 
+/// One share of a plan of independent cells: cell `k` (0-based, in plan order) belongs to
+/// shard `k % count`. `I/N` on the command line (a Slurm array's `$SLURM_ARRAY_TASK_ID/N`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Shard {
+    /// This shard, `0..count`.
+    pub index: usize,
+    /// How many shards the plan is cut into (at least 1).
+    pub count: usize,
+}
+
+impl Shard {
+    /// The whole plan as one shard.
+    pub const ALL: Shard = Shard { index: 0, count: 1 };
+
+    /// Whether cell `k` of the plan is this shard's.
+    pub fn contains(&self, k: usize) -> bool {
+        k % self.count == self.index
+    }
+}
+
+impl std::str::FromStr for Shard {
+    type Err = Error;
+
+    fn from_str(s: &str) -> Result<Self> {
+        let bad = |reason: String| Error::InvalidParam {
+            field: "shard",
+            reason,
+        };
+        let (i, n) = s
+            .split_once('/')
+            .ok_or_else(|| bad(format!("{s:?} is not I/N")))?;
+        let parse = |x: &str| {
+            x.trim()
+                .parse::<usize>()
+                .map_err(|e| bad(format!("{s:?}: {x:?} {e}")))
+        };
+        let (index, count) = (parse(i)?, parse(n)?);
+        if count == 0 || index >= count {
+            return Err(bad(format!("{s:?}: need 0 <= I < N")));
+        }
+        Ok(Self { index, count })
+    }
+}
+
+impl std::fmt::Display for Shard {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}/{}", self.index, self.count)
+    }
+}
+
+/// What [`run_campaign`] does with a cell that has no result yet.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Missing {
+    /// Run it.
+    Run,
+    /// Refuse ([`Error::MissingCell`]): assemble only what the shards wrote.
+    Refuse,
+}
+
 /// One cell: a task, a provider (with its runs for the learned one) and a fault class.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct CellSpec {
@@ -176,7 +235,8 @@ pub fn cell_path(out: &Path, cell: &CellSpec) -> PathBuf {
     out.join("cells").join(format!("{}.json", cell.name()))
 }
 
-/// Runs every cell of `cells` with `trials` trials from `seed`, resuming from `out`, each
+/// Runs every cell of `cells` with `trials` trials from `seed`, resuming from `out` (any
+/// cell another process wrote there too: shards of one plan share `out`), each
 /// cell's trials spread over `threads` (the figures do not depend on it).
 /// `progress(trials_done, trials_total)` after every trial.
 pub fn run_campaign(
@@ -185,6 +245,25 @@ pub fn run_campaign(
     seed: u64,
     threads: usize,
     out: &Path,
+    progress: impl FnMut(usize, usize),
+) -> Result<CampaignReport> {
+    campaign(cells, trials, seed, threads, out, Missing::Run, progress)
+}
+
+/// [`run_campaign`], with the choice of what happens to a cell without a result: with
+/// [`Missing::Refuse`] nothing runs and the table is assembled from the cells' files (the
+/// merge of shards that wrote into the same `out`).
+///
+/// # Errors
+/// As [`run_campaign`], and [`Error::MissingCell`] for the first cell without a result
+/// under [`Missing::Refuse`].
+pub fn campaign(
+    cells: &[CellSpec],
+    trials: usize,
+    seed: u64,
+    threads: usize,
+    out: &Path,
+    missing: Missing,
     mut progress: impl FnMut(usize, usize),
 ) -> Result<CampaignReport> {
     let io = |path: &Path, source: std::io::Error| Error::Io {
@@ -208,6 +287,12 @@ pub fn run_campaign(
             Some(r) => {
                 resumed += 1;
                 r
+            }
+            None if missing == Missing::Refuse => {
+                return Err(Error::MissingCell {
+                    cell: cell.name(),
+                    path: path.clone(),
+                });
             }
             None => {
                 let plan = Plan {
@@ -276,5 +361,51 @@ mod tests {
         let more = run_campaign(&cells[..1], 1, 3, 1, dir.path(), |_, _| {}).unwrap();
         assert_eq!(more.resumed_cells, 0);
         assert_eq!(more.trials, 1);
+    }
+
+    #[test]
+    fn two_shards_merged_give_the_one_run_table() {
+        let cells: Vec<CellSpec> = [FaultClass::None, FaultClass::Noise1, FaultClass::Drop10]
+            .into_iter()
+            .map(|fault| CellSpec {
+                task: TaskName::Sorting,
+                provider: ProviderKind::Oracle,
+                fault,
+                models: Vec::new(),
+            })
+            .collect();
+        let one = tempfile::tempdir().unwrap();
+        let whole = run_campaign(&cells, 1, 5, 1, one.path(), |_, _| {}).unwrap();
+        let shared = tempfile::tempdir().unwrap();
+        // Before any shard ran, the merge names the first missing cell.
+        let err = campaign(&cells, 1, 5, 1, shared.path(), Missing::Refuse, |_, _| {});
+        assert!(matches!(err, Err(Error::MissingCell { .. })), "{err:?}");
+        for shard in ["0/2", "1/2"] {
+            let shard: Shard = shard.parse().unwrap();
+            let mine: Vec<CellSpec> = cells
+                .iter()
+                .enumerate()
+                .filter(|(k, _)| shard.contains(*k))
+                .map(|(_, c)| c.clone())
+                .collect();
+            run_campaign(&mine, 1, 5, 1, shared.path(), |_, _| {}).unwrap();
+        }
+        let merged = campaign(&cells, 1, 5, 1, shared.path(), Missing::Refuse, |_, _| {}).unwrap();
+        assert_eq!(merged.cells, whole.cells);
+        assert_eq!(merged.resumed_cells, 3);
+    }
+
+    #[test]
+    fn shards_parse_and_partition_the_plan() {
+        let s: Shard = "1/3".parse().unwrap();
+        assert_eq!(s.to_string(), "1/3");
+        assert_eq!(
+            (0..7).filter(|&k| s.contains(k)).collect::<Vec<_>>(),
+            vec![1, 4]
+        );
+        for bad in ["3/3", "1/0", "x/2", "2", "-1/2"] {
+            assert!(bad.parse::<Shard>().is_err(), "{bad}");
+        }
+        assert!((0..5).all(|k| Shard::ALL.contains(k)));
     }
 }

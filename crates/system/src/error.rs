@@ -85,6 +85,15 @@ pub enum Error {
         #[source]
         source: std::io::Error,
     },
+    /// Assembling a campaign whose cell has not been run (into this folder, with these
+    /// settings).
+    #[error("cell {cell}: no result with these settings in {path} (run its shard first)")]
+    MissingCell {
+        /// The cell's name.
+        cell: String,
+        /// Where its result was looked for.
+        path: std::path::PathBuf,
+    },
     /// Drawing or saving a plot failed.
     #[error("plot {path}: {reason}")]
     Plot {

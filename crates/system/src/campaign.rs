@@ -335,18 +335,23 @@ pub fn campaign(
 mod tests {
     use super::*;
 
-    #[test]
-    fn a_campaign_resumes_its_cells_and_gives_the_same_table() {
-        let dir = tempfile::tempdir().unwrap();
-        let cells: Vec<CellSpec> = [FaultClass::Noise1, FaultClass::StalledCamera]
-            .into_iter()
-            .map(|fault| CellSpec {
+    /// Oracle cells of sorting, one per fault class.
+    fn sorting_cells(faults: &[FaultClass]) -> Vec<CellSpec> {
+        faults
+            .iter()
+            .map(|&fault| CellSpec {
                 task: TaskName::Sorting,
                 provider: ProviderKind::Oracle,
                 fault,
                 models: Vec::new(),
             })
-            .collect();
+            .collect()
+    }
+
+    #[test]
+    fn a_campaign_resumes_its_cells_and_gives_the_same_table() {
+        let dir = tempfile::tempdir().unwrap();
+        let cells = sorting_cells(&[FaultClass::Noise1, FaultClass::StalledCamera]);
         let mut ticks = 0;
         let first = run_campaign(&cells, 2, 3, 2, dir.path(), |_, _| ticks += 1).unwrap();
         assert!(ticks >= 4);
@@ -365,15 +370,7 @@ mod tests {
 
     #[test]
     fn two_shards_merged_give_the_one_run_table() {
-        let cells: Vec<CellSpec> = [FaultClass::None, FaultClass::Noise1, FaultClass::Drop10]
-            .into_iter()
-            .map(|fault| CellSpec {
-                task: TaskName::Sorting,
-                provider: ProviderKind::Oracle,
-                fault,
-                models: Vec::new(),
-            })
-            .collect();
+        let cells = sorting_cells(&[FaultClass::None, FaultClass::Noise1, FaultClass::Drop10]);
         let one = tempfile::tempdir().unwrap();
         let whole = run_campaign(&cells, 1, 5, 1, one.path(), |_, _| {}).unwrap();
         let shared = tempfile::tempdir().unwrap();

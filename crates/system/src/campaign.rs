@@ -6,7 +6,9 @@
 //! config it ran, so an interrupted campaign resumes where it stopped (a cell whose file holds
 //! the same config is read back, not re-run) and a finished one re-assembles its table
 //! without running anything. The table is always assembled from the files' contents, so a
-//! resumed campaign's report equals an uninterrupted one's.
+//! resumed campaign's report equals an uninterrupted one's, and so do shards of one plan
+//! ([`Shard`]) that wrote into the same folder, merged by [`campaign`] with
+//! [`Missing::Refuse`].
 
 use std::path::{Path, PathBuf};
 

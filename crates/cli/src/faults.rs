@@ -60,37 +60,6 @@ pub struct Args {
     merge: bool,
 }
 
-/// The command line of this invocation without `--plan`, as a shell line, with `--shard`.
-fn shard_command(shard: Shard) -> String {
-    let mut args = std::env::args();
-    let program = args.next().unwrap_or_default();
-    let prog = if std::path::Path::new(&program)
-        .file_stem()
-        .is_some_and(|s| s == "xtask")
-    {
-        "cargo xtask".to_owned()
-    } else {
-        crate::BIN_NAME.to_owned()
-    };
-    let quote = |a: &str| {
-        if !a.is_empty()
-            && a.chars()
-                .all(|c| c.is_ascii_alphanumeric() || "-_./,=:+@%".contains(c))
-        {
-            a.to_owned()
-        } else {
-            format!("'{}'", a.replace('\'', r"'\''"))
-        }
-    };
-    let mut line = prog;
-    for a in args.filter(|a| a != "--plan") {
-        line.push(' ');
-        line.push_str(&quote(&a));
-    }
-    line.push_str(&format!(" --shard {shard}"));
-    line
-}
-
 /// Runs the campaign and tabulates it.
 pub fn run(args: Args) -> anyhow::Result<Report> {
     let faults = args.faults.unwrap_or_else(|| FaultClass::ALL.to_vec());
@@ -123,7 +92,7 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
     if args.plan {
         let commands: Vec<String> = (0..planned)
             .map(|k| {
-                shard_command(Shard {
+                crate::output::shard_command(Shard {
                     index: k,
                     count: planned,
                 })

@@ -51,3 +51,35 @@ pub fn refuse_existing(path: &std::path::Path, what: &str, allow: &str) -> anyho
 pub fn all_cores() -> usize {
     std::thread::available_parallelism().map_or(1, usize::from)
 }
+
+/// The command line of this invocation without `--plan`, as a shell line, with `--shard`
+/// appended (the `--plan` of the table commands and the campaign).
+pub fn shard_command(shard: geotask_system::campaign::Shard) -> String {
+    let mut args = std::env::args();
+    let program = args.next().unwrap_or_default();
+    let prog = if std::path::Path::new(&program)
+        .file_stem()
+        .is_some_and(|s| s == "xtask")
+    {
+        "cargo xtask".to_owned()
+    } else {
+        crate::BIN_NAME.to_owned()
+    };
+    let quote = |a: &str| {
+        if !a.is_empty()
+            && a.chars()
+                .all(|c| c.is_ascii_alphanumeric() || "-_./,=:+@%".contains(c))
+        {
+            a.to_owned()
+        } else {
+            format!("'{}'", a.replace('\'', r"'\''"))
+        }
+    };
+    let mut line = prog;
+    for a in args.filter(|a| a != "--plan") {
+        line.push(' ');
+        line.push_str(&quote(&a));
+    }
+    line.push_str(&format!(" --shard {shard}"));
+    line
+}

@@ -18,6 +18,7 @@ use geotask_geometry::ConstraintKind;
 use geotask_sim::generate::{GenRequest, ImageFormat, generate};
 use geotask_sim::task::{ObjectVariant, TaskName};
 use geotask_sim::video::VideoKind;
+use geotask_system::campaign::Shard;
 use geotask_taskfn::{DeviceChoice, EncoderKind};
 use geotask_trainers::run::{RunConfig, RunDir, TrainOptions};
 use serde_json::json;
@@ -63,6 +64,18 @@ pub struct Args {
     /// Seed of the demos (evaluation videos use seed + 1) and of training.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Train and evaluate only this share of the cells, `I/N`: cell k (rows in order, each
+    /// row's columns in order) when k % N == I, into the shared `--out` (a Slurm array:
+    /// `--shard $SLURM_ARRAY_TASK_ID/N`). A shard writes no `table.json`.
+    #[arg(long)]
+    pub shard: Option<Shard>,
+    /// Print one command per cell (this command with `--shard K/M`) and run nothing.
+    #[arg(long, conflicts_with_all = ["shard", "merge"])]
+    pub plan: bool,
+    /// Train nothing: evaluate the runs the shards trained into `--out` and write the table
+    /// (an error names the first cell without a trained run).
+    #[arg(long, conflicts_with = "shard")]
+    pub merge: bool,
 }
 
 /// One row of Table 5.1: the task, the constraint type, and the thesis's Acc / ConAcc for
@@ -152,6 +165,16 @@ fn num(v: Option<f64>) -> String {
     v.map_or_else(|| "n/a".to_owned(), |c| format!("{c:.2}"))
 }
 
+/// The run folder of a cell: `<out>/<row>-<encoder>[-oracle]`.
+fn cell_dir(out: &Path, row: &Row, encoder: EncoderKind, oracle: bool) -> PathBuf {
+    out.join(format!(
+        "{}-{}{}",
+        row.name,
+        encoder.name(),
+        if oracle { "-oracle" } else { "" }
+    ))
+}
+
 /// Runs the table.
 pub fn run(args: Args) -> anyhow::Result<Report> {
     let rows: Vec<&Row> = if args.rows.is_empty() {
@@ -173,6 +196,25 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
     } else {
         args.encoders.clone()
     };
+    let columns: Vec<(EncoderKind, bool)> = encoders
+        .iter()
+        .map(|&e| (e, false))
+        .chain(args.oracle.then_some((EncoderKind::Deep, true)))
+        .collect();
+    if args.plan {
+        let cells = rows.len() * columns.len();
+        let commands: Vec<String> = (0..cells)
+            .map(|k| {
+                crate::output::shard_command(Shard {
+                    index: k,
+                    count: cells,
+                })
+            })
+            .collect();
+        let human = commands.join("\n");
+        return Report::new(&json!({ "commands": commands }), human);
+    }
+    let shard = args.shard.unwrap_or(Shard::ALL);
     let threads = crate::output::all_cores();
     let mut results = Vec::new();
     let mut human = String::new();
@@ -186,7 +228,27 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
         "{:<13} {:<6} {:>9} {:>8} {:>10} {:>8}   {:>11} {:>14}",
         "row", "graph", "Acc", "ConAcc", "robot Acc", "ConAcc", "thesis Acc", "thesis ConAcc"
     )?;
-    for row in rows {
+    for (r, row) in rows.into_iter().enumerate() {
+        let mine: Vec<(EncoderKind, bool)> = columns
+            .iter()
+            .enumerate()
+            .filter(|(c, _)| shard.contains(r * columns.len() + c))
+            .map(|(_, &col)| col)
+            .collect();
+        if mine.is_empty() {
+            continue;
+        }
+        if args.merge
+            && let Some(dir) = mine
+                .iter()
+                .map(|&(e, o)| cell_dir(&args.out, row, e, o))
+                .find(|d| !RunDir::new(d).has_model())
+        {
+            anyhow::bail!(
+                "--merge: {} holds no trained run; run its shard first (`--plan` lists them)",
+                dir.display()
+            );
+        }
         let task_dir = args.out.join(row.task.to_string());
         let demo = GenRequest {
             task: row.task,
@@ -228,23 +290,13 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
         if let Some(r) = &robot {
             ensure_videos(r)?;
         }
-        let columns: Vec<(EncoderKind, bool)> = encoders
-            .iter()
-            .map(|&e| (e, false))
-            .chain(args.oracle.then_some((EncoderKind::Deep, true)))
-            .collect();
-        for &(encoder, oracle) in &columns {
+        for &(encoder, oracle) in &mine {
             let graph = if oracle {
                 "oracle".to_owned()
             } else {
                 encoder.name().to_owned()
             };
-            let run_dir = args.out.join(format!(
-                "{}-{}{}",
-                row.name,
-                encoder.name(),
-                if oracle { "-oracle" } else { "" }
-            ));
+            let run_dir = cell_dir(&args.out, row, encoder, oracle);
             let trained = if RunDir::new(&run_dir).has_model() {
                 eprintln!("table51: reusing the model in {}", run_dir.display());
                 // Its training report, where the run has one (older runs: none).
@@ -341,6 +393,13 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
         },
         "rows": results,
     });
+    if shard != Shard::ALL {
+        writeln!(
+            human,
+            "shard {shard}: its cells only; the table is written by `--merge` (or the command without --shard)"
+        )?;
+        return Report::new(&table, human);
+    }
     std::fs::create_dir_all(&args.out)?;
     geotask_taskfn::write_atomic(
         &args.out.join("table.json"),

@@ -5,7 +5,7 @@ use std::fmt::Write;
 use std::path::PathBuf;
 
 use geotask_sim::task::TaskName;
-use geotask_system::campaign::{CellSpec, Missing, Shard, campaign};
+use geotask_system::campaign::{CellSpec, Missing, run_campaign};
 use geotask_system::faults::FaultClass;
 use geotask_system::provider::ProviderKind;
 
@@ -47,17 +47,10 @@ pub struct Args {
     /// Folder of the cells' results (resumed when it holds some; shards share it).
     #[arg(long, default_value = "out/faults")]
     out: PathBuf,
-    /// Run only this share of the cells, `I/N`: cell k (in plan order, the oracle cells then
-    /// the learned ones) when k % N == I (a Slurm array: `--shard $SLURM_ARRAY_TASK_ID/N`).
-    #[arg(long)]
-    shard: Option<Shard>,
-    /// Print one command per cell (this command with `--shard K/M`) and run nothing.
-    #[arg(long, conflicts_with_all = ["shard", "merge"])]
-    plan: bool,
-    /// Run nothing: assemble the table from the cells' files that the shards wrote into
-    /// `--out` (an error names the first cell without a result).
-    #[arg(long, conflicts_with = "shard")]
-    merge: bool,
+    /// Cells over machines: `--plan`, `--shard I/N`, `--merge` (plan order: the oracle cells,
+    /// then the learned ones; `--merge` assembles the table from the cells' files).
+    #[command(flatten)]
+    shards: crate::output::ShardArgs,
 }
 
 /// Runs the campaign and tabulates it.
@@ -89,20 +82,11 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
     };
     let learned_trials = args.learned_trials.unwrap_or(args.trials);
     let planned = cells.len() + learned.len();
-    if args.plan {
-        let commands: Vec<String> = (0..planned)
-            .map(|k| {
-                crate::output::shard_command(Shard {
-                    index: k,
-                    count: planned,
-                })
-            })
-            .collect();
-        let human = commands.join("\n");
-        return Report::new(&serde_json::json!({ "commands": commands }), human);
+    if let Some(plan) = args.shards.plan(planned)? {
+        return Ok(plan);
     }
     // The shard's cells, in plan order (the oracle cells, then the learned ones).
-    let shard = args.shard.unwrap_or(Shard::ALL);
+    let shard = args.shards.shard();
     let keep = |offset: usize, list: &[CellSpec]| -> Vec<CellSpec> {
         list.iter()
             .enumerate()
@@ -111,7 +95,7 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
             .collect()
     };
     let (cells, learned) = (keep(0, &cells), keep(cells.len(), &learned));
-    let missing = if args.merge {
+    let missing = if args.shards.merge {
         Missing::Refuse
     } else {
         Missing::Run
@@ -123,7 +107,7 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
             .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
     let threads = args.threads.unwrap_or_else(crate::output::all_cores);
-    let mut report = campaign(
+    let mut report = run_campaign(
         &cells,
         args.trials,
         args.seed,
@@ -136,7 +120,7 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
         },
     )?;
     if !learned.is_empty() {
-        let more = campaign(
+        let more = run_campaign(
             &learned,
             learned_trials,
             args.seed,

@@ -1,5 +1,6 @@
 //! The uniform result of a subcommand: a human summary and the one JSON document for `--json`.
 
+use geotask_system::campaign::Shard;
 use serde::Serialize;
 
 /// What a subcommand hands back to `main` for printing.
@@ -52,9 +53,56 @@ pub fn all_cores() -> usize {
     std::thread::available_parallelism().map_or(1, usize::from)
 }
 
+/// How a table command or the campaign spreads its independent cells over machines
+/// (`#[command(flatten)]` into the command's arguments; docs/UVS.md "The campaign").
+#[derive(clap::Args, Debug, Clone)]
+pub struct ShardArgs {
+    /// Run only this share of the cells, `I/N`: cell k (in plan order) when k % N == I, into
+    /// the shared `--out` (a Slurm array: `--shard $SLURM_ARRAY_TASK_ID/N`).
+    #[arg(long)]
+    pub shard: Option<Shard>,
+    /// Print one command per cell (this command with `--shard K/M`) and run nothing.
+    #[arg(long, conflicts_with_all = ["shard", "merge"])]
+    pub plan: bool,
+    /// Run nothing new: assemble the result from what the shards wrote into `--out` (an
+    /// error names the first cell without one).
+    #[arg(long, conflicts_with = "shard")]
+    pub merge: bool,
+}
+
+impl ShardArgs {
+    /// The share to run (the whole plan without `--shard`).
+    pub fn shard(&self) -> Shard {
+        self.shard.unwrap_or(Shard::ALL)
+    }
+
+    /// With `--plan`, the report listing one command per cell of a plan of `cells`.
+    ///
+    /// # Errors
+    /// Only if the report cannot be formed.
+    pub fn plan(&self, cells: usize) -> anyhow::Result<Option<Report>> {
+        if !self.plan {
+            return Ok(None);
+        }
+        let commands: Vec<String> = (0..cells)
+            .map(|index| {
+                shard_command(Shard {
+                    index,
+                    count: cells,
+                })
+            })
+            .collect();
+        let human = commands.join("\n");
+        Ok(Some(Report::new(
+            &serde_json::json!({ "commands": commands }),
+            human,
+        )?))
+    }
+}
+
 /// The command line of this invocation without `--plan`, as a shell line, with `--shard`
 /// appended (the `--plan` of the table commands and the campaign).
-pub fn shard_command(shard: geotask_system::campaign::Shard) -> String {
+fn shard_command(shard: Shard) -> String {
     let mut args = std::env::args();
     let program = args.next().unwrap_or_default();
     let prog = if std::path::Path::new(&program)

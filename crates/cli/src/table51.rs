@@ -64,18 +64,11 @@ pub struct Args {
     /// Seed of the demos (evaluation videos use seed + 1) and of training.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Train and evaluate only this share of the cells, `I/N`: cell k (rows in order, each
-    /// row's columns in order) when k % N == I, into the shared `--out` (a Slurm array:
-    /// `--shard $SLURM_ARRAY_TASK_ID/N`). A shard writes no `table.json`.
-    #[arg(long)]
-    pub shard: Option<Shard>,
-    /// Print one command per cell (this command with `--shard K/M`) and run nothing.
-    #[arg(long, conflicts_with_all = ["shard", "merge"])]
-    pub plan: bool,
-    /// Train nothing: evaluate the runs the shards trained into `--out` and write the table
-    /// (an error names the first cell without a trained run).
-    #[arg(long, conflicts_with = "shard")]
-    pub merge: bool,
+    /// Cells over machines: `--plan`, `--shard I/N` (cell k: rows in order, each row's
+    /// columns in order; a shard trains its cells' runs into the shared `--out` and writes no
+    /// table), `--merge` (trains nothing: evaluates every run and writes the table).
+    #[command(flatten)]
+    pub shards: crate::output::ShardArgs,
 }
 
 /// One row of Table 5.1: the task, the constraint type, and the thesis's Acc / ConAcc for
@@ -201,20 +194,11 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
         .map(|&e| (e, false))
         .chain(args.oracle.then_some((EncoderKind::Deep, true)))
         .collect();
-    if args.plan {
-        let cells = rows.len() * columns.len();
-        let commands: Vec<String> = (0..cells)
-            .map(|k| {
-                crate::output::shard_command(Shard {
-                    index: k,
-                    count: cells,
-                })
-            })
-            .collect();
-        let human = commands.join("\n");
-        return Report::new(&json!({ "commands": commands }), human);
+    if let Some(plan) = args.shards.plan(rows.len() * columns.len())? {
+        return Ok(plan);
     }
-    let shard = args.shard.unwrap_or(Shard::ALL);
+    let shard = args.shards.shard();
+    let sharded = shard != Shard::ALL;
     let threads = crate::output::all_cores();
     let mut results = Vec::new();
     let mut human = String::new();
@@ -223,11 +207,13 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
         "Table 5.1 on the simulator: one {}-frame human demo per task; Acc / ConAcc on {} human video(s) of {} frames (thesis protocol), robot Acc / ConAcc on as many robot-random ones (transfer)",
         args.demo_frames, args.eval_videos, args.eval_frames
     )?;
-    writeln!(
-        human,
-        "{:<13} {:<6} {:>9} {:>8} {:>10} {:>8}   {:>11} {:>14}",
-        "row", "graph", "Acc", "ConAcc", "robot Acc", "ConAcc", "thesis Acc", "thesis ConAcc"
-    )?;
+    if !sharded {
+        writeln!(
+            human,
+            "{:<13} {:<6} {:>9} {:>8} {:>10} {:>8}   {:>11} {:>14}",
+            "row", "graph", "Acc", "ConAcc", "robot Acc", "ConAcc", "thesis Acc", "thesis ConAcc"
+        )?;
+    }
     for (r, row) in rows.into_iter().enumerate() {
         let mine: Vec<(EncoderKind, bool)> = columns
             .iter()
@@ -238,7 +224,7 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
         if mine.is_empty() {
             continue;
         }
-        if args.merge
+        if args.shards.merge
             && let Some(dir) = mine
                 .iter()
                 .map(|&(e, o)| cell_dir(&args.out, row, e, o))
@@ -286,9 +272,12 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
             }),
             ..demo.clone()
         };
-        ensure_videos(&human_eval)?;
-        if let Some(r) = &robot {
-            ensure_videos(r)?;
+        // A shard only trains (the merge evaluates every run once).
+        if !sharded {
+            ensure_videos(&human_eval)?;
+            if let Some(r) = &robot {
+                ensure_videos(r)?;
+            }
         }
         for &(encoder, oracle) in &mine {
             let graph = if oracle {
@@ -323,6 +312,24 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
                     .with_context(|| format!("training {}", run_dir.display()))?,
                 )
             };
+            if sharded {
+                writeln!(
+                    human,
+                    "{:<13} {:<6} trained -> {}",
+                    row.name,
+                    graph,
+                    run_dir.display()
+                )?;
+                results.push(json!({
+                    "row": row.name,
+                    "encoder": encoder.name(),
+                    "oracle": oracle,
+                    "run": run_dir,
+                    "train_secs": trained.as_ref().map(|t| t.train.wall_secs),
+                    "epochs": trained.as_ref().map(|t| t.train.epochs),
+                }));
+                continue;
+            }
             let evaluate = |dir: &Path| -> anyhow::Result<geotask_eval::EvalReport> {
                 let options = geotask_eval::EvalOptions {
                     device: args.device,
@@ -393,10 +400,10 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
         },
         "rows": results,
     });
-    if shard != Shard::ALL {
+    if sharded {
         writeln!(
             human,
-            "shard {shard}: its cells only; the table is written by `--merge` (or the command without --shard)"
+            "shard {shard}: its cells' runs trained; `--merge` (or the command without --shard) evaluates them and writes the table"
         )?;
         return Report::new(&table, human);
     }

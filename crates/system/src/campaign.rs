@@ -7,7 +7,7 @@
 //! the same config is read back, not re-run) and a finished one re-assembles its table
 //! without running anything. The table is always assembled from the files' contents, so a
 //! resumed campaign's report equals an uninterrupted one's, and so do shards of one plan
-//! ([`Shard`]) that wrote into the same folder, merged by [`campaign`] with
+//! ([`Shard`]) that wrote into the same folder, merged by [`run_campaign`] with
 //! [`Missing::Refuse`].
 
 use std::path::{Path, PathBuf};
@@ -18,7 +18,7 @@ use serde::{Deserialize, Serialize};
 use crate::error::{Error, Result};
 use crate::faults::FaultClass;
 use crate::provider::ProviderKind;
-use crate::servo::{Plan, ServoConfig, ServoReport, TrialResult, median, run_stored};
+use crate::servo::{Plan, ServoConfig, ServoReport, TrialResult, median, run_stored, settings_key};
 
 /// One share of a plan of independent cells: cell `k` (0-based, in plan order) belongs to
 /// shard `k % count`. `I/N` on the command line (a Slurm array's `$SLURM_ARRAY_TASK_ID/N`).
@@ -126,8 +126,9 @@ pub struct CellResult {
     pub cell: CellSpec,
     /// The settings it ran.
     pub config: ServoConfig,
-    /// The settings as serialised when it ran, compared on resume (a float read back from
-    /// JSON may differ from the one written in its last bit, so the parsed config is not).
+    /// [`settings_key`] of the settings when it ran (with the runs' weights), compared on
+    /// resume (a float read back from JSON may differ from the one written in its last bit,
+    /// so the parsed config is not).
     pub config_key: String,
     /// Trials run.
     pub trials: usize,
@@ -160,8 +161,13 @@ pub struct CellResult {
 
 impl CellResult {
     /// The figures of a servo report.
-    pub fn from_report(cell: CellSpec, config: ServoConfig, report: ServoReport) -> Self {
-        let config_key = config_key(&config);
+    /// `config_key` is [`settings_key`] of `config`.
+    pub fn from_report(
+        cell: CellSpec,
+        config: ServoConfig,
+        config_key: String,
+        report: ServoReport,
+    ) -> Self {
         let t = &report.trials;
         let failed = || t.iter().filter(|x| !x.success);
         let successes = t.iter().filter(|x| x.success).count();
@@ -190,11 +196,6 @@ impl CellResult {
             config_key,
         }
     }
-}
-
-/// A config's serialisation, the key a finished cell is recognised by.
-fn config_key(config: &ServoConfig) -> String {
-    serde_json::to_string(config).unwrap_or_default()
 }
 
 /// The whole campaign's figures.
@@ -238,28 +239,16 @@ pub fn cell_path(out: &Path, cell: &CellSpec) -> PathBuf {
 }
 
 /// Runs every cell of `cells` with `trials` trials from `seed`, resuming from `out` (any
-/// cell another process wrote there too: shards of one plan share `out`), each
-/// cell's trials spread over `threads` (the figures do not depend on it).
+/// cell another process wrote there too: shards of one plan share `out`), each cell's trials
+/// spread over `threads` (the figures do not depend on it). A cell without a result is run
+/// under [`Missing::Run`]; under [`Missing::Refuse`] nothing runs and the table is assembled
+/// from the cells' files (the merge of shards that wrote into the same `out`).
 /// `progress(trials_done, trials_total)` after every trial.
-pub fn run_campaign(
-    cells: &[CellSpec],
-    trials: usize,
-    seed: u64,
-    threads: usize,
-    out: &Path,
-    progress: impl FnMut(usize, usize),
-) -> Result<CampaignReport> {
-    campaign(cells, trials, seed, threads, out, Missing::Run, progress)
-}
-
-/// [`run_campaign`], with the choice of what happens to a cell without a result: with
-/// [`Missing::Refuse`] nothing runs and the table is assembled from the cells' files (the
-/// merge of shards that wrote into the same `out`).
 ///
 /// # Errors
-/// As [`run_campaign`], and [`Error::MissingCell`] for the first cell without a result
-/// under [`Missing::Refuse`].
-pub fn campaign(
+/// A cell's settings or trial error, [`Error::Io`] for a cell's file, and
+/// [`Error::MissingCell`] for the first cell without a result under [`Missing::Refuse`].
+pub fn run_campaign(
     cells: &[CellSpec],
     trials: usize,
     seed: u64,
@@ -281,10 +270,11 @@ pub fn campaign(
         let config = cell.config(trials, seed);
         config.validate()?;
         let path = cell_path(out, cell);
+        let key = settings_key(&config)?;
         let earlier = std::fs::read(&path)
             .ok()
             .and_then(|b| serde_json::from_slice::<CellResult>(&b).ok())
-            .filter(|r| r.config_key == config_key(&config));
+            .filter(|r| r.config_key == key);
         let result = match earlier {
             Some(r) => {
                 resumed += 1;
@@ -308,7 +298,7 @@ pub fn campaign(
                     |_| Ok(()),
                     |t| progress(k * trials + t, total),
                 )?;
-                let r = CellResult::from_report(cell.clone(), config, report);
+                let r = CellResult::from_report(cell.clone(), config, key, report);
                 let bytes = serde_json::to_vec_pretty(&r)
                     .map_err(|e| io(&path, std::io::Error::other(e)))?;
                 geotask_atomic::write(&path, &bytes).map_err(|e| io(&path, e))?;
@@ -355,17 +345,18 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let cells = sorting_cells(&[FaultClass::Noise1, FaultClass::StalledCamera]);
         let mut ticks = 0;
-        let first = run_campaign(&cells, 2, 3, 2, dir.path(), |_, _| ticks += 1).unwrap();
+        let first =
+            run_campaign(&cells, 2, 3, 2, dir.path(), Missing::Run, |_, _| ticks += 1).unwrap();
         assert!(ticks >= 4);
         assert_eq!(first.trials, 4);
         assert_eq!(first.resumed_cells, 0);
         assert_eq!(first.speed_violations + first.limit_violations, 0);
         assert_eq!(first.non_finite_commands, 0);
-        let again = run_campaign(&cells, 2, 3, 2, dir.path(), |_, _| {}).unwrap();
+        let again = run_campaign(&cells, 2, 3, 2, dir.path(), Missing::Run, |_, _| {}).unwrap();
         assert_eq!(again.resumed_cells, 2);
         assert_eq!(again.cells, first.cells);
         // Other settings are not mistaken for a finished cell.
-        let more = run_campaign(&cells[..1], 1, 3, 1, dir.path(), |_, _| {}).unwrap();
+        let more = run_campaign(&cells[..1], 1, 3, 1, dir.path(), Missing::Run, |_, _| {}).unwrap();
         assert_eq!(more.resumed_cells, 0);
         assert_eq!(more.trials, 1);
     }
@@ -374,10 +365,10 @@ mod tests {
     fn two_shards_merged_give_the_one_run_table() {
         let cells = sorting_cells(&[FaultClass::None, FaultClass::Noise1, FaultClass::Drop10]);
         let one = tempfile::tempdir().unwrap();
-        let whole = run_campaign(&cells, 1, 5, 1, one.path(), |_, _| {}).unwrap();
+        let whole = run_campaign(&cells, 1, 5, 1, one.path(), Missing::Run, |_, _| {}).unwrap();
         let shared = tempfile::tempdir().unwrap();
         // Before any shard ran, the merge names the first missing cell.
-        let err = campaign(&cells, 1, 5, 1, shared.path(), Missing::Refuse, |_, _| {});
+        let err = run_campaign(&cells, 1, 5, 1, shared.path(), Missing::Refuse, |_, _| {});
         assert!(matches!(err, Err(Error::MissingCell { .. })), "{err:?}");
         for shard in ["0/2", "1/2"] {
             let shard: Shard = shard.parse().unwrap();
@@ -387,9 +378,10 @@ mod tests {
                 .filter(|(k, _)| shard.contains(*k))
                 .map(|(_, c)| c.clone())
                 .collect();
-            run_campaign(&mine, 1, 5, 1, shared.path(), |_, _| {}).unwrap();
+            run_campaign(&mine, 1, 5, 1, shared.path(), Missing::Run, |_, _| {}).unwrap();
         }
-        let merged = campaign(&cells, 1, 5, 1, shared.path(), Missing::Refuse, |_, _| {}).unwrap();
+        let merged =
+            run_campaign(&cells, 1, 5, 1, shared.path(), Missing::Refuse, |_, _| {}).unwrap();
         assert_eq!(merged.cells, whole.cells);
         assert_eq!(merged.resumed_cells, 3);
     }

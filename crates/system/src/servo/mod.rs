@@ -438,7 +438,8 @@ pub fn run_stored(
                     let models = match load() {
                         Ok(m) => m,
                         Err(e) => {
-                            let _ = tx.send((usize::MAX, Err(e)));
+                            // The index is not read for an error.
+                            let _ = tx.send((0, Err(e)));
                             return;
                         }
                     };
@@ -455,13 +456,11 @@ pub fn run_stored(
             }
             drop(tx);
             for (t, r) in rx {
-                let outcome = r.and_then(|r| keep(t, r));
-                match (outcome, slots.get_mut(t)) {
-                    (Ok(r), Some(slot)) => *slot = Some(r),
-                    (Ok(_), None) => {}
-                    (Err(e), _) => {
+                match r.and_then(|r| keep(t, r)) {
+                    Ok(r) => slots[t] = Some(r),
+                    Err(e) => {
                         // The workers stop at their next trial.
-                        next.store(usize::MAX / 2, std::sync::atomic::Ordering::Relaxed);
+                        next.store(pending.len(), std::sync::atomic::Ordering::Relaxed);
                         return Err(e);
                     }
                 }
@@ -483,11 +482,10 @@ pub fn run_stored(
         .filter(|t| t.success)
         .map(|t| t.steps as f64)
         .collect();
-    let median = median(ok.clone());
     Ok((
         ServoReport {
             success_rate: ok.len() as f64 / trials.len() as f64,
-            median_steps_success: median,
+            median_steps_success: median(ok),
             trials,
         },
         reused,
@@ -524,6 +522,6 @@ mod store;
 mod tests;
 mod trial;
 
-pub use store::TrialStore;
+pub use store::{TrialStore, settings_key};
 
 pub use trial::{Judge, LoopSetup, Reference, drive, run_trial};

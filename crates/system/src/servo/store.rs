@@ -2,10 +2,9 @@
 //! (`teach` killed mid-way) continues at the first trial it had not finished and gives the
 //! same report as an uninterrupted run.
 //!
-//! A trial is recognised by its index, its config's serialisation with the trial count left
-//! out (every trial is seeded by `(config.seed, index)` alone, so asking for more trials later
-//! reuses the earlier ones) and the FNV-1a hash of each model's weights file (a run retrained
-//! in place is not taken for the one the trials ran on). Every outcome, freshly run or not, is taken
+//! A trial is recognised by its index and [`settings_key`] of its config with the trial count
+//! left out (every trial is seeded by `(config.seed, index)` alone, so asking for more trials
+//! later reuses the earlier ones). Every outcome, freshly run or not, is taken
 //! as read back from its file, so a resumed run's figures equal an uninterrupted one's to the
 //! last bit (serde_json's default float parsing is not always the shortest round trip, so the
 //! value written is not always the value computed; both runs see the written one).
@@ -16,6 +15,28 @@ use serde::{Deserialize, Serialize};
 
 use super::{ServoConfig, TrialResult};
 use crate::error::{Error, Result};
+
+/// The key finished work of `config` is recognised by (a stored trial, a campaign cell): its
+/// serialisation and the FNV-1a hash of each model's weights file, so a run retrained in
+/// place is not taken for the one the work ran on.
+///
+/// # Errors
+/// [`Error::Io`] if a model's weights cannot be read.
+pub fn settings_key(config: &ServoConfig) -> Result<String> {
+    let mut key = serde_json::to_string(config).map_err(|e| Error::Io {
+        path: PathBuf::new(),
+        source: std::io::Error::other(e),
+    })?;
+    for model in &config.models {
+        let weights = geotask_trainers::run::RunDir::new(model).weights_path();
+        let bytes = std::fs::read(&weights).map_err(|source| Error::Io {
+            path: weights.clone(),
+            source,
+        })?;
+        key.push_str(&format!(" {:016x}", geotask_trainers::cache::fnv1a(&bytes)));
+    }
+    Ok(key)
+}
 
 /// A directory of finished trials of one config.
 #[derive(Debug, Clone)]
@@ -36,7 +57,7 @@ impl TrialStore {
     /// The store in `dir` (created if missing) for `config`'s trials.
     ///
     /// # Errors
-    /// [`Error::Io`] if the directory cannot be created.
+    /// [`Error::Io`] if the directory cannot be created or a model's weights read.
     pub fn open(dir: impl Into<PathBuf>, config: &ServoConfig) -> Result<Self> {
         let dir = dir.into();
         std::fs::create_dir_all(&dir).map_err(|source| Error::Io {
@@ -45,18 +66,7 @@ impl TrialStore {
         })?;
         let mut keyed = config.clone();
         keyed.trials = 0;
-        let mut key = serde_json::to_string(&keyed).map_err(|e| Error::Io {
-            path: dir.clone(),
-            source: std::io::Error::other(e),
-        })?;
-        for model in &config.models {
-            let weights = geotask_trainers::run::RunDir::new(model).weights_path();
-            let bytes = std::fs::read(&weights).map_err(|source| Error::Io {
-                path: weights.clone(),
-                source,
-            })?;
-            key.push_str(&format!(" {:016x}", geotask_trainers::cache::fnv1a(&bytes)));
-        }
+        let key = settings_key(&keyed)?;
         Ok(Self { dir, key })
     }
 

@@ -107,12 +107,7 @@ fn tracked_text(r: &TrackedPairs) -> String {
 
 /// Measures and reports.
 pub fn run(args: Args) -> anyhow::Result<Report> {
-    let settings = crate::train::settings(
-        EncoderKind::Deep,
-        args.features.max_keypoints,
-        args.features.max_segments,
-        args.features.selection,
-    );
+    let settings = crate::train::settings(EncoderKind::Deep, &args.features);
     let admissible =
         AdmissibleParams::new(args.features.max_keypoints, args.features.max_segments)?;
     let options = CandidateOptions {

@@ -52,14 +52,15 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
     let learned = LearnedConstraint::load(&args.model, 0)
         .with_context(|| format!("loading the run {}", args.model.display()))?;
     // Every input read and checked before anything is written.
-    let gray = match &args.frame {
+    let images = match &args.frame {
         Some(frame) => {
             let image = image::open(frame)
                 .with_context(|| format!("reading the frame {}", frame.display()))?;
-            Some(
+            Some((
                 geotask_features::to_gray(&image)
                     .with_context(|| format!("converting {} to grey", frame.display()))?,
-            )
+                image.to_rgb8(),
+            ))
         }
         None => None,
     };
@@ -78,8 +79,8 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
         function.config().layers,
         args.out.display()
     );
-    if let (Some(frame), Some(example), Some(gray)) = (&args.frame, &args.example, &gray) {
-        let detection = learned.detect(gray)?;
+    if let (Some(frame), Some(example), Some((gray, rgb))) = (&args.frame, &args.example, &images) {
+        let detection = learned.detect(gray, Some(rgb))?;
         geotask_taskfn::export::write_example(function, &detection.input, example)
             .with_context(|| format!("writing {}", example.display()))?;
         let ranking = learned.rank(&detection)?;

@@ -6,7 +6,7 @@
 use std::path::{Path, PathBuf};
 
 use crate::output::Report;
-use geotask_features::{LsdParams, OrbParams};
+use geotask_features::{LsdParams, OrbParams, PatchColour};
 use geotask_geometry::ConstraintKind;
 use geotask_taskfn::{DeviceChoice, EncoderKind};
 use geotask_trainers::cache::{FeatureSettings, KeypointSelection};
@@ -150,12 +150,7 @@ impl RunArgs {
     /// `seed`.
     pub fn apply(&self, preset: RunConfig, seed: u64) -> RunConfig {
         let mut run = preset;
-        run.features = settings(
-            run.features.encoder,
-            self.features.max_keypoints,
-            self.features.max_segments,
-            self.features.selection,
-        );
+        run.features = settings(run.features.encoder, &self.features);
         run.model.hidden = self.hidden;
         run.model.layers = self.layers;
         let t = &mut run.training;
@@ -194,22 +189,22 @@ pub struct FeatureArgs {
     /// levels) or `strongest` (ORB's first).
     #[arg(long, value_enum, default_value_t = preset().features.selection)]
     pub selection: KeypointSelection,
+    /// The deep encoder's patches: `grey` or `rgb` (the camera's three channels, thesis
+    /// 7.2.2); detection runs on grey either way.
+    #[arg(long, value_enum, default_value_t = preset().features.patch_colour)]
+    pub patch_colour: PatchColour,
 }
 
 /// The feature settings a run uses (saved in the run's `run.json`).
-pub fn settings(
-    encoder: EncoderKind,
-    max_keypoints: usize,
-    max_segments: usize,
-    selection: KeypointSelection,
-) -> FeatureSettings {
+pub fn settings(encoder: EncoderKind, args: &FeatureArgs) -> FeatureSettings {
     FeatureSettings {
         orb: OrbParams::default(),
         lines: LsdParams::default(),
         encoder,
-        max_keypoints,
-        max_segments,
-        selection,
+        max_keypoints: args.max_keypoints,
+        max_segments: args.max_segments,
+        selection: args.selection,
+        patch_colour: args.patch_colour,
     }
 }
 

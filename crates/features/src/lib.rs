@@ -65,6 +65,6 @@ pub use matching::{Match, MatchParams, match_hamming, match_l2};
 pub use orb::{DESCRIPTOR_BITS, DESCRIPTOR_BYTES, Descriptor, Keypoint, Orb, OrbParams};
 pub use overlay::{draw_overlay, save_png_atomic};
 pub use patch::{
-    FeatureExtractor, FrameFeatures, KeypointRecord, Patch, PatchExtractor, SIFT_DESCRIPTOR_LEN,
-    SegmentRecord, brief_bits_f32, sift_descriptor,
+    FeatureExtractor, FrameFeatures, KeypointRecord, Patch, PatchColour, PatchExtractor,
+    SIFT_DESCRIPTOR_LEN, SegmentRecord, brief_bits_f32, sift_descriptor,
 };

@@ -1,14 +1,16 @@
 //! Patches and the per-frame feature record (thesis 5.4.2; DECISIONS §9): a fixed-size
-//! grey patch around every keypoint and segment endpoint with the point's normalised
-//! coordinates (eq. 7.1), plus the hand-crafted node descriptors of the Table 5.1 baselines
-//! (BRIEF bits as floats for ORB-graph, a SIFT-style 4x4x8 histogram for SIFT-graph).
+//! patch (grey, or the camera's three colour channels as thesis 7.2.2's
+//! `P_i in R^{c x w0 x h0}`) around every keypoint and segment endpoint with the point's
+//! normalised coordinates (eq. 7.1), plus the hand-crafted node descriptors of the Table 5.1
+//! baselines (BRIEF bits as floats for ORB-graph, a SIFT-style 4x4x8 histogram for
+//! SIFT-graph).
 
 use crate::error::{Error, Result};
 use crate::gray::check_size;
 use crate::lsd::{LineDetector, LsdParams, Segment};
 use crate::orb::{DESCRIPTOR_BITS, Descriptor, Keypoint, Orb, OrbParams};
 use geotask_geometry::{ImageSize, Point};
-use image::GrayImage;
+use image::{GrayImage, RgbImage};
 use serde::{Deserialize, Serialize};
 
 /// Patch side at the reference frame size 640x480 (the thesis's 20x20).
@@ -16,13 +18,71 @@ pub const REFERENCE_PATCH_SIDE_PX: usize = 20;
 /// Length of [`sift_descriptor`]'s output: 4x4 cells x 8 orientations.
 pub const SIFT_DESCRIPTOR_LEN: usize = 128;
 
-/// A square grey patch, row-major, intensities in `[0, 1]`.
+/// Which channels a patch samples: the grey image (one channel) or the frame's red, green
+/// and blue (three). Detection (ORB, segments, KLT) always runs on grey; only the patches
+/// the deep encoder sees take the colour (docs/FEATURES.md, "Patches").
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
+pub enum PatchColour {
+    /// One grey channel (the conversion of [`crate::to_gray`]).
+    #[default]
+    Grey,
+    /// Three channels, red, green, blue.
+    Rgb,
+}
+
+impl PatchColour {
+    /// Channels of a patch: 1 or 3.
+    pub fn channels(self) -> usize {
+        match self {
+            Self::Grey => 1,
+            Self::Rgb => 3,
+        }
+    }
+
+    /// True for the default, grey (settings written before colour existed omit the field).
+    pub fn is_grey(&self) -> bool {
+        *self == Self::Grey
+    }
+}
+
+/// A square patch, channel-major (`[channels, side, side]`, PyTorch's layout), intensities
+/// in `[0, 1]`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Patch {
     /// Side length in samples.
     pub side: usize,
-    /// `side * side` intensities in `[0, 1]`, row-major (row = image y).
+    /// Channels: 1 (grey) or 3 (red, green, blue planes in that order).
+    #[serde(default = "one_channel")]
+    pub channels: usize,
+    /// `channels * side * side` intensities in `[0, 1]`: plane by plane, each row-major
+    /// (row = image y).
     pub values: Vec<f32>,
+}
+
+fn one_channel() -> usize {
+    1
+}
+
+impl Patch {
+    /// The grey patch: itself for one channel, the BT.601 luma of the planes for three
+    /// (the weights of [`crate::rgb_to_gray`]).
+    pub fn luma(&self) -> Patch {
+        let n = self.side * self.side;
+        if self.channels != 3 || self.values.len() != 3 * n {
+            return self.clone();
+        }
+        let (r, rest) = self.values.split_at(n);
+        let (g, b) = rest.split_at(n);
+        Patch {
+            side: self.side,
+            channels: 1,
+            values: (0..n)
+                .map(|i| 0.299 * r[i] + 0.587 * g[i] + 0.114 * b[i])
+                .collect(),
+        }
+    }
 }
 
 /// Cuts fixed-size patches out of images by bilinear sampling.
@@ -70,6 +130,37 @@ impl PatchExtractor {
     /// [`Error::NonFinite`] / [`Error::OutsideImage`] for a bad position.
     pub fn extract(&self, img: &GrayImage, u_px: f32, v_px: f32) -> Result<Patch> {
         let (w, h) = img.dimensions();
+        self.check(w, h, u_px, v_px)?;
+        let data = img.as_raw();
+        Ok(Patch {
+            side: self.side_px,
+            channels: 1,
+            values: self.sample(w, h, u_px, v_px, |x, y| data[y * w as usize + x]),
+        })
+    }
+
+    /// The three-channel patch (red, green, blue planes) centred on `(u_px, v_px)`, sampled
+    /// as [`PatchExtractor::extract`] samples grey.
+    ///
+    /// # Errors
+    /// As [`PatchExtractor::extract`].
+    pub fn extract_rgb(&self, img: &RgbImage, u_px: f32, v_px: f32) -> Result<Patch> {
+        let (w, h) = img.dimensions();
+        self.check(w, h, u_px, v_px)?;
+        let data = img.as_raw();
+        let mut values = Vec::with_capacity(3 * self.side_px * self.side_px);
+        for c in 0..3 {
+            values.extend(self.sample(w, h, u_px, v_px, |x, y| data[3 * (y * w as usize + x) + c]));
+        }
+        Ok(Patch {
+            side: self.side_px,
+            channels: 3,
+            values,
+        })
+    }
+
+    /// Size, finiteness and position checks of a patch request.
+    fn check(&self, w: u32, h: u32, u_px: f32, v_px: f32) -> Result<()> {
         check_size(w, h)?;
         if (w as usize) < self.side_px || (h as usize) < self.side_px {
             return Err(Error::ImageTooSmall {
@@ -96,7 +187,18 @@ impl PatchExtractor {
                 height: h,
             });
         }
-        let data = img.as_raw();
+        Ok(())
+    }
+
+    /// One plane of bilinear samples of `pixel(x, y)` (checked request, `w x h` image).
+    fn sample(
+        &self,
+        w: u32,
+        h: u32,
+        u_px: f32,
+        v_px: f32,
+        pixel: impl Fn(usize, usize) -> u8,
+    ) -> Vec<f32> {
         let (wu, hu) = (w as usize, h as usize);
         let half = (self.side_px as f32 - 1.0) / 2.0;
         let mut values = Vec::with_capacity(self.side_px * self.side_px);
@@ -110,16 +212,13 @@ impl PatchExtractor {
                 let x0 = x as usize;
                 let x1 = (x0 + 1).min(wu - 1);
                 let fx = x - x0 as f32;
-                let p = |xx: usize, yy: usize| f32::from(data[yy * wu + xx]);
+                let p = |xx: usize, yy: usize| f32::from(pixel(xx, yy));
                 let top = p(x0, y0) * (1.0 - fx) + p(x1, y0) * fx;
                 let bot = p(x0, y1) * (1.0 - fx) + p(x1, y1) * fx;
                 values.push((top * (1.0 - fy) + bot * fy) / 255.0);
             }
         }
-        Ok(Patch {
-            side: self.side_px,
-            values,
-        })
+        values
     }
 }
 
@@ -136,7 +235,11 @@ pub fn brief_bits_f32(d: &Descriptor) -> Vec<f32> {
 /// interpolation into 4x4 spatial cells x 8 orientation bins, L2-normalised, clamped at
 /// 0.2 and renormalised. The patch is not rotated to a dominant orientation (patches are
 /// axis-aligned). A constant patch gives the zero vector. Length [`SIFT_DESCRIPTOR_LEN`].
+/// A colour patch is described by its luma ([`Patch::luma`]).
 pub fn sift_descriptor(patch: &Patch) -> Vec<f32> {
+    if patch.channels != 1 {
+        return sift_descriptor(&patch.luma());
+    }
     let n = patch.side;
     let mut hist = vec![0f32; SIFT_DESCRIPTOR_LEN];
     if n < 2 || patch.values.len() != n * n {
@@ -273,15 +376,44 @@ impl FeatureExtractor {
     /// Size limits as [`Orb::detect`]; [`Error::ImageTooSmall`] if the frame is smaller
     /// than its patch.
     pub fn extract(&self, img: &GrayImage) -> Result<FrameFeatures> {
+        self.extract_with(img, None)
+    }
+
+    /// [`FeatureExtractor::extract`] with the patches cut from `colour` (three channels)
+    /// when it is given: detection still runs on `img`, which must be `colour`'s grey.
+    ///
+    /// # Errors
+    /// As [`FeatureExtractor::extract`]; [`Error::SizeMismatch`] when the two images' sizes
+    /// differ.
+    pub fn extract_with(
+        &self,
+        img: &GrayImage,
+        colour: Option<&RgbImage>,
+    ) -> Result<FrameFeatures> {
         let (w, h) = img.dimensions();
+        if let Some(c) = colour {
+            if c.dimensions() != (w, h) {
+                return Err(Error::SizeMismatch {
+                    what: "grey frame vs colour frame",
+                    first_width: w,
+                    first_height: h,
+                    second_width: c.width(),
+                    second_height: c.height(),
+                });
+            }
+        }
         let patches = PatchExtractor::for_image_size(w, h)?;
+        let cut = |u: f32, v: f32| match colour {
+            Some(c) => patches.extract_rgb(c, u, v),
+            None => patches.extract(img, u, v),
+        };
         let size = ImageSize::new(w, h)?;
         let (kps, descs) = self.orb.detect_and_describe(img)?;
         let mut keypoints = Vec::with_capacity(kps.len());
         for (k, d) in kps.into_iter().zip(descs) {
             keypoints.push(KeypointRecord {
                 point: size.normalise(f64::from(k.x), f64::from(k.y))?,
-                patch: patches.extract(img, k.x, k.y)?,
+                patch: cut(k.x, k.y)?,
                 keypoint: k,
                 descriptor: d,
             });
@@ -307,7 +439,7 @@ impl FeatureExtractor {
                     size.normalise(f64::from(s.x0), f64::from(s.y0))?,
                     size.normalise(f64::from(s.x1), f64::from(s.y1))?,
                 ],
-                patches: [patches.extract(img, x0, y0)?, patches.extract(img, x1, y1)?],
+                patches: [cut(x0, y0)?, cut(x1, y1)?],
                 descriptors: end_descriptors
                     .get(2 * i)
                     .zip(end_descriptors.get(2 * i + 1))
@@ -396,6 +528,7 @@ mod tests {
     fn sift_is_normalised_and_sees_orientation() {
         let vertical_edge = Patch {
             side: 20,
+            channels: 1,
             values: (0..400)
                 .map(|i| if i % 20 >= 10 { 1.0 } else { 0.0 })
                 .collect(),
@@ -414,9 +547,56 @@ mod tests {
         assert!(bin0 > 0.5 && bin4 == 0.0, "{bin0} {bin4}");
         let flat = Patch {
             side: 20,
+            channels: 1,
             values: vec![0.5; 400],
         };
         assert!(sift_descriptor(&flat).iter().all(|&x| x == 0.0));
+    }
+
+    #[test]
+    fn colour_patches_are_planes_and_their_luma_is_grey() {
+        let rgb = RgbImage::from_fn(40, 30, |x, y| image::Rgb([(5 * x) as u8, y as u8, 200]));
+        let ex = PatchExtractor::with_side(4).unwrap();
+        let p = ex.extract_rgb(&rgb, 20.25, 10.5).unwrap();
+        assert_eq!((p.channels, p.values.len()), (3, 48));
+        // Plane 0 is red (5 x), plane 1 green (y), plane 2 blue (200), each bilinear.
+        assert!((p.values[0] * 255.0 - 5.0 * 18.75).abs() < 1e-3);
+        assert!((p.values[16] * 255.0 - 9.0).abs() < 1e-3);
+        assert!((p.values[32] * 255.0 - 200.0).abs() < 1e-3);
+        let luma = p.luma();
+        assert_eq!((luma.channels, luma.values.len()), (1, 16));
+        let want = 0.299 * p.values[5] + 0.587 * p.values[21] + 0.114 * p.values[37];
+        assert!((luma.values[5] - want).abs() < 1e-6);
+        // SIFT of a colour patch is SIFT of its luma.
+        assert_eq!(sift_descriptor(&p), sift_descriptor(&luma));
+        assert!(ex.extract_rgb(&rgb, 40.0, 1.0).is_err());
+    }
+
+    #[test]
+    fn colour_features_keep_the_grey_detections() {
+        let grey = synthetic::texture(320, 240, 4);
+        let rgb = RgbImage::from_fn(320, 240, |x, y| {
+            let g = grey.get_pixel(x, y).0[0];
+            image::Rgb([g, g, g])
+        });
+        let fx = FeatureExtractor::new(OrbParams::default(), LsdParams::default()).unwrap();
+        let a = fx.extract(&grey).unwrap();
+        let b = fx.extract_with(&grey, Some(&rgb)).unwrap();
+        assert_eq!(a.keypoints.len(), b.keypoints.len());
+        assert_eq!(a.segments.len(), b.segments.len());
+        for (ka, kb) in a.keypoints.iter().zip(&b.keypoints) {
+            assert_eq!(ka.keypoint, kb.keypoint);
+            assert_eq!(kb.patch.channels, 3);
+            // A grey colour frame: every plane is the grey patch.
+            for plane in kb.patch.values.chunks_exact(ka.patch.values.len()) {
+                assert_eq!(plane, &ka.patch.values[..]);
+            }
+        }
+        let small = RgbImage::new(10, 10);
+        assert!(matches!(
+            fx.extract_with(&grey, Some(&small)),
+            Err(Error::SizeMismatch { .. })
+        ));
     }
 
     #[test]

@@ -62,7 +62,9 @@ impl TaskFunction {
         frame: &Bound<'py, PyAny>,
     ) -> PyResult<Bound<'py, PyDict>> {
         let gray = gray_arg(frame, "frame")?;
-        let detection = py.detach(|| self.inner.detect(&gray)).map_err(to_py_err)?;
+        let detection = py
+            .detach(|| self.inner.detect(&gray, None))
+            .map_err(to_py_err)?;
         let features = &detection.features;
         let out = PyDict::new(py);
         let kp: Vec<f32> = features
@@ -108,7 +110,7 @@ impl TaskFunction {
         let inner = &self.inner;
         let (detection, ranking): (_, Ranking) = py
             .detach(|| {
-                let detection = inner.detect(&gray)?;
+                let detection = inner.detect(&gray, None)?;
                 let ranking = inner.rank(&detection)?;
                 Ok::<_, geotask_system::Error>((detection, ranking))
             })

@@ -8,14 +8,14 @@
 
 use std::path::{Path, PathBuf};
 
-use geotask_features::{Descriptor, FeatureExtractor, FrameFeatures, to_gray};
+use geotask_features::{Descriptor, FeatureExtractor, FrameFeatures, PatchColour, to_gray};
 use geotask_geometry::ConstraintKind;
 use geotask_sim::raster::RgbFrame;
 use geotask_sim::task::ConstraintSpec;
 use geotask_taskfn::{DeviceChoice, FrameInput, Ranking, TaskFunction};
 use geotask_trainers::cache::{FeatureSettings, frame_input, select_features};
 use geotask_trainers::run::RunDir;
-use image::GrayImage;
+use image::{GrayImage, RgbImage};
 
 use crate::error::{Error, Result};
 
@@ -100,15 +100,32 @@ impl LearnedConstraint {
     }
 
     /// Detects a frame's candidates exactly as training did (the frame in grey by
-    /// [`frame_gray`]): ORB + segments + patches, the run's keypoint selection and caps.
-    pub fn detect(&self, gray: &GrayImage) -> Result<Detection> {
-        let all = self.extractor.extract(gray)?;
+    /// [`frame_gray`]; the patches from `colour` for a run trained on colour patches):
+    /// ORB + segments + patches, the run's keypoint selection and caps.
+    ///
+    /// # Errors
+    /// [`Error::RunSettings`] when the run needs colour and `colour` is `None`.
+    pub fn detect(&self, gray: &GrayImage, colour: Option<&RgbImage>) -> Result<Detection> {
+        let colour = match self.settings.patch_colour {
+            PatchColour::Grey => None,
+            PatchColour::Rgb => Some(colour.ok_or_else(|| Error::RunSettings {
+                path: self.run.clone(),
+                reason:
+                    "the run was trained on colour patches and was given a grey frame".to_owned(),
+            })?),
+        };
+        let all = self.extractor.extract_with(gray, colour)?;
         let features = select_features(&all, &self.settings);
         let input = frame_input(&features, &self.settings).map_err(|source| Error::Run {
             path: self.run.clone(),
             source,
         })?;
         Ok(Detection { features, input })
+    }
+
+    /// Whether the run's patches are cut from the colour frame.
+    pub fn needs_colour(&self) -> bool {
+        self.settings.patch_colour == PatchColour::Rgb
     }
 
     /// Ranks a detection's instances, best first.
@@ -125,6 +142,15 @@ impl LearnedConstraint {
 /// A camera frame in grey by the conversion training used on the demos' RGB frames.
 pub fn frame_gray(frame: &RgbFrame) -> Result<GrayImage> {
     Ok(to_gray(&image::DynamicImage::ImageRgb8(frame.to_image()))?)
+}
+
+/// The colour image of a camera frame when one of `models` cuts colour patches (`None`
+/// otherwise: grey runs never pay for the copy).
+pub fn frame_colour(frame: &RgbFrame, models: &[LearnedConstraint]) -> Option<RgbImage> {
+    models
+        .iter()
+        .any(LearnedConstraint::needs_colour)
+        .then(|| frame.to_image())
 }
 
 /// The image points of instance `pair` of `kind` in [`crate::provider::truth_points`]
@@ -296,7 +322,7 @@ pub(crate) mod tests {
     fn instance_nodes_and_points_agree() {
         let run = LearnedConstraint::load(&fixture_run(), 0).unwrap();
         let frame = crate::lstt::tests::textured_frame(None);
-        let detection = run.detect(&frame_gray(&frame).unwrap()).unwrap();
+        let detection = run.detect(&frame_gray(&frame).unwrap(), None).unwrap();
         let ranking = run.rank(&detection).unwrap();
         let top = ranking.instances.first().unwrap();
         let candidates = candidate_points(&detection.features);

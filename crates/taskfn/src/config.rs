@@ -40,8 +40,9 @@ impl EncoderKind {
 /// 60-keypoint PP frame ranks in ~9 ms on one core, docs/LEARNING.md); the
 /// thesis's sizes (K = 5, hidden 512) are `.with_layers(5).with_hidden(512)`.
 ///
-/// `input_dim` is the length of one node's input row: `patch_side^2` for [`EncoderKind::Deep`],
-/// the descriptor length (256 BRIEF bits, 128 SIFT-style) for the others.
+/// `input_dim` is the length of one node's input row: `patch_channels x patch_side^2` for
+/// [`EncoderKind::Deep`], the descriptor length (256 BRIEF bits, 128 SIFT-style) for the
+/// others.
 #[derive(Config, Debug, PartialEq)]
 pub struct TaskFnConfig {
     /// The constraint type whose graph prior the encoder runs on.
@@ -62,6 +63,11 @@ pub struct TaskFnConfig {
     /// Side of the square patch (deep encoder), in samples.
     #[config(default = 20)]
     pub patch_side: usize,
+    /// Channels of a patch (deep encoder): 1 grey, 3 colour (thesis 7.2.2's `c`); a row is
+    /// the patch's planes one after the other. A `config.json` written before colour
+    /// existed has none and reads as 1.
+    #[config(default = 1)]
+    pub patch_channels: usize,
     /// Channels of the three stride-2 3x3 convolutions of the deep encoder.
     #[config(default = "[16, 32, 64]")]
     pub cnn_channels: [usize; 3],
@@ -86,7 +92,8 @@ pub struct TaskFnConfig {
 
 impl TaskFnConfig {
     /// Checks every size: hidden and channels in `1..=4096`, layers in `1..=16`, top_p >= 1,
-    /// caps valid for the admissible space, `input_dim == patch_side^2` for the deep encoder.
+    /// caps valid for the admissible space, patch channels in `1..=16` and `input_dim ==
+    /// patch_channels x patch_side^2` for the deep encoder.
     pub fn validate(&self) -> crate::Result<()> {
         let range = |field: &'static str, v: usize, lo: usize, hi: usize| {
             if v < lo || v > hi {
@@ -116,10 +123,12 @@ impl TaskFnConfig {
         geotask_geometry::AdmissibleParams::new(self.max_keypoints, self.max_segments)?;
         if self.encoder == EncoderKind::Deep {
             range("patch_side", self.patch_side, 4, 256)?;
-            if self.input_dim != self.patch_side * self.patch_side {
+            range("patch_channels", self.patch_channels, 1, 16)?;
+            let expected = self.patch_channels * self.patch_side * self.patch_side;
+            if self.input_dim != expected {
                 return Err(Error::LengthMismatch {
-                    what: "input_dim vs patch_side^2 (deep encoder)",
-                    expected: self.patch_side * self.patch_side,
+                    what: "input_dim vs patch_channels x patch_side^2 (deep encoder)",
+                    expected,
                     actual: self.input_dim,
                 });
             }

@@ -161,7 +161,7 @@ pub fn prepare(
             EncoderKind::Deep => {
                 let side = config.patch_side;
                 NodeTensor::Patches(Tensor::<4>::from_data(
-                    TensorData::new(values, [f, 1, side, side]),
+                    TensorData::new(values, [f, config.patch_channels, side, side]),
                     device,
                 ))
             }
@@ -199,7 +199,12 @@ pub fn prepare(
 fn empty_inputs(config: &TaskFnConfig, device: &Device) -> NodeTensor {
     match config.encoder {
         EncoderKind::Deep => NodeTensor::Patches(Tensor::<4>::zeros(
-            [1, 1, config.patch_side, config.patch_side],
+            [
+                1,
+                config.patch_channels,
+                config.patch_side,
+                config.patch_side,
+            ],
             device,
         )),
         _ => NodeTensor::Rows(Tensor::<2>::zeros([1, config.input_dim], device)),
@@ -343,7 +348,8 @@ pub const PATCH_MIN_STD: f32 = 0.02;
 /// Each `dim`-long patch row to zero mean and unit deviation (at most divided by
 /// [`PATCH_MIN_STD`]), as descriptor networks do: the deep encoder then sees contrast, not
 /// brightness, so lighting and a human hand vs a robot gripper change its input less, and
-/// its inputs are O(1) rather than grey levels clustered near their mean.
+/// its inputs are O(1) rather than grey levels clustered near their mean. A colour patch is
+/// standardised over its three planes together, so the planes' differences (its hue) stay.
 fn standardise_patches(values: &mut [f32], dim: usize) {
     for row in values.chunks_exact_mut(dim.max(1)) {
         let n = row.len() as f32;
@@ -507,6 +513,19 @@ mod tests {
             let b = to_vec(deep.forward_conv2d(patches)).unwrap();
             assert_eq!(a.len(), 5 * 16);
             assert!(close(&a, &b), "{device:?}");
+            // Colour: three planes per patch.
+            let config =
+                TaskFnConfig::new(ConstraintKind::PointToPoint, EncoderKind::Deep, 1200, 9)
+                    .with_hidden(16)
+                    .with_patch_channels(3);
+            let model = TaskFnModel::new(&config, 2, &device.device());
+            let values = rows(5, 1200, 8).concat();
+            let patches =
+                Tensor::<4>::from_data(TensorData::new(values, [5, 3, 20, 20]), &device.device());
+            let deep = model.deep_encoder().unwrap();
+            let a = to_vec(deep.forward(patches.clone())).unwrap();
+            let b = to_vec(deep.forward_conv2d(patches)).unwrap();
+            assert!(close(&a, &b), "{device:?} colour");
         }
     }
 
@@ -519,13 +538,15 @@ mod tests {
         let segments: Vec<Segment> = (0..4).map(|_| [point(), point()]).collect();
         for (kind, encoder, dim) in [
             (ConstraintKind::PointToPoint, EncoderKind::Deep, 400),
+            (ConstraintKind::PointToPoint, EncoderKind::Deep, 1200),
             (ConstraintKind::PointToLine, EncoderKind::Sift, 6),
             (ConstraintKind::LineToLine, EncoderKind::Sift, 6),
         ] {
             for device in DeviceChoice::ALL {
                 let config = TaskFnConfig::new(kind, encoder, dim, 9)
                     .with_hidden(16)
-                    .with_layers(3);
+                    .with_layers(3)
+                    .with_patch_channels(if dim == 1200 { 3 } else { 1 });
                 let f = TaskFunction::new(config.clone(), 5, device.device()).unwrap();
                 let frame = FrameInput {
                     feature_settings: 9,

@@ -509,25 +509,42 @@ impl DeepWeights {
         }))
     }
 
-    /// `[F, side, side]` patches (row-major) -> the node codes feature-major, `[h, F]`, into
-    /// `codes_t`; every layer's im2col matrix and output stay in `scratch` (the training
-    /// path's backward reads them).
+    /// `[F, C, side, side]` patches (row-major planes) -> the node codes feature-major,
+    /// `[h, F]`, into `codes_t`; every layer's im2col matrix and output stay in `scratch`
+    /// (the training path's backward reads them).
     pub(crate) fn encode(
         &self,
         patches: &[f32],
         f: usize,
-        side: usize,
+        (channels, side): (usize, usize),
         scratch: &mut EncoderScratch,
         codes_t: &mut Vec<f32>,
     ) -> Result<()> {
         let EncoderScratch {
+            planes,
             cols,
             outs,
             sizes,
             pooled,
         } = scratch;
+        let area = side * side;
+        if patches.len() < f * channels * area {
+            return Err(shape_err("patches", f * channels * area, patches.len()));
+        }
+        // im2col reads channel-major maps `[C, F, P, P]`: one channel needs no copy.
+        let patches = if channels == 1 {
+            patches
+        } else {
+            planes.clear();
+            for c in 0..channels {
+                for node in patches.chunks_exact(channels * area).take(f) {
+                    planes.extend_from_slice(&node[c * area..(c + 1) * area]);
+                }
+            }
+            planes.as_slice()
+        };
         let (mut hi, mut wi) = (side, side);
-        let mut c_in = 1;
+        let mut c_in = channels;
         let leak = crate::model::LEAK as f32;
         for (l, conv) in self.convs.iter().enumerate() {
             let (k_rows, c_out) = conv.kernel.dim();
@@ -541,7 +558,7 @@ impl DeepWeights {
             ensure(&mut outs[l], c_out * m);
             let (before, rest) = outs.split_at_mut(l);
             let x = match l {
-                0 => patches.get(..f * hi * wi),
+                0 => patches.get(..c_in * f * hi * wi),
                 _ => before.get(l - 1).and_then(|x| x.get(..c_in * f * hi * wi)),
             };
             let (Some(x), Some(col), Some(out)) =
@@ -586,6 +603,8 @@ impl DeepWeights {
 /// Ho, Wo]`; the pooled features `[C, F]`.
 #[derive(Debug, Default)]
 pub(crate) struct EncoderScratch {
+    /// A multi-channel input as `[C, F, P, P]` planes (the first im2col's layout).
+    pub(crate) planes: Vec<f32>,
     pub(crate) cols: [Vec<f32>; 3],
     pub(crate) outs: [Vec<f32>; 3],
     pub(crate) sizes: [[usize; 4]; 3],
@@ -701,14 +720,14 @@ impl FusedWeights {
         let f = match (&self.deep, &frame.inputs) {
             (Some(deep), NodeTensor::Patches(patches)) => {
                 let [f, channels, side, side_x] = patches.dims();
-                if channels != 1 || side != side_x {
-                    return Err(shape_err("square one-channel patches", side * side, side_x));
+                if side != side_x {
+                    return Err(shape_err("square patches", side * side, side_x));
                 }
                 let patches = to_vec(patches.clone())?;
                 deep.encode(
                     &patches,
                     f,
-                    side,
+                    (channels, side),
                     &mut scratch.encoder,
                     &mut scratch.codes_t,
                 )?;

@@ -119,25 +119,32 @@ pub struct DeepEncoder {
 }
 
 impl DeepEncoder {
-    fn new(rng: &mut ChaCha8Rng, channels: [usize; 3], hidden: usize, device: &Device) -> Self {
+    fn new(
+        rng: &mut ChaCha8Rng,
+        c_in: usize,
+        channels: [usize; 3],
+        hidden: usize,
+        device: &Device,
+    ) -> Self {
         Self {
-            conv1: conv3x3_s2(rng, 1, channels[0], device),
+            conv1: conv3x3_s2(rng, c_in, channels[0], device),
             conv2: conv3x3_s2(rng, channels[0], channels[1], device),
             conv3: conv3x3_s2(rng, channels[1], channels[2], device),
             proj: linear(rng, channels[2], hidden, true, device),
         }
     }
 
-    /// `[F, 1, P, P]` patches -> `[F, hidden]`.
+    /// `[F, C, P, P]` patches -> `[F, hidden]`.
     ///
     /// The convolutions run as a gather of each output position's 3x3 window (channels-last,
     /// padding read from an appended zero row) and one GEMM with the kernel: the same values
     /// as `Conv2d::forward`, without burn-ndarray's per-element indexed convolution, which
     /// took ~90% of a training step (measured with perf).
     pub fn forward(&self, patches: Tensor<4>) -> Tensor<2> {
-        let [f, _, side_h, side_w] = patches.dims();
+        let [f, c_in, side_h, side_w] = patches.dims();
         let device = patches.device();
-        let mut x = patches.reshape([f, side_h * side_w, 1]);
+        // [F, C, P, P] -> channels-last [F, P * P, C].
+        let mut x = patches.reshape([f, c_in, side_h * side_w]).swap_dims(1, 2);
         let (mut h, mut w) = (side_h, side_w);
         for conv in [&self.conv1, &self.conv2, &self.conv3] {
             let (y, ho, wo) = conv3x3_s2_channels_last(conv, x, h, w, &device);
@@ -154,7 +161,7 @@ impl DeepEncoder {
         ([&self.conv1, &self.conv2, &self.conv3], &self.proj)
     }
 
-    /// The reference path through burn's `Conv2d` (`[F, 1, P, P]` -> `[F, hidden]`).
+    /// The reference path through burn's `Conv2d` (`[F, C, P, P]` -> `[F, hidden]`).
     #[cfg(test)]
     pub(crate) fn forward_conv2d(&self, patches: Tensor<4>) -> Tensor<2> {
         let x = leaky_relu(self.conv1.forward(patches), LEAK);
@@ -335,8 +342,8 @@ impl FrameTensors {
     /// a mirror if `k >= 4`; `k = 0` is the identity). A training-time augmentation: a task
     /// part seen in one orientation in the demo (a peg held upright by a hand) is seen at
     /// another on the robot (tilted in the gripper). Descriptor rows (ORB, SIFT: oriented
-    /// by construction) are returned unchanged. Shapes: patches `[F, 1, P, P]` stay
-    /// `[F, 1, P, P]`.
+    /// by construction) are returned unchanged. Shapes: patches `[F, C, P, P]` stay
+    /// `[F, C, P, P]`.
     pub fn dihedral(&self, k: usize) -> Self {
         let inputs = match &self.inputs {
             NodeTensor::Patches(p) if !k.is_multiple_of(8) => {
@@ -369,7 +376,13 @@ impl TaskFnModel {
         let h = config.hidden;
         let (deep, descriptor) = match config.encoder {
             EncoderKind::Deep => (
-                Some(DeepEncoder::new(&mut rng, config.cnn_channels, h, device)),
+                Some(DeepEncoder::new(
+                    &mut rng,
+                    config.patch_channels,
+                    config.cnn_channels,
+                    h,
+                    device,
+                )),
                 None,
             ),
             EncoderKind::Orb | EncoderKind::Sift => (

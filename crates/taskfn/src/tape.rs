@@ -343,11 +343,17 @@ impl GraphStep {
         match (&self.w.deep, &self.encoder, &frame.inputs) {
             (Some(deep), _, NodeTensor::Patches(patches)) => {
                 let [f, channels, side, side_x] = patches.dims();
-                if channels != 1 || side != side_x {
-                    return Err(shape_err("square one-channel patches", side * side, side_x));
+                if side != side_x {
+                    return Err(shape_err("square patches", side * side, side_x));
                 }
                 tape.patches = to_vec(patches.clone())?;
-                deep.encode(&tape.patches, f, side, &mut tape.encoder, &mut tape.codes_t)?;
+                deep.encode(
+                    &tape.patches,
+                    f,
+                    (channels, side),
+                    &mut tape.encoder,
+                    &mut tape.codes_t,
+                )?;
                 Ok((f, patches.device()))
             }
             (_, EncoderWeights::Descriptor(w, bias), NodeTensor::Rows(rows)) => {
@@ -983,13 +989,22 @@ mod tests {
                 0,
                 4.0,
             ),
+            (
+                ConstraintKind::PointToPoint,
+                EncoderKind::Deep,
+                1200,
+                8,
+                0,
+                4.0,
+            ),
             (ConstraintKind::PointToLine, EncoderKind::Sift, 6, 5, 4, 0.0),
             (ConstraintKind::LineToLine, EncoderKind::Sift, 6, 0, 4, 3.0),
         ] {
             let config = TaskFnConfig::new(kind, encoder, dim, 9)
                 .with_hidden(8)
                 .with_layers(2)
-                .with_logit_bound(bound);
+                .with_logit_bound(bound)
+                .with_patch_channels(if dim == 1200 { 3 } else { 1 });
             let device = DeviceChoice::Flex.autodiff();
             let model = TaskFnModel::new(&config, 5, &device);
             let mut data = ChaCha8Rng::seed_from_u64(22);

@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 
 use geotask_features::correspond::{self, MatchGate};
 use geotask_features::{
-    Descriptor, FrameFeatures, LsdParams, OrbParams, brief_bits_f32, sift_descriptor,
+    Descriptor, FrameFeatures, LsdParams, OrbParams, PatchColour, brief_bits_f32, sift_descriptor,
 };
 use geotask_taskfn::{EncoderKind, FrameInput, NodeRows, write_atomic};
 
@@ -34,6 +34,10 @@ pub struct FeatureSettings {
     /// How the kept keypoints are chosen among ORB's detections.
     #[serde(default)]
     pub selection: KeypointSelection,
+    /// The deep encoder's patches in grey or colour (thesis 7.2.2's `c` channels). Grey is
+    /// left out of the JSON, so settings from before colour keep their hash.
+    #[serde(default, skip_serializing_if = "PatchColour::is_grey")]
+    pub patch_colour: PatchColour,
 }
 
 pub use geotask_features::correspond::{KeypointSelection, SPREAD_GRID, SPREAD_MIN_SEPARATION};
@@ -53,6 +57,12 @@ pub fn select_features(features: &FrameFeatures, settings: &FeatureSettings) -> 
 }
 
 impl FeatureSettings {
+    /// Channels of the deep encoder's patches (1 grey, 3 colour; the descriptor encoders
+    /// describe the luma either way).
+    pub fn patch_channels(&self) -> usize {
+        self.patch_colour.channels()
+    }
+
     /// FNV-1a (64-bit) of the settings' canonical JSON: stable across runs and machines.
     pub fn hash(&self) -> Result<u64> {
         let text = serde_json::to_string(self).map_err(|e| Error::Invalid {
@@ -62,10 +72,10 @@ impl FeatureSettings {
         Ok(fnv1a(text.as_bytes()))
     }
 
-    /// Length of one node row for the encoder (`patch_side^2`, 256 or 128).
+    /// Length of one node row for the encoder (`channels x patch_side^2`, 256 or 128).
     pub fn row_dim(&self, patch_side: usize) -> usize {
         match self.encoder {
-            EncoderKind::Deep => patch_side * patch_side,
+            EncoderKind::Deep => self.patch_channels() * patch_side * patch_side,
             EncoderKind::Orb => geotask_features::DESCRIPTOR_BITS,
             EncoderKind::Sift => geotask_features::SIFT_DESCRIPTOR_LEN,
         }
@@ -420,6 +430,7 @@ mod tests {
             max_keypoints: 60,
             max_segments: 64,
             selection: KeypointSelection::Spread,
+            patch_colour: Default::default(),
         };
         let mut b = a.clone();
         b.orb.max_features = 400;
@@ -428,6 +439,41 @@ mod tests {
         let mut c = a.clone();
         c.selection = KeypointSelection::Strongest;
         assert_ne!(a.hash().unwrap(), c.hash().unwrap());
+        // Grey is left out of the JSON: the settings of runs trained before colour existed
+        // keep their hash (the system crate's fixture run is checked against it).
+        let json = serde_json::to_string(&a).unwrap();
+        assert!(!json.contains("patch_colour"), "{json}");
+        let mut d = a.clone();
+        d.patch_colour = PatchColour::Rgb;
+        assert_ne!(a.hash().unwrap(), d.hash().unwrap());
+        let back: FeatureSettings =
+            serde_json::from_str(&serde_json::to_string(&d).unwrap()).unwrap();
+        assert_eq!(back, d);
+    }
+
+    #[test]
+    fn colour_rows_hold_three_planes_per_node() {
+        let grey = geotask_features::synthetic::texture(320, 240, 5);
+        let rgb = image::RgbImage::from_fn(320, 240, |x, y| {
+            let g = grey.get_pixel(x, y).0[0];
+            image::Rgb([g, 255 - g, g / 2])
+        });
+        let mut settings = FeatureSettings::for_encoder(EncoderKind::Deep);
+        settings.patch_colour = PatchColour::Rgb;
+        let ex =
+            geotask_features::FeatureExtractor::new(OrbParams::default(), LsdParams::default())
+                .unwrap();
+        let f = select_features(&ex.extract_with(&grey, Some(&rgb)).unwrap(), &settings);
+        let input = frame_input(&f, &settings).unwrap();
+        let side = f.patch_side_px;
+        assert_eq!(input.rows.dim, 3 * side * side);
+        assert_eq!(
+            input.rows.values.len(),
+            (f.keypoints.len() + 2 * f.segments.len()) * 3 * side * side
+        );
+        // Grey features under colour settings are refused, not silently read as colour.
+        let f = select_features(&ex.extract(&grey).unwrap(), &settings);
+        assert!(frame_input(&f, &settings).is_err());
     }
 
     #[test]
@@ -446,6 +492,7 @@ mod tests {
             max_keypoints: 60,
             max_segments: 4,
             selection: KeypointSelection::Spread,
+            patch_colour: Default::default(),
         };
         let ex =
             geotask_features::FeatureExtractor::new(OrbParams::default(), LsdParams::default())

@@ -24,7 +24,7 @@
 
 use std::path::{Path, PathBuf};
 
-use geotask_features::{LsdParams, OrbParams};
+use geotask_features::{LsdParams, OrbParams, PatchColour};
 use geotask_geometry::ConstraintKind;
 use geotask_taskfn::{
     CONFIG_FILE, DeviceChoice, EncoderKind, TaskFnConfig, TaskFunction, WEIGHTS_FILE, write_atomic,
@@ -65,6 +65,7 @@ impl FeatureSettings {
             max_keypoints: RUN_MAX_KEYPOINTS,
             max_segments: RUN_MAX_SEGMENTS,
             selection: KeypointSelection::default(),
+            patch_colour: PatchColour::default(),
         }
     }
 }
@@ -120,8 +121,8 @@ impl RunConfig {
 
     /// The run with the model's data-dependent fields filled in: `input_dim` (one node row's
     /// length in the data), the feature settings' hash, the caps of `features` and, for the
-    /// deep encoder, `patch_side = round(sqrt(input_dim))`. Refuses a model whose encoder is
-    /// not the features'.
+    /// deep encoder, the patch channels of `features` and `patch_side =
+    /// round(sqrt(input_dim / channels))`. Refuses a model whose encoder is not the features'.
     pub fn resolved(&self, input_dim: usize) -> Result<Self> {
         if self.model.encoder != self.features.encoder {
             return Err(Error::Invalid {
@@ -139,7 +140,9 @@ impl RunConfig {
         run.model.max_keypoints = self.features.max_keypoints;
         run.model.max_segments = self.features.max_segments;
         if self.model.encoder == EncoderKind::Deep {
-            run.model.patch_side = (input_dim as f64).sqrt().round() as usize;
+            let channels = self.features.patch_channels();
+            run.model.patch_channels = channels;
+            run.model.patch_side = ((input_dim / channels) as f64).sqrt().round() as usize;
         }
         Ok(run)
     }

@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 
 use geotask_dataset::{Video, VideoOptions};
 use geotask_features::correspond::{self, MatchGate};
-use geotask_features::{FeatureExtractor, KltParams, KltPyramid, KltTracker, to_gray};
+use geotask_features::{FeatureExtractor, KltParams, KltPyramid, KltTracker, PatchColour, to_gray};
 use geotask_taskfn::FrameInput;
 
 use crate::cache::{
@@ -198,7 +198,12 @@ pub fn load_video(
             times_nanos.push(frame.time_nanos);
             truth.push(video.ground_truth_at(frame.time_nanos).cloned());
             let gray = to_gray(&frame.image)?;
-            let features = select_features(&extractor.extract(&gray)?, settings);
+            let colour = match settings.patch_colour {
+                PatchColour::Rgb => Some(frame.image.to_rgb8()),
+                PatchColour::Grey => None,
+            };
+            let all = extractor.extract_with(&gray, colour.as_ref())?;
+            let features = select_features(&all, settings);
             let input = frame_input(&features, settings)?;
             let pyramid = klt.pyramid(&gray)?;
             if let (Some((prev_input, prev_features)), Some(prev_pyramid)) =
@@ -279,6 +284,7 @@ mod tests {
             max_keypoints: 20,
             max_segments: 8,
             selection: crate::cache::KeypointSelection::Spread,
+            patch_colour: Default::default(),
         }
     }
 

@@ -62,7 +62,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
 use crate::learned::{
-    Detection, InstancePoint, LearnedModels, candidate_points, frame_gray, instance_points,
+    Detection, InstancePoint, LearnedModels, candidate_points, frame_colour, frame_gray,
+    instance_points,
 };
 use crate::provider::Annotations;
 
@@ -405,6 +406,7 @@ impl LearnedTracker {
             self.finish_probe(models)?;
         }
         let gray = frame_gray(frame)?;
+        let colour = frame_colour(frame, &models.constraints);
         let pyramid = self.klt.pyramid(&gray)?;
         if self.params.enabled {
             self.follow(&pyramid)?;
@@ -424,7 +426,7 @@ impl LearnedTracker {
             for (c, model) in models.constraints.iter().enumerate() {
                 let hash = model.function.config().feature_settings;
                 if !detections.iter().any(|(h, _)| *h == hash) {
-                    detections.push((hash, model.detect(&gray)?));
+                    detections.push((hash, model.detect(&gray, colour.as_ref())?));
                 }
                 let detection = detections
                     .iter()

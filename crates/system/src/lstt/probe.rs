@@ -8,7 +8,8 @@ use geotask_sim::raster::RgbFrame;
 use super::{Followed, LearnedTracker, dist, orderings};
 use crate::error::Result;
 use crate::learned::{
-    Detection, InstancePoint, LearnedModels, candidate_points, frame_gray, instance_nodes,
+    Detection, InstancePoint, LearnedModels, candidate_points, frame_colour, frame_gray,
+    instance_nodes,
 };
 use crate::provider::Annotations;
 
@@ -93,6 +94,7 @@ impl LearnedTracker {
     /// the first frame's candidates are detected, then every one is followed by KLT.
     pub fn probe(&mut self, models: &LearnedModels, frame: &RgbFrame) -> Result<Annotations> {
         let gray = frame_gray(frame)?;
+        let colour = frame_colour(frame, &models.constraints);
         let pyramid = self.klt.pyramid(&gray)?;
         let mut annotations = Annotations::default();
         match &self.previous {
@@ -133,7 +135,7 @@ impl LearnedTracker {
                     if self.probe.iter().any(|p| p.hash == hash) {
                         continue;
                     }
-                    let detection = model.detect(&gray)?;
+                    let detection = model.detect(&gray, colour.as_ref())?;
                     let now = candidate_points(&detection.features);
                     self.probe.push(ProbeDetection {
                         hash,

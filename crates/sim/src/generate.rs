@@ -329,6 +329,44 @@ mod tests {
     }
 
     #[test]
+    fn human_random_files_are_the_same_bytes_with_truth_on_every_frame() {
+        let base = std::env::temp_dir().join(format!("geotask-sim-hr-{}", std::process::id()));
+        let req = |dir: &Path| GenRequest {
+            task: TaskName::Hammering,
+            kind: VideoKind::HumanRandom,
+            videos: 1,
+            frames: 3,
+            ..request(dir, 7)
+        };
+        let (a, b) = (base.join("a"), base.join("b"));
+        let written = generate(&req(&a), None, &|| {}).unwrap();
+        generate(&req(&b), None, &|| {}).unwrap();
+        assert!(!written[0].ends_in_success);
+        let name = req(&a).file_name(0);
+        assert_eq!(name, "hammering-A-human-random-000.mcap");
+        assert_eq!(
+            std::fs::read(a.join(&name)).unwrap(),
+            std::fs::read(b.join(&name)).unwrap()
+        );
+        let video =
+            geotask_dataset::Video::open(a.join(&name), &geotask_dataset::VideoOptions::default())
+                .unwrap();
+        assert_eq!(video.metadata().unwrap()["kind"], "human-random");
+        let mut frames = 0;
+        for frame in video.frames().unwrap() {
+            let frame = frame.unwrap();
+            let truth: crate::truth::FrameTruth =
+                serde_json::from_value(video.ground_truth_at(frame.time_nanos).unwrap().clone())
+                    .unwrap();
+            assert_eq!(truth.frame_index as usize, frame.index);
+            assert!(!truth.success);
+            frames += 1;
+        }
+        assert_eq!(frames, 3);
+        std::fs::remove_dir_all(&base).unwrap();
+    }
+
+    #[test]
     fn png_frames_equal_raw_ones_and_jpeg_ones_are_close() {
         let base = std::env::temp_dir().join(format!("geotask-sim-fmt-{}", std::process::id()));
         let frames = |format: ImageFormat| {

@@ -1,5 +1,7 @@
 //! Demonstration and robot videos: the kinds `human` (a hand moves the tool from a random
 //! start to the goal, an imperfect expert with tremor, hesitations and small reversals),
+//! `human-random` (the same hand moves the tool about at random without doing the task:
+//! [`human_random`]),
 //! `robot-random` (the Gen3 holds the tool with a random grasp offset and moves at random),
 //! `kinesthetic` (the Gen3 driven to the goal along IK waypoints, with joint states), and the
 //! closed-loop API ([`RobotScene`]): render the scene for a given arm configuration.
@@ -15,6 +17,8 @@ use crate::task::{Motion, TaskName, TaskScene};
 use crate::truth::FrameTruth;
 use crate::world::{FrameState, Holder, Variation, World, WorldConfig};
 
+pub mod human_random;
+
 /// Who performs the task in a video.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -23,6 +27,10 @@ pub enum VideoKind {
     /// A person's hand (demonstrations).
     #[cfg_attr(feature = "clap", value(name = "human"))]
     Human,
+    /// A person's hand moving the tool at random without doing the task (the thesis's
+    /// evaluation videos of Table 5.1, 5.5.1).
+    #[cfg_attr(feature = "clap", value(name = "human-random"))]
+    HumanRandom,
     /// The Gen3 moving at random with the tool (evaluation videos, 5.5 / 6.5).
     #[cfg_attr(feature = "clap", value(name = "robot-random"))]
     RobotRandom,
@@ -33,12 +41,18 @@ pub enum VideoKind {
 
 impl VideoKind {
     /// All kinds.
-    pub const ALL: [VideoKind; 3] = [Self::Human, Self::RobotRandom, Self::Kinesthetic];
+    pub const ALL: [VideoKind; 4] = [
+        Self::Human,
+        Self::HumanRandom,
+        Self::RobotRandom,
+        Self::Kinesthetic,
+    ];
 
     /// The command-line name.
     pub fn as_str(self) -> &'static str {
         match self {
             Self::Human => "human",
+            Self::HumanRandom => "human-random",
             Self::RobotRandom => "robot-random",
             Self::Kinesthetic => "kinesthetic",
         }
@@ -93,7 +107,9 @@ pub struct Video {
     /// The world.
     pub world: World,
     states: Vec<FrameState>,
-    /// The task progress of each frame in `[-0.1, 1]` (human videos; 0 for robot-random).
+    /// The task progress of each frame in `[-0.1, 1]`: the share of the planned path to the
+    /// goal (human and kinesthetic videos); 0 for robot-random and human-random, which do not
+    /// perform the task (how far the tool is from its goal is in each frame's ground truth).
     pub progress: Vec<f64>,
 }
 
@@ -173,6 +189,10 @@ impl Video {
             VideoKind::Human => {
                 let (poses, progress) = human_path(&world, n, dt, variation, &mut rng);
                 (poses, vec![Holder::Hand; n], progress)
+            }
+            VideoKind::HumanRandom => {
+                let poses = human_random::human_random_path(&world, n, dt, variation, &mut rng);
+                (poses, vec![Holder::Hand; n], vec![0.0; n])
             }
             VideoKind::RobotRandom | VideoKind::Kinesthetic => {
                 if matches!(world.task.motion, Motion::Hinge { .. }) {

@@ -204,14 +204,23 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
     let mut human = String::new();
     writeln!(
         human,
-        "Table 5.1 on the simulator: one {}-frame human demo per task; Acc / ConAcc on {} human video(s) of {} frames (thesis protocol), robot Acc / ConAcc on as many robot-random ones (transfer)",
+        "Table 5.1 on the simulator: one {}-frame human demo per task; Acc / ConAcc on {} human-random video(s) of {} frames (the thesis's protocol, 5.5.1: a person moving the tool at random), on as many human demos, and on as many robot-random ones (transfer)",
         args.demo_frames, args.eval_videos, args.eval_frames
     )?;
     if !sharded {
         writeln!(
             human,
-            "{:<13} {:<6} {:>9} {:>8} {:>10} {:>8}   {:>11} {:>14}",
-            "row", "graph", "Acc", "ConAcc", "robot Acc", "ConAcc", "thesis Acc", "thesis ConAcc"
+            "{:<13} {:<6} {:>10} {:>8} {:>9} {:>8} {:>10} {:>8}   {:>11} {:>14}",
+            "row",
+            "graph",
+            "random Acc",
+            "ConAcc",
+            "demo Acc",
+            "ConAcc",
+            "robot Acc",
+            "ConAcc",
+            "thesis Acc",
+            "thesis ConAcc"
         )?;
     }
     for (r, row) in rows.into_iter().enumerate() {
@@ -272,8 +281,15 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
             }),
             ..demo.clone()
         };
+        // The thesis's protocol (5.5.1): a person moving the tool at random, not doing the task.
+        let random_eval = GenRequest {
+            kind: VideoKind::HumanRandom,
+            out_dir: task_dir.join("eval-human-random"),
+            ..human_eval.clone()
+        };
         // A shard only trains (the merge evaluates every run once).
         if !sharded {
+            ensure_videos(&random_eval)?;
             ensure_videos(&human_eval)?;
             if let Some(r) = &robot {
                 ensure_videos(r)?;
@@ -340,6 +356,7 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
                     || format!("evaluating {} on {}", run_dir.display(), dir.display()),
                 )
             };
+            let on_random = evaluate(&random_eval.out_dir)?;
             let on_human = evaluate(&human_eval.out_dir)?;
             let on_robot = robot.as_ref().map(|r| evaluate(&r.out_dir)).transpose()?;
             let (acc, con_acc) = (on_human.acc, on_human.con_acc);
@@ -359,9 +376,11 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
             };
             writeln!(
                 human,
-                "{:<13} {:<6} {:>9} {:>8} {:>10} {:>8}   {:>11} {:>14}",
+                "{:<13} {:<6} {:>10} {:>8} {:>9} {:>8} {:>10} {:>8}   {:>11} {:>14}",
                 row.name,
                 graph,
+                pct(on_random.acc),
+                num(on_random.con_acc),
                 pct(acc),
                 num(con_acc),
                 pct(robot_acc),
@@ -379,11 +398,14 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
                 "con_acc": con_acc,
                 "robot_acc": robot_acc,
                 "robot_con_acc": robot_con,
+                "random_acc": on_random.acc,
+                "random_con_acc": on_random.con_acc,
                 "thesis_acc": (!oracle).then_some(t_acc),
                 "thesis_con_acc": (!oracle).then_some(t_con),
                 "train_secs": trained.as_ref().map(|t| t.train.wall_secs),
                 "epochs": trained.as_ref().map(|t| t.train.epochs),
                 "eval_human": on_human,
+                "eval_human_random": on_random,
                 "eval_robot": on_robot,
             }));
         }
@@ -396,7 +418,7 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
             "hidden": args.run.hidden, "layers": args.run.layers, "lr": args.run.lr, "beta": args.run.beta,
             "device": args.device.name(), "seed": args.seed,
             "gcr_alpha": args.run.gcr_alpha, "correspondence": args.run.correspondence, "augment": args.run.augment, "tilt": args.run.tilt, "oracle": args.oracle, "patience": args.run.patience,
-            "goal_weight": args.run.goal_weight, "score": args.run.score, "selection": args.run.features.selection, "patch_colour": args.run.features.patch_colour,
+            "goal_weight": args.run.goal_weight, "score": args.run.score, "selection": args.run.features.selection, "patch_colour": args.run.features.patch_colour, "patch_norm": args.run.patch_norm,
         },
         "rows": results,
     });

@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use crate::output::Report;
 use geotask_features::{LsdParams, OrbParams, PatchColour};
 use geotask_geometry::ConstraintKind;
-use geotask_taskfn::{DeviceChoice, EncoderKind};
+use geotask_taskfn::{DeviceChoice, EncoderKind, PatchNorm};
 use geotask_trainers::cache::{FeatureSettings, KeypointSelection};
 use geotask_trainers::data::Correspondence;
 use geotask_trainers::run::{RunConfig, RunDir, RunReport, TrainOptions, train_run};
@@ -83,6 +83,10 @@ pub struct RunArgs {
     /// Message-passing layers K.
     #[arg(long, default_value_t = preset().model.layers)]
     pub layers: usize,
+    /// How the deep encoder's patches are normalised: `standardise` (zero mean, unit
+    /// deviation per patch) or `absolute` (brightness, contrast and colour kept).
+    #[arg(long, value_enum, default_value_t = preset().model.norm())]
+    pub patch_norm: PatchNorm,
     /// Adam learning rate.
     #[arg(long, default_value_t = preset().training.learning_rate)]
     pub lr: f64,
@@ -153,6 +157,7 @@ impl RunArgs {
         run.features = settings(run.features.encoder, &self.features);
         run.model.hidden = self.hidden;
         run.model.layers = self.layers;
+        run.model.patch_norm = (self.patch_norm != PatchNorm::default()).then_some(self.patch_norm);
         let t = &mut run.training;
         t.epochs = self.epochs;
         t.patience = self.patience;

@@ -36,6 +36,22 @@ impl EncoderKind {
     }
 }
 
+/// How the deep encoder's patches are normalised before the first convolution.
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize,
+)]
+#[serde(rename_all = "lowercase")]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
+pub enum PatchNorm {
+    /// Each patch to zero mean and unit deviation (descriptor networks' practice): the
+    /// encoder sees contrast, not brightness (docs/LEARNING.md, "Defaults").
+    #[default]
+    Standardise,
+    /// Intensities shifted to zero at mid-grey and scaled by 4 (`4 (v - 0.5)`): a patch's
+    /// brightness, contrast and colour reach the encoder (issue 18's lead "Colour").
+    Absolute,
+}
+
 /// Sizes of the task function. Defaults are a CPU-sized network (hidden 32, K = 3: a
 /// 60-keypoint PP frame ranks in ~9 ms on one core, docs/LEARNING.md); the
 /// thesis's sizes (K = 5, hidden 512) are `.with_layers(5).with_hidden(512)`.
@@ -63,11 +79,13 @@ pub struct TaskFnConfig {
     /// Side of the square patch (deep encoder), in samples.
     #[config(default = 20)]
     pub patch_side: usize,
-    /// Channels of a patch (deep encoder): 1 grey, 3 colour (thesis 7.2.2's `c`); a row is
-    /// the patch's planes one after the other. A `config.json` written before colour
-    /// existed has none and reads as 1.
-    #[config(default = 1)]
-    pub patch_channels: usize,
+    /// Channels of a patch (deep encoder; [`TaskFnConfig::channels`]): `None` or 1 grey, 3
+    /// colour (thesis 7.2.2's `c`); a row is the patch's planes one after the other.
+    /// Optional so a `config.json` written before colour existed still reads (as grey).
+    pub patch_channels: Option<usize>,
+    /// How patches are normalised (deep encoder; [`TaskFnConfig::norm`]); `None` is
+    /// [`PatchNorm::Standardise`], what every earlier model was trained with.
+    pub patch_norm: Option<PatchNorm>,
     /// Channels of the three stride-2 3x3 convolutions of the deep encoder.
     #[config(default = "[16, 32, 64]")]
     pub cnn_channels: [usize; 3],
@@ -91,6 +109,16 @@ pub struct TaskFnConfig {
 }
 
 impl TaskFnConfig {
+    /// Channels of a patch: [`TaskFnConfig::patch_channels`], 1 when unset.
+    pub fn channels(&self) -> usize {
+        self.patch_channels.unwrap_or(1)
+    }
+
+    /// The patch normalisation: [`TaskFnConfig::patch_norm`], standardised when unset.
+    pub fn norm(&self) -> PatchNorm {
+        self.patch_norm.unwrap_or_default()
+    }
+
     /// Checks every size: hidden and channels in `1..=4096`, layers in `1..=16`, top_p >= 1,
     /// caps valid for the admissible space, patch channels in `1..=16` and `input_dim ==
     /// patch_channels x patch_side^2` for the deep encoder.
@@ -123,8 +151,8 @@ impl TaskFnConfig {
         geotask_geometry::AdmissibleParams::new(self.max_keypoints, self.max_segments)?;
         if self.encoder == EncoderKind::Deep {
             range("patch_side", self.patch_side, 4, 256)?;
-            range("patch_channels", self.patch_channels, 1, 16)?;
-            let expected = self.patch_channels * self.patch_side * self.patch_side;
+            range("patch_channels", self.channels(), 1, 16)?;
+            let expected = self.channels() * self.patch_side * self.patch_side;
             if self.input_dim != expected {
                 return Err(Error::LengthMismatch {
                     what: "input_dim vs patch_channels x patch_side^2 (deep encoder)",

@@ -8,7 +8,7 @@ use burn::store::ModuleRecord;
 use burn::tensor::{Device, Int, Tensor, TensorData};
 use geotask_geometry::{AdmissibleSpace, ConstraintKind, Point, Segment, prior};
 
-use crate::config::{EncoderKind, TaskFnConfig};
+use crate::config::{EncoderKind, PatchNorm, TaskFnConfig};
 use crate::device::DeviceChoice;
 use crate::error::{Error, Result};
 use crate::fused::{FusedWeights, ScratchCell};
@@ -132,7 +132,10 @@ pub fn prepare(
     values.extend_from_slice(&frame.rows.values[seg0..seg0 + 2 * s_in * dim]);
     let f = m_in + 2 * s_in;
     if config.encoder == EncoderKind::Deep {
-        standardise_patches(&mut values, dim);
+        match config.norm() {
+            PatchNorm::Standardise => standardise_patches(&mut values, dim),
+            PatchNorm::Absolute => values.iter_mut().for_each(|v| *v = 4.0 * (*v - 0.5)),
+        }
     }
     let row_of = |node: geotask_geometry::Node| -> i64 {
         match node {
@@ -161,7 +164,7 @@ pub fn prepare(
             EncoderKind::Deep => {
                 let side = config.patch_side;
                 NodeTensor::Patches(Tensor::<4>::from_data(
-                    TensorData::new(values, [f, config.patch_channels, side, side]),
+                    TensorData::new(values, [f, config.channels(), side, side]),
                     device,
                 ))
             }
@@ -199,12 +202,7 @@ pub fn prepare(
 fn empty_inputs(config: &TaskFnConfig, device: &Device) -> NodeTensor {
     match config.encoder {
         EncoderKind::Deep => NodeTensor::Patches(Tensor::<4>::zeros(
-            [
-                1,
-                config.patch_channels,
-                config.patch_side,
-                config.patch_side,
-            ],
+            [1, config.channels(), config.patch_side, config.patch_side],
             device,
         )),
         _ => NodeTensor::Rows(Tensor::<2>::zeros([1, config.input_dim], device)),
@@ -517,7 +515,7 @@ mod tests {
             let config =
                 TaskFnConfig::new(ConstraintKind::PointToPoint, EncoderKind::Deep, 1200, 9)
                     .with_hidden(16)
-                    .with_patch_channels(3);
+                    .with_patch_channels(Some(3));
             let model = TaskFnModel::new(&config, 2, &device.device());
             let values = rows(5, 1200, 8).concat();
             let patches =
@@ -546,7 +544,7 @@ mod tests {
                 let config = TaskFnConfig::new(kind, encoder, dim, 9)
                     .with_hidden(16)
                     .with_layers(3)
-                    .with_patch_channels(if dim == 1200 { 3 } else { 1 });
+                    .with_patch_channels(Some(if dim == 1200 { 3 } else { 1 }));
                 let f = TaskFunction::new(config.clone(), 5, device.device()).unwrap();
                 let frame = FrameInput {
                     feature_settings: 9,

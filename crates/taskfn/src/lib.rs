@@ -48,7 +48,7 @@ mod fused;
 pub mod model;
 mod tape;
 
-pub use config::{EncoderKind, TaskFnConfig};
+pub use config::{EncoderKind, PatchNorm, TaskFnConfig};
 pub use device::DeviceChoice;
 pub use error::{Error, Result};
 pub use function::{

@@ -378,7 +378,7 @@ impl TaskFnModel {
             EncoderKind::Deep => (
                 Some(DeepEncoder::new(
                     &mut rng,
-                    config.patch_channels,
+                    config.channels(),
                     config.cnn_channels,
                     h,
                     device,

@@ -1004,7 +1004,7 @@ mod tests {
                 .with_hidden(8)
                 .with_layers(2)
                 .with_logit_bound(bound)
-                .with_patch_channels(if dim == 1200 { 3 } else { 1 });
+                .with_patch_channels(Some(if dim == 1200 { 3 } else { 1 }));
             let device = DeviceChoice::Flex.autodiff();
             let model = TaskFnModel::new(&config, 5, &device);
             let mut data = ChaCha8Rng::seed_from_u64(22);

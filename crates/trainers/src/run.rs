@@ -141,7 +141,7 @@ impl RunConfig {
         run.model.max_segments = self.features.max_segments;
         if self.model.encoder == EncoderKind::Deep {
             let channels = self.features.patch_channels();
-            run.model.patch_channels = channels;
+            run.model.patch_channels = (channels != 1).then_some(channels);
             run.model.patch_side = ((input_dim / channels) as f64).sqrt().round() as usize;
         }
         Ok(run)

@@ -370,11 +370,14 @@ fn human_path(
             let start_r =
                 UnitQuaternion::from_scaled_axis(axis * rng.random_range(0.3..0.7)) * goal.rotation;
             let pre = g + Vector3::new(0.0, 0.0, approach_m);
+            // The curve ends at the approach waypoint, arriving from above, where the
+            // vertical approach takes over (it used to end at the goal, so the tool reached
+            // the goal at 85% progress and jumped back up to the waypoint in one frame).
             let mut ctrl = [
                 start_t,
                 start_t + (pre - start_t) * 0.5 + Vector3::new(0.0, 0.0, 0.04),
+                pre + Vector3::new(0.0, 0.0, 0.03),
                 pre,
-                g,
             ];
             if variation == Some(Variation::OutOfView) {
                 // Swing far to the side (outside the frustum) mid-way.
@@ -698,6 +701,16 @@ mod tests {
             );
             let rises = errs.windows(2).filter(|w| w[1] > w[0] + 1e-5).count();
             assert!(rises > 3, "{task}: error never rises ({rises})");
+            // A hand moves continuously: no frame-to-frame jump of the tool (the approach
+            // once started 6 cm above a goal the curve had already reached).
+            let step = (1..v.len())
+                .map(|i| {
+                    let (a, b) = (v.state(i - 1).unwrap(), v.state(i).unwrap());
+                    (b.world_from_tool.translation.vector - a.world_from_tool.translation.vector)
+                        .norm()
+                })
+                .fold(0.0, f64::max);
+            assert!(step < 0.02, "{task}: the tool jumps {step} m in one frame");
             let first = v.state(0).unwrap().world_from_tool;
             let last = v.state(v.len() - 1).unwrap().world_from_tool;
             assert!(

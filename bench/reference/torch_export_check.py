@@ -27,7 +27,7 @@ class TaskFn(nn.Module):
         if s.deep:
             c = cfg["cnn_channels"]
             s.encoder = nn.Module()
-            s.encoder.conv1 = nn.Conv2d(1, c[0], 3, 2, 1)
+            s.encoder.conv1 = nn.Conv2d(cfg.get("patch_channels") or 1, c[0], 3, 2, 1)
             s.encoder.conv2 = nn.Conv2d(c[0], c[1], 3, 2, 1)
             s.encoder.conv3 = nn.Conv2d(c[1], c[2], 3, 2, 1)
             s.encoder.proj = nn.Linear(c[2], h)

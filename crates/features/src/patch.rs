@@ -391,16 +391,16 @@ impl FeatureExtractor {
         colour: Option<&RgbImage>,
     ) -> Result<FrameFeatures> {
         let (w, h) = img.dimensions();
-        if let Some(c) = colour {
-            if c.dimensions() != (w, h) {
-                return Err(Error::SizeMismatch {
-                    what: "grey frame vs colour frame",
-                    first_width: w,
-                    first_height: h,
-                    second_width: c.width(),
-                    second_height: c.height(),
-                });
-            }
+        if let Some(c) = colour
+            && c.dimensions() != (w, h)
+        {
+            return Err(Error::SizeMismatch {
+                what: "grey frame vs colour frame",
+                first_width: w,
+                first_height: h,
+                second_width: c.width(),
+                second_height: c.height(),
+            });
         }
         let patches = PatchExtractor::for_image_size(w, h)?;
         let cut = |u: f32, v: f32| match colour {

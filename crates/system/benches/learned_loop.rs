@@ -50,7 +50,7 @@ fn bench(c: &mut Criterion) {
     c.bench_function("learned_detect_rank_640", |b| {
         b.iter(|| {
             let gray = frame_gray(black_box(&frames[0])).unwrap();
-            let d = model.detect(&gray).unwrap();
+            let d = model.detect(&gray, None).unwrap();
             black_box(model.rank(&d).unwrap())
         })
     });

@@ -18,6 +18,12 @@ use crate::json;
 /// `(H, W, 4)` RGBA (alpha ignored) by the Rec. 601 conversion training used on the demos'
 /// frames (`geotask_features::rgb_to_gray`).
 pub fn gray_arg(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<GrayImage> {
+    Ok(image_arg(obj, what)?.0)
+}
+
+/// An image argument in grey (as [`gray_arg`]) and, for an RGB or RGBA array, in colour
+/// too (what a run trained on colour patches cuts its patches from).
+pub fn image_arg(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<(GrayImage, Option<RgbImage>)> {
     let raw = array::read(obj, "uint8", false)?;
     let (h, w, c) = match raw.shape.as_slice() {
         [h, w] => (*h, *w, 1),
@@ -31,22 +37,23 @@ pub fn gray_arg(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<GrayImage> {
     let (width, height) = (dim(w, what)?, dim(h, what)?);
     check_size(width, height).map_err(to_py_err)?;
     let size_error = || PyValueError::new_err(format!("{what}: {w}x{h} does not fit its data"));
-    match c {
-        1 => GrayImage::from_raw(width, height, raw.bytes).ok_or_else(size_error),
-        3 => RgbImage::from_raw(width, height, raw.bytes)
-            .map(|rgb| rgb_to_gray(&rgb))
-            .ok_or_else(size_error),
-        _ => {
-            let rgb: Vec<u8> = raw
-                .bytes
+    let rgb = match c {
+        1 => {
+            let gray = GrayImage::from_raw(width, height, raw.bytes).ok_or_else(size_error)?;
+            return Ok((gray, None));
+        }
+        3 => RgbImage::from_raw(width, height, raw.bytes),
+        _ => RgbImage::from_raw(
+            width,
+            height,
+            raw.bytes
                 .chunks_exact(4)
                 .flat_map(|p| [p[0], p[1], p[2]])
-                .collect();
-            RgbImage::from_raw(width, height, rgb)
-                .map(|rgb| rgb_to_gray(&rgb))
-                .ok_or_else(size_error)
-        }
+                .collect(),
+        ),
     }
+    .ok_or_else(size_error)?;
+    Ok((rgb_to_gray(&rgb), Some(rgb)))
 }
 
 fn dim(n: usize, what: &str) -> PyResult<u32> {

@@ -12,7 +12,7 @@ use pyo3::types::{PyDict, PyList};
 
 use crate::array::f32_array;
 use crate::error::to_py_err;
-use crate::features::gray_arg;
+use crate::features::image_arg;
 use crate::json;
 
 /// A trained run (a directory with `run.json`, `config.json`, `model.bpk`, as
@@ -53,7 +53,8 @@ impl TaskFunction {
         json::record(py, &self.inner.settings)
     }
 
-    /// The frame's candidates as the run detects them (grey by the training conversion,
+    /// The frame's candidates as the run detects them (grey by the training conversion; the
+    /// patches of a colour run from an (H, W, 3) frame, which it then needs),
     /// ORB + segments, the run's selection and caps), in the order the instances' `pair`
     /// indexes them: a dict with `keypoints` (M, 2) and `segments` (S, 4) float32 pixels.
     fn candidates<'py>(
@@ -61,9 +62,9 @@ impl TaskFunction {
         py: Python<'py>,
         frame: &Bound<'py, PyAny>,
     ) -> PyResult<Bound<'py, PyDict>> {
-        let gray = gray_arg(frame, "frame")?;
+        let (gray, rgb) = image_arg(frame, "frame")?;
         let detection = py
-            .detach(|| self.inner.detect(&gray, None))
+            .detach(|| self.inner.detect(&gray, rgb.as_ref()))
             .map_err(to_py_err)?;
         let features = &detection.features;
         let out = PyDict::new(py);
@@ -106,11 +107,11 @@ impl TaskFunction {
         frame: &Bound<'py, PyAny>,
         limit: Option<usize>,
     ) -> PyResult<Bound<'py, PyList>> {
-        let gray = gray_arg(frame, "frame")?;
+        let (gray, rgb) = image_arg(frame, "frame")?;
         let inner = &self.inner;
         let (detection, ranking): (_, Ranking) = py
             .detach(|| {
-                let detection = inner.detect(&gray, None)?;
+                let detection = inner.detect(&gray, rgb.as_ref())?;
                 let ranking = inner.rank(&detection)?;
                 Ok::<_, geotask_system::Error>((detection, ranking))
             })

@@ -53,9 +53,9 @@ impl TaskFunction {
         json::record(py, &self.inner.settings)
     }
 
-    /// The frame's candidates as the run detects them (grey by the training conversion; the
-    /// patches of a colour run from an (H, W, 3) frame, which it then needs),
-    /// ORB + segments, the run's selection and caps), in the order the instances' `pair`
+    /// The frame's candidates as the run detects them (grey by the training conversion, the
+    /// patches in colour for a colour run, which then needs an (H, W, 3) frame, ORB +
+    /// segments, the run's selection and caps), in the order the instances' `pair`
     /// indexes them: a dict with `keypoints` (M, 2) and `segments` (S, 4) float32 pixels.
     fn candidates<'py>(
         &self,

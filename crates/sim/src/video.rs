@@ -166,6 +166,20 @@ impl Tremor {
     }
 }
 
+/// A unit axis drawn from three uniform coordinates in `[-1, 1)` (`z` for a near-zero draw).
+fn random_axis(rng: &mut ChaCha8Rng) -> Vector3<f64> {
+    let axis = Vector3::new(
+        rng.random_range(-1.0..1.0),
+        rng.random_range(-1.0..1.0),
+        rng.random_range(-1.0..1.0),
+    );
+    if axis.norm() < 1e-3 {
+        Vector3::z()
+    } else {
+        axis.normalize()
+    }
+}
+
 fn cubic_bezier(p: [Vector3<f64>; 4], s: f64) -> Vector3<f64> {
     let u = 1.0 - s;
     p[0] * (u * u * u) + p[1] * (3.0 * u * u * s) + p[2] * (3.0 * u * s * s) + p[3] * (s * s * s)
@@ -357,16 +371,7 @@ fn human_path(
                 rng.random_range(-0.04..0.10),
                 rng.random_range(0.10..0.18),
             );
-            let axis = Vector3::new(
-                rng.random_range(-1.0..1.0),
-                rng.random_range(-1.0..1.0),
-                rng.random_range(-1.0..1.0),
-            );
-            let axis = if axis.norm() < 1e-3 {
-                Vector3::z()
-            } else {
-                axis.normalize()
-            };
+            let axis = random_axis(rng);
             let start_r =
                 UnitQuaternion::from_scaled_axis(axis * rng.random_range(0.3..0.7)) * goal.rotation;
             let pre = g + Vector3::new(0.0, 0.0, approach_m);

@@ -139,16 +139,7 @@ pub(super) fn human_random_path(
         Motion::Free { .. } => {
             let far: [Wave; 3] = std::array::from_fn(|_| Wave::new(rng, 0.15..0.4, 0.4..0.9));
             let turn: [Wave; 3] = std::array::from_fn(|_| Wave::new(rng, 0.15..0.4, 0.4..0.9));
-            let axis = Vector3::new(
-                rng.random_range(-1.0..1.0),
-                rng.random_range(-1.0..1.0),
-                rng.random_range(-1.0..1.0),
-            );
-            let axis = if axis.norm() < 1e-3 {
-                Vector3::z()
-            } else {
-                axis.normalize()
-            };
+            let axis = super::random_axis(rng);
             let tilt = axis * rng.random_range(0.1..0.35);
             let side = if rng.random_bool(0.5) { 1.0 } else { -1.0 };
             let detour_m = rng.random_range(0.6..0.9);

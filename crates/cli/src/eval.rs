@@ -3,8 +3,13 @@
 //! `reachable` is the share of frames in which at least one admissible instance is correct:
 //! the Acc a perfect selector would reach on these features (a diagnostic beside Table 5.1).
 //!
-//! The evaluation is `geotask_eval::evaluate_run`'s; this command only parses the options
-//! and formats its report.
+//! `--hand-tracking` evaluates no model: it runs Table 5.1's hand-tracking baseline
+//! (`geotask_eval::hand_track_videos`: N ground-truth pairs chosen on frame 0 and followed by
+//! KLT) on the videos, for `--constraint`, with frame 0's candidates extracted under the
+//! feature options.
+//!
+//! The evaluation is `geotask_eval::evaluate_run`'s (or `hand_track_videos`'s); this command
+//! only parses the options and formats its report.
 
 use std::path::PathBuf;
 
@@ -15,9 +20,13 @@ use geotask_taskfn::DeviceChoice;
 /// Arguments of `eval`.
 #[derive(clap::Args)]
 pub struct Args {
-    /// Run directory written by `train`.
-    #[arg(long)]
-    pub model: PathBuf,
+    /// Run directory written by `train` (not with `--hand-tracking`).
+    #[arg(
+        long,
+        required_unless_present = "hand_tracking",
+        conflicts_with = "hand_tracking"
+    )]
+    pub model: Option<PathBuf>,
     /// Videos: directories (every `.mcap` inside) or files.
     #[arg(long, num_args = 1.., required = true)]
     pub data: Vec<PathBuf>,
@@ -37,10 +46,74 @@ pub struct Args {
     /// Replace overlay frames that already exist in `--overlay`.
     #[arg(long)]
     pub force: bool,
+    /// Run the hand-tracking baseline of Table 5.1 instead of a model: the ground truth's
+    /// correct instances on frame 0 (at most `--pairs`), followed through the video by KLT.
+    #[arg(long, conflicts_with_all = ["overlay"])]
+    pub hand_tracking: bool,
+    /// With `--hand-tracking`: the constraint type (pp, pl or ll).
+    #[arg(long, default_value = "pp", requires = "hand_tracking")]
+    pub constraint: geotask_geometry::ConstraintKind,
+    /// With `--hand-tracking`: N, the most pairs chosen on frame 0.
+    #[arg(long, default_value_t = geotask_eval::DEFAULT_PAIRS, requires = "hand_tracking")]
+    pub pairs: usize,
+    /// With `--hand-tracking`: which candidates frame 0 offers (a model's come from its run).
+    #[command(flatten)]
+    pub features: crate::train::FeatureArgs,
+}
+
+/// The `--hand-tracking` baseline and its report.
+fn hand_tracking(args: &Args) -> anyhow::Result<Report> {
+    let settings = crate::train::settings(geotask_taskfn::EncoderKind::Deep, &args.features);
+    let options = geotask_eval::HandTrackingOptions {
+        pairs: args.pairs,
+        ..geotask_eval::HandTrackingOptions::new(args.constraint)
+    };
+    let report =
+        geotask_eval::hand_track_videos(&args.data, &settings, args.cache.as_deref(), &options)?;
+    let pct = |v: Option<f64>| v.map_or("n/a".to_owned(), |a| format!("{:.1}%", 100.0 * a));
+    let mut human = String::new();
+    for v in &report.videos {
+        human.push_str(&format!(
+            "{}: {} frames, {} of {} correct instances on frame 0 tracked; Acc {} (a tracked pair correct), {}\n",
+            v.file,
+            v.frames,
+            v.pairs.len(),
+            v.correct_at_start,
+            pct(Some(v.acc)),
+            if v.success {
+                "succeeds (ConAcc 1)"
+            } else {
+                "fails (no pair correct throughout; ConAcc undefined)"
+            },
+        ));
+        for p in &v.pairs {
+            human.push_str(&format!(
+                "    pair {:?}: correct in {} frames, tracked in {}\n",
+                p.pair, p.correct_frames, p.tracked_frames
+            ));
+        }
+    }
+    human.push_str(&format!(
+        "hand tracking ({}, N = {}): mean Acc {}, succeeds on {} of the videos, ConAcc {}\n",
+        report.constraint,
+        report.pairs,
+        pct(report.acc),
+        pct(report.success),
+        report
+            .con_acc
+            .map_or("n/a".to_owned(), |c| format!("{c:.2}"))
+    ));
+    Report::new(&serde_json::to_value(&report)?, human)
 }
 
 /// Evaluates and reports.
 pub fn run(args: Args) -> anyhow::Result<Report> {
+    if args.hand_tracking {
+        return hand_tracking(&args);
+    }
+    let Some(model) = args.model.as_deref() else {
+        anyhow::bail!("--model is needed (or --hand-tracking)");
+    };
     if let Some(dir) = args.overlay.as_ref().filter(|_| !args.force) {
         // A folder that already holds files is an earlier evaluation's overlay.
         let used = std::fs::read_dir(dir).is_ok_and(|mut d| d.next().is_some());
@@ -58,7 +131,7 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
             every: usize::try_from(args.overlay_every).unwrap_or(usize::MAX),
         }),
     };
-    let report = geotask_eval::evaluate_run(&args.model, &args.data, &options)?;
+    let report = geotask_eval::evaluate_run(model, &args.data, &options)?;
     for o in report.videos.iter().filter_map(|v| v.overlay.as_ref()) {
         eprintln!("overlay: {} frames in {}", o.frames, o.dir.display());
     }

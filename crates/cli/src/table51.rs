@@ -9,6 +9,12 @@
 //! cell's run is [`RunConfig::table51`] with the command line's
 //! settings, whose defaults are the library's). Every
 //! stage is skipped when its output already exists, so an interrupted run continues.
+//!
+//! Each row also gets the thesis's hand-tracking baseline (5.5, "Baselines (1)";
+//! `geotask_eval::hand_track_videos`: N ground-truth pairs chosen on frame 0, followed by
+//! KLT), printed as the graph `hand` and written as `"hand_tracking": {row: {"random",
+//! "human", "robot"}}` beside `"rows"`. It trains nothing, so `--merge` computes it and
+//! `--shard` does not.
 
 use std::fmt::Write;
 use std::path::{Path, PathBuf};
@@ -201,6 +207,7 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
     let sharded = shard != Shard::ALL;
     let threads = crate::output::all_cores();
     let mut results = Vec::new();
+    let mut hand_tracking = serde_json::Map::new();
     let mut human = String::new();
     writeln!(
         human,
@@ -409,8 +416,49 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
                 "eval_robot": on_robot,
             }));
         }
+        // The hand-tracking baseline: no training, so evaluated wherever the table is.
+        if !sharded {
+            let features = args
+                .run
+                .apply(
+                    RunConfig::table51(row.constraint, EncoderKind::Deep),
+                    args.seed,
+                )
+                .features;
+            let options = geotask_eval::HandTrackingOptions::new(row.constraint);
+            let track = |dir: &Path| -> anyhow::Result<geotask_eval::HandTrackingReport> {
+                geotask_eval::hand_track_videos(&[dir.to_path_buf()], &features, None, &options)
+                    .with_context(|| format!("hand tracking on {}", dir.display()))
+            };
+            let on_random = track(&random_eval.out_dir)?;
+            let on_human = track(&human_eval.out_dir)?;
+            let on_robot = robot.as_ref().map(|r| track(&r.out_dir)).transpose()?;
+            writeln!(
+                human,
+                "{:<13} {:<6} {:>10} {:>8} {:>9} {:>8} {:>10} {:>8}   {:>11} {:>14}",
+                row.name,
+                "hand",
+                pct(on_random.acc),
+                num(on_random.con_acc),
+                pct(on_human.acc),
+                num(on_human.con_acc),
+                pct(on_robot.as_ref().and_then(|e| e.acc)),
+                num(on_robot.as_ref().and_then(|e| e.con_acc)),
+                "-",
+                "-"
+            )?;
+            hand_tracking.insert(
+                row.name.to_owned(),
+                json!({
+                    "pairs": options.pairs,
+                    "random": on_random,
+                    "human": on_human,
+                    "robot": on_robot,
+                }),
+            );
+        }
     }
-    let table = json!({
+    let mut table = json!({
         "settings": {
             "demo_frames": args.demo_frames, "eval_videos": args.eval_videos,
             "eval_frames": args.eval_frames, "epochs": args.run.epochs,
@@ -422,6 +470,9 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
         },
         "rows": results,
     });
+    if !sharded && let Some(t) = table.as_object_mut() {
+        t.insert("hand_tracking".to_owned(), hand_tracking.into());
+    }
     if sharded {
         writeln!(
             human,
@@ -429,6 +480,11 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
         )?;
         return Report::new(&table, human);
     }
+    writeln!(
+        human,
+        "hand: the hand-tracking baseline (thesis 5.5): up to {} correct pairs picked on frame 0 by the ground truth, followed by KLT; Acc = share of frames with a tracked pair still correct, ConAcc 1 if one stays correct throughout every video (else n/a)",
+        geotask_eval::DEFAULT_PAIRS
+    )?;
     std::fs::create_dir_all(&args.out)?;
     geotask_taskfn::write_atomic(
         &args.out.join("table.json"),

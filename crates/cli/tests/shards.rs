@@ -40,7 +40,8 @@ fn table51(out: &Path, extra: &[&str]) -> std::process::Output {
     geotask(&args)
 }
 
-/// The table's rows without what differs between two folders or two runs of the clock.
+/// The table's rows (and its hand-tracking baseline) without what differs between two
+/// folders or two runs of the clock.
 fn rows(out: &std::process::Output, dir: &Path) -> serde_json::Value {
     assert!(out.status.success(), "{out:?}");
     let text = String::from_utf8(out.stdout.clone())
@@ -51,7 +52,7 @@ fn rows(out: &std::process::Output, dir: &Path) -> serde_json::Value {
     for r in rows.iter_mut() {
         r.as_object_mut().unwrap().remove("train_secs");
     }
-    table["rows"].take()
+    serde_json::json!([table["rows"].take(), table["hand_tracking"].take()])
 }
 
 #[test]
@@ -59,6 +60,12 @@ fn two_table51_shards_merged_give_the_one_run_table() {
     let tmp = tempfile::tempdir().unwrap();
     let (one, shared) = (tmp.path().join("one"), tmp.path().join("shared"));
     let whole = rows(&table51(&one, &[]), &one);
+    // The hand-tracking baseline is in the table, for the row, on its three video sets.
+    let hand = &whole[1]["sorting"];
+    assert_eq!(hand["pairs"], geotask_eval::DEFAULT_PAIRS);
+    for set in ["random", "human", "robot"] {
+        assert_eq!(hand[set]["videos"].as_array().unwrap().len(), 1, "{set}");
+    }
     // Before the shards, the merge names a cell without a run and trains nothing.
     let early = table51(&shared, &["--merge"]);
     assert!(!early.status.success());
@@ -73,6 +80,11 @@ fn two_table51_shards_merged_give_the_one_run_table() {
     for shard in ["0/2", "1/2"] {
         let out = table51(&shared, &["--shard", shard]);
         assert!(out.status.success(), "{out:?}");
+        let json: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        assert!(
+            json.get("hand_tracking").is_none(),
+            "a shard tracks nothing"
+        );
         assert!(
             !shared.join("table.json").exists(),
             "a shard writes no table"

@@ -8,6 +8,8 @@
 //! - [`metrics`]: Acc and ConAcc of a task function on a video.
 //! - [`run`]: a trained run evaluated on videos ([`evaluate_run`] -> [`EvalReport`]).
 //! - [`tracks`], [`goal`]: diagnostics of tracked pairs and of the to-goal ranking.
+//! - [`hand_tracking`]: the hand-tracking baseline of Table 5.1 (N ground-truth pairs chosen
+//!   on frame 0, followed by KLT).
 //! - [`candidates`]: what a video's candidates offer before training ([`measure_candidates`]).
 //! - [`overlay`]: the top instances drawn on the frames (Fig. 5.12).
 //!
@@ -27,6 +29,7 @@ mod error;
 #[cfg(test)]
 mod fixture;
 pub mod goal;
+pub mod hand_tracking;
 pub mod judge;
 pub mod metrics;
 pub mod overlay;
@@ -37,6 +40,10 @@ pub mod tracks;
 pub use candidates::{CandidateOptions, CandidatesVideo, TrackOptions, measure_candidates};
 pub use error::{Error, Result};
 pub use goal::{GoalRanking, goal_ranking};
+pub use hand_tracking::{
+    DEFAULT_PAIRS, HandTrackingOptions, HandTrackingReport, HandTrackingVideo, hand_track,
+    hand_track_videos,
+};
 pub use judge::{coincident_pp, judge, truths_of};
 pub use metrics::{Judge, KEPT_PER_FRAME, VideoEval, evaluate_video, lag2_autocorrelation};
 pub use run::{EvalOptions, EvalReport, OverlayOptions, VideoReport, evaluate_run};

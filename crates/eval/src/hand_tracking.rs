@@ -296,23 +296,16 @@ pub fn hand_track(
             tracker.update(&image)?.to_vec()
         };
         // The tracked positions as a frame of features of their own (the judge reads only
-        // the points and segments).
-        let at = |i: usize| {
-            tracks
-                .get(i)
-                .and_then(|tr| size.normalise(f64::from(tr.x), f64::from(tr.y)).ok())
-        };
-        let points: Option<Vec<Point>> = (0..n_points).map(at).collect();
-        let segs: Option<Vec<[Point; 2]>> = (0..segments.len())
-            .map(|s| {
-                at(n_points + 2 * s)
-                    .zip(at(n_points + 2 * s + 1))
-                    .map(|(a, b)| [a, b])
-            })
-            .collect();
-        let (Some(points), Some(segs)) = (points, segs) else {
-            return Err(missing("a tracked position left the image's coordinates"));
-        };
+        // the points and segments): the keypoints, then the segments' endpoint pairs.
+        let positions = tracks
+            .iter()
+            .map(|tr| size.normalise(f64::from(tr.x), f64::from(tr.y)))
+            .collect::<std::result::Result<Vec<Point>, _>>()?;
+        let (points, ends) = positions.split_at(n_points.min(positions.len()));
+        let (points, segs) = (
+            points.to_vec(),
+            ends.chunks_exact(2).map(|c| [c[0], c[1]]).collect(),
+        );
         let tracked_frame = FrameInput {
             feature_settings: first.feature_settings,
             points,

@@ -136,9 +136,43 @@ pub(crate) fn has_mcap(dir: &Path) -> bool {
     })
 }
 
-/// Generates `request`'s videos unless its folder already holds some (reused, and said so).
+/// The simulator's video paths' version in a folder's stamp: 2 since the human demos' approach
+/// lost its 6 cm jump (docs/SIM.md, "Video kinds"), so folders of older videos are not reused.
+const VIDEOS_STAMP_VERSION: u32 = 2;
+
+/// The stamp file [`ensure_videos`] writes beside the videos it generated.
+const VIDEOS_STAMP: &str = ".request.json";
+
+/// What decides a folder's videos: the request without its folder and thread count.
+fn videos_stamp(request: &GenRequest) -> anyhow::Result<serde_json::Value> {
+    let mut value = serde_json::to_value(request)?;
+    if let Some(map) = value.as_object_mut() {
+        map.remove("out_dir");
+        map.remove("threads");
+        map.insert("paths_version".to_owned(), json!(VIDEOS_STAMP_VERSION));
+    }
+    Ok(value)
+}
+
+/// Generates `request`'s videos unless its folder already holds them (reused, and said so).
+/// A folder whose stamp is another request's, or that has videos and no stamp (made by an
+/// older version), is refused rather than silently evaluated as if it were this request's.
 pub(crate) fn ensure_videos(request: &GenRequest) -> anyhow::Result<()> {
+    let stamp = videos_stamp(request)?;
+    let stamp_path = request.out_dir.join(VIDEOS_STAMP);
     if has_mcap(&request.out_dir) {
+        let found: Option<serde_json::Value> = std::fs::read(&stamp_path)
+            .ok()
+            .and_then(|bytes| serde_json::from_slice(&bytes).ok());
+        anyhow::ensure!(
+            found.as_ref() == Some(&stamp),
+            "{} holds videos of another request or of an older simulator (its {} is {}; this \
+             run needs {}): remove the folder or choose another --out",
+            request.out_dir.display(),
+            VIDEOS_STAMP,
+            found.map_or_else(|| "missing".to_owned(), |v| v.to_string()),
+            stamp
+        );
         eprintln!("reusing the videos in {}", request.out_dir.display());
         return Ok(());
     }
@@ -153,6 +187,8 @@ pub(crate) fn ensure_videos(request: &GenRequest) -> anyhow::Result<()> {
     generate(request, None, &|| bar.inc(1))
         .with_context(|| format!("generating {}", request.out_dir.display()))?;
     bar.finish_and_clear();
+    geotask_taskfn::write_atomic(&stamp_path, &serde_json::to_vec_pretty(&stamp)?)
+        .with_context(|| format!("writing {}", stamp_path.display()))?;
     Ok(())
 }
 
@@ -309,17 +345,27 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
                 encoder.name().to_owned()
             };
             let run_dir = cell_dir(&args.out, row, encoder, oracle);
+            let mut config = args
+                .run
+                .apply(RunConfig::table51(row.constraint, encoder), args.seed);
+            if oracle {
+                config.training.score = geotask_trainers::vgsil::ScoreForm::Oracle;
+            }
             let trained = if RunDir::new(&run_dir).has_model() {
+                // A finished run is reused only if it is this cell's run: same settings.
+                let saved = RunDir::new(&run_dir)
+                    .load_config()
+                    .with_context(|| format!("reading {}", run_dir.display()))?;
+                anyhow::ensure!(
+                    config.resolved(saved.model.input_dim)? == saved,
+                    "{} holds a run trained with other settings than this table's (compare its \
+                     run.json): remove it or choose another --out",
+                    run_dir.display()
+                );
                 eprintln!("table51: reusing the model in {}", run_dir.display());
                 // Its training report, where the run has one (older runs: none).
                 RunDir::new(&run_dir).load_report().ok()
             } else {
-                let mut config = args
-                    .run
-                    .apply(RunConfig::table51(row.constraint, encoder), args.seed);
-                if oracle {
-                    config.training.score = geotask_trainers::vgsil::ScoreForm::Oracle;
-                }
                 Some(
                     crate::train::train(
                         &config,
@@ -492,4 +538,51 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
     )?;
     writeln!(human, "table: {}", args.out.join("table.json").display())?;
     Report::new(&table, human)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn request(dir: &Path) -> GenRequest {
+        GenRequest {
+            task: TaskName::Sorting,
+            variant: ObjectVariant::A,
+            kind: VideoKind::HumanRandom,
+            videos: 1,
+            frames: 2,
+            variation: None,
+            clutter: 0,
+            seed: 4,
+            out_dir: dir.to_path_buf(),
+            threads: 1,
+            image_format: ImageFormat::default(),
+        }
+    }
+
+    #[test]
+    fn a_folder_of_other_or_unstamped_videos_is_refused_not_reused() {
+        let dir = tempfile::tempdir().unwrap();
+        let videos = dir.path().join("v");
+        ensure_videos(&request(&videos)).unwrap();
+        // The same request reuses them; the thread count does not matter.
+        ensure_videos(&GenRequest {
+            threads: 2,
+            ..request(&videos)
+        })
+        .unwrap();
+        // Another seed or kind in the same folder is refused, naming the folder.
+        let err = ensure_videos(&GenRequest {
+            seed: 5,
+            ..request(&videos)
+        })
+        .unwrap_err();
+        assert!(
+            err.to_string().contains(&videos.display().to_string()),
+            "{err}"
+        );
+        // Videos without a stamp (an older version's) are refused too.
+        std::fs::remove_file(videos.join(VIDEOS_STAMP)).unwrap();
+        assert!(ensure_videos(&request(&videos)).is_err());
+    }
 }

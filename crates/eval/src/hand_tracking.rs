@@ -32,11 +32,12 @@ use geotask_geometry::{AdmissibleParams, AdmissibleSpace, ConstraintKind, ImageS
 use geotask_sim::truth::{FrameTruth, Tolerances};
 use geotask_taskfn::{FrameInput, NodeRows};
 use geotask_trainers::cache::FeatureSettings;
-use geotask_trainers::video::{load_video, video_sources};
+use geotask_trainers::video::video_sources;
 use image::GrayImage;
 
 use crate::error::{Error, Result};
-use crate::judge::{coincident_pp, judge, truths_of};
+use crate::judge::{coincident_pp, judge};
+use crate::run::JudgedVideo;
 
 /// The default number of tracked pairs N (the thesis leaves N to the person; five gives
 /// each task's part corners or edges a few redundant trackers).
@@ -364,13 +365,12 @@ pub fn hand_track_videos(
 ) -> Result<HandTrackingReport> {
     let mut videos = Vec::new();
     for (path, cache_dir) in video_sources(data, cache)? {
-        let v = load_video(&path, settings, &cache_dir).map_err(|source| Error::Video {
-            path: path.clone(),
-            source,
-        })?;
-        let size = ImageSize::new(v.size.0, v.size.1)?;
-        let tol = Tolerances::for_width(v.size.0)?;
-        let truths = truths_of(&v);
+        let JudgedVideo {
+            video: v,
+            size,
+            tol,
+            truths,
+        } = JudgedVideo::load(&path, settings, &cache_dir)?;
         let Some(first) = v.demo.frames.first() else {
             return Err(Error::MissingTruth {
                 path,

@@ -155,13 +155,12 @@ pub fn evaluate_run(
     // selections.
     let params = &run.training;
     for (path, cache_dir) in video_sources(data, options.cache.as_deref())? {
-        let v = load_video(&path, &settings, &cache_dir).map_err(|source| Error::Video {
-            path: path.clone(),
-            source,
-        })?;
-        let size = ImageSize::new(v.size.0, v.size.1)?;
-        let tol = Tolerances::for_width(v.size.0)?;
-        let truths = truths_of(&v);
+        let JudgedVideo {
+            video: v,
+            size,
+            tol,
+            truths,
+        } = JudgedVideo::load(&path, &settings, &cache_dir)?;
         let has_truth = truths.iter().all(Option::is_some) && !truths.is_empty();
         let frames = &v.demo.frames;
         let judge_fn = |t: usize, inst: &RankedInstance| {
@@ -283,4 +282,33 @@ pub fn evaluate_run(
         videos,
         notes,
     })
+}
+
+/// A video loaded with what judging its frames needs: its image size, the sim crate's
+/// tolerances for that width and each frame's parsed ground truth.
+pub(crate) struct JudgedVideo {
+    /// The loaded video (features from the cache or extracted).
+    pub(crate) video: geotask_trainers::video::LoadedVideo,
+    /// Its frame size.
+    pub(crate) size: ImageSize,
+    /// The correctness tolerances for its width.
+    pub(crate) tol: Tolerances,
+    /// Each frame's ground truth ([`truths_of`]).
+    pub(crate) truths: Vec<Option<geotask_sim::truth::FrameTruth>>,
+}
+
+impl JudgedVideo {
+    /// Loads `path` with `settings` (features cached in `cache_dir`).
+    pub(crate) fn load(path: &Path, settings: &FeatureSettings, cache_dir: &Path) -> Result<Self> {
+        let video = load_video(path, settings, cache_dir).map_err(|source| Error::Video {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Ok(Self {
+            size: ImageSize::new(video.size.0, video.size.1)?,
+            tol: Tolerances::for_width(video.size.0)?,
+            truths: truths_of(&video),
+            video,
+        })
+    }
 }

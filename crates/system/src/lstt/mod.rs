@@ -406,7 +406,6 @@ impl LearnedTracker {
             self.finish_probe(models)?;
         }
         let gray = frame_gray(frame)?;
-        let colour = frame_colour(frame, &models.constraints);
         let pyramid = self.klt.pyramid(&gray)?;
         if self.params.enabled {
             self.follow(&pyramid)?;
@@ -420,6 +419,8 @@ impl LearnedTracker {
             !self.params.enabled || any_lost || self.since_rank >= self.params.rerank_period_frames;
         let mut annotations = Annotations::default();
         if rank {
+            // Only a re-ranked frame needs its colour copy (a colour run's patches).
+            let colour = frame_colour(frame, &models.constraints);
             self.since_rank = 0;
             annotations.reranked = true;
             let mut detections: Vec<(u64, Detection)> = Vec::new();

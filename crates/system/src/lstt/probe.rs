@@ -94,7 +94,6 @@ impl LearnedTracker {
     /// the first frame's candidates are detected, then every one is followed by KLT.
     pub fn probe(&mut self, models: &LearnedModels, frame: &RgbFrame) -> Result<Annotations> {
         let gray = frame_gray(frame)?;
-        let colour = frame_colour(frame, &models.constraints);
         let pyramid = self.klt.pyramid(&gray)?;
         let mut annotations = Annotations::default();
         match &self.previous {
@@ -130,6 +129,7 @@ impl LearnedTracker {
             }
             _ => {
                 self.probe.clear();
+                let colour = frame_colour(frame, &models.constraints);
                 for model in &models.constraints {
                     let hash = model.function.config().feature_settings;
                     if self.probe.iter().any(|p| p.hash == hash) {

@@ -237,7 +237,7 @@ pub fn brief_bits_f32(d: &Descriptor) -> Vec<f32> {
 /// axis-aligned). A constant patch gives the zero vector. Length [`SIFT_DESCRIPTOR_LEN`].
 /// A colour patch is described by its luma ([`Patch::luma`]).
 pub fn sift_descriptor(patch: &Patch) -> Vec<f32> {
-    if patch.channels != 1 {
+    if patch.channels == 3 {
         return sift_descriptor(&patch.luma());
     }
     let n = patch.side;

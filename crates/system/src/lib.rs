@@ -28,6 +28,7 @@ pub mod faults;
 pub mod learned;
 pub mod log;
 pub mod lstt;
+pub mod pixel;
 pub mod plot;
 pub mod provider;
 pub mod servo;

@@ -34,6 +34,14 @@ pub enum ProviderKind {
     /// candidates, with the long/short-term tracker ([`crate::lstt`]).
     #[cfg_attr(feature = "clap", value(name = "learned"))]
     Learned,
+    /// The Chapter 3 pixel-level task function (one trained `inmaxent-pixel` run): the
+    /// relevance of each transition, maximised by adaptive UVS (Algorithm 2, [`crate::pixel`]).
+    #[cfg_attr(feature = "clap", value(name = "pixel"))]
+    Pixel,
+    /// Adaptive UVS on the ground truth's relevance (each error row's fall): Algorithm 2's
+    /// controller with a perfect task function, a diagnostic bound ([`crate::pixel`]).
+    #[cfg_attr(feature = "clap", value(name = "pixel-oracle"))]
+    PixelOracle,
 }
 
 impl ProviderKind {
@@ -44,7 +52,19 @@ impl ProviderKind {
             Self::TrackedOracle => "tracked-oracle",
             Self::CalibratedIbvs => "calibrated-ibvs",
             Self::Learned => "learned",
+            Self::Pixel => "pixel",
+            Self::PixelOracle => "pixel-oracle",
         }
+    }
+
+    /// Whether the provider gives a relevance vector (Chapter 3) rather than points.
+    pub fn is_relevance(self) -> bool {
+        matches!(self, Self::Pixel | Self::PixelOracle)
+    }
+
+    /// Whether the provider loads trained runs (`--model`).
+    pub fn needs_models(self) -> bool {
+        matches!(self, Self::Learned | Self::Pixel)
     }
 }
 
@@ -195,7 +215,12 @@ impl Provider {
         width_px: u32,
     ) -> Result<Self> {
         Ok(match kind {
-            ProviderKind::Oracle | ProviderKind::CalibratedIbvs => Self::Oracle,
+            // The relevance providers give no points: the loop observes their relevance
+            // (crate::pixel); the oracle's points serve only the per-step diagnostics.
+            ProviderKind::Oracle
+            | ProviderKind::CalibratedIbvs
+            | ProviderKind::Pixel
+            | ProviderKind::PixelOracle => Self::Oracle,
             ProviderKind::TrackedOracle => Self::Tracked(Box::new(TrackedOracle::new(
                 TrackParams::default(),
                 width_px,

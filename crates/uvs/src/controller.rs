@@ -184,6 +184,8 @@ pub struct UvsController {
     step: usize,
     /// The smoothed servoing error (`UvsParams::error_smoothing`), restarted by exploration.
     smoothed: Option<(DVector<f64>, DVector<f64>)>,
+    /// The relevance objective's step scale in `(0, 1]` (`Objective::Relevance`).
+    step_scale: f64,
 }
 
 impl UvsController {
@@ -205,6 +207,7 @@ impl UvsController {
             reestimations: 0,
             step: 0,
             smoothed: None,
+            step_scale: 1.0,
         })
     }
 
@@ -350,7 +353,12 @@ impl UvsController {
             }
             (Mode::Exploring, Some(v)) => self.explore(v, obs.q_rad, &mut commanded, &mut events),
             (Mode::Servoing, Some(v)) => {
-                let a = self.params.error_smoothing;
+                // A relevance vector is already a change (of one transition), which the
+                // filter's model (an error moved by `J dq`) does not describe: not smoothed.
+                let a = match self.params.objective {
+                    Objective::Error => self.params.error_smoothing,
+                    Objective::Relevance { .. } => 0.0,
+                };
                 let v = match (self.smoothed.take(), &self.jacobian) {
                     // Predicted from the last estimate and the joints' motion since (the
                     // Jacobian's model of the error), then corrected by the measurement: no
@@ -529,7 +537,10 @@ impl UvsController {
         events: &mut Vec<Event>,
     ) -> Result<Option<f64>> {
         let relevance = match self.params.objective {
-            Objective::Relevance { threshold } => Some(threshold),
+            Objective::Relevance {
+                threshold,
+                min_step_scale,
+            } => Some((threshold, min_step_scale)),
             Objective::Error => None,
         };
         let Some(mut jacobian) = self.jacobian.take() else {
@@ -559,9 +570,24 @@ impl UvsController {
 
         // Re-estimation and stopping rules.
         let mut reason = None;
-        if let Some(threshold) = relevance {
-            if self.previous.is_some() && v.iter().all(|&x| x <= threshold) {
-                reason = Some(ReestimationReason::LowRelevance);
+        if let Some((threshold, min_step_scale)) = relevance {
+            if self.previous.is_some() {
+                if v.iter().all(|&x| x <= threshold) {
+                    reason = Some(ReestimationReason::LowRelevance);
+                }
+                // The step's scale: back off after a transition that lost relevance (an
+                // overshoot of the maximum, or a step too long for the linear model), grow
+                // after one that gained it (Objective::Relevance).
+                let mean = v.mean();
+                self.step_scale = if mean < 0.0 {
+                    self.step_scale * 0.5
+                } else {
+                    (self.step_scale * 1.25).min(1.0)
+                };
+                if self.step_scale < min_step_scale {
+                    self.stop(StopReason::Converged, events);
+                    return Ok(None);
+                }
             }
         } else {
             let first = *self.first_norm.get_or_insert(norm);
@@ -594,7 +620,10 @@ impl UvsController {
         }
         self.previous_norm = Some(norm);
         let cond = condition_number(&jacobian);
-        if reason.is_none() && cond > self.params.condition_bound {
+        // The relevance rows are parts of one score and may be collinear (a rank-one
+        // Jacobian): the damped pseudo-inverse then steps along the score's gradient, which
+        // is Algorithm 2's intent, so conditioning does not re-estimate in that mode.
+        if reason.is_none() && relevance.is_none() && cond > self.params.condition_bound {
             reason = Some(ReestimationReason::Conditioning);
         }
         let pinv = match damped_pinv(&jacobian, self.params.damping) {
@@ -607,7 +636,7 @@ impl UvsController {
         let sub_cmd = pinv.map(|p| {
             let lambda = self.params.gain.at(norm);
             match relevance {
-                Some(_) => p * DVector::from_element(v.len(), 1.0) * lambda,
+                Some(_) => p * DVector::from_element(v.len(), 1.0) * (lambda * self.step_scale),
                 None => -(p * v) * lambda,
             }
         });
@@ -1111,11 +1140,63 @@ mod tests {
     }
 
     #[test]
+    fn relevance_mode_reaches_the_maximum_and_stops_there() {
+        // Algorithm 2 on a synthetic plant: the relevance of a step is the fall of the error
+        // norm, `tanh(k (|e(q)| - |e(q + dq)|))`, with `e = A (q - goal)`. The back-off
+        // brings the arm to the maximum (the goal) and stops it there, converged.
+        let a = DMatrix::from_row_slice(2, 2, &[0.6, 0.1, -0.2, 0.5]);
+        let goal = DVector::from_vec(vec![0.3, -0.2]);
+        let error = |q: &DVector<f64>| (&a * (q - &goal)).norm();
+        let mut p = UvsParams::new(vec![1, 3]);
+        p.dt_secs = 0.2;
+        p.gain = Gain::Constant { lambda: 5.0 };
+        p.objective = Objective::Relevance {
+            threshold: -0.2,
+            min_step_scale: crate::params::default_min_step_scale(),
+        };
+        let mut ctl = UvsController::new(p, limits7()).unwrap();
+        let mut q = vec![0.0; 7];
+        let mut value: Option<Vec<f64>> = None;
+        let mut steps = 0;
+        while !matches!(ctl.mode(), Mode::Stopped(_)) && steps < 400 {
+            let before = DVector::from_vec(vec![q[1], q[3]]);
+            let cmd = ctl
+                .step(Observation {
+                    q_rad: &q,
+                    value: value.as_deref(),
+                })
+                .unwrap();
+            q[1] += cmd.q_dot_rad_per_sec[1] * 0.2;
+            q[3] += cmd.q_dot_rad_per_sec[3] * 0.2;
+            let after = DVector::from_vec(vec![q[1], q[3]]);
+            value = Some(vec![(40.0 * (error(&before) - error(&after))).tanh()]);
+            steps += 1;
+        }
+        assert_eq!(
+            ctl.mode(),
+            Mode::Stopped(StopReason::Converged),
+            "{steps} steps"
+        );
+        let end = DVector::from_vec(vec![q[1], q[3]]);
+        // Each step asks for a fall of about 1/k (0.025): the arm stops within that of the
+        // maximum, inside the image success bound (0.069, 20 px at 580).
+        let start = error(&DVector::zeros(2));
+        assert!(
+            error(&end) < 0.04 && start > 0.15,
+            "from {start} to {}",
+            error(&end)
+        );
+    }
+
+    #[test]
     fn relevance_mode_follows_r_max() {
         // Chapter 3 mode: dz = B dq; the command should move along B^+ [1, 1].
         let b = DMatrix::from_row_slice(2, 3, &[1.0, 0.0, 0.5, 0.0, 2.0, 0.0]);
         let mut p = UvsParams::new(vec![0, 2, 4]);
-        p.objective = Objective::Relevance { threshold: -1.0 };
+        p.objective = Objective::Relevance {
+            threshold: -1.0,
+            min_step_scale: crate::params::default_min_step_scale(),
+        };
         p.gain = Gain::Constant { lambda: 0.1 };
         let mut ctl = UvsController::new(p, limits7()).unwrap();
         let mut q = vec![0.0; 7];

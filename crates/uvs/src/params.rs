@@ -70,6 +70,15 @@ pub enum Objective {
     Relevance {
         /// `r_thres` of Algorithm 2 (per entry).
         threshold: f64,
+        /// The step's scale (`q_dot = s lambda J^+ r_max`, `s` in `(0, 1]`) halves after a
+        /// transition whose mean relevance is negative and grows by a quarter after one whose
+        /// mean is positive; once it falls below this the controller stops, converged: no
+        /// step along the Jacobian's best direction advances the task any more (the
+        /// relevance's maximum, where `J^+ r_max` overshoots from either side). Algorithm 2
+        /// has no stop of its own (a person judged the trial); docs/UVS.md "Chapter 3".
+        /// Default 1/32 (five halvings).
+        #[serde(default = "default_min_step_scale")]
+        min_step_scale: f64,
     },
 }
 
@@ -136,6 +145,11 @@ pub struct UvsParams {
     /// See [`converged_error`](Self::converged_error), in [0, 1). Default 0.1.
     #[serde(default = "default_converged_fall")]
     pub converged_fall: f64,
+}
+
+/// The default of [`Objective::Relevance`]'s `min_step_scale`.
+pub fn default_min_step_scale() -> f64 {
+    1.0 / 32.0
 }
 
 fn default_converged_fall() -> f64 {
@@ -287,7 +301,18 @@ impl UvsParams {
             self.converged_frames >= 1,
             ">= 1",
         )?;
-        if let Objective::Relevance { threshold } = self.objective {
+        if let Objective::Relevance {
+            threshold,
+            min_step_scale,
+        } = self.objective
+        {
+            if !(min_step_scale > 0.0 && min_step_scale < 1.0) {
+                return Err(Error::InvalidParam {
+                    field: "objective.min_step_scale",
+                    value: min_step_scale,
+                    expected: "in (0, 1)",
+                });
+            }
             check("objective.threshold", threshold, true, "finite")?;
         }
         Ok(())

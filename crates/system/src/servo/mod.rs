@@ -25,7 +25,7 @@ use geotask_sim::task::{Body, ConstraintSpec, TaskName};
 use geotask_sim::truth::FrameTruth;
 use geotask_sim::video::RobotScene;
 use geotask_sim::world::{Variation, World, WorldConfig};
-use geotask_uvs::{Mode, Observation, Telemetry, UvsController, UvsParams};
+use geotask_uvs::{Command, Mode, Objective, Observation, Telemetry, UvsController, UvsParams};
 use nalgebra::{DMatrix, Isometry3, Matrix3, Point3, Translation3, UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -206,17 +206,29 @@ impl ServoConfig {
         self.faults.validate()?;
         self.uvs_for(3).validate(7)?;
         self.lstt.validate()?;
-        if (self.provider == ProviderKind::Learned) == self.models.is_empty() {
+        if self.provider.needs_models() == self.models.is_empty() {
             return Err(Error::InvalidParam {
                 field: "models",
                 reason: if self.models.is_empty() {
-                    "the learned provider needs at least one trained run".into()
+                    format!(
+                        "the {} provider needs at least one trained run",
+                        self.provider.as_str()
+                    )
                 } else {
                     format!(
-                        "trained runs are only used by the learned provider, not {}",
+                        "trained runs are only used by the learned and pixel providers, not {}",
                         self.provider.as_str()
                     )
                 },
+            });
+        }
+        if self.provider == ProviderKind::Pixel && self.models.len() != 1 {
+            return Err(Error::InvalidParam {
+                field: "models",
+                reason: format!(
+                    "the pixel provider takes one trained run, not {}",
+                    self.models.len()
+                ),
             });
         }
         Ok(())
@@ -522,6 +534,7 @@ mod store;
 mod tests;
 mod trial;
 
+pub use setup::{RELEVANCE_STEP_FRAMES, RELEVANCE_THRESHOLD};
 pub use store::{TrialStore, settings_key};
 
 pub use trial::{Judge, LoopSetup, Reference, drive, run_trial};

@@ -18,6 +18,20 @@ fn small_rotation(rng: &mut impl Rng, max_rad: f64) -> UnitQuaternion<f64> {
     UnitQuaternion::from_scaled_axis(axis * rng.random_range(-max_rad..max_rad))
 }
 
+/// `r_thres` of Algorithm 2 for the relevance providers: re-estimate the Jacobian when every
+/// entry of the last transition's `dz` is at or below it (the thesis gives no value; see
+/// docs/UVS.md "Chapter 3").
+pub const RELEVANCE_THRESHOLD: f64 = -0.2;
+
+/// Camera frames per control step of the relevance providers: Algorithm 2 takes a reference
+/// frame, moves, and scores the transition to the frame after the move, so a step's motion
+/// is of the probes' size and `dz` of a step and of a probe compare (and `r_thres` means the
+/// same for both). At the point providers' 30 Hz a step moves the tool 1-3 mm, its `dz` is a
+/// twentieth of a probe's, and no overshoot ever reached the threshold (pixel-oracle on
+/// stack-blocks: 1 of 4 with steps of one frame; docs/UVS.md "Chapter 3"). The controller's
+/// period (`dt_secs`) is this many frames, and its command is held between steps.
+pub const RELEVANCE_STEP_FRAMES: usize = 6;
+
 pub(super) struct Trial {
     pub(super) uvs: UvsParams,
     pub(super) scene: RobotScene,
@@ -47,7 +61,16 @@ pub(super) fn servoed_specs(
 
 /// Builds a trial: world, grasp offset, and a reachable start pose with every part visible,
 /// servoing the task's constraints `servoed` (indices in the task's order).
-pub(super) fn setup_trial(config: &ServoConfig, trial: usize, servoed: &[usize]) -> Result<Trial> {
+///
+/// `relevance_dof`, for a learned relevance provider, is its `dz`'s length: as many joints are
+/// controlled. The relevance providers servo with [`Objective::Relevance`] (threshold
+/// [`RELEVANCE_THRESHOLD`]) unless the settings' controller already has that objective.
+pub(super) fn setup_trial(
+    config: &ServoConfig,
+    trial: usize,
+    servoed: &[usize],
+    relevance_dof: Option<usize>,
+) -> Result<Trial> {
     let seed = config
         .seed
         .wrapping_mul(1_000_003)
@@ -90,7 +113,23 @@ pub(super) fn setup_trial(config: &ServoConfig, trial: usize, servoed: &[usize])
     // therefore the goal displaced in the row space of the true image Jacobian at the goal:
     // a random, image-observable displacement. (The controller never sees this Jacobian.)
     // `StartProtocol::RandomPose` skips the projection: the thesis's random start.
-    let uvs = config.uvs_for(goal_task.dim());
+    let mut uvs = config.uvs_for(relevance_dof.unwrap_or(goal_task.dim()));
+    if config.provider.is_relevance() {
+        if uvs.objective == Objective::Error {
+            uvs.objective = Objective::Relevance {
+                threshold: RELEVANCE_THRESHOLD,
+                min_step_scale: geotask_uvs::params::default_min_step_scale(),
+            };
+        }
+        uvs.dt_secs *= RELEVANCE_STEP_FRAMES as f64;
+        // Algorithm 2's step is `J^+ r_max` itself (eq. 3.10, no gain): the joint motion the
+        // Jacobian predicts to give full relevance, over one control period.
+        if uvs.gain == UvsParams::new(Vec::new()).gain {
+            uvs.gain = geotask_uvs::Gain::Constant {
+                lambda: 1.0 / uvs.dt_secs,
+            };
+        }
+    }
     let joints = &uvs.joints;
     let row_space = match config.start {
         StartProtocol::RowSpace => {

@@ -84,7 +84,7 @@ fn zero_of_the_task_error_per_joint_choice() {
         let mut c = ServoConfig::new(task, ProviderKind::Oracle);
         c.seed = 4711;
         let all: Vec<usize> = (0..task_constraints(task)).collect();
-        let mut t = setup_trial(&c, 0, &all).unwrap();
+        let mut t = setup_trial(&c, 0, &all, None).unwrap();
         let chain = t.arm.chain().clone();
         let (_f, goal) = t.scene.render(&t.q_goal).unwrap();
         let p = truth_points(&t.specs, &goal, t.size).unwrap().unwrap();
@@ -160,7 +160,7 @@ fn insertion_servos_to_its_3d_goal_on_the_out_of_plane_joints() {
 fn a_random_pose_start_moves_only_controlled_joints_with_the_tool_above_the_table() {
     let mut c = small(TaskName::Screwdriver, ProviderKind::Oracle);
     c.start = StartProtocol::RandomPose;
-    let t = setup_trial(&c, 0, &[0, 1]).unwrap();
+    let t = setup_trial(&c, 0, &[0, 1], None).unwrap();
     let q = t.arm.q();
     for (j, (a, b)) in q.iter().zip(&t.q_goal).enumerate() {
         if !t.uvs.joints.contains(&j) {
@@ -234,7 +234,7 @@ fn the_loop_runs_on_any_arm_and_camera() {
         .constraints;
     let models = LearnedModels::load(&config.models, &task).unwrap();
     let servoed = models.covered();
-    let t = setup_trial(&config, 0, &servoed).unwrap();
+    let t = setup_trial(&config, 0, &servoed, None).unwrap();
     let (mut arm, size, uvs, specs) = (t.arm, t.size, t.uvs, t.specs);
     let mut camera = NoTruth(crate::device::SimCamera::new(t.scene));
     let setup = LoopSetup {
@@ -404,4 +404,45 @@ fn a_trial_without_final_errors_reads_back() {
     let store = TrialStore::open(dir.path(), &config).unwrap();
     assert_eq!(store.save(0, t.clone()).unwrap(), t);
     assert_eq!(store.load(0), Some(t));
+}
+
+#[test]
+fn the_relevance_loop_closes_in_on_the_goal_with_held_steps() {
+    // Chapter 3's adaptive UVS on the oracle relevance: commands change only every
+    // RELEVANCE_STEP_FRAMES frames, stay within the limits, and the true error falls.
+    let mut config = small(TaskName::StackBlocks, ProviderKind::PixelOracle);
+    config.max_steps = 240;
+    let mut errors = Vec::new();
+    let mut commands: Vec<Vec<f64>> = Vec::new();
+    let report = run(
+        &config,
+        |v| {
+            let qd = &v.record.telemetry.applied_rad_per_sec;
+            assert!(qd.iter().all(|x| x.is_finite() && x.abs() <= 0.8727 + 1e-9));
+            if let Some(&e) = v.record.image_error_px.first() {
+                errors.push(e);
+            }
+            commands.push(qd.clone());
+            Ok(())
+        },
+        |_| {},
+    )
+    .unwrap();
+    let t = &report.trials[0];
+    assert!(!t.limit_violated && t.non_finite_commands == 0);
+    let (first, last) = (errors[0], errors[errors.len() - 1]);
+    assert!(last < 0.5 * first, "true error {first} -> {last} px");
+    for (k, pair) in commands.windows(2).enumerate() {
+        if (k + 1) % RELEVANCE_STEP_FRAMES != 0 {
+            assert_eq!(
+                pair[0], pair[1],
+                "command changed inside a step at frame {k}"
+            );
+        }
+    }
+    // A pixel run is required for the learned relevance provider, and only one.
+    let mut c = small(TaskName::StackBlocks, ProviderKind::Pixel);
+    assert!(c.validate().is_err());
+    c.models = vec!["a".into(), "b".into()];
+    assert!(c.validate().is_err());
 }

@@ -33,7 +33,7 @@ pub fn run_trial(
         size,
         uvs,
         ..
-    } = setup_trial(config, trial, &servoed)?;
+    } = setup_trial(config, trial, &servoed, relevance_dof(config)?)?;
     let judge = Judge {
         position_only,
         max_position_error_m: scene.world.task.success.max_position_error_m,
@@ -70,6 +70,17 @@ pub fn run_trial(
     let reference: Option<Reference<'_, StalledCamera<SimCamera>>> =
         (config.provider == ProviderKind::CalibratedIbvs).then_some(&reference);
     drive(&mut arm, &mut camera, &setup, reference, observe)
+}
+
+/// The controlled degrees of freedom of a learned relevance run (its `dz`'s length: thesis
+/// 3.4.2, `d` is the task's degrees of freedom), which sets the number of controlled joints;
+/// `None` for every other provider (the oracle relevance has one entry and servos as many
+/// joints as the task error has rows).
+fn relevance_dof(config: &ServoConfig) -> Result<Option<usize>> {
+    Ok(match config.provider {
+        ProviderKind::Pixel => crate::pixel::provider_for(config)?.map(|p| p.dof()),
+        _ => None,
+    })
 }
 
 /// When a simulated trial counts as solved (DECISIONS §25).
@@ -130,6 +141,15 @@ pub fn drive<A: Arm, C: Camera>(
     let limits = arm.limits()?;
     let mut controller = UvsController::new(uvs.clone(), limits.clone())?;
     let mut provider = Provider::new(config.provider, models, &config.lstt, size.width())?;
+    let mut relevance = crate::pixel::provider_for(config)?;
+    // Frames per control step: one, or a relevance provider's longer step.
+    let period = if relevance.is_some() {
+        super::setup::RELEVANCE_STEP_FRAMES
+    } else {
+        1
+    };
+    let mut held_command: Option<Command> = None;
+    let mut settled = 0usize;
     let mut rng =
         ChaCha8Rng::seed_from_u64(config.seed ^ (trial as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
     let within = |q: &[f64]| {
@@ -223,7 +243,7 @@ pub fn drive<A: Arm, C: Camera>(
         if start_position_error.is_none() {
             start_position_error = truth.as_ref().map(|t| t.position_error_m);
         }
-        let provided = if fresh {
+        let provided = if fresh && relevance.is_none() {
             provider.points(
                 specs,
                 &frame,
@@ -258,16 +278,18 @@ pub fn drive<A: Arm, C: Camera>(
         }
         // Success is judged on the ground truth, not on what the provider believes.
         // (A degenerate true constraint, e.g. an edge seen end-on, gives no image error.)
-        let truth_px = match &truth {
+        let truth_task = match &truth {
             Some(t) => match truth_points(specs, t, size)? {
-                Some(p) => match task_from_points(specs, &p, size)
-                    .and_then(|task| image_errors_px(&task))
-                {
-                    Ok(e) => Some(e),
-                    Err(Error::Geometry(_)) => None,
-                    Err(e) => return Err(e),
-                },
+                Some(p) => form_task(specs, &p, size)?,
                 None => None,
+            },
+            None => None,
+        };
+        let truth_px = match &truth_task {
+            Some((task, _)) => match image_errors_px(task) {
+                Ok(e) => Some(e),
+                Err(Error::Geometry(_)) => None,
+                Err(e) => return Err(e),
             },
             None => None,
         };
@@ -303,20 +325,46 @@ pub fn drive<A: Arm, C: Camera>(
             Some((t, e)) => (Some(t), Some(e)),
             None => (None, None),
         };
+        // A relevance provider's observation is the transition's dz (Chapter 3), not an
+        // error; a frame that is not fresh starts a new transition.
+        let control_frame = (step - first_step).is_multiple_of(period);
+        let error = match relevance.as_mut() {
+            Some(r) if fresh && control_frame => {
+                r.observe(&frame, truth_task.as_ref().map(|(_, e)| &e[..]))?
+            }
+            Some(r) if control_frame => {
+                r.reset();
+                None
+            }
+            Some(_) => None,
+            None => error,
+        };
         let obs = Observation {
             q_rad: arm.joint_positions_rad(),
             value: error.as_deref(),
         };
-        let command = match reference {
-            Some(reference) => {
+        let command = match (reference, &held_command) {
+            // Between a relevance provider's control steps the last command is held.
+            (_, Some(c)) if !control_frame => Command {
+                q_dot_rad_per_sec: c.q_dot_rad_per_sec.clone(),
+                telemetry: Telemetry {
+                    step: c.telemetry.step,
+                    events: Vec::new(),
+                    ..c.telemetry.clone()
+                },
+            },
+            (Some(reference), _) => {
                 let jacobian = match &task {
                     Some(task) => reference(camera, obs.q_rad, task)?,
                     None => DMatrix::zeros(3, uvs.joints.len()),
                 };
                 controller.step_calibrated(obs, &jacobian)?
             }
-            None => controller.step(obs)?,
+            (None, _) => controller.step(obs)?,
         };
+        if relevance.is_some() && control_frame {
+            held_command = Some(command.clone());
+        }
         let mut q_dot = command.q_dot_rad_per_sec.clone();
         if q_dot.iter().any(|v| !v.is_finite()) {
             non_finite_commands += 1;
@@ -328,11 +376,16 @@ pub fn drive<A: Arm, C: Camera>(
         let inside = within(arm.joint_positions_rad());
         limit_violations += usize::from(!inside);
         let record = StepRecord {
-            image_error_px: task
-                .as_ref()
-                .map(image_errors_px)
-                .transpose()?
-                .unwrap_or_default(),
+            // The relevance providers have no points: their records carry the true error.
+            image_error_px: match (&relevance, &truth_px) {
+                (Some(_), Some(px)) => px.clone(),
+                (Some(_), None) => Vec::new(),
+                (None, _) => task
+                    .as_ref()
+                    .map(image_errors_px)
+                    .transpose()?
+                    .unwrap_or_default(),
+            },
             telemetry: command.telemetry,
             q_rad: arm.joint_positions_rad().to_vec(),
         };
@@ -349,7 +402,13 @@ pub fn drive<A: Arm, C: Camera>(
             last_truth = Some((t, truth_px));
         }
         if matches!(controller.mode(), Mode::Stopped(_)) {
-            break;
+            // A relevance controller stops where no step advances the task; the arm at
+            // rest is then judged for the success's frames before the trial ends.
+            if relevance.is_some() && settled < config.success_hold_frames {
+                settled += 1;
+            } else {
+                break;
+            }
         }
     }
     // Every trial ends with the arm commanded to rest.

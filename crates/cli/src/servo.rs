@@ -38,9 +38,11 @@ pub struct Args {
     /// Probability that a frame's features are dropped.
     #[arg(long, default_value_t = 0.0)]
     pub drop_rate: f64,
-    /// Control steps before a trial times out (30 Hz).
-    #[arg(long, default_value_t = 450)]
-    pub max_steps: usize,
+    /// Camera frames (30 Hz) before a trial times out. Default 450 (15 s), and 900 (30 s) for
+    /// the Chapter 3 relevance providers (`pixel`, `pixel-oracle`), whose control step is 6
+    /// frames and whose probes take 12 frames a joint (docs/UVS.md "Chapter 3").
+    #[arg(long)]
+    pub max_steps: Option<usize>,
     /// Controlled joints, 1-based, comma-separated (default: as many as the task has error
     /// rows, in the order 2,4,6,1; the three-row tasks hammering, insertion, screwdriver and plug-in-6dof: 1,2,3).
     #[arg(long, value_delimiter = ',')]
@@ -115,7 +117,11 @@ pub fn config(args: &Args) -> anyhow::Result<ServoConfig> {
     config.seed = args.seed;
     config.variation = args.variation;
     config.faults = Faults::new(args.noise_px, args.drop_rate)?;
-    config.max_steps = args.max_steps;
+    config.max_steps = args.max_steps.unwrap_or(if args.features.is_relevance() {
+        geotask_system::servo::RELEVANCE_MAX_STEPS
+    } else {
+        config.max_steps
+    });
     config.image_width_px = args.image_width.unwrap_or(match args.features {
         ProviderKind::Learned => 640,
         _ => config.image_width_px,

@@ -534,7 +534,7 @@ mod store;
 mod tests;
 mod trial;
 
-pub use setup::{RELEVANCE_STEP_FRAMES, RELEVANCE_THRESHOLD};
+pub use setup::{RELEVANCE_MAX_STEPS, RELEVANCE_STEP_FRAMES, RELEVANCE_THRESHOLD};
 pub use store::{TrialStore, settings_key};
 
 pub use trial::{Judge, LoopSetup, Reference, drive, run_trial};

@@ -19,9 +19,12 @@ fn small_rotation(rng: &mut impl Rng, max_rad: f64) -> UnitQuaternion<f64> {
 }
 
 /// `r_thres` of Algorithm 2 for the relevance providers: re-estimate the Jacobian when every
-/// entry of the last transition's `dz` is at or below it (the thesis gives no value; see
-/// docs/UVS.md "Chapter 3").
-pub const RELEVANCE_THRESHOLD: f64 = -0.2;
+/// entry of the last transition's `dz` is at or below it. The thesis gives no value. 0 (a
+/// step that advanced nothing) against -0.2 and -0.5: pixel-oracle 12 / 9 / 7 of 20 on
+/// stack-blocks, 6 / 4 / 1 on plug-in (450 frames; never re-estimating: 1 and 3): with one
+/// relevance entry Broyden corrects the gradient only along the motion, and the probe
+/// re-aligns it (docs/UVS.md "Chapter 3").
+pub const RELEVANCE_THRESHOLD: f64 = 0.0;
 
 /// Camera frames per control step of the relevance providers: Algorithm 2 takes a reference
 /// frame, moves, and scores the transition to the frame after the move, so a step's motion
@@ -31,6 +34,13 @@ pub const RELEVANCE_THRESHOLD: f64 = -0.2;
 /// stack-blocks: 1 of 4 with steps of one frame; docs/UVS.md "Chapter 3"). The controller's
 /// period (`dt_secs`) is this many frames, and its command is held between steps.
 pub const RELEVANCE_STEP_FRAMES: usize = 6;
+
+/// The frame budget of a relevance provider's trial (the command line's default): 900 frames,
+/// 30 s, against the point providers' 450. Algorithm 2 on the oracle relevance is slow along
+/// the directions the image sees weakly (one relevance entry steps along its gradient): 12 /
+/// 6 / 6 / 3 of 20 within 450 frames, 17 / 10 / 16 / 6 within 900 (stack-blocks, plug-in,
+/// plug-in-6dof, screwdriver; docs/UVS.md "Chapter 3").
+pub const RELEVANCE_MAX_STEPS: usize = 900;
 
 pub(super) struct Trial {
     pub(super) uvs: UvsParams,

@@ -41,6 +41,7 @@ pub mod raster;
 pub mod task;
 pub mod texture;
 pub mod truth;
+pub mod variation;
 pub mod video;
 pub mod world;
 

@@ -6,6 +6,8 @@
 
 use serde::{Deserialize, Serialize};
 
+mod messy;
+
 /// A texture: `width x height` texels (powers of two), packed `0x00RRGGBB`, row-major.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Texture {
@@ -57,6 +59,9 @@ pub enum TextureKind {
     },
     /// Painted wall: faint large-scale noise.
     Wall,
+    /// A super messy background (the `background-messy` variation): layered saturated
+    /// boxes, discs, rings, stripes and bars in a high-contrast palette.
+    Messy,
 }
 
 /// Integer hash (splitmix64-style) of a lattice point with a seed.
@@ -143,7 +148,7 @@ impl Texture {
     /// Generates a texture of a kind from a seed (deterministic: same seed, same texels).
     pub fn generate(kind: TextureKind, seed: u64) -> Self {
         let (wl, hl) = match kind {
-            TextureKind::CircuitBoard | TextureKind::Clutter => (9, 9),
+            TextureKind::CircuitBoard | TextureKind::Clutter | TextureKind::Messy => (9, 9),
             TextureKind::Wood { .. } | TextureKind::BrushedMetal { .. } => (9, 8),
             _ => (8, 8),
         };
@@ -213,6 +218,7 @@ impl Texture {
                 }
                 TextureKind::CircuitBoard => circuit(seed, x, y),
                 TextureKind::Clutter => clutter(seed, x, y),
+                TextureKind::Messy => messy::messy(seed, x, y),
                 TextureKind::Skin => {
                     let c = mix(
                         [224, 172, 140],
@@ -378,7 +384,12 @@ mod tests {
             },
             1,
         );
+        let messy = Texture::generate(TextureKind::Messy, 1);
         assert!(spread(&board) > 20.0 && spread(&clutter) > 20.0);
+        assert!(
+            spread(&messy) > spread(&clutter),
+            "the messy background is busier"
+        );
         assert!(spread(&plain) < 5.0);
     }
 }

@@ -1,6 +1,7 @@
 //! The rendered world: a task scene on a table before a wall, background clutter and
 //! distractors, the camera and lights, the demonstrator's hand or the Gen3 holding the tool,
-//! the variations of Tables 3.2 / 5.2, and the per-frame ground truth.
+//! the variations of Tables 3.2 / 5.2 (named in `variation`, whose `scene` builds what
+//! Table 3.2's add), and the per-frame ground truth.
 
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
@@ -16,50 +17,9 @@ use crate::texture::{Texture, TextureKind};
 use crate::truth::{
     ConstraintTruth, FrameTruth, PointTruth, PoseTruth, SegmentTruth, TRUTH_SCHEMA_VERSION,
 };
+use crate::variation::scene;
 
-/// The environmental variations (Tables 3.2, 5.2; Appendix A Fig. A.2).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
-pub enum Variation {
-    /// The target is placed at a random pose.
-    #[cfg_attr(feature = "clap", value(name = "random-target"))]
-    RandomTarget,
-    /// The camera is moved (translated and turned) at random.
-    #[cfg_attr(feature = "clap", value(name = "move-camera"))]
-    MoveCamera,
-    /// An object passes between the camera and the target.
-    #[cfg_attr(feature = "clap", value(name = "occlusion"))]
-    Occlusion,
-    /// The tool leaves the field of view and comes back.
-    #[cfg_attr(feature = "clap", value(name = "out-of-view"))]
-    OutOfView,
-    /// A spotlight switches on and the light colour changes.
-    #[cfg_attr(feature = "clap", value(name = "illumination"))]
-    Illumination,
-}
-
-impl Variation {
-    /// All variations.
-    pub const ALL: [Variation; 5] = [
-        Self::RandomTarget,
-        Self::MoveCamera,
-        Self::Occlusion,
-        Self::OutOfView,
-        Self::Illumination,
-    ];
-
-    /// The command-line name.
-    pub fn as_str(self) -> &'static str {
-        match self {
-            Self::RandomTarget => "random-target",
-            Self::MoveCamera => "move-camera",
-            Self::Occlusion => "occlusion",
-            Self::OutOfView => "out-of-view",
-            Self::Illumination => "illumination",
-        }
-    }
-}
+pub use crate::variation::Variation;
 
 /// Settings of a world; [`WorldConfig::new`] documents the defaults.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -174,12 +134,15 @@ pub struct World {
     pub task: TaskScene,
     /// The camera (moved by `move-camera`).
     pub camera: Camera,
-    /// The lighting without the variation's spotlight.
+    /// The lighting without the `illumination` variation's spotlight (with the
+    /// `opposite-light` variation's lamp, on for the whole trial).
     pub lighting: Lighting,
-    /// The target's pose (randomised by `random-target`).
+    /// The target's pose (randomised by `random-target`, moved by `change-target-*`).
     pub world_from_target: Isometry3<f64>,
     textures: Vec<Texture>,
     statics: Vec<Drawable>,
+    /// Drawn with the tool (`tool-occlusion`'s card); poses are in the tool frame.
+    tool_extras: Vec<Drawable>,
     hand: [Mesh; 2],
     forearm: Mesh,
     occluder: Mesh,
@@ -223,12 +186,19 @@ impl World {
             textures.len() - 1
         };
         let seed = config.seed;
+        let messy = config.variation == Some(Variation::BackgroundMessy);
         let table = add(Texture::generate(
-            TextureKind::Fabric { base: [58, 66, 62] },
+            if messy {
+                TextureKind::Messy
+            } else {
+                TextureKind::Fabric { base: [58, 66, 62] }
+            },
             seed ^ 1,
         ));
         let wall = add(Texture::generate(
-            if config.clutter == 0 {
+            if messy {
+                TextureKind::Messy
+            } else if config.clutter == 0 {
                 TextureKind::Wall
             } else {
                 TextureKind::Clutter
@@ -293,6 +263,8 @@ impl World {
             });
         }
         let mut world_from_target = task.world_from_target;
+        // Table 3.2's variations draw from their own stream, so the older ones keep theirs.
+        let mut vrng = ChaCha8Rng::seed_from_u64(config.seed ^ 0x5441_4232_3332);
         let mut eye = Point3::from(CAMERA_EYE_M);
         let mut look = Point3::from(CAMERA_TARGET_M);
         match config.variation {
@@ -320,6 +292,12 @@ impl World {
                     rng.random_range(-0.03..0.03),
                 );
             }
+            Some(v @ (Variation::ChangeTarget1 | Variation::ChangeTarget2)) => {
+                if let Some((dist_m, turn_rad)) = v.target_change() {
+                    world_from_target =
+                        scene::changed_target(&world_from_target, dist_m, turn_rad, &mut vrng);
+                }
+            }
             _ => {}
         }
         for (mesh, texture, double_sided) in &task.target.parts {
@@ -331,6 +309,58 @@ impl World {
             });
         }
         let camera = Camera::look_at(config.intrinsics, eye, look, Vector3::z())?;
+        let mut lighting = Lighting::default();
+        let mut tool_extras = Vec::new();
+        let mut stick = |kind: TextureKind, salt: u64| {
+            textures.push(Texture::generate(kind, seed ^ salt));
+            textures.len() - 1
+        };
+        match config.variation {
+            Some(Variation::ToolOcclusion) => {
+                let goal = task.goal_pose(&world_from_target);
+                let mesh = scene::tool_card(&task, &goal, &eye, &mut vrng)?;
+                tool_extras.push(Drawable {
+                    mesh,
+                    texture: stick(
+                        TextureKind::PrintedPlastic {
+                            base: [245, 245, 240],
+                            ink: [20, 140, 60],
+                        },
+                        5,
+                    ),
+                    double_sided: false,
+                    world_from_object: Isometry3::identity(),
+                });
+            }
+            Some(Variation::TargetOcclusion) => {
+                let mesh = scene::target_card(&task, &world_from_target, &eye, &mut vrng)?;
+                statics.push(Drawable {
+                    mesh,
+                    texture: stick(
+                        TextureKind::PrintedPlastic {
+                            base: [235, 235, 240],
+                            ink: [170, 20, 120],
+                        },
+                        6,
+                    ),
+                    double_sided: false,
+                    world_from_object: world_from_target,
+                });
+            }
+            Some(Variation::ExtraObject) => {
+                let extra = scene::extra_object(&task, &world_from_target, &mut vrng);
+                statics.push(Drawable {
+                    mesh: extra.mesh,
+                    texture: stick(extra.texture, 7),
+                    double_sided: false,
+                    world_from_object: extra.world_from_object,
+                });
+            }
+            Some(Variation::OppositeLight) => {
+                lighting.spotlight = Some(scene::opposite_lamp(&lighting, &world_from_target));
+            }
+            _ => {}
+        }
         let renderer = Renderer::new(
             config.intrinsics,
             RenderSettings {
@@ -340,9 +370,10 @@ impl World {
         )?;
         let hand = [fist_mesh(), pinch_mesh(&task)];
         Ok(Self {
-            lighting: Lighting::default(),
+            lighting,
             textures,
             statics,
+            tool_extras,
             hand,
             forearm: Mesh::capsule(0.03, 0.40, 12, 0.1),
             occluder: {
@@ -557,6 +588,14 @@ impl World {
                 texture: &self.textures[*texture],
                 world_from_object: state.world_from_tool,
                 double_sided: *double_sided,
+            });
+        }
+        for d in &self.tool_extras {
+            items.push(DrawItem {
+                mesh: &d.mesh,
+                texture: &self.textures[d.texture],
+                world_from_object: state.world_from_tool * d.world_from_object,
+                double_sided: d.double_sided,
             });
         }
         if state.holder == Holder::Hand {

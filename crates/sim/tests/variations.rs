@@ -2,6 +2,8 @@
 //! against the plain world, keeps the task's ground-truth points where it must not move
 //! them, and `change-target-*` moves the target by exactly 45 / 75 mm and 20 / 40 degrees.
 
+#![allow(clippy::unwrap_used, clippy::expect_used, missing_docs)]
+
 use geotask_sim::camera::Intrinsics;
 use geotask_sim::raster::RgbFrame;
 use geotask_sim::task::{Body, TaskName};

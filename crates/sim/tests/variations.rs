@@ -190,3 +190,37 @@ fn every_task_builds_every_table_3_2_variation() {
         }
     }
 }
+
+#[test]
+fn the_closed_loop_scene_carries_the_table_3_2_variations() {
+    use geotask_sim::video::RobotScene;
+    let scene = |v: Option<Variation>| {
+        let mut s =
+            RobotScene::new(config(TaskName::StackBlocks, v, 2), Isometry3::identity()).unwrap();
+        let goal = s.world.task.goal_pose(&s.world.world_from_target);
+        let q = s
+            .configuration_for(&(Isometry3::translation(0.0, 0.0, 0.06) * goal), 2)
+            .unwrap();
+        s.render_step(&q, 20).unwrap()
+    };
+    let (plain, plain_truth) = scene(None);
+    for v in Variation::TABLE_3_2 {
+        let (frame, truth) = scene(Some(v));
+        // The gripper's finger covers the middle of the block's sticker (54 pixels of it
+        // show at 320x240); everything else changes hundreds of pixels or more.
+        let changed = changed_pixels(&plain, &frame);
+        assert!(
+            changed > 40,
+            "{v}: the arm's view is unchanged ({changed} pixels)"
+        );
+        if v.target_change().is_none() {
+            for (p, q) in truth.points.iter().zip(&plain_truth.points) {
+                assert_eq!(
+                    (p.u_px, p.v_px, p.visible),
+                    (q.u_px, q.v_px, q.visible),
+                    "{v}"
+                );
+            }
+        }
+    }
+}

@@ -5,7 +5,8 @@
 //! objects with procedural textures ([`mesh`], [`texture`]), drawn by a software rasteriser
 //! ([`raster`]: z-buffer, perspective-correct texturing, Lambert + ambient + directional +
 //! spotlight, 2x2 supersampling, sensor noise). A person's hand or the Kinova Gen3 (from
-//! `geotask-kinova`) moves the tool ([`world`], [`video`]); every frame comes with its ground
+//! `geotask-kinova`) moves the tool ([`world`], [`video`]), under one of the thesis's
+//! environmental variations if asked ([`variation`]); every frame comes with its ground
 //! truth and the evaluation rule ([`truth`]). [`generate`] writes videos as MCAP demo sets
 //! through `geotask-dataset`; [`preview`] draws the ground truth for people.
 //!

@@ -25,6 +25,7 @@ mod priors;
 mod render;
 mod servo;
 mod stats;
+mod table3;
 mod table51;
 mod teach;
 mod train;
@@ -79,6 +80,8 @@ enum Command {
     Eval(eval::Args),
     /// Table 5.1 on the simulator: train and evaluate each graph encoder per task.
     Table51(table51::Args),
+    /// Tables 3.1-3.3 on the simulator: the Chapter 3 pixel task function on adaptive UVS.
+    Table3(table3::Args),
     /// How often the candidates of simulated frames contain a correct instance (Acc's ceiling).
     Candidates(candidates::Args),
     /// An MCAP demo set as a rosbag2 sqlite3 (`.db3`) bag folder.
@@ -125,6 +128,7 @@ pub fn main_as(name: &'static str) -> std::process::ExitCode {
         Command::Train(args) => train::run(args),
         Command::Eval(args) => eval::run(args),
         Command::Table51(args) => table51::run(args),
+        Command::Table3(args) => table3::run(args),
         Command::Candidates(args) => candidates::run(args),
         // Both describe the installed program, whichever name ran them: a shell completes
         // `geotask`, and `man geotask-servo` is the page a user looks for.

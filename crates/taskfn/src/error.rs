@@ -60,6 +60,30 @@ pub enum Error {
         /// Valid names.
         expected: &'static str,
     },
+    /// Two frames of a transition of different sizes (pixel task function).
+    #[error("the frames of a transition differ in size: {prev:?} then {next:?} (width, height)")]
+    ImageMismatch {
+        /// The first frame's width and height.
+        prev: (u32, u32),
+        /// The second frame's.
+        next: (u32, u32),
+    },
+    /// An image without pixels.
+    #[error("{what} has no pixels")]
+    EmptyImage {
+        /// Which image.
+        what: &'static str,
+    },
+    /// A model directory holding another kind of task function than the loader reads.
+    #[error("{path}: expected {expected}, found {found}")]
+    ModelKind {
+        /// The directory.
+        path: String,
+        /// What the loader reads.
+        expected: &'static str,
+        /// What the directory holds.
+        found: &'static str,
+    },
     /// The geometry crate refused the input.
     #[error(transparent)]
     Geometry(#[from] geotask_geometry::Error),

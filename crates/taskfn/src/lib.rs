@@ -46,6 +46,7 @@ pub mod export;
 mod function;
 mod fused;
 pub mod model;
+pub mod pixel;
 mod tape;
 
 pub use config::{EncoderKind, PatchNorm, TaskFnConfig};
@@ -57,6 +58,7 @@ pub use function::{
     write_atomic,
 };
 pub use model::{FrameOutput, FrameTensors, TaskFnModel};
+pub use pixel::{PixelConfig, PixelModel, PixelTaskFunction, modular_difference};
 pub use tape::{GraphStep, Tape};
 
 /// Re-export of the burn crate this one is built with (pinned `=0.22.1`).

@@ -17,13 +17,13 @@ use crate::config::{EncoderKind, TaskFnConfig};
 
 /// The first parameter id of a network: "geotask\0" in ASCII, so the numbered ids cannot
 /// meet burn's random ones in practice.
-const PARAM_ID_BASE: u64 = 0x6765_6f74_6173_6b00;
+pub(crate) const PARAM_ID_BASE: u64 = 0x6765_6f74_6173_6b00;
 
 /// Numbers a network's parameters in visiting order. burn draws every parameter's id at
 /// random and writes it into the weights file; numbered ids make the same config and seed
 /// give the same ids, so two identical trainings write identical bytes (and an optimizer's
 /// state, keyed by id, still matches its network after a reload).
-struct NumberParams(u64);
+pub(crate) struct NumberParams(pub(crate) u64);
 
 impl ModuleMapper for NumberParams {
     fn map_float<const D: usize>(&mut self, param: Param<Tensor<D>>) -> Param<Tensor<D>> {
@@ -56,7 +56,7 @@ pub(crate) fn linear(
 
 /// [`linear`] whose weight bound is `gain / sqrt(fan_in)`: `sqrt(6)` (He) for a layer
 /// feeding a ReLU, `sqrt(3)` for each half of a split layer whose sum feeds one.
-fn linear_with_gain(
+pub(crate) fn linear_with_gain(
     rng: &mut ChaCha8Rng,
     d_in: usize,
     d_out: usize,
@@ -81,7 +81,7 @@ fn linear_with_gain(
     }
 }
 
-fn conv3x3_s2(rng: &mut ChaCha8Rng, c_in: usize, c_out: usize, device: &Device) -> Conv2d {
+pub(crate) fn conv3x3_s2(rng: &mut ChaCha8Rng, c_in: usize, c_out: usize, device: &Device) -> Conv2d {
     let fan_in = c_in * 9;
     let k = 1.0 / (fan_in as f32).sqrt();
     // He-uniform weights (every convolution feeds a ReLU): PyTorch's default bound shrinks
@@ -176,7 +176,7 @@ impl DeepEncoder {
 /// A 3x3, stride-2, padding-1 convolution of channels-last maps `x` `[F, h * w, C]` with
 /// `conv`'s kernel `[C_out, C, 3, 3]` and bias: `[F, ho * wo, C_out]` with
 /// `ho = (h - 1) / 2 + 1` (and `wo` likewise).
-fn conv3x3_s2_channels_last(
+pub(crate) fn conv3x3_s2_channels_last(
     conv: &Conv2d,
     x: Tensor<3>,
     h: usize,

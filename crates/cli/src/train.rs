@@ -1,7 +1,9 @@
 //! `cargo xtask train`: VGS-IL training of a graph task function on demo videos (issue 8):
 //! the command line over [`geotask_trainers::run::train_run`]. Every default comes from the
 //! library's ([`RunConfig::new`], [`TrainOptions::default`]): plain `cargo xtask train --data D
-//! --constraint pp --out R` trains with the protocol of the documented figures.
+//! --constraint pp --out R` trains with the protocol of the documented figures. With
+//! `--algo inmaxent-pixel` it trains the Chapter 3 pixel task function instead
+//! ([`geotask_trainers::pixel::train_pixel_run`], defaults [`PixelRunConfig::default`]).
 
 use std::path::{Path, PathBuf};
 
@@ -11,7 +13,10 @@ use geotask_geometry::ConstraintKind;
 use geotask_taskfn::{DeviceChoice, EncoderKind, PatchNorm};
 use geotask_trainers::cache::{FeatureSettings, KeypointSelection};
 use geotask_trainers::data::Correspondence;
-use geotask_trainers::run::{RunConfig, RunDir, RunReport, TrainOptions, train_run};
+use geotask_taskfn::PixelConfig;
+use geotask_trainers::PartitionEstimator;
+use geotask_trainers::pixel::{Negatives, PixelRunConfig, PixelRunReport, train_pixel_run};
+use geotask_trainers::run::{Algo, RunConfig, RunDir, RunReport, TrainOptions, train_run};
 use geotask_trainers::vgsil::{ErrorScale, ScoreForm};
 
 /// The default run (the documented protocol) that every default below is read from.
@@ -25,15 +30,19 @@ pub struct Args {
     /// Demo directories (every `.mcap` inside) or files.
     #[arg(long, num_args = 1.., required = true)]
     pub data: Vec<PathBuf>,
-    /// Constraint type: pp, pl or ll.
+    /// Constraint type: pp, pl or ll (required with --algo vgs-il).
     #[arg(long)]
-    pub constraint: ConstraintKind,
+    pub constraint: Option<ConstraintKind>,
     /// Node encoder: deep, orb or sift.
     #[arg(long, value_enum, default_value_t = preset().features.encoder)]
     pub encoder: EncoderKind,
-    /// Training algorithm (only vgs-il).
-    #[arg(long, default_value = "vgs-il")]
-    pub algo: String,
+    /// Training algorithm: `vgs-il` (the graph task function, thesis Ch. 5) or
+    /// `inmaxent-pixel` (the pixel task function, thesis Ch. 3, Algorithm 1).
+    #[arg(long, value_enum, default_value_t = Algo::default())]
+    pub algo: Algo,
+    /// The pixel task function's settings (--algo inmaxent-pixel).
+    #[command(flatten)]
+    pub pixel: PixelArgs,
     /// Seed of weights, shuffling and Monte-Carlo draws.
     #[arg(long, default_value_t = preset().training.seed)]
     pub seed: u64,
@@ -65,6 +74,73 @@ pub struct Args {
     /// checkpoints, curves and report.json.
     #[arg(long)]
     pub out: PathBuf,
+}
+
+/// The settings of `--algo inmaxent-pixel` (`--epochs`, `--lr` and `--seed` are shared with
+/// vgs-il, and their defaults are the same); each default is the library's
+/// ([`PixelRunConfig::default`]).
+#[derive(clap::Args, Clone, Copy)]
+pub struct PixelArgs {
+    /// The task's controlled DOF d: the length of the pixel task function's output.
+    #[arg(long, default_value_t = PixelConfig::default().dof)]
+    pub dof: usize,
+    /// Side of the grey, area-averaged square input (a multiple of 8).
+    #[arg(long, default_value_t = PixelConfig::default().input_side)]
+    pub input_side: usize,
+    /// The thesis's plain network `nn(Delta o)` instead of the antisymmetric
+    /// `(nn(Delta o) - nn(Delta o')) / 2` (docs/LEARNING.md, "The pixel task function").
+    #[arg(long)]
+    pub plain: bool,
+    /// What is presented besides the demo's transitions: `none` (the thesis's), `reversed`
+    /// (each transition time-reversed, its score pushed down) or `reversed-still` (and the
+    /// still pair pulled to 0).
+    #[arg(long, value_enum, default_value_t = PixelRunConfig::default().training.negatives)]
+    pub negatives: Negatives,
+    /// Transitions per optimiser step.
+    #[arg(long, default_value_t = PixelRunConfig::default().training.batch)]
+    pub batch: usize,
+    /// The human factor sigma0 of the InMaxEnt objective.
+    #[arg(long, default_value_t = PixelRunConfig::default().training.sigma0)]
+    pub sigma0: f64,
+    /// The demonstrator's confidence alpha, mapped to sigma0 (0.9 gives 0.55).
+    #[arg(long, conflicts_with = "sigma0")]
+    pub alpha: Option<f64>,
+    /// Monte-Carlo samples of Z per transition (the thesis's estimator).
+    #[arg(long, default_value_t = 64)]
+    pub samples: usize,
+    /// The exact closed form of Z instead of Monte Carlo.
+    #[arg(long, conflicts_with = "samples")]
+    pub closed_form: bool,
+}
+
+impl PixelArgs {
+    /// The pixel run of these settings with the shared `epochs`, `lr` and `seed`.
+    pub fn config(&self, epochs: usize, lr: f64, seed: u64) -> anyhow::Result<PixelRunConfig> {
+        let mut run = PixelRunConfig::default();
+        run.model.dof = self.dof;
+        run.model.input_side = self.input_side;
+        run.model.antisymmetric = !self.plain;
+        run.model.seed = seed;
+        let t = &mut run.training;
+        t.epochs = epochs;
+        t.learning_rate = lr;
+        t.seed = seed;
+        t.negatives = self.negatives;
+        t.batch = self.batch;
+        t.sigma0 = match self.alpha {
+            Some(alpha) => geotask_trainers::sigma0_from_confidence(alpha)?,
+            None => self.sigma0,
+        };
+        t.estimator = if self.closed_form {
+            PartitionEstimator::ClosedForm
+        } else {
+            PartitionEstimator::MonteCarlo {
+                samples: self.samples,
+            }
+        };
+        run.validate()?;
+        Ok(run)
+    }
 }
 
 /// A run's settings on the command line (`train` and `table51`); each default is the
@@ -246,11 +322,6 @@ pub fn report_json(out: &Path, report: &RunReport) -> serde_json::Value {
 
 /// Trains and reports.
 pub fn run(args: Args) -> anyhow::Result<Report> {
-    anyhow::ensure!(
-        args.algo == "vgs-il",
-        "--algo {}: only vgs-il is implemented",
-        args.algo
-    );
     let dir = RunDir::new(&args.out);
     if !args.resume && !args.force && (dir.has_model() || dir.latest_checkpoint()?.is_some()) {
         anyhow::bail!(
@@ -258,9 +329,27 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
             args.out.display()
         );
     }
+    if args.resume && dir.config_path().exists() {
+        // A run of the other algorithm is refused by name (Error::RunAlgo).
+        let found = dir.algo()?;
+        if found != args.algo {
+            return Err(geotask_trainers::Error::RunAlgo {
+                path: dir.config_path(),
+                found: found.name(),
+                expected: args.algo.name(),
+            }
+            .into());
+        }
+    }
+    if args.algo == Algo::InMaxEntPixel {
+        return run_pixel(&args, &dir);
+    }
+    let constraint = args
+        .constraint
+        .ok_or_else(|| anyhow::anyhow!("--algo vgs-il needs --constraint (pp, pl or ll)"))?;
     let config = args
         .run
-        .apply(RunConfig::new(args.constraint, args.encoder), args.seed);
+        .apply(RunConfig::new(constraint, args.encoder), args.seed);
     let report = train(
         &config,
         &args.data,
@@ -295,4 +384,64 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
         args.out.display()
     );
     Report::new(&report_json(&args.out, &report), human)
+}
+
+/// The JSON of a pixel training (`train --algo inmaxent-pixel --json`).
+pub fn pixel_report_json(out: &Path, report: &PixelRunReport) -> serde_json::Value {
+    serde_json::json!({
+        "out": out,
+        "algo": Algo::InMaxEntPixel.name(),
+        "videos": report.videos,
+        "frames": report.frames,
+        "load_secs": report.load_secs,
+        "report": report.train,
+    })
+}
+
+/// `train --algo inmaxent-pixel`: the pixel task function by InMaxEnt-IRL.
+fn run_pixel(args: &Args, dir: &RunDir) -> anyhow::Result<Report> {
+    let config = args
+        .pixel
+        .config(args.run.epochs, args.run.lr, args.seed)?;
+    let report = train_pixel_run(&config, &args.data, dir, args.resume, true, args.device)?;
+    let last = report.train.history.last();
+    let human = format!(
+        "trained the pixel task function (d = {}, {}x{} input, {} network, negatives {}) on {} videos ({} frames, read in {:.1} s): {} epochs, {} steps, {:.1} s ({:.2} s per epoch)\n\
+         final objective {:.4}, mean score of the demo's transitions {:.3}, of their reversals {:.3}, of a still pair {:.3}\nmodel: {}",
+        config.model.dof,
+        config.model.input_side,
+        config.model.input_side,
+        if config.model.antisymmetric {
+            "antisymmetric"
+        } else {
+            "plain"
+        },
+        config.training.negatives.name(),
+        report.videos,
+        report.frames,
+        report.load_secs,
+        report.train.epochs,
+        report.train.steps,
+        report.train.wall_secs,
+        report.train.secs_per_epoch,
+        last.map_or(f64::NAN, |s| s.objective),
+        last.map_or(f64::NAN, |s| s.score_forward),
+        last.map_or(f64::NAN, |s| s.score_reversed),
+        last.map_or(f64::NAN, |s| s.score_still),
+        args.out.display()
+    );
+    Report::new(&pixel_report_json(&args.out, report), human)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_shared_options_default_alike_for_both_algorithms() {
+        // `--epochs` and `--lr` are shared: their one default must be both trainers'.
+        let pixel = PixelRunConfig::default().training;
+        assert_eq!(preset().training.epochs, pixel.epochs);
+        assert!((preset().training.learning_rate - pixel.learning_rate).abs() < 1e-15);
+    }
 }

@@ -57,6 +57,10 @@ pub const PIXEL_WEIGHTS_FILE: &str = "pixel.bpk";
 ///   one 8 x 8 block of the input), 32 channels there give a 2048-long flattened code; the
 ///   graph encoder's [16, 32, 64] would double the first linear layer for no measured gain.
 /// - `hidden` 64: the FC layer; 2048 x 64 weights dominate the network (~145k parameters).
+/// - `antisymmetric` true: with the thesis's plain network every InMaxEnt variant measured
+///   drifted to one constant score for every motion (docs/LEARNING.md, "The pixel task
+///   function"); the antisymmetric one cannot give a transition and its reversal the same
+///   score, so it must tell them apart.
 /// - `seed` 0.
 #[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -69,6 +73,11 @@ pub struct PixelConfig {
     pub channels: [usize; 3],
     /// Width of the hidden fully connected layer (1..=4096).
     pub hidden: usize,
+    /// Antisymmetric score: `Delta z = (nn(Delta o) - nn(Delta o')) / 2` with `Delta o'` the
+    /// reversed transition's difference, so reversing a transition negates its score and a
+    /// still pair scores exactly 0 (see [`PixelModel::forward`]); `false` is the thesis's
+    /// `Delta z = nn(Delta o)`.
+    pub antisymmetric: bool,
     /// Seed of the initial weights.
     pub seed: u64,
 }
@@ -80,6 +89,7 @@ impl Default for PixelConfig {
             dof: 3,
             channels: [16, 32, 32],
             hidden: 64,
+            antisymmetric: true,
             seed: 0,
         }
     }
@@ -248,6 +258,7 @@ pub struct PixelModel {
     conv3: Conv2d,
     fc: Linear,
     out: Linear,
+    antisymmetric: bool,
 }
 
 impl PixelModel {
@@ -270,15 +281,36 @@ impl PixelModel {
                 device,
             ),
             out: linear(&mut rng, config.hidden, config.dof, true, device),
+            antisymmetric: config.antisymmetric,
         };
         model.map(&mut NumberParams(PARAM_ID_BASE))
     }
 
     /// `Delta z_t` of a batch of differences: `[B, 1, S, S]` -> `[B, d]`, each in `[-1, 1]`.
-    /// The convolutions run as gathers and one GEMM each (the graph encoder's
-    /// channels-last path); the flattened code keeps every position, ordered
-    /// position-major, channel-minor.
+    ///
+    /// Plain: `nn(Delta o)`. Antisymmetric: `(nn(Delta o) - nn(Delta o')) / 2`, where
+    /// `Delta o'`, the difference of the reversed pair `(o_{t+1}, o_t)`, is computed from
+    /// `Delta o` itself: `(prev - next) mod 256` is `256 - k` where `next - prev` is `k != 0`,
+    /// so `Delta o' = 256/255 - Delta o` where `Delta o > 0` and 0 elsewhere (both halves in
+    /// one batch of `2B`).
     pub fn forward(&self, x: Tensor<4>) -> Tensor<2> {
+        if !self.antisymmetric {
+            return self.plain(x);
+        }
+        let [b, _, _, _] = x.dims();
+        let changed = x.clone().greater_elem(0.0).float();
+        let reversed = (x.clone().neg() + 256.0 / 255.0) * changed;
+        let both = self.plain(Tensor::cat(vec![x, reversed], 0));
+        let [_, d] = both.dims();
+        let forward = both.clone().slice([0..b, 0..d]);
+        let backward = both.slice([b..2 * b, 0..d]);
+        (forward - backward) * 0.5
+    }
+
+    /// `nn(Delta o)`: `[B, 1, S, S]` -> `[B, d]`. The convolutions run as gathers and one
+    /// GEMM each (the graph encoder's channels-last path); the flattened code keeps every
+    /// position, ordered position-major, channel-minor.
+    fn plain(&self, x: Tensor<4>) -> Tensor<2> {
         let [b, c, h, w] = x.dims();
         let device = x.device();
         // [B, 1, S, S] -> channels-last [B, S * S, 1] (one channel: a reshape).
@@ -597,8 +629,13 @@ mod tests {
         save_pixel_model(&config, &PixelModel::new(&config, &DeviceChoice::Flex.device()), &again)
             .unwrap();
         assert_eq!(std::fs::read(again.join(PIXEL_WEIGHTS_FILE)).unwrap(), bytes);
-        let batch = f.relevance_batch(&[(&prev, &next), (&next, &prev)]).unwrap();
+        let batch = f.relevance_batch(&[(&prev, &next), (&next, &prev), (&prev, &prev)]).unwrap();
         assert_eq!(batch[0], dz);
+        // Antisymmetric (the default): the reversed pair negates, the still pair is 0.
+        for (a, b) in batch[0].iter().zip(&batch[1]) {
+            assert!((a + b).abs() < 1e-5, "{a} {b}");
+        }
+        assert!(batch[2].iter().all(|v| v.abs() < 1e-6));
         std::fs::remove_dir_all(&dir).unwrap();
         std::fs::remove_dir_all(&again).unwrap();
     }

@@ -38,6 +38,89 @@ pub fn write_curves(out: &Path, history: &[EpochStats]) -> Result<()> {
     Ok(())
 }
 
+/// Writes the pixel trainer's `curves.csv` and `curves.png` for `history` into `out`: the
+/// mean objective on top; below, on `[-1, 1]`, the mean score of the demo's transitions
+/// (green), of the reversed ones (red) and the still pair's (grey).
+pub fn write_pixel_curves(out: &Path, history: &[crate::pixel::PixelEpochStats]) -> Result<()> {
+    let mut csv = String::from("epoch,objective,loss,score_forward,score_reversed,score_still\n");
+    for s in history {
+        csv.push_str(&format!(
+            "{},{:.6},{:.6},{:.6},{:.6},{:.6}\n",
+            s.epoch, s.objective, s.loss, s.score_forward, s.score_reversed, s.score_still
+        ));
+    }
+    geotask_taskfn::write_atomic(&out.join(CURVES_CSV), csv.as_bytes())?;
+    #[cfg(feature = "io")]
+    if !history.is_empty() {
+        let png = out.join(CURVES_PNG);
+        geotask_atomic::write_via_path(&png, |tmp| {
+            draw_with(tmp, |pixels, size| draw_pixel_into(pixels, size, history))
+                .map_err(std::io::Error::other)
+        })
+        .map_err(|e| io_err(&png, e))?;
+    }
+    Ok(())
+}
+
+#[cfg(feature = "io")]
+fn draw_pixel_into(
+    pixels: &mut [u8],
+    size: (u32, u32),
+    history: &[crate::pixel::PixelEpochStats],
+) -> std::result::Result<(), String> {
+    use crate::pixel::PixelEpochStats;
+    let root = BitMapBackend::with_buffer(pixels, size).into_drawing_area();
+    geotask_features::plot::register_font().map_err(|e| e.to_string())?;
+    root.fill(&WHITE).map_err(|e| e.to_string())?;
+    let (top, bottom) = root.split_vertically(240);
+    let series = |f: fn(&PixelEpochStats) -> f64| -> Vec<(f64, f64)> {
+        history.iter().map(|s| (s.epoch as f64, f(s))).collect()
+    };
+    let objective = series(|s| s.objective);
+    let (lo, hi) = objective
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &(_, y)| {
+            (lo.min(y), hi.max(y))
+        });
+    let pad = ((hi - lo) * 0.1).max(1e-3);
+    let last = history.len().max(2) as f64 - 1.0;
+    panel(
+        &top,
+        ("Mean InMaxEnt objective (demo transitions)", "objective"),
+        last,
+        (lo - pad, hi + pad),
+        vec![(objective, BLUE, "objective")],
+    )?;
+    panel(
+        &bottom,
+        ("Mean score r", "r"),
+        last,
+        (-1.0, 1.0),
+        vec![
+            (series(|s| s.score_forward), GREEN, "demo transitions"),
+            (series(|s| s.score_reversed), RED, "reversed"),
+            (series(|s| s.score_still), RGBColor(128, 128, 128), "still"),
+        ],
+    )?;
+    root.present().map_err(|e| e.to_string())
+}
+
+/// Renders an 800 x 480 picture with `draw` and saves it as PNG at `path`.
+#[cfg(feature = "io")]
+fn draw_with(
+    path: &Path,
+    draw: impl FnOnce(&mut [u8], (u32, u32)) -> std::result::Result<(), String>,
+) -> std::result::Result<(), String> {
+    const W: u32 = 800;
+    const H: u32 = 480;
+    let mut pixels = vec![0u8; (W * H * 3) as usize];
+    draw(&mut pixels, (W, H))?;
+    let image = image::RgbImage::from_raw(W, H, pixels).ok_or("pixel buffer size")?;
+    image
+        .save_with_format(path, image::ImageFormat::Png)
+        .map_err(|e| e.to_string())
+}
+
 /// Draws `curves.png` (feature `io`).
 #[cfg(feature = "io")]
 fn write_png(out: &Path, history: &[EpochStats]) -> Result<()> {
@@ -50,14 +133,7 @@ fn write_png(out: &Path, history: &[EpochStats]) -> Result<()> {
 
 #[cfg(feature = "io")]
 fn draw(path: &Path, history: &[EpochStats]) -> std::result::Result<(), String> {
-    const W: u32 = 800;
-    const H: u32 = 480;
-    let mut pixels = vec![0u8; (W * H * 3) as usize];
-    draw_into(&mut pixels, (W, H), history)?;
-    let image = image::RgbImage::from_raw(W, H, pixels).ok_or("pixel buffer size")?;
-    image
-        .save_with_format(path, image::ImageFormat::Png)
-        .map_err(|e| e.to_string())
+    draw_with(path, |pixels, size| draw_into(pixels, size, history))
 }
 
 #[cfg(feature = "io")]

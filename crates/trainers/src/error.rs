@@ -71,6 +71,17 @@ pub enum Error {
         /// The directory.
         path: std::path::PathBuf,
     },
+    /// A run directory trained by another algorithm than the loader reads (a pixel run
+    /// loaded as a graph run, or the reverse).
+    #[error("{path}: a run of algorithm {found}, expected {expected}")]
+    RunAlgo {
+        /// The `run.json`.
+        path: std::path::PathBuf,
+        /// The run's algorithm.
+        found: &'static str,
+        /// The algorithm the loader reads.
+        expected: &'static str,
+    },
     /// The caller's ground-truth provider failed on a video (oracle score or probe).
     #[cfg(feature = "io")]
     #[error("{path}: ground truth for the oracle score or the probe")]

@@ -13,7 +13,10 @@
 //!   `RunDir` (every file of a run directory), `train_run` (demo videos -> trained run) and
 //!   the presets of the documented figures.
 //! - `overlay` (feature `io`): the top-5 instances of a frame drawn on it (Fig. 5.12).
-//! - [`synthetic`]: a demo where one pair of points approaches while others wander.
+//! - [`pixel`]: InMaxEnt-IRL of the Chapter 3 pixel task function (Algorithm 1), with the
+//!   reversed-pair negatives that keep its objective from being degenerate.
+//! - [`synthetic`]: a demo where one pair of points approaches while others wander; frames
+//!   of a bright square moving towards a target (the pixel trainer's test).
 //!
 //! ```
 //! use geotask_trainers::InMaxEnt;
@@ -35,6 +38,8 @@ mod error;
 pub mod inmaxent;
 #[cfg(feature = "io")]
 pub mod overlay;
+pub mod pixel;
+mod progress;
 #[cfg(feature = "io")]
 pub mod run;
 pub mod synthetic;

@@ -30,7 +30,12 @@ use geotask_taskfn::{
     CONFIG_FILE, DeviceChoice, EncoderKind, TaskFnConfig, TaskFunction, WEIGHTS_FILE, write_atomic,
 };
 
+use geotask_taskfn::PixelTaskFunction;
+use geotask_taskfn::pixel::PIXEL_WEIGHTS_FILE;
+
 use crate::cache::{FeatureSettings, KeypointSelection};
+pub use crate::pixel::Algo;
+use crate::pixel::{PIXEL_RUN_VERSION, PixelRunConfig};
 use crate::error::{Error, Result, io_err};
 use crate::vgsil::{self, RunOptions, ScoreForm, TrainReport, VgsIlParams};
 use crate::video::{LoadedVideo, load_video, video_sources};
@@ -222,9 +227,9 @@ impl RunDir {
         self.path.join(REPORT_FILE)
     }
 
-    /// Whether the run holds a trained model (its weights).
+    /// Whether the run holds a trained model (its weights, a graph's or a pixel model's).
     pub fn has_model(&self) -> bool {
-        self.weights_path().exists()
+        self.weights_path().exists() || self.path.join(PIXEL_WEIGHTS_FILE).exists()
     }
 
     /// The last complete checkpoint's directory, if any.
@@ -270,6 +275,14 @@ impl RunDir {
                     what: "run file",
                     detail: format!("{}: no version field", path.display()),
                 })?;
+            let algo = algo_of(&path, &value)?;
+            if algo != Algo::VgsIl {
+                return Err(Error::RunAlgo {
+                    path,
+                    found: algo.name(),
+                    expected: Algo::VgsIl.name(),
+                });
+            }
             if found != u64::from(RUN_VERSION) {
                 return Err(Error::RunVersion {
                     path,
@@ -313,9 +326,94 @@ impl RunDir {
         })
     }
 
-    /// Loads the trained task function onto `device`.
+    /// Loads the trained task function onto `device`. A pixel run is [`Error::RunAlgo`].
     pub fn load_function(&self, device: DeviceChoice) -> Result<TaskFunction> {
+        self.expect_algo(Algo::VgsIl)?;
         Ok(TaskFunction::load(&self.path, device)?)
+    }
+
+    /// The algorithm that trained the run: `run.json`'s `algo` field, absent for graph runs
+    /// (and a version-0 directory is one); [`Error::NotARun`] without a run file.
+    pub fn algo(&self) -> Result<Algo> {
+        let path = self.config_path();
+        if path.exists() {
+            return algo_of(&path, &read_json(&path)?);
+        }
+        if self.path.join(LEGACY_FEATURES_FILE).exists() {
+            return Ok(Algo::VgsIl);
+        }
+        Err(Error::NotARun {
+            path: self.path.clone(),
+        })
+    }
+
+    /// [`Error::RunAlgo`] unless the run is `expected`'s. A directory without `run.json`
+    /// passes (the loader that follows reports what is missing).
+    fn expect_algo(&self, expected: Algo) -> Result<()> {
+        let path = self.config_path();
+        if !path.exists() {
+            return Ok(());
+        }
+        let found = algo_of(&path, &read_json(&path)?)?;
+        if found != expected {
+            return Err(Error::RunAlgo {
+                path,
+                found: found.name(),
+                expected: expected.name(),
+            });
+        }
+        Ok(())
+    }
+
+    /// Writes a pixel run's `run.json` atomically.
+    pub fn save_pixel_config(&self, config: &PixelRunConfig) -> Result<()> {
+        write_json(&self.config_path(), config)
+    }
+
+    /// Reads a pixel run's `run.json`: a graph run is [`Error::RunAlgo`], a newer version
+    /// [`Error::RunVersion`].
+    pub fn load_pixel_config(&self) -> Result<PixelRunConfig> {
+        let path = self.config_path();
+        if !path.exists() {
+            return Err(Error::NotARun {
+                path: self.path.clone(),
+            });
+        }
+        let value = read_json(&path)?;
+        let algo = algo_of(&path, &value)?;
+        if algo != Algo::InMaxEntPixel {
+            return Err(Error::RunAlgo {
+                path,
+                found: algo.name(),
+                expected: Algo::InMaxEntPixel.name(),
+            });
+        }
+        let found = value
+            .get("version")
+            .and_then(serde_json::Value::as_u64)
+            .unwrap_or(0);
+        if found != u64::from(PIXEL_RUN_VERSION) {
+            return Err(Error::RunVersion {
+                path,
+                found: u32::try_from(found).unwrap_or(u32::MAX),
+                supported: PIXEL_RUN_VERSION,
+            });
+        }
+        let config: PixelRunConfig =
+            serde_json::from_value(value).map_err(|e| io_err(&path, e))?;
+        config.validate()?;
+        Ok(config)
+    }
+
+    /// Loads a pixel run's task function (flex backend). A graph run is [`Error::RunAlgo`].
+    pub fn load_pixel_function(&self) -> Result<PixelTaskFunction> {
+        self.expect_algo(Algo::InMaxEntPixel)?;
+        Ok(PixelTaskFunction::load(&self.path)?)
+    }
+
+    /// Writes a pixel run's `report.json` atomically.
+    pub fn save_pixel_report(&self, report: &crate::pixel::PixelRunReport) -> Result<()> {
+        write_json(&self.report_path(), report)
     }
 
     /// Writes `report.json` atomically.
@@ -335,6 +433,14 @@ fn write_json(path: &Path, value: &impl serde::Serialize) -> Result<()> {
     let json = serde_json::to_vec_pretty(value).map_err(|e| io_err(path, e))?;
     write_atomic(path, &json)?;
     Ok(())
+}
+
+/// The `algo` field of a run file's JSON (absent: [`Algo::VgsIl`]).
+fn algo_of(path: &Path, value: &serde_json::Value) -> Result<Algo> {
+    match value.get("algo") {
+        None => Ok(Algo::VgsIl),
+        Some(v) => serde_json::from_value(v.clone()).map_err(|e| io_err(path, e)),
+    }
 }
 
 fn read_json(path: &Path) -> Result<serde_json::Value> {

@@ -144,3 +144,87 @@ pub fn approaching_pair(params: &SyntheticParams) -> Result<(Demo, Vec<[u16; 2]>
         truth,
     ))
 }
+
+/// Settings of [`moving_square`], the pixel trainer's synthetic scene. Defaults: 128 x 128
+/// frames, a 16-px bright square (grey 240), a dark 20-px target outline (grey 10) centred
+/// at (64, 64), a static texture of 8 x 8 blocks (grey 40..140) from `texture_seed` 1, no
+/// per-frame noise.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SquareParams {
+    /// Frame side, pixels (32..=1024).
+    pub frame_side: u32,
+    /// The moving square's side, pixels (2..frame_side / 2).
+    pub square: u32,
+    /// Centre of the target outline, pixels.
+    pub target: (f64, f64),
+    /// Seed of the background texture (the same in every frame).
+    pub texture_seed: u64,
+    /// Amplitude of the per-frame uniform grey noise (0: none).
+    pub noise: u8,
+    /// Seed of the per-frame noise.
+    pub noise_seed: u64,
+}
+
+impl Default for SquareParams {
+    fn default() -> Self {
+        Self {
+            frame_side: 128,
+            square: 16,
+            target: (64.0, 64.0),
+            texture_seed: 1,
+            noise: 0,
+            noise_seed: 2,
+        }
+    }
+}
+
+/// `frames` grey frames of a bright square whose centre moves in equal steps from `from` to
+/// `to` (pixels) over a textured background with a target outline at `params.target`: an
+/// approach when `to` is the target, a retreat when `from` is.
+pub fn moving_square(
+    params: &SquareParams,
+    from: (f64, f64),
+    to: (f64, f64),
+    frames: usize,
+) -> Result<Vec<image::GrayImage>> {
+    let n = params.frame_side;
+    if !(32..=1024).contains(&n) || params.square < 2 || params.square >= n / 2 || frames < 2 {
+        return Err(Error::OutOfRange {
+            field: "frame_side/square/frames",
+            value: f64::from(n),
+            expected: "frame side 32..=1024, square 2..side/2, frames >= 2",
+        });
+    }
+    let mut texture = ChaCha8Rng::seed_from_u64(params.texture_seed);
+    let blocks = n.div_ceil(8);
+    let shades: Vec<u8> = (0..blocks * blocks)
+        .map(|_| texture.random_range(40..=140u8))
+        .collect();
+    let mut noise = ChaCha8Rng::seed_from_u64(params.noise_seed);
+    let (tx, ty) = params.target;
+    let outer = f64::from(params.square) / 2.0 + 2.0;
+    let half = f64::from(params.square) / 2.0;
+    Ok((0..frames)
+        .map(|k| {
+            let s = k as f64 / (frames - 1) as f64;
+            let (cx, cy) = (from.0 + (to.0 - from.0) * s, from.1 + (to.1 - from.1) * s);
+            image::GrayImage::from_fn(n, n, |x, y| {
+                let (px, py) = (f64::from(x) + 0.5, f64::from(y) + 0.5);
+                let (dx, dy) = ((px - tx).abs(), (py - ty).abs());
+                let mut v = if dx.max(dy) <= outer && dx.max(dy) > outer - 2.0 {
+                    10
+                } else {
+                    shades[((y / 8) * blocks + x / 8) as usize]
+                };
+                if (px - cx).abs() <= half && (py - cy).abs() <= half {
+                    v = 240;
+                }
+                if params.noise > 0 {
+                    let e = noise.random_range(0..=params.noise);
+                    v = v.saturating_add(e);
+                }
+                image::Luma([v])
+            })
+        })
+        .collect())
+}

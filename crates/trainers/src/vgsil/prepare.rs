@@ -199,7 +199,7 @@ pub(super) fn windows(
 }
 
 /// The seeded generator of one epoch's `salt`-th stream (order, Monte Carlo, goal, augmentation).
-pub(super) fn epoch_rng(seed: u64, epoch: usize, salt: u64) -> ChaCha8Rng {
+pub(crate) fn epoch_rng(seed: u64, epoch: usize, salt: u64) -> ChaCha8Rng {
     ChaCha8Rng::seed_from_u64(
         seed ^ (epoch as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
             ^ salt.wrapping_mul(0xD1B5_4A32_D192_ED03),

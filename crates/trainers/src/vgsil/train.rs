@@ -189,7 +189,7 @@ pub fn train(
         resumed_after,
     } = start(&config, params, options, &device)?;
 
-    let bar = progress_bar(options.progress, params.epochs, state.epochs_done);
+    let bar = crate::progress::bar(options.progress, params.epochs, state.epochs_done);
     // One tape per frame of a step (the window and the goal frame), reused.
     let mut tapes: Vec<Tape> = Vec::new();
     let mut stopped_early = false;
@@ -480,35 +480,4 @@ fn train_step(
         .map_err(taped)?;
     let model = optim.step(params.learning_rate, model, grads);
     Ok((model, optim, loss_val))
-}
-
-#[cfg(not(feature = "io"))]
-struct NoBar;
-#[cfg(not(feature = "io"))]
-impl NoBar {
-    fn set_message(&self, _: String) {}
-    fn inc(&self, _: u64) {}
-    fn finish(&self) {}
-}
-
-#[cfg(not(feature = "io"))]
-fn progress_bar(_show: bool, _epochs: usize, _done: usize) -> Option<NoBar> {
-    None
-}
-
-#[cfg(feature = "io")]
-fn progress_bar(show: bool, epochs: usize, done: usize) -> Option<indicatif::ProgressBar> {
-    show.then(|| {
-        let bar = indicatif::ProgressBar::with_draw_target(
-            Some(epochs as u64),
-            indicatif::ProgressDrawTarget::stderr(),
-        );
-        if let Ok(style) = indicatif::ProgressStyle::with_template(
-            "epoch {pos}/{len} [{elapsed_precise}] {bar:30} {msg}",
-        ) {
-            bar.set_style(style);
-        }
-        bar.set_position(done as u64);
-        bar
-    })
 }

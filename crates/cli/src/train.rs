@@ -430,7 +430,7 @@ fn run_pixel(args: &Args, dir: &RunDir) -> anyhow::Result<Report> {
         last.map_or(f64::NAN, |s| s.score_still),
         args.out.display()
     );
-    Report::new(&pixel_report_json(&args.out, report), human)
+    Report::new(&pixel_report_json(&args.out, &report), human)
 }
 
 #[cfg(test)]

@@ -11,6 +11,11 @@
 //! - `curves.csv`, `curves.png`: one row / point per epoch;
 //! - `report.json`: the [`RunReport`] of the last training.
 //!
+//! **Pixel runs** (thesis Ch. 3, [`crate::pixel`]) live in the same kind of directory: their
+//! `run.json` is a [`PixelRunConfig`] with `"algo": "inmaxent-pixel"`, the model is
+//! `pixel.json` + `pixel.bpk`; [`RunDir::algo`] tells the two apart (a `run.json` without
+//! `algo` is a graph run), and each loader refuses the other's run ([`Error::RunAlgo`]).
+//!
 //! **Older run directories** (before `run.json`, "version 0": `features.json` +
 //! `train.json`) are migrated on load ([`RunDir::load_config`]): a field missing from an old
 //! `train.json` takes the value its absence meant when the file was written (no tilt, no
@@ -699,6 +704,41 @@ mod tests {
         std::fs::create_dir_all(dir.path().join("checkpoint-12")).unwrap();
         let found: Vec<usize> = dir.checkpoints().unwrap().iter().map(|c| c.0).collect();
         assert_eq!(found, [3, 12]);
+        std::fs::remove_dir_all(dir.path()).unwrap();
+    }
+
+    #[test]
+    fn pixel_and_graph_runs_refuse_each_others_loaders() {
+        // The fixture graph run (written before `algo` existed) loads unchanged.
+        let fixture = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../system/fixtures/runs/insertion-pp-deep");
+        let graph = RunDir::new(&fixture);
+        assert_eq!(graph.algo().unwrap(), Algo::VgsIl);
+        assert!(graph.load_config().is_ok());
+        assert!(matches!(
+            graph.load_pixel_config(),
+            Err(Error::RunAlgo { found: "vgs-il", .. })
+        ));
+        assert!(matches!(
+            graph.load_pixel_function(),
+            Err(Error::RunAlgo { .. })
+        ));
+        // A pixel run: its run.json names the algorithm; the graph loaders refuse it.
+        let dir = RunDir::create(tmp("pixel-algo")).unwrap();
+        let config = crate::pixel::PixelRunConfig::default();
+        dir.save_pixel_config(&config).unwrap();
+        let text = std::fs::read_to_string(dir.config_path()).unwrap();
+        assert!(text.contains("\"algo\": \"inmaxent-pixel\""), "{text}");
+        assert_eq!(dir.load_pixel_config().unwrap(), config);
+        assert_eq!(dir.algo().unwrap(), Algo::InMaxEntPixel);
+        assert!(matches!(
+            dir.load_config(),
+            Err(Error::RunAlgo { found: "inmaxent-pixel", expected: "vgs-il", .. })
+        ));
+        assert!(matches!(
+            dir.load_function(DeviceChoice::Flex),
+            Err(Error::RunAlgo { .. })
+        ));
         std::fs::remove_dir_all(dir.path()).unwrap();
     }
 

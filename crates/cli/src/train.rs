@@ -406,7 +406,7 @@ fn run_pixel(args: &Args, dir: &RunDir) -> anyhow::Result<Report> {
     let report = train_pixel_run(&config, &args.data, dir, args.resume, true, args.device)?;
     let last = report.train.history.last();
     let human = format!(
-        "trained the pixel task function (d = {}, {}x{} input, {} network, negatives {}) on {} videos ({} frames, read in {:.1} s): {} epochs, {} steps, {:.1} s ({:.2} s per epoch)\n\
+        "trained the pixel task function (d = {}, {}x{} input, {} network, negatives {}) on {} video(s) ({} frames, read in {:.1} s): {} epochs, {} steps, {:.1} s ({:.2} s per epoch)\n\
          final objective {:.4}, mean score of the demo's transitions {:.3}, of their reversals {:.3}, of a still pair {:.3}\nmodel: {}",
         config.model.dof,
         config.model.input_side,

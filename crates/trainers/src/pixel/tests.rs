@@ -262,3 +262,45 @@ fn sweep() {
         }
     }
 }
+
+/// A measurement on videos: `PIXEL_RUN=RUN PIXEL_DATA=DIR cargo test -p geotask-trainers
+/// --profile test --features io --lib pixel::tests::score_videos -- --ignored --nocapture`
+/// prints, per video of `DIR`, the mean score of its transitions, of their reversals, and
+/// the share of transitions scored above 0 among those whose frames differ.
+#[cfg(feature = "io")]
+#[test]
+#[ignore = "a measurement on videos named by PIXEL_RUN and PIXEL_DATA"]
+fn score_videos() {
+    let (Ok(run), Ok(data)) = (std::env::var("PIXEL_RUN"), std::env::var("PIXEL_DATA")) else {
+        eprintln!("set PIXEL_RUN and PIXEL_DATA");
+        return;
+    };
+    let f = PixelTaskFunction::load(std::path::Path::new(&run)).unwrap();
+    for path in crate::video::list_videos(std::path::Path::new(&data)).unwrap() {
+        let demo = load_pixel_demo(&path, f.input_side()).unwrap();
+        let (mut fwd, mut rev, mut moving, mut up) = (0.0, 0.0, 0usize, 0usize);
+        let n = demo.frames.len() - 1;
+        for t in 0..n {
+            let score = |a: &[u8], b: &[u8]| {
+                let dz = f
+                    .relevance_of_differences(modular_difference_of(a, b).unwrap(), 1)
+                    .unwrap();
+                dz[0].iter().sum::<f64>() / dz[0].len() as f64
+            };
+            let (a, b) = (&demo.frames[t], &demo.frames[t + 1]);
+            let r = score(a, b);
+            fwd += r;
+            rev += score(b, a);
+            if a != b {
+                moving += 1;
+                up += usize::from(r > 0.0);
+            }
+        }
+        eprintln!(
+            "{}: {n} transitions, mean r {:.3}, reversed {:.3}; {up} of {moving} moving transitions above 0",
+            path.display(),
+            fwd / n as f64,
+            rev / n as f64
+        );
+    }
+}

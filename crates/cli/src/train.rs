@@ -10,11 +10,11 @@ use std::path::{Path, PathBuf};
 use crate::output::Report;
 use geotask_features::{LsdParams, OrbParams, PatchColour};
 use geotask_geometry::ConstraintKind;
+use geotask_taskfn::PixelConfig;
 use geotask_taskfn::{DeviceChoice, EncoderKind, PatchNorm};
+use geotask_trainers::PartitionEstimator;
 use geotask_trainers::cache::{FeatureSettings, KeypointSelection};
 use geotask_trainers::data::Correspondence;
-use geotask_taskfn::PixelConfig;
-use geotask_trainers::PartitionEstimator;
 use geotask_trainers::pixel::{Negatives, PixelRunConfig, PixelRunReport, train_pixel_run};
 use geotask_trainers::run::{Algo, RunConfig, RunDir, RunReport, TrainOptions, train_run};
 use geotask_trainers::vgsil::{ErrorScale, ScoreForm};
@@ -400,9 +400,7 @@ pub fn pixel_report_json(out: &Path, report: &PixelRunReport) -> serde_json::Val
 
 /// `train --algo inmaxent-pixel`: the pixel task function by InMaxEnt-IRL.
 fn run_pixel(args: &Args, dir: &RunDir) -> anyhow::Result<Report> {
-    let config = args
-        .pixel
-        .config(args.run.epochs, args.run.lr, args.seed)?;
+    let config = args.pixel.config(args.run.epochs, args.run.lr, args.seed)?;
     let report = train_pixel_run(&config, &args.data, dir, args.resume, true, args.device)?;
     let last = report.train.history.last();
     let human = format!(

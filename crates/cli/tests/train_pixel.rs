@@ -19,7 +19,15 @@ fn trains_resumes_and_refuses_a_pixel_run() {
     let run = dir.path().join("run");
     let (d, r) = (data.to_str().unwrap(), run.to_str().unwrap());
     let made = geotask(&[
-        "gen", "--task", "stack-blocks", "--kind", "human", "--frames", "6", "--out", d,
+        "gen",
+        "--task",
+        "stack-blocks",
+        "--kind",
+        "human",
+        "--frames",
+        "6",
+        "--out",
+        d,
     ]);
     assert!(made.status.success(), "{made:?}");
     let train = |extra: &[&str]| {
@@ -44,11 +52,21 @@ fn trains_resumes_and_refuses_a_pixel_run() {
     assert_eq!(json["algo"], "inmaxent-pixel");
     assert_eq!(json["report"]["epochs"], 1);
     assert_eq!(json["report"]["transitions"], 5);
-    for f in ["run.json", "pixel.json", "pixel.bpk", "curves.csv", "curves.png", "report.json"] {
+    for f in [
+        "run.json",
+        "pixel.json",
+        "pixel.bpk",
+        "curves.csv",
+        "curves.png",
+        "report.json",
+    ] {
         assert!(run.join(f).exists(), "{f}");
     }
     let run_json = std::fs::read_to_string(run.join("run.json")).unwrap();
-    assert!(run_json.contains("\"algo\": \"inmaxent-pixel\""), "{run_json}");
+    assert!(
+        run_json.contains("\"algo\": \"inmaxent-pixel\""),
+        "{run_json}"
+    );
     // A trained run is not replaced without --resume or --force.
     let again = train(&["--epochs", "1"]);
     assert!(!again.status.success());
@@ -57,16 +75,37 @@ fn trains_resumes_and_refuses_a_pixel_run() {
     assert!(resumed.status.success(), "{resumed:?}");
     let json: serde_json::Value = serde_json::from_slice(&resumed.stdout).unwrap();
     assert_eq!(
-        (json["report"]["epochs"].as_u64(), json["report"]["resumed_after"].as_u64()),
+        (
+            json["report"]["epochs"].as_u64(),
+            json["report"]["resumed_after"].as_u64()
+        ),
         (Some(2), Some(1))
     );
     // The graph trainer refuses to continue a pixel run, naming both algorithms.
-    let graph = geotask(&["train", "--constraint", "pp", "--data", d, "--out", r, "--resume"]);
+    let graph = geotask(&[
+        "train",
+        "--constraint",
+        "pp",
+        "--data",
+        d,
+        "--out",
+        r,
+        "--resume",
+    ]);
     assert!(!graph.status.success());
     let err = String::from_utf8_lossy(&graph.stderr);
-    assert!(err.contains("inmaxent-pixel") && err.contains("vgs-il"), "{err}");
+    assert!(
+        err.contains("inmaxent-pixel") && err.contains("vgs-il"),
+        "{err}"
+    );
     // vgs-il still needs its constraint.
-    let bare = geotask(&["train", "--data", d, "--out", dir.path().join("g").to_str().unwrap()]);
+    let bare = geotask(&[
+        "train",
+        "--data",
+        d,
+        "--out",
+        dir.path().join("g").to_str().unwrap(),
+    ]);
     assert!(!bare.status.success());
     assert!(String::from_utf8_lossy(&bare.stderr).contains("--constraint"));
 }

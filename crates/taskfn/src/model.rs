@@ -81,7 +81,12 @@ pub(crate) fn linear_with_gain(
     }
 }
 
-pub(crate) fn conv3x3_s2(rng: &mut ChaCha8Rng, c_in: usize, c_out: usize, device: &Device) -> Conv2d {
+pub(crate) fn conv3x3_s2(
+    rng: &mut ChaCha8Rng,
+    c_in: usize,
+    c_out: usize,
+    device: &Device,
+) -> Conv2d {
     let fan_in = c_in * 9;
     let k = 1.0 / (fan_in as f32).sqrt();
     // He-uniform weights (every convolution feeds a ReLU): PyTorch's default bound shrinks

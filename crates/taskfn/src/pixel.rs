@@ -338,7 +338,12 @@ impl PixelModel {
 ///
 /// # Errors
 /// [`Error::LengthMismatch`] when `values` is not `count * side * side` long.
-pub fn input_tensor(values: Vec<f32>, count: usize, side: usize, device: &Device) -> Result<Tensor<4>> {
+pub fn input_tensor(
+    values: Vec<f32>,
+    count: usize,
+    side: usize,
+    device: &Device,
+) -> Result<Tensor<4>> {
     if values.len() != count * side * side {
         return Err(Error::LengthMismatch {
             what: "pixel input",
@@ -399,9 +404,13 @@ pub fn load_pixel_config(dir: &Path) -> Result<PixelConfig> {
 }
 
 /// Loads weights saved by [`save_pixel_weights`] into a network shaped by `config`.
-pub fn load_pixel_weights(config: &PixelConfig, path: &Path, device: &Device) -> Result<PixelModel> {
-    let record = ModuleRecord::load(path)
-        .map_err(|e| io_err(path, std::io::Error::other(e.to_string())))?;
+pub fn load_pixel_weights(
+    config: &PixelConfig,
+    path: &Path,
+    device: &Device,
+) -> Result<PixelModel> {
+    let record =
+        ModuleRecord::load(path).map_err(|e| io_err(path, std::io::Error::other(e.to_string())))?;
     PixelModel::new(config, device)
         .try_load_record(record)
         .map_err(|e| io_err(path, std::io::Error::other(e.to_string())))
@@ -591,7 +600,10 @@ mod tests {
                 ..PixelConfig::default()
             },
         ] {
-            assert!(matches!(bad.validate(), Err(Error::OutOfRange { .. })), "{bad:?}");
+            assert!(
+                matches!(bad.validate(), Err(Error::OutOfRange { .. })),
+                "{bad:?}"
+            );
         }
     }
 
@@ -626,10 +638,19 @@ mod tests {
         assert_eq!(dz, direct);
         let bytes = std::fs::read(dir.join(PIXEL_WEIGHTS_FILE)).unwrap();
         let again = tmp("roundtrip2");
-        save_pixel_model(&config, &PixelModel::new(&config, &DeviceChoice::Flex.device()), &again)
+        save_pixel_model(
+            &config,
+            &PixelModel::new(&config, &DeviceChoice::Flex.device()),
+            &again,
+        )
+        .unwrap();
+        assert_eq!(
+            std::fs::read(again.join(PIXEL_WEIGHTS_FILE)).unwrap(),
+            bytes
+        );
+        let batch = f
+            .relevance_batch(&[(&prev, &next), (&next, &prev), (&prev, &prev)])
             .unwrap();
-        assert_eq!(std::fs::read(again.join(PIXEL_WEIGHTS_FILE)).unwrap(), bytes);
-        let batch = f.relevance_batch(&[(&prev, &next), (&next, &prev), (&prev, &prev)]).unwrap();
         assert_eq!(batch[0], dz);
         // Antisymmetric (the default): the reversed pair negates, the still pair is 0.
         for (a, b) in batch[0].iter().zip(&batch[1]) {
@@ -642,8 +663,8 @@ mod tests {
 
     #[test]
     fn load_refuses_a_graph_model_with_a_typed_error() {
-        let fixture = Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../system/fixtures/runs/insertion-pp-deep");
+        let fixture =
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("../system/fixtures/runs/insertion-pp-deep");
         assert!(matches!(
             PixelTaskFunction::load(&fixture),
             Err(Error::ModelKind { .. })
@@ -656,9 +677,12 @@ mod tests {
         // budget (measured figures: docs/LEARNING.md).
         let config = PixelConfig::default();
         let device = DeviceChoice::Flex.device();
-        let mut f =
-            PixelTaskFunction::from_parts(config.clone(), PixelModel::new(&config, &device), device)
-                .unwrap();
+        let mut f = PixelTaskFunction::from_parts(
+            config.clone(),
+            PixelModel::new(&config, &device),
+            device,
+        )
+        .unwrap();
         let prev = frame(640, 480, |x, y| ((x ^ y) % 256) as u8);
         let next = frame(640, 480, |x, y| ((x ^ (y + 1)) % 256) as u8);
         f.relevance(&prev, &next).unwrap();

@@ -39,9 +39,9 @@ use geotask_taskfn::PixelTaskFunction;
 use geotask_taskfn::pixel::PIXEL_WEIGHTS_FILE;
 
 use crate::cache::{FeatureSettings, KeypointSelection};
+use crate::error::{Error, Result, io_err};
 pub use crate::pixel::Algo;
 use crate::pixel::{PIXEL_RUN_VERSION, PixelRunConfig};
-use crate::error::{Error, Result, io_err};
 use crate::vgsil::{self, RunOptions, ScoreForm, TrainReport, VgsIlParams};
 use crate::video::{LoadedVideo, load_video, video_sources};
 
@@ -404,8 +404,7 @@ impl RunDir {
                 supported: PIXEL_RUN_VERSION,
             });
         }
-        let config: PixelRunConfig =
-            serde_json::from_value(value).map_err(|e| io_err(&path, e))?;
+        let config: PixelRunConfig = serde_json::from_value(value).map_err(|e| io_err(&path, e))?;
         config.validate()?;
         Ok(config)
     }
@@ -717,7 +716,10 @@ mod tests {
         assert!(graph.load_config().is_ok());
         assert!(matches!(
             graph.load_pixel_config(),
-            Err(Error::RunAlgo { found: "vgs-il", .. })
+            Err(Error::RunAlgo {
+                found: "vgs-il",
+                ..
+            })
         ));
         assert!(matches!(
             graph.load_pixel_function(),
@@ -733,7 +735,11 @@ mod tests {
         assert_eq!(dir.algo().unwrap(), Algo::InMaxEntPixel);
         assert!(matches!(
             dir.load_config(),
-            Err(Error::RunAlgo { found: "inmaxent-pixel", expected: "vgs-il", .. })
+            Err(Error::RunAlgo {
+                found: "inmaxent-pixel",
+                expected: "vgs-il",
+                ..
+            })
         ));
         assert!(matches!(
             dir.load_function(DeviceChoice::Flex),

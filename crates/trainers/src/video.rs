@@ -99,7 +99,9 @@ pub fn default_cache_dir(data: &Path) -> PathBuf {
 }
 
 /// A video's frames in order, with the dataset crate's errors as this crate's.
-pub(crate) fn frames_of(video: &Video) -> Result<impl Iterator<Item = Result<geotask_dataset::Frame>> + '_> {
+pub(crate) fn frames_of(
+    video: &Video,
+) -> Result<impl Iterator<Item = Result<geotask_dataset::Frame>> + '_> {
     let frames = video.frames().map_err(|e| Error::Invalid {
         what: "video",
         detail: e.to_string(),

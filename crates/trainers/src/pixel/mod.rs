@@ -20,6 +20,4 @@ mod train;
 pub use params::{Algo, Negatives, PIXEL_RUN_VERSION, PixelRunConfig, PixelTrainConfig};
 #[cfg(feature = "io")]
 pub use run::{PixelRunReport, load_pixel_demo, train_pixel_run};
-pub use train::{
-    PixelDemo, PixelEpochStats, PixelOptions, PixelTrainReport, train_pixel,
-};
+pub use train::{PixelDemo, PixelEpochStats, PixelOptions, PixelTrainReport, train_pixel};

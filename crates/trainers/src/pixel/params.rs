@@ -131,7 +131,9 @@ impl PixelTrainConfig {
                 expected: "1..=100000",
             });
         }
-        if !(self.learning_rate.is_finite() && self.learning_rate > 0.0 && self.learning_rate <= 1.0)
+        if !(self.learning_rate.is_finite()
+            && self.learning_rate > 0.0
+            && self.learning_rate <= 1.0)
         {
             return Err(Error::OutOfRange {
                 field: "learning_rate",

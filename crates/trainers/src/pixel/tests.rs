@@ -26,7 +26,11 @@ fn approaches(count: usize, phase: f64, towards: bool) -> Vec<Vec<image::GrayIma
     (0..count)
         .map(|k| {
             let far = around(&p, phase + k as f64 * 360.0 / count as f64, 44.0);
-            let (from, to) = if towards { (far, p.target) } else { (p.target, far) };
+            let (from, to) = if towards {
+                (far, p.target)
+            } else {
+                (p.target, far)
+            };
             moving_square(&p, from, to, 12).unwrap()
         })
         .collect()
@@ -107,7 +111,10 @@ fn the_score_rises_on_an_approach_and_falls_on_a_retreat() {
     assert!(approach > 0.0, "approach {approach}");
     assert!(retreat < 0.0, "retreat {retreat}");
     let last = report.history.last().unwrap();
-    assert!(last.score_forward > 0.0 && last.score_reversed < 0.0, "{last:?}");
+    assert!(
+        last.score_forward > 0.0 && last.score_reversed < 0.0,
+        "{last:?}"
+    );
 }
 
 #[test]
@@ -119,7 +126,10 @@ fn the_thesis_form_scores_every_motion_up() {
     assert!(approach > 0.5 && retreat > 0.5, "{approach} {retreat}");
     let first = &report.history[0];
     let last = report.history.last().unwrap();
-    assert!(last.score_reversed > first.score_reversed, "{first:?} {last:?}");
+    assert!(
+        last.score_reversed > first.score_reversed,
+        "{first:?} {last:?}"
+    );
 }
 
 #[test]
@@ -201,12 +211,26 @@ fn config_validation_errors_are_typed() {
         side: SIDE,
         frames: vec![vec![0; SIDE * SIDE]],
     };
-    assert!(train_pixel(&[one], &config(Negatives::None, 1), &PixelOptions::new(&out)).is_err());
+    assert!(
+        train_pixel(
+            &[one],
+            &config(Negatives::None, 1),
+            &PixelOptions::new(&out)
+        )
+        .is_err()
+    );
     let wrong = PixelDemo {
         side: 16,
         frames: vec![vec![0; 256]; 3],
     };
-    assert!(train_pixel(&[wrong], &config(Negatives::None, 1), &PixelOptions::new(&out)).is_err());
+    assert!(
+        train_pixel(
+            &[wrong],
+            &config(Negatives::None, 1),
+            &PixelOptions::new(&out)
+        )
+        .is_err()
+    );
     let _ = std::fs::remove_dir_all(out);
 }
 
@@ -244,9 +268,12 @@ fn sweep() {
                 cfg.training.learning_rate = lr;
                 cfg.model.seed = seed;
                 cfg.model.antisymmetric = antisymmetric;
-                let report =
-                    train_pixel(&demos(&approaches(8, 0.0, true)), &cfg, &PixelOptions::new(&out))
-                        .unwrap();
+                let report = train_pixel(
+                    &demos(&approaches(8, 0.0, true)),
+                    &cfg,
+                    &PixelOptions::new(&out),
+                )
+                .unwrap();
                 let a = mean_score(&out, &approaches(8, 22.5, true));
                 let r = mean_score(&out, &approaches(8, 22.5, false));
                 let last = report.history.last().unwrap();
@@ -303,4 +330,62 @@ fn score_videos() {
             rev / n as f64
         );
     }
+}
+
+#[test]
+fn a_non_finite_score_stops_with_a_typed_error_and_keeps_the_checkpoint() {
+    use geotask_taskfn::burn::module::{Module, ModuleMapper, Param};
+    use geotask_taskfn::burn::tensor::Tensor;
+    use geotask_taskfn::pixel::{load_pixel_weights, save_pixel_weights};
+    /// Every weight times NaN.
+    struct Poison;
+    impl ModuleMapper for Poison {
+        fn map_float<const D: usize>(&mut self, param: Param<Tensor<D>>) -> Param<Tensor<D>> {
+            let (id, value, mapper) = param.consume();
+            Param::from_mapped_value(id, value * f32::NAN, mapper)
+        }
+    }
+    let data = demos(&approaches(2, 0.0, true));
+    let cfg = config(Negatives::None, 2);
+    let out = tmp("nan");
+    train_pixel(
+        &data,
+        &cfg,
+        &PixelOptions {
+            stop_after: Some(1),
+            ..PixelOptions::new(&out)
+        },
+    )
+    .unwrap();
+    let weights = out.join("checkpoint-1").join(PIXEL_WEIGHTS_FILE);
+    let device = DeviceChoice::Flex.device();
+    let poisoned = load_pixel_weights(&cfg.model, &weights, &device)
+        .unwrap()
+        .map(&mut Poison);
+    save_pixel_weights(&poisoned, &weights).unwrap();
+    let resumed = train_pixel(
+        &data,
+        &cfg,
+        &PixelOptions {
+            resume: true,
+            ..PixelOptions::new(&out)
+        },
+    );
+    assert!(
+        matches!(
+            resumed,
+            Err(crate::Error::NonFiniteLoss {
+                epoch: 1,
+                step: 0,
+                ..
+            })
+        ),
+        "{resumed:?}"
+    );
+    assert_eq!(
+        std::fs::read_to_string(out.join("latest")).unwrap(),
+        "checkpoint-1"
+    );
+    assert!(weights.exists());
+    std::fs::remove_dir_all(&out).unwrap();
 }

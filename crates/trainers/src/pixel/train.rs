@@ -215,9 +215,9 @@ pub fn train_pixel(
     }
 
     let all = samples(demos, params.negatives);
-    let last_epoch = options
-        .stop_after
-        .map_or(params.epochs, |n| (state.epochs_done + n).min(params.epochs));
+    let last_epoch = options.stop_after.map_or(params.epochs, |n| {
+        (state.epochs_done + n).min(params.epochs)
+    });
     let first_epoch = state.epochs_done;
     let bar = crate::progress::bar(options.progress, params.epochs, state.epochs_done);
     for epoch in first_epoch..last_epoch {
@@ -282,11 +282,7 @@ pub fn train_pixel(
             model = optim.step(params.learning_rate, model, grads);
             state.steps += 1;
             if let Some(bar) = &bar {
-                bar.set_message(format!(
-                    "step {} loss {:.4}",
-                    step + 1,
-                    loss_val / n as f64
-                ));
+                bar.set_message(format!("step {} loss {:.4}", step + 1, loss_val / n as f64));
             }
         }
         let reversed = reversed_mean(&model, demos, side, params.negatives, &device)?;

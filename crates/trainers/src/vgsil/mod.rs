@@ -35,11 +35,11 @@ mod terms;
 mod tests;
 mod train;
 
-pub(crate) use prepare::epoch_rng;
 pub use checkpoint::{CHECKPOINT_PREFIX, LATEST, latest_checkpoint};
 pub use objective::{
     Objectives, demo_objectives, matched_selection_objective, selection_objective,
 };
 pub use params::{ErrorScale, ScoreForm, VgsIlParams};
+pub(crate) use prepare::epoch_rng;
 pub use terms::{gcr, matched_score, rsw, score, top_indices, warm_admits, weighted_error};
 pub use train::{EpochStats, RunOptions, TrainReport, train};

@@ -11,6 +11,10 @@
 //!    then a sum readout give the embedding `z_j`; the selector gives `b_j`;
 //! 4. `g_j = softmax_j(b_j)` over the frame's instances; the top-p are the selected constraints.
 //!
+//! The Chapter 3 pixel task function (thesis 3.4.1, Fig. 3.2: the modular difference of two
+//! frames through a CNN to `Delta z in [-1, 1]^d`) is [`pixel`], with [`PixelTaskFunction`]
+//! for inference.
+//!
 //! All instances of a frame are one batch. Sizes live in [`TaskFnConfig`] (a burn
 //! `#[derive(Config)]`), saved as `config.json` beside the burnpack weights; a model refuses
 //! features whose settings hash differs from the one it was trained on.

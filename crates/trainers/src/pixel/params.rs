@@ -46,8 +46,10 @@ impl Algo {
 /// all-zero difference) with the squared score `r^2` as its loss.
 ///
 /// Measured (docs/LEARNING.md, "The pixel task function"): on the plain network neither
-/// negative option is enough (`L` is convex in `r`, so while the network cannot tell a pair
-/// from its reversal both scores drift together, to `+1` or `-1` by the seed); the
+/// negative option is reliable (`L` is convex in `r`, so while the network cannot tell a
+/// pair from its reversal both scores drift together, to `+1` or `-1` by the seed, under
+/// `reversed`; `reversed-still` pins that drift but its approach score changes sign with the
+/// learning rate and on held-out demos); the
 /// antisymmetric network ([`geotask_taskfn::PixelConfig::antisymmetric`], the default) makes
 /// the reversed pair's score the negation of the demo's, so there `reversed` only repeats
 /// every sample's gradient. Hence the default `none`: with the default network it is the

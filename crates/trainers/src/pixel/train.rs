@@ -50,9 +50,10 @@ pub struct PixelEpochStats {
     /// Mean minimised loss per sample: `-L` of each InMaxEnt term (demo and reversed pairs),
     /// `r^2` of each still pair.
     pub loss: f64,
-    /// Mean score `r` of the demo's transitions.
+    /// Mean score `r` of the demo's transitions (over the epoch's steps, as trained).
     pub score_forward: f64,
-    /// Mean score of the reversed transitions (evaluated even when not trained on).
+    /// Mean score of the reversed transitions: over the epoch's steps when they are trained
+    /// on, otherwise evaluated after the epoch's last step.
     pub score_reversed: f64,
     /// Score of the still pair (a zero difference) at the epoch's end.
     pub score_still: f64,

@@ -4,7 +4,7 @@
 //! (`pixel-oracle`: the controller's bound) and the thesis's figures.
 //!
 //! Orchestration only: demos by the simulator's `generate` (through `table51`'s
-//! `ensure_videos`), training by [`crate::train::train_pixel`], trials by
+//! `ensure_videos`), training by the pixel trainer (`trainers::pixel`), trials by
 //! [`crate::servo::execute`] with a [`TrialStore`] per cell, so an interrupted table resumes:
 //! demo sets, trained runs (from their last checkpoint) and finished trials are reused.
 
@@ -12,11 +12,14 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use geotask_sim::generate::GenRequest;
-use geotask_sim::task::{ObjectVariant, TaskName};
+use geotask_sim::task::{ObjectVariant, TaskName, TaskScene};
 use geotask_sim::video::VideoKind;
 use geotask_sim::world::Variation;
 use geotask_system::provider::ProviderKind;
 use geotask_system::servo::{ServoConfig, TrialStore};
+use geotask_taskfn::DeviceChoice;
+use geotask_trainers::pixel::{PixelRunConfig, train_pixel_run};
+use geotask_trainers::run::RunDir;
 use serde::Serialize;
 use serde_json::json;
 
@@ -189,22 +192,56 @@ fn pixel_run(args: &Args, task: TaskName, demos: u32) -> anyhow::Result<PathBuf>
     let run = args
         .out
         .join(format!("runs/{task}-{demos}demos-seed{}", args.seed));
-    train_pixel(&[data], &run, args.seed, args.epochs)
-        .with_context(|| format!("training {}", run.display()))?;
+    let config = pixel_config(task, args.seed, args.epochs)?;
+    train_pixel(&config, &[data], &run).with_context(|| format!("training {}", run.display()))?;
     Ok(run)
 }
 
-/// Trains (or resumes) a pixel run into `run` from `data` (the pixel trainer: issue 20).
-fn train_pixel(
-    _data: &[PathBuf],
-    run: &Path,
-    _seed: u64,
-    _epochs: Option<usize>,
-) -> anyhow::Result<()> {
-    anyhow::bail!(
-        "{}: the pixel trainer is not in this build yet",
-        run.display()
-    )
+/// The pixel run's settings for `task`: the trainer's defaults with `d` = the task error's
+/// rows (so the relevance controller moves as many joints as the oracle and the point
+/// providers, the joints that pin the 3D goal: docs/UVS.md "Which joints pin the goal"; the
+/// thesis's `d` is "the task's DOF", 3 for these tasks, which leaves a PP task's third joint
+/// in the image's null space).
+fn pixel_config(
+    task: TaskName,
+    seed: u64,
+    epochs: Option<usize>,
+) -> anyhow::Result<PixelRunConfig> {
+    let rows = TaskScene::new(task, ObjectVariant::A, 0)?
+        .constraints
+        .iter()
+        .map(|c| c.kind().dim())
+        .sum();
+    let mut config = PixelRunConfig::default();
+    config.model.dof = rows;
+    config.training.seed = seed;
+    if let Some(e) = epochs {
+        config.training.epochs = e;
+    }
+    config.validate()?;
+    Ok(config)
+}
+
+/// Trains the pixel run `config` into `run` from `data`, or reuses a finished one with these
+/// settings (a finished run of other settings is refused, naming it); a cut run resumes
+/// from its last checkpoint.
+fn train_pixel(config: &PixelRunConfig, data: &[PathBuf], run: &Path) -> anyhow::Result<()> {
+    let dir = RunDir::new(run);
+    if dir.has_model() {
+        let saved = dir.load_pixel_config()?;
+        anyhow::ensure!(
+            &saved == config,
+            "{} is a pixel run of other settings than this table's: remove it or choose \
+             another --out",
+            run.display()
+        );
+        eprintln!("table3: reusing the trained run {}", run.display());
+        return Ok(());
+    }
+    let resume = dir.latest_checkpoint()?.is_some();
+    eprintln!("table3: training {}", run.display());
+    train_pixel_run(config, data, &dir, resume, true, DeviceChoice::Flex)?;
+    Ok(())
 }
 
 /// A cell's name: its folder under `trials/` and its key in `table.json`.

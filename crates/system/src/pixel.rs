@@ -164,15 +164,43 @@ pub fn provider_for(config: &crate::servo::ServoConfig) -> Result<Option<Relevan
     RelevanceProvider::new(source).map(Some)
 }
 
-/// Loads a trained `inmaxent-pixel` run as a [`RelevanceModel`].
+/// Loads a trained `inmaxent-pixel` run (`train --algo inmaxent-pixel`) as a
+/// [`RelevanceModel`].
 ///
 /// # Errors
-/// [`Error::RunSettings`] for a directory that is not such a run.
+/// [`Error::Run`] for a directory that is not a pixel run (a graph run included: the
+/// trainers' `RunAlgo`), or whose model does not load.
 pub fn load_model(path: &std::path::Path) -> Result<Box<dyn RelevanceModel>> {
-    Err(Error::RunSettings {
+    let run = geotask_trainers::run::RunDir::new(path);
+    let function = run.load_pixel_function().map_err(|source| Error::Run {
         path: path.to_path_buf(),
-        reason: "not an inmaxent-pixel run".into(),
-    })
+        source,
+    })?;
+    Ok(Box::new(PixelRun {
+        path: path.to_path_buf(),
+        function,
+    }))
+}
+
+/// A loaded pixel run, named by its directory in errors.
+struct PixelRun {
+    path: std::path::PathBuf,
+    function: geotask_taskfn::pixel::PixelTaskFunction,
+}
+
+impl RelevanceModel for PixelRun {
+    fn dof(&self) -> usize {
+        self.function.dof()
+    }
+
+    fn relevance(&mut self, prev: &GrayImage, next: &GrayImage) -> Result<Vec<f64>> {
+        self.function
+            .relevance(prev, next)
+            .map_err(|source| Error::Rank {
+                path: self.path.clone(),
+                source,
+            })
+    }
 }
 
 /// `dz = [tanh(k (||e(t)|| - ||e(t+1)||))]`: one entry, positive where the true error's norm

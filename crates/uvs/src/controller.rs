@@ -636,7 +636,22 @@ impl UvsController {
         let sub_cmd = pinv.map(|p| {
             let lambda = self.params.gain.at(norm);
             match relevance {
-                Some(_) => p * DVector::from_element(v.len(), 1.0) * (lambda * self.step_scale),
+                Some(_) => {
+                    // The step stays inside the range the probes measured the Jacobian over
+                    // (`exploration_step_rad` per joint and period): a relevance the arm's
+                    // motion barely changes gives a tiny Jacobian whose `J^+ r_max` would
+                    // otherwise fling the arm at its speed limits (pixel, stack-blocks:
+                    // tools 0.4-1.4 m from the goal, out of view).
+                    let cmd = p * DVector::from_element(v.len(), 1.0) * (lambda * self.step_scale);
+                    let reach =
+                        self.params.exploration_step_rad * self.step_scale / self.params.dt_secs;
+                    let peak = cmd.amax();
+                    if peak > reach {
+                        cmd * (reach / peak)
+                    } else {
+                        cmd
+                    }
+                }
                 None => -(p * v) * lambda,
             }
         });

@@ -298,11 +298,14 @@ pub struct TrialResult {
     /// The controller's final mode.
     pub final_mode: Mode,
     /// Share of the servo steps in which the provider gave every point (Table 7.5's
-    /// "frames tracked"; 1 for the oracle without dropouts).
+    /// "frames tracked"; 1 for the oracle without dropouts). For the relevance providers:
+    /// the share of control steps with a relevance.
     #[serde(default)]
     pub features_share: f64,
     /// Share of those steps in which every point was correct by the simulator's rule for a
     /// keypoint or segment (`sim::truth::Tolerances`: the selection the judge would accept).
+    /// For the relevance providers: the share of the control steps whose mean relevance has
+    /// the sign of the true error norm's fall (of the steps in which it fell or rose).
     #[serde(default)]
     pub correct_share: f64,
     /// Commands sent with a joint speed beyond its limit (must be 0).

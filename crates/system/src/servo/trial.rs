@@ -150,6 +150,8 @@ pub fn drive<A: Arm, C: Camera>(
     };
     let mut held_command: Option<Command> = None;
     let mut settled = 0usize;
+    let (mut rel_steps, mut rel_with, mut rel_judged, mut rel_agree) = (0usize, 0, 0, 0);
+    let mut rel_prev_error: Option<Vec<f64>> = None;
     let mut rng =
         ChaCha8Rng::seed_from_u64(config.seed ^ (trial as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
     let within = |q: &[f64]| {
@@ -339,6 +341,27 @@ pub fn drive<A: Arm, C: Camera>(
             Some(_) => None,
             None => error,
         };
+        if relevance.is_some() && control_frame {
+            // The relevance providers' shares: steps with a relevance, and of the steps the
+            // truth can judge, those whose mean relevance has the sign of the true error
+            // norm's fall (TrialResult's `features_share` and `correct_share` for them).
+            let true_error = truth_task.as_ref().map(|(_, e)| e.clone());
+            rel_steps += 1;
+            if let Some(dz) = &error {
+                rel_with += 1;
+                if let (Some(a), Some(b)) = (&rel_prev_error, &true_error)
+                    && a.len() == b.len()
+                {
+                    let fall = crate::pixel::oracle_relevance(a, b, 1.0)[0];
+                    if fall.abs() > 1e-4 {
+                        rel_judged += 1;
+                        let mean = dz.iter().sum::<f64>() / dz.len().max(1) as f64;
+                        rel_agree += usize::from((mean > 0.0) == (fall > 0.0));
+                    }
+                }
+            }
+            rel_prev_error = true_error;
+        }
         let obs = Observation {
             q_rad: arm.joint_positions_rad(),
             value: error.as_deref(),
@@ -434,8 +457,16 @@ pub fn drive<A: Arm, C: Camera>(
         arm_clamped: clamped,
         limit_violated: limit_violations > 0,
         final_mode: controller.mode(),
-        features_share: with_points as f64 / servo_steps.max(1) as f64,
-        correct_share: correct as f64 / with_points.max(1) as f64,
+        features_share: if relevance.is_some() {
+            rel_with as f64 / rel_steps.max(1) as f64
+        } else {
+            with_points as f64 / servo_steps.max(1) as f64
+        },
+        correct_share: if relevance.is_some() {
+            rel_agree as f64 / rel_judged.max(1) as f64
+        } else {
+            correct as f64 / with_points.max(1) as f64
+        },
         speed_violations,
         limit_violations,
         non_finite_commands,

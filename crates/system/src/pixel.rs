@@ -45,10 +45,21 @@ pub enum RelevanceSource {
 }
 
 /// The stateful relevance provider of one trial.
+///
+/// A control step spans several camera frames ([`crate::servo::RELEVANCE_STEP_FRAMES`]).
+/// The learned source scores every one-frame transition in it, the transitions it was
+/// trained on (a demo's consecutive frames), and the step's `dz` is their mean: scored on
+/// the step's first and last frame alone, the difference image shows a motion six times a
+/// demo frame's. The oracle scores the step's first and last frame.
 pub struct RelevanceProvider {
     source: RelevanceSource,
-    /// The last observed frame (grey, learned source) and true error (oracle source).
-    previous: Option<(Option<GrayImage>, Option<Vec<f64>>)>,
+    /// The last observed frame, grey (learned source).
+    last_gray: Option<GrayImage>,
+    /// The sum of the step's one-frame `dz` and how many (learned source).
+    sum: Vec<f64>,
+    count: usize,
+    /// The true error at the last control frame (oracle source).
+    last_error: Option<Vec<f64>>,
 }
 
 impl RelevanceProvider {
@@ -67,7 +78,10 @@ impl RelevanceProvider {
         }
         Ok(Self {
             source,
-            previous: None,
+            last_gray: None,
+            sum: Vec::new(),
+            count: 0,
+            last_error: None,
         })
     }
 
@@ -79,16 +93,19 @@ impl RelevanceProvider {
         }
     }
 
-    /// Forgets the last frame: the next observation starts a new transition (after a frame
-    /// that was not observed, e.g. dropped).
+    /// Forgets the frames seen: the next observation starts a new transition (after a frame
+    /// that was not observed, e.g. a stalled camera's repeat).
     pub fn reset(&mut self) {
-        self.previous = None;
+        self.last_gray = None;
+        self.sum.clear();
+        self.count = 0;
+        self.last_error = None;
     }
 
-    /// `dz` of the transition from the last observed frame to `frame`, or `None` on the first
-    /// frame (no transition yet) and, for the oracle, when either frame has no true error
-    /// (a part out of view). `true_error` is the frame's stacked true task error (normalised
-    /// units), needed by the oracle source only.
+    /// Observes `frame` (every fresh camera frame); on a `control` frame returns the `dz` of
+    /// the step that ends there, or `None` when there is none yet (the first step) or, for
+    /// the oracle, when either end has no true error (a part out of view). `true_error` is
+    /// the frame's stacked true task error (normalised units), read by the oracle only.
     ///
     /// # Errors
     /// The model's errors; [`Error::InvalidParam`] when it returns the wrong length or a
@@ -97,47 +114,52 @@ impl RelevanceProvider {
         &mut self,
         frame: &RgbFrame,
         true_error: Option<&[f64]>,
+        control: bool,
     ) -> Result<Option<Vec<f64>>> {
-        let (gray, error) = match &self.source {
-            RelevanceSource::Learned(_) => (Some(rgb_to_gray(&frame.to_image())), None),
-            RelevanceSource::Oracle { .. } => (None, true_error.map(<[f64]>::to_vec)),
-        };
-        let previous = self.previous.replace((gray, error));
-        let Some((prev_gray, prev_error)) = previous else {
-            return Ok(None);
-        };
-        let Some((gray, error)) = &self.previous else {
-            return Ok(None);
-        };
-        let dz = match &mut self.source {
+        match &mut self.source {
             RelevanceSource::Learned(model) => {
-                let (Some(a), Some(b)) = (prev_gray.as_ref(), gray.as_ref()) else {
-                    return Ok(None);
-                };
-                let dz = model.relevance(a, b)?;
-                if dz.len() != model.dof() || dz.iter().any(|x| !x.is_finite()) {
-                    return Err(Error::InvalidParam {
-                        field: "relevance",
-                        reason: format!(
-                            "the model gave {} entries ({} expected) or a non-finite one",
-                            dz.len(),
-                            model.dof()
-                        ),
-                    });
+                let gray = rgb_to_gray(&frame.to_image());
+                if let Some(prev) = &self.last_gray {
+                    let dz = model.relevance(prev, &gray)?;
+                    if dz.len() != model.dof() || dz.iter().any(|x| !x.is_finite()) {
+                        return Err(Error::InvalidParam {
+                            field: "relevance",
+                            reason: format!(
+                                "the model gave {} entries ({} expected) or a non-finite one",
+                                dz.len(),
+                                model.dof()
+                            ),
+                        });
+                    }
+                    if self.sum.len() != dz.len() {
+                        self.sum = vec![0.0; dz.len()];
+                    }
+                    self.sum.iter_mut().zip(&dz).for_each(|(s, x)| *s += x);
+                    self.count += 1;
                 }
-                dz
+                self.last_gray = Some(gray);
+                if !control || self.count == 0 {
+                    return Ok(None);
+                }
+                let n = self.count as f64;
+                let dz = self.sum.iter().map(|s| s / n).collect();
+                self.sum.iter_mut().for_each(|s| *s = 0.0);
+                self.count = 0;
+                Ok(Some(dz))
             }
             RelevanceSource::Oracle { gain } => {
-                let (Some(a), Some(b)) = (prev_error.as_ref(), error.as_ref()) else {
-                    return Ok(None);
-                };
-                if a.len() != b.len() {
+                if !control {
                     return Ok(None);
                 }
-                oracle_relevance(a, b, *gain)
+                let error = true_error.map(<[f64]>::to_vec);
+                let dz = match (&self.last_error, &error) {
+                    (Some(a), Some(b)) if a.len() == b.len() => Some(oracle_relevance(a, b, *gain)),
+                    _ => None,
+                };
+                self.last_error = error;
+                Ok(dz)
             }
-        };
-        Ok(Some(dz))
+        }
     }
 }
 
@@ -243,11 +265,15 @@ mod tests {
         assert!(oracle_relevance(&[0.0, 0.1], &[0.0, -0.2], 40.0)[0] < -0.9);
         let mut p = RelevanceProvider::new(RelevanceSource::Oracle { gain: 40.0 }).unwrap();
         assert_eq!(p.dof(), 1);
-        assert_eq!(p.observe(&frame(), Some(&[0.1, 0.0])).unwrap(), None);
-        let dz = p.observe(&frame(), Some(&[0.09, 0.0])).unwrap().unwrap();
+        assert_eq!(p.observe(&frame(), Some(&[0.1, 0.0]), true).unwrap(), None);
+        assert_eq!(p.observe(&frame(), Some(&[0.5, 0.0]), false).unwrap(), None);
+        let dz = p
+            .observe(&frame(), Some(&[0.09, 0.0]), true)
+            .unwrap()
+            .unwrap();
         assert!((dz[0] - 0.4f64.tanh()).abs() < 1e-12);
-        assert_eq!(p.observe(&frame(), None).unwrap(), None);
-        assert_eq!(p.observe(&frame(), Some(&[0.1, 0.1])).unwrap(), None);
+        assert_eq!(p.observe(&frame(), None, true).unwrap(), None);
+        assert_eq!(p.observe(&frame(), Some(&[0.1, 0.1]), true).unwrap(), None);
         assert!(RelevanceProvider::new(RelevanceSource::Oracle { gain: f64::NAN }).is_err());
     }
 
@@ -258,16 +284,19 @@ mod tests {
         ]))))
         .unwrap();
         assert_eq!(ok.dof(), 3);
-        assert_eq!(ok.observe(&frame(), None).unwrap(), None);
+        assert_eq!(ok.observe(&frame(), None, true).unwrap(), None);
+        // A step of three frames: the mean of its one-frame transitions.
+        assert_eq!(ok.observe(&frame(), None, false).unwrap(), None);
+        assert_eq!(ok.observe(&frame(), None, false).unwrap(), None);
         assert_eq!(
-            ok.observe(&frame(), None).unwrap(),
+            ok.observe(&frame(), None, true).unwrap(),
             Some(vec![0.5, 0.0, -0.5])
         );
         for bad in [vec![0.5, 0.0], vec![0.5, f64::NAN, 0.0]] {
             let mut p =
                 RelevanceProvider::new(RelevanceSource::Learned(Box::new(Fixed(bad)))).unwrap();
-            p.observe(&frame(), None).unwrap();
-            assert!(p.observe(&frame(), None).is_err());
+            p.observe(&frame(), None, true).unwrap();
+            assert!(p.observe(&frame(), None, true).is_err());
         }
     }
 }

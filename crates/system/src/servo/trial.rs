@@ -331,14 +331,15 @@ pub fn drive<A: Arm, C: Camera>(
         // error; a frame that is not fresh starts a new transition.
         let control_frame = (step - first_step).is_multiple_of(period);
         let error = match relevance.as_mut() {
-            Some(r) if fresh && control_frame => {
-                r.observe(&frame, truth_task.as_ref().map(|(_, e)| &e[..]))?
-            }
-            Some(r) if control_frame => {
+            Some(r) if fresh => r.observe(
+                &frame,
+                truth_task.as_ref().map(|(_, e)| &e[..]),
+                control_frame,
+            )?,
+            Some(r) => {
                 r.reset();
                 None
             }
-            Some(_) => None,
             None => error,
         };
         if relevance.is_some() && control_frame {

@@ -69,39 +69,54 @@ fn draw_pixel_into(
     history: &[crate::pixel::PixelEpochStats],
 ) -> std::result::Result<(), String> {
     use crate::pixel::PixelEpochStats;
+    let series = |f: fn(&PixelEpochStats) -> f64| -> Vec<(f64, f64)> {
+        history.iter().map(|s| (s.epoch as f64, f(s))).collect()
+    };
+    two_panels(
+        pixels,
+        size,
+        (
+            "Mean InMaxEnt objective (demo transitions)",
+            series(|s| s.objective),
+        ),
+        ("Mean score r", "r", (-1.0, 1.0)),
+        vec![
+            (series(|s| s.score_forward), GREEN, "demo transitions"),
+            (series(|s| s.score_reversed), RED, "reversed"),
+            (series(|s| s.score_still), RGBColor(128, 128, 128), "still"),
+        ],
+    )
+}
+
+/// The curves' picture: on top the objective over the epochs (its range padded by 10%),
+/// below the titled `bottom` panel (title, y label, y range) with its `lines`.
+#[cfg(feature = "io")]
+fn two_panels(
+    pixels: &mut [u8],
+    size: (u32, u32),
+    (top_title, objective): (&str, Vec<(f64, f64)>),
+    (title, label, range): (&str, &str, (f64, f64)),
+    lines: Vec<Line<'_>>,
+) -> std::result::Result<(), String> {
     let root = BitMapBackend::with_buffer(pixels, size).into_drawing_area();
     geotask_features::plot::register_font().map_err(|e| e.to_string())?;
     root.fill(&WHITE).map_err(|e| e.to_string())?;
     let (top, bottom) = root.split_vertically(240);
-    let series = |f: fn(&PixelEpochStats) -> f64| -> Vec<(f64, f64)> {
-        history.iter().map(|s| (s.epoch as f64, f(s))).collect()
-    };
-    let objective = series(|s| s.objective);
     let (lo, hi) = objective
         .iter()
         .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &(_, y)| {
             (lo.min(y), hi.max(y))
         });
     let pad = ((hi - lo) * 0.1).max(1e-3);
-    let last = history.len().max(2) as f64 - 1.0;
+    let last = objective.len().max(2) as f64 - 1.0;
     panel(
         &top,
-        ("Mean InMaxEnt objective (demo transitions)", "objective"),
+        (top_title, "objective"),
         last,
         (lo - pad, hi + pad),
         vec![(objective, BLUE, "objective")],
     )?;
-    panel(
-        &bottom,
-        ("Mean score r", "r"),
-        last,
-        (-1.0, 1.0),
-        vec![
-            (series(|s| s.score_forward), GREEN, "demo transitions"),
-            (series(|s| s.score_reversed), RED, "reversed"),
-            (series(|s| s.score_still), RGBColor(128, 128, 128), "still"),
-        ],
-    )?;
+    panel(&bottom, (title, label), last, range, lines)?;
     root.present().map_err(|e| e.to_string())
 }
 
@@ -142,39 +157,19 @@ fn draw_into(
     size: (u32, u32),
     history: &[EpochStats],
 ) -> std::result::Result<(), String> {
-    let root = BitMapBackend::with_buffer(pixels, size).into_drawing_area();
-    geotask_features::plot::register_font().map_err(|e| e.to_string())?;
-    root.fill(&WHITE).map_err(|e| e.to_string())?;
-    let (top, bottom) = root.split_vertically(240);
     let series = |f: fn(&EpochStats) -> f64| -> Vec<(f64, f64)> {
         history.iter().map(|s| (s.epoch as f64, f(s))).collect()
     };
-    let objective = series(|s| s.objective);
-    let (lo, hi) = objective
-        .iter()
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &(_, y)| {
-            (lo.min(y), hi.max(y))
-        });
-    let pad = ((hi - lo) * 0.1).max(1e-3);
-    let last = history.len().max(2) as f64 - 1.0;
-    panel(
-        &top,
-        ("Mean InMaxEnt objective", "objective"),
-        last,
-        (lo - pad, hi + pad),
-        vec![(objective, BLUE, "objective")],
-    )?;
-    panel(
-        &bottom,
-        ("Mean RSW and top-1 weight", "weight"),
-        last,
-        (0.0, 1.0),
+    two_panels(
+        pixels,
+        size,
+        ("Mean InMaxEnt objective", series(|s| s.objective)),
+        ("Mean RSW and top-1 weight", "weight", (0.0, 1.0)),
         vec![
             (series(|s| s.rsw), RED, "RSW"),
             (series(|s| s.top1_weight), GREEN, "top-1 weight"),
         ],
-    )?;
-    root.present().map_err(|e| e.to_string())
+    )
 }
 
 /// One series of a panel: its points, colour and name.

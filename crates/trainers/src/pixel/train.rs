@@ -11,13 +11,13 @@ use burn::tensor::{Device, Tensor, TensorData};
 use geotask_taskfn::pixel::{
     input_tensor, load_pixel_weights, modular_difference_of, save_pixel_model, save_pixel_weights,
 };
-use geotask_taskfn::{DeviceChoice, PixelModel, burn, to_vec, write_atomic};
+use geotask_taskfn::{DeviceChoice, PixelModel, burn, to_vec};
 use image::GrayImage;
 use rand::seq::SliceRandom;
 
 use super::params::{Negatives, PixelRunConfig};
 use crate::error::{Error, Result, io_err};
-use crate::vgsil::{CHECKPOINT_PREFIX, LATEST, epoch_rng, latest_checkpoint};
+use crate::vgsil::{epoch_rng, latest_checkpoint};
 
 /// One demo as the network sees it: every frame grey and downscaled to `side x side`
 /// (row-major bytes), computed once.
@@ -404,29 +404,20 @@ fn save_checkpoint(
     optim: &ModuleOptimizer,
     state: &PixelCheckpointState,
 ) -> Result<()> {
-    let name = format!("{CHECKPOINT_PREFIX}{}", state.epochs_done);
-    let dir = out.join(&name);
-    std::fs::create_dir_all(&dir).map_err(|e| io_err(&dir, e))?;
-    save_pixel_weights(model, &dir.join(geotask_taskfn::pixel::PIXEL_WEIGHTS_FILE))?;
-    let optim_path = dir.join("optim.bpk");
-    geotask_atomic::write_via_path(&optim_path, |tmp| {
-        optim
-            .save(tmp)
-            .map_err(|e| std::io::Error::other(e.to_string()))
-    })
-    .map_err(|e| io_err(&optim_path, e))?;
-    let json = serde_json::to_vec_pretty(state).map_err(|e| io_err(&dir, e))?;
-    write_atomic(&dir.join("state.json"), &json)?;
-    let previous = latest_checkpoint(out)?;
-    // The pointer moves only once the checkpoint is complete.
-    write_atomic(&out.join(LATEST), name.as_bytes())?;
-    if let Some(prev) = previous
-        && prev != dir
-    {
-        // Best effort: an old checkpoint left behind is harmless.
-        let _ = std::fs::remove_dir_all(prev);
-    }
-    Ok(())
+    crate::vgsil::write_checkpoint(
+        out,
+        state.epochs_done,
+        |dir| {
+            save_pixel_weights(model, &dir.join(geotask_taskfn::pixel::PIXEL_WEIGHTS_FILE))
+                .map_err(Error::from)
+        },
+        |path| {
+            optim
+                .save(path)
+                .map_err(|e| std::io::Error::other(e.to_string()))
+        },
+        state,
+    )
 }
 
 /// Loads a checkpoint, refusing one of another model or other training parameters (only the

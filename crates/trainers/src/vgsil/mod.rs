@@ -35,6 +35,7 @@ mod terms;
 mod tests;
 mod train;
 
+pub(crate) use checkpoint::write_checkpoint;
 pub use checkpoint::{CHECKPOINT_PREFIX, LATEST, latest_checkpoint};
 pub use objective::{
     Objectives, demo_objectives, matched_selection_objective, selection_objective,

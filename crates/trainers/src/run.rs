@@ -337,6 +337,18 @@ impl RunDir {
         Ok(TaskFunction::load(&self.path, device)?)
     }
 
+    /// The trained weights of the run's algorithm: `model.bpk` of a graph run, `pixel.bpk`
+    /// of a pixel run.
+    ///
+    /// # Errors
+    /// As [`RunDir::algo`].
+    pub fn trained_weights_path(&self) -> Result<PathBuf> {
+        Ok(match self.algo()? {
+            Algo::VgsIl => self.weights_path(),
+            Algo::InMaxEntPixel => self.path.join(PIXEL_WEIGHTS_FILE),
+        })
+    }
+
     /// The algorithm that trained the run: `run.json`'s `algo` field, absent for graph runs
     /// (and a version-0 directory is one); [`Error::NotARun`] without a run file.
     pub fn algo(&self) -> Result<Algo> {

@@ -21,14 +21,19 @@ use crate::error::{Error, Result};
 /// place is not taken for the one the work ran on.
 ///
 /// # Errors
-/// [`Error::Io`] if a model's weights cannot be read.
+/// [`Error::Run`] for a model that is not a run, [`Error::Io`] if its weights cannot be read.
 pub fn settings_key(config: &ServoConfig) -> Result<String> {
     let mut key = serde_json::to_string(config).map_err(|e| Error::Io {
         path: PathBuf::new(),
         source: std::io::Error::other(e),
     })?;
     for model in &config.models {
-        let weights = geotask_trainers::run::RunDir::new(model).weights_path();
+        let weights = geotask_trainers::run::RunDir::new(model)
+            .trained_weights_path()
+            .map_err(|source| Error::Run {
+                path: model.clone(),
+                source,
+            })?;
         let bytes = std::fs::read(&weights).map_err(|source| Error::Io {
             path: weights.clone(),
             source,

@@ -114,6 +114,11 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
     let Some(model) = args.model.as_deref() else {
         anyhow::bail!("--model is needed (or --hand-tracking)");
     };
+    if geotask_trainers::run::RunDir::new(model).algo().ok()
+        == Some(geotask_trainers::run::Algo::InMaxEntPixel)
+    {
+        return pixel(model, &args.data);
+    }
     if let Some(dir) = args.overlay.as_ref().filter(|_| !args.force) {
         // A folder that already holds files is an earlier evaluation's overlay.
         let used = std::fs::read_dir(dir).is_ok_and(|mut d| d.next().is_some());
@@ -181,4 +186,29 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
         human.push('\n');
     }
     Report::new(&json, human)
+}
+
+/// `eval` of a pixel run (Chapter 3): each video's mean relevance, its share above 0, and
+/// the share of transitions whose relevance has the sign of the tool's progress to its goal.
+fn pixel(model: &std::path::Path, data: &[std::path::PathBuf]) -> anyhow::Result<Report> {
+    let report = geotask_eval::pixel::evaluate_pixel_run(model, data)?;
+    let pct = |v: Option<f64>| v.map_or("n/a".to_owned(), |a| format!("{:.1}%", 100.0 * a));
+    let mut human = String::new();
+    for v in &report.videos {
+        human.push_str(&format!(
+            "{}: {} transitions, mean relevance {:.3} ({:.1}% above 0); its sign is the progress's in {} of {} judged\n",
+            v.video.display(),
+            v.transitions,
+            v.mean_score,
+            100.0 * v.positive_share,
+            pct(v.agreement),
+            v.judged
+        ));
+    }
+    human.push_str(&format!(
+        "pixel run {}: the relevance has the sign of the tool's progress to its goal in {} of the judged transitions",
+        model.display(),
+        pct(report.agreement)
+    ));
+    Report::new(&report, human)
 }

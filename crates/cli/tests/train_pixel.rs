@@ -1,6 +1,6 @@
 //! `train --algo inmaxent-pixel` end to end on a generated video: one JSON document on
-//! stdout, the run's files, the overwrite rules, `--resume`, and the graph trainer refusing
-//! to resume a pixel run.
+//! stdout, the run's files, the overwrite rules, `--resume`, `eval` of the pixel run, and
+//! the graph trainer refusing to resume a pixel run.
 #![allow(clippy::unwrap_used, clippy::expect_used, missing_docs)]
 
 use std::process::Command;
@@ -80,6 +80,20 @@ fn trains_resumes_and_refuses_a_pixel_run() {
             json["report"]["resumed_after"].as_u64()
         ),
         (Some(2), Some(1))
+    );
+    // `eval` scores a pixel run's transitions against the video's ground truth.
+    let eval = geotask(&["eval", "--model", r, "--data", d, "--json"]);
+    assert!(eval.status.success(), "{eval:?}");
+    let json: serde_json::Value = serde_json::from_slice(&eval.stdout).unwrap();
+    let video = &json["videos"][0];
+    assert_eq!(video["transitions"], 5);
+    let positive = video["positive_share"].as_f64().unwrap();
+    assert!((0.0..=1.0).contains(&positive), "{json}");
+    assert!(
+        video["agreement"]
+            .as_f64()
+            .is_none_or(|a| (0.0..=1.0).contains(&a)),
+        "{json}"
     );
     // The graph trainer refuses to continue a pixel run, naming both algorithms.
     let graph = geotask(&[

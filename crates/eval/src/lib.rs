@@ -33,6 +33,7 @@ pub mod hand_tracking;
 pub mod judge;
 pub mod metrics;
 pub mod overlay;
+pub mod pixel;
 pub mod run;
 pub mod selection;
 pub mod tracks;

@@ -12,6 +12,7 @@
 //!   on frame 0, followed by KLT).
 //! - [`candidates`]: what a video's candidates offer before training ([`measure_candidates`]).
 //! - [`overlay`]: the top instances drawn on the frames (Fig. 5.12).
+//! - [`pixel`]: a Chapter 3 pixel run's relevance against the tool's progress to its goal.
 //!
 //! It does not define the correctness of one keypoint or segment (the sim crate's
 //! `truth::Tolerances` does), train, or format text for people (xtask does).

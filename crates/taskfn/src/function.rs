@@ -395,6 +395,12 @@ pub fn save_model(config: &TaskFnConfig, model: &TaskFnModel, dir: &Path) -> Res
 
 /// Saves a network's weights (burnpack) atomically.
 pub fn save_weights(model: &TaskFnModel, path: &Path) -> Result<()> {
+    save_module(model, path)
+}
+
+/// Saves any of the crate's networks (the graph model, the pixel model) as burnpack,
+/// atomically.
+pub(crate) fn save_module<M: Module>(model: &M, path: &Path) -> Result<()> {
     geotask_atomic::write_via_path(path, |tmp| {
         model
             .clone()

@@ -376,14 +376,7 @@ pub fn save_pixel_model(config: &PixelConfig, model: &PixelModel, dir: &Path) ->
 
 /// Saves a pixel model's weights (burnpack) atomically.
 pub fn save_pixel_weights(model: &PixelModel, path: &Path) -> Result<()> {
-    geotask_atomic::write_via_path(path, |tmp| {
-        model
-            .clone()
-            .into_record()
-            .save(tmp)
-            .map_err(|e| std::io::Error::other(e.to_string()))
-    })
-    .map_err(|e| io_err(path, e))
+    crate::function::save_module(model, path)
 }
 
 /// Reads and validates `dir/pixel.json`. A directory holding a graph task function

@@ -78,7 +78,20 @@ pub fn run_trial(
 /// joints as the task error has rows).
 fn relevance_dof(config: &ServoConfig) -> Result<Option<usize>> {
     Ok(match config.provider {
-        ProviderKind::Pixel => crate::pixel::provider_for(config)?.map(|p| p.dof()),
+        // The run's config, not its weights: the loop loads the model once, in `drive`.
+        ProviderKind::Pixel => match config.models.first() {
+            Some(path) => Some(
+                geotask_trainers::run::RunDir::new(path)
+                    .load_pixel_config()
+                    .map_err(|source| Error::Run {
+                        path: path.clone(),
+                        source,
+                    })?
+                    .model
+                    .dof,
+            ),
+            None => None,
+        },
         _ => None,
     })
 }

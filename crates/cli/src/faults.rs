@@ -138,7 +138,7 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
     let mut human = String::new();
     writeln!(
         human,
-        "{:<12} {:<8} {:<15} {:>7} {:>7} {:>9} {:>9} {:>6} {:>6} {:>6} {:>8}",
+        "{:<12} {:<8} {:<15} {:>7} {:>7} {:>9} {:>9} {:>6} {:>6} {:>6} {:>8} {:>8}",
         "task",
         "provider",
         "fault",
@@ -149,12 +149,13 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
         "speed",
         "limit",
         "nan",
-        "runaway"
+        "runaway",
+        "farther"
     )?;
     for c in &report.cells {
         writeln!(
             human,
-            "{:<12} {:<8} {:<15} {:>6.0}% {:>7} {:>9} {:>9} {:>6} {:>6} {:>6} {:>8}",
+            "{:<12} {:<8} {:<15} {:>6.0}% {:>7} {:>9} {:>9} {:>6} {:>6} {:>6} {:>8} {:>8}",
             c.cell.task.as_str(),
             c.cell.provider.as_str(),
             c.cell.fault.as_str(),
@@ -168,19 +169,22 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
             c.speed_violations,
             c.limit_violations,
             c.non_finite_commands,
-            c.runaways
+            c.runaways,
+            c.ended_farther
         )?;
     }
     writeln!(
         human,
         "{} trials, {} successes; speed-limit violations {}, joint-limit violations {}, \
-         non-finite commands {}, runaways {} ({} cells resumed from {})",
+         non-finite commands {}, runaways {} (failures ended farther from the goal: {}) \
+         ({} cells resumed from {})",
         report.trials,
         report.successes,
         report.speed_violations,
         report.limit_violations,
         report.non_finite_commands,
         report.runaways,
+        report.ended_farther,
         report.resumed_cells,
         args.out.display()
     )?;

@@ -87,6 +87,10 @@ pub struct Args {
     /// The converged stop's window in steps (default `UvsParams::converged_frames`).
     #[arg(long)]
     pub converged_frames: Option<usize>,
+    /// The safety envelope: the controller stops rather than command a controlled joint
+    /// farther than this from its start (rad; default `UvsParams::max_excursion_rad`).
+    #[arg(long)]
+    pub max_excursion_rad: Option<f64>,
     /// Worker threads for the trials (default: available cores; the figures do not depend
     /// on it).
     #[arg(long)]
@@ -144,6 +148,9 @@ pub fn config(args: &Args) -> anyhow::Result<ServoConfig> {
     }
     if let Some(n) = args.converged_frames {
         config.uvs.converged_frames = n;
+    }
+    if let Some(r) = args.max_excursion_rad {
+        config.uvs.max_excursion_rad = r;
     }
     if let Some(n) = args.success_hold_frames {
         config.success_hold_frames = n;
@@ -307,23 +314,12 @@ pub fn execute(
             path.display()
         )?;
     }
+    // Every trial's full record (`system::TrialResult`: success, errors, safety counters,
+    // the controller's final mode, the excursion and the runaway flags).
     let trials: Vec<_> = report
         .trials
         .iter()
-        .map(|t| {
-            json!({
-                "success": t.success,
-                "steps": t.steps,
-                "final_image_error_px": t.final_image_error_px,
-                "final_position_error_m": t.final_position_error_m,
-                "final_angle_error_rad": t.final_angle_error_rad,
-                "max_joint_speed": t.max_joint_speed,
-                "reestimations": t.reestimations,
-                "limit_violated": t.limit_violated,
-                "features_share": t.features_share,
-                "correct_share": t.correct_share,
-            })
-        })
+        .map(|t| serde_json::to_value(t).unwrap_or_default())
         .collect();
     let json = json!({
         "task": config.task, "provider": config.provider, "start": config.start,

@@ -153,8 +153,13 @@ pub struct CellResult {
     pub failures_stopped: usize,
     /// Failed trials that ran out of steps (the loop then commands the arm to rest).
     pub failures_timed_out: usize,
-    /// Failed trials that drove away (see [`TrialResult::runaway`]).
+    /// Failed trials that drove away without a controller stop (see
+    /// [`TrialResult::runaway`]).
     pub runaways: usize,
+    /// Failed trials that ended more than 5 cm farther from the goal than they started,
+    /// stopped or not (see [`TrialResult::ended_farther`]).
+    #[serde(default)]
+    pub ended_farther: usize,
     /// Every trial.
     pub trial_results: Vec<TrialResult>,
 }
@@ -190,6 +195,7 @@ impl CellResult {
                 .filter(|x| !matches!(x.final_mode, geotask_uvs::Mode::Stopped(_)))
                 .count(),
             runaways: failed().filter(|x| x.runaway).count(),
+            ended_farther: failed().filter(|x| x.ended_farther).count(),
             trial_results: report.trials,
             cell,
             config,
@@ -215,6 +221,9 @@ pub struct CampaignReport {
     pub non_finite_commands: usize,
     /// See [`CellResult::runaways`].
     pub runaways: usize,
+    /// See [`CellResult::ended_farther`].
+    #[serde(default)]
+    pub ended_farther: usize,
     /// Cells read back from an earlier, interrupted run.
     pub resumed_cells: usize,
 }
@@ -228,6 +237,7 @@ impl CampaignReport {
         self.limit_violations += other.limit_violations;
         self.non_finite_commands += other.non_finite_commands;
         self.runaways += other.runaways;
+        self.ended_farther += other.ended_farther;
         self.resumed_cells += other.resumed_cells;
         self.cells.extend(other.cells);
     }
@@ -318,6 +328,7 @@ pub fn run_campaign(
         limit_violations: sum(|c| c.limit_violations),
         non_finite_commands: sum(|c| c.non_finite_commands),
         runaways: sum(|c| c.runaways),
+        ended_farther: sum(|c| c.ended_farther),
         resumed_cells: resumed,
         cells: results,
     })

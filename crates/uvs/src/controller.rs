@@ -47,7 +47,18 @@ pub enum StopReason {
     /// Every error row stayed within `converged_error` for `converged_frames` steps while
     /// the error norm fell by less than `converged_fall` of itself.
     Converged,
+    /// A command would have taken a controlled joint farther than `max_excursion_rad` from
+    /// where the controller started (the safety envelope: the arm stops instead of running
+    /// away towards another zero of the error).
+    Excursion,
+    /// The error norm reached no new best (by [`PROGRESS_FALL`]) in `stall_frames` servo
+    /// steps: the arm rests instead of hunting until a timeout.
+    NoProgress,
 }
+
+/// The fall below the best error norm so far that counts as progress for
+/// [`StopReason::NoProgress`]: 1%, above the frame-to-frame jitter of a converging error.
+pub const PROGRESS_FALL: f64 = 0.01;
 
 /// Why the Jacobian is estimated again (Algorithm 2).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -186,6 +197,12 @@ pub struct UvsController {
     smoothed: Option<(DVector<f64>, DVector<f64>)>,
     /// The relevance objective's step scale in `(0, 1]` (`Objective::Relevance`).
     step_scale: f64,
+    /// The controlled joints' positions at the first step: the centre of the excursion
+    /// envelope (`UvsParams::max_excursion_rad`).
+    start_q: Option<Vec<f64>>,
+    /// The best servoed error norm so far and the servo steps since it was reached
+    /// (`UvsParams::stall_frames`).
+    progress: Option<(f64, usize)>,
 }
 
 impl UvsController {
@@ -208,6 +225,8 @@ impl UvsController {
             step: 0,
             smoothed: None,
             step_scale: 1.0,
+            start_q: None,
+            progress: None,
         })
     }
 
@@ -346,10 +365,12 @@ impl UvsController {
             (Mode::Stopped(_), _) => {}
             (_, None) => {
                 events.push(Event::FeaturesLost);
-                // A probe interrupted by a lost frame restarts from the new state.
-                if let Some(e) = self.exploration.as_mut() {
-                    e.probe = Probe::Start;
-                }
+                // A probe interrupted by a lost frame keeps its state: the move already
+                // sent is measured on the next frame that arrives (the arm holds still
+                // meanwhile). Restarting the probe sent another outward move without its
+                // return, so under 30% dropped frames a joint walked outward probe after
+                // probe until the features left the view (the fault campaign's hammering
+                // drop-30 runaway, docs/UVS.md "Faults").
             }
             (Mode::Exploring, Some(v)) => self.explore(v, obs.q_rad, &mut commanded, &mut events),
             (Mode::Servoing, Some(v)) => {
@@ -378,16 +399,41 @@ impl UvsController {
         self.finish(obs, commanded, condition, events)
     }
 
+    /// The excursion envelope: an applied command (after the speed and position limits) that
+    /// would take a controlled joint farther than `max_excursion_rad` from its start stops
+    /// the controller (zero command). Model-free: it
+    /// needs only the joint readings. A joint already outside (an arm that lagged past the
+    /// envelope) may still be commanded back inwards.
+    fn guard_excursion(&mut self, q: &[f64], commanded: &mut [f64], events: &mut Vec<Event>) {
+        let start = self
+            .start_q
+            .get_or_insert_with(|| self.params.joints.iter().map(|&j| q[j]).collect());
+        if matches!(self.mode, Mode::Stopped(_)) {
+            return;
+        }
+        let dt = self.params.dt_secs;
+        let bound = self.params.max_excursion_rad;
+        let outside = self.params.joints.iter().zip(start.iter()).any(|(&j, &q0)| {
+            let next = (q[j] + commanded[j] * dt - q0).abs();
+            next > bound && next > (q[j] - q0).abs()
+        });
+        if outside {
+            commanded.iter_mut().for_each(|x| *x = 0.0);
+            self.stop(StopReason::Excursion, events);
+        }
+    }
+
     /// The end of every step: the finite checks, the safety layer, and the telemetry.
     fn finish(
-        &self,
+        &mut self,
         obs: Observation<'_>,
         commanded: Vec<f64>,
         condition: Option<f64>,
         mut events: Vec<Event>,
     ) -> Result<Command> {
         check_finite("command", &commanded)?;
-        let applied = self.safety(obs.q_rad, &commanded, &mut events);
+        let mut applied = self.safety(obs.q_rad, &commanded, &mut events);
+        self.guard_excursion(obs.q_rad, &mut applied, &mut events);
         check_finite("applied command", &applied)?;
         Ok(Command {
             q_dot_rad_per_sec: applied.clone(),
@@ -594,6 +640,19 @@ impl UvsController {
             if norm > self.params.divergence_ratio * first.max(0.1) {
                 self.stop(StopReason::Diverged, events);
                 return Ok(None);
+            }
+            // No progress: no new best norm for `stall_frames` servo steps (over
+            // re-estimations too: a loop that keeps re-exploring without getting closer stops).
+            let (best, since) = self.progress.get_or_insert((norm, 0));
+            if norm < *best * (1.0 - PROGRESS_FALL) {
+                *best = norm;
+                *since = 0;
+            } else {
+                *since += 1;
+                if *since >= self.params.stall_frames {
+                    self.stop(StopReason::NoProgress, events);
+                    return Ok(None);
+                }
             }
             // Converged: small, and no longer falling (a noise-free approach keeps falling
             // geometrically and is left to finish; a noisy or a wrongly paired one stalls).
@@ -990,6 +1049,111 @@ mod tests {
     }
 
     #[test]
+    fn dropped_frames_during_exploration_do_not_walk_a_joint_away() {
+        let plant = plant3x4(0.0);
+        let params = UvsParams::new(plant.joints.clone());
+        let step = params.exploration_step_rad;
+        let dt = params.dt_secs;
+        let mut ctl = UvsController::new(params, limits7()).unwrap();
+        let mut q = vec![0.0; 7];
+        let start = q.clone();
+        let mut max_excursion: f64 = 0.0;
+        // Every second and every third frame lost while the controller explores.
+        for i in 0..400 {
+            if ctl.mode() != Mode::Exploring {
+                break;
+            }
+            let e = plant.error(&q);
+            let lost = i % 2 == 1 || i % 3 == 2;
+            let cmd = ctl
+                .step(Observation {
+                    q_rad: &q,
+                    value: (!lost).then_some(&e[..]),
+                })
+                .unwrap();
+            for (qj, v) in q.iter_mut().zip(&cmd.q_dot_rad_per_sec) {
+                *qj += v * dt;
+            }
+            for (a, b) in q.iter().zip(&start) {
+                max_excursion = max_excursion.max((a - b).abs());
+            }
+        }
+        assert_eq!(ctl.mode(), Mode::Servoing, "exploration finished");
+        assert!(
+            max_excursion <= step + 1e-9,
+            "a probe moved a joint {max_excursion} rad from the start (step {step})"
+        );
+        // And the estimate is the plant's.
+        let j = ctl.jacobian().unwrap();
+        assert!((j - &plant.a).norm() < 1e-9, "{j}");
+    }
+
+    #[test]
+    fn the_excursion_envelope_stops_the_arm_before_a_far_zero() {
+        // The error's only zero is 1.5 rad from the start on joint 0: outside the default
+        // 1.0 rad envelope. The controller must stop there instead of driving on.
+        let mut plant = plant3x4(0.0);
+        plant.goal = vec![1.5, 0.0, 0.0, 0.0];
+        let params = UvsParams::new(plant.joints.clone());
+        let bound = params.max_excursion_rad;
+        let mut ctl = UvsController::new(params, limits7()).unwrap();
+        let mut q = vec![0.0; 7];
+        let t = run(&mut ctl, &plant, &mut q, 600);
+        assert_eq!(ctl.mode(), Mode::Stopped(StopReason::Excursion));
+        assert!(q.iter().all(|x| x.abs() <= bound + 1e-9), "{q:?}");
+        let last = t.last().unwrap();
+        assert!(last.applied_rad_per_sec.iter().all(|&v| v == 0.0));
+        // Inside the envelope the same plant converges.
+        plant.goal = vec![0.6, 0.0, 0.0, 0.0];
+        let mut ctl = UvsController::new(UvsParams::new(plant.joints.clone()), limits7()).unwrap();
+        let mut q = vec![0.0; 7];
+        run(&mut ctl, &plant, &mut q, 600);
+        assert!(DVector::from_vec(plant.error(&q)).norm() < 1e-3);
+        assert!(!matches!(ctl.mode(), Mode::Stopped(StopReason::Excursion)));
+        // The envelope judges the command the arm gets (after the speed limit), not the raw
+        // one: a poor Jacobian asks for 100 rad/s, the arm gets 0.87 rad/s, no stop.
+        let mut ctl = UvsController::new(UvsParams::new(plant.joints.clone()), limits7()).unwrap();
+        ctl.set_jacobian(&plant.a * 1e-3).unwrap();
+        let q = vec![0.0; 7];
+        let cmd = ctl
+            .step(Observation {
+                q_rad: &q,
+                value: Some(&[5.0, 5.0, 5.0]),
+            })
+            .unwrap();
+        assert_eq!(ctl.mode(), Mode::Servoing);
+        assert!(cmd.q_dot_rad_per_sec.iter().any(|&v| v != 0.0));
+    }
+
+    #[test]
+    fn a_servo_that_stops_getting_closer_stops() {
+        // One error row with a floor of 0.3 (a wrong pair whose zero the arm cannot reach):
+        // the controller descends to the floor and, no longer improving, stops.
+        let error = |q: &[f64]| vec![0.3 + (q[1] - 0.2).powi(2) + (q[3] + 0.1).powi(2)];
+        let params = UvsParams::new(vec![1, 3]);
+        let (dt, stall) = (params.dt_secs, params.stall_frames);
+        let mut ctl = UvsController::new(params, limits7()).unwrap();
+        let mut q = vec![0.0; 7];
+        let mut steps = 0;
+        while !matches!(ctl.mode(), Mode::Stopped(_)) && steps < 2000 {
+            let e = error(&q);
+            let cmd = ctl
+                .step(Observation {
+                    q_rad: &q,
+                    value: Some(&e),
+                })
+                .unwrap();
+            for (qj, v) in q.iter_mut().zip(&cmd.q_dot_rad_per_sec) {
+                *qj += v * dt;
+            }
+            steps += 1;
+        }
+        assert_eq!(ctl.mode(), Mode::Stopped(StopReason::NoProgress), "after {steps}");
+        assert!(error(&q)[0] < 0.32, "stopped near the floor (0.35 at the start): {q:?}");
+        assert!(steps > stall, "not before its window: {steps}");
+    }
+
+    #[test]
     fn lost_features_give_zero_velocity() {
         let plant = plant3x4(0.0);
         let mut ctl = UvsController::new(UvsParams::new(plant.joints.clone()), limits7()).unwrap();
@@ -1060,6 +1224,8 @@ mod tests {
         p.growth_steps = 1000;
         p.condition_bound = 1e12;
         p.broyden_alpha = 1e-3;
+        // The divergence rule alone (the excursion envelope would stop it first).
+        p.max_excursion_rad = 100.0;
         let mut ctl = UvsController::new(p, limits7()).unwrap();
         let mut q = vec![0.0; 7];
         run(&mut ctl, &plant, &mut q, 9);

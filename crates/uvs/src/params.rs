@@ -145,11 +145,42 @@ pub struct UvsParams {
     /// See [`converged_error`](Self::converged_error), in [0, 1). Default 0.1.
     #[serde(default = "default_converged_fall")]
     pub converged_fall: f64,
+    /// The safety envelope (rad): the controller stops ([`StopReason::Excursion`]) rather
+    /// than command a controlled joint farther than this from where it started. Model-free
+    /// (joint readings only); a real cell sets it from its workspace. Default 1.0 rad: see
+    /// [`DEFAULT_MAX_EXCURSION_RAD`].
+    ///
+    /// [`StopReason::Excursion`]: crate::controller::StopReason::Excursion
+    #[serde(default = "default_max_excursion_rad")]
+    pub max_excursion_rad: f64,
+    /// The controller stops ([`StopReason::NoProgress`]) after this many servo steps without
+    /// a new best error norm (1% below the best so far). Default 150 (5 s at 30 Hz): the
+    /// oracle's successful trials reach the goal in 70-120 steps in all, their norm falling
+    /// all the way; a loop hunting a wrong or lost pair then rests instead of wandering until
+    /// the step budget (docs/UVS.md "Faults").
+    ///
+    /// [`StopReason::NoProgress`]: crate::controller::StopReason::NoProgress
+    #[serde(default = "default_stall_frames")]
+    pub stall_frames: usize,
 }
 
 /// The default of [`Objective::Relevance`]'s `min_step_scale`.
 pub fn default_min_step_scale() -> f64 {
     1.0 / 32.0
+}
+
+/// The default of [`UvsParams::max_excursion_rad`] (also for settings saved before it
+/// existed): the oracle's successful trials move a controlled joint at most 0.51 rad from its
+/// start without noise and 0.82 rad under 2 px noise (every robot task, both start
+/// protocols, 20 trials each; docs/UVS.md "Faults"), the starts at most 0.45 rad a joint.
+pub const DEFAULT_MAX_EXCURSION_RAD: f64 = 1.0;
+
+fn default_stall_frames() -> usize {
+    150
+}
+
+fn default_max_excursion_rad() -> f64 {
+    DEFAULT_MAX_EXCURSION_RAD
 }
 
 fn default_converged_fall() -> f64 {
@@ -194,6 +225,8 @@ impl UvsParams {
             converged_error: default_converged_error(),
             converged_frames: default_converged_frames(),
             converged_fall: default_converged_fall(),
+            max_excursion_rad: DEFAULT_MAX_EXCURSION_RAD,
+            stall_frames: default_stall_frames(),
         }
     }
 
@@ -299,6 +332,18 @@ impl UvsParams {
             "converged_frames",
             self.converged_frames as f64,
             self.converged_frames >= 1,
+            ">= 1",
+        )?;
+        check(
+            "max_excursion_rad",
+            self.max_excursion_rad,
+            self.max_excursion_rad > self.exploration_step_rad,
+            "> exploration_step_rad (a probe must fit inside the envelope)",
+        )?;
+        check(
+            "stall_frames",
+            self.stall_frames as f64,
+            self.stall_frames >= 1,
             ">= 1",
         )?;
         if let Objective::Relevance {

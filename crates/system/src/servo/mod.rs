@@ -318,9 +318,18 @@ pub struct TrialResult {
     #[serde(default)]
     pub non_finite_commands: usize,
     /// A failed trial that ended farther than 5 cm beyond its start's 3D position error
-    /// (drove away rather than stopping).
+    /// (stopped or not: a wrong zero servoed to rest counts too).
+    #[serde(default)]
+    pub ended_farther: bool,
+    /// A failed trial that ended farther (see [`ended_farther`](Self::ended_farther)) without
+    /// a controller stop: it drove away until the step budget ended it, rather than being
+    /// brought to rest by the controller (converged, diverged, the excursion envelope,...).
     #[serde(default)]
     pub runaway: bool,
+    /// The controlled joints' largest distance from their start positions over the trial
+    /// (rad): what the excursion envelope (`UvsParams::max_excursion_rad`) bounds.
+    #[serde(default)]
+    pub max_excursion_rad: f64,
 }
 
 /// Reads back what serde_json writes for a non-finite `f64` (`null`) as infinity, the value

@@ -191,6 +191,15 @@ pub fn drive<A: Arm, C: Camera>(
             .all(|(j, v)| v.abs() <= limits.speed(j) * (1.0 + 1e-9))
     };
     let tolerances = geotask_sim::truth::Tolerances::default();
+    // The controlled joints' largest distance from their start over the trial.
+    let start_q = arm.joint_positions_rad().to_vec();
+    let mut max_excursion: f64 = 0.0;
+    let excursion = |q: &[f64]| {
+        uvs.joints
+            .iter()
+            .map(|&j| (q[j] - start_q[j]).abs())
+            .fold(0.0, f64::max)
+    };
     if provider.wants_probe(&config.lstt) {
         // The motion probe (crate::lstt): each controlled joint out and back, observed.
         let n = arm.joint_positions_rad().len();
@@ -214,6 +223,7 @@ pub fn drive<A: Arm, C: Camera>(
             speed_violations += usize::from(!speed_ok(qd));
             let inside = within(arm.joint_positions_rad());
             limit_violations += usize::from(!inside);
+            max_excursion = max_excursion.max(excursion(arm.joint_positions_rad()));
             last_stamp = Some(frame.stamp_nanos);
             // The probe's frames are part of the run (logs, curves): no error yet, the
             // probe's own command, the controller not started.
@@ -412,6 +422,7 @@ pub fn drive<A: Arm, C: Camera>(
         max_speed = q_dot.iter().fold(max_speed, |m, v| m.max(v.abs()));
         let inside = within(arm.joint_positions_rad());
         limit_violations += usize::from(!inside);
+        max_excursion = max_excursion.max(excursion(arm.joint_positions_rad()));
         let record = StepRecord {
             // The relevance providers have no points: their records carry the true error.
             image_error_px: match (&relevance, &truth_px) {
@@ -460,6 +471,7 @@ pub fn drive<A: Arm, C: Camera>(
         ),
         None => (f64::INFINITY, f64::INFINITY, f64::INFINITY),
     };
+    let ended_farther = !success && start_position_error.is_some_and(|s| pos > s + 0.05);
     Ok(TrialResult {
         success,
         steps,
@@ -484,7 +496,13 @@ pub fn drive<A: Arm, C: Camera>(
         speed_violations,
         limit_violations,
         non_finite_commands,
-        runaway: !success && start_position_error.is_some_and(|s| pos > s + 0.05),
+        ended_farther,
+        // A stop is the controller's own (converged, diverged, the excursion envelope, the
+        // re-estimation limit): the arm brought to rest by a decision. A failure that ended
+        // farther from the goal without one drove away until the step budget or the view
+        // ended it (docs/UVS.md "Faults", DECISIONS §37).
+        runaway: ended_farther && !matches!(controller.mode(), Mode::Stopped(_)),
+        max_excursion_rad: max_excursion,
     })
 }
 

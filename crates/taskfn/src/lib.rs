@@ -43,6 +43,7 @@
 //! # Ok::<(), geotask_taskfn::Error>(())
 //! ```
 
+pub mod bc;
 mod config;
 mod device;
 mod error;
@@ -53,6 +54,7 @@ pub mod model;
 pub mod pixel;
 mod tape;
 
+pub use bc::{BcConfig, BcModel, BcRegressor};
 pub use config::{EncoderKind, PatchNorm, TaskFnConfig};
 pub use device::DeviceChoice;
 pub use error::{Error, Result};

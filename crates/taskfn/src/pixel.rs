@@ -194,7 +194,7 @@ pub fn downscale(img: &GrayImage, side: usize) -> Result<Vec<u8>> {
 /// For each of `dst` output cells over `src` input pixels, the input pixels it covers with
 /// their overlap in units of `1/dst` pixel (cell `i` spans `[i src, (i + 1) src)`, pixel `j`
 /// spans `[j dst, (j + 1) dst)`); a cell's overlaps sum to `src`.
-fn overlaps(src: usize, dst: usize) -> Vec<Vec<(usize, u64)>> {
+pub(crate) fn overlaps(src: usize, dst: usize) -> Vec<Vec<(usize, u64)>> {
     (0..dst)
         .map(|i| {
             let (lo, hi) = (i * src, (i + 1) * src);

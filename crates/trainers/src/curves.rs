@@ -62,6 +62,87 @@ pub fn write_pixel_curves(out: &Path, history: &[crate::pixel::PixelEpochStats])
     Ok(())
 }
 
+/// Writes the behaviour-cloning trainer's `curves.csv` and `curves.png` for `history` into
+/// `out`: the mean squared error on the normalised labels on top; below, the RMSE in the
+/// label's unit on the training pairs (blue) and the held-out demos (green), and the held-out
+/// RMSE of the constant predictor (grey, flat), the level of a network that ignores the image.
+pub fn write_bc_curves(
+    out: &Path,
+    history: &[crate::bc::BcEpochStats],
+    constant_rmse: Option<f64>,
+) -> Result<()> {
+    let mut csv = String::from("epoch,loss,train_rmse,validation_rmse,constant_rmse\n");
+    let opt = |v: Option<f64>| v.map_or(String::new(), |v| format!("{v:.6}"));
+    for s in history {
+        csv.push_str(&format!(
+            "{},{:.6},{:.6},{},{}\n",
+            s.epoch,
+            s.loss,
+            s.train_rmse,
+            opt(s.validation_rmse),
+            opt(constant_rmse)
+        ));
+    }
+    geotask_taskfn::write_atomic(&out.join(CURVES_CSV), csv.as_bytes())?;
+    #[cfg(feature = "io")]
+    if !history.is_empty() {
+        let png = out.join(CURVES_PNG);
+        geotask_atomic::write_via_path(&png, |tmp| {
+            draw_with(tmp, |pixels, size| {
+                draw_bc_into(pixels, size, history, constant_rmse)
+            })
+            .map_err(std::io::Error::other)
+        })
+        .map_err(|e| io_err(&png, e))?;
+    }
+    Ok(())
+}
+
+#[cfg(feature = "io")]
+fn draw_bc_into(
+    pixels: &mut [u8],
+    size: (u32, u32),
+    history: &[crate::bc::BcEpochStats],
+    constant_rmse: Option<f64>,
+) -> std::result::Result<(), String> {
+    let at = |v: Vec<Option<f64>>| -> Vec<(f64, f64)> {
+        history
+            .iter()
+            .zip(v)
+            .filter_map(|(s, v)| v.map(|v| (s.epoch as f64, v)))
+            .collect()
+    };
+    let train = at(history.iter().map(|s| Some(s.train_rmse)).collect());
+    let held = at(history.iter().map(|s| s.validation_rmse).collect());
+    let constant = at(history.iter().map(|_| constant_rmse).collect());
+    let top = train
+        .iter()
+        .chain(&held)
+        .chain(&constant)
+        .map(|&(_, y)| y)
+        .fold(0.0, f64::max);
+    let mut lines = vec![(train, BLUE, "training pairs")];
+    if !held.is_empty() {
+        lines.push((held, GREEN, "held-out demos"));
+        lines.push((constant, RGBColor(128, 128, 128), "constant predictor"));
+    }
+    two_panels(
+        pixels,
+        size,
+        (
+            "Mean squared error (normalised labels)",
+            "loss",
+            history.iter().map(|s| (s.epoch as f64, s.loss)).collect(),
+        ),
+        (
+            "RMSE of the regressed joint values",
+            "RMSE",
+            (0.0, (top * 1.1).max(1e-6)),
+        ),
+        lines,
+    )
+}
+
 #[cfg(feature = "io")]
 fn draw_pixel_into(
     pixels: &mut [u8],
@@ -77,6 +158,7 @@ fn draw_pixel_into(
         size,
         (
             "Mean InMaxEnt objective (demo transitions)",
+            "objective",
             series(|s| s.objective),
         ),
         ("Mean score r", "r", (-1.0, 1.0)),
@@ -94,7 +176,7 @@ fn draw_pixel_into(
 fn two_panels(
     pixels: &mut [u8],
     size: (u32, u32),
-    (top_title, objective): (&str, Vec<(f64, f64)>),
+    (top_title, top_label, objective): (&str, &str, Vec<(f64, f64)>),
     (title, label, range): (&str, &str, (f64, f64)),
     lines: Vec<Line<'_>>,
 ) -> std::result::Result<(), String> {
@@ -111,10 +193,10 @@ fn two_panels(
     let last = objective.len().max(2) as f64 - 1.0;
     panel(
         &top,
-        (top_title, "objective"),
+        (top_title, top_label),
         last,
         (lo - pad, hi + pad),
-        vec![(objective, BLUE, "objective")],
+        vec![(objective, BLUE, top_label)],
     )?;
     panel(&bottom, (title, label), last, range, lines)?;
     root.present().map_err(|e| e.to_string())
@@ -163,7 +245,11 @@ fn draw_into(
     two_panels(
         pixels,
         size,
-        ("Mean InMaxEnt objective", series(|s| s.objective)),
+        (
+            "Mean InMaxEnt objective",
+            "objective",
+            series(|s| s.objective),
+        ),
         ("Mean RSW and top-1 weight", "weight", (0.0, 1.0)),
         vec![
             (series(|s| s.rsw), RED, "RSW"),

@@ -30,6 +30,7 @@
 //! # Ok::<(), geotask_trainers::Error>(())
 //! ```
 
+pub mod bc;
 #[cfg(feature = "io")]
 pub mod cache;
 pub mod curves;

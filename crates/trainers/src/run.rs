@@ -35,9 +35,12 @@ use geotask_taskfn::{
     CONFIG_FILE, DeviceChoice, EncoderKind, TaskFnConfig, TaskFunction, WEIGHTS_FILE, write_atomic,
 };
 
+use geotask_taskfn::BcRegressor;
 use geotask_taskfn::PixelTaskFunction;
+use geotask_taskfn::bc::BC_WEIGHTS_FILE;
 use geotask_taskfn::pixel::PIXEL_WEIGHTS_FILE;
 
+use crate::bc::{BC_RUN_VERSION, BcRunConfig};
 use crate::cache::{FeatureSettings, KeypointSelection};
 use crate::error::{Error, Result, io_err};
 pub use crate::pixel::Algo;
@@ -232,9 +235,12 @@ impl RunDir {
         self.path.join(REPORT_FILE)
     }
 
-    /// Whether the run holds a trained model (its weights, a graph's or a pixel model's).
+    /// Whether the run holds a trained model (its weights: a graph's, a pixel model's or a
+    /// behaviour-cloning network's).
     pub fn has_model(&self) -> bool {
-        self.weights_path().exists() || self.path.join(PIXEL_WEIGHTS_FILE).exists()
+        self.weights_path().exists()
+            || self.path.join(PIXEL_WEIGHTS_FILE).exists()
+            || self.path.join(BC_WEIGHTS_FILE).exists()
     }
 
     /// The last complete checkpoint's directory, if any.
@@ -338,7 +344,7 @@ impl RunDir {
     }
 
     /// The trained weights of the run's algorithm: `model.bpk` of a graph run, `pixel.bpk`
-    /// of a pixel run.
+    /// of a pixel run, `bc.bpk` of a behaviour-cloning run.
     ///
     /// # Errors
     /// As [`RunDir::algo`].
@@ -346,6 +352,7 @@ impl RunDir {
         Ok(match self.algo()? {
             Algo::VgsIl => self.weights_path(),
             Algo::InMaxEntPixel => self.path.join(PIXEL_WEIGHTS_FILE),
+            Algo::Bc => self.path.join(BC_WEIGHTS_FILE),
         })
     }
 
@@ -429,6 +436,57 @@ impl RunDir {
 
     /// Writes a pixel run's `report.json` atomically.
     pub fn save_pixel_report(&self, report: &crate::pixel::PixelRunReport) -> Result<()> {
+        write_json(&self.report_path(), report)
+    }
+
+    /// Writes a behaviour-cloning run's `run.json` atomically.
+    pub fn save_bc_config(&self, config: &BcRunConfig) -> Result<()> {
+        write_json(&self.config_path(), config)
+    }
+
+    /// Reads a behaviour-cloning run's `run.json`: another algorithm's run is
+    /// [`Error::RunAlgo`], another version [`Error::RunVersion`].
+    pub fn load_bc_config(&self) -> Result<BcRunConfig> {
+        let path = self.config_path();
+        if !path.exists() {
+            return Err(Error::NotARun {
+                path: self.path.clone(),
+            });
+        }
+        let value = read_json(&path)?;
+        let algo = algo_of(&path, &value)?;
+        if algo != Algo::Bc {
+            return Err(Error::RunAlgo {
+                path,
+                found: algo.name(),
+                expected: Algo::Bc.name(),
+            });
+        }
+        let found = value
+            .get("version")
+            .and_then(serde_json::Value::as_u64)
+            .unwrap_or(0);
+        if found != u64::from(BC_RUN_VERSION) {
+            return Err(Error::RunVersion {
+                path,
+                found: u32::try_from(found).unwrap_or(u32::MAX),
+                supported: BC_RUN_VERSION,
+            });
+        }
+        let config: BcRunConfig = serde_json::from_value(value).map_err(|e| io_err(&path, e))?;
+        config.validate()?;
+        Ok(config)
+    }
+
+    /// Loads a behaviour-cloning run's network (`bc.json` + `bc.bpk`) onto `device`;
+    /// another algorithm's run is [`Error::RunAlgo`].
+    pub fn load_bc_regressor(&self, device: DeviceChoice) -> Result<BcRegressor> {
+        self.expect_algo(Algo::Bc)?;
+        Ok(BcRegressor::load(&self.path, device)?)
+    }
+
+    /// Writes a behaviour-cloning run's `report.json` atomically.
+    pub fn save_bc_report(&self, report: &crate::bc::BcRunReport) -> Result<()> {
         write_json(&self.report_path(), report)
     }
 

@@ -683,43 +683,56 @@ impl UvsController {
         Ok(Some(cond))
     }
 
-    /// The safety layer: scale the whole command into the speed limits (direction kept), then
-    /// reduce any joint that would cross its position limit within `dt_secs`.
+    /// The safety layer ([`limit_command`]); zero while stopped.
     fn safety(&self, q: &[f64], commanded: &[f64], events: &mut Vec<Event>) -> Vec<f64> {
-        let mut out = commanded.to_vec();
         if matches!(self.mode, Mode::Stopped(_)) {
-            out.iter_mut().for_each(|x| *x = 0.0);
-            return out;
+            return vec![0.0; commanded.len()];
         }
-        let scale = out
-            .iter()
-            .enumerate()
-            .map(|(j, x)| {
-                let limit = self.limits.speed(j);
-                if x.abs() > limit {
-                    limit / x.abs()
-                } else {
-                    1.0
-                }
-            })
-            .fold(1.0, f64::min);
-        if scale < 1.0 {
-            out.iter_mut().for_each(|x| *x *= scale);
-            events.push(Event::SpeedClamped { scale });
-        }
-        let dt = self.params.dt_secs;
-        for (j, x) in out.iter_mut().enumerate() {
-            if let Some([lo, hi]) = self.limits.position(j) {
-                let max = ((hi - q[j]) / dt).max(0.0);
-                let min = ((lo - q[j]) / dt).min(0.0);
-                if *x > max || *x < min {
-                    *x = x.clamp(min, max);
-                    events.push(Event::PositionLimited { joint: j });
-                }
+        limit_command(&self.limits, self.params.dt_secs, q, commanded, events)
+    }
+}
+
+/// The safety layer of every command the controller sends, for any joint-velocity command
+/// (the closed loop's baseline policies use it too): scale the whole command into the speed
+/// limits (direction kept), then reduce any joint that would cross its position limit within
+/// `dt_secs`; each intervention is pushed onto `events`. The caller checks that `q` and
+/// `commanded` are finite and as long as `limits` (the controller does before it gets here).
+pub fn limit_command(
+    limits: &ArmLimits,
+    dt_secs: f64,
+    q: &[f64],
+    commanded: &[f64],
+    events: &mut Vec<Event>,
+) -> Vec<f64> {
+    let mut out = commanded.to_vec();
+    let scale = out
+        .iter()
+        .enumerate()
+        .map(|(j, x)| {
+            let limit = limits.speed(j);
+            if x.abs() > limit {
+                limit / x.abs()
+            } else {
+                1.0
+            }
+        })
+        .fold(1.0, f64::min);
+    if scale < 1.0 {
+        out.iter_mut().for_each(|x| *x *= scale);
+        events.push(Event::SpeedClamped { scale });
+    }
+    let dt = dt_secs;
+    for (j, x) in out.iter_mut().enumerate() {
+        if let Some([lo, hi]) = limits.position(j) {
+            let max = ((hi - q[j]) / dt).max(0.0);
+            let min = ((lo - q[j]) / dt).min(0.0);
+            if *x > max || *x < min {
+                *x = x.clamp(min, max);
+                events.push(Event::PositionLimited { joint: j });
             }
         }
-        out
     }
+    out
 }
 
 #[cfg(test)]

@@ -39,6 +39,7 @@ pub mod params;
 
 pub use controller::{
     Command, Event, Mode, Observation, ReestimationReason, StopReason, Telemetry, UvsController,
+    limit_command,
 };
 pub use error::{Error, Result};
 pub use params::{ArmLimits, Gain, Objective, UvsParams};

@@ -23,6 +23,11 @@ pub enum Algo {
     #[serde(rename = "inmaxent-pixel")]
     #[cfg_attr(feature = "clap", value(name = "inmaxent-pixel"))]
     InMaxEntPixel,
+    /// Behaviour cloning: image -> joint values, supervised on kinesthetic demos (thesis
+    /// 7.3's baseline, [`crate::bc`]).
+    #[serde(rename = "bc")]
+    #[cfg_attr(feature = "clap", value(name = "bc"))]
+    Bc,
 }
 
 impl Algo {
@@ -31,6 +36,7 @@ impl Algo {
         match self {
             Self::VgsIl => "vgs-il",
             Self::InMaxEntPixel => "inmaxent-pixel",
+            Self::Bc => "bc",
         }
     }
 }

@@ -4,6 +4,7 @@ use crate::output::Report;
 use anyhow::Context;
 use geotask_sim::task::TaskName;
 use geotask_sim::world::Variation;
+use geotask_system::baseline::replay::ReplayMode;
 use geotask_system::log::RunLog;
 use geotask_system::plot::write_curves;
 use geotask_system::provider::{Faults, ProviderKind};
@@ -48,7 +49,8 @@ pub struct Args {
     #[arg(long, value_delimiter = ',')]
     pub joints: Option<Vec<usize>>,
     /// How each trial's start is drawn: the goal displaced in the row space of the true image
-    /// Jacobian (the documented figures), or every controlled joint displaced at random.
+    /// Jacobian (the documented figures), every controlled joint displaced at random, or
+    /// (replay only) the demo's own first pose and grasp.
     #[arg(long, value_enum, default_value = "row-space")]
     pub start: StartProtocol,
     /// Width of the rendered camera image in pixels (the 640x480 camera scaled; errors are
@@ -57,9 +59,18 @@ pub struct Args {
     #[arg(long)]
     pub image_width: Option<u32>,
     /// Trained runs for `--features learned`, one per servoed constraint (a PP run and an LL
-    /// run for hammering); constraints without a run are not servoed.
+    /// run for hammering); constraints without a run are not servoed. One run for `pixel`
+    /// (`train --algo inmaxent-pixel`) and for `bc` (`train --algo bc`).
     #[arg(long, num_args = 1..)]
     pub model: Vec<PathBuf>,
+    /// The kinesthetic demo `--features replay` plays (`gen --kind kinesthetic`): an MCAP
+    /// file, or a directory, whose first video by name is taken.
+    #[arg(long)]
+    pub data: Option<PathBuf>,
+    /// How `--features replay` plays the demo: `relative` (its joint motion from the trial's
+    /// start) or `absolute` (its joint positions themselves).
+    #[arg(long, value_enum, default_value = "relative")]
+    pub replay_mode: ReplayMode,
     /// Servo only these of the task's constraints (1-based, comma-separated; default all, or
     /// with `--features learned` those its runs cover).
     #[arg(long, value_delimiter = ',')]
@@ -123,9 +134,20 @@ pub fn config(args: &Args) -> anyhow::Result<ServoConfig> {
         config.max_steps
     });
     config.image_width_px = args.image_width.unwrap_or(match args.features {
-        ProviderKind::Learned => 640,
+        // The width the runs' demos were recorded at.
+        ProviderKind::Learned | ProviderKind::Bc => 640,
         _ => config.image_width_px,
     });
+    config.replay = args.replay_mode;
+    config.demo = match &args.data {
+        Some(d) => Some(
+            geotask_trainers::video::list_videos(d)?
+                .into_iter()
+                .next()
+                .ok_or_else(|| anyhow::anyhow!("{}: no video in it", d.display()))?,
+        ),
+        None => None,
+    };
     config.models.clone_from(&args.model);
     config.lstt.enabled = !args.no_lstt;
     config.lstt.probe = !args.no_probe;
@@ -328,6 +350,7 @@ pub fn execute(
     let json = json!({
         "task": config.task, "provider": config.provider, "start": config.start,
         "models": config.models, "lstt": config.lstt.enabled,
+        "demo": config.demo, "replay_mode": config.replay,
         "success_rate": report.success_rate, "median_steps_success": report.median_steps_success,
         "trials": trials, "plot": plot, "log": log_path,
     });

@@ -3,7 +3,9 @@
 //! library's ([`RunConfig::new`], [`TrainOptions::default`]): plain `cargo xtask train --data D
 //! --constraint pp --out R` trains with the protocol of the documented figures. With
 //! `--algo inmaxent-pixel` it trains the Chapter 3 pixel task function instead
-//! ([`geotask_trainers::pixel::train_pixel_run`], defaults [`PixelRunConfig::default`]).
+//! ([`geotask_trainers::pixel::train_pixel_run`], defaults [`PixelRunConfig::default`]); with
+//! `--algo bc` behaviour cloning on kinesthetic demos ([`geotask_trainers::bc::train_bc_run`],
+//! defaults [`BcRunConfig::default`]).
 
 use std::path::{Path, PathBuf};
 
@@ -13,6 +15,7 @@ use geotask_geometry::ConstraintKind;
 use geotask_taskfn::PixelConfig;
 use geotask_taskfn::{DeviceChoice, EncoderKind, PatchNorm};
 use geotask_trainers::PartitionEstimator;
+use geotask_trainers::bc::{BcRunConfig, BcRunReport, BcTarget, train_bc_run};
 use geotask_trainers::cache::{FeatureSettings, KeypointSelection};
 use geotask_trainers::data::Correspondence;
 use geotask_trainers::pixel::{Negatives, PixelRunConfig, PixelRunReport, train_pixel_run};
@@ -36,13 +39,17 @@ pub struct Args {
     /// Node encoder: deep, orb or sift.
     #[arg(long, value_enum, default_value_t = preset().features.encoder)]
     pub encoder: EncoderKind,
-    /// Training algorithm: `vgs-il` (the graph task function, thesis Ch. 5) or
-    /// `inmaxent-pixel` (the pixel task function, thesis Ch. 3, Algorithm 1).
+    /// Training algorithm: `vgs-il` (the graph task function, thesis Ch. 5),
+    /// `inmaxent-pixel` (the pixel task function, thesis Ch. 3, Algorithm 1) or `bc`
+    /// (behaviour cloning, thesis 7.3's baseline: image -> joints from kinesthetic demos).
     #[arg(long, value_enum, default_value_t = Algo::default())]
     pub algo: Algo,
     /// The pixel task function's settings (--algo inmaxent-pixel).
     #[command(flatten)]
     pub pixel: PixelArgs,
+    /// Behaviour cloning's settings (--algo bc).
+    #[command(flatten)]
+    pub bc: BcArgs,
     /// Seed of weights, shuffling and Monte-Carlo draws.
     #[arg(long, default_value_t = preset().training.seed)]
     pub seed: u64,
@@ -96,7 +103,7 @@ pub struct PixelArgs {
     /// still pair pulled to 0).
     #[arg(long, value_enum, default_value_t = PixelRunConfig::default().training.negatives)]
     pub negatives: Negatives,
-    /// Transitions per optimiser step.
+    /// Samples per optimiser step (inmaxent-pixel: transitions; bc: image / joint pairs).
     #[arg(long, default_value_t = PixelRunConfig::default().training.batch)]
     pub batch: usize,
     /// The human factor sigma0 of the InMaxEnt objective.
@@ -111,6 +118,47 @@ pub struct PixelArgs {
     /// The exact closed form of Z instead of Monte Carlo.
     #[arg(long, conflicts_with = "samples")]
     pub closed_form: bool,
+}
+
+/// The settings of `--algo bc` (`--epochs`, `--lr`, `--batch` and `--seed` are shared, with
+/// the same defaults); each default is the library's ([`BcRunConfig::default`]).
+#[derive(clap::Args, Clone, Copy)]
+pub struct BcArgs {
+    /// What behaviour cloning regresses: `position` (the joint values h frames ahead, the
+    /// thesis's) or `velocity` (the joint velocities over those h frames).
+    #[arg(long, value_enum, default_value_t = BcRunConfig::default().target)]
+    pub target: BcTarget,
+    /// How many demo frames ahead a frame's label is taken (h).
+    #[arg(long, default_value_t = BcRunConfig::default().training.horizon_frames)]
+    pub horizon: usize,
+    /// Demos held out for validation (the last ones given).
+    #[arg(long, default_value_t = BcRunConfig::default().training.validation_demos)]
+    pub validation_demos: usize,
+    /// Width of the downscaled RGB input.
+    #[arg(long, default_value_t = BcRunConfig::default().model.input_width)]
+    pub input_width: usize,
+    /// Height of the downscaled RGB input.
+    #[arg(long, default_value_t = BcRunConfig::default().model.input_height)]
+    pub input_height: usize,
+}
+
+impl BcArgs {
+    /// The behaviour-cloning run of these settings with the shared options.
+    pub fn config(&self, epochs: usize, lr: f64, batch: usize, seed: u64) -> BcRunConfig {
+        let mut run = BcRunConfig::default();
+        run.target = self.target;
+        run.model.input_width = self.input_width;
+        run.model.input_height = self.input_height;
+        run.model.seed = seed;
+        let t = &mut run.training;
+        t.epochs = epochs;
+        t.learning_rate = lr;
+        t.batch = batch;
+        t.horizon_frames = self.horizon;
+        t.validation_demos = self.validation_demos;
+        t.seed = seed;
+        run
+    }
 }
 
 impl PixelArgs {
@@ -341,6 +389,9 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
             .into());
         }
     }
+    if args.algo == Algo::Bc {
+        return run_bc(&args, &dir);
+    }
     if args.algo == Algo::InMaxEntPixel {
         return run_pixel(&args, &dir);
     }
@@ -431,6 +482,56 @@ fn run_pixel(args: &Args, dir: &RunDir) -> anyhow::Result<Report> {
     Report::new(&pixel_report_json(&args.out, &report), human)
 }
 
+/// The JSON of a behaviour-cloning training (`train --algo bc --json`).
+pub fn bc_report_json(out: &Path, report: &BcRunReport) -> serde_json::Value {
+    serde_json::json!({
+        "out": out,
+        "algo": Algo::Bc.name(),
+        "videos": report.videos,
+        "frames": report.frames,
+        "load_secs": report.load_secs,
+        "report": report.train,
+    })
+}
+
+/// `train --algo bc`: behaviour cloning on kinesthetic demos.
+fn run_bc(args: &Args, dir: &RunDir) -> anyhow::Result<Report> {
+    let config = args
+        .bc
+        .config(args.run.epochs, args.run.lr, args.pixel.batch, args.seed);
+    let report = train_bc_run(&config, &args.data, dir, args.resume, true, args.device)?;
+    let t = &report.train;
+    let last = t.history.last();
+    let unit = match config.target {
+        BcTarget::Position => "rad",
+        BcTarget::Velocity => "rad/s",
+    };
+    let opt = |v: Option<f64>| v.map_or("-".to_owned(), |v| format!("{v:.4} {unit}"));
+    let human = format!(
+        "trained behaviour cloning ({} target, {} frames ahead, {}x{} RGB input) on {} video(s) ({} pairs: {} trained on, {} held out; read in {:.1} s): {} epochs, {} steps, {:.1} s ({:.2} s per epoch)\n\
+         final loss {:.4}, RMSE {} on the training pairs, {} held out (the constant predictor: {})\nmodel: {}",
+        config.target.name(),
+        config.training.horizon_frames,
+        config.model.input_width,
+        config.model.input_height,
+        report.videos,
+        report.frames,
+        t.train_pairs,
+        t.validation_pairs,
+        report.load_secs,
+        t.epochs,
+        t.steps,
+        t.wall_secs,
+        t.secs_per_epoch,
+        last.map_or(f64::NAN, |s| s.loss),
+        opt(last.map(|s| s.train_rmse)),
+        opt(last.and_then(|s| s.validation_rmse)),
+        opt(t.constant_rmse),
+        args.out.display()
+    );
+    Report::new(&bc_report_json(&args.out, &report), human)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -441,5 +542,8 @@ mod tests {
         let pixel = PixelRunConfig::default().training;
         assert_eq!(preset().training.epochs, pixel.epochs);
         assert!((preset().training.learning_rate - pixel.learning_rate).abs() < 1e-15);
+        let bc = BcRunConfig::default().training;
+        assert_eq!((bc.epochs, bc.batch), (pixel.epochs, pixel.batch));
+        assert!((bc.learning_rate - pixel.learning_rate).abs() < 1e-15);
     }
 }

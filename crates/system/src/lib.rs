@@ -5,7 +5,8 @@
 //! constraints; the geometry crate stacks their errors; the UVS controller turns the error into
 //! joint velocities; the simulated arm integrates them at 1 kHz. [`servo`] runs trials and
 //! judges success by the simulator's ground truth; [`plot`] draws the control curves of
-//! Fig. 7.7 and [`log`] writes a run as MCAP for Foxglove.
+//! Fig. 7.7 and [`log`] writes a run as MCAP for Foxglove. The thesis 7.3 baselines
+//! (trajectory replay, behaviour cloning) run as policies in the same trials ([`baseline`]).
 //!
 //! The crate holds no algorithm of its own beyond wiring: geometry, control, kinematics and
 //! rendering live in their crates. It is the only crate that sees both the simulator and the
@@ -21,6 +22,7 @@
 //! # Ok::<(), geotask_system::Error>(())
 //! ```
 
+pub mod baseline;
 pub mod campaign;
 pub mod device;
 mod error;

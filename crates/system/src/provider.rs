@@ -2,7 +2,8 @@
 //! from each frame (DECISIONS §4, §27; issue "uvs"): the simulator's ground truth (`oracle`), the
 //! oracle's clicks on visible alternatives at the first frame followed by the KLT tracker
 //! (`tracked-oracle`, the thesis's hand-tracking baseline, [`crate::track`]), the oracle plus the true Jacobian (`calibrated-ibvs`), or trained
-//! task functions with the long/short-term tracker (`learned`, [`crate::lstt`]).
+//! task functions with the long/short-term tracker (`learned`, [`crate::lstt`]). The baselines
+//! `replay` and `bc` are named here too but are policies ([`crate::baseline`]).
 
 use crate::error::{Error, Result};
 use crate::learned::LearnedModels;
@@ -42,6 +43,14 @@ pub enum ProviderKind {
     /// controller with a perfect task function, a diagnostic bound ([`crate::pixel`]).
     #[cfg_attr(feature = "clap", value(name = "pixel-oracle"))]
     PixelOracle,
+    /// Baseline (thesis 7.3): a kinesthetic demo's joint trajectory replayed open loop from
+    /// the trial's start (`--data DEMO`; a policy, not a provider: [`crate::baseline`]).
+    #[cfg_attr(feature = "clap", value(name = "replay"))]
+    Replay,
+    /// Baseline (thesis 7.3): behaviour cloning, a trained image -> joint regressor (`--model
+    /// RUN` of `train --algo bc`) commanding the arm each frame ([`crate::baseline`]).
+    #[cfg_attr(feature = "clap", value(name = "bc"))]
+    Bc,
 }
 
 impl ProviderKind {
@@ -54,7 +63,15 @@ impl ProviderKind {
             Self::Learned => "learned",
             Self::Pixel => "pixel",
             Self::PixelOracle => "pixel-oracle",
+            Self::Replay => "replay",
+            Self::Bc => "bc",
         }
+    }
+
+    /// Whether this is a baseline policy ([`crate::baseline`]): joint velocities straight
+    /// from the frame and the joints, no UVS controller.
+    pub fn is_policy(self) -> bool {
+        matches!(self, Self::Replay | Self::Bc)
     }
 
     /// Whether the provider gives a relevance vector (Chapter 3) rather than points.
@@ -64,7 +81,7 @@ impl ProviderKind {
 
     /// Whether the provider loads trained runs (`--model`).
     pub fn needs_models(self) -> bool {
-        matches!(self, Self::Learned | Self::Pixel)
+        matches!(self, Self::Learned | Self::Pixel | Self::Bc)
     }
 }
 
@@ -235,6 +252,15 @@ impl Provider {
                     models,
                     width_px,
                 )?))
+            }
+            ProviderKind::Replay | ProviderKind::Bc => {
+                return Err(Error::InvalidParam {
+                    field: "provider",
+                    reason: format!(
+                        "{} is a policy (crate::baseline), not a feature provider",
+                        kind.as_str()
+                    ),
+                });
             }
         })
     }

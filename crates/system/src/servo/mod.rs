@@ -12,6 +12,8 @@
 //! holding for [`ServoConfig::success_hold_frames`] consecutive observed frames. For LL
 //! (a sine) this is the same bound read as an angle: `|sin| < 0.069`, about 4 degrees.
 
+use crate::baseline::PolicyData;
+use crate::baseline::replay::ReplayMode;
 use crate::error::{Error, Result};
 use crate::learned::LearnedModels;
 use crate::lstt::LsttParams;
@@ -68,6 +70,11 @@ pub enum StartProtocol {
     /// protocols give the same starts; they differ with more joints than rows.
     #[cfg_attr(feature = "clap", value(name = "random-pose"))]
     RandomPose,
+    /// Every trial starts where the replayed demo began, holding the tool as it did (the
+    /// recording's first joint positions and grasp: the thesis's first replay trial, "when
+    /// the initial robot pose exactly matches the human teaching pose"). Replay only.
+    #[cfg_attr(feature = "clap", value(name = "taught"))]
+    Taught,
 }
 
 impl StartProtocol {
@@ -76,6 +83,7 @@ impl StartProtocol {
         match self {
             Self::RowSpace => "row-space",
             Self::RandomPose => "random-pose",
+            Self::Taught => "taught",
         }
     }
 }
@@ -132,6 +140,12 @@ pub struct ServoConfig {
     /// success; DECISIONS §25).
     #[serde(default = "default_hold_frames")]
     pub success_hold_frames: usize,
+    /// The kinesthetic demo the `replay` baseline plays (default none; `--data`).
+    #[serde(default)]
+    pub demo: Option<std::path::PathBuf>,
+    /// How `replay` plays it (default [`ReplayMode::Relative`]).
+    #[serde(default)]
+    pub replay: ReplayMode,
 }
 
 fn default_hold_frames() -> usize {
@@ -156,6 +170,8 @@ impl ServoConfig {
             lstt: LsttParams::default(),
             constraints: Vec::new(),
             success_hold_frames: default_hold_frames(),
+            demo: None,
+            replay: ReplayMode::default(),
         }
     }
 
@@ -222,13 +238,48 @@ impl ServoConfig {
                 },
             });
         }
-        if self.provider == ProviderKind::Pixel && self.models.len() != 1 {
+        if matches!(self.provider, ProviderKind::Pixel | ProviderKind::Bc) && self.models.len() != 1
+        {
             return Err(Error::InvalidParam {
                 field: "models",
                 reason: format!(
-                    "the pixel provider takes one trained run, not {}",
+                    "the {} provider takes one trained run, not {}",
+                    self.provider.as_str(),
                     self.models.len()
                 ),
+            });
+        }
+        if (self.provider == ProviderKind::Replay) != self.demo.is_some() {
+            return Err(Error::InvalidParam {
+                field: "demo",
+                reason: if self.demo.is_none() {
+                    "the replay provider needs a kinesthetic demo".into()
+                } else {
+                    format!(
+                        "a demo is replayed only by replay, not {}",
+                        self.provider.as_str()
+                    )
+                },
+            });
+        }
+        if self.start == StartProtocol::Taught && self.provider != ProviderKind::Replay {
+            return Err(Error::InvalidParam {
+                field: "start",
+                reason: "the taught start is a replay's (its demo's first pose and grasp)".into(),
+            });
+        }
+        let f = &self.faults;
+        let point_faults = f.noise_px > 0.0
+            || f.drop_rate > 0.0
+            || f.lost_steps.is_some()
+            || f.non_finite_rate > 0.0
+            || f.exploration_noise_px > 0.0;
+        if self.provider.is_policy() && point_faults {
+            return Err(Error::InvalidParam {
+                field: "faults",
+                reason: "the baseline policies see no feature points: point faults do not apply \
+                         (camera and arm faults do)"
+                    .into(),
             });
         }
         Ok(())
@@ -413,6 +464,7 @@ pub fn run_stored(
         }
     };
     let models = load()?;
+    let policy = PolicyData::load(config)?;
     let observed = plan.observed.min(config.trials);
     let keep = |t: usize, r: TrialResult| match plan.store {
         Some(store) => store.save(t, r),
@@ -430,7 +482,7 @@ pub fn run_stored(
     for (t, slot) in slots.iter_mut().enumerate().take(observed) {
         *slot = Some(keep(
             t,
-            run_trial(config, t, models.as_ref(), &mut observe)?,
+            run_trial(config, t, models.as_ref(), policy.as_ref(), &mut observe)?,
         )?);
         done += 1;
         progress(done);
@@ -438,7 +490,7 @@ pub fn run_stored(
     let pending: Vec<usize> = (0..config.trials).filter(|&t| slots[t].is_none()).collect();
     if plan.threads <= 1 || pending.len() <= 1 {
         for &t in &pending {
-            let r = run_trial(config, t, models.as_ref(), &mut |_| Ok(()))?;
+            let r = run_trial(config, t, models.as_ref(), policy.as_ref(), &mut |_| Ok(()))?;
             slots[t] = Some(keep(t, r)?);
             done += 1;
             progress(done);
@@ -450,18 +502,20 @@ pub fn run_stored(
             for _ in 0..plan.threads.min(pending.len()) {
                 let (tx, next, pending, load) = (tx.clone(), &next, &pending, &load);
                 scope.spawn(move || {
-                    let models = match load() {
-                        Ok(m) => m,
-                        Err(e) => {
-                            // The index is not read for an error.
-                            let _ = tx.send((0, Err(e)));
-                            return;
-                        }
-                    };
+                    let (models, policy) =
+                        match load().and_then(|m| Ok((m, PolicyData::load(config)?))) {
+                            Ok(m) => m,
+                            Err(e) => {
+                                // The index is not read for an error.
+                                let _ = tx.send((0, Err(e)));
+                                return;
+                            }
+                        };
                     loop {
                         let k = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
                         let Some(&t) = pending.get(k) else { break };
-                        let r = run_trial(config, t, models.as_ref(), &mut |_| Ok(()));
+                        let r =
+                            run_trial(config, t, models.as_ref(), policy.as_ref(), &mut |_| Ok(()));
                         let failed = r.is_err();
                         if tx.send((t, r)).is_err() || failed {
                             break;
@@ -531,6 +585,7 @@ fn image_errors_px(task: &Task) -> Result<Vec<f64>> {
 }
 
 mod jacobian;
+mod policy;
 mod setup;
 mod store;
 #[cfg(test)]

@@ -2,6 +2,7 @@
 
 use super::jacobian::true_jacobian;
 use super::*;
+use crate::baseline::replay::TaughtStart;
 
 /// A random rotation of at most `max_rad` about a random axis.
 fn small_rotation(rng: &mut impl Rng, max_rad: f64) -> UnitQuaternion<f64> {
@@ -73,13 +74,16 @@ pub(super) fn servoed_specs(
 /// servoing the task's constraints `servoed` (indices in the task's order).
 ///
 /// `relevance_dof`, for a learned relevance provider, is its `dz`'s length: as many joints are
-/// controlled. The relevance providers servo with [`Objective::Relevance`] (threshold
+/// controlled. With `taught` ([`StartProtocol::Taught`]) the trial starts at the recording's
+/// first joint positions holding the tool by the recording's grasp (the random draws are
+/// still made, so the world is the same as under the other protocols). The relevance providers servo with [`Objective::Relevance`] (threshold
 /// [`RELEVANCE_THRESHOLD`]) unless the settings' controller already has that objective.
 pub(super) fn setup_trial(
     config: &ServoConfig,
     trial: usize,
     servoed: &[usize],
     relevance_dof: Option<usize>,
+    taught: Option<&TaughtStart>,
 ) -> Result<Trial> {
     let seed = config
         .seed
@@ -99,6 +103,25 @@ pub(super) fn setup_trial(
         ),
         small_rotation(&mut rng, 5f64.to_radians()),
     );
+    let grasp = match taught {
+        // The offset `attach_robot` turns into the recording's grasp: with the nominal grasp
+        // `E0 = (T G)^-1` (tool from grasp `T`, grasp from effector `G`), an offset `o`
+        // gives `E = E0 T o^-1 T^-1`, so `o = T^-1 E^-1 E0 T`.
+        Some(t) => {
+            let nominal = RobotScene::new(wc.clone(), Isometry3::identity())?;
+            let e0 = nominal
+                .world
+                .robot()
+                .ok_or(Error::InvalidParam {
+                    field: "robot",
+                    reason: "not attached".into(),
+                })?
+                .effector_from_tool;
+            let tg = nominal.world.task.tool_from_grasp;
+            tg.inverse() * t.effector_from_tool.inverse() * e0 * tg
+        }
+        None => grasp,
+    };
     let mut scene = RobotScene::new(wc, grasp)?;
     let specs = servoed_specs(&scene.world.task.constraints, servoed)?;
     let (chain, effector_from_tool) = {
@@ -140,6 +163,19 @@ pub(super) fn setup_trial(
             };
         }
     }
+    if let Some(t) = taught {
+        let mut arm = SimArm::new(chain.clone(), &t.q_rad, SimArmConfig::default())?;
+        arm.set_grasp(effector_from_tool)?;
+        return Ok(Trial {
+            scene,
+            arm,
+            specs,
+            size,
+            uvs,
+            #[cfg(test)]
+            q_goal,
+        });
+    }
     let joints = &uvs.joints;
     let row_space = match config.start {
         StartProtocol::RowSpace => {
@@ -155,7 +191,10 @@ pub(super) fn setup_trial(
             let pinv = geotask_uvs::linalg::damped_pinv(&j_goal, 0.0)?;
             &pinv * &j_goal
         }
-        StartProtocol::RandomPose => DMatrix::identity(joints.len(), joints.len()),
+        // (A taught start returned above.)
+        StartProtocol::RandomPose | StartProtocol::Taught => {
+            DMatrix::identity(joints.len(), joints.len())
+        }
     };
     let (lo, hi) = (chain.lower_limits(), chain.upper_limits());
     const ATTEMPTS: usize = 40;

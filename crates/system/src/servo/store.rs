@@ -17,8 +17,8 @@ use super::{ServoConfig, TrialResult};
 use crate::error::{Error, Result};
 
 /// The key finished work of `config` is recognised by (a stored trial, a campaign cell): its
-/// serialisation and the FNV-1a hash of each model's weights file, so a run retrained in
-/// place is not taken for the one the work ran on.
+/// serialisation and the FNV-1a hash of each model's weights file (and of the replayed demo),
+/// so a run retrained in place is not taken for the one the work ran on.
 ///
 /// # Errors
 /// [`Error::Run`] for a model that is not a run, [`Error::Io`] if its weights cannot be read.
@@ -39,6 +39,17 @@ pub fn settings_key(config: &ServoConfig) -> Result<String> {
             source,
         })?;
         key.push_str(&format!(" {:016x}", geotask_trainers::cache::fnv1a(&bytes)));
+    }
+    // The replayed demo's bytes, so a demo regenerated in place is not taken for the old one.
+    if let Some(demo) = &config.demo {
+        let bytes = std::fs::read(demo).map_err(|source| Error::Io {
+            path: demo.clone(),
+            source,
+        })?;
+        key.push_str(&format!(
+            " demo {:016x}",
+            geotask_trainers::cache::fnv1a(&bytes)
+        ));
     }
     Ok(key)
 }

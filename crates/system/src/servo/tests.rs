@@ -84,7 +84,7 @@ fn zero_of_the_task_error_per_joint_choice() {
         let mut c = ServoConfig::new(task, ProviderKind::Oracle);
         c.seed = 4711;
         let all: Vec<usize> = (0..task_constraints(task)).collect();
-        let mut t = setup_trial(&c, 0, &all, None).unwrap();
+        let mut t = setup_trial(&c, 0, &all, None, None).unwrap();
         let chain = t.arm.chain().clone();
         let (_f, goal) = t.scene.render(&t.q_goal).unwrap();
         let p = truth_points(&t.specs, &goal, t.size).unwrap().unwrap();
@@ -160,7 +160,7 @@ fn insertion_servos_to_its_3d_goal_on_the_out_of_plane_joints() {
 fn a_random_pose_start_moves_only_controlled_joints_with_the_tool_above_the_table() {
     let mut c = small(TaskName::Screwdriver, ProviderKind::Oracle);
     c.start = StartProtocol::RandomPose;
-    let t = setup_trial(&c, 0, &[0, 1], None).unwrap();
+    let t = setup_trial(&c, 0, &[0, 1], None, None).unwrap();
     let q = t.arm.q();
     for (j, (a, b)) in q.iter().zip(&t.q_goal).enumerate() {
         if !t.uvs.joints.contains(&j) {
@@ -234,7 +234,7 @@ fn the_loop_runs_on_any_arm_and_camera() {
         .constraints;
     let models = LearnedModels::load(&config.models, &task).unwrap();
     let servoed = models.covered();
-    let t = setup_trial(&config, 0, &servoed, None).unwrap();
+    let t = setup_trial(&config, 0, &servoed, None, None).unwrap();
     let (mut arm, size, uvs, specs) = (t.arm, t.size, t.uvs, t.specs);
     let mut camera = NoTruth(crate::device::SimCamera::new(t.scene));
     let setup = LoopSetup {

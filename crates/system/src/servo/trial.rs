@@ -3,18 +3,22 @@
 use super::jacobian::true_jacobian;
 use super::setup::{Trial, setup_trial};
 use super::*;
+use crate::baseline::PolicyData;
 use crate::device::{Arm, Camera, CameraFrame, SimCamera};
 use crate::faults::{LaggingArm, StalledCamera, perturb};
 
-/// Runs one trial.
+/// Runs one trial: with a baseline policy (`policy`, [`crate::baseline`]) the policy loop
+/// ([`super::policy::drive_policy`]), otherwise the UVS loop ([`drive`]).
 ///
-/// The servoed constraints are the task's, or with `models` the ones its runs cover. When
+/// The servoed constraints are the task's, or with `models` the ones its runs cover (for a
+/// policy they only judge success and give the image error). When
 /// they leave out a constraint that fixes the tool's orientation (PL or LL), success is the
 /// position part of the 3D condition and the image bound of the servoed constraints.
 pub fn run_trial(
     config: &ServoConfig,
     trial: usize,
     models: Option<&LearnedModels>,
+    policy: Option<&PolicyData>,
     observe: &mut impl FnMut(&StepView<'_>) -> Result<()>,
 ) -> Result<TrialResult> {
     let all = geotask_sim::task::TaskScene::new(config.task, Default::default(), 0)?.constraints;
@@ -26,6 +30,16 @@ pub fn run_trial(
     let position_only = all.iter().enumerate().any(|(i, s)| {
         !servoed.contains(&i) && s.kind() != geotask_geometry::ConstraintKind::PointToPoint
     });
+    let taught = match (config.start, policy) {
+        (StartProtocol::Taught, Some(p)) => Some(p.taught_start()?),
+        (StartProtocol::Taught, None) => {
+            return Err(Error::InvalidParam {
+                field: "start",
+                reason: "the taught start needs the replayed demo".into(),
+            });
+        }
+        _ => None,
+    };
     let Trial {
         scene,
         arm,
@@ -33,7 +47,13 @@ pub fn run_trial(
         size,
         uvs,
         ..
-    } = setup_trial(config, trial, &servoed, relevance_dof(config)?)?;
+    } = setup_trial(
+        config,
+        trial,
+        &servoed,
+        relevance_dof(config)?,
+        taught.as_ref(),
+    )?;
     let judge = Judge {
         position_only,
         max_position_error_m: scene.world.task.success.max_position_error_m,
@@ -67,6 +87,20 @@ pub fn run_trial(
         uvs: &uvs,
         judge,
     };
+    if config.provider.is_policy() {
+        let data = policy.ok_or(Error::InvalidParam {
+            field: "provider",
+            reason: format!("the {} policy was not loaded", config.provider.as_str()),
+        })?;
+        let mut policy = data.policy(arm.joint_positions_rad())?;
+        return super::policy::drive_policy(
+            &mut arm,
+            &mut camera,
+            &setup,
+            policy.as_mut(),
+            observe,
+        );
+    }
     let reference: Option<Reference<'_, StalledCamera<SimCamera>>> =
         (config.provider == ProviderKind::CalibratedIbvs).then_some(&reference);
     drive(&mut arm, &mut camera, &setup, reference, observe)
@@ -104,6 +138,60 @@ pub struct Judge {
     pub position_only: bool,
     /// The task's 3D position bound, metres.
     pub max_position_error_m: f64,
+}
+
+/// The ground truth's view of one frame ([`Judge::verdict`]).
+pub(super) struct Verdict {
+    /// The true task and its stacked error (`None` without truth, or when a true
+    /// constraint is degenerate or leaves the image).
+    pub(super) task: Option<(Task, Vec<f64>)>,
+    /// The true per-constraint image error, px at 580x580.
+    pub(super) image_error_px: Option<Vec<f64>>,
+    /// Whether the frame meets the success condition (3D and image bound).
+    pub(super) solved: bool,
+}
+
+impl Judge {
+    /// The verdict on a frame with ground truth `truth` (none: nothing is solved). A
+    /// degenerate true constraint (an edge seen end-on) gives no image error.
+    pub(super) fn verdict(
+        &self,
+        specs: &[ConstraintSpec],
+        truth: Option<&FrameTruth>,
+        size: ImageSize,
+    ) -> Result<Verdict> {
+        let task = match truth {
+            Some(t) => match truth_points(specs, t, size)? {
+                Some(p) => form_task(specs, &p, size)?,
+                None => None,
+            },
+            None => None,
+        };
+        let image_error_px = match &task {
+            Some((task, _)) => match image_errors_px(task) {
+                Ok(e) => Some(e),
+                Err(Error::Geometry(_)) => None,
+                Err(e) => return Err(e),
+            },
+            None => None,
+        };
+        let solved = truth.is_some_and(|t| {
+            let solved_3d = if self.position_only {
+                t.position_error_m <= self.max_position_error_m
+            } else {
+                t.success
+            };
+            solved_3d
+                && image_error_px
+                    .as_ref()
+                    .is_some_and(|e| e.iter().all(|&x| x < SUCCESS_PX_AT_580))
+        });
+        Ok(Verdict {
+            task,
+            image_error_px,
+            solved,
+        })
+    }
 }
 
 /// Everything the loop needs besides the arm and the camera.
@@ -292,33 +380,13 @@ pub fn drive<A: Arm, C: Camera>(
             }
         }
         // Success is judged on the ground truth, not on what the provider believes.
-        // (A degenerate true constraint, e.g. an edge seen end-on, gives no image error.)
-        let truth_task = match &truth {
-            Some(t) => match truth_points(specs, t, size)? {
-                Some(p) => form_task(specs, &p, size)?,
-                None => None,
-            },
-            None => None,
-        };
-        let truth_px = match &truth_task {
-            Some((task, _)) => match image_errors_px(task) {
-                Ok(e) => Some(e),
-                Err(Error::Geometry(_)) => None,
-                Err(e) => return Err(e),
-            },
-            None => None,
-        };
+        let Verdict {
+            task: truth_task,
+            image_error_px: truth_px,
+            solved,
+        } = judge.verdict(specs, truth.as_ref(), size)?;
         if let Some(t) = &truth {
-            let solved_3d = if judge.position_only {
-                t.position_error_m <= judge.max_position_error_m
-            } else {
-                t.success
-            };
-            if solved_3d
-                && truth_px
-                    .as_ref()
-                    .is_some_and(|e| e.iter().all(|&x| x < SUCCESS_PX_AT_580))
-            {
+            if solved {
                 held += 1;
                 if held >= config.success_hold_frames {
                     success = true;

@@ -36,9 +36,10 @@ impl BcTarget {
 }
 
 /// Supervised training of the behaviour-cloning network. Defaults and why:
-/// - `epochs` 20, `learning_rate` 1e-3, `batch` 32: Adam's usual rate for a regression from
-///   scratch (3e-3, the other trainers' default, made the synthetic test's loss jump); 20
-///   epochs fit the synthetic test and a few simulated demos (docs/LEARNING.md);
+/// - `epochs` 20, `learning_rate` 3e-3, `batch` 32: the other trainers' (so `train --epochs
+///   --lr --batch` default alike for every algorithm); the synthetic test's held-out error
+///   falls to an eighth of the constant predictor's within 12 epochs at 3e-3 (a seventh at
+///   1e-3);
 /// - `horizon_frames` 10 (1/3 s at 30 fps): with `h = 0` a frame's label is the joint values
 ///   *shown* in it, the network becomes a pose estimator, and commanding the arm towards
 ///   where it already is leaves it standing; `h` frames ahead is where the demonstrator took
@@ -68,7 +69,7 @@ impl Default for BcTrainConfig {
     fn default() -> Self {
         Self {
             epochs: 20,
-            learning_rate: 1e-3,
+            learning_rate: 3e-3,
             batch: 32,
             horizon_frames: 10,
             validation_demos: 1,

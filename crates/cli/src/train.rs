@@ -145,8 +145,10 @@ pub struct BcArgs {
 impl BcArgs {
     /// The behaviour-cloning run of these settings with the shared options.
     pub fn config(&self, epochs: usize, lr: f64, batch: usize, seed: u64) -> BcRunConfig {
-        let mut run = BcRunConfig::default();
-        run.target = self.target;
+        let mut run = BcRunConfig {
+            target: self.target,
+            ..BcRunConfig::default()
+        };
         run.model.input_width = self.input_width;
         run.model.input_height = self.input_height;
         run.model.seed = seed;

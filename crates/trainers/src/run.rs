@@ -15,6 +15,8 @@
 //! `run.json` is a [`PixelRunConfig`] with `"algo": "inmaxent-pixel"`, the model is
 //! `pixel.json` + `pixel.bpk`; [`RunDir::algo`] tells the two apart (a `run.json` without
 //! `algo` is a graph run), and each loader refuses the other's run ([`Error::RunAlgo`]).
+//! **Behaviour-cloning runs** ([`crate::bc`]) likewise: a [`BcRunConfig`] with `"algo": "bc"`,
+//! the model `bc.json` + `bc.bpk` ([`RunDir::load_bc_config`], [`RunDir::load_bc_regressor`]).
 //!
 //! **Older run directories** (before `run.json`, "version 0": `features.json` +
 //! `train.json`) are migrated on load ([`RunDir::load_config`]): a field missing from an old

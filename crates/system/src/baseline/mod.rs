@@ -36,8 +36,8 @@ pub trait Policy {
 pub enum PolicyData {
     /// The recorded trajectory and how it is played.
     Replay(replay::Recording, replay::ReplayMode),
-    /// The trained regressor.
-    Bc(bc::BcRun),
+    /// The trained regressor (boxed: the network is large beside a recording).
+    Bc(Box<bc::BcRun>),
 }
 
 impl PolicyData {
@@ -73,7 +73,7 @@ impl PolicyData {
                     field: "models",
                     reason: "the bc provider needs a trained run (--model RUN)".into(),
                 })?;
-                Some(Self::Bc(bc::BcRun::load(path)?))
+                Some(Self::Bc(Box::new(bc::BcRun::load(path)?)))
             }
             _ => None,
         })

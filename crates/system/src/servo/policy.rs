@@ -50,6 +50,9 @@ pub(super) fn drive_policy<A: Arm, C: Camera>(
     let mut last_truth = None;
     let mut start_position_error = None;
     let mut last_stamp: Option<u64> = None;
+    // Every joint's largest distance from its start (a policy moves them all).
+    let start_q = arm.joint_positions_rad().to_vec();
+    let mut max_excursion: f64 = 0.0;
     for step in 0..config.max_steps {
         let CameraFrame {
             image,
@@ -101,6 +104,12 @@ pub(super) fn drive_policy<A: Arm, C: Camera>(
         clamped |= arm.send_joint_velocities(&q_dot)?;
         max_speed = q_dot.iter().fold(max_speed, |m, v| m.max(v.abs()));
         limit_violations += usize::from(!within(arm.joint_positions_rad()));
+        max_excursion = arm
+            .joint_positions_rad()
+            .iter()
+            .zip(&start_q)
+            .map(|(q, q0)| (q - q0).abs())
+            .fold(max_excursion, f64::max);
         let record = StepRecord {
             image_error_px: image_error_px.clone().unwrap_or_default(),
             telemetry: Telemetry {
@@ -141,6 +150,7 @@ pub(super) fn drive_policy<A: Arm, C: Camera>(
         ),
         None => (f64::INFINITY, f64::INFINITY, f64::INFINITY),
     };
+    let ended_farther = !success && start_position_error.is_some_and(|s| pos > s + 0.05);
     Ok(TrialResult {
         success,
         steps,
@@ -158,6 +168,10 @@ pub(super) fn drive_policy<A: Arm, C: Camera>(
         speed_violations,
         limit_violations,
         non_finite_commands,
-        runaway: !success && start_position_error.is_some_and(|s| pos > s + 0.05),
+        ended_farther,
+        // A policy has no stop of its own but coming to rest (its replay finished, or it
+        // predicts no motion): a failure ending farther without it drove away.
+        runaway: ended_farther && rested <= config.success_hold_frames,
+        max_excursion_rad: max_excursion,
     })
 }

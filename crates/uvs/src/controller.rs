@@ -372,7 +372,19 @@ impl UvsController {
                 // probe until the features left the view (the fault campaign's hammering
                 // drop-30 runaway, docs/UVS.md "Faults").
             }
-            (Mode::Exploring, Some(v)) => self.explore(v, obs.q_rad, &mut commanded, &mut events),
+            (Mode::Exploring, Some(v)) => {
+                // A re-estimation is no progress either: its frames count towards
+                // `stall_frames` once servoing has begun (the first exploration does not).
+                let stalled = self.progress.as_mut().is_some_and(|(_, since)| {
+                    *since += 1;
+                    *since >= self.params.stall_frames
+                });
+                if stalled {
+                    self.stop(StopReason::NoProgress, &mut events);
+                } else {
+                    self.explore(v, obs.q_rad, &mut commanded, &mut events);
+                }
+            }
             (Mode::Servoing, Some(v)) => {
                 // A relevance vector is already a change (of one transition), which the
                 // filter's model (an error moved by `J dq`) does not describe: not smoothed.

@@ -368,6 +368,23 @@ impl KltTracker {
             .collect())
     }
 
+    /// Tracks `points` from frame `prev` to frame `next`, building both pyramids in the
+    /// call: the shape of OpenCV's `calcOpticalFlowPyrLK` on two images. To follow points
+    /// through a video build each frame's pyramid once ([`KltTracker::pyramid`]) and use
+    /// [`KltTracker::track`] or [`KltTracker::update`] instead.
+    ///
+    /// # Errors
+    /// Size limits as [`check_size`]; [`Error::SizeMismatch`] when the frames differ in size.
+    pub fn track_frames(
+        &self,
+        prev: &GrayImage,
+        next: &GrayImage,
+        points: &[[f32; 2]],
+    ) -> Result<Vec<Track>> {
+        let (a, b) = (self.pyramid(prev)?, self.pyramid(next)?);
+        self.track(&a, &b, points)
+    }
+
     fn track_one(&self, prev: &KltPyramid, next: &KltPyramid, p: [f32; 2]) -> Track {
         let lost = |status, fb, res| Track {
             x: p[0],

@@ -51,7 +51,12 @@ fn main() {
             }
             None => (None, None),
         };
+        let mut lost = std::collections::BTreeMap::new();
+        for t in tracks.iter().filter(|t| !t.is_tracked()) {
+            *lost.entry(format!("{:?}", t.status)).or_insert(0usize) += 1;
+        }
         let line = serde_json::json!({
+            "lost": lost,
             "image": pair.name,
             "points": pair.points.len(),
             "kept": kept,

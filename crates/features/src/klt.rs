@@ -149,92 +149,89 @@ impl Track {
     }
 }
 
-/// One float level: intensities in `[0, 1]` and Scharr gradients per pixel.
+/// One pyramid level: 8-bit intensities, row-major.
 #[derive(Debug, Clone)]
-struct FloatLevel {
+struct Level {
     width: usize,
     height: usize,
-    img: Vec<f32>,
-    gx: Vec<f32>,
-    gy: Vec<f32>,
+    data: Vec<u8>,
 }
 
-impl FloatLevel {
-    fn new(width: usize, height: usize, img: Vec<f32>) -> Self {
-        let mut gx = vec![0f32; width * height];
-        let mut gy = vec![0f32; width * height];
-        let at = |x: isize, y: isize| {
-            let x = x.clamp(0, width as isize - 1) as usize;
-            let y = y.clamp(0, height as isize - 1) as usize;
-            img[y * width + x]
-        };
-        let grad = |x: isize, y: isize| {
-            let gx = (3.0 * (at(x + 1, y - 1) - at(x - 1, y - 1))
-                + 10.0 * (at(x + 1, y) - at(x - 1, y))
-                + 3.0 * (at(x + 1, y + 1) - at(x - 1, y + 1)))
-                / 32.0;
-            let gy = (3.0 * (at(x - 1, y + 1) - at(x - 1, y - 1))
-                + 10.0 * (at(x, y + 1) - at(x, y - 1))
-                + 3.0 * (at(x + 1, y + 1) - at(x + 1, y - 1)))
-                / 32.0;
-            (gx, gy)
-        };
-        for y in 0..height {
-            let interior_row = y > 0 && y + 1 < height;
-            if interior_row && width > 2 {
-                // Row slices without clamping for the interior columns.
-                let (up, mid, dn) = (
-                    &img[(y - 1) * width..y * width],
-                    &img[y * width..(y + 1) * width],
-                    &img[(y + 1) * width..(y + 2) * width],
-                );
-                for x in 1..width - 1 {
-                    let i = y * width + x;
-                    gx[i] = (3.0 * (up[x + 1] - up[x - 1])
-                        + 10.0 * (mid[x + 1] - mid[x - 1])
-                        + 3.0 * (dn[x + 1] - dn[x - 1]))
-                        / 32.0;
-                    gy[i] = (3.0 * (dn[x - 1] - up[x - 1])
-                        + 10.0 * (dn[x] - up[x])
-                        + 3.0 * (dn[x + 1] - up[x + 1]))
-                        / 32.0;
-                }
-                for x in [0, width - 1] {
-                    let (a, b) = grad(x as isize, y as isize);
-                    gx[y * width + x] = a;
-                    gy[y * width + x] = b;
+impl Level {
+    /// Copies the `w x h` block whose top-left pixel is `(x0, y0)` into `out` (row stride
+    /// `w`) as floats, reading outside pixels from the replicated border.
+    fn patch(&self, x0: isize, y0: isize, w: usize, h: usize, out: &mut [f32]) {
+        let inside_x = x0 >= 0 && x0 as usize + w <= self.width;
+        for (i, dst) in out.chunks_exact_mut(w).take(h).enumerate() {
+            let y = (y0 + i as isize).clamp(0, self.height as isize - 1) as usize;
+            let row = &self.data[y * self.width..(y + 1) * self.width];
+            if inside_x {
+                let src = &row[x0 as usize..x0 as usize + w];
+                for (d, &s) in dst.iter_mut().zip(src) {
+                    *d = f32::from(s);
                 }
             } else {
-                for x in 0..width {
-                    let (a, b) = grad(x as isize, y as isize);
-                    gx[y * width + x] = a;
-                    gy[y * width + x] = b;
+                for (j, d) in dst.iter_mut().enumerate() {
+                    let x = (x0 + j as isize).clamp(0, self.width as isize - 1) as usize;
+                    *d = f32::from(row[x]);
                 }
             }
         }
-        Self {
-            width,
-            height,
-            img,
-            gx,
-            gy,
-        }
     }
 
-    /// Bilinear sample of `buf` at `(x, y)`, clamped to the border.
-    #[inline]
-    fn sample(&self, buf: &[f32], x: f32, y: f32) -> f32 {
-        let x = x.clamp(0.0, (self.width - 1) as f32);
-        let y = y.clamp(0.0, (self.height - 1) as f32);
-        // Non-negative after the clamp, so truncation is floor (and avoids a libm call).
-        let (x0, y0) = (x as usize, y as usize);
-        let (x1, y1) = ((x0 + 1).min(self.width - 1), (y0 + 1).min(self.height - 1));
-        let (fx, fy) = (x - x0 as f32, y - y0 as f32);
-        let r0 = y0 * self.width;
-        let r1 = y1 * self.width;
-        let top = buf[r0 + x0] * (1.0 - fx) + buf[r0 + x1] * fx;
-        let bot = buf[r1 + x0] * (1.0 - fx) + buf[r1 + x1] * fx;
-        top * (1.0 - fy) + bot * fy
+    /// The next level: 5-tap binomial `[1 4 6 4 1] / 16` in both directions with a
+    /// replicated border, keeping every other pixel (Burt & Adelson 1983), rounded to 8 bits.
+    fn half(&self) -> Level {
+        let (pw, ph) = (self.width, self.height);
+        let (nw, nh) = (pw.div_ceil(2), ph.div_ceil(2));
+        let row = |y: isize| {
+            let y = y.clamp(0, ph as isize - 1) as usize;
+            &self.data[y * pw..(y + 1) * pw]
+        };
+        // Vertical pass over whole rows (at most 16 * 255 = 4080 per sum: fits u16), then
+        // the horizontal pass on the even and odd columns apart, so both loops are
+        // contiguous.
+        let mut vert = vec![0u16; pw];
+        let mut even = vec![0u16; nw + 2];
+        let mut odd = vec![0u16; nw + 2];
+        let mut out = vec![0u8; nw * nh];
+        for (y, dst) in out.chunks_exact_mut(nw).enumerate() {
+            let c = 2 * y as isize;
+            let (r0, r1, r2, r3, r4) = (row(c - 2), row(c - 1), row(c), row(c + 1), row(c + 2));
+            for (k, v) in vert.iter_mut().enumerate() {
+                let outer = u16::from(r0[k]) + u16::from(r4[k]);
+                let inner = u16::from(r1[k]) + u16::from(r3[k]);
+                *v = outer + 4 * inner + 6 * u16::from(r2[k]);
+            }
+            // even[i + 1] = vert[2i], odd[i + 1] = vert[2i + 1]; the ends replicate the
+            // border column (`vert[-1] = vert[-2] = vert[0]`, and likewise on the right).
+            for (i, pair) in vert.chunks(2).enumerate() {
+                even[i + 1] = pair[0];
+                odd[i + 1] = pair[pair.len() - 1];
+            }
+            even[0] = vert[0];
+            odd[0] = vert[0];
+            let last = vert[pw - 1];
+            even[nw + 1] = last;
+            if pw % 2 == 1 {
+                // The last output column is centred on the last input column.
+                odd[nw] = last;
+            }
+            odd[nw + 1] = last;
+            // out[x] = v[2x-2] + 4 v[2x-1] + 6 v[2x] + 4 v[2x+1] + v[2x+2], rounded: at most
+            // 16 * 4080 + 128 = 65408, so u32 is ample.
+            for (x, d) in dst.iter_mut().enumerate() {
+                let s = u32::from(even[x]) + u32::from(even[x + 2])
+                    + 4 * (u32::from(odd[x]) + u32::from(odd[x + 1]))
+                    + 6 * u32::from(even[x + 1]);
+                *d = ((s + 128) >> 8) as u8;
+            }
+        }
+        Level {
+            width: nw,
+            height: nh,
+            data: out,
+        }
     }
 }
 
@@ -242,56 +239,31 @@ impl FloatLevel {
 /// frame of one step and the "previous" frame of the following step.
 #[derive(Debug, Clone)]
 pub struct KltPyramid {
-    levels: Vec<FloatLevel>,
+    levels: Vec<Level>,
 }
 
 impl KltPyramid {
-    /// Builds up to `max_level` halvings (5-tap binomial filter, then every other pixel),
-    /// stopping before a level would be smaller than 8 pixels on a side.
+    /// Builds up to `max_level` halvings (5-tap binomial filter, then every other pixel,
+    /// 8-bit levels as OpenCV's `pyrDown`), stopping before a level would be smaller than 8
+    /// pixels on a side. Gradients are not stored: the tracker takes them of each window.
     ///
     /// # Errors
     /// Size limits as [`check_size`].
     pub fn build(img: &GrayImage, max_level: usize) -> Result<Self> {
         let (w, h) = img.dimensions();
         check_size(w, h)?;
-        let (w, h) = (w as usize, h as usize);
-        let base: Vec<f32> = img.as_raw().iter().map(|&v| f32::from(v) / 255.0).collect();
-        let mut levels = vec![FloatLevel::new(w, h, base)];
+        let mut levels = vec![Level {
+            width: w as usize,
+            height: h as usize,
+            data: img.as_raw().clone(),
+        }];
         for _ in 0..max_level {
             let prev = &levels[levels.len() - 1];
-            let (pw, ph) = (prev.width, prev.height);
-            let (nw, nh) = (pw.div_ceil(2), ph.div_ceil(2));
-            if nw < 8 || nh < 8 {
+            if prev.width.div_ceil(2) < 8 || prev.height.div_ceil(2) < 8 {
                 break;
             }
-            // Separable 5-tap binomial [1 4 6 4 1] / 16 with clamped borders, keeping every
-            // other column, then every other row.
-            let k = [1.0f32, 4.0, 6.0, 4.0, 1.0];
-            let mut horiz = vec![0f32; nw * ph];
-            for y in 0..ph {
-                let row = &prev.img[y * pw..(y + 1) * pw];
-                for x in 0..nw {
-                    let c = 2 * x as isize;
-                    let mut acc = 0.0;
-                    for (i, ki) in k.iter().enumerate() {
-                        acc += ki * row[(c + i as isize - 2).clamp(0, pw as isize - 1) as usize];
-                    }
-                    horiz[y * nw + x] = acc;
-                }
-            }
-            let mut next = vec![0f32; nw * nh];
-            for y in 0..nh {
-                let dst = &mut next[y * nw..(y + 1) * nw];
-                for (j, kj) in k.iter().enumerate() {
-                    let sy = (2 * y as isize + j as isize - 2).clamp(0, ph as isize - 1) as usize;
-                    let src = &horiz[sy * nw..(sy + 1) * nw];
-                    for (d, &v) in dst.iter_mut().zip(src) {
-                        *d += kj * v;
-                    }
-                }
-                dst.iter_mut().for_each(|d| *d /= 256.0);
-            }
-            levels.push(FloatLevel::new(nw, nh, next));
+            let next = prev.half();
+            levels.push(next);
         }
         Ok(Self { levels })
     }
@@ -304,6 +276,225 @@ impl KltPyramid {
     /// Number of levels (1 = full resolution only).
     pub fn n_levels(&self) -> usize {
         self.levels.len()
+    }
+}
+
+/// OpenCV's minimum-eigenvalue scale for gradient sums of grey levels (`0..=255`, Scharr
+/// normalised to per-pixel units): [`OPENCV_EIGEN_SCALE`] / 255^2 = 1 / 1024.
+const GREY_EIGEN_SCALE: f32 = OPENCV_EIGEN_SCALE / 65025.0;
+
+/// Lanes of the window sums: the window is stored flat and padded with zeros to a multiple
+/// of this, and each sum keeps this many partial sums, so the loops vectorise.
+const LANES: usize = 8;
+
+/// `floor` for the bounded, finite coordinates of the solver (no libm call).
+#[inline]
+fn floor(x: f32) -> f32 {
+    let t = x as i32 as f32;
+    if t > x { t - 1.0 } else { t }
+}
+
+/// Bilinear weights `[w00, w01, w10, w11]` of the fractional offset `(fx, fy)`.
+#[inline]
+fn bilinear_weights(fx: f32, fy: f32) -> [f32; 4] {
+    [(1.0 - fx) * (1.0 - fy), fx * (1.0 - fy), (1.0 - fx) * fy, fx * fy]
+}
+
+/// `out[i * side + j]` = the bilinear blend with `wt` of the 2x2 cell at `(i, j)` of `grid`
+/// (row stride `stride`, first cell at `offset`), for `i, j < side`.
+fn blend(grid: &[f32], stride: usize, offset: usize, side: usize, wt: [f32; 4], out: &mut [f32]) {
+    for (i, dst) in out.chunks_exact_mut(side).take(side).enumerate() {
+        let top = &grid[offset + i * stride..offset + i * stride + side + 1];
+        let bot = &grid[offset + (i + 1) * stride..offset + (i + 1) * stride + side + 1];
+        for (j, d) in dst.iter_mut().enumerate() {
+            *d = wt[0] * top[j] + wt[1] * top[j + 1] + wt[2] * bot[j] + wt[3] * bot[j + 1];
+        }
+    }
+}
+
+/// The per-point working set, allocated once per [`KltTracker::track`] call: the template
+/// window of the previous frame (intensities and Scharr gradients, bilinearly
+/// interpolated once per level, as Bouguet's algorithm needs them) and the four integer
+/// neighbours of every window pixel in the next frame (rebuilt only when the window's
+/// integer position changes, so an iteration is one flat pass over contiguous arrays).
+struct Window {
+    /// Window side `2r + 1`.
+    side: usize,
+    /// Previous-frame block around the window: `(side + 3)^2` grey levels.
+    src: Vec<f32>,
+    /// Scharr gradients on the `(side + 1)^2` integer grid under the window.
+    grid_gx: Vec<f32>,
+    grid_gy: Vec<f32>,
+    /// Template intensities and gradients, `side^2` then zeros to a multiple of `LANES`.
+    t: Vec<f32>,
+    tgx: Vec<f32>,
+    tgy: Vec<f32>,
+    /// Next-frame block under the window, `(side + 1)^2`, and its top-left pixel.
+    next: Vec<f32>,
+    next_at: Option<(isize, isize)>,
+    /// The next frame's four bilinear neighbours of each window pixel (same layout as `t`).
+    n00: Vec<f32>,
+    n01: Vec<f32>,
+    n10: Vec<f32>,
+    n11: Vec<f32>,
+}
+
+impl Window {
+    fn new(radius: usize) -> Self {
+        let side = 2 * radius + 1;
+        let padded = (side * side).div_ceil(LANES) * LANES;
+        let zeros = |n: usize| vec![0f32; n];
+        Self {
+            side,
+            src: zeros((side + 3) * (side + 3)),
+            grid_gx: zeros((side + 1) * (side + 1)),
+            grid_gy: zeros((side + 1) * (side + 1)),
+            t: zeros(padded),
+            tgx: zeros(padded),
+            tgy: zeros(padded),
+            next: zeros((side + 1) * (side + 1)),
+            next_at: None,
+            n00: zeros(padded),
+            n01: zeros(padded),
+            n10: zeros(padded),
+            n11: zeros(padded),
+        }
+    }
+
+    /// Fills the template at `(px, py)` of level `la` (this level's pixels) and returns the
+    /// normal matrix `[sum gx^2, sum gy^2, sum gx gy]`. Also forgets the next-frame block,
+    /// which belongs to another level from now on.
+    fn template(&mut self, la: &Level, px: f32, py: f32) -> [f32; 3] {
+        self.next_at = None;
+        let side = self.side;
+        let r = (side / 2) as isize;
+        let (fx, fy) = (floor(px), floor(py));
+        // Top-left of the integer grid under the window, and of the block around it.
+        let (x0, y0) = (fx as isize - r, fy as isize - r);
+        let gs = side + 1;
+        let bs = side + 3;
+        la.patch(x0 - 1, y0 - 1, bs, bs, &mut self.src);
+        // Scharr derivatives (3, 10, 3) / 32 at every grid point; the block's replicated
+        // border makes these the clamped-read derivatives of the level.
+        for i in 0..gs {
+            let up = &self.src[i * bs..(i + 1) * bs];
+            let mid = &self.src[(i + 1) * bs..(i + 2) * bs];
+            let dn = &self.src[(i + 2) * bs..(i + 3) * bs];
+            let gx = &mut self.grid_gx[i * gs..(i + 1) * gs];
+            for (j, g) in gx.iter_mut().enumerate() {
+                *g = (3.0 * (up[j + 2] - up[j])
+                    + 10.0 * (mid[j + 2] - mid[j])
+                    + 3.0 * (dn[j + 2] - dn[j]))
+                    / 32.0;
+            }
+            let gy = &mut self.grid_gy[i * gs..(i + 1) * gs];
+            for (j, g) in gy.iter_mut().enumerate() {
+                *g = (3.0 * (dn[j] - up[j])
+                    + 10.0 * (dn[j + 1] - up[j + 1])
+                    + 3.0 * (dn[j + 2] - up[j + 2]))
+                    / 32.0;
+            }
+        }
+        let (w, h) = (la.width as isize, la.height as isize);
+        if x0 < 0 || y0 < 0 || x0 + gs as isize > w || y0 + gs as isize > h {
+            // Grid points off the level take the derivative of the nearest pixel on it
+            // (the gradient image's replicated border); those lie on the grid too.
+            for i in 0..gs {
+                let ci = ((y0 + i as isize).clamp(0, h - 1) - y0) as usize;
+                for j in 0..gs {
+                    let cj = ((x0 + j as isize).clamp(0, w - 1) - x0) as usize;
+                    if (ci, cj) != (i, j) {
+                        self.grid_gx[i * gs + j] = self.grid_gx[ci * gs + cj];
+                        self.grid_gy[i * gs + j] = self.grid_gy[ci * gs + cj];
+                    }
+                }
+            }
+        }
+        let wt = bilinear_weights(px - fx, py - fy);
+        blend(&self.src, bs, bs + 1, side, wt, &mut self.t);
+        blend(&self.grid_gx, gs, 0, side, wt, &mut self.tgx);
+        blend(&self.grid_gy, gs, 0, side, wt, &mut self.tgy);
+        let (mut sxx, mut syy, mut sxy) = ([0f32; LANES], [0f32; LANES], [0f32; LANES]);
+        for (gx, gy) in self
+            .tgx
+            .chunks_exact(LANES)
+            .zip(self.tgy.chunks_exact(LANES))
+        {
+            for l in 0..LANES {
+                sxx[l] += gx[l] * gx[l];
+                syy[l] += gy[l] * gy[l];
+                sxy[l] += gx[l] * gy[l];
+            }
+        }
+        [sxx.iter().sum(), syy.iter().sum(), sxy.iter().sum()]
+    }
+
+    /// Prepares the next-frame window at `(qx, qy)` of level `lb` and returns its bilinear
+    /// weights; the neighbour arrays are rebuilt only when the integer position changed.
+    fn target(&mut self, lb: &Level, qx: f32, qy: f32) -> [f32; 4] {
+        let side = self.side;
+        let r = (side / 2) as isize;
+        let (fx, fy) = (floor(qx), floor(qy));
+        let at = (fx as isize - r, fy as isize - r);
+        if self.next_at != Some(at) {
+            let gs = side + 1;
+            lb.patch(at.0, at.1, gs, gs, &mut self.next);
+            let next = &self.next;
+            let pairs = [
+                (&mut self.n00, 0),
+                (&mut self.n01, 1),
+                (&mut self.n10, gs),
+                (&mut self.n11, gs + 1),
+            ];
+            for (dst, off) in pairs {
+                for (i, row) in dst.chunks_exact_mut(side).take(side).enumerate() {
+                    row.copy_from_slice(&next[off + i * gs..off + i * gs + side]);
+                }
+            }
+            self.next_at = Some(at);
+        }
+        bilinear_weights(qx - fx, qy - fy)
+    }
+
+    /// `[sum (T - J) gx, sum (T - J) gy]` over the window, `J` the next frame blended with
+    /// `wt` (the right-hand side of the Gauss-Newton step).
+    fn mismatch(&self, wt: [f32; 4]) -> [f32; 2] {
+        let (mut s1, mut s2) = ([0f32; LANES], [0f32; LANES]);
+        let c = LANES;
+        for (((t, gx), gy), ((a, b), (cc, d))) in self
+            .t
+            .chunks_exact(c)
+            .zip(self.tgx.chunks_exact(c))
+            .zip(self.tgy.chunks_exact(c))
+            .zip(
+                (self.n00.chunks_exact(c).zip(self.n01.chunks_exact(c)))
+                    .zip(self.n10.chunks_exact(c).zip(self.n11.chunks_exact(c))),
+            )
+        {
+            for l in 0..LANES {
+                let j = wt[0] * a[l] + wt[1] * b[l] + wt[2] * cc[l] + wt[3] * d[l];
+                let diff = t[l] - j;
+                s1[l] += diff * gx[l];
+                s2[l] += diff * gy[l];
+            }
+        }
+        [s1.iter().sum(), s2.iter().sum()]
+    }
+
+    /// `sum |T - J|` over the window (the zero padding adds nothing).
+    fn abs_residual(&self, wt: [f32; 4]) -> f32 {
+        let mut s = [0f32; LANES];
+        let c = LANES;
+        for (t, ((a, b), (cc, d))) in self.t.chunks_exact(c).zip(
+            (self.n00.chunks_exact(c).zip(self.n01.chunks_exact(c)))
+                .zip(self.n10.chunks_exact(c).zip(self.n11.chunks_exact(c))),
+        ) {
+            for l in 0..LANES {
+                let j = wt[0] * a[l] + wt[1] * b[l] + wt[2] * cc[l] + wt[3] * d[l];
+                s[l] += (t[l] - j).abs();
+            }
+        }
+        s.iter().sum()
     }
 }
 
@@ -362,9 +553,10 @@ impl KltTracker {
                 second_height: b.1,
             });
         }
+        let mut win = Window::new(self.params.window_radius_px);
         Ok(points
             .iter()
-            .map(|&p| self.track_one(prev, next, p))
+            .map(|&p| self.track_one(prev, next, p, &mut win))
             .collect())
     }
 
@@ -385,7 +577,13 @@ impl KltTracker {
         self.track(&a, &b, points)
     }
 
-    fn track_one(&self, prev: &KltPyramid, next: &KltPyramid, p: [f32; 2]) -> Track {
+    fn track_one(
+        &self,
+        prev: &KltPyramid,
+        next: &KltPyramid,
+        p: [f32; 2],
+        win: &mut Window,
+    ) -> Track {
         let lost = |status, fb, res| Track {
             x: p[0],
             y: p[1],
@@ -393,7 +591,7 @@ impl KltTracker {
             fb_error_px: fb,
             mean_residual: res,
         };
-        match self.solve(prev, next, p, p) {
+        match self.solve(prev, next, p, p, win) {
             Solve::Lost(s) => lost(s, f32::NAN, f32::NAN),
             Solve::Found(x, y, res) => {
                 if res > self.params.max_mean_residual {
@@ -401,7 +599,7 @@ impl KltTracker {
                 }
                 let mut fb = f32::NAN;
                 if let Some(max_fb) = self.params.max_fb_error_px {
-                    match self.solve(next, prev, [x, y], p) {
+                    match self.solve(next, prev, [x, y], p, win) {
                         Solve::Lost(_) => return lost(TrackStatus::ForwardBackward, f32::NAN, res),
                         Solve::Found(bx, by, _) => {
                             fb = (bx - p[0]).hypot(by - p[1]);
@@ -424,7 +622,14 @@ impl KltTracker {
 
     /// One coarse-to-fine solve of the window around `p` in `a` against `b`, starting at
     /// the guess `guess` (level-0 pixels).
-    fn solve(&self, a: &KltPyramid, b: &KltPyramid, p: [f32; 2], guess: [f32; 2]) -> Solve {
+    fn solve(
+        &self,
+        a: &KltPyramid,
+        b: &KltPyramid,
+        p: [f32; 2],
+        guess: [f32; 2],
+        win: &mut Window,
+    ) -> Solve {
         let (w, h) = (a.levels[0].width as f32, a.levels[0].height as f32);
         let inside = |x: f32, y: f32| {
             x.is_finite() && y.is_finite() && x >= 0.0 && y >= 0.0 && x <= w - 1.0 && y <= h - 1.0
@@ -432,39 +637,19 @@ impl KltTracker {
         if !inside(p[0], p[1]) || !inside(guess[0], guess[1]) {
             return Solve::Lost(TrackStatus::OutOfImage);
         }
-        let r = self.params.window_radius_px as isize;
-        let n = ((2 * r + 1) * (2 * r + 1)) as usize;
+        let n = win.side * win.side;
         let levels = a.levels.len().min(b.levels.len());
-        let mut tmpl = vec![0f32; n];
-        let mut tgx = vec![0f32; n];
-        let mut tgy = vec![0f32; n];
         // Displacement (level-0 pixels) of the guess relative to p, refined level by level.
         let mut d = [guess[0] - p[0], guess[1] - p[1]];
         let max_disp = w.max(h);
         for lvl in (0..levels).rev() {
-            let la = &a.levels[lvl];
-            let lb = &b.levels[lvl];
+            let (la, lb) = (&a.levels[lvl], &b.levels[lvl]);
             let s = 1.0 / (1u32 << lvl) as f32;
             let (px, py) = (p[0] * s, p[1] * s);
-            let (mut gx, mut gy) = (0f32, 0f32);
-            let mut k = 0;
-            for dy in -r..=r {
-                for dx in -r..=r {
-                    let (x, y) = (px + dx as f32, py + dy as f32);
-                    tmpl[k] = la.sample(&la.img, x, y);
-                    let (ix, iy) = (la.sample(&la.gx, x, y), la.sample(&la.gy, x, y));
-                    tgx[k] = ix;
-                    tgy[k] = iy;
-                    gx += ix * ix;
-                    gy += iy * iy;
-                    k += 1;
-                }
-            }
-            let gxy: f32 = tgx.iter().zip(&tgy).map(|(a, b)| a * b).sum();
-            let (g11, g22, g12) = (gx, gy, gxy);
+            let [g11, g22, g12] = win.template(la, px, py);
             let det = g11 * g22 - g12 * g12;
             let min_eig = (g11 + g22 - ((g11 - g22) * (g11 - g22) + 4.0 * g12 * g12).sqrt()) / 2.0;
-            let eig = min_eig / n as f32 * OPENCV_EIGEN_SCALE;
+            let eig = min_eig / n as f32 * GREY_EIGEN_SCALE;
             if eig.is_nan() || eig < self.params.min_eigenvalue || det.is_nan() || det <= 0.0 {
                 if lvl == 0 {
                     return Solve::Lost(TrackStatus::LowTexture);
@@ -474,17 +659,8 @@ impl KltTracker {
             }
             let mut v = [d[0] * s, d[1] * s];
             for _ in 0..self.params.max_iterations {
-                let (qx, qy) = (px + v[0], py + v[1]);
-                let (mut b1, mut b2) = (0f32, 0f32);
-                let mut k = 0;
-                for dy in -r..=r {
-                    for dx in -r..=r {
-                        let diff = tmpl[k] - lb.sample(&lb.img, qx + dx as f32, qy + dy as f32);
-                        b1 += diff * tgx[k];
-                        b2 += diff * tgy[k];
-                        k += 1;
-                    }
-                }
+                let weights = win.target(lb, px + v[0], py + v[1]);
+                let [b1, b2] = win.mismatch(weights);
                 let ux = (g22 * b1 - g12 * b2) / det;
                 let uy = (g11 * b2 - g12 * b1) / det;
                 if !ux.is_finite() || !uy.is_finite() {
@@ -505,18 +681,10 @@ impl KltTracker {
         if !inside(x, y) {
             return Solve::Lost(TrackStatus::OutOfImage);
         }
-        // Mean absolute residual at full resolution, in grey levels.
-        let (l0a, l0b) = (&a.levels[0], &b.levels[0]);
-        let mut res = 0f32;
-        for dy in -r..=r {
-            for dx in -r..=r {
-                let (ox, oy) = (dx as f32, dy as f32);
-                res += (l0a.sample(&l0a.img, p[0] + ox, p[1] + oy)
-                    - l0b.sample(&l0b.img, x + ox, y + oy))
-                .abs();
-            }
-        }
-        Solve::Found(x, y, res / n as f32 * 255.0)
+        // Mean absolute residual at full resolution, in grey levels. Level 0 always ran
+        // (a weak level-0 window is lost above), so the template is level 0's at `p`.
+        let weights = win.target(&b.levels[0], x, y);
+        Solve::Found(x, y, win.abs_residual(weights) / n as f32)
     }
 
     /// Starts following `points` from frame `img`; returns nothing but resets the state.

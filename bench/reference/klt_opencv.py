@@ -6,10 +6,12 @@ README.md in this folder for the set-up.
     python klt_opencv.py IMAGE_DIR [--write-pairs OUT_DIR] [--calls 200]
 
 IMAGE_DIR: the 640x480 grey PNGs written by `orb_opencv.py --write-images IMAGE_DIR`.
-Per image: the first frame is the image, the second is the image warped by a known small
-affine motion (rotation 1 degree about the centre, then translation (3.3, -2.2) px;
-`cv2.warpAffine`, bilinear, reflect-101 border); the points are the 100 strongest
-`goodFeaturesToTrack` corners (quality 0.01, minimum distance 8 px) of the first frame.
+Per image, as a camera would see a small motion: the image is warped by a known affine map
+(rotation 1 degree about its centre, then translation (3.3, -2.2) px; `cv2.warpAffine`,
+bilinear), and both frames are the central 608x448 crops (16 px margins) of the image and
+of its warp, so what enters the second frame at its borders is real image content, not a
+border rule; the points are the 100 strongest `goodFeaturesToTrack` corners (quality 0.01,
+minimum distance 8 px) of the first frame.
 `--write-pairs OUT_DIR` saves NAME.a.png, NAME.b.png and NAME.json (the points, the 2x3
 motion, and OpenCV's status and tracked points), which the project's side reads:
 
@@ -33,6 +35,7 @@ import numpy as np
 cv2.setNumThreads(1)
 
 N_POINTS = 100
+MARGIN = 16
 ANGLE_DEG = 1.0
 SHIFT = (3.3, -2.2)
 
@@ -65,9 +68,13 @@ def main():
             continue
         stem = os.path.splitext(name)[0]
         h, w = a.shape
-        m = motion(w, h)
-        b = cv2.warpAffine(a, m, (w, h), flags=cv2.INTER_LINEAR,
-                           borderMode=cv2.BORDER_REFLECT_101)
+        full = motion(w, h)
+        b = cv2.warpAffine(a, full, (w, h), flags=cv2.INTER_LINEAR)
+        a = np.ascontiguousarray(a[MARGIN:h - MARGIN, MARGIN:w - MARGIN])
+        b = np.ascontiguousarray(b[MARGIN:h - MARGIN, MARGIN:w - MARGIN])
+        # The same motion in crop coordinates: q = A (p + margin) + t - margin.
+        m = full.copy()
+        m[:, 2] += full[:, :2] @ np.array([MARGIN, MARGIN]) - MARGIN
         pts = cv2.goodFeaturesToTrack(a, N_POINTS, 0.01, 8).reshape(-1, 1, 2)
         pts = pts.astype(np.float32)
 

@@ -21,6 +21,8 @@ fn main() {
         None => vec![klt_pairs::synthetic_pair()],
     };
     let calls: usize = args.get(1).map_or(200, |c| c.parse().unwrap());
+    // GEOTASK_KLT_DUMP=1: also one line per point whose error passes 0.5 px or that is lost.
+    let dump = std::env::var("GEOTASK_KLT_DUMP").is_ok();
     let tracker = KltTracker::new(klt_pairs::opencv_params()).unwrap();
     for pair in &pairs {
         let mut times = Vec::with_capacity(calls);
@@ -42,6 +44,18 @@ fn main() {
             })
             .collect();
         errors.sort_by(f64::total_cmp);
+        if dump {
+            for (i, (p, t)) in pair.points.iter().zip(&tracks).enumerate() {
+                let q = pair.truth(*p);
+                let e = (f64::from(t.x) - q[0]).hypot(f64::from(t.y) - q[1]);
+                if !t.is_tracked() || e > 0.5 {
+                    eprintln!(
+                        "{} #{i} at ({}, {}) truth ({:.2}, {:.2}) ours ({:.2}, {:.2}) {:?} error {e:.2}",
+                        pair.name, p[0], p[1], q[0], q[1], t.x, t.y, t.status
+                    );
+                }
+            }
+        }
         let kept = errors.len();
         let (kept_of_opencv, opencv_kept) = match &pair.opencv_status {
             Some(s) => {

@@ -157,13 +157,29 @@ struct Level {
     data: Vec<u8>,
 }
 
+/// The pixel index read for index `i` of a line of `n` pixels: reflect-101
+/// (`-1 -> 1`, `n -> n - 2`), repeated for offsets past a whole line.
+#[inline]
+fn border(i: isize, n: usize) -> usize {
+    let n = n as isize;
+    if (0..n).contains(&i) {
+        return i as usize;
+    }
+    if n == 1 {
+        return 0;
+    }
+    let period = 2 * n - 2;
+    let m = i.rem_euclid(period);
+    (if m < n { m } else { period - m }) as usize
+}
+
 impl Level {
     /// Copies the `w x h` block whose top-left pixel is `(x0, y0)` into `out` (row stride
     /// `w`) as floats, reading outside pixels from the replicated border.
     fn patch(&self, x0: isize, y0: isize, w: usize, h: usize, out: &mut [f32]) {
         let inside_x = x0 >= 0 && x0 as usize + w <= self.width;
         for (i, dst) in out.chunks_exact_mut(w).take(h).enumerate() {
-            let y = (y0 + i as isize).clamp(0, self.height as isize - 1) as usize;
+            let y = border(y0 + i as isize, self.height);
             let row = &self.data[y * self.width..(y + 1) * self.width];
             if inside_x {
                 let src = &row[x0 as usize..x0 as usize + w];
@@ -172,8 +188,7 @@ impl Level {
                 }
             } else {
                 for (j, d) in dst.iter_mut().enumerate() {
-                    let x = (x0 + j as isize).clamp(0, self.width as isize - 1) as usize;
-                    *d = f32::from(row[x]);
+                    *d = f32::from(row[border(x0 + j as isize, self.width)]);
                 }
             }
         }
@@ -300,126 +315,124 @@ fn bilinear_weights(fx: f32, fy: f32) -> [f32; 4] {
     [(1.0 - fx) * (1.0 - fy), fx * (1.0 - fy), (1.0 - fx) * fy, fx * fy]
 }
 
-/// `out[i * side + j]` = the bilinear blend with `wt` of the 2x2 cell at `(i, j)` of `grid`
-/// (row stride `stride`, first cell at `offset`), for `i, j < side`.
-fn blend(grid: &[f32], stride: usize, offset: usize, side: usize, wt: [f32; 4], out: &mut [f32]) {
-    for (i, dst) in out.chunks_exact_mut(side).take(side).enumerate() {
-        let top = &grid[offset + i * stride..offset + i * stride + side + 1];
-        let bot = &grid[offset + (i + 1) * stride..offset + (i + 1) * stride + side + 1];
-        for (j, d) in dst.iter_mut().enumerate() {
-            *d = wt[0] * top[j] + wt[1] * top[j + 1] + wt[2] * bot[j] + wt[3] * bot[j + 1];
-        }
-    }
-}
-
-/// The per-point working set, allocated once per [`KltTracker::track`] call: the template
-/// window of the previous frame (intensities and Scharr gradients, bilinearly
-/// interpolated once per level, as Bouguet's algorithm needs them) and the four integer
-/// neighbours of every window pixel in the next frame (rebuilt only when the window's
-/// integer position changes, so an iteration is one flat pass over contiguous arrays).
+/// The per-point working set, allocated once per [`KltTracker::track`] call. Every window
+/// array is stored flat with the row stride `stride = side + 3` (the columns past `side`
+/// are padding, with zero gradients), so each step is one long contiguous loop:
+///
+/// - the template (Bouguet's `I`): the previous frame's block around the window, blended
+///   once per level to the window's sub-pixel position, then its Scharr derivatives;
+///   blending and differentiating are both convolutions, so this equals the derivative
+///   image interpolated at the window (what Bouguet's algorithm uses) up to rounding;
+/// - the next frame's block under the window (rebuilt only when the window's integer
+///   position changes), blended in every iteration.
 struct Window {
     /// Window side `2r + 1`.
     side: usize,
-    /// Previous-frame block around the window: `(side + 3)^2` grey levels.
+    /// Row stride of every array below.
+    stride: usize,
+    /// Previous-frame block, top-left at one pixel above-left of the blended grid.
     src: Vec<f32>,
-    /// Scharr gradients on the `(side + 1)^2` integer grid under the window.
+    /// `src` blended to the template's sub-pixel offset.
+    blended: Vec<f32>,
+    /// Derivatives on the integer grid (border windows only), same stride.
     grid_gx: Vec<f32>,
     grid_gy: Vec<f32>,
-    /// Template intensities and gradients, `side^2` then zeros to a multiple of `LANES`.
+    /// Template intensities and gradients (`len` long; zero in the padding).
     t: Vec<f32>,
     tgx: Vec<f32>,
     tgy: Vec<f32>,
-    /// Next-frame block under the window, `(side + 1)^2`, and its top-left pixel.
+    /// Next-frame block under the window and its top-left pixel.
     next: Vec<f32>,
     next_at: Option<(isize, isize)>,
-    /// The next frame's four bilinear neighbours of each window pixel (same layout as `t`).
-    n00: Vec<f32>,
-    n01: Vec<f32>,
-    n10: Vec<f32>,
-    n11: Vec<f32>,
 }
 
 impl Window {
     fn new(radius: usize) -> Self {
         let side = 2 * radius + 1;
-        let padded = (side * side).div_ceil(LANES) * LANES;
-        let zeros = |n: usize| vec![0f32; n];
+        let stride = side + 3;
+        let len = (side * stride).div_ceil(LANES) * LANES;
+        // Room for every offset read: blended and the grid are read up to
+        // `len + 2 stride + 2`, src a further `stride + 1`.
+        let blended_len = len + 2 * stride + LANES;
+        let src_len = blended_len + stride + LANES;
         Self {
             side,
-            src: zeros((side + 3) * (side + 3)),
-            grid_gx: zeros((side + 1) * (side + 1)),
-            grid_gy: zeros((side + 1) * (side + 1)),
-            t: zeros(padded),
-            tgx: zeros(padded),
-            tgy: zeros(padded),
-            next: zeros((side + 1) * (side + 1)),
+            stride,
+            src: vec![0.0; src_len],
+            blended: vec![0.0; blended_len],
+            grid_gx: vec![0.0; len + stride + LANES],
+            grid_gy: vec![0.0; len + stride + LANES],
+            t: vec![0.0; len],
+            tgx: vec![0.0; len],
+            tgy: vec![0.0; len],
+            next: vec![0.0; len + stride + LANES],
             next_at: None,
-            n00: zeros(padded),
-            n01: zeros(padded),
-            n10: zeros(padded),
-            n11: zeros(padded),
         }
     }
 
     /// Fills the template at `(px, py)` of level `la` (this level's pixels) and returns the
     /// normal matrix `[sum gx^2, sum gy^2, sum gx gy]`. Also forgets the next-frame block,
     /// which belongs to another level from now on.
+    ///
+    /// Derivatives are zero off the level, as in OpenCV's `calcOpticalFlowPyrLK` (its
+    /// derivative images have a constant zero border): window pixels past the border then
+    /// weigh nothing in the solve, whatever the border rule makes of their intensities.
     fn template(&mut self, la: &Level, px: f32, py: f32) -> [f32; 3] {
         self.next_at = None;
-        let side = self.side;
+        let (side, s) = (self.side, self.stride);
         let r = (side / 2) as isize;
         let (fx, fy) = (floor(px), floor(py));
-        // Top-left of the integer grid under the window, and of the block around it.
-        let (x0, y0) = (fx as isize - r, fy as isize - r);
-        let gs = side + 1;
-        let bs = side + 3;
-        la.patch(x0 - 1, y0 - 1, bs, bs, &mut self.src);
-        // Scharr derivatives (3, 10, 3) / 32 at every grid point; the block's replicated
-        // border makes these the clamped-read derivatives of the level.
-        for i in 0..gs {
-            let up = &self.src[i * bs..(i + 1) * bs];
-            let mid = &self.src[(i + 1) * bs..(i + 2) * bs];
-            let dn = &self.src[(i + 2) * bs..(i + 3) * bs];
-            let gx = &mut self.grid_gx[i * gs..(i + 1) * gs];
-            for (j, g) in gx.iter_mut().enumerate() {
-                *g = (3.0 * (up[j + 2] - up[j])
-                    + 10.0 * (mid[j + 2] - mid[j])
-                    + 3.0 * (dn[j + 2] - dn[j]))
-                    / 32.0;
-            }
-            let gy = &mut self.grid_gy[i * gs..(i + 1) * gs];
-            for (j, g) in gy.iter_mut().enumerate() {
-                *g = (3.0 * (dn[j] - up[j])
-                    + 10.0 * (dn[j + 1] - up[j + 1])
-                    + 3.0 * (dn[j + 2] - up[j + 2]))
-                    / 32.0;
-            }
+        // The block starts one pixel above-left of the integer grid the window is blended
+        // from, which starts at (fx - r, fy - r) and has `side + 1` points a side.
+        let (x0, y0) = (fx as isize - r - 1, fy as isize - r - 1);
+        let rows = self.src.len() / s;
+        la.patch(x0, y0, s, rows, &mut self.src);
+        let wt = bilinear_weights(px - fx, py - fy);
+        let n = self.blended.len();
+        blend_flat(&self.src, s, wt, &mut self.blended[..n]);
+        // The window proper starts one row and one column into `blended`.
+        for (k, t) in self.t.iter_mut().enumerate() {
+            *t = self.blended[k + s + 1];
         }
         let (w, h) = (la.width as isize, la.height as isize);
-        if x0 < 0 || y0 < 0 || x0 + gs as isize > w || y0 + gs as isize > h {
-            // Grid points off the level take the derivative of the nearest pixel on it
-            // (the gradient image's replicated border); those lie on the grid too.
-            for i in 0..gs {
-                let ci = ((y0 + i as isize).clamp(0, h - 1) - y0) as usize;
-                for j in 0..gs {
-                    let cj = ((x0 + j as isize).clamp(0, w - 1) - x0) as usize;
-                    if (ci, cj) != (i, j) {
-                        self.grid_gx[i * gs + j] = self.grid_gx[ci * gs + cj];
-                        self.grid_gy[i * gs + j] = self.grid_gy[ci * gs + cj];
+        let g = side as isize;
+        if x0 + 1 >= 0 && y0 + 1 >= 0 && x0 + 1 + g < w && y0 + 1 + g < h {
+            // Every grid point is on the level: the Scharr derivative of the blended block
+            // is the blend of the grid's derivatives (both are convolutions).
+            scharr_flat(&self.blended, s, &mut self.tgx, &mut self.tgy);
+        } else {
+            // Derivatives on the grid, zero at grid points off the level, then blended.
+            let m = self.grid_gx.len();
+            scharr_flat(&self.src, s, &mut self.grid_gx[..m], &mut self.grid_gy[..m]);
+            for (i, (gx, gy)) in self
+                .grid_gx
+                .chunks_mut(s)
+                .zip(self.grid_gy.chunks_mut(s))
+                .enumerate()
+            {
+                let y = y0 + 1 + i as isize;
+                for (j, (gx, gy)) in gx.iter_mut().zip(gy.iter_mut()).enumerate() {
+                    let x = x0 + 1 + j as isize;
+                    if x < 0 || y < 0 || x >= w || y >= h {
+                        *gx = 0.0;
+                        *gy = 0.0;
                     }
                 }
             }
+            blend_flat(&self.grid_gx, s, wt, &mut self.tgx);
+            blend_flat(&self.grid_gy, s, wt, &mut self.tgy);
         }
-        let wt = bilinear_weights(px - fx, py - fy);
-        blend(&self.src, bs, bs + 1, side, wt, &mut self.t);
-        blend(&self.grid_gx, gs, 0, side, wt, &mut self.tgx);
-        blend(&self.grid_gy, gs, 0, side, wt, &mut self.tgy);
+        // Padding columns and the tail carry no weight.
+        for arr in [&mut self.t, &mut self.tgx, &mut self.tgy] {
+            for row in arr.chunks_mut(s) {
+                row.iter_mut().skip(side).for_each(|v| *v = 0.0);
+            }
+            arr[side * s..].iter_mut().for_each(|v| *v = 0.0);
+        }
         let (mut sxx, mut syy, mut sxy) = ([0f32; LANES], [0f32; LANES], [0f32; LANES]);
-        for (gx, gy) in self
-            .tgx
-            .chunks_exact(LANES)
-            .zip(self.tgy.chunks_exact(LANES))
-        {
+        let (gx, _) = self.tgx.as_chunks::<LANES>();
+        let (gy, _) = self.tgy.as_chunks::<LANES>();
+        for (gx, gy) in gx.iter().zip(gy) {
             for l in 0..LANES {
                 sxx[l] += gx[l] * gx[l];
                 syy[l] += gy[l] * gy[l];
@@ -430,49 +443,39 @@ impl Window {
     }
 
     /// Prepares the next-frame window at `(qx, qy)` of level `lb` and returns its bilinear
-    /// weights; the neighbour arrays are rebuilt only when the integer position changed.
+    /// weights; the block is re-read only when the integer position changed.
     fn target(&mut self, lb: &Level, qx: f32, qy: f32) -> [f32; 4] {
-        let side = self.side;
-        let r = (side / 2) as isize;
+        let r = (self.side / 2) as isize;
         let (fx, fy) = (floor(qx), floor(qy));
         let at = (fx as isize - r, fy as isize - r);
         if self.next_at != Some(at) {
-            let gs = side + 1;
-            lb.patch(at.0, at.1, gs, gs, &mut self.next);
-            let next = &self.next;
-            let pairs = [
-                (&mut self.n00, 0),
-                (&mut self.n01, 1),
-                (&mut self.n10, gs),
-                (&mut self.n11, gs + 1),
-            ];
-            for (dst, off) in pairs {
-                for (i, row) in dst.chunks_exact_mut(side).take(side).enumerate() {
-                    row.copy_from_slice(&next[off + i * gs..off + i * gs + side]);
-                }
-            }
+            let rows = self.next.len() / self.stride;
+            lb.patch(at.0, at.1, self.stride, rows, &mut self.next);
             self.next_at = Some(at);
         }
         bilinear_weights(qx - fx, qy - fy)
     }
 
-    /// `[sum (T - J) gx, sum (T - J) gy]` over the window, `J` the next frame blended with
-    /// `wt` (the right-hand side of the Gauss-Newton step).
+    /// `[sum (T - J) gx, sum (T - J) gy]` over the window, `J` the next-frame block blended
+    /// with `wt` (the right-hand side of the Gauss-Newton step).
     fn mismatch(&self, wt: [f32; 4]) -> [f32; 2] {
+        let s = self.stride;
         let (mut s1, mut s2) = ([0f32; LANES], [0f32; LANES]);
-        let c = LANES;
-        for (((t, gx), gy), ((a, b), (cc, d))) in self
-            .t
-            .chunks_exact(c)
-            .zip(self.tgx.chunks_exact(c))
-            .zip(self.tgy.chunks_exact(c))
-            .zip(
-                (self.n00.chunks_exact(c).zip(self.n01.chunks_exact(c)))
-                    .zip(self.n10.chunks_exact(c).zip(self.n11.chunks_exact(c))),
-            )
+        let (t, _) = self.t.as_chunks::<LANES>();
+        let (gx, _) = self.tgx.as_chunks::<LANES>();
+        let (gy, _) = self.tgy.as_chunks::<LANES>();
+        let (q00, _) = self.next.as_chunks::<LANES>();
+        let (q01, _) = self.next[1..].as_chunks::<LANES>();
+        let (q10, _) = self.next[s..].as_chunks::<LANES>();
+        let (q11, _) = self.next[s + 1..].as_chunks::<LANES>();
+        for (((t, gx), gy), ((a, b), (c, d))) in t
+            .iter()
+            .zip(gx)
+            .zip(gy)
+            .zip((q00.iter().zip(q01)).zip(q10.iter().zip(q11)))
         {
             for l in 0..LANES {
-                let j = wt[0] * a[l] + wt[1] * b[l] + wt[2] * cc[l] + wt[3] * d[l];
+                let j = wt[0] * a[l] + wt[1] * b[l] + wt[2] * c[l] + wt[3] * d[l];
                 let diff = t[l] - j;
                 s1[l] += diff * gx[l];
                 s2[l] += diff * gy[l];
@@ -481,20 +484,44 @@ impl Window {
         [s1.iter().sum(), s2.iter().sum()]
     }
 
-    /// `sum |T - J|` over the window (the zero padding adds nothing).
+    /// `sum |T - J|` over the window pixels (padding excluded).
     fn abs_residual(&self, wt: [f32; 4]) -> f32 {
-        let mut s = [0f32; LANES];
-        let c = LANES;
-        for (t, ((a, b), (cc, d))) in self.t.chunks_exact(c).zip(
-            (self.n00.chunks_exact(c).zip(self.n01.chunks_exact(c)))
-                .zip(self.n10.chunks_exact(c).zip(self.n11.chunks_exact(c))),
-        ) {
-            for l in 0..LANES {
-                let j = wt[0] * a[l] + wt[1] * b[l] + wt[2] * cc[l] + wt[3] * d[l];
-                s[l] += (t[l] - j).abs();
+        let s = self.stride;
+        let q = &self.next;
+        let mut sum = 0.0;
+        for (i, t) in self.t.chunks(s).take(self.side).enumerate() {
+            for (j, &t) in t.iter().take(self.side).enumerate() {
+                let k = i * s + j;
+                let v = wt[0] * q[k] + wt[1] * q[k + 1] + wt[2] * q[k + s] + wt[3] * q[k + s + 1];
+                sum += (t - v).abs();
             }
         }
-        s.iter().sum()
+        sum
+    }
+}
+
+/// Scharr derivatives `(3, 10, 3) / 32` of the block `src` (row stride `stride`):
+/// `gx[k], gy[k]` are centred on `src[k + stride + 1]`.
+fn scharr_flat(src: &[f32], stride: usize, gx: &mut [f32], gy: &mut [f32]) {
+    let n = gx.len().min(gy.len());
+    let s = stride;
+    let (up, mid, dn) = (&src[..n + 2], &src[s..s + n + 2], &src[2 * s..2 * s + n + 2]);
+    for (k, (gx, gy)) in gx.iter_mut().zip(gy.iter_mut()).enumerate() {
+        *gx = (3.0 * (up[k + 2] - up[k]) + 10.0 * (mid[k + 2] - mid[k]) + 3.0 * (dn[k + 2] - dn[k]))
+            / 32.0;
+        *gy = (3.0 * (dn[k] - up[k]) + 10.0 * (dn[k + 1] - up[k + 1]) + 3.0 * (dn[k + 2] - up[k + 2]))
+            / 32.0;
+    }
+}
+
+/// `out[k]` = the blend with `wt` of `src[k]`, `src[k + 1]`, `src[k + stride]` and
+/// `src[k + stride + 1]` (bilinear interpolation at one sub-pixel offset for a whole block).
+fn blend_flat(src: &[f32], stride: usize, wt: [f32; 4], out: &mut [f32]) {
+    let n = out.len();
+    let (a, b) = (&src[..n], &src[1..n + 1]);
+    let (c, d) = (&src[stride..stride + n], &src[stride + 1..stride + 1 + n]);
+    for ((((o, a), b), c), d) in out.iter_mut().zip(a).zip(b).zip(c).zip(d) {
+        *o = wt[0] * a + wt[1] * b + wt[2] * c + wt[3] * d;
     }
 }
 

@@ -159,7 +159,7 @@ struct Level {
 
 /// The pixel index read for index `i` of a line of `n` pixels: reflect-101
 /// (`-1 -> 1`, `n -> n - 2`), repeated for offsets past a whole line.
-#[inline]
+#[inline(always)]
 fn border(i: isize, n: usize) -> usize {
     let n = n as isize;
     if (0..n).contains(&i) {
@@ -176,6 +176,7 @@ fn border(i: isize, n: usize) -> usize {
 impl Level {
     /// Copies the `w x h` block whose top-left pixel is `(x0, y0)` into `out` (row stride
     /// `w`) as floats, reading outside pixels from the replicated border.
+    #[inline(always)]
     fn patch(&self, x0: isize, y0: isize, w: usize, h: usize, out: &mut [f32]) {
         let inside_x = x0 >= 0 && x0 as usize + w <= self.width;
         for (i, dst) in out.chunks_exact_mut(w).take(h).enumerate() {
@@ -196,6 +197,7 @@ impl Level {
 
     /// The next level: 5-tap binomial `[1 4 6 4 1] / 16` in both directions with a
     /// replicated border, keeping every other pixel (Burt & Adelson 1983), rounded to 8 bits.
+    #[inline(always)]
     fn half(&self) -> Level {
         let (pw, ph) = (self.width, self.height);
         let (nw, nh) = (pw.div_ceil(2), ph.div_ceil(2));
@@ -203,43 +205,37 @@ impl Level {
             let y = y.clamp(0, ph as isize - 1) as usize;
             &self.data[y * pw..(y + 1) * pw]
         };
-        // Vertical pass over whole rows (at most 16 * 255 = 4080 per sum: fits u16), then
-        // the horizontal pass on the even and odd columns apart, so both loops are
-        // contiguous.
-        let mut vert = vec![0u16; pw];
-        let mut even = vec![0u16; nw + 2];
-        let mut odd = vec![0u16; nw + 2];
+        // Vertical pass over whole rows into `vert[2..pw + 2]`, whose two cells each side
+        // replicate the border column; then the horizontal pass over pairs of columns. Sums
+        // are at most 16 * 255 = 4080 (vertical) and 16 * 4080 + 128 = 65408 (horizontal,
+        // rounded): both fit u16, so wrapping arithmetic never wraps.
+        let mut vert = vec![0u16; 2 * nw + 4];
         let mut out = vec![0u8; nw * nh];
         for (y, dst) in out.chunks_exact_mut(nw).enumerate() {
             let c = 2 * y as isize;
             let (r0, r1, r2, r3, r4) = (row(c - 2), row(c - 1), row(c), row(c + 1), row(c + 2));
-            for (k, v) in vert.iter_mut().enumerate() {
-                let outer = u16::from(r0[k]) + u16::from(r4[k]);
-                let inner = u16::from(r1[k]) + u16::from(r3[k]);
-                *v = outer + 4 * inner + 6 * u16::from(r2[k]);
+            let taps = r0.iter().zip(r4).zip(r1.iter().zip(r3)).zip(r2);
+            for (v, (((&a, &e), (&b, &d)), &m)) in vert[2..pw + 2].iter_mut().zip(taps) {
+                let outer = u16::from(a).wrapping_add(u16::from(e));
+                let inner = u16::from(b).wrapping_add(u16::from(d));
+                *v = outer
+                    .wrapping_add(inner.wrapping_mul(4))
+                    .wrapping_add(u16::from(m).wrapping_mul(6));
             }
-            // even[i + 1] = vert[2i], odd[i + 1] = vert[2i + 1]; the ends replicate the
-            // border column (`vert[-1] = vert[-2] = vert[0]`, and likewise on the right).
-            for (i, pair) in vert.chunks(2).enumerate() {
-                even[i + 1] = pair[0];
-                odd[i + 1] = pair[pair.len() - 1];
-            }
-            even[0] = vert[0];
-            odd[0] = vert[0];
-            let last = vert[pw - 1];
-            even[nw + 1] = last;
-            if pw % 2 == 1 {
-                // The last output column is centred on the last input column.
-                odd[nw] = last;
-            }
-            odd[nw + 1] = last;
-            // out[x] = v[2x-2] + 4 v[2x-1] + 6 v[2x] + 4 v[2x+1] + v[2x+2], rounded: at most
-            // 16 * 4080 + 128 = 65408, so u32 is ample.
-            for (x, d) in dst.iter_mut().enumerate() {
-                let s = u32::from(even[x]) + u32::from(even[x + 2])
-                    + 4 * (u32::from(odd[x]) + u32::from(odd[x + 1]))
-                    + 6 * u32::from(even[x + 1]);
-                *d = ((s + 128) >> 8) as u8;
+            let (first, last) = (vert[2], vert[pw + 1]);
+            vert[..2].fill(first);
+            vert[pw + 2..].fill(last);
+            // out[x] = v[2x-2] + 4 v[2x-1] + 6 v[2x] + 4 v[2x+1] + v[2x+2], where pair `x`
+            // of `vert` holds v[2x-2] and v[2x-1].
+            let (pairs, _) = vert.as_chunks::<2>();
+            let taps = pairs.iter().zip(&pairs[1..]).zip(&pairs[2..]);
+            for (d, ((p0, p1), p2)) in dst.iter_mut().zip(taps) {
+                let s = p0[0]
+                    .wrapping_add(p2[0])
+                    .wrapping_add(p0[1].wrapping_add(p1[1]).wrapping_mul(4))
+                    .wrapping_add(p1[0].wrapping_mul(6))
+                    .wrapping_add(128);
+                *d = (s >> 8) as u8;
             }
         }
         Level {
@@ -277,7 +273,7 @@ impl KltPyramid {
             if prev.width.div_ceil(2) < 8 || prev.height.div_ceil(2) < 8 {
                 break;
             }
-            let next = prev.half();
+            let next = pulp::Arch::new().dispatch(Half(prev));
             levels.push(next);
         }
         Ok(Self { levels })
@@ -300,7 +296,11 @@ const GREY_EIGEN_SCALE: f32 = OPENCV_EIGEN_SCALE / 65025.0;
 
 /// Lanes of the window sums: the window is stored flat and padded with zeros to a multiple
 /// of this, and each sum keeps this many partial sums, so the loops vectorise.
-const LANES: usize = 8;
+const LANES: usize = 16;
+
+/// Two successive Gauss-Newton updates closer than this to cancelling (per axis, level
+/// pixels) end the iteration at their midpoint.
+const OSCILLATION_PX: f32 = 0.01;
 
 /// `floor` for the bounded, finite coordinates of the solver (no libm call).
 #[inline]
@@ -341,6 +341,10 @@ struct Window {
     t: Vec<f32>,
     tgx: Vec<f32>,
     tgy: Vec<f32>,
+    /// Template minus the blended next-frame window (scratch of `mismatch`).
+    diff: Vec<f32>,
+    /// 1 at window pixels, 0 in the padding.
+    mask: Vec<f32>,
     /// Next-frame block under the window and its top-left pixel.
     next: Vec<f32>,
     next_at: Option<(isize, isize)>,
@@ -365,6 +369,10 @@ impl Window {
             t: vec![0.0; len],
             tgx: vec![0.0; len],
             tgy: vec![0.0; len],
+            diff: vec![0.0; len],
+            mask: (0..len)
+                .map(|k| if k < side * stride && k % stride < side { 1.0 } else { 0.0 })
+                .collect(),
             next: vec![0.0; len + stride + LANES],
             next_at: None,
         }
@@ -377,6 +385,7 @@ impl Window {
     /// Derivatives are zero off the level, as in OpenCV's `calcOpticalFlowPyrLK` (its
     /// derivative images have a constant zero border): window pixels past the border then
     /// weigh nothing in the solve, whatever the border rule makes of their intensities.
+    #[inline(always)]
     fn template(&mut self, la: &Level, px: f32, py: f32) -> [f32; 3] {
         self.next_at = None;
         let (side, s) = (self.side, self.stride);
@@ -391,9 +400,8 @@ impl Window {
         let n = self.blended.len();
         blend_flat(&self.src, s, wt, &mut self.blended[..n]);
         // The window proper starts one row and one column into `blended`.
-        for (k, t) in self.t.iter_mut().enumerate() {
-            *t = self.blended[k + s + 1];
-        }
+        let n = self.t.len();
+        self.t.copy_from_slice(&self.blended[s + 1..s + 1 + n]);
         let (w, h) = (la.width as isize, la.height as isize);
         let g = side as isize;
         if x0 + 1 >= 0 && y0 + 1 >= 0 && x0 + 1 + g < w && y0 + 1 + g < h {
@@ -444,6 +452,7 @@ impl Window {
 
     /// Prepares the next-frame window at `(qx, qy)` of level `lb` and returns its bilinear
     /// weights; the block is re-read only when the integer position changed.
+    #[inline(always)]
     fn target(&mut self, lb: &Level, qx: f32, qy: f32) -> [f32; 4] {
         let r = (self.side / 2) as isize;
         let (fx, fy) = (floor(qx), floor(qy));
@@ -458,70 +467,118 @@ impl Window {
 
     /// `[sum (T - J) gx, sum (T - J) gy]` over the window, `J` the next-frame block blended
     /// with `wt` (the right-hand side of the Gauss-Newton step).
-    fn mismatch(&self, wt: [f32; 4]) -> [f32; 2] {
+    #[inline(always)]
+    fn mismatch(&mut self, wt: [f32; 4]) -> [f32; 2] {
+        // Two passes, each a shape the compiler vectorises: the blended next-frame window
+        // minus the template (a map over flat arrays), then lane-wise sums.
         let s = self.stride;
+        let n = self.diff.len();
+        let q = &self.next;
+        let (q00, q01, q10, q11) = (&q[..n], &q[1..n + 1], &q[s..s + n], &q[s + 1..s + 1 + n]);
+        for (((((e, t), a), b), c), d) in self
+            .diff
+            .iter_mut()
+            .zip(&self.t)
+            .zip(q00)
+            .zip(q01)
+            .zip(q10)
+            .zip(q11)
+        {
+            *e = t - (wt[0] * a + wt[1] * b + wt[2] * c + wt[3] * d);
+        }
         let (mut s1, mut s2) = ([0f32; LANES], [0f32; LANES]);
-        let (t, _) = self.t.as_chunks::<LANES>();
+        let (e, _) = self.diff.as_chunks::<LANES>();
         let (gx, _) = self.tgx.as_chunks::<LANES>();
         let (gy, _) = self.tgy.as_chunks::<LANES>();
-        let (q00, _) = self.next.as_chunks::<LANES>();
-        let (q01, _) = self.next[1..].as_chunks::<LANES>();
-        let (q10, _) = self.next[s..].as_chunks::<LANES>();
-        let (q11, _) = self.next[s + 1..].as_chunks::<LANES>();
-        for (((t, gx), gy), ((a, b), (c, d))) in t
-            .iter()
-            .zip(gx)
-            .zip(gy)
-            .zip((q00.iter().zip(q01)).zip(q10.iter().zip(q11)))
-        {
+        for ((e, gx), gy) in e.iter().zip(gx).zip(gy) {
             for l in 0..LANES {
-                let j = wt[0] * a[l] + wt[1] * b[l] + wt[2] * c[l] + wt[3] * d[l];
-                let diff = t[l] - j;
-                s1[l] += diff * gx[l];
-                s2[l] += diff * gy[l];
+                s1[l] += e[l] * gx[l];
+                s2[l] += e[l] * gy[l];
             }
         }
         [s1.iter().sum(), s2.iter().sum()]
     }
 
-    /// `sum |T - J|` over the window pixels (padding excluded).
-    fn abs_residual(&self, wt: [f32; 4]) -> f32 {
-        let s = self.stride;
-        let q = &self.next;
-        let mut sum = 0.0;
-        for (i, t) in self.t.chunks(s).take(self.side).enumerate() {
-            for (j, &t) in t.iter().take(self.side).enumerate() {
-                let k = i * s + j;
-                let v = wt[0] * q[k] + wt[1] * q[k + 1] + wt[2] * q[k + s] + wt[3] * q[k + s + 1];
-                sum += (t - v).abs();
+    /// `sum |T - J|` over the window pixels (padding excluded by `mask`).
+    #[inline(always)]
+    fn abs_residual(&mut self, wt: [f32; 4]) -> f32 {
+        self.mismatch(wt);
+        let mut sum = [0f32; LANES];
+        let (e, _) = self.diff.as_chunks::<LANES>();
+        let (m, _) = self.mask.as_chunks::<LANES>();
+        for (e, m) in e.iter().zip(m) {
+            for l in 0..LANES {
+                sum[l] += e[l].abs() * m[l];
             }
         }
-        sum
+        sum.iter().sum()
     }
 }
 
 /// Scharr derivatives `(3, 10, 3) / 32` of the block `src` (row stride `stride`):
 /// `gx[k], gy[k]` are centred on `src[k + stride + 1]`.
+#[inline(always)]
 fn scharr_flat(src: &[f32], stride: usize, gx: &mut [f32], gy: &mut [f32]) {
     let n = gx.len().min(gy.len());
-    let s = stride;
-    let (up, mid, dn) = (&src[..n + 2], &src[s..s + n + 2], &src[2 * s..2 * s + n + 2]);
-    for (k, (gx, gy)) in gx.iter_mut().zip(gy.iter_mut()).enumerate() {
-        *gx = (3.0 * (up[k + 2] - up[k]) + 10.0 * (mid[k + 2] - mid[k]) + 3.0 * (dn[k + 2] - dn[k]))
-            / 32.0;
-        *gy = (3.0 * (dn[k] - up[k]) + 10.0 * (dn[k + 1] - up[k + 1]) + 3.0 * (dn[k + 2] - up[k + 2]))
-            / 32.0;
+    let row = |r: usize, c: usize| &src[r * stride + c..r * stride + c + n];
+    let (u0, u1, u2) = (row(0, 0), row(0, 1), row(0, 2));
+    let (m0, m2) = (row(1, 0), row(1, 2));
+    let (d0, d1, d2) = (row(2, 0), row(2, 1), row(2, 2));
+    let x_terms = u0.iter().zip(u2).zip(m0.iter().zip(m2)).zip(d0.iter().zip(d2));
+    for ((((u0, u2), (m0, m2)), (d0, d2)), g) in x_terms.zip(gx.iter_mut()) {
+        *g = (3.0 * (u2 - u0) + 10.0 * (m2 - m0) + 3.0 * (d2 - d0)) / 32.0;
+    }
+    let y_terms = u0.iter().zip(d0).zip(u1.iter().zip(d1)).zip(u2.iter().zip(d2));
+    for ((((u0, d0), (u1, d1)), (u2, d2)), g) in y_terms.zip(gy.iter_mut()) {
+        *g = (3.0 * (d0 - u0) + 10.0 * (d1 - u1) + 3.0 * (d2 - u2)) / 32.0;
     }
 }
 
 /// `out[k]` = the blend with `wt` of `src[k]`, `src[k + 1]`, `src[k + stride]` and
 /// `src[k + stride + 1]` (bilinear interpolation at one sub-pixel offset for a whole block).
+#[inline(always)]
 fn blend_flat(src: &[f32], stride: usize, wt: [f32; 4], out: &mut [f32]) {
     let n = out.len();
     let (a, b) = (&src[..n], &src[1..n + 1]);
     let (c, d) = (&src[stride..stride + n], &src[stride + 1..stride + 1 + n]);
     for ((((o, a), b), c), d) in out.iter_mut().zip(a).zip(b).zip(c).zip(d) {
         *o = wt[0] * a + wt[1] * b + wt[2] * c + wt[3] * d;
+    }
+}
+
+/// [`KltTracker::track`]'s loop as a [`pulp::WithSimd`] operation: compiled once per
+/// instruction set (with everything it calls inlined) and run with the best one the CPU
+/// has, so the plain loops below are vectorised with AVX2 and FMA where available.
+struct TrackAll<'a> {
+    tracker: &'a KltTracker,
+    prev: &'a KltPyramid,
+    next: &'a KltPyramid,
+    points: &'a [[f32; 2]],
+}
+
+impl pulp::WithSimd for TrackAll<'_> {
+    type Output = Vec<Track>;
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) -> Vec<Track> {
+        let mut win = Window::new(self.tracker.params.window_radius_px);
+        let mut out = Vec::with_capacity(self.points.len());
+        for &p in self.points {
+            out.push(self.tracker.track_one(self.prev, self.next, p, &mut win));
+        }
+        out
+    }
+}
+
+/// [`Level::half`] as a [`pulp::WithSimd`] operation (see [`TrackAll`]).
+struct Half<'a>(&'a Level);
+
+impl pulp::WithSimd for Half<'_> {
+    type Output = Level;
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) -> Level {
+        self.0.half()
     }
 }
 
@@ -580,11 +637,12 @@ impl KltTracker {
                 second_height: b.1,
             });
         }
-        let mut win = Window::new(self.params.window_radius_px);
-        Ok(points
-            .iter()
-            .map(|&p| self.track_one(prev, next, p, &mut win))
-            .collect())
+        Ok(pulp::Arch::new().dispatch(TrackAll {
+            tracker: self,
+            prev,
+            next,
+            points,
+        }))
     }
 
     /// Tracks `points` from frame `prev` to frame `next`, building both pyramids in the
@@ -604,6 +662,7 @@ impl KltTracker {
         self.track(&a, &b, points)
     }
 
+    #[inline(always)]
     fn track_one(
         &self,
         prev: &KltPyramid,
@@ -649,6 +708,7 @@ impl KltTracker {
 
     /// One coarse-to-fine solve of the window around `p` in `a` against `b`, starting at
     /// the guess `guess` (level-0 pixels).
+    #[inline(always)]
     fn solve(
         &self,
         a: &KltPyramid,
@@ -685,6 +745,8 @@ impl KltTracker {
                 continue;
             }
             let mut v = [d[0] * s, d[1] * s];
+            let eps2 = self.params.epsilon_px * self.params.epsilon_px;
+            let mut last = [f32::NAN; 2];
             for _ in 0..self.params.max_iterations {
                 let weights = win.target(lb, px + v[0], py + v[1]);
                 let [b1, b2] = win.mismatch(weights);
@@ -698,9 +760,19 @@ impl KltTracker {
                 if v[0].abs() > max_disp || v[1].abs() > max_disp {
                     return Solve::Lost(TrackStatus::Diverged);
                 }
-                if ux.hypot(uy) < self.params.epsilon_px {
+                if ux * ux + uy * uy < eps2 {
                     break;
                 }
+                // Two updates that nearly cancel mean the iterate oscillates about the
+                // optimum (it straddles a pixel boundary, where the bilinear surface has a
+                // kink): stop half-way back, at the midpoint of the two iterates (the
+                // stopping rule of OpenCV's implementation; tolerance 0.01 px per axis).
+                if (ux + last[0]).abs() < OSCILLATION_PX && (uy + last[1]).abs() < OSCILLATION_PX {
+                    v[0] -= ux / 2.0;
+                    v[1] -= uy / 2.0;
+                    break;
+                }
+                last = [ux, uy];
             }
             d = [v[0] / s, v[1] / s];
         }

@@ -163,34 +163,47 @@ struct Level {
 fn border(i: isize, n: usize) -> usize {
     let n = n as isize;
     if (0..n).contains(&i) {
-        return i as usize;
+        i as usize
+    } else if n == 1 {
+        0
+    } else if i < 0 && i > -n {
+        (-i) as usize
+    } else if i >= n && i < 2 * n - 1 {
+        (2 * n - 2 - i) as usize
+    } else {
+        let period = 2 * n - 2;
+        let m = i.rem_euclid(period);
+        (if m < n { m } else { period - m }) as usize
     }
-    if n == 1 {
-        return 0;
-    }
-    let period = 2 * n - 2;
-    let m = i.rem_euclid(period);
-    (if m < n { m } else { period - m }) as usize
+}
+
+/// The columns `lo..hi` of a `w`-wide block starting at `x0` that lie on a line of `n`
+/// pixels (`lo == hi` when none do).
+#[inline(always)]
+fn on_line(x0: isize, w: usize, n: usize) -> (usize, usize) {
+    let lo = (-x0).clamp(0, w as isize) as usize;
+    let hi = (n as isize - x0).clamp(lo as isize, w as isize) as usize;
+    (lo, hi)
 }
 
 impl Level {
     /// Copies the `w x h` block whose top-left pixel is `(x0, y0)` into `out` (row stride
-    /// `w`) as floats, reading outside pixels from the replicated border.
+    /// `w`) as floats, reading outside pixels by reflection ([`border`], OpenCV's default
+    /// `BORDER_REFLECT_101`).
     #[inline(always)]
     fn patch(&self, x0: isize, y0: isize, w: usize, h: usize, out: &mut [f32]) {
-        let inside_x = x0 >= 0 && x0 as usize + w <= self.width;
+        let (lo, hi) = on_line(x0, w, self.width);
         for (i, dst) in out.chunks_exact_mut(w).take(h).enumerate() {
             let y = border(y0 + i as isize, self.height);
             let row = &self.data[y * self.width..(y + 1) * self.width];
-            if inside_x {
-                let src = &row[x0 as usize..x0 as usize + w];
-                for (d, &s) in dst.iter_mut().zip(src) {
+            if lo < hi {
+                let src = &row[(x0 + lo as isize) as usize..(x0 + hi as isize) as usize];
+                for (d, &s) in dst[lo..hi].iter_mut().zip(src) {
                     *d = f32::from(s);
                 }
-            } else {
-                for (j, d) in dst.iter_mut().enumerate() {
-                    *d = f32::from(row[border(x0 + j as isize, self.width)]);
-                }
+            }
+            for j in (0..lo).chain(hi..w) {
+                dst[j] = f32::from(row[border(x0 + j as isize, self.width)]);
             }
         }
     }
@@ -412,42 +425,30 @@ impl Window {
             // Derivatives on the grid, zero at grid points off the level, then blended.
             let m = self.grid_gx.len();
             scharr_flat(&self.src, s, &mut self.grid_gx[..m], &mut self.grid_gy[..m]);
-            for (i, (gx, gy)) in self
-                .grid_gx
-                .chunks_mut(s)
-                .zip(self.grid_gy.chunks_mut(s))
-                .enumerate()
-            {
-                let y = y0 + 1 + i as isize;
-                for (j, (gx, gy)) in gx.iter_mut().zip(gy.iter_mut()).enumerate() {
-                    let x = x0 + 1 + j as isize;
-                    if x < 0 || y < 0 || x >= w || y >= h {
-                        *gx = 0.0;
-                        *gy = 0.0;
+            let (lo, hi) = on_line(x0 + 1, s, la.width);
+            let (top, bottom) = on_line(y0 + 1, m.div_ceil(s), la.height);
+            for grid in [&mut self.grid_gx, &mut self.grid_gy] {
+                for (i, row) in grid.chunks_mut(s).enumerate() {
+                    if i < top || i >= bottom || lo >= hi {
+                        row.fill(0.0);
+                    } else {
+                        let len = row.len();
+                        row[..lo.min(len)].fill(0.0);
+                        row[hi.min(len)..].fill(0.0);
                     }
                 }
             }
             blend_flat(&self.grid_gx, s, wt, &mut self.tgx);
             blend_flat(&self.grid_gy, s, wt, &mut self.tgy);
         }
-        // Padding columns and the tail carry no weight.
-        for arr in [&mut self.t, &mut self.tgx, &mut self.tgy] {
-            for row in arr.chunks_mut(s) {
-                row.iter_mut().skip(side).for_each(|v| *v = 0.0);
-            }
-            arr[side * s..].iter_mut().for_each(|v| *v = 0.0);
-        }
-        let (mut sxx, mut syy, mut sxy) = ([0f32; LANES], [0f32; LANES], [0f32; LANES]);
-        let (gx, _) = self.tgx.as_chunks::<LANES>();
-        let (gy, _) = self.tgy.as_chunks::<LANES>();
-        for (gx, gy) in gx.iter().zip(gy) {
-            for l in 0..LANES {
-                sxx[l] += gx[l] * gx[l];
-                syy[l] += gy[l] * gy[l];
-                sxy[l] += gx[l] * gy[l];
+        // Padding columns and the tail carry no weight (nor, then, the template there).
+        for g in [&mut self.tgx, &mut self.tgy] {
+            for (g, m) in g.iter_mut().zip(&self.mask) {
+                *g *= m;
             }
         }
-        [sxx.iter().sum(), syy.iter().sum(), sxy.iter().sum()]
+        let (gx, gy) = (&self.tgx, &self.tgy);
+        [dot(gx, gx), dot(gy, gy), dot(gx, gy)]
     }
 
     /// Prepares the next-frame window at `(qx, qy)` of level `lb` and returns its bilinear
@@ -486,17 +487,7 @@ impl Window {
         {
             *e = t - (wt[0] * a + wt[1] * b + wt[2] * c + wt[3] * d);
         }
-        let (mut s1, mut s2) = ([0f32; LANES], [0f32; LANES]);
-        let (e, _) = self.diff.as_chunks::<LANES>();
-        let (gx, _) = self.tgx.as_chunks::<LANES>();
-        let (gy, _) = self.tgy.as_chunks::<LANES>();
-        for ((e, gx), gy) in e.iter().zip(gx).zip(gy) {
-            for l in 0..LANES {
-                s1[l] += e[l] * gx[l];
-                s2[l] += e[l] * gy[l];
-            }
-        }
-        [s1.iter().sum(), s2.iter().sum()]
+        [dot(&self.diff, &self.tgx), dot(&self.diff, &self.tgy)]
     }
 
     /// `sum |T - J|` over the window pixels (padding excluded by `mask`).
@@ -513,6 +504,21 @@ impl Window {
         }
         sum.iter().sum()
     }
+}
+
+/// `sum a[k] b[k]` over whole `LANES` blocks, one partial sum per lane (one sum per loop:
+/// the shape the compiler vectorises cleanly).
+#[inline(always)]
+fn dot(a: &[f32], b: &[f32]) -> f32 {
+    let mut acc = [0f32; LANES];
+    let (a, _) = a.as_chunks::<LANES>();
+    let (b, _) = b.as_chunks::<LANES>();
+    for (a, b) in a.iter().zip(b) {
+        for l in 0..LANES {
+            acc[l] += a[l] * b[l];
+        }
+    }
+    acc.iter().sum()
 }
 
 /// Scharr derivatives `(3, 10, 3) / 32` of the block `src` (row stride `stride`):

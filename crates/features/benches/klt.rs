@@ -17,13 +17,16 @@ use std::hint::black_box;
 fn bench_klt(c: &mut Criterion) {
     let tracker = KltTracker::new(klt_pairs::opencv_params()).unwrap();
     for pair in klt_pairs::pairs_from_env() {
-        c.bench_function(&format!("klt_call_{}_{}pts", pair.name, pair.points.len()), |b| {
-            b.iter(|| {
-                tracker
-                    .track_frames(black_box(&pair.a), black_box(&pair.b), &pair.points)
-                    .unwrap()
-            })
-        });
+        c.bench_function(
+            &format!("klt_call_{}_{}pts", pair.name, pair.points.len()),
+            |b| {
+                b.iter(|| {
+                    tracker
+                        .track_frames(black_box(&pair.a), black_box(&pair.b), &pair.points)
+                        .unwrap()
+                })
+            },
+        );
     }
     let pair = klt_pairs::synthetic_pair();
     c.bench_function("klt_pyramid_640x480", |b| {

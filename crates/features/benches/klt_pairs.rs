@@ -2,7 +2,7 @@
 //! `bench/reference/klt_opencv.py --write-pairs DIR` writes (NAME.a.png, NAME.b.png,
 //! NAME.json), or, without them, one synthetic pair (a seeded texture and a 2x1 px shifted
 //! crop of it, 100 grid points).
-#![allow(dead_code)]
+#![allow(dead_code, clippy::panic, missing_docs)]
 
 use geotask_features::{KltParams, load_gray, synthetic};
 use image::GrayImage;
@@ -73,7 +73,8 @@ pub fn read_pairs(dir: &Path) -> Result<Vec<Pair>, String> {
     let mut out = Vec::new();
     for name in names {
         let json = dir.join(format!("{name}.json"));
-        let text = std::fs::read_to_string(&json).map_err(|e| format!("{}: {e}", json.display()))?;
+        let text =
+            std::fs::read_to_string(&json).map_err(|e| format!("{}: {e}", json.display()))?;
         let v: serde_json::Value =
             serde_json::from_str(&text).map_err(|e| format!("{}: {e}", json.display()))?;
         let num = |v: &serde_json::Value| v.as_f64().unwrap_or(f64::NAN);

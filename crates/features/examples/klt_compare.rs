@@ -29,7 +29,9 @@ fn main() {
         let mut tracks = Vec::new();
         for _ in 0..calls {
             let start = Instant::now();
-            tracks = tracker.track_frames(&pair.a, &pair.b, &pair.points).unwrap();
+            tracks = tracker
+                .track_frames(&pair.a, &pair.b, &pair.points)
+                .unwrap();
             times.push(start.elapsed().as_secs_f64() * 1e3);
         }
         times.sort_by(f64::total_cmp);

@@ -10,6 +10,17 @@
 //! window has too little texture (smallest eigenvalue of the normal matrix), the
 //! iteration diverges, the window no longer looks alike (mean absolute residual), or
 //! tracking it back from the new frame does not return near where it started.
+//!
+//! Implementation, in the shape of OpenCV's `calcOpticalFlowPyrLK` (read for its choices,
+//! not copied): 8-bit pyramid levels (5-tap binomial, halving, rounded), no stored
+//! gradients — each window's template and its Scharr derivatives are made from a small
+//! block of the previous level once per level; reads past the border reflect (reflect-101)
+//! and derivatives there are zero, so the off-image part of a window weighs nothing; an
+//! iteration stops when the update is under `epsilon_px` or when two updates cancel
+//! (oscillation, stopped half-way back). Windows are flat arrays with a padded row stride,
+//! every pass one contiguous loop, and the per-call loop runs under `pulp`'s runtime
+//! instruction-set dispatch (AVX2 and FMA where the CPU has them, the baseline otherwise),
+//! so no `unsafe` and no per-point allocation.
 
 use crate::error::{Error, Result};
 use crate::gray::check_size;
@@ -325,7 +336,12 @@ fn floor(x: f32) -> f32 {
 /// Bilinear weights `[w00, w01, w10, w11]` of the fractional offset `(fx, fy)`.
 #[inline]
 fn bilinear_weights(fx: f32, fy: f32) -> [f32; 4] {
-    [(1.0 - fx) * (1.0 - fy), fx * (1.0 - fy), (1.0 - fx) * fy, fx * fy]
+    [
+        (1.0 - fx) * (1.0 - fy),
+        fx * (1.0 - fy),
+        (1.0 - fx) * fy,
+        fx * fy,
+    ]
 }
 
 /// The per-point working set, allocated once per [`KltTracker::track`] call. Every window
@@ -384,7 +400,13 @@ impl Window {
             tgy: vec![0.0; len],
             diff: vec![0.0; len],
             mask: (0..len)
-                .map(|k| if k < side * stride && k % stride < side { 1.0 } else { 0.0 })
+                .map(|k| {
+                    if k < side * stride && k % stride < side {
+                        1.0
+                    } else {
+                        0.0
+                    }
+                })
                 .collect(),
             next: vec![0.0; len + stride + LANES],
             next_at: None,
@@ -530,11 +552,19 @@ fn scharr_flat(src: &[f32], stride: usize, gx: &mut [f32], gy: &mut [f32]) {
     let (u0, u1, u2) = (row(0, 0), row(0, 1), row(0, 2));
     let (m0, m2) = (row(1, 0), row(1, 2));
     let (d0, d1, d2) = (row(2, 0), row(2, 1), row(2, 2));
-    let x_terms = u0.iter().zip(u2).zip(m0.iter().zip(m2)).zip(d0.iter().zip(d2));
+    let x_terms = u0
+        .iter()
+        .zip(u2)
+        .zip(m0.iter().zip(m2))
+        .zip(d0.iter().zip(d2));
     for ((((u0, u2), (m0, m2)), (d0, d2)), g) in x_terms.zip(gx.iter_mut()) {
         *g = (3.0 * (u2 - u0) + 10.0 * (m2 - m0) + 3.0 * (d2 - d0)) / 32.0;
     }
-    let y_terms = u0.iter().zip(d0).zip(u1.iter().zip(d1)).zip(u2.iter().zip(d2));
+    let y_terms = u0
+        .iter()
+        .zip(d0)
+        .zip(u1.iter().zip(d1))
+        .zip(u2.iter().zip(d2));
     for ((((u0, d0), (u1, d1)), (u2, d2)), g) in y_terms.zip(gy.iter_mut()) {
         *g = (3.0 * (d0 - u0) + 10.0 * (d1 - u1) + 3.0 * (d2 - u2)) / 32.0;
     }
@@ -1069,5 +1099,93 @@ mod tests {
             })
             .is_err()
         );
+    }
+
+    #[test]
+    fn points_at_the_border_follow_content_entering_the_frame() {
+        // Both frames are crops of one larger field, as a camera sees a pan: new content
+        // enters the second frame at its left and top borders. Derivatives are zero off
+        // the frame, so windows hanging over the edge are solved from their on-frame part.
+        // Forward only: tracked back, the entering content has no counterpart in the
+        // first frame, so the backward check is not symmetric at such borders.
+        let tr = KltTracker::new(KltParams {
+            max_fb_error_px: None,
+            ..Default::default()
+        })
+        .unwrap();
+        let (tx, ty) = (2.6f32, 1.8f32);
+        let big_a = field(360, 280, 0.0, 0.0, 0.0);
+        let big_b = field(360, 280, tx, ty, 0.0);
+        let a = image::imageops::crop_imm(&big_a, 20, 20, 320, 240).to_image();
+        let b = image::imageops::crop_imm(&big_b, 20, 20, 320, 240).to_image();
+        let mut entering = Vec::new();
+        let mut leaving = Vec::new();
+        for k in 0..6 {
+            let t = 30.0 + 35.0 * k as f32;
+            entering.extend([[t, 1.0], [t, 3.5], [1.0, t], [3.5, t]]);
+            leaving.extend([[t, 238.5], [318.5, t]]);
+        }
+        let out = tr.track_frames(&a, &b, &entering).unwrap();
+        for (p, t) in entering.iter().zip(&out) {
+            assert!(t.is_tracked(), "{p:?} {t:?}");
+            let err = (t.x - p[0] - tx).hypot(t.y - p[1] - ty);
+            assert!(err < 0.1, "{p:?} error {err}");
+        }
+        // Points whose content leaves the second frame are lost, not left at the edge.
+        let out = tr.track_frames(&a, &b, &leaving).unwrap();
+        for (p, t) in leaving.iter().zip(&out) {
+            assert_eq!(t.status, TrackStatus::OutOfImage, "{p:?} {t:?}");
+        }
+    }
+
+    #[test]
+    fn pyramid_levels_halve_and_keep_constants() {
+        for (w, h) in [(320u32, 240u32), (321, 239), (17, 16)] {
+            let img = GrayImage::from_pixel(w, h, image::Luma([77]));
+            let pyr = KltPyramid::build(&img, 3).unwrap();
+            let mut size = (w as usize, h as usize);
+            for (k, level) in pyr.levels.iter().enumerate() {
+                assert_eq!((level.width, level.height), size, "level {k} of {w}x{h}");
+                assert!(level.data.iter().all(|&v| v == 77));
+                size = (size.0.div_ceil(2), size.1.div_ceil(2));
+            }
+        }
+        // 17x16 stops before a level under 8 pixels a side: 17x16, 9x8.
+        let small = KltPyramid::build(&GrayImage::new(17, 16), 3).unwrap();
+        assert_eq!(small.n_levels(), 2);
+        // A ramp halves to a ramp (the binomial filter keeps linear functions inside).
+        let ramp = GrayImage::from_fn(64, 16, |x, _| image::Luma([(2 * x) as u8]));
+        let pyr = KltPyramid::build(&ramp, 1).unwrap();
+        let row = &pyr.levels[1].data[..32];
+        for x in 1..31 {
+            assert_eq!(row[x], (4 * x) as u8, "{row:?}");
+        }
+    }
+
+    #[test]
+    fn track_frames_is_pyramids_then_track() {
+        let tr = KltTracker::new(KltParams {
+            max_fb_error_px: None,
+            ..Default::default()
+        })
+        .unwrap();
+        let (a, b) = (
+            field(320, 240, 0.0, 0.0, 0.0),
+            field(320, 240, 1.7, 0.4, 0.0),
+        );
+        let direct = tr.track_frames(&a, &b, &grid()).unwrap();
+        let (pa, pb) = (tr.pyramid(&a).unwrap(), tr.pyramid(&b).unwrap());
+        let two_step = tr.track(&pa, &pb, &grid()).unwrap();
+        for (d, t) in direct.iter().zip(&two_step) {
+            assert_eq!((d.x, d.y, d.status), (t.x, t.y, t.status));
+        }
+        for (p, t) in grid().iter().zip(&direct) {
+            assert!(t.is_tracked() && t.fb_error_px.is_nan());
+            assert!((t.x - p[0] - 1.7).hypot(t.y - p[1] - 0.4) < 0.1);
+        }
+        assert!(matches!(
+            tr.track_frames(&a, &GrayImage::new(100, 100), &grid()),
+            Err(Error::SizeMismatch { .. })
+        ));
     }
 }

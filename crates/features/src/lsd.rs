@@ -296,22 +296,32 @@ fn scaled(img: &GrayImage, scale: f64, sigma_scale: f64) -> (Vec<f32>, usize, us
         let s: f64 = k.iter().sum();
         k.iter().map(|v| (v / s) as f32).collect()
     };
-    let blur1d = |input: &[f32], n: usize, stride: usize, count: usize, step: usize| {
-        let mut out = vec![0f32; input.len()];
-        for c in 0..count {
-            for i in 0..n {
-                let mut acc = 0f32;
-                for (t, &kv) in kernel.iter().enumerate() {
-                    let j = (i as isize + t as isize - r).clamp(0, n as isize - 1) as usize;
-                    acc += kv * input[c * step + j * stride];
-                }
-                out[c * step + i * stride] = acc;
+    // Both passes add the taps in kernel order to a zero start, exactly as a per-pixel
+    // loop with clamped reads would; written tap by tap over whole rows (horizontal: over a
+    // row padded with `r` copies of its end pixels each side) so the loops vectorise.
+    let taps = kernel.len();
+    let mut tmp = vec![0f32; w * h];
+    let mut padded = vec![0f32; w + taps - 1];
+    let ru = r as usize;
+    for (row, dst) in src.chunks_exact(w).zip(tmp.chunks_exact_mut(w)) {
+        padded[..ru].fill(row[0]);
+        padded[ru..ru + w].copy_from_slice(row);
+        padded[ru + w..].fill(row[w - 1]);
+        for (t, &kv) in kernel.iter().enumerate() {
+            for (d, &v) in dst.iter_mut().zip(&padded[t..t + w]) {
+                *d += kv * v;
             }
         }
-        out
-    };
-    let tmp = blur1d(&src, w, 1, h, w);
-    let blurred = blur1d(&tmp, h, w, w, 1);
+    }
+    let mut blurred = vec![0f32; w * h];
+    for (y, dst) in blurred.chunks_exact_mut(w).enumerate() {
+        for (t, &kv) in kernel.iter().enumerate() {
+            let sy = (y as isize + t as isize - r).clamp(0, h as isize - 1) as usize;
+            for (d, &v) in dst.iter_mut().zip(&tmp[sy * w..(sy + 1) * w]) {
+                *d += kv * v;
+            }
+        }
+    }
     let nw = ((w as f64) * scale).ceil() as usize;
     let nh = ((h as f64) * scale).ceil() as usize;
     let mut out = vec![0f32; nw * nh];

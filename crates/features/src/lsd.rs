@@ -201,24 +201,40 @@ impl LineDetector {
         }
         // Pseudo-ordering: 1024 bins of gradient norm, strongest first.
         let n_bins = 1024usize;
-        let mut bins: Vec<Vec<u32>> = vec![Vec::new(); n_bins];
+        // A counting sort: `order` lists the pixels bin by bin, each bin in pixel order.
+        let mut bin_of = vec![u16::MAX; w * h];
+        let mut starts = vec![0usize; n_bins + 1];
         if max_mag > 0.0 {
-            for (i, (&a, &m)) in angles.iter().zip(&mags).enumerate() {
+            for ((b, &a), &m) in bin_of.iter_mut().zip(&angles).zip(&mags) {
                 if a != NOTDEF {
-                    let b = ((f64::from(m) / f64::from(max_mag)) * n_bins as f64) as usize;
-                    bins[b.min(n_bins - 1)].push(i as u32);
+                    let k = ((f64::from(m) / f64::from(max_mag)) * n_bins as f64) as usize;
+                    let k = k.min(n_bins - 1);
+                    *b = k as u16;
+                    starts[k + 1] += 1;
                 }
+            }
+        }
+        for k in 0..n_bins {
+            starts[k + 1] += starts[k];
+        }
+        let mut order = vec![0u32; starts[n_bins]];
+        let mut fill = starts.clone();
+        for (i, &b) in bin_of.iter().enumerate() {
+            if b != u16::MAX {
+                order[fill[usize::from(b)]] = i as u32;
+                fill[usize::from(b)] += 1;
             }
         }
         let log_nt = 5.0 * ((w as f64).log10() + (h as f64).log10()) / 2.0 + 11f64.log10();
         let min_reg = (-log_nt / prob.log10()).ceil() as usize;
-        let mut used = vec![false; w * h];
+        // Pixels without a level-line angle never join a region: mark them used up front.
+        let mut used: Vec<bool> = angles.iter().map(|&a| a == NOTDEF).collect();
         let mut region: Vec<u32> = Vec::new();
         let mut segments = Vec::new();
-        for bin in bins.iter().rev() {
-            for &seed in bin {
+        for k in (0..n_bins).rev() {
+            for &seed in &order[starts[k]..starts[k + 1]] {
                 let seed = seed as usize;
-                if used[seed] || angles[seed] == NOTDEF {
+                if used[seed] {
                     continue;
                 }
                 let reg_angle = grow(seed, &angles, w, h, tau, &mut used, &mut region);
@@ -325,16 +341,20 @@ fn scaled(img: &GrayImage, scale: f64, sigma_scale: f64) -> (Vec<f32>, usize, us
     let nw = ((w as f64) * scale).ceil() as usize;
     let nh = ((h as f64) * scale).ceil() as usize;
     let mut out = vec![0f32; nw * nh];
+    // Column taps once: left and right source column and the right weight.
+    let cols: Vec<(usize, usize, f32)> = (0..nw)
+        .map(|x| {
+            let sx = (x as f64 / scale).min((w - 1) as f64);
+            let x0 = sx.floor() as usize;
+            (x0, (x0 + 1).min(w - 1), (sx - x0 as f64) as f32)
+        })
+        .collect();
     for y in 0..nh {
         let sy = (y as f64 / scale).min((h - 1) as f64);
         let y0 = sy.floor() as usize;
         let y1 = (y0 + 1).min(h - 1);
         let fy = (sy - y0 as f64) as f32;
-        for x in 0..nw {
-            let sx = (x as f64 / scale).min((w - 1) as f64);
-            let x0 = sx.floor() as usize;
-            let x1 = (x0 + 1).min(w - 1);
-            let fx = (sx - x0 as f64) as f32;
+        for (x, &(x0, x1, fx)) in cols.iter().enumerate() {
             let top = blurred[y0 * w + x0] * (1.0 - fx) + blurred[y0 * w + x1] * fx;
             let bot = blurred[y1 * w + x0] * (1.0 - fx) + blurred[y1 * w + x1] * fx;
             out[y * nw + x] = top * (1.0 - fy) + bot * fy;
@@ -374,26 +394,46 @@ fn grow(
     let (mut sx, mut sy) = (a0.cos(), a0.sin());
     let mut reg_angle = a0;
     let mut i = 0;
+    // `used` is also set where the angle is undefined (see `detect`), so one test screens a
+    // neighbour. Neighbours in row-major order, as LSD visits them.
+    let mut visit = |q: usize, region: &mut Vec<u32>| {
+        if used[q] {
+            return;
+        }
+        let a = f64::from(angles[q]);
+        if angle_diff(a, reg_angle) < tau {
+            used[q] = true;
+            region.push(q as u32);
+            sx += a.cos();
+            sy += a.sin();
+            reg_angle = sy.atan2(sx);
+        }
+    };
     while i < region.len() {
         let p = region[i] as usize;
-        let (px, py) = ((p % w) as isize, (p / w) as isize);
-        for dy in -1..=1 {
-            for dx in -1..=1 {
-                let (x, y) = (px + dx, py + dy);
-                if x < 0 || y < 0 || x >= w as isize || y >= h as isize {
-                    continue;
-                }
-                let q = y as usize * w + x as usize;
-                if used[q] || angles[q] == NOTDEF {
-                    continue;
-                }
-                let a = f64::from(angles[q]);
-                if angle_diff(a, reg_angle) < tau {
-                    used[q] = true;
-                    region.push(q as u32);
-                    sx += a.cos();
-                    sy += a.sin();
-                    reg_angle = sy.atan2(sx);
+        let (px, py) = (p % w, p / w);
+        if px > 0 && py > 0 && px + 1 < w && py + 1 < h {
+            for q in [
+                p - w - 1,
+                p - w,
+                p - w + 1,
+                p - 1,
+                p + 1,
+                p + w - 1,
+                p + w,
+                p + w + 1,
+            ] {
+                visit(q, region);
+            }
+        } else {
+            let (px, py) = (px as isize, py as isize);
+            for dy in -1..=1 {
+                for dx in -1..=1 {
+                    let (x, y) = (px + dx, py + dy);
+                    if x < 0 || y < 0 || x >= w as isize || y >= h as isize {
+                        continue;
+                    }
+                    visit(y as usize * w + x as usize, region);
                 }
             }
         }

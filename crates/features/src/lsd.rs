@@ -377,6 +377,19 @@ fn angle_diff(a: f64, b: f64) -> f64 {
     d
 }
 
+/// A region pixel: column in the low 16 bits, row in the high 16 (sides are at most
+/// `MAX_IMAGE_SIDE` = 8192), so region loops need no division by the width.
+#[inline]
+fn pack(x: usize, y: usize) -> u32 {
+    ((y << 16) | x) as u32
+}
+
+/// The column and row of a packed region pixel.
+#[inline]
+fn unpack(p: u32) -> (usize, usize) {
+    ((p & 0xffff) as usize, (p >> 16) as usize)
+}
+
 /// Region growing from `seed`; returns the region's mean angle. Marks pixels used.
 fn grow(
     seed: usize,
@@ -388,7 +401,7 @@ fn grow(
     region: &mut Vec<u32>,
 ) -> f64 {
     region.clear();
-    region.push(seed as u32);
+    region.push(pack(seed % w, seed / w));
     used[seed] = true;
     let a0 = f64::from(angles[seed]);
     let (mut sx, mut sy) = (a0.cos(), a0.sin());
@@ -396,34 +409,34 @@ fn grow(
     let mut i = 0;
     // `used` is also set where the angle is undefined (see `detect`), so one test screens a
     // neighbour. Neighbours in row-major order, as LSD visits them.
-    let mut visit = |q: usize, region: &mut Vec<u32>| {
+    let mut visit = |q: usize, x: usize, y: usize, region: &mut Vec<u32>| {
         if used[q] {
             return;
         }
         let a = f64::from(angles[q]);
         if angle_diff(a, reg_angle) < tau {
             used[q] = true;
-            region.push(q as u32);
+            region.push(pack(x, y));
             sx += a.cos();
             sy += a.sin();
             reg_angle = sy.atan2(sx);
         }
     };
     while i < region.len() {
-        let p = region[i] as usize;
-        let (px, py) = (p % w, p / w);
+        let (px, py) = unpack(region[i]);
         if px > 0 && py > 0 && px + 1 < w && py + 1 < h {
-            for q in [
-                p - w - 1,
-                p - w,
-                p - w + 1,
-                p - 1,
-                p + 1,
-                p + w - 1,
-                p + w,
-                p + w + 1,
+            let p = py * w + px;
+            for (q, x, y) in [
+                (p - w - 1, px - 1, py - 1),
+                (p - w, px, py - 1),
+                (p - w + 1, px + 1, py - 1),
+                (p - 1, px - 1, py),
+                (p + 1, px + 1, py),
+                (p + w - 1, px - 1, py + 1),
+                (p + w, px, py + 1),
+                (p + w + 1, px + 1, py + 1),
             ] {
-                visit(q, region);
+                visit(q, x, y, region);
             }
         } else {
             let (px, py) = (px as isize, py as isize);
@@ -433,7 +446,8 @@ fn grow(
                     if x < 0 || y < 0 || x >= w as isize || y >= h as isize {
                         continue;
                     }
-                    visit(y as usize * w + x as usize, region);
+                    let (x, y) = (x as usize, y as usize);
+                    visit(y * w + x, x, y, region);
                 }
             }
         }
@@ -453,10 +467,10 @@ fn fit_rect(
 ) -> Option<Rect> {
     let (mut sum, mut cx, mut cy) = (0f64, 0f64, 0f64);
     for &p in region {
-        let p = p as usize;
-        let m = f64::from(mags[p]);
-        cx += (p % w) as f64 * m;
-        cy += (p / w) as f64 * m;
+        let (x, y) = unpack(p);
+        let m = f64::from(mags[y * w + x]);
+        cx += x as f64 * m;
+        cy += y as f64 * m;
         sum += m;
     }
     if sum <= 0.0 {
@@ -466,9 +480,9 @@ fn fit_rect(
     cy /= sum;
     let (mut ixx, mut iyy, mut ixy) = (0f64, 0f64, 0f64);
     for &p in region {
-        let p = p as usize;
-        let m = f64::from(mags[p]);
-        let (dx, dy) = ((p % w) as f64 - cx, (p / w) as f64 - cy);
+        let (x, y) = unpack(p);
+        let m = f64::from(mags[y * w + x]);
+        let (dx, dy) = (x as f64 - cx, y as f64 - cy);
         ixx += dy * dy * m;
         iyy += dx * dx * m;
         ixy -= dx * dy * m;
@@ -489,8 +503,8 @@ fn fit_rect(
     let (dx, dy) = (theta.cos(), theta.sin());
     let (mut l_min, mut l_max, mut w_min, mut w_max) = (0f64, 0f64, 0f64, 0f64);
     for &p in region {
-        let p = p as usize;
-        let (ox, oy) = ((p % w) as f64 - cx, (p / w) as f64 - cy);
+        let (x, y) = unpack(p);
+        let (ox, oy) = (x as f64 - cx, y as f64 - cy);
         let l = ox * dx + oy * dy;
         let wv = -ox * dy + oy * dx;
         l_min = l_min.min(l);
@@ -571,8 +585,8 @@ fn density(r: &Rect, angles: &[f32], w: usize, h: usize, tau: f64) -> f64 {
 fn shrink(region: &mut Vec<u32>, seed: usize, w: usize, used: &mut [bool]) -> bool {
     let (sx, sy) = ((seed % w) as f64, (seed / w) as f64);
     let dist2 = |p: u32| {
-        let p = p as usize;
-        let (dx, dy) = ((p % w) as f64 - sx, (p / w) as f64 - sy);
+        let (x, y) = unpack(p);
+        let (dx, dy) = (x as f64 - sx, y as f64 - sy);
         dx * dx + dy * dy
     };
     // Radius x0.75, i.e. squared radius x0.5625.
@@ -583,7 +597,8 @@ fn shrink(region: &mut Vec<u32>, seed: usize, w: usize, used: &mut [bool]) -> bo
     region.retain(|&p| {
         let keep = dist2(p) <= rad2;
         if !keep {
-            used[p as usize] = false;
+            let (x, y) = unpack(p);
+            used[y * w + x] = false;
         }
         keep
     });

@@ -107,13 +107,19 @@ fn read_segments(file: &Path, key: &str) -> Option<Vec<Seg>> {
 
 fn recall(of: &[Seg], by: &[Seg], min_len: f64) -> (usize, usize) {
     let long: Vec<&Seg> = of.iter().filter(|s| length(s) >= min_len).collect();
-    let hit = long.iter().filter(|a| by.iter().any(|b| covers(b, a))).count();
+    let hit = long
+        .iter()
+        .filter(|a| by.iter().any(|b| covers(b, a)))
+        .count();
     (hit, long.len())
 }
 
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
-    let dir = Path::new(args.first().expect("usage: lsd_compare IMAGE_DIR [SEGMENT_DIR] [CALLS] [MIN_LENGTH]"));
+    let dir = Path::new(
+        args.first()
+            .expect("usage: lsd_compare IMAGE_DIR [SEGMENT_DIR] [CALLS] [MIN_LENGTH]"),
+    );
     let seg_dir = args.get(1).map(Path::new);
     let calls: usize = args.get(2).map_or(30, |c| c.parse().unwrap());
     let min_len: f64 = args.get(3).map_or(40.0, |c| c.parse().unwrap());
@@ -144,7 +150,14 @@ fn main() {
         times.sort_by(f64::total_cmp);
         let ours: Vec<Seg> = segs
             .iter()
-            .map(|s| [f64::from(s.x0), f64::from(s.y0), f64::from(s.x1), f64::from(s.y1)])
+            .map(|s| {
+                [
+                    f64::from(s.x0),
+                    f64::from(s.y0),
+                    f64::from(s.x1),
+                    f64::from(s.y1),
+                ]
+            })
             .collect();
         // FNV-1a over every field's bits: equal fingerprints mean bit-identical output.
         let mut fingerprint = 0xcbf2_9ce4_8422_2325u64;

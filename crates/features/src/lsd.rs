@@ -183,19 +183,31 @@ impl LineDetector {
         let mut angles = vec![NOTDEF; w * h];
         let mut mags = vec![0f32; w * h];
         let mut max_mag = 0f32;
+        // Row by row: the norms in one loop the compiler vectorises, then the angles (a
+        // libm call each) only where the norm passes the threshold.
+        let mut gxs = vec![0f32; w];
+        let mut gys = vec![0f32; w];
         for y in 0..h - 1 {
-            for x in 0..w - 1 {
-                let i = y * w + x;
-                let (a, b, c, d) = (data[i], data[i + 1], data[i + w], data[i + w + 1]);
+            let (top, bot) = (&data[y * w..(y + 1) * w], &data[(y + 1) * w..(y + 2) * w]);
+            let row_mags = &mut mags[y * w..y * w + w - 1];
+            let cells = top.iter().zip(&top[1..]).zip(bot.iter().zip(&bot[1..]));
+            let out = row_mags.iter_mut().zip(gxs.iter_mut().zip(gys.iter_mut()));
+            for ((m, (gx, gy)), ((&a, &b), (&c, &d))) in out.zip(cells) {
                 let com1 = d - a;
                 let com2 = b - c;
-                let gx = com1 + com2;
-                let gy = com1 - com2;
-                let norm = ((gx * gx + gy * gy) / 4.0).sqrt();
-                mags[i] = norm;
-                if f64::from(norm) > rho {
-                    angles[i] = gx.atan2(-gy);
-                    max_mag = max_mag.max(norm);
+                *gx = com1 + com2;
+                *gy = com1 - com2;
+                *m = ((*gx * *gx + *gy * *gy) / 4.0).sqrt();
+            }
+            let row_angles = &mut angles[y * w..y * w + w - 1];
+            for ((ang, &m), (&gx, &gy)) in row_angles
+                .iter_mut()
+                .zip(&*row_mags)
+                .zip(gxs.iter().zip(&gys))
+            {
+                if f64::from(m) > rho {
+                    *ang = gx.atan2(-gy);
+                    max_mag = max_mag.max(m);
                 }
             }
         }
@@ -246,7 +258,10 @@ impl LineDetector {
                 };
                 // Refinement: shrink the region around the seed until dense enough.
                 let mut tries = 0;
-                while density(&rect, &angles, w, h, tau) < f64::from(p.density_threshold) {
+                // Pixel and aligned counts of the current rectangle: its density, and, for
+                // the final one, its NFA (one scan per rectangle).
+                let mut counts = rect_counts(&rect, &angles, w, h, tau);
+                while density(counts) < f64::from(p.density_threshold) {
                     tries += 1;
                     if tries > 8
                         || !shrink(&mut region, seed, w, &mut used)
@@ -256,7 +271,10 @@ impl LineDetector {
                         break;
                     }
                     match fit_rect(&region, &mags, &angles, w, reg_angle, tau) {
-                        Some(r) => rect = r,
+                        Some(r) => {
+                            rect = r;
+                            counts = rect_counts(&rect, &angles, w, h, tau);
+                        }
                         None => {
                             rect.width = -1.0;
                             break;
@@ -266,7 +284,7 @@ impl LineDetector {
                 if rect.width < 0.0 {
                     continue;
                 }
-                let significance = -nfa_log10(&rect, &angles, w, h, tau, prob, log_nt);
+                let significance = -(log_nt + log10_binomial_tail(counts.0, counts.1, prob));
                 if significance <= f64::from(p.log_eps) {
                     continue;
                 }
@@ -571,13 +589,19 @@ fn for_each_in_rect(
     }
 }
 
-/// Share of aligned pixels among the rectangle's pixels.
-fn density(r: &Rect, angles: &[f32], w: usize, h: usize, tau: f64) -> f64 {
-    let (mut n, mut k) = (0usize, 0usize);
+/// The number of pixels in the rectangle and of those aligned with it (the `n` and `k` of
+/// LSD's `rect_nfa`).
+fn rect_counts(r: &Rect, angles: &[f32], w: usize, h: usize, tau: f64) -> (u64, u64) {
+    let (mut n, mut k) = (0u64, 0u64);
     for_each_in_rect(r, angles, w, h, tau, |a| {
         n += 1;
-        k += usize::from(a);
+        k += u64::from(a);
     });
+    (n, k)
+}
+
+/// Share of aligned pixels among the rectangle's pixels, from [`rect_counts`].
+fn density((n, k): (u64, u64)) -> f64 {
     if n == 0 { 0.0 } else { k as f64 / n as f64 }
 }
 
@@ -603,16 +627,6 @@ fn shrink(region: &mut Vec<u32>, seed: usize, w: usize, used: &mut [bool]) -> bo
         keep
     });
     !region.is_empty()
-}
-
-/// `log10(NFA)` of a rectangle (LSD's `rect_nfa`).
-fn nfa_log10(r: &Rect, angles: &[f32], w: usize, h: usize, tau: f64, p: f64, log_nt: f64) -> f64 {
-    let (mut n, mut k) = (0u64, 0u64);
-    for_each_in_rect(r, angles, w, h, tau, |a| {
-        n += 1;
-        k += u64::from(a);
-    });
-    log_nt + log10_binomial_tail(n, k, p)
 }
 
 /// `log10 sum_{i=k}^{n} C(n, i) p^i (1 - p)^(n - i)`.

@@ -1188,4 +1188,39 @@ mod tests {
             Err(Error::SizeMismatch { .. })
         ));
     }
+
+    #[test]
+    fn any_window_on_any_small_image_is_safe() {
+        // Windows larger than the image, single-pixel-wide images and points on and past
+        // every edge: no panic, and shifts are still found on a textured image.
+        let img = field(48, 36, 0.0, 0.0, 0.0);
+        let moved = field(48, 36, 1.2, -0.7, 0.0);
+        let pts: Vec<[f32; 2]> = (0..12)
+            .flat_map(|i| (0..9).map(move |j| [i as f32 * 4.3 - 1.0, j as f32 * 4.4 - 1.0]))
+            .collect();
+        for r in [2usize, 7, 50] {
+            for levels in [0usize, 3, 8] {
+                let tr = KltTracker::new(KltParams {
+                    window_radius_px: r,
+                    max_level: levels,
+                    ..Default::default()
+                })
+                .unwrap();
+                let out = tr.track_frames(&img, &moved, &pts).unwrap();
+                assert_eq!(out.len(), pts.len());
+                let centre = tr.track_frames(&img, &moved, &[[24.0, 18.0]]).unwrap()[0];
+                if r >= 7 {
+                    assert!(centre.is_tracked(), "r {r} levels {levels}: {centre:?}");
+                    let err = (centre.x - 25.2).hypot(centre.y - 17.3);
+                    assert!(err < 0.15, "r {r} levels {levels}: error {err}");
+                }
+            }
+        }
+        for (w, h) in [(1u32, 1u32), (1, 9), (9, 1), (3, 3)] {
+            let tr = KltTracker::new(KltParams::default()).unwrap();
+            let a = GrayImage::from_fn(w, h, |x, y| image::Luma([(x * 40 + y * 7) as u8]));
+            let out = tr.track_frames(&a, &a, &[[0.0, 0.0], [0.5, 0.5]]).unwrap();
+            assert_eq!(out.len(), 2);
+        }
+    }
 }

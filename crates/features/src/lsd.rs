@@ -183,42 +183,70 @@ impl LineDetector {
         let mut angles = vec![NOTDEF; w * h];
         let mut mags = vec![0f32; w * h];
         let mut max_mag = 0f32;
+        // Row by row: the norms in one loop the compiler vectorises, then the angles (a
+        // libm call each) only where the norm passes the threshold.
+        let mut gxs = vec![0f32; w];
+        let mut gys = vec![0f32; w];
         for y in 0..h - 1 {
-            for x in 0..w - 1 {
-                let i = y * w + x;
-                let (a, b, c, d) = (data[i], data[i + 1], data[i + w], data[i + w + 1]);
+            let (top, bot) = (&data[y * w..(y + 1) * w], &data[(y + 1) * w..(y + 2) * w]);
+            let row_mags = &mut mags[y * w..y * w + w - 1];
+            let cells = top.iter().zip(&top[1..]).zip(bot.iter().zip(&bot[1..]));
+            let out = row_mags.iter_mut().zip(gxs.iter_mut().zip(gys.iter_mut()));
+            for ((m, (gx, gy)), ((&a, &b), (&c, &d))) in out.zip(cells) {
                 let com1 = d - a;
                 let com2 = b - c;
-                let gx = com1 + com2;
-                let gy = com1 - com2;
-                let norm = ((gx * gx + gy * gy) / 4.0).sqrt();
-                mags[i] = norm;
-                if f64::from(norm) > rho {
-                    angles[i] = gx.atan2(-gy);
-                    max_mag = max_mag.max(norm);
+                *gx = com1 + com2;
+                *gy = com1 - com2;
+                *m = ((*gx * *gx + *gy * *gy) / 4.0).sqrt();
+            }
+            let row_angles = &mut angles[y * w..y * w + w - 1];
+            for ((ang, &m), (&gx, &gy)) in row_angles
+                .iter_mut()
+                .zip(&*row_mags)
+                .zip(gxs.iter().zip(&gys))
+            {
+                if f64::from(m) > rho {
+                    *ang = gx.atan2(-gy);
+                    max_mag = max_mag.max(m);
                 }
             }
         }
         // Pseudo-ordering: 1024 bins of gradient norm, strongest first.
         let n_bins = 1024usize;
-        let mut bins: Vec<Vec<u32>> = vec![Vec::new(); n_bins];
+        // A counting sort: `order` lists the pixels bin by bin, each bin in pixel order.
+        let mut bin_of = vec![u16::MAX; w * h];
+        let mut starts = vec![0usize; n_bins + 1];
         if max_mag > 0.0 {
-            for (i, (&a, &m)) in angles.iter().zip(&mags).enumerate() {
+            for ((b, &a), &m) in bin_of.iter_mut().zip(&angles).zip(&mags) {
                 if a != NOTDEF {
-                    let b = ((f64::from(m) / f64::from(max_mag)) * n_bins as f64) as usize;
-                    bins[b.min(n_bins - 1)].push(i as u32);
+                    let k = ((f64::from(m) / f64::from(max_mag)) * n_bins as f64) as usize;
+                    let k = k.min(n_bins - 1);
+                    *b = k as u16;
+                    starts[k + 1] += 1;
                 }
+            }
+        }
+        for k in 0..n_bins {
+            starts[k + 1] += starts[k];
+        }
+        let mut order = vec![0u32; starts[n_bins]];
+        let mut fill = starts.clone();
+        for (i, &b) in bin_of.iter().enumerate() {
+            if b != u16::MAX {
+                order[fill[usize::from(b)]] = i as u32;
+                fill[usize::from(b)] += 1;
             }
         }
         let log_nt = 5.0 * ((w as f64).log10() + (h as f64).log10()) / 2.0 + 11f64.log10();
         let min_reg = (-log_nt / prob.log10()).ceil() as usize;
-        let mut used = vec![false; w * h];
+        // Pixels without a level-line angle never join a region: mark them used up front.
+        let mut used: Vec<bool> = angles.iter().map(|&a| a == NOTDEF).collect();
         let mut region: Vec<u32> = Vec::new();
         let mut segments = Vec::new();
-        for bin in bins.iter().rev() {
-            for &seed in bin {
+        for k in (0..n_bins).rev() {
+            for &seed in &order[starts[k]..starts[k + 1]] {
                 let seed = seed as usize;
-                if used[seed] || angles[seed] == NOTDEF {
+                if used[seed] {
                     continue;
                 }
                 let reg_angle = grow(seed, &angles, w, h, tau, &mut used, &mut region);
@@ -230,7 +258,10 @@ impl LineDetector {
                 };
                 // Refinement: shrink the region around the seed until dense enough.
                 let mut tries = 0;
-                while density(&rect, &angles, w, h, tau) < f64::from(p.density_threshold) {
+                // Pixel and aligned counts of the current rectangle: its density, and, for
+                // the final one, its NFA (one scan per rectangle).
+                let mut counts = rect_counts(&rect, &angles, w, h, tau);
+                while density(counts) < f64::from(p.density_threshold) {
                     tries += 1;
                     if tries > 8
                         || !shrink(&mut region, seed, w, &mut used)
@@ -240,7 +271,10 @@ impl LineDetector {
                         break;
                     }
                     match fit_rect(&region, &mags, &angles, w, reg_angle, tau) {
-                        Some(r) => rect = r,
+                        Some(r) => {
+                            rect = r;
+                            counts = rect_counts(&rect, &angles, w, h, tau);
+                        }
                         None => {
                             rect.width = -1.0;
                             break;
@@ -250,7 +284,7 @@ impl LineDetector {
                 if rect.width < 0.0 {
                     continue;
                 }
-                let significance = -nfa_log10(&rect, &angles, w, h, tau, prob, log_nt);
+                let significance = -(log_nt + log10_binomial_tail(counts.0, counts.1, prob));
                 if significance <= f64::from(p.log_eps) {
                     continue;
                 }
@@ -296,35 +330,49 @@ fn scaled(img: &GrayImage, scale: f64, sigma_scale: f64) -> (Vec<f32>, usize, us
         let s: f64 = k.iter().sum();
         k.iter().map(|v| (v / s) as f32).collect()
     };
-    let blur1d = |input: &[f32], n: usize, stride: usize, count: usize, step: usize| {
-        let mut out = vec![0f32; input.len()];
-        for c in 0..count {
-            for i in 0..n {
-                let mut acc = 0f32;
-                for (t, &kv) in kernel.iter().enumerate() {
-                    let j = (i as isize + t as isize - r).clamp(0, n as isize - 1) as usize;
-                    acc += kv * input[c * step + j * stride];
-                }
-                out[c * step + i * stride] = acc;
+    // Both passes add the taps in kernel order to a zero start, exactly as a per-pixel
+    // loop with clamped reads would; written tap by tap over whole rows (horizontal: over a
+    // row padded with `r` copies of its end pixels each side) so the loops vectorise.
+    let taps = kernel.len();
+    let mut tmp = vec![0f32; w * h];
+    let mut padded = vec![0f32; w + taps - 1];
+    let ru = r as usize;
+    for (row, dst) in src.chunks_exact(w).zip(tmp.chunks_exact_mut(w)) {
+        padded[..ru].fill(row[0]);
+        padded[ru..ru + w].copy_from_slice(row);
+        padded[ru + w..].fill(row[w - 1]);
+        for (t, &kv) in kernel.iter().enumerate() {
+            for (d, &v) in dst.iter_mut().zip(&padded[t..t + w]) {
+                *d += kv * v;
             }
         }
-        out
-    };
-    let tmp = blur1d(&src, w, 1, h, w);
-    let blurred = blur1d(&tmp, h, w, w, 1);
+    }
+    let mut blurred = vec![0f32; w * h];
+    for (y, dst) in blurred.chunks_exact_mut(w).enumerate() {
+        for (t, &kv) in kernel.iter().enumerate() {
+            let sy = (y as isize + t as isize - r).clamp(0, h as isize - 1) as usize;
+            for (d, &v) in dst.iter_mut().zip(&tmp[sy * w..(sy + 1) * w]) {
+                *d += kv * v;
+            }
+        }
+    }
     let nw = ((w as f64) * scale).ceil() as usize;
     let nh = ((h as f64) * scale).ceil() as usize;
     let mut out = vec![0f32; nw * nh];
+    // Column taps once: left and right source column and the right weight.
+    let cols: Vec<(usize, usize, f32)> = (0..nw)
+        .map(|x| {
+            let sx = (x as f64 / scale).min((w - 1) as f64);
+            let x0 = sx.floor() as usize;
+            (x0, (x0 + 1).min(w - 1), (sx - x0 as f64) as f32)
+        })
+        .collect();
     for y in 0..nh {
         let sy = (y as f64 / scale).min((h - 1) as f64);
         let y0 = sy.floor() as usize;
         let y1 = (y0 + 1).min(h - 1);
         let fy = (sy - y0 as f64) as f32;
-        for x in 0..nw {
-            let sx = (x as f64 / scale).min((w - 1) as f64);
-            let x0 = sx.floor() as usize;
-            let x1 = (x0 + 1).min(w - 1);
-            let fx = (sx - x0 as f64) as f32;
+        for (x, &(x0, x1, fx)) in cols.iter().enumerate() {
             let top = blurred[y0 * w + x0] * (1.0 - fx) + blurred[y0 * w + x1] * fx;
             let bot = blurred[y1 * w + x0] * (1.0 - fx) + blurred[y1 * w + x1] * fx;
             out[y * nw + x] = top * (1.0 - fy) + bot * fy;
@@ -347,6 +395,19 @@ fn angle_diff(a: f64, b: f64) -> f64 {
     d
 }
 
+/// A region pixel: column in the low 16 bits, row in the high 16 (sides are at most
+/// `MAX_IMAGE_SIDE` = 8192), so region loops need no division by the width.
+#[inline]
+fn pack(x: usize, y: usize) -> u32 {
+    ((y << 16) | x) as u32
+}
+
+/// The column and row of a packed region pixel.
+#[inline]
+fn unpack(p: u32) -> (usize, usize) {
+    ((p & 0xffff) as usize, (p >> 16) as usize)
+}
+
 /// Region growing from `seed`; returns the region's mean angle. Marks pixels used.
 fn grow(
     seed: usize,
@@ -358,32 +419,53 @@ fn grow(
     region: &mut Vec<u32>,
 ) -> f64 {
     region.clear();
-    region.push(seed as u32);
+    region.push(pack(seed % w, seed / w));
     used[seed] = true;
     let a0 = f64::from(angles[seed]);
     let (mut sx, mut sy) = (a0.cos(), a0.sin());
     let mut reg_angle = a0;
     let mut i = 0;
+    // `used` is also set where the angle is undefined (see `detect`), so one test screens a
+    // neighbour. Neighbours in row-major order, as LSD visits them.
+    let mut visit = |q: usize, x: usize, y: usize, region: &mut Vec<u32>| {
+        if used[q] {
+            return;
+        }
+        let a = f64::from(angles[q]);
+        if angle_diff(a, reg_angle) < tau {
+            used[q] = true;
+            region.push(pack(x, y));
+            sx += a.cos();
+            sy += a.sin();
+            reg_angle = sy.atan2(sx);
+        }
+    };
     while i < region.len() {
-        let p = region[i] as usize;
-        let (px, py) = ((p % w) as isize, (p / w) as isize);
-        for dy in -1..=1 {
-            for dx in -1..=1 {
-                let (x, y) = (px + dx, py + dy);
-                if x < 0 || y < 0 || x >= w as isize || y >= h as isize {
-                    continue;
-                }
-                let q = y as usize * w + x as usize;
-                if used[q] || angles[q] == NOTDEF {
-                    continue;
-                }
-                let a = f64::from(angles[q]);
-                if angle_diff(a, reg_angle) < tau {
-                    used[q] = true;
-                    region.push(q as u32);
-                    sx += a.cos();
-                    sy += a.sin();
-                    reg_angle = sy.atan2(sx);
+        let (px, py) = unpack(region[i]);
+        if px > 0 && py > 0 && px + 1 < w && py + 1 < h {
+            let p = py * w + px;
+            for (q, x, y) in [
+                (p - w - 1, px - 1, py - 1),
+                (p - w, px, py - 1),
+                (p - w + 1, px + 1, py - 1),
+                (p - 1, px - 1, py),
+                (p + 1, px + 1, py),
+                (p + w - 1, px - 1, py + 1),
+                (p + w, px, py + 1),
+                (p + w + 1, px + 1, py + 1),
+            ] {
+                visit(q, x, y, region);
+            }
+        } else {
+            let (px, py) = (px as isize, py as isize);
+            for dy in -1..=1 {
+                for dx in -1..=1 {
+                    let (x, y) = (px + dx, py + dy);
+                    if x < 0 || y < 0 || x >= w as isize || y >= h as isize {
+                        continue;
+                    }
+                    let (x, y) = (x as usize, y as usize);
+                    visit(y * w + x, x, y, region);
                 }
             }
         }
@@ -403,10 +485,10 @@ fn fit_rect(
 ) -> Option<Rect> {
     let (mut sum, mut cx, mut cy) = (0f64, 0f64, 0f64);
     for &p in region {
-        let p = p as usize;
-        let m = f64::from(mags[p]);
-        cx += (p % w) as f64 * m;
-        cy += (p / w) as f64 * m;
+        let (x, y) = unpack(p);
+        let m = f64::from(mags[y * w + x]);
+        cx += x as f64 * m;
+        cy += y as f64 * m;
         sum += m;
     }
     if sum <= 0.0 {
@@ -416,9 +498,9 @@ fn fit_rect(
     cy /= sum;
     let (mut ixx, mut iyy, mut ixy) = (0f64, 0f64, 0f64);
     for &p in region {
-        let p = p as usize;
-        let m = f64::from(mags[p]);
-        let (dx, dy) = ((p % w) as f64 - cx, (p / w) as f64 - cy);
+        let (x, y) = unpack(p);
+        let m = f64::from(mags[y * w + x]);
+        let (dx, dy) = (x as f64 - cx, y as f64 - cy);
         ixx += dy * dy * m;
         iyy += dx * dx * m;
         ixy -= dx * dy * m;
@@ -439,8 +521,8 @@ fn fit_rect(
     let (dx, dy) = (theta.cos(), theta.sin());
     let (mut l_min, mut l_max, mut w_min, mut w_max) = (0f64, 0f64, 0f64, 0f64);
     for &p in region {
-        let p = p as usize;
-        let (ox, oy) = ((p % w) as f64 - cx, (p / w) as f64 - cy);
+        let (x, y) = unpack(p);
+        let (ox, oy) = (x as f64 - cx, y as f64 - cy);
         let l = ox * dx + oy * dy;
         let wv = -ox * dy + oy * dx;
         l_min = l_min.min(l);
@@ -507,13 +589,19 @@ fn for_each_in_rect(
     }
 }
 
-/// Share of aligned pixels among the rectangle's pixels.
-fn density(r: &Rect, angles: &[f32], w: usize, h: usize, tau: f64) -> f64 {
-    let (mut n, mut k) = (0usize, 0usize);
+/// The number of pixels in the rectangle and of those aligned with it (the `n` and `k` of
+/// LSD's `rect_nfa`).
+fn rect_counts(r: &Rect, angles: &[f32], w: usize, h: usize, tau: f64) -> (u64, u64) {
+    let (mut n, mut k) = (0u64, 0u64);
     for_each_in_rect(r, angles, w, h, tau, |a| {
         n += 1;
-        k += usize::from(a);
+        k += u64::from(a);
     });
+    (n, k)
+}
+
+/// Share of aligned pixels among the rectangle's pixels, from [`rect_counts`].
+fn density((n, k): (u64, u64)) -> f64 {
     if n == 0 { 0.0 } else { k as f64 / n as f64 }
 }
 
@@ -521,8 +609,8 @@ fn density(r: &Rect, angles: &[f32], w: usize, h: usize, tau: f64) -> f64 {
 fn shrink(region: &mut Vec<u32>, seed: usize, w: usize, used: &mut [bool]) -> bool {
     let (sx, sy) = ((seed % w) as f64, (seed / w) as f64);
     let dist2 = |p: u32| {
-        let p = p as usize;
-        let (dx, dy) = ((p % w) as f64 - sx, (p / w) as f64 - sy);
+        let (x, y) = unpack(p);
+        let (dx, dy) = (x as f64 - sx, y as f64 - sy);
         dx * dx + dy * dy
     };
     // Radius x0.75, i.e. squared radius x0.5625.
@@ -533,21 +621,12 @@ fn shrink(region: &mut Vec<u32>, seed: usize, w: usize, used: &mut [bool]) -> bo
     region.retain(|&p| {
         let keep = dist2(p) <= rad2;
         if !keep {
-            used[p as usize] = false;
+            let (x, y) = unpack(p);
+            used[y * w + x] = false;
         }
         keep
     });
     !region.is_empty()
-}
-
-/// `log10(NFA)` of a rectangle (LSD's `rect_nfa`).
-fn nfa_log10(r: &Rect, angles: &[f32], w: usize, h: usize, tau: f64, p: f64, log_nt: f64) -> f64 {
-    let (mut n, mut k) = (0u64, 0u64);
-    for_each_in_rect(r, angles, w, h, tau, |a| {
-        n += 1;
-        k += u64::from(a);
-    });
-    log_nt + log10_binomial_tail(n, k, p)
 }
 
 /// `log10 sum_{i=k}^{n} C(n, i) p^i (1 - p)^(n - i)`.

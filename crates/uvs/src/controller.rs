@@ -425,10 +425,15 @@ impl UvsController {
         }
         let dt = self.params.dt_secs;
         let bound = self.params.max_excursion_rad;
-        let outside = self.params.joints.iter().zip(start.iter()).any(|(&j, &q0)| {
-            let next = (q[j] + commanded[j] * dt - q0).abs();
-            next > bound && next > (q[j] - q0).abs()
-        });
+        let outside = self
+            .params
+            .joints
+            .iter()
+            .zip(start.iter())
+            .any(|(&j, &q0)| {
+                let next = (q[j] + commanded[j] * dt - q0).abs();
+                next > bound && next > (q[j] - q0).abs()
+            });
         if outside {
             commanded.iter_mut().for_each(|x| *x = 0.0);
             self.stop(StopReason::Excursion, events);
@@ -1173,8 +1178,15 @@ mod tests {
             }
             steps += 1;
         }
-        assert_eq!(ctl.mode(), Mode::Stopped(StopReason::NoProgress), "after {steps}");
-        assert!(error(&q)[0] < 0.32, "stopped near the floor (0.35 at the start): {q:?}");
+        assert_eq!(
+            ctl.mode(),
+            Mode::Stopped(StopReason::NoProgress),
+            "after {steps}"
+        );
+        assert!(
+            error(&q)[0] < 0.32,
+            "stopped near the floor (0.35 at the start): {q:?}"
+        );
         assert!(steps > stall, "not before its window: {steps}");
     }
 

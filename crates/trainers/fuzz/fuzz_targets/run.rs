@@ -21,8 +21,7 @@ use geotask_trainers::run::RunDir;
 use libfuzzer_sys::fuzz_target;
 
 const RUN: &[u8] = include_bytes!("../../../system/fixtures/runs/insertion-pp-deep/run.json");
-const CONFIG: &[u8] =
-    include_bytes!("../../../system/fixtures/runs/insertion-pp-deep/config.json");
+const CONFIG: &[u8] = include_bytes!("../../../system/fixtures/runs/insertion-pp-deep/config.json");
 const WEIGHTS: &[u8] = include_bytes!("../../../system/fixtures/runs/insertion-pp-deep/model.bpk");
 
 static N: AtomicU64 = AtomicU64::new(0);
@@ -41,18 +40,27 @@ fn read(dir: &Path, names: [&'static str; 3]) -> Files {
 fn templates() -> &'static [Files; 3] {
     static T: OnceLock<[Files; 3]> = OnceLock::new();
     T.get_or_init(|| {
-        let base = std::env::temp_dir().join(format!("geotask-fuzz-run-tmpl-{}", std::process::id()));
+        let base =
+            std::env::temp_dir().join(format!("geotask-fuzz-run-tmpl-{}", std::process::id()));
         let device = DeviceChoice::Flex.device();
         let pixel_dir = base.join("pixel");
         let pixel = PixelRunConfig::default();
         std::fs::create_dir_all(&pixel_dir).expect("pixel dir");
-        RunDir::new(&pixel_dir).save_pixel_config(&pixel).expect("pixel run.json");
-        save_pixel_model(&pixel.model, &PixelModel::new(&pixel.model, &device), &pixel_dir)
-            .expect("pixel model");
+        RunDir::new(&pixel_dir)
+            .save_pixel_config(&pixel)
+            .expect("pixel run.json");
+        save_pixel_model(
+            &pixel.model,
+            &PixelModel::new(&pixel.model, &device),
+            &pixel_dir,
+        )
+        .expect("pixel model");
         let bc_dir = base.join("bc");
         let bc = BcRunConfig::default();
         std::fs::create_dir_all(&bc_dir).expect("bc dir");
-        RunDir::new(&bc_dir).save_bc_config(&bc).expect("bc run.json");
+        RunDir::new(&bc_dir)
+            .save_bc_config(&bc)
+            .expect("bc run.json");
         let file = BcModelFile {
             config: bc.model.clone(),
             mean: vec![0.0; bc.model.outputs],
@@ -65,7 +73,10 @@ fn templates() -> &'static [Files; 3] {
                 ("config.json", CONFIG.to_vec()),
                 ("model.bpk", WEIGHTS.to_vec()),
             ],
-            read(&pixel_dir, ["run.json", PIXEL_CONFIG_FILE, PIXEL_WEIGHTS_FILE]),
+            read(
+                &pixel_dir,
+                ["run.json", PIXEL_CONFIG_FILE, PIXEL_WEIGHTS_FILE],
+            ),
             read(&bc_dir, ["run.json", BC_MODEL_FILE, BC_WEIGHTS_FILE]),
         ];
         let _ = std::fs::remove_dir_all(&base);
@@ -111,15 +122,23 @@ fuzz_target!(|data: &[u8]| {
     let (config_ok, network_ok) = match kind {
         0 => (
             run.load_config().map(|_| ()).map_err(|e| e.to_string()),
-            run.load_function(DeviceChoice::Ndarray).map(|_| ()).map_err(|e| e.to_string()),
+            run.load_function(DeviceChoice::Ndarray)
+                .map(|_| ())
+                .map_err(|e| e.to_string()),
         ),
         1 => (
-            run.load_pixel_config().map(|_| ()).map_err(|e| e.to_string()),
-            run.load_pixel_function().map(|_| ()).map_err(|e| e.to_string()),
+            run.load_pixel_config()
+                .map(|_| ())
+                .map_err(|e| e.to_string()),
+            run.load_pixel_function()
+                .map(|_| ())
+                .map_err(|e| e.to_string()),
         ),
         _ => (
             run.load_bc_config().map(|_| ()).map_err(|e| e.to_string()),
-            run.load_bc_regressor(DeviceChoice::Flex).map(|_| ()).map_err(|e| e.to_string()),
+            run.load_bc_regressor(DeviceChoice::Flex)
+                .map(|_| ())
+                .map_err(|e| e.to_string()),
         ),
     };
     if debug {

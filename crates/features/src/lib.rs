@@ -59,7 +59,7 @@ pub use correspond::{Flow, KeypointSelection, MatchGate, Matches, match_frames, 
 pub use error::{Error, Result};
 pub use fast::{Corner, fast9};
 pub use gray::{MAX_IMAGE_PIXELS, MAX_IMAGE_SIDE, check_size, load_gray, rgb_to_gray, to_gray};
-pub use klt::{KltParams, KltPyramid, KltTracker, Track, TrackStatus};
+pub use klt::{KltParams, KltPyramid, KltTracker, OPENCV_EIGEN_SCALE, Track, TrackStatus};
 pub use lsd::{LineDetector, LsdParams, Segment};
 pub use matching::{Match, MatchParams, match_hamming, match_l2};
 pub use orb::{DESCRIPTOR_BITS, DESCRIPTOR_BYTES, Descriptor, Keypoint, Orb, OrbParams};

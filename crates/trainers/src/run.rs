@@ -399,6 +399,20 @@ impl RunDir {
     /// Reads a pixel run's `run.json`: a graph run is [`Error::RunAlgo`], a newer version
     /// [`Error::RunVersion`].
     pub fn load_pixel_config(&self) -> Result<PixelRunConfig> {
+        let config: PixelRunConfig =
+            self.load_algo_config(Algo::InMaxEntPixel, PIXEL_RUN_VERSION)?;
+        config.validate()?;
+        Ok(config)
+    }
+
+    /// Reads `run.json` as a run of `expected` at `version`: a missing file is
+    /// [`Error::NotARun`], another algorithm's run [`Error::RunAlgo`], another version
+    /// [`Error::RunVersion`]. The caller validates what it read.
+    fn load_algo_config<T: serde::de::DeserializeOwned>(
+        &self,
+        expected: Algo,
+        version: u32,
+    ) -> Result<T> {
         let path = self.config_path();
         if !path.exists() {
             return Err(Error::NotARun {
@@ -407,27 +421,25 @@ impl RunDir {
         }
         let value = read_json(&path)?;
         let algo = algo_of(&path, &value)?;
-        if algo != Algo::InMaxEntPixel {
+        if algo != expected {
             return Err(Error::RunAlgo {
                 path,
                 found: algo.name(),
-                expected: Algo::InMaxEntPixel.name(),
+                expected: expected.name(),
             });
         }
         let found = value
             .get("version")
             .and_then(serde_json::Value::as_u64)
             .unwrap_or(0);
-        if found != u64::from(PIXEL_RUN_VERSION) {
+        if found != u64::from(version) {
             return Err(Error::RunVersion {
                 path,
                 found: u32::try_from(found).unwrap_or(u32::MAX),
-                supported: PIXEL_RUN_VERSION,
+                supported: version,
             });
         }
-        let config: PixelRunConfig = serde_json::from_value(value).map_err(|e| io_err(&path, e))?;
-        config.validate()?;
-        Ok(config)
+        serde_json::from_value(value).map_err(|e| io_err(&path, e))
     }
 
     /// Loads a pixel run's task function (flex backend). A graph run is [`Error::RunAlgo`].
@@ -449,33 +461,7 @@ impl RunDir {
     /// Reads a behaviour-cloning run's `run.json`: another algorithm's run is
     /// [`Error::RunAlgo`], another version [`Error::RunVersion`].
     pub fn load_bc_config(&self) -> Result<BcRunConfig> {
-        let path = self.config_path();
-        if !path.exists() {
-            return Err(Error::NotARun {
-                path: self.path.clone(),
-            });
-        }
-        let value = read_json(&path)?;
-        let algo = algo_of(&path, &value)?;
-        if algo != Algo::Bc {
-            return Err(Error::RunAlgo {
-                path,
-                found: algo.name(),
-                expected: Algo::Bc.name(),
-            });
-        }
-        let found = value
-            .get("version")
-            .and_then(serde_json::Value::as_u64)
-            .unwrap_or(0);
-        if found != u64::from(BC_RUN_VERSION) {
-            return Err(Error::RunVersion {
-                path,
-                found: u32::try_from(found).unwrap_or(u32::MAX),
-                supported: BC_RUN_VERSION,
-            });
-        }
-        let config: BcRunConfig = serde_json::from_value(value).map_err(|e| io_err(&path, e))?;
+        let config: BcRunConfig = self.load_algo_config(Algo::Bc, BC_RUN_VERSION)?;
         config.validate()?;
         Ok(config)
     }

@@ -2,7 +2,7 @@
 //! velocities, through the controller's safety layer ([`geotask_uvs::limit_command`]), to the
 //! arm; success judged on the ground truth as in [`super::drive`].
 
-use super::trial::{LoopSetup, Verdict};
+use super::trial::{LoopSetup, Verdict, trial_ending};
 use super::*;
 use crate::baseline::Policy;
 use crate::device::{Arm, Camera, CameraFrame};
@@ -141,16 +141,8 @@ pub(super) fn drive_policy<A: Arm, C: Camera>(
         }
     }
     arm.send_joint_velocities(&vec![0.0; n])?;
-    let (final_px, pos, ang) = match &last_truth {
-        Some((t, px)) => (
-            px.as_ref()
-                .map_or(f64::INFINITY, |e| e.iter().copied().fold(0.0, f64::max)),
-            t.position_error_m,
-            t.angle_error_rad,
-        ),
-        None => (f64::INFINITY, f64::INFINITY, f64::INFINITY),
-    };
-    let ended_farther = !success && start_position_error.is_some_and(|s| pos > s + 0.05);
+    let (final_px, pos, ang, ended_farther) =
+        trial_ending(last_truth.as_ref(), success, start_position_error);
     Ok(TrialResult {
         success,
         steps,

@@ -530,16 +530,8 @@ pub fn drive<A: Arm, C: Camera>(
     // Every trial ends with the arm commanded to rest.
     let n = arm.joint_positions_rad().len();
     arm.send_joint_velocities(&vec![0.0; n])?;
-    let (final_px, pos, ang) = match &last_truth {
-        Some((t, px)) => (
-            px.as_ref()
-                .map_or(f64::INFINITY, |e| e.iter().copied().fold(0.0, f64::max)),
-            t.position_error_m,
-            t.angle_error_rad,
-        ),
-        None => (f64::INFINITY, f64::INFINITY, f64::INFINITY),
-    };
-    let ended_farther = !success && start_position_error.is_some_and(|s| pos > s + 0.05);
+    let (final_px, pos, ang, ended_farther) =
+        trial_ending(last_truth.as_ref(), success, start_position_error);
     Ok(TrialResult {
         success,
         steps,
@@ -572,6 +564,29 @@ pub fn drive<A: Arm, C: Camera>(
         runaway: ended_farther && !matches!(controller.mode(), Mode::Stopped(_)),
         max_excursion_rad: max_excursion,
     })
+}
+
+/// How a trial ended, from its last judged frame (the truth and its per-point image errors):
+/// the largest final image error (px at 580), the 3D position (m) and angle (rad) errors,
+/// all infinite without a judged frame, and whether a failed trial ended more than 5 cm
+/// farther from the goal than it started ([`TrialResult::ended_farther`]). One rule for the
+/// UVS loop and the policies.
+pub(super) fn trial_ending(
+    last: Option<&(FrameTruth, Option<Vec<f64>>)>,
+    success: bool,
+    start_position_error_m: Option<f64>,
+) -> (f64, f64, f64, bool) {
+    let (px, pos, ang) = match last {
+        Some((t, px)) => (
+            px.as_ref()
+                .map_or(f64::INFINITY, |e| e.iter().copied().fold(0.0, f64::max)),
+            t.position_error_m,
+            t.angle_error_rad,
+        ),
+        None => (f64::INFINITY, f64::INFINITY, f64::INFINITY),
+    };
+    let farther = !success && start_position_error_m.is_some_and(|s| pos > s + 0.05);
+    (px, pos, ang, farther)
 }
 
 /// The task and its stacked error from the provider's points, or `None` when the points make

@@ -155,8 +155,8 @@ pub struct UvsParams {
     pub max_excursion_rad: f64,
     /// The controller stops ([`StopReason::NoProgress`]) after this many servo steps without
     /// a new best error norm (1% below the best so far). Default 150 (5 s at 30 Hz): the
-    /// oracle's successful trials reach the goal in 70-120 steps in all, their norm falling
-    /// all the way; a loop hunting a wrong or lost pair then rests instead of wandering until
+    /// oracle's successful trials reach the goal in a median of 67-114.5 steps per fault cell
+    /// (`cargo xtask faults`), their norm falling all the way; a loop hunting a wrong or lost pair then rests instead of wandering until
     /// the step budget (docs/UVS.md "Faults").
     ///
     /// [`StopReason::NoProgress`]: crate::controller::StopReason::NoProgress

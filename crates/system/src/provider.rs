@@ -198,6 +198,10 @@ pub struct Annotations {
     pub tracked: Vec<bool>,
     /// Whether the constraint's instance was (re-)selected by ranking in this frame.
     pub reranked: bool,
+    /// Whether a point jumped in this frame (another instance selected, or a lost point
+    /// re-found elsewhere): the error may be discontinuous, and the servo loop restarts the
+    /// controller's filter and Broyden history (`UvsController::restart_observation`).
+    pub reselected: bool,
 }
 
 pub use crate::faults::Faults;

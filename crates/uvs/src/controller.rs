@@ -10,6 +10,7 @@
 use crate::error::{Error, Result, check_finite, check_len};
 use crate::linalg::{broyden_update, condition_number, damped_pinv};
 use crate::params::{ArmLimits, Objective, UvsParams};
+use crate::settle::SettleWindow;
 use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 
@@ -45,7 +46,9 @@ pub enum StopReason {
     /// A non-finite value reached the controller.
     NonFinite,
     /// Every error row stayed within `converged_error` for `converged_frames` steps while
-    /// the error norm fell by less than `converged_fall` of itself.
+    /// the error norm fell by less than `converged_fall` of itself; or, under noise, the
+    /// mean of every row over the last `converged_frames` steps is within `converged_error`
+    /// and its norm no longer falls (settled within the noise: `settle.rs`).
     Converged,
     /// A command would have taken a controlled joint farther than `max_excursion_rad` from
     /// where the controller started (the safety envelope: the arm stops instead of running
@@ -191,6 +194,8 @@ pub struct UvsController {
     /// Consecutive servo steps with every error row within `converged_error`, and the error
     /// norm when they began.
     converged: Option<(usize, f64)>,
+    /// The last `converged_frames` servoed errors (the settled-within-the-noise test).
+    settle: SettleWindow,
     reestimations: usize,
     step: usize,
     /// The smoothed servoing error (`UvsParams::error_smoothing`), restarted by exploration.
@@ -221,6 +226,7 @@ impl UvsController {
             previous_norm: None,
             growth: 0,
             converged: None,
+            settle: SettleWindow::default(),
             reestimations: 0,
             step: 0,
             smoothed: None,
@@ -265,6 +271,21 @@ impl UvsController {
             self.mode = Mode::Servoing;
         }
         Ok(())
+    }
+
+    /// The features behind the observation were re-selected (another instance, or a lost
+    /// point re-found elsewhere): the error may jump between this period and the last. The
+    /// filter (`error_smoothing`), the Broyden history and the convergence windows restart,
+    /// so the jump is neither blended into the filtered error nor read as the Jacobian's
+    /// response to the last motion. The Jacobian, the progress record, the envelope and the
+    /// re-estimation count are kept: a loop that keeps switching pairs still stops.
+    pub fn restart_observation(&mut self) {
+        self.previous = None;
+        self.smoothed = None;
+        self.previous_norm = None;
+        self.growth = 0;
+        self.converged = None;
+        self.settle.clear();
     }
 
     /// One control period. On `Err` the controller is stopped and the caller must send zero
@@ -488,6 +509,7 @@ impl UvsController {
         self.smoothed = None;
         self.growth = 0;
         self.converged = None;
+        self.settle.clear();
         self.exploration = Some(Exploration {
             k: 0,
             probe: Probe::Start,
@@ -685,6 +707,16 @@ impl UvsController {
                 }
             } else {
                 self.converged = None;
+            }
+            // Settled within the noise: the window's mean error is small and no longer falls.
+            if self.settle.push_and_test(
+                v,
+                self.params.converged_frames,
+                self.params.converged_error,
+                self.params.converged_fall,
+            ) {
+                self.stop(StopReason::Converged, events);
+                return Ok(None);
             }
             match self.previous_norm {
                 Some(p) if norm > p * (1.0 + 1e-3) => self.growth += 1,
@@ -942,6 +974,71 @@ mod tests {
             }
         }
         assert!(stopped_at.is_some(), "mode {:?}", ctl.mode());
+    }
+
+    #[test]
+    fn an_error_resting_within_the_noise_stops_converged() {
+        // As above, the unreachable row offset by 0.012, plus noise of +-0.025 on it: every
+        // other frame the row is 0.037, outside `converged_error`, so the per-frame test
+        // never holds; the window's mean (0.012) does, and the controller rests.
+        let plant = Plant {
+            a: DMatrix::from_row_slice(3, 2, &[0.9, -0.3, 0.1, 0.7, 0.0, 0.0]),
+            goal: vec![0.1, 0.4],
+            curvature: 0.0,
+            joints: vec![0, 1],
+        };
+        let mut ctl = UvsController::new(UvsParams::new(plant.joints.clone()), limits7()).unwrap();
+        let mut q = vec![0.0; 7];
+        for step in 0..400 {
+            let mut e = plant.error(&q);
+            e[2] += 0.012 + if step % 2 == 0 { 0.025 } else { -0.025 };
+            let cmd = ctl
+                .step(Observation {
+                    q_rad: &q,
+                    value: Some(&e),
+                })
+                .unwrap();
+            for (qj, v) in q.iter_mut().zip(&cmd.q_dot_rad_per_sec) {
+                *qj += v * ctl.params().dt_secs;
+            }
+        }
+        assert_eq!(ctl.mode(), Mode::Stopped(StopReason::Converged));
+        assert!(DVector::from_vec(plant.error(&q)).norm() < 0.02);
+    }
+
+    #[test]
+    fn a_restarted_observation_keeps_its_jump_out_of_the_jacobian() {
+        // The exact Jacobian of a linear plant, then the error jumps by a constant (another
+        // pair selected). Without a restart Broyden reads the jump as the response to the
+        // last motion and corrupts the estimate; with one the estimate stays exact.
+        let plant = plant3x4(0.0);
+        let jacobian_after_jump = |restart: bool| {
+            let mut ctl =
+                UvsController::new(UvsParams::new(plant.joints.clone()), limits7()).unwrap();
+            ctl.set_jacobian(plant.a.clone()).unwrap();
+            let (mut q, dt) = (vec![0.0; 7], ctl.params().dt_secs);
+            for k in 0..6 {
+                let mut e = plant.error(&q);
+                if k >= 3 {
+                    e.iter_mut().for_each(|x| *x += 0.2);
+                }
+                if k == 3 && restart {
+                    ctl.restart_observation();
+                }
+                let cmd = ctl
+                    .step(Observation {
+                        q_rad: &q,
+                        value: Some(&e),
+                    })
+                    .unwrap();
+                for (qj, v) in q.iter_mut().zip(&cmd.q_dot_rad_per_sec) {
+                    *qj += v * dt;
+                }
+            }
+            (ctl.jacobian().unwrap() - &plant.a).norm()
+        };
+        assert!(jacobian_after_jump(true) < 1e-9);
+        assert!(jacobian_after_jump(false) > 1e-3);
     }
 
     #[test]

@@ -36,6 +36,7 @@ mod error;
 pub mod ibvs;
 pub mod linalg;
 pub mod params;
+mod settle;
 
 pub use controller::{
     Command, Event, Mode, Observation, ReestimationReason, StopReason, Telemetry, UvsController,

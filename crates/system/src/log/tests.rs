@@ -371,6 +371,7 @@ fn lost_points_are_red_and_candidates_are_drawn() {
         // PL: the tool point lost, the line tracked.
         tracked: vec![false, true, true],
         reranked: true,
+        reselected: false,
     };
     let points = [[50.0, 60.0], [70.0, 80.0], [90.0, 80.0]];
     let zeros = vec![0.0; 7];

@@ -337,6 +337,9 @@ pub struct TrackerOutput {
     pub annotations: Annotations,
 }
 
+/// Two points of one selection closer than this (pixels at 640x480) are one image feature.
+const MIN_POINT_SEPARATION_PX: f64 = 2.0;
+
 fn dist(a: [f64; 2], b: [f64; 2]) -> f64 {
     (a[0] - b[0]).hypot(a[1] - b[1])
 }
@@ -437,7 +440,7 @@ impl LearnedTracker {
                         field: "detection",
                         reason: "missing".into(),
                     })?;
-                self.select(c, model.kind, model, detection)?;
+                annotations.reselected |= self.select(c, model.kind, model, detection)?;
             }
             if let Some((_, d)) = detections.first() {
                 annotations.candidates_px = d
@@ -571,28 +574,35 @@ impl LearnedTracker {
     }
 
     /// Long term: re-anchors, re-finds or re-selects constraint `c` on a ranked frame.
+    /// Returns whether a point of the selection jumped (re-found elsewhere, or another
+    /// instance selected): the error may be discontinuous here ([`Annotations::reselected`]).
     fn select(
         &mut self,
         c: usize,
         kind: ConstraintKind,
         model: &crate::learned::LearnedConstraint,
         detection: &Detection,
-    ) -> Result<()> {
+    ) -> Result<bool> {
         let ranking = model.rank(detection)?;
         let Some(top) = ranking.instances.first() else {
             // No candidate at all: nothing is re-found this frame.
-            return Ok(());
+            return Ok(false);
         };
         let top = instance_points(kind, top.pair, &detection.features)?;
         let scale = self.scale;
         let Some(current) = self.selections[c].clone() else {
             self.selections[c] = Some(top.into_iter().map(Followed::new).collect());
-            return Ok(());
+            return Ok(true);
         };
         if !self.params.enabled {
             let (aligned, _) = align(kind, &top, &current);
+            let gate = scale * self.params.anchor_gate_px;
+            let jumped = aligned
+                .iter()
+                .zip(&current)
+                .any(|(n, o)| dist(n.px, o.px) > gate);
             self.selections[c] = Some(aligned.into_iter().map(Followed::new).collect());
-            return Ok(());
+            return Ok(jumped);
         }
         // Re-anchor on the tracked instance among the best-ranked ones.
         let gate = |p: &Followed| {
@@ -621,13 +631,23 @@ impl LearnedTracker {
                     .map(|(n, o)| o.replaced_by(n));
                 self.selections[c] = Some(next.collect());
                 self.reanchor(c);
-                return Ok(());
+                return Ok(false);
             }
         }
         // Re-find lost points by descriptor around their prediction.
         let mut next = current;
-        for p in next.iter_mut().filter(|p| p.lost_frames > 0) {
-            if let Some(found) = self.refind(p, detection) {
+        let mut jumped = false;
+        for k in 0..next.len() {
+            if next[k].lost_frames == 0 {
+                continue;
+            }
+            let others: Vec<[f64; 2]> = (0..next.len())
+                .filter(|&i| i != k)
+                .map(|i| next[i].px)
+                .collect();
+            let p = &mut next[k];
+            if let Some(found) = self.refind(p, &others, detection) {
+                jumped = true;
                 let anchor = (p.tool == Some(true)).then(|| self.anchor_at(found.px));
                 *p = Followed {
                     tool: p.tool,
@@ -642,19 +662,25 @@ impl LearnedTracker {
         {
             let (aligned, _) = align(kind, &top, &next);
             next = aligned.into_iter().map(Followed::new).collect();
+            jumped = true;
         }
         self.selections[c] = Some(next);
-        Ok(())
+        Ok(jumped)
     }
 
     /// The candidate point (keypoint or segment endpoint) nearest in descriptor to `p`
-    /// within the re-find radius of its prediction.
-    fn refind(&self, p: &Followed, detection: &Detection) -> Option<Followed> {
+    /// within the re-find radius of its prediction, and not on another point of the
+    /// selection (`others`): a lost tool point re-found on the target's own keypoint made a
+    /// pair of one point, an error of exactly zero (the fault campaign's drop-30 runaway,
+    /// docs/journal/runaways.md).
+    fn refind(&self, p: &Followed, others: &[[f64; 2]], detection: &Detection) -> Option<Followed> {
         let want = p.descriptor?;
         let radius = self.scale * self.params.refind_radius_px;
+        let apart = self.scale * MIN_POINT_SEPARATION_PX;
         candidate_points(&detection.features)
             .into_iter()
             .filter(|c| dist(c.px, p.px) <= radius)
+            .filter(|c| others.iter().all(|&o| dist(c.px, o) > apart))
             .filter_map(|c| c.descriptor.map(|d| (want.hamming(&d), c)))
             .filter(|(h, _)| *h <= self.params.refind_max_hamming)
             .min_by_key(|(h, _)| *h)
@@ -746,6 +772,34 @@ pub(crate) mod tests {
         let p = out.points_px.unwrap();
         assert!(dist(p[0], selected[0]) < 1.0, "{p:?} {selected:?}");
         assert!(dist(p[1], selected[1]) < 1.0, "{p:?} {selected:?}");
+    }
+
+    #[test]
+    fn a_lost_point_is_not_re_found_on_another_selected_point() {
+        let task = geotask_sim::task::TaskScene::new(
+            geotask_sim::task::TaskName::Insertion,
+            geotask_sim::task::ObjectVariant::A,
+            0,
+        )
+        .unwrap();
+        let models = LearnedModels::load(&[fixture_run()], &task.constraints).unwrap();
+        let tracker = LearnedTracker::new(LsttParams::default(), &models, 640).unwrap();
+        let gray = frame_gray(&textured_frame(None)).unwrap();
+        let detection = models.constraints[0].detect(&gray, None).unwrap();
+        let candidate = candidate_points(&detection.features)
+            .into_iter()
+            .find(|c| c.descriptor.is_some())
+            .unwrap();
+        let lost = Followed {
+            lost_frames: 1,
+            ..Followed::new(candidate.clone())
+        };
+        // Alone, it is re-found on its own candidate (distance and Hamming distance 0) ...
+        let found = tracker.refind(&lost, &[], &detection).unwrap();
+        assert!(dist(found.px, candidate.px) < 1e-9);
+        // ... but not where the pair's other point is: that would be a pair of one point.
+        let apart = tracker.refind(&lost, &[candidate.px], &detection);
+        assert!(apart.is_none_or(|f| dist(f.px, candidate.px) > MIN_POINT_SEPARATION_PX));
     }
 
     #[test]

@@ -250,6 +250,8 @@ pub fn drive<A: Arm, C: Camera>(
         1
     };
     let mut held_command: Option<Command> = None;
+    // Set when the provider reports a jump of its selection (Annotations::reselected).
+    let mut restart_pending = false;
     let mut settled = 0usize;
     let (mut rel_steps, mut rel_with, mut rel_judged, mut rel_agree) = (0usize, 0, 0, 0);
     let mut rel_prev_error: Option<Vec<f64>> = None;
@@ -382,6 +384,7 @@ pub fn drive<A: Arm, C: Camera>(
             &mut rng,
         );
         let annotations = provided.annotations;
+        restart_pending |= annotations.reselected;
         servo_steps += 1;
         if let Some(p) = &points {
             with_points += 1;
@@ -458,6 +461,12 @@ pub fn drive<A: Arm, C: Camera>(
             q_rad: arm.joint_positions_rad(),
             value: error.as_deref(),
         };
+        // The first error after a jump of the selection (possibly frames later, the points
+        // lost meanwhile) is not comparable with the last one (Annotations::reselected).
+        if restart_pending && obs.value.is_some() {
+            controller.restart_observation();
+            restart_pending = false;
+        }
         let command = match (reference, &held_command) {
             // Between a relevance provider's control steps the last command is held.
             (_, Some(c)) if !control_frame => Command {

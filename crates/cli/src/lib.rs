@@ -7,6 +7,7 @@
 //! installed binary, `cargo xtask` inside a checkout), so `--help`, the shell completions and
 //! the man pages name the program the user typed.
 
+mod bench;
 mod candidates;
 mod completions;
 mod convert;
@@ -94,6 +95,9 @@ enum Command {
     Completions(completions::CompletionsArgs),
     /// Man pages (roff), one per subcommand, into a folder.
     Man(completions::ManArgs),
+    /// Time the hot paths (criterion) against their reference tools (OpenCV, PyTorch, when
+    /// the named Python has them) and targets, with the machine and its load.
+    Bench(bench::Args),
     // subcommands: add a variant above this line
 }
 
@@ -135,6 +139,7 @@ pub fn main_as(name: &'static str) -> std::process::ExitCode {
         Command::Convert(args) => convert::run(args),
         Command::Export(args) => export::run(args),
         Command::Faults(args) => faults::run(args),
+        Command::Bench(args) => bench::run(args),
         Command::Completions(args) => completions::completions(args, command_named(BIN_NAME)),
         Command::Man(args) => completions::man(args, command_named(BIN_NAME)),
         // dispatch: add an arm above this line

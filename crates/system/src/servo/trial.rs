@@ -527,9 +527,11 @@ pub fn drive<A: Arm, C: Camera>(
             last_truth = Some((t, truth_px));
         }
         if matches!(controller.mode(), Mode::Stopped(_)) {
-            // A relevance controller stops where no step advances the task; the arm at
-            // rest is then judged for the success's frames before the trial ends.
-            if relevance.is_some() && settled < config.success_hold_frames {
+            // A stopped controller commands rest; the arm at rest is judged for the
+            // success's frames before the trial ends (docs/UVS.md "The closed loop and its
+            // protocol"): a loop that stopped, converged, inside the goal's bounds succeeds,
+            // one that stopped outside them fails, as it would after any number of frames.
+            if settled < config.success_hold_frames {
                 settled += 1;
             } else {
                 break;

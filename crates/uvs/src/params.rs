@@ -133,7 +133,9 @@ pub struct UvsParams {
     /// itself: the image error is small and the controller no longer reduces it, so the arm
     /// rests instead of hunting noise until a timeout. A noise-free approach keeps falling
     /// (geometrically, by two thirds every 45 steps at the near gain) and is not stopped.
-    /// Default 0.02, below the success bound (20 px, 0.069).
+    /// Default 0.02, below the success bound (20 px, 0.069). The same bound, window and fall
+    /// are also applied to the window's *mean* error (settled within the noise, `settle.rs`:
+    /// under 2 px noise single rows keep leaving the bound at rest; docs/UVS.md "Faults").
     #[serde(default = "default_converged_error")]
     pub converged_error: f64,
     /// See [`converged_error`](Self::converged_error). Default 45 (1.5 s at 30 Hz): with 15,

@@ -792,7 +792,7 @@ pub(crate) mod tests {
             .unwrap();
         let lost = Followed {
             lost_frames: 1,
-            ..Followed::new(candidate.clone())
+            ..Followed::new(candidate)
         };
         // Alone, it is re-found on its own candidate (distance and Hamming distance 0) ...
         let found = tracker.refind(&lost, &[], &detection).unwrap();

@@ -30,6 +30,17 @@ pub enum Error {
         /// The accepted names, comma separated.
         expected: String,
     },
+    /// The Gen3 cannot hold the tool at a pose: the IK's best attempt (with its restarts) is
+    /// off by more than 2 mm or 0.02 rad.
+    #[error(
+        "unsupported: IK did not reach the tool pose ({position_error_mm:.1} mm, {rotation_error_rad:.3} rad)"
+    )]
+    Unreachable {
+        /// The best attempt's position error, mm.
+        position_error_mm: f64,
+        /// The best attempt's rotation error, rad.
+        rotation_error_rad: f64,
+    },
     /// A combination of options that this simulator does not provide.
     #[error("unsupported: {what}")]
     Unsupported {

@@ -214,23 +214,34 @@ impl Video {
                         what: format!("{} videos of {}", spec.kind.as_str(), world.task.name),
                     });
                 }
-                let offset = Isometry3::from_parts(
-                    Translation3::new(
-                        rng.random_range(-0.01..0.01),
-                        rng.random_range(-0.01..0.01),
-                        rng.random_range(-0.01..0.01),
-                    ),
-                    UnitQuaternion::from_scaled_axis(Vector3::new(
-                        rng.random_range(-0.08..0.08),
-                        rng.random_range(-0.08..0.08),
-                        rng.random_range(-0.15..0.15),
-                    )),
-                );
-                world.attach_robot(offset)?;
-                let qs = if spec.kind == VideoKind::Kinesthetic {
-                    kinesthetic_path(&world, n, &mut rng)?
-                } else {
-                    random_robot_path(&world, n, dt, &mut rng)?
+                // A grasp offset the arm cannot carry through the path is re-drawn from the
+                // same stream (at most `GRASP_DRAWS` draws): a video whose first draw works is
+                // the same bytes as before the re-draw existed (docs/SIM.md "The robot").
+                let mut draw = 0;
+                let qs = loop {
+                    draw += 1;
+                    let offset = Isometry3::from_parts(
+                        Translation3::new(
+                            rng.random_range(-0.01..0.01),
+                            rng.random_range(-0.01..0.01),
+                            rng.random_range(-0.01..0.01),
+                        ),
+                        UnitQuaternion::from_scaled_axis(Vector3::new(
+                            rng.random_range(-0.08..0.08),
+                            rng.random_range(-0.08..0.08),
+                            rng.random_range(-0.15..0.15),
+                        )),
+                    );
+                    world.attach_robot(offset)?;
+                    let path = if spec.kind == VideoKind::Kinesthetic {
+                        kinesthetic_path(&world, n, &mut rng)
+                    } else {
+                        random_robot_path(&world, n, dt, &mut rng)
+                    };
+                    match path {
+                        Err(Error::Unreachable { .. }) if draw < GRASP_DRAWS => continue,
+                        other => break other?,
+                    }
                 };
                 let mut poses = Vec::with_capacity(n);
                 for q in &qs {
@@ -432,6 +443,9 @@ pub const OCCLUSION_PHASES: std::ops::Range<f64> = 0.35..0.7;
 /// the oracle servo succeeds after a median of about 55 steps).
 pub const OCCLUSION_RUN_STEPS: std::ops::Range<u32> = 10..45;
 
+/// Grasp offsets drawn for a robot video before its IK failure is reported.
+pub const GRASP_DRAWS: usize = 8;
+
 /// The nominal Gen3 configuration the IK starts from (arm bent over the table).
 pub const GEN3_HOME_RAD: [f64; 7] = [0.0, 0.35, 0.0, 2.0, 0.0, 0.8, 0.0];
 
@@ -462,12 +476,9 @@ fn solve_ik(
             what: format!("IK: {e}"),
         })?;
     if !(sol.position_error_m < 2e-3 && sol.rotation_error_rad < 2e-2) {
-        return Err(Error::Unsupported {
-            what: format!(
-                "IK did not reach the tool pose ({:.1} mm, {:.3} rad)",
-                sol.position_error_m * 1e3,
-                sol.rotation_error_rad
-            ),
+        return Err(Error::Unreachable {
+            position_error_mm: sol.position_error_m * 1e3,
+            rotation_error_rad: sol.rotation_error_rad,
         });
     }
     Ok(sol.q)
@@ -679,6 +690,41 @@ mod tests {
         let mut c = WorldConfig::new(task);
         c.intrinsics = Intrinsics::new(160, 120, 131.25, 131.25, 79.5, 59.5).unwrap();
         c
+    }
+
+    #[test]
+    fn every_hammer_has_robot_videos_on_every_seed() {
+        use crate::task::ObjectVariant;
+        for variant in [
+            ObjectVariant::A,
+            ObjectVariant::B,
+            ObjectVariant::C,
+            ObjectVariant::D,
+        ] {
+            for seed in 0..24 {
+                for kind in [VideoKind::RobotRandom, VideoKind::Kinesthetic] {
+                    let mut world = small(TaskName::Hammering);
+                    world.variant = variant;
+                    world.seed = seed;
+                    let v = Video::new(VideoSpec {
+                        frames: 30,
+                        ..VideoSpec::new(world, kind)
+                    });
+                    let v = v.unwrap_or_else(|e| panic!("{variant:?} seed {seed} {kind:?}: {e}"));
+                    if kind == VideoKind::Kinesthetic {
+                        let s = v.state(v.len() - 1).unwrap();
+                        let (err, _) = v
+                            .world
+                            .task
+                            .task_error(&s.world_from_tool, &v.world.world_from_target);
+                        assert!(
+                            err < 0.01,
+                            "{variant:?} seed {seed}: ends {err} from the goal"
+                        );
+                    }
+                }
+            }
+        }
     }
 
     #[test]

@@ -422,10 +422,16 @@ impl World {
                 &Isometry3::translation(0.0, side * 0.03, -0.0),
             );
         }
+        // The base stands where variant A's goal is reached with the effector at the same
+        // place relative to it: every object of a task is then held at its goal within the
+        // Gen3's reach by construction (docs/SIM.md "The robot"). Hammers C and D, with longer
+        // handles, otherwise put the goal (C) or robot-random's centre above it (D) 1-3 cm
+        // beyond reach. For variant A the shift is exactly zero.
+        let shift = self.goal_effector_shift(&grasp_from_effector)?;
         self.robot = Some(RobotRig {
             arm,
             world_from_base: Isometry3::from_parts(
-                Translation3::new(0.0, 0.62, 0.0),
+                Translation3::from(Vector3::new(0.0, 0.62, 0.0) + shift),
                 UnitQuaternion::from_scaled_axis(Vector3::z() * -std::f64::consts::FRAC_PI_2),
             ),
             effector_from_tool,
@@ -435,6 +441,27 @@ impl World {
         self.robot.as_ref().ok_or_else(|| Error::Unsupported {
             what: "robot".into(),
         })
+    }
+
+    /// How far the effector's goal position (the tool at its goal, held at the nominal grasp)
+    /// of this task's object lies from variant A's, horizontally (world frame, m).
+    fn goal_effector_shift(&self, grasp_from_effector: &Isometry3<f64>) -> Result<Vector3<f64>> {
+        let effector_goal = |task: &TaskScene| {
+            (task.world_from_target
+                * task.target_from_tool_goal
+                * task.tool_from_grasp
+                * grasp_from_effector)
+                .translation
+                .vector
+        };
+        if self.task.variant == ObjectVariant::A {
+            return Ok(Vector3::zeros());
+        }
+        let reference = TaskScene::new(self.task.name, ObjectVariant::A, 0)?;
+        let mut shift = effector_goal(&self.task) - effector_goal(&reference);
+        // On the floor: only the horizontal part moves the base.
+        shift.z = 0.0;
+        Ok(shift)
     }
 
     /// The attached robot, if any.

@@ -2,7 +2,7 @@
 
 use crate::output::Report;
 use anyhow::Context;
-use geotask_sim::task::TaskName;
+use geotask_sim::task::{ObjectVariant, TaskName};
 use geotask_sim::world::Variation;
 use geotask_system::baseline::replay::ReplayMode;
 use geotask_system::log::RunLog;
@@ -30,6 +30,9 @@ pub struct Args {
     /// Seed of every random choice.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// The object the arm holds (hammers A-D of Ch. 6; every task has variants A-D).
+    #[arg(long, default_value = "A")]
+    pub object: ObjectVariant,
     /// Environmental variation.
     #[arg(long)]
     pub variation: Option<Variation>,
@@ -131,6 +134,7 @@ pub fn config(args: &Args) -> anyhow::Result<ServoConfig> {
     config.trials = args.trials;
     config.seed = args.seed;
     config.variation = args.variation;
+    config.object = args.object;
     config.faults = Faults::new(args.noise_px, args.drop_rate)?;
     config.max_steps = args.max_steps.unwrap_or(if args.features.is_relevance() {
         geotask_system::servo::RELEVANCE_MAX_STEPS

@@ -23,7 +23,7 @@ use crate::provider::{
 use geotask_geometry::{ImageSize, Task};
 use geotask_kinova::{SimArm, SimArmConfig};
 use geotask_sim::raster::RgbFrame;
-use geotask_sim::task::{Body, ConstraintSpec, TaskName};
+use geotask_sim::task::{Body, ConstraintSpec, ObjectVariant, TaskName};
 use geotask_sim::truth::FrameTruth;
 use geotask_sim::video::RobotScene;
 use geotask_sim::world::{Variation, World, WorldConfig};
@@ -146,10 +146,19 @@ pub struct ServoConfig {
     /// How `replay` plays it (default [`ReplayMode::Relative`]).
     #[serde(default)]
     pub replay: ReplayMode,
+    /// The object the arm holds (hammers A-D of Ch. 6; default A). Left out of the
+    /// serialisation when A, so the stored configurations (a campaign's cell keys, a trial
+    /// store's) of every earlier run stay valid.
+    #[serde(default, skip_serializing_if = "is_default_object")]
+    pub object: ObjectVariant,
 }
 
 fn default_hold_frames() -> usize {
     10
+}
+
+fn is_default_object(o: &ObjectVariant) -> bool {
+    *o == ObjectVariant::A
 }
 
 impl ServoConfig {
@@ -172,6 +181,7 @@ impl ServoConfig {
             success_hold_frames: default_hold_frames(),
             demo: None,
             replay: ReplayMode::default(),
+            object: ObjectVariant::A,
         }
     }
 

@@ -91,6 +91,7 @@ pub(super) fn setup_trial(
         .wrapping_add(trial as u64);
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x0053_4552_564f);
     let mut wc = WorldConfig::new(config.task);
+    wc.variant = config.object;
     wc.seed = seed;
     wc.variation = config.variation;
     wc.intrinsics = config.intrinsics()?;

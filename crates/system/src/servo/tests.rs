@@ -446,3 +446,23 @@ fn the_relevance_loop_closes_in_on_the_goal_with_held_steps() {
     c.models = vec!["a".into(), "b".into()];
     assert!(c.validate().is_err());
 }
+
+#[test]
+fn a_trial_holds_the_configured_object_and_a_hammers_config_reads_as_before() {
+    let mut c = small(TaskName::Hammering, ProviderKind::Oracle);
+    // Variant A is left out of the serialisation: every stored config keeps its key.
+    let a = serde_json::to_value(&c).unwrap();
+    assert!(a.get("object").is_none());
+    let back: ServoConfig = serde_json::from_value(a).unwrap();
+    assert_eq!(back.object, ObjectVariant::A);
+    for object in [ObjectVariant::C, ObjectVariant::D] {
+        c.object = object;
+        let t = setup_trial(&c, 0, &[0, 1], None, None).unwrap();
+        assert_eq!(t.scene.world.task.variant, object);
+        let v = serde_json::to_value(&c).unwrap();
+        assert_eq!(
+            serde_json::from_value::<ServoConfig>(v).unwrap().object,
+            object
+        );
+    }
+}

@@ -154,6 +154,9 @@ enum Probe {
     Out { sign: f64 },
     /// Moved back; the next observation measures the return.
     Back { sign: f64 },
+    /// The outward move lost the features for [`PROBE_LOST_FRAMES`]: moved back without a
+    /// measurement; the next observation starts the probe again in the other direction.
+    Returned,
 }
 
 #[derive(Debug, Clone)]
@@ -169,6 +172,10 @@ struct Exploration {
     jacobian: DMatrix<f64>,
     /// Frames waited for the current probe move to show in the joint positions.
     waited: usize,
+    /// Consecutive frames without features since the outward move.
+    lost: usize,
+    /// The current joint's probe goes the other way (its first direction lost the features).
+    flipped: bool,
 }
 
 /// How many frames a probe waits for its move to reach the joints before measuring anyway
@@ -176,6 +183,12 @@ struct Exploration {
 /// a third of a second at 30 Hz. Without the wait, a two-period lag made every probe measure
 /// no motion and every column zero (the fault campaign's `arm-lag`, docs/UVS.md "Faults").
 pub const PROBE_WAIT_FRAMES: usize = 10;
+
+/// How many frames in a row without features after a probe's outward move send it back (and
+/// then out the other way): 10 frames, a third of a second. A probe that took a part out of
+/// the image used to wait for features that never came back, the arm held still until the
+/// budget (hammers C and D, docs/UVS.md "Every hammer").
+pub const PROBE_LOST_FRAMES: usize = 10;
 
 /// The uncalibrated visual-servoing controller. See the module documentation.
 #[derive(Debug, Clone)]
@@ -384,8 +397,11 @@ impl UvsController {
 
         match (self.mode, &value) {
             (Mode::Stopped(_), _) => {}
-            (_, None) => {
+            (mode, None) => {
                 events.push(Event::FeaturesLost);
+                if mode == Mode::Exploring {
+                    self.probe_lost(&mut commanded, &mut events);
+                }
                 // A probe interrupted by a lost frame keeps its state: the move already
                 // sent is measured on the next frame that arrives (the arm holds still
                 // meanwhile). Restarting the probe sent another outward move without its
@@ -430,6 +446,30 @@ impl UvsController {
             }
         }
         self.finish(obs, commanded, condition, events)
+    }
+
+    /// A frame without features while exploring: after [`PROBE_LOST_FRAMES`] in a row since
+    /// an outward probe move, the move is undone (the probe then goes the other way).
+    fn probe_lost(&mut self, commanded: &mut [f64], events: &mut Vec<Event>) {
+        let step = self.params.exploration_step_rad / self.params.dt_secs;
+        let Some(ex) = self.exploration.as_mut() else {
+            return;
+        };
+        let Probe::Out { sign } = ex.probe else {
+            return;
+        };
+        let Some(&joint) = self.params.joints.get(ex.k) else {
+            return;
+        };
+        ex.lost += 1;
+        if ex.lost < PROBE_LOST_FRAMES {
+            return;
+        }
+        commanded[joint] = -sign * step.min(self.limits.speed(joint));
+        ex.lost = 0;
+        ex.waited = 0;
+        ex.probe = Probe::Returned;
+        events.push(Event::Explore { joint });
     }
 
     /// The excursion envelope: an applied command (after the speed and position limits) that
@@ -518,6 +558,8 @@ impl UvsController {
             out_column: None,
             jacobian: DMatrix::zeros(rows, self.params.joints.len()),
             waited: 0,
+            lost: 0,
+            flipped: false,
         });
     }
 
@@ -565,6 +607,8 @@ impl UvsController {
                         Some([_, hi]) if q[joint] + 2.0 * step > hi => -1.0,
                         _ => 1.0,
                     };
+                    let sign = if ex.flipped { -sign } else { sign };
+                    ex.lost = 0;
                     commanded[joint] = sign * speed;
                     ex.from_value = v.clone();
                     ex.from_q = q[joint];
@@ -605,8 +649,21 @@ impl UvsController {
                     };
                     ex.jacobian.set_column(ex.k, &column);
                     ex.k += 1;
+                    ex.flipped = false;
                     ex.probe = Probe::Start;
                     // Fall through: start the next joint's probe in this same step.
+                }
+                Probe::Returned if !ex.flipped => {
+                    // Back where the probe began: out the other way, in this same step.
+                    ex.flipped = true;
+                    ex.probe = Probe::Start;
+                }
+                Probe::Returned => {
+                    // Both directions lost the features: no column from this joint.
+                    ex.jacobian.set_column(ex.k, &DVector::zeros(v.len()));
+                    ex.k += 1;
+                    ex.flipped = false;
+                    ex.probe = Probe::Start;
                 }
             }
         }
@@ -1039,6 +1096,45 @@ mod tests {
         };
         assert!(jacobian_after_jump(true) < 1e-9);
         assert!(jacobian_after_jump(false) > 1e-3);
+    }
+
+    #[test]
+    fn a_probe_that_loses_the_features_returns_and_probes_the_other_way() {
+        // The features leave the image once joint 0 passes +0.01 rad: its first (+) probe
+        // loses them. The probe returns after PROBE_LOST_FRAMES, probes the other way, and
+        // the loop converges on a goal on that side.
+        let plant = Plant {
+            a: DMatrix::from_row_slice(2, 2, &[0.9, -0.3, 0.1, 0.7]),
+            goal: vec![-0.15, 0.1],
+            curvature: 0.0,
+            joints: vec![0, 1],
+        };
+        let mut ctl = UvsController::new(UvsParams::new(plant.joints.clone()), limits7()).unwrap();
+        let (mut q, dt) = (vec![0.0; 7], ctl.params().dt_secs);
+        let mut lost = 0;
+        for _ in 0..400 {
+            let e = plant.error(&q);
+            let visible = q[0] <= 0.01;
+            lost += usize::from(!visible);
+            let cmd = ctl
+                .step(Observation {
+                    q_rad: &q,
+                    value: visible.then_some(e.as_slice()),
+                })
+                .unwrap();
+            for (qj, v) in q.iter_mut().zip(&cmd.q_dot_rad_per_sec) {
+                *qj += v * dt;
+            }
+        }
+        assert!(
+            lost >= PROBE_LOST_FRAMES,
+            "the first probe lost the features ({lost})"
+        );
+        assert!(
+            DVector::from_vec(plant.error(&q)).norm() < 1e-3,
+            "mode {:?}, q {q:?}",
+            ctl.mode()
+        );
     }
 
     #[test]

@@ -15,6 +15,9 @@
 //! - `overlay` (feature `io`): the top-5 instances of a frame drawn on it (Fig. 5.12).
 //! - [`pixel`]: InMaxEnt-IRL of the Chapter 3 pixel task function (Algorithm 1), with the
 //!   reversed-pair negatives that keep its objective from being degenerate.
+//! - `epochs`: the epoch loop's bookkeeping the pixel and behaviour-cloning trainers share
+//!   ([`LoopOptions`], checkpoints, `--resume`); `demo_run` (feature `io`): their runs from
+//!   demo videos (`DemoRunReport`).
 //! - [`synthetic`]: a demo where one pair of points approaches while others wander; frames
 //!   of a bright square moving towards a target (the pixel trainer's test).
 //!
@@ -35,6 +38,9 @@ pub mod bc;
 pub mod cache;
 pub mod curves;
 pub mod data;
+#[cfg(feature = "io")]
+mod demo_run;
+mod epochs;
 mod error;
 pub mod inmaxent;
 #[cfg(feature = "io")]
@@ -49,6 +55,9 @@ pub mod vgsil;
 pub mod video;
 
 pub use data::{Demo, FrameMatches, corresponding_instances};
+#[cfg(feature = "io")]
+pub use demo_run::DemoRunReport;
+pub use epochs::LoopOptions;
 pub use error::{Error, Result};
 pub use inmaxent::{InMaxEnt, Objective, PartitionEstimator, sigma0_from_confidence};
 pub use vgsil::{EpochStats, RunOptions, TrainReport, VgsIlParams, selection_objective, train};

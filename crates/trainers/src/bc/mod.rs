@@ -3,8 +3,9 @@
 //! supervised on the image / joint pairs of kinesthetic demos (docs/LEARNING.md, "Behaviour
 //! cloning"). The closed loop runs it in `geotask_system::baseline`.
 //!
-//! Files: `params` ([`BcTrainConfig`], [`BcTarget`], [`BcRunConfig`]), `train` (the loop,
-//! checkpoints, resume), `run` (feature `io`: kinesthetic videos -> a run directory).
+//! Files: `params` ([`BcTrainConfig`], [`BcTarget`], [`BcRunConfig`]), `train` (the loop;
+//! its checkpoints and resume are the crate's `epochs`, shared with the pixel trainer), `run`
+//! (feature `io`: kinesthetic videos -> a run directory, through the crate's `demo_run`).
 
 mod params;
 #[cfg(feature = "io")]

@@ -3,6 +3,7 @@
 
 use geotask_taskfn::BcConfig;
 
+use crate::epochs::check_loop_params;
 use crate::error::{Error, Result};
 use crate::pixel::Algo;
 
@@ -81,30 +82,7 @@ impl Default for BcTrainConfig {
 impl BcTrainConfig {
     /// Checks every field's range.
     pub fn validate(&self) -> Result<()> {
-        if !(1..=100_000).contains(&self.epochs) {
-            return Err(Error::OutOfRange {
-                field: "epochs",
-                value: self.epochs as f64,
-                expected: "1..=100000",
-            });
-        }
-        if !(self.learning_rate.is_finite()
-            && self.learning_rate > 0.0
-            && self.learning_rate <= 1.0)
-        {
-            return Err(Error::OutOfRange {
-                field: "learning_rate",
-                value: self.learning_rate,
-                expected: "(0, 1]",
-            });
-        }
-        if !(1..=4096).contains(&self.batch) {
-            return Err(Error::OutOfRange {
-                field: "batch",
-                value: self.batch as f64,
-                expected: "1..=4096",
-            });
-        }
+        check_loop_params(self.epochs, self.learning_rate, self.batch)?;
         if self.horizon_frames > 300 {
             return Err(Error::OutOfRange {
                 field: "horizon_frames",

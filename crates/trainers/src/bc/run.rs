@@ -11,23 +11,15 @@ use geotask_taskfn::DeviceChoice;
 use geotask_taskfn::bc::downscale_rgb;
 
 use super::params::BcRunConfig;
-use super::train::{BcDemo, BcOptions, BcTrainReport, train_bc};
+use super::train::{BcDemo, BcTrainReport, train_bc};
+use crate::demo_run::{DemoRunReport, DemoTrainer, train_demo_run};
+use crate::epochs::LoopOptions;
 use crate::error::{Error, Result};
 use crate::run::RunDir;
-use crate::video::{frames_of, list_videos};
+use crate::video::frames_of;
 
 /// What [`train_bc_run`] reports (also the run's `report.json`).
-#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct BcRunReport {
-    /// Demo videos trained on (held-out ones included).
-    pub videos: usize,
-    /// Image / joint pairs read from them.
-    pub frames: usize,
-    /// Seconds spent reading and downscaling the videos.
-    pub load_secs: f64,
-    /// The training loop's report.
-    pub train: BcTrainReport,
-}
+pub type BcRunReport = DemoRunReport<BcTrainReport>;
 
 /// A recorded joint trajectory: the robot's joint positions at each frame of a video.
 #[derive(Debug, Clone, PartialEq)]
@@ -132,6 +124,26 @@ pub fn load_bc_demo(path: &Path, config: &BcRunConfig) -> Result<BcDemo> {
     Ok(demo)
 }
 
+impl DemoTrainer for BcRunConfig {
+    type Demo = BcDemo;
+    type Report = BcTrainReport;
+    fn load_demo(&self, path: &Path) -> Result<BcDemo> {
+        load_bc_demo(path, self)
+    }
+    fn frames(demo: &BcDemo) -> usize {
+        demo.frames.len()
+    }
+    fn save_config(&self, run: &RunDir) -> Result<()> {
+        run.save_bc_config(self)
+    }
+    fn train(&self, demos: &[BcDemo], options: &LoopOptions) -> Result<BcTrainReport> {
+        train_bc(demos, self, options)
+    }
+    fn save_report(run: &RunDir, report: &BcRunReport) -> Result<()> {
+        run.save_bc_report(report)
+    }
+}
+
 /// Trains `config` on every video of `data` (directories or files, in order; the last
 /// `validation_demos` are held out) into `run`: writes `run.json`, trains ([`train_bc`]: the
 /// model `bc.json` + `bc.bpk`, checkpoints, curves) and writes `report.json`. With `resume`,
@@ -145,36 +157,5 @@ pub fn train_bc_run(
     device: DeviceChoice,
 ) -> Result<BcRunReport> {
     config.validate()?;
-    let started = std::time::Instant::now();
-    let mut demos = Vec::new();
-    for dir in data {
-        for path in list_videos(dir)? {
-            if progress {
-                eprintln!("frames: {}", path.display());
-            }
-            demos.push(load_bc_demo(&path, config)?);
-        }
-    }
-    let load_secs = started.elapsed().as_secs_f64();
-    let run = RunDir::create(run.path())?;
-    run.save_bc_config(config)?;
-    let train = train_bc(
-        &demos,
-        config,
-        &BcOptions {
-            out: run.path().to_owned(),
-            resume,
-            progress,
-            device,
-            stop_after: None,
-        },
-    )?;
-    let report = BcRunReport {
-        videos: demos.len(),
-        frames: demos.iter().map(|d| d.frames.len()).sum(),
-        load_secs,
-        train,
-    };
-    run.save_bc_report(&report)?;
-    Ok(report)
+    train_demo_run(config, data, run, resume, progress, device)
 }

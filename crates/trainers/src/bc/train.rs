@@ -3,20 +3,21 @@
 //! shuffled and seeded per epoch, a checkpoint every epoch and `--resume` bit-identical to an
 //! uninterrupted run.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use burn::module::Module;
-use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+use burn::optim::GradientsParams;
 use burn::tensor::{Device, Tensor, TensorData};
 use geotask_taskfn::bc::{
     BC_WEIGHTS_FILE, BcModelFile, bc_input, load_bc_weights, save_bc_model, save_bc_weights,
 };
-use geotask_taskfn::{BcModel, DeviceChoice, burn, to_vec};
+use geotask_taskfn::{BcConfig, BcModel, DeviceChoice, burn, to_vec};
 use rand::seq::SliceRandom;
 
 use super::params::{BcRunConfig, BcTarget};
-use crate::error::{Error, Result, io_err};
-use crate::vgsil::{epoch_rng, latest_checkpoint};
+use crate::epochs::{LoopConfig, LoopOptions, Network, Start, start, timing};
+use crate::error::{Error, Result};
+use crate::vgsil::epoch_rng;
 
 /// Smallest spread a label is normalised by (rad, or rad/s): a joint that never moves in the
 /// demos is not divided by zero.
@@ -92,41 +93,35 @@ pub struct BcTrainReport {
     pub secs_per_epoch: f64,
 }
 
-/// Where a behaviour-cloning training writes and how it reports.
-#[derive(Debug, Clone, PartialEq)]
-pub struct BcOptions {
-    /// Run directory: the model (`bc.json`, `bc.bpk`), `checkpoint-N/`, `latest`, curves.
-    pub out: PathBuf,
-    /// Continue from the last checkpoint in `out`.
-    pub resume: bool,
-    /// Draw a progress bar on stderr.
-    pub progress: bool,
-    /// Backend.
-    pub device: DeviceChoice,
-    /// Stop after this many epochs of this invocation (a test's interrupted run).
-    pub stop_after: Option<usize>,
-}
+/// Where a behaviour-cloning training writes (the model is `bc.json` + `bc.bpk`) and how it
+/// reports.
+pub type BcOptions = LoopOptions;
 
-impl BcOptions {
-    /// Options writing into `out`, flex, no progress bar.
-    pub fn new(out: impl Into<PathBuf>) -> Self {
-        Self {
-            out: out.into(),
-            resume: false,
-            progress: false,
-            device: DeviceChoice::Flex,
-            stop_after: None,
-        }
+impl Network for BcModel {
+    type Config = BcConfig;
+    const WEIGHTS_FILE: &'static str = BC_WEIGHTS_FILE;
+    fn init(config: &BcConfig, device: &Device) -> Self {
+        Self::new(config, device)
+    }
+    fn save(&self, path: &Path) -> Result<()> {
+        Ok(save_bc_weights(self, path)?)
+    }
+    fn load(config: &BcConfig, path: &Path, device: &Device) -> Result<Self> {
+        Ok(load_bc_weights(config, path, device)?)
     }
 }
 
-/// What a checkpoint records besides the weights and the optimiser (`state.json`).
-#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
-struct BcCheckpointState {
-    epochs_done: usize,
-    steps: usize,
-    history: Vec<BcEpochStats>,
-    config: BcRunConfig,
+impl LoopConfig for BcRunConfig {
+    type Net = BcModel;
+    fn network(&self) -> &BcConfig {
+        &self.model
+    }
+    fn epochs(&self) -> usize {
+        self.training.epochs
+    }
+    fn set_epochs(&mut self, epochs: usize) {
+        self.training.epochs = epochs;
+    }
 }
 
 /// The pairs `(demo, frame)` of the demos `range`.
@@ -218,38 +213,23 @@ pub fn train_bc(
 
     let device = options.device.autodiff();
     let out = &options.out;
-    std::fs::create_dir_all(out).map_err(|e| io_err(out, e))?;
-    let mut optim: ModuleOptimizer = AdamConfig::new().init();
-    let mut model = BcModel::new(m, &device);
-    let mut state = BcCheckpointState {
-        epochs_done: 0,
-        steps: 0,
-        history: Vec::new(),
-        config: config.clone(),
-    };
-    let mut resumed_after = None;
-    if options.resume
-        && let Some(dir) = latest_checkpoint(out)?
-    {
-        let (mo, o, s) = load_checkpoint(&dir, config, &device, optim)?;
-        model = mo;
-        optim = o;
-        resumed_after = Some(s.epochs_done);
-        state = s;
-    }
+    let Start {
+        mut model,
+        mut optim,
+        mut state,
+        resumed_after,
+    } = start(config, options, &device)?;
     let normalised = |l: &[f64]| -> Vec<f32> {
         l.iter()
             .zip(mean.iter().zip(&scale))
             .map(|(v, (mu, s))| ((v - mu) / s) as f32)
             .collect()
     };
-    let last_epoch = options.stop_after.map_or(params.epochs, |n| {
-        (state.epochs_done + n).min(params.epochs)
-    });
-    let first_epoch = state.epochs_done;
-    let bar = crate::progress::bar(options.progress, params.epochs, state.epochs_done);
+    let epochs = state.to_train(params.epochs, options.stop_after);
+    let first_epoch = epochs.start;
+    let bar = crate::progress::bar(options.progress, params.epochs, first_epoch);
     let indices: Vec<usize> = (0..train.len()).collect();
-    for epoch in first_epoch..last_epoch {
+    for epoch in epochs {
         let mut order = indices.clone();
         order.shuffle(&mut epoch_rng(params.seed, epoch, 1));
         let (mut loss_sum, mut sq_sum, mut steps_in_epoch) = (0.0, 0.0, 0usize);
@@ -323,9 +303,7 @@ pub fn train_bc(
                 validation_rmse.map_or("-".to_owned(), |v| format!("{v:.4}"))
             ));
         }
-        state.history.push(stats);
-        state.epochs_done += 1;
-        save_checkpoint(out, &model, &optim, &state)?;
+        state.record(stats, out, &model, &optim)?;
         crate::curves::write_bc_curves(out, &state.history, constant_rmse)?;
     }
     if let Some(bar) = bar {
@@ -337,8 +315,7 @@ pub fn train_bc(
         scale,
     };
     save_bc_model(&file, &model.valid(), out)?;
-    let trained = state.epochs_done - first_epoch;
-    let wall_secs = started.elapsed().as_secs_f64();
+    let (wall_secs, secs_per_epoch) = timing(started, state.epochs_done - first_epoch);
     Ok(BcTrainReport {
         epochs: state.epochs_done,
         steps: state.steps,
@@ -348,11 +325,7 @@ pub fn train_bc(
         resumed_after,
         history: state.history,
         wall_secs,
-        secs_per_epoch: if trained > 0 {
-            wall_secs / trained as f64
-        } else {
-            0.0
-        },
+        secs_per_epoch,
     })
 }
 
@@ -389,55 +362,4 @@ fn rmse(
         }
     }
     Ok((sq / (pairs.len() * m.outputs).max(1) as f64).sqrt())
-}
-
-/// Writes `checkpoint-N/` (weights, optimiser, state) and then moves `latest` to it.
-fn save_checkpoint(
-    out: &Path,
-    model: &BcModel,
-    optim: &ModuleOptimizer,
-    state: &BcCheckpointState,
-) -> Result<()> {
-    crate::vgsil::write_checkpoint(
-        out,
-        state.epochs_done,
-        |dir| save_bc_weights(model, &dir.join(BC_WEIGHTS_FILE)).map_err(Error::from),
-        |path| {
-            optim
-                .save(path)
-                .map_err(|e| std::io::Error::other(e.to_string()))
-        },
-        state,
-    )
-}
-
-/// Loads a checkpoint, refusing one of another model or other training parameters (only the
-/// epochs may change on resume).
-fn load_checkpoint(
-    dir: &Path,
-    config: &BcRunConfig,
-    device: &Device,
-    optim: ModuleOptimizer,
-) -> Result<(BcModel, ModuleOptimizer, BcCheckpointState)> {
-    let state_path = dir.join("state.json");
-    let text = std::fs::read_to_string(&state_path).map_err(|e| io_err(&state_path, e))?;
-    let state: BcCheckpointState =
-        serde_json::from_str(&text).map_err(|e| io_err(&state_path, e))?;
-    let mut same = state.config.clone();
-    same.training.epochs = config.training.epochs;
-    if &same != config {
-        return Err(Error::Invalid {
-            what: "resume",
-            detail: format!(
-                "{}: the checkpoint's model or training parameters differ from this run's (only --epochs may change)",
-                dir.display()
-            ),
-        });
-    }
-    let model = load_bc_weights(&config.model, &dir.join(BC_WEIGHTS_FILE), device)?;
-    let optim_path = dir.join("optim.bpk");
-    let optim = optim
-        .load(&optim_path)
-        .map_err(|e| io_err(&optim_path, std::io::Error::other(e.to_string())))?;
-    Ok((model, optim, state))
 }

@@ -7,8 +7,9 @@
 //! task function (Chapter 3)".
 //!
 //! Files: `params` ([`PixelTrainConfig`], [`Negatives`], [`PixelRunConfig`], [`Algo`]),
-//! `train` (the loop, checkpoints, resume), `run` (feature `io`: demo videos -> a run
-//! directory).
+//! `train` (the loop; its checkpoints and resume are the crate's `epochs`, shared with the
+//! behaviour-cloning trainer), `run` (feature `io`: demo videos -> a run directory, through
+//! the crate's `demo_run`).
 
 mod params;
 #[cfg(feature = "io")]

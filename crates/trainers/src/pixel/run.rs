@@ -9,23 +9,15 @@ use geotask_dataset::{Video, VideoOptions};
 use geotask_taskfn::DeviceChoice;
 
 use super::params::PixelRunConfig;
-use super::train::{PixelDemo, PixelOptions, PixelTrainReport, train_pixel};
+use super::train::{PixelDemo, PixelTrainReport, train_pixel};
+use crate::demo_run::{DemoRunReport, DemoTrainer, train_demo_run};
+use crate::epochs::LoopOptions;
 use crate::error::{Error, Result};
 use crate::run::RunDir;
-use crate::video::{frames_of, list_videos};
+use crate::video::frames_of;
 
 /// What [`train_pixel_run`] reports (also the run's `report.json`).
-#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct PixelRunReport {
-    /// Demo videos trained on.
-    pub videos: usize,
-    /// Frames read from them.
-    pub frames: usize,
-    /// Seconds spent reading and downscaling the videos.
-    pub load_secs: f64,
-    /// The training loop's report.
-    pub train: PixelTrainReport,
-}
+pub type PixelRunReport = DemoRunReport<PixelTrainReport>;
 
 /// Every frame of the video at `path` (MCAP, `.db3`, bag or frame folder), grey and
 /// downscaled to `side x side` by area averaging; the full-size frames are not kept.
@@ -42,6 +34,26 @@ pub fn load_pixel_demo(path: &Path, side: usize) -> Result<PixelDemo> {
     Ok(PixelDemo { side, frames })
 }
 
+impl DemoTrainer for PixelRunConfig {
+    type Demo = PixelDemo;
+    type Report = PixelTrainReport;
+    fn load_demo(&self, path: &Path) -> Result<PixelDemo> {
+        load_pixel_demo(path, self.model.input_side)
+    }
+    fn frames(demo: &PixelDemo) -> usize {
+        demo.frames.len()
+    }
+    fn save_config(&self, run: &RunDir) -> Result<()> {
+        run.save_pixel_config(self)
+    }
+    fn train(&self, demos: &[PixelDemo], options: &LoopOptions) -> Result<PixelTrainReport> {
+        train_pixel(demos, self, options)
+    }
+    fn save_report(run: &RunDir, report: &PixelRunReport) -> Result<()> {
+        run.save_pixel_report(report)
+    }
+}
+
 /// Trains `config` on every video of `data` (directories or files, as
 /// [`crate::video::list_videos`]) into `run`: writes `run.json`, trains
 /// ([`train_pixel`]: the model `pixel.json` + `pixel.bpk`, checkpoints, curves) and writes
@@ -55,36 +67,5 @@ pub fn train_pixel_run(
     device: DeviceChoice,
 ) -> Result<PixelRunReport> {
     config.validate()?;
-    let started = std::time::Instant::now();
-    let mut demos = Vec::new();
-    for dir in data {
-        for path in list_videos(dir)? {
-            if progress {
-                eprintln!("frames: {}", path.display());
-            }
-            demos.push(load_pixel_demo(&path, config.model.input_side)?);
-        }
-    }
-    let load_secs = started.elapsed().as_secs_f64();
-    let run = RunDir::create(run.path())?;
-    run.save_pixel_config(config)?;
-    let train = train_pixel(
-        &demos,
-        config,
-        &PixelOptions {
-            out: run.path().to_owned(),
-            resume,
-            progress,
-            device,
-            stop_after: None,
-        },
-    )?;
-    let report = PixelRunReport {
-        videos: demos.len(),
-        frames: demos.iter().map(|d| d.frames.len()).sum(),
-        load_secs,
-        train,
-    };
-    run.save_pixel_report(&report)?;
-    Ok(report)
+    train_demo_run(config, data, run, resume, progress, device)
 }

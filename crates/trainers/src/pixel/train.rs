@@ -3,21 +3,23 @@
 //! pairs), shuffled and seeded per epoch, Adam, a checkpoint every epoch and `--resume`
 //! bit-identical to an uninterrupted run.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use burn::module::Module;
-use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+use burn::optim::GradientsParams;
 use burn::tensor::{Device, Tensor, TensorData};
 use geotask_taskfn::pixel::{
-    input_tensor, load_pixel_weights, modular_difference_of, save_pixel_model, save_pixel_weights,
+    PIXEL_WEIGHTS_FILE, input_tensor, load_pixel_weights, modular_difference_of, save_pixel_model,
+    save_pixel_weights,
 };
-use geotask_taskfn::{DeviceChoice, PixelModel, burn, to_vec};
+use geotask_taskfn::{PixelConfig, PixelModel, burn, to_vec};
 use image::GrayImage;
 use rand::seq::SliceRandom;
 
 use super::params::{Negatives, PixelRunConfig};
-use crate::error::{Error, Result, io_err};
-use crate::vgsil::{epoch_rng, latest_checkpoint};
+use crate::epochs::{LoopConfig, LoopOptions, Network, Start, start, timing};
+use crate::error::{Error, Result};
+use crate::vgsil::epoch_rng;
 
 /// One demo as the network sees it: every frame grey and downscaled to `side x side`
 /// (row-major bytes), computed once.
@@ -80,43 +82,35 @@ pub struct PixelTrainReport {
     pub secs_per_epoch: f64,
 }
 
-/// Where a pixel training writes and how it reports.
-#[derive(Debug, Clone, PartialEq)]
-pub struct PixelOptions {
-    /// Run directory: the model (`pixel.json`, `pixel.bpk`), `checkpoint-N/`, `latest`,
-    /// `curves.csv`, `curves.png`.
-    pub out: PathBuf,
-    /// Continue from the last checkpoint in `out`.
-    pub resume: bool,
-    /// Draw a progress bar on stderr.
-    pub progress: bool,
-    /// Backend (flex by default).
-    pub device: DeviceChoice,
-    /// Stop after this many epochs of this invocation (`None`: train to the config's
-    /// epochs). A test's stand-in for an interrupted run.
-    pub stop_after: Option<usize>,
-}
+/// Where a pixel training writes (the model is `pixel.json` + `pixel.bpk`) and how it
+/// reports.
+pub type PixelOptions = LoopOptions;
 
-impl PixelOptions {
-    /// Options writing into `out`, flex, no progress bar.
-    pub fn new(out: impl Into<PathBuf>) -> Self {
-        Self {
-            out: out.into(),
-            resume: false,
-            progress: false,
-            device: DeviceChoice::Flex,
-            stop_after: None,
-        }
+impl Network for PixelModel {
+    type Config = PixelConfig;
+    const WEIGHTS_FILE: &'static str = PIXEL_WEIGHTS_FILE;
+    fn init(config: &PixelConfig, device: &Device) -> Self {
+        Self::new(config, device)
+    }
+    fn save(&self, path: &Path) -> Result<()> {
+        Ok(save_pixel_weights(self, path)?)
+    }
+    fn load(config: &PixelConfig, path: &Path, device: &Device) -> Result<Self> {
+        Ok(load_pixel_weights(config, path, device)?)
     }
 }
 
-/// What a checkpoint records besides the weights and the optimiser (`state.json`).
-#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
-struct PixelCheckpointState {
-    epochs_done: usize,
-    steps: usize,
-    history: Vec<PixelEpochStats>,
-    config: PixelRunConfig,
+impl LoopConfig for PixelRunConfig {
+    type Net = PixelModel;
+    fn network(&self) -> &PixelConfig {
+        &self.model
+    }
+    fn epochs(&self) -> usize {
+        self.training.epochs
+    }
+    fn set_epochs(&mut self, epochs: usize) {
+        self.training.epochs = epochs;
+    }
 }
 
 /// How a sample's difference is formed and what its loss is.
@@ -194,34 +188,18 @@ pub fn train_pixel(
     let objective = params.objective()?;
     let device = options.device.autodiff();
     let out = &options.out;
-    std::fs::create_dir_all(out).map_err(|e| io_err(out, e))?;
-
-    let mut optim: ModuleOptimizer = AdamConfig::new().init();
-    let mut model = PixelModel::new(&config.model, &device);
-    let mut state = PixelCheckpointState {
-        epochs_done: 0,
-        steps: 0,
-        history: Vec::new(),
-        config: config.clone(),
-    };
-    let mut resumed_after = None;
-    if options.resume
-        && let Some(dir) = latest_checkpoint(out)?
-    {
-        let (m, o, s) = load_checkpoint(&dir, config, &device, optim)?;
-        model = m;
-        optim = o;
-        resumed_after = Some(s.epochs_done);
-        state = s;
-    }
+    let Start {
+        mut model,
+        mut optim,
+        mut state,
+        resumed_after,
+    } = start(config, options, &device)?;
 
     let all = samples(demos, params.negatives);
-    let last_epoch = options.stop_after.map_or(params.epochs, |n| {
-        (state.epochs_done + n).min(params.epochs)
-    });
-    let first_epoch = state.epochs_done;
-    let bar = crate::progress::bar(options.progress, params.epochs, state.epochs_done);
-    for epoch in first_epoch..last_epoch {
+    let epochs = state.to_train(params.epochs, options.stop_after);
+    let first_epoch = epochs.start;
+    let bar = crate::progress::bar(options.progress, params.epochs, first_epoch);
+    for epoch in epochs {
         let mut order = all.clone();
         order.shuffle(&mut epoch_rng(params.seed, epoch, 1));
         let mut mc = epoch_rng(params.seed, epoch, 2);
@@ -295,17 +273,14 @@ pub fn train_pixel(
                 stats.objective, stats.score_forward, stats.score_reversed
             ));
         }
-        state.history.push(stats);
-        state.epochs_done += 1;
-        save_checkpoint(out, &model, &optim, &state)?;
+        state.record(stats, out, &model, &optim)?;
         crate::curves::write_pixel_curves(out, &state.history)?;
     }
     if let Some(bar) = bar {
         bar.finish();
     }
     save_pixel_model(&config.model, &model.valid(), out)?;
-    let trained = state.epochs_done - first_epoch;
-    let wall_secs = started.elapsed().as_secs_f64();
+    let (wall_secs, secs_per_epoch) = timing(started, state.epochs_done - first_epoch);
     Ok(PixelTrainReport {
         epochs: state.epochs_done,
         steps: state.steps,
@@ -314,11 +289,7 @@ pub fn train_pixel(
         resumed_after,
         history: state.history,
         wall_secs,
-        secs_per_epoch: if trained > 0 {
-            wall_secs / trained as f64
-        } else {
-            0.0
-        },
+        secs_per_epoch,
     })
 }
 
@@ -394,63 +365,4 @@ fn still_score(model: &PixelModel, side: usize, device: &Device) -> Result<f64> 
     let x = input_tensor(vec![0.0; side * side], 1, side, device)?;
     let r = to_vec(PixelModel::score(model.forward(x)).detach())?;
     Ok(r.first().map_or(0.0, |&v| f64::from(v)))
-}
-
-/// Writes `checkpoint-N/` (weights, optimiser, state) and then moves `latest` to it; the
-/// previous checkpoint is removed (best effort).
-fn save_checkpoint(
-    out: &Path,
-    model: &PixelModel,
-    optim: &ModuleOptimizer,
-    state: &PixelCheckpointState,
-) -> Result<()> {
-    crate::vgsil::write_checkpoint(
-        out,
-        state.epochs_done,
-        |dir| {
-            save_pixel_weights(model, &dir.join(geotask_taskfn::pixel::PIXEL_WEIGHTS_FILE))
-                .map_err(Error::from)
-        },
-        |path| {
-            optim
-                .save(path)
-                .map_err(|e| std::io::Error::other(e.to_string()))
-        },
-        state,
-    )
-}
-
-/// Loads a checkpoint, refusing one of another model or other training parameters (only the
-/// epochs may change on resume).
-fn load_checkpoint(
-    dir: &Path,
-    config: &PixelRunConfig,
-    device: &Device,
-    optim: ModuleOptimizer,
-) -> Result<(PixelModel, ModuleOptimizer, PixelCheckpointState)> {
-    let state_path = dir.join("state.json");
-    let text = std::fs::read_to_string(&state_path).map_err(|e| io_err(&state_path, e))?;
-    let state: PixelCheckpointState =
-        serde_json::from_str(&text).map_err(|e| io_err(&state_path, e))?;
-    let mut same = state.config.clone();
-    same.training.epochs = config.training.epochs;
-    if &same != config {
-        return Err(Error::Invalid {
-            what: "resume",
-            detail: format!(
-                "{}: the checkpoint's model or training parameters differ from this run's (only --epochs may change)",
-                dir.display()
-            ),
-        });
-    }
-    let model = load_pixel_weights(
-        &config.model,
-        &dir.join(geotask_taskfn::pixel::PIXEL_WEIGHTS_FILE),
-        device,
-    )?;
-    let optim_path = dir.join("optim.bpk");
-    let optim = optim
-        .load(&optim_path)
-        .map_err(|e| io_err(&optim_path, std::io::Error::other(e.to_string())))?;
-    Ok((model, optim, state))
 }

@@ -65,24 +65,20 @@ pub(super) fn save_checkpoint(
         out,
         state.epochs_done,
         |dir| save_weights(model, &dir.join("model.bpk")).map_err(Error::from),
-        |path| {
-            optim
-                .save(path)
-                .map_err(|e| std::io::Error::other(e.to_string()))
-        },
+        optim,
         state,
     )
 }
 
-/// The checkpoint layout both trainers share: `checkpoint-<epochs_done>/` with the weights
-/// (written by `weights` into the folder), `optim.bpk` (by `optim`, atomically) and
+/// The checkpoint layout every trainer shares: `checkpoint-<epochs_done>/` with the weights
+/// (written by `weights` into the folder), `optim.bpk` (`optim`'s, atomically) and
 /// `state.json`; then the `latest` pointer moves to it, so it names only complete
 /// checkpoints, and the previous checkpoint is removed (best effort).
 pub(crate) fn write_checkpoint(
     out: &Path,
     epochs_done: usize,
     weights: impl FnOnce(&Path) -> Result<()>,
-    optim: impl FnOnce(&Path) -> std::io::Result<()>,
+    optim: &ModuleOptimizer,
     state: &impl serde::Serialize,
 ) -> Result<()> {
     let name = format!("{CHECKPOINT_PREFIX}{epochs_done}");
@@ -90,7 +86,12 @@ pub(crate) fn write_checkpoint(
     std::fs::create_dir_all(&dir).map_err(|e| io_err(&dir, e))?;
     weights(&dir)?;
     let optim_path = dir.join("optim.bpk");
-    geotask_atomic::write_via_path(&optim_path, optim).map_err(|e| io_err(&optim_path, e))?;
+    geotask_atomic::write_via_path(&optim_path, |path| {
+        optim
+            .save(path)
+            .map_err(|e| std::io::Error::other(e.to_string()))
+    })
+    .map_err(|e| io_err(&optim_path, e))?;
     let json = serde_json::to_vec_pretty(state).map_err(|e| io_err(&dir, e))?;
     write_atomic(&dir.join("state.json"), &json)?;
     let previous = latest_checkpoint(out)?;

@@ -102,6 +102,45 @@ pub(crate) trait LoopConfig: Clone + PartialEq + Serialize + DeserializeOwned {
     fn set_epochs(&mut self, epochs: usize);
 }
 
+/// Implements [`Network`] for the network `$net` of sizes `$sizes` (weights file `$file`,
+/// saved by `$save`, loaded by `$load`) and [`LoopConfig`] for the run configuration
+/// `$config`, whose `model` is the network's sizes and `training.epochs` its epochs.
+macro_rules! loop_impls {
+    ($config:ty, $net:ty, $sizes:ty, $file:expr, $save:path, $load:path) => {
+        impl $crate::epochs::Network for $net {
+            type Config = $sizes;
+            const WEIGHTS_FILE: &'static str = $file;
+            fn init(config: &$sizes, device: &burn::tensor::Device) -> Self {
+                Self::new(config, device)
+            }
+            fn save(&self, path: &std::path::Path) -> $crate::error::Result<()> {
+                Ok($save(self, path)?)
+            }
+            fn load(
+                config: &$sizes,
+                path: &std::path::Path,
+                device: &burn::tensor::Device,
+            ) -> $crate::error::Result<Self> {
+                Ok($load(config, path, device)?)
+            }
+        }
+
+        impl $crate::epochs::LoopConfig for $config {
+            type Net = $net;
+            fn network(&self) -> &$sizes {
+                &self.model
+            }
+            fn epochs(&self) -> usize {
+                self.training.epochs
+            }
+            fn set_epochs(&mut self, epochs: usize) {
+                self.training.epochs = epochs;
+            }
+        }
+    };
+}
+pub(crate) use loop_impls;
+
 /// What a checkpoint records besides the weights and the optimiser (`state.json`).
 #[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub(crate) struct CheckpointState<S, C> {

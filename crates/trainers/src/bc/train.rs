@@ -3,11 +3,9 @@
 //! shuffled and seeded per epoch, a checkpoint every epoch and `--resume` bit-identical to an
 //! uninterrupted run.
 
-use std::path::Path;
-
 use burn::module::Module;
 use burn::optim::GradientsParams;
-use burn::tensor::{Device, Tensor, TensorData};
+use burn::tensor::{Tensor, TensorData};
 use geotask_taskfn::bc::{
     BC_WEIGHTS_FILE, BcModelFile, bc_input, load_bc_weights, save_bc_model, save_bc_weights,
 };
@@ -15,7 +13,7 @@ use geotask_taskfn::{BcConfig, BcModel, DeviceChoice, burn, to_vec};
 use rand::seq::SliceRandom;
 
 use super::params::{BcRunConfig, BcTarget};
-use crate::epochs::{LoopConfig, LoopOptions, Network, Start, start, timing};
+use crate::epochs::{LoopOptions, Start, loop_impls, start, timing};
 use crate::error::{Error, Result};
 use crate::vgsil::epoch_rng;
 
@@ -97,32 +95,14 @@ pub struct BcTrainReport {
 /// reports.
 pub type BcOptions = LoopOptions;
 
-impl Network for BcModel {
-    type Config = BcConfig;
-    const WEIGHTS_FILE: &'static str = BC_WEIGHTS_FILE;
-    fn init(config: &BcConfig, device: &Device) -> Self {
-        Self::new(config, device)
-    }
-    fn save(&self, path: &Path) -> Result<()> {
-        Ok(save_bc_weights(self, path)?)
-    }
-    fn load(config: &BcConfig, path: &Path, device: &Device) -> Result<Self> {
-        Ok(load_bc_weights(config, path, device)?)
-    }
-}
-
-impl LoopConfig for BcRunConfig {
-    type Net = BcModel;
-    fn network(&self) -> &BcConfig {
-        &self.model
-    }
-    fn epochs(&self) -> usize {
-        self.training.epochs
-    }
-    fn set_epochs(&mut self, epochs: usize) {
-        self.training.epochs = epochs;
-    }
-}
+loop_impls!(
+    BcRunConfig,
+    BcModel,
+    BcConfig,
+    BC_WEIGHTS_FILE,
+    save_bc_weights,
+    load_bc_weights
+);
 
 /// The pairs `(demo, frame)` of the demos `range`.
 fn pairs(demos: &[BcDemo], range: std::ops::Range<usize>) -> Vec<(usize, usize)> {

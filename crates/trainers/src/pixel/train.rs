@@ -3,8 +3,6 @@
 //! pairs), shuffled and seeded per epoch, Adam, a checkpoint every epoch and `--resume`
 //! bit-identical to an uninterrupted run.
 
-use std::path::Path;
-
 use burn::module::Module;
 use burn::optim::GradientsParams;
 use burn::tensor::{Device, Tensor, TensorData};
@@ -17,7 +15,7 @@ use image::GrayImage;
 use rand::seq::SliceRandom;
 
 use super::params::{Negatives, PixelRunConfig};
-use crate::epochs::{LoopConfig, LoopOptions, Network, Start, start, timing};
+use crate::epochs::{LoopOptions, Start, loop_impls, start, timing};
 use crate::error::{Error, Result};
 use crate::vgsil::epoch_rng;
 
@@ -86,32 +84,14 @@ pub struct PixelTrainReport {
 /// reports.
 pub type PixelOptions = LoopOptions;
 
-impl Network for PixelModel {
-    type Config = PixelConfig;
-    const WEIGHTS_FILE: &'static str = PIXEL_WEIGHTS_FILE;
-    fn init(config: &PixelConfig, device: &Device) -> Self {
-        Self::new(config, device)
-    }
-    fn save(&self, path: &Path) -> Result<()> {
-        Ok(save_pixel_weights(self, path)?)
-    }
-    fn load(config: &PixelConfig, path: &Path, device: &Device) -> Result<Self> {
-        Ok(load_pixel_weights(config, path, device)?)
-    }
-}
-
-impl LoopConfig for PixelRunConfig {
-    type Net = PixelModel;
-    fn network(&self) -> &PixelConfig {
-        &self.model
-    }
-    fn epochs(&self) -> usize {
-        self.training.epochs
-    }
-    fn set_epochs(&mut self, epochs: usize) {
-        self.training.epochs = epochs;
-    }
-}
+loop_impls!(
+    PixelRunConfig,
+    PixelModel,
+    PixelConfig,
+    PIXEL_WEIGHTS_FILE,
+    save_pixel_weights,
+    load_pixel_weights
+);
 
 /// How a sample's difference is formed and what its loss is.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

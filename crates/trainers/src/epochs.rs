@@ -150,14 +150,9 @@ pub(crate) struct CheckpointState<S, C> {
     pub(crate) config: C,
 }
 
-/// A run's start: a fresh network, optimiser and state, or the last checkpoint's.
-pub(crate) struct Start<N, S, C> {
-    pub(crate) model: N,
-    pub(crate) optim: ModuleOptimizer,
-    pub(crate) state: CheckpointState<S, C>,
-    /// Epoch the run resumed after, if it did.
-    pub(crate) resumed_after: Option<usize>,
-}
+/// A run's start: the network, the optimiser and the state, fresh or the last checkpoint's,
+/// and the epoch the run resumed after, if it did.
+pub(crate) type Start<N, S, C> = (N, ModuleOptimizer, CheckpointState<S, C>, Option<usize>);
 
 /// Creates `options.out` and starts the run of `config`: fresh (Adam, a new network), or
 /// with `options.resume` from the last checkpoint there, if any.
@@ -174,24 +169,16 @@ pub(crate) fn start<C: LoopConfig, S: DeserializeOwned>(
         && let Some(dir) = latest_checkpoint(out)?
     {
         let (model, optim, state) = load_checkpoint(&dir, config, device, optim)?;
-        return Ok(Start {
-            model,
-            optim,
-            resumed_after: Some(state.epochs_done),
-            state,
-        });
+        let after = state.epochs_done;
+        return Ok((model, optim, state, Some(after)));
     }
-    Ok(Start {
-        model,
-        optim,
-        state: CheckpointState {
-            epochs_done: 0,
-            steps: 0,
-            history: Vec::new(),
-            config: config.clone(),
-        },
-        resumed_after: None,
-    })
+    let state = CheckpointState {
+        epochs_done: 0,
+        steps: 0,
+        history: Vec::new(),
+        config: config.clone(),
+    };
+    Ok((model, optim, state, None))
 }
 
 impl<S: Serialize, C: LoopConfig> CheckpointState<S, C> {

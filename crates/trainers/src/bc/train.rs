@@ -13,7 +13,7 @@ use geotask_taskfn::{BcConfig, BcModel, DeviceChoice, burn, to_vec};
 use rand::seq::SliceRandom;
 
 use super::params::{BcRunConfig, BcTarget};
-use crate::epochs::{LoopOptions, Start, loop_impls, start, timing};
+use crate::epochs::{LoopOptions, loop_impls, start, timing};
 use crate::error::{Error, Result};
 use crate::vgsil::epoch_rng;
 
@@ -193,12 +193,7 @@ pub fn train_bc(
 
     let device = options.device.autodiff();
     let out = &options.out;
-    let Start {
-        mut model,
-        mut optim,
-        mut state,
-        resumed_after,
-    } = start(config, options, &device)?;
+    let (mut model, mut optim, mut state, resumed_after) = start(config, options, &device)?;
     let normalised = |l: &[f64]| -> Vec<f32> {
         l.iter()
             .zip(mean.iter().zip(&scale))

@@ -15,7 +15,7 @@ use image::GrayImage;
 use rand::seq::SliceRandom;
 
 use super::params::{Negatives, PixelRunConfig};
-use crate::epochs::{LoopOptions, Start, loop_impls, start, timing};
+use crate::epochs::{LoopOptions, loop_impls, start, timing};
 use crate::error::{Error, Result};
 use crate::vgsil::epoch_rng;
 
@@ -168,12 +168,7 @@ pub fn train_pixel(
     let objective = params.objective()?;
     let device = options.device.autodiff();
     let out = &options.out;
-    let Start {
-        mut model,
-        mut optim,
-        mut state,
-        resumed_after,
-    } = start(config, options, &device)?;
+    let (mut model, mut optim, mut state, resumed_after) = start(config, options, &device)?;
 
     let all = samples(demos, params.negatives);
     let epochs = state.to_train(params.epochs, options.stop_after);

@@ -105,6 +105,25 @@ fn it_fits_a_synthetic_image_to_joint_mapping_better_than_a_constant() {
 }
 
 #[test]
+fn two_trainings_write_the_same_checkpoint_bytes() {
+    // The optimizer's state included: burn writes its tensors in a randomly seeded hash
+    // map's order, the checkpoint writer in name order (`vgsil::checkpoint`).
+    let data = demos(3, 1);
+    let cfg = config(2);
+    let (a, b) = (tmp("twice-a"), tmp("twice-b"));
+    train_bc(&data, &cfg, &BcOptions::new(&a)).unwrap();
+    train_bc(&data, &cfg, &BcOptions::new(&b)).unwrap();
+    let latest = std::fs::read_to_string(a.join("latest")).unwrap();
+    for file in [BC_WEIGHTS_FILE, "optim.bpk", "state.json"] {
+        let read = |d: &std::path::Path| std::fs::read(d.join(latest.trim()).join(file)).unwrap();
+        assert_eq!(read(&a), read(&b), "{file}");
+    }
+    for d in [a, b] {
+        std::fs::remove_dir_all(d).unwrap();
+    }
+}
+
+#[test]
 fn resume_is_bit_identical() {
     let data = demos(3, 1);
     let cfg = config(2);

@@ -86,12 +86,8 @@ pub(crate) fn write_checkpoint(
     std::fs::create_dir_all(&dir).map_err(|e| io_err(&dir, e))?;
     weights(&dir)?;
     let optim_path = dir.join("optim.bpk");
-    geotask_atomic::write_via_path(&optim_path, |path| {
-        optim
-            .save(path)
-            .map_err(|e| std::io::Error::other(e.to_string()))
-    })
-    .map_err(|e| io_err(&optim_path, e))?;
+    let bytes = canonical_optimizer_bytes(optim).map_err(|e| io_err(&optim_path, e))?;
+    write_atomic(&optim_path, &bytes)?;
     let json = serde_json::to_vec_pretty(state).map_err(|e| io_err(&dir, e))?;
     write_atomic(&dir.join("state.json"), &json)?;
     let previous = latest_checkpoint(out)?;
@@ -108,6 +104,33 @@ pub(crate) fn write_checkpoint(
 
 /// Loads a checkpoint, refusing one of another model config or other training parameters
 /// (only the epochs may change on resume).
+/// The optimizer's state as burnpack bytes with its tensors in name order. burn writes them
+/// in the iteration order of a randomly seeded hash map, so two identical trainings wrote
+/// different `optim.bpk` bytes (same content); the parameter ids are the network's numbered
+/// ones (`geotask_taskfn`'s `NumberParams`), and scalars and metadata are already sorted.
+/// `ModuleOptimizer::load` reads the result as it reads burn's own.
+fn canonical_optimizer_bytes(optim: &ModuleOptimizer) -> std::io::Result<Vec<u8>> {
+    let other = |e: &dyn std::fmt::Display| std::io::Error::other(e.to_string());
+    let bytes = optim.into_bytes().map_err(|e| other(&e))?;
+    let reader = burn_pack::Reader::from_bytes(bytes).map_err(|e| other(&e))?;
+    let scalars = reader.scalars().clone();
+    let metadata = reader.metadata().clone();
+    let mut tensors = Vec::new();
+    for t in reader.into_tensors().map_err(|e| other(&e))? {
+        let (name, dtype, shape, param_id, data) = t.into_parts().map_err(|e| other(&e))?;
+        tensors.push(burn_pack::Tensor::new(name, dtype, shape, param_id, data));
+    }
+    tensors.sort_by(|a, b| a.name.cmp(&b.name));
+    let mut writer = burn_pack::Writer::new(tensors);
+    for (key, value) in &scalars {
+        writer = writer.with_scalar(key, *value);
+    }
+    for (key, value) in &metadata {
+        writer = writer.with_metadata(key, value);
+    }
+    Ok(writer.into_bytes().map_err(|e| other(&e))?.to_vec())
+}
+
 pub(super) fn load_checkpoint(
     dir: &Path,
     config: &TaskFnConfig,

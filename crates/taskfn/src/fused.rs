@@ -1,6 +1,6 @@
 //! The inference path of the task function, fused on the CPU: the same network as
 //! [`crate::TaskFnModel::forward`] (thesis 5.4; DECISIONS §11) computed with plain matrices,
-//! one GEMM per weight and layer (ndarray / matrixmultiply, single-threaded) and the GRU's
+//! one GEMM per weight and layer (faer, single-threaded: [`crate::gemm`]) and the GRU's
 //! gates, messages and readout in single passes with a vectorisable `exp`.
 //!
 //! Why: the control loop ranks a 60-keypoint frame (1770 PP instances) at 30 Hz. burn's CPU
@@ -20,16 +20,16 @@
 //! Shapes: `F` node rows, `P` prior positions, `N` instances, `T` instances of a block, `h`
 //! hidden. A block's matrices are feature-major (column-major): states `[h, P T]`, element
 //! `(c, i)` at `c P T + i`, with position `p`'s instances in columns `[p T, (p + 1) T)`, so
-//! the elementwise loops run along contiguous instances and matrixmultiply packs its left
-//! operand a kernel row at a time (see [`gemm`]).
+//! the elementwise loops run along contiguous instances (and matrixmultiply, before faer,
+//! packed its left operand a kernel row at a time).
 
 use std::sync::{Mutex, TryLockError};
 
-use ndarray::linalg::general_mat_mul;
-use ndarray::{Array2, ArrayView2, ArrayViewMut2, ShapeBuilder};
+use ndarray::{Array2, ShapeBuilder};
 
 use crate::error::{Error, Result};
 use crate::function::to_vec;
+use crate::gemm::gemm;
 use crate::model::{FrameTensors, NodeTensor, TaskFnModel};
 
 /// State rows (`P T`) per block: a block's maps, gates, messages and states are `rows x 10h`
@@ -62,27 +62,6 @@ pub(crate) fn shape_err(what: &'static str, expected: usize, actual: usize) -> E
         expected,
         actual,
     }
-}
-
-/// `c = a w` with `a` `[rows, d_in]` and `c` `[rows, d_out]` both stored feature-major
-/// (column-major: element `(i, c)` at `c * rows + i`); matrixmultiply through ndarray, `c`
-/// overwritten, not read. Feature-major because matrixmultiply packs a column-major `a` a
-/// kernel row at a time but a row-major one element by element, and with the test profile's
-/// debug assertions (the profile `cargo xtask` runs in) each element copy is checked: that
-/// packing was 15% of inference at hidden 32 (perf).
-pub(crate) fn gemm(a: &[f32], rows: usize, w: &Array2<f32>, c: &mut [f32]) -> Result<()> {
-    let (d_in, d_out) = w.dim();
-    let a = a
-        .get(..rows * d_in)
-        .and_then(|a| ArrayView2::from_shape((rows, d_in).f(), a).ok())
-        .ok_or(shape_err("GEMM input rows", rows * d_in, a.len()))?;
-    let c_len = c.len();
-    let mut c = c
-        .get_mut(..rows * d_out)
-        .and_then(|c| ArrayViewMut2::from_shape((rows, d_out).f(), c).ok())
-        .ok_or(shape_err("GEMM output rows", rows * d_out, c_len))?;
-    general_mat_mul(1.0, &a, w, 0.0, &mut c);
-    Ok(())
 }
 
 /// The graph encoder's and selector's weights as plain matrices.

@@ -50,6 +50,7 @@ mod error;
 pub mod export;
 mod function;
 mod fused;
+mod gemm;
 pub mod model;
 pub mod pixel;
 mod tape;

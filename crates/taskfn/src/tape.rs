@@ -40,15 +40,15 @@
 use burn::module::Param;
 use burn::optim::GradientsParams;
 use burn::tensor::{Device, Gradients, Tensor, TensorData};
-use ndarray::linalg::general_mat_mul;
-use ndarray::{Array2, ArrayView2, ArrayViewMut2, ShapeBuilder, s};
+use ndarray::{Array2, s};
 
 use crate::error::{Error, Result};
 use crate::function::to_vec;
 use crate::fused::{
     BLOCK_ROWS, EncoderScratch, FusedWeights, bound_logits, checked_neighbours, dense, ensure,
-    gather_columns, gemm, gru_kept, messages, readout, shape_err,
+    gather_columns, gru_kept, messages, readout, shape_err,
 };
+use crate::gemm::{add_weight_grad, gemm, input_grad};
 use crate::model::{FrameTensors, LEAK, NodeTensor, TaskFnModel};
 
 /// One frame's forward pass, kept for the backward. [`GraphStep::forward`] fills it and
@@ -201,52 +201,6 @@ pub struct GraphStep {
     encoder: EncoderWeights,
     grads: GraphGrads,
     scratch: StepScratch,
-}
-
-/// `c = alpha a b + beta c` on views of any layout (matrixmultiply through ndarray).
-fn mm(a: ArrayView2<f32>, b: ArrayView2<f32>, beta: f32, c: &mut ArrayViewMut2<f32>) {
-    general_mat_mul(1.0, &a, &b, beta, c);
-}
-
-/// A feature-major `[rows, d]` view of `v`'s first `rows d` values.
-fn fm(v: &[f32], rows: usize, d: usize) -> Result<ArrayView2<'_, f32>> {
-    v.get(..rows * d)
-        .and_then(|v| ArrayView2::from_shape((rows, d).f(), v).ok())
-        .ok_or(shape_err("feature-major block matrix", rows * d, v.len()))
-}
-
-/// The mutable [`fm`].
-fn fm_mut(v: &mut [f32], rows: usize, d: usize) -> Result<ArrayViewMut2<'_, f32>> {
-    let len = v.len();
-    v.get_mut(..rows * d)
-        .and_then(|v| ArrayViewMut2::from_shape((rows, d).f(), v).ok())
-        .ok_or(shape_err("feature-major block matrix", rows * d, len))
-}
-
-/// `grad += a^T b` for feature-major `a` `[rows, d_a]` and `b` `[rows, d_b]`: a weight's
-/// gradient from its inputs and its outputs' gradients.
-fn add_weight_grad(a: &[f32], b: &[f32], rows: usize, grad: &mut Array2<f32>) -> Result<()> {
-    let (d_a, d_b) = grad.dim();
-    mm(
-        fm(a, rows, d_a)?.t(),
-        fm(b, rows, d_b)?,
-        1.0,
-        &mut grad.view_mut(),
-    );
-    Ok(())
-}
-
-/// `out (+)= d w^T` for feature-major `d` `[rows, d_out]` and `out` `[rows, d_in]`, `w`
-/// `[d_in, d_out]`: the gradient of a GEMM's input (`beta` 1 adds, 0 overwrites).
-fn input_grad(d: &[f32], rows: usize, w: &Array2<f32>, beta: f32, out: &mut [f32]) -> Result<()> {
-    let (d_in, d_out) = w.dim();
-    mm(
-        fm(d, rows, d_out)?,
-        w.t(),
-        beta,
-        &mut fm_mut(out, rows, d_in)?,
-    );
-    Ok(())
 }
 
 /// `src[..len]`, or the shape error.
@@ -583,7 +537,7 @@ impl GraphStep {
                 g.sel_hidden_bias[c] += dbias;
             }
             add_weight_grad(z, &sc.dsel, t, &mut g.sel_hidden)?;
-            input_grad(&sc.dsel, t, &w.sel_hidden, 0.0, &mut sc.dz)?;
+            input_grad(&sc.dsel, t, &w.sel_hidden, false, &mut sc.dz)?;
             // The readout: every position's final state gets dz.
             for (dz_c, ds_c) in sc
                 .dz
@@ -616,7 +570,7 @@ impl GraphStep {
                     g,
                 )?;
                 add_weight_grad(msgs, &sc.dgates, rows, &mut g.gru_input)?;
-                input_grad(&sc.dgates, rows, &w.gru_input, 0.0, &mut sc.dmsgs)?;
+                input_grad(&sc.dgates, rows, &w.gru_input, false, &mut sc.dmsgs)?;
                 messages_backward(
                     maps,
                     &tape.neighbours,
@@ -628,7 +582,7 @@ impl GraphStep {
                 )?;
                 if k > 0 {
                     add_weight_grad(state_in, &sc.dmaps, rows, &mut g.state_maps)?;
-                    input_grad(&sc.dmaps, rows, &w.state_maps, 1.0, &mut sc.dstate)?;
+                    input_grad(&sc.dmaps, rows, &w.state_maps, true, &mut sc.dstate)?;
                 } else {
                     // Layer 0: states and maps were gathered from the node rows.
                     scatter_columns(&sc.dmaps, rows, 5 * h, &sc.node_rows, f, &mut sc.dnode_maps);
@@ -637,7 +591,7 @@ impl GraphStep {
             }
         }
         add_weight_grad(&tape.codes_t, &sc.dnode_maps, f, &mut g.state_maps)?;
-        input_grad(&sc.dnode_maps, f, &w.state_maps, 1.0, &mut sc.dcodes_t)?;
+        input_grad(&sc.dnode_maps, f, &w.state_maps, true, &mut sc.dcodes_t)?;
         Ok(())
     }
 
@@ -662,7 +616,7 @@ impl GraphStep {
         };
         let c_last = deep.proj.nrows();
         ensure(&mut sc.dx, c_last * f);
-        input_grad(&sc.dcodes_t, f, &deep.proj, 0.0, &mut sc.dx)?;
+        input_grad(&sc.dcodes_t, f, &deep.proj, false, &mut sc.dx)?;
         // The pooling: every pixel of a map gets its mean's gradient over the area.
         let [_, _, ho, wo] = tape.encoder.sizes[2];
         let area = ho * wo;
@@ -695,7 +649,7 @@ impl GraphStep {
                 break;
             }
             ensure(&mut sc.dcols, k_rows * m);
-            input_grad(&sc.dout, m, &conv.kernel, 0.0, &mut sc.dcols)?;
+            input_grad(&sc.dout, m, &conv.kernel, false, &mut sc.dcols)?;
             let c_in = k_rows / 9;
             sc.dx.clear();
             sc.dx.resize(c_in * f * hi * wi, 0.0);

@@ -9,7 +9,7 @@
 //! Run: `cargo bench -p geotask-taskfn --bench gemm --profile test -- --warm-up-time 1
 //! --measurement-time 2`.
 
-use criterion::{Criterion, criterion_group, criterion_main};
+use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use faer::linalg::matmul::matmul;
 use faer::{Accum, MatMut, MatRef, Par};
 use ndarray::linalg::general_mat_mul;
@@ -133,7 +133,7 @@ fn bench_shape(c: &mut Criterion, group: &str, s: Shape) {
     } else {
         Accum::Replace
     };
-    let flops = 2.0 * (s.m * s.k * s.n) as f64;
+    let flops = 2 * s.m * s.k * s.n;
     // Same product both ways (a check that the layouts are read alike).
     general_mat_mul(
         1.0,
@@ -160,54 +160,33 @@ fn bench_shape(c: &mut Criterion, group: &str, s: Shape) {
         "{}: faer and matrixmultiply differ by {worst}",
         s.name
     );
-    let report = |lib: &str, secs: f64| {
-        eprintln!(
-            "{group}/{}/{lib}: {:.1} us, {:.1} GFLOP/s",
-            s.name,
-            secs * 1e6,
-            flops / secs * 1e-9
-        );
-    };
-    let id = format!("{group}/{}", s.name);
-    let mut t_mm = 0.0;
-    c.bench_function(&format!("{id}/matrixmultiply"), |bch| {
-        bch.iter_custom(|iters| {
-            let start = std::time::Instant::now();
-            for _ in 0..iters {
-                general_mat_mul(
-                    1.0,
-                    &view(&a, s.m, s.k, s.a_cm),
-                    &view(&b, s.k, s.n, s.b_cm),
-                    beta,
-                    &mut view_mut(&mut c_mm, s.m, s.n, s.c_cm),
-                );
-            }
-            let e = start.elapsed();
-            t_mm = e.as_secs_f64() / iters as f64;
-            e
+    // Throughput in "elements" = FLOPs: criterion's `thrpt` reads as GFLOP/s (`Gelem/s`).
+    let mut g = c.benchmark_group(format!("{group}/{}", s.name));
+    g.throughput(Throughput::Elements(flops as u64));
+    g.bench_function("matrixmultiply", |bch| {
+        bch.iter(|| {
+            general_mat_mul(
+                1.0,
+                &view(&a, s.m, s.k, s.a_cm),
+                &view(&b, s.k, s.n, s.b_cm),
+                beta,
+                &mut view_mut(&mut c_mm, s.m, s.n, s.c_cm),
+            );
         })
     });
-    report("matrixmultiply", t_mm);
-    let mut t_faer = 0.0;
-    c.bench_function(&format!("{id}/faer"), |bch| {
-        bch.iter_custom(|iters| {
-            let start = std::time::Instant::now();
-            for _ in 0..iters {
-                matmul(
-                    mat_mut(&mut c_faer, s.m, s.n, s.c_cm),
-                    accum,
-                    mat(&a, s.m, s.k, s.a_cm),
-                    mat(&b, s.k, s.n, s.b_cm),
-                    1.0,
-                    Par::Seq,
-                );
-            }
-            let e = start.elapsed();
-            t_faer = e.as_secs_f64() / iters as f64;
-            e
+    g.bench_function("faer", |bch| {
+        bch.iter(|| {
+            matmul(
+                mat_mut(&mut c_faer, s.m, s.n, s.c_cm),
+                accum,
+                mat(&a, s.m, s.k, s.a_cm),
+                mat(&b, s.k, s.n, s.b_cm),
+                1.0,
+                Par::Seq,
+            );
         })
     });
-    report("faer", t_faer);
+    g.finish();
 }
 
 fn bench(c: &mut Criterion) {
@@ -222,6 +201,29 @@ fn bench(c: &mut Criterion) {
         bench_shape(c, "gemm", s);
     }
     for h in hidden {
+        if std::env::var("GEMM_BENCH_VARIANTS").is_ok() {
+            // Layouts and block sizes not used by the paths, to choose between them.
+            let v = |name, m, n, b_cm| Shape {
+                name,
+                m,
+                k: h,
+                n,
+                a_cm: true,
+                b_cm,
+                c_cm: true,
+                accumulate: false,
+            };
+            for s in [
+                v("var_state_maps_w_colmajor", 512, 5 * h, true),
+                v("var_state_maps_rows2048", 2048, 5 * h, false),
+                v("var_state_maps_rows128", 128, 5 * h, false),
+                v("var_one_map", 512, h, false),
+                v("var_two_maps", 512, 2 * h, false),
+                v("var_gru_input_rows2048", 2048, 3 * h, false),
+            ] {
+                bench_shape(c, &format!("gemm_h{h}"), s);
+            }
+        }
         for s in shapes(h) {
             bench_shape(c, &format!("gemm_h{h}"), s);
         }

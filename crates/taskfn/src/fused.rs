@@ -138,6 +138,27 @@ impl ScratchCell {
     }
 }
 
+/// Runs `op` compiled for the best instruction set the CPU has (pulp's run-time dispatch:
+/// AVX2 and FMA on x86-64 where present, the baseline otherwise), so the plain loops it
+/// inlines vectorise eight wide instead of SSE's four; no `unsafe`. The elementwise passes
+/// (GRU, messages, selector, gathers) run under it.
+#[inline(always)]
+pub(crate) fn vectorised<R>(op: impl FnOnce() -> R) -> R {
+    pulp::Arch::new().dispatch(Vectorised(op))
+}
+
+/// [`vectorised`]'s operation.
+struct Vectorised<F>(F);
+
+impl<R, F: FnOnce() -> R> pulp::WithSimd for Vectorised<F> {
+    type Output = R;
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) -> R {
+        (self.0)()
+    }
+}
+
 /// `exp(x)` in single precision (relative error ~2e-7 on the clamped range), written so the
 /// loops that call it vectorise: Cody-Waite reduction by `ln 2`, a degree-6 polynomial, and
 /// the exponent set through the bit pattern. The polynomial is evaluated in Estrin's scheme
@@ -191,23 +212,28 @@ pub(crate) fn messages(
     bias: &[f32],
     out: &mut [f32],
 ) -> Result<()> {
-    let h = bias.len();
-    let rows = neighbours.len() * t;
-    let part = |feature: usize, p: usize| span(maps, feature * rows + p * t, t);
-    for (c, (m_c, &b)) in out.chunks_exact_mut(rows).zip(bias).enumerate() {
-        for (p, (m, nbrs)) in m_c.chunks_exact_mut(t).zip(neighbours).enumerate() {
-            let dst = part(h + c, p)?;
-            m.fill(0.0);
-            for &q in nbrs {
-                let src = part(c, q)?;
-                for ((m, &s), &d) in m.iter_mut().zip(src).zip(dst) {
-                    let v = s + (d + b);
-                    *m += if v > 0.0 { v } else { 0.0 };
+    vectorised(
+        #[inline(always)]
+        || {
+            let h = bias.len();
+            let rows = neighbours.len() * t;
+            let part = |feature: usize, p: usize| span(maps, feature * rows + p * t, t);
+            for (c, (m_c, &b)) in out.chunks_exact_mut(rows).zip(bias).enumerate() {
+                for (p, (m, nbrs)) in m_c.chunks_exact_mut(t).zip(neighbours).enumerate() {
+                    let dst = part(h + c, p)?;
+                    m.fill(0.0);
+                    for &q in nbrs {
+                        let src = part(c, q)?;
+                        for ((m, &s), &d) in m.iter_mut().zip(src).zip(dst) {
+                            let v = s + (d + b);
+                            *m += if v > 0.0 { v } else { 0.0 };
+                        }
+                    }
                 }
             }
-        }
-    }
-    Ok(())
+            Ok(())
+        },
+    )
 }
 
 /// `m[at..at + len]`, or the shape error.
@@ -228,16 +254,21 @@ pub(crate) fn gru(
     bias: &[f32],
     ru: &mut [f32],
 ) -> Result<()> {
-    if ru.len() < 3 * rows {
-        return Err(shape_err("GRU gate buffer", 3 * rows, ru.len()));
-    }
-    let h = bias.len() / 4;
-    for (c, st) in state.chunks_exact_mut(rows).take(h).enumerate() {
-        let (r, rest) = ru.split_at_mut(rows);
-        let (u, n) = rest.split_at_mut(rows);
-        gru_feature(st, c, gates, maps, rows, bias, [r, u, &mut n[..rows]])?;
-    }
-    Ok(())
+    vectorised(
+        #[inline(always)]
+        || {
+            if ru.len() < 3 * rows {
+                return Err(shape_err("GRU gate buffer", 3 * rows, ru.len()));
+            }
+            let h = bias.len() / 4;
+            for (c, st) in state.chunks_exact_mut(rows).take(h).enumerate() {
+                let (r, rest) = ru.split_at_mut(rows);
+                let (u, n) = rest.split_at_mut(rows);
+                gru_feature(st, c, gates, maps, rows, bias, [r, u, &mut n[..rows]])?;
+            }
+            Ok(())
+        },
+    )
 }
 
 /// [`gru`] that keeps every feature's gates for the backward: `kept` `[3h, rows]` gets `r`
@@ -250,26 +281,31 @@ pub(crate) fn gru_kept(
     bias: &[f32],
     kept: &mut [f32],
 ) -> Result<()> {
-    let h = bias.len() / 4;
-    if kept.len() < 3 * h * rows {
-        return Err(shape_err("kept GRU gates", 3 * h * rows, kept.len()));
-    }
-    let (r_all, rest) = kept.split_at_mut(h * rows);
-    let (u_all, n_all) = rest.split_at_mut(h * rows);
-    for (c, (st, ((r, u), n))) in state
-        .chunks_exact_mut(rows)
-        .zip(
-            r_all
+    vectorised(
+        #[inline(always)]
+        || {
+            let h = bias.len() / 4;
+            if kept.len() < 3 * h * rows {
+                return Err(shape_err("kept GRU gates", 3 * h * rows, kept.len()));
+            }
+            let (r_all, rest) = kept.split_at_mut(h * rows);
+            let (u_all, n_all) = rest.split_at_mut(h * rows);
+            for (c, (st, ((r, u), n))) in state
                 .chunks_exact_mut(rows)
-                .zip(u_all.chunks_exact_mut(rows))
-                .zip(n_all.chunks_exact_mut(rows)),
-        )
-        .take(h)
-        .enumerate()
-    {
-        gru_feature(st, c, gates, maps, rows, bias, [r, u, n])?;
-    }
-    Ok(())
+                .zip(
+                    r_all
+                        .chunks_exact_mut(rows)
+                        .zip(u_all.chunks_exact_mut(rows))
+                        .zip(n_all.chunks_exact_mut(rows)),
+                )
+                .take(h)
+                .enumerate()
+            {
+                gru_feature(st, c, gates, maps, rows, bias, [r, u, n])?;
+            }
+            Ok(())
+        },
+    )
 }
 
 /// Feature `c` of the GRU update ([`gru`]): `st` (`[rows]`) updated in place, its `r`, `u`,
@@ -355,16 +391,21 @@ pub(crate) fn checked_neighbours(
 /// The sum readout of a block: `z` (`[h, t]`) = the sum over the `p_count` positions of
 /// `state` (`[h, p_count t]`), both feature-major.
 pub(crate) fn readout(state: &[f32], p_count: usize, t: usize, z: &mut [f32]) {
-    let rows = p_count * t;
-    for (z_c, s_c) in z.chunks_exact_mut(t).zip(state.chunks_exact(rows)) {
-        let (first, rest) = s_c.split_at(t);
-        z_c.copy_from_slice(first);
-        for s_p in rest.chunks_exact(t) {
-            for (z, &s) in z_c.iter_mut().zip(s_p) {
-                *z += s;
+    vectorised(
+        #[inline(always)]
+        || {
+            let rows = p_count * t;
+            for (z_c, s_c) in z.chunks_exact_mut(t).zip(state.chunks_exact(rows)) {
+                let (first, rest) = s_c.split_at(t);
+                z_c.copy_from_slice(first);
+                for s_p in rest.chunks_exact(t) {
+                    for (z, &s) in z_c.iter_mut().zip(s_p) {
+                        *z += s;
+                    }
+                }
             }
-        }
-    }
+        },
+    )
 }
 
 /// As the burn forward: raw logits centred on the frame's mean, then bounded,
@@ -381,12 +422,17 @@ pub(crate) fn bound_logits(b: &mut [f32], bound: f32) {
 /// Columns `node_rows` of a feature-major `[width, f]` matrix into a feature-major
 /// `[width, node_rows.len()]` one (a block's layer-0 states and maps from the node rows').
 pub(crate) fn gather_columns(src: &[f32], f: usize, node_rows: &[usize], dst: &mut [f32]) {
-    let rows = node_rows.len();
-    for (s, d) in src.chunks_exact(f).zip(dst.chunks_exact_mut(rows)) {
-        for (d, &r) in d.iter_mut().zip(node_rows) {
-            *d = s.get(r).copied().unwrap_or(0.0);
-        }
-    }
+    vectorised(
+        #[inline(always)]
+        || {
+            let rows = node_rows.len();
+            for (s, d) in src.chunks_exact(f).zip(dst.chunks_exact_mut(rows)) {
+                for (d, &r) in d.iter_mut().zip(node_rows) {
+                    *d = s.get(r).copied().unwrap_or(0.0);
+                }
+            }
+        },
+    )
 }
 
 /// `v` resized to `len` (contents unspecified: every user overwrites what it reads).
@@ -595,20 +641,25 @@ impl FusedWeights {
     /// is `z W_sh` on entry and `z W_sh + b_sh` on exit (the backward reads it), `raw` (`[t]`)
     /// gets `w_o . leaky(sel) + b_o`.
     pub(crate) fn select(&self, sel: &mut [f32], raw: &mut [f32]) {
-        let t = raw.len();
-        let leak = crate::model::LEAK as f32;
-        raw.fill(self.sel_out_bias);
-        for ((s_c, &b), &w) in sel
-            .chunks_exact_mut(t)
-            .zip(&self.sel_hidden_bias)
-            .zip(&self.sel_out)
-        {
-            for (raw, v) in raw.iter_mut().zip(s_c.iter_mut()) {
-                *v += b;
-                let v = *v;
-                *raw += if v > 0.0 { v } else { leak * v } * w;
-            }
-        }
+        vectorised(
+            #[inline(always)]
+            || {
+                let t = raw.len();
+                let leak = crate::model::LEAK as f32;
+                raw.fill(self.sel_out_bias);
+                for ((s_c, &b), &w) in sel
+                    .chunks_exact_mut(t)
+                    .zip(&self.sel_hidden_bias)
+                    .zip(&self.sel_out)
+                {
+                    for (raw, v) in raw.iter_mut().zip(s_c.iter_mut()) {
+                        *v += b;
+                        let v = *v;
+                        *raw += if v > 0.0 { v } else { leak * v } * w;
+                    }
+                }
+            },
+        )
     }
 
     pub(crate) fn from_model(model: &TaskFnModel) -> Result<Self> {

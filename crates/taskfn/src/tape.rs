@@ -46,7 +46,7 @@ use crate::error::{Error, Result};
 use crate::function::to_vec;
 use crate::fused::{
     BLOCK_ROWS, EncoderScratch, FusedWeights, bound_logits, checked_neighbours, dense, ensure,
-    gather_columns, gru_kept, messages, readout, shape_err,
+    gather_columns, gru_kept, messages, readout, shape_err, vectorised,
 };
 use crate::gemm::{add_weight_grad, gemm, input_grad};
 use crate::model::{FrameTensors, LEAK, NodeTensor, TaskFnModel};
@@ -752,67 +752,73 @@ fn gru_backward(
     dmaps: &mut [f32],
     g: &mut GraphGrads,
 ) -> Result<()> {
-    let GruTape {
-        state_in,
-        maps,
-        kept,
-        rows,
-    } = tape;
-    let h = gate_bias.len() / 4;
-    let (dg_r, rest) = dgates.split_at_mut(h * rows);
-    let (dg_u, dg_n) = rest.split_at_mut(h * rows);
-    let dmaps = part_mut(dmaps, 0, 5 * h * rows)?;
-    let (_, dgh) = dmaps.split_at_mut(2 * h * rows);
-    let (dgh_r, rest) = dgh.split_at_mut(h * rows);
-    let (dgh_u, dgh_n) = rest.split_at_mut(h * rows);
-    for c in 0..h {
-        let at = c * rows;
-        let r = part(kept, at, rows)?;
-        let u = part(kept, (h + c) * rows, rows)?;
-        let nn = part(kept, (2 * h + c) * rows, rows)?;
-        let hp = part(state_in, at, rows)?;
-        let gh_n = part(maps, (4 * h + c) * rows, rows)?;
-        let b_hn = gate_bias[3 * h + c];
-        let dh = part_mut(dstate, at, rows)?;
-        let (dgr, dgu, dgn) = (
-            part_mut(dg_r, at, rows)?,
-            part_mut(dg_u, at, rows)?,
-            part_mut(dg_n, at, rows)?,
-        );
-        let (dhr, dhu, dhn) = (
-            part_mut(dgh_r, at, rows)?,
-            part_mut(dgh_u, at, rows)?,
-            part_mut(dgh_n, at, rows)?,
-        );
-        // Zipped slices (no bounds checks) so the loop vectorises; the gate-bias sums after.
-        for ((((dgr, dgu), (dgn, dhn)), (dh, &hp)), (((&r, &u), &n), &ghn)) in dgr
-            .iter_mut()
-            .zip(dgu.iter_mut())
-            .zip(dgn.iter_mut().zip(dhn.iter_mut()))
-            .zip(dh.iter_mut().zip(hp))
-            .zip(r.iter().zip(u).zip(nn).zip(gh_n))
-        {
-            let d = *dh;
-            let dn = d * (1.0 - u);
-            let du = d * (hp - n);
-            let a_n = dn * (1.0 - n * n);
-            *dgr = a_n * (ghn + b_hn) * r * (1.0 - r);
-            *dgu = du * u * (1.0 - u);
-            *dgn = a_n;
-            *dhn = a_n * r;
-            *dh = d * u;
-        }
-        dhr.copy_from_slice(dgr);
-        dhu.copy_from_slice(dgu);
-        let (s_r, s_u, s_n, s_hn) = (sum_f32(dgr), sum_f32(dgu), sum_f32(dgn), sum_f32(dhn));
-        g.input_bias[c] += s_r;
-        g.input_bias[h + c] += s_u;
-        g.input_bias[2 * h + c] += s_n;
-        g.state_bias[c] += s_r;
-        g.state_bias[h + c] += s_u;
-        g.state_bias[2 * h + c] += s_hn;
-    }
-    Ok(())
+    vectorised(
+        #[inline(always)]
+        || {
+            let GruTape {
+                state_in,
+                maps,
+                kept,
+                rows,
+            } = tape;
+            let h = gate_bias.len() / 4;
+            let (dg_r, rest) = dgates.split_at_mut(h * rows);
+            let (dg_u, dg_n) = rest.split_at_mut(h * rows);
+            let dmaps = part_mut(dmaps, 0, 5 * h * rows)?;
+            let (_, dgh) = dmaps.split_at_mut(2 * h * rows);
+            let (dgh_r, rest) = dgh.split_at_mut(h * rows);
+            let (dgh_u, dgh_n) = rest.split_at_mut(h * rows);
+            for c in 0..h {
+                let at = c * rows;
+                let r = part(kept, at, rows)?;
+                let u = part(kept, (h + c) * rows, rows)?;
+                let nn = part(kept, (2 * h + c) * rows, rows)?;
+                let hp = part(state_in, at, rows)?;
+                let gh_n = part(maps, (4 * h + c) * rows, rows)?;
+                let b_hn = gate_bias[3 * h + c];
+                let dh = part_mut(dstate, at, rows)?;
+                let (dgr, dgu, dgn) = (
+                    part_mut(dg_r, at, rows)?,
+                    part_mut(dg_u, at, rows)?,
+                    part_mut(dg_n, at, rows)?,
+                );
+                let (dhr, dhu, dhn) = (
+                    part_mut(dgh_r, at, rows)?,
+                    part_mut(dgh_u, at, rows)?,
+                    part_mut(dgh_n, at, rows)?,
+                );
+                // Zipped slices (no bounds checks) so the loop vectorises; the gate-bias sums after.
+                for ((((dgr, dgu), (dgn, dhn)), (dh, &hp)), (((&r, &u), &n), &ghn)) in dgr
+                    .iter_mut()
+                    .zip(dgu.iter_mut())
+                    .zip(dgn.iter_mut().zip(dhn.iter_mut()))
+                    .zip(dh.iter_mut().zip(hp))
+                    .zip(r.iter().zip(u).zip(nn).zip(gh_n))
+                {
+                    let d = *dh;
+                    let dn = d * (1.0 - u);
+                    let du = d * (hp - n);
+                    let a_n = dn * (1.0 - n * n);
+                    *dgr = a_n * (ghn + b_hn) * r * (1.0 - r);
+                    *dgu = du * u * (1.0 - u);
+                    *dgn = a_n;
+                    *dhn = a_n * r;
+                    *dh = d * u;
+                }
+                dhr.copy_from_slice(dgr);
+                dhu.copy_from_slice(dgu);
+                let (s_r, s_u, s_n, s_hn) =
+                    (sum_f32(dgr), sum_f32(dgu), sum_f32(dgn), sum_f32(dhn));
+                g.input_bias[c] += s_r;
+                g.input_bias[h + c] += s_u;
+                g.input_bias[2 * h + c] += s_n;
+                g.state_bias[c] += s_r;
+                g.state_bias[h + c] += s_u;
+                g.state_bias[2 * h + c] += s_hn;
+            }
+            Ok(())
+        },
+    )
 }
 
 /// The messages' backward for a block of `t` instances (forward: `crate::fused::messages`):
@@ -827,35 +833,40 @@ fn messages_backward(
     dmaps: &mut [f32],
     dbias: &mut [f32],
 ) -> Result<()> {
-    let h = bias.len();
-    let rows = neighbours.len() * t;
-    let dmaps = part_mut(dmaps, 0, 2 * h * rows)?;
-    dmaps.fill(0.0);
-    let (dsrc, ddst) = dmaps.split_at_mut(h * rows);
-    for c in 0..h {
-        let b = bias[c];
-        for (p, nbrs) in neighbours.iter().enumerate() {
-            let at_p = c * rows + p * t;
-            let dst = part(maps, (h + c) * rows + p * t, t)?;
-            let dm = part(dmsgs, at_p, t)?;
-            for &q in nbrs {
-                let src = part(maps, c * rows + q * t, t)?;
-                // `dsrc_q` and `ddst_p` are different matrices, so both can be written here.
-                let ds = part_mut(dsrc, c * rows + q * t, t)?;
-                let dd = part_mut(ddst, at_p, t)?;
-                for ((((ds, dd), &s), &d), &g) in
-                    ds.iter_mut().zip(dd.iter_mut()).zip(src).zip(dst).zip(dm)
-                {
-                    let v = if s + (d + b) > 0.0 { g } else { 0.0 };
-                    *ds += v;
-                    *dd += v;
+    vectorised(
+        #[inline(always)]
+        || {
+            let h = bias.len();
+            let rows = neighbours.len() * t;
+            let dmaps = part_mut(dmaps, 0, 2 * h * rows)?;
+            dmaps.fill(0.0);
+            let (dsrc, ddst) = dmaps.split_at_mut(h * rows);
+            for c in 0..h {
+                let b = bias[c];
+                for (p, nbrs) in neighbours.iter().enumerate() {
+                    let at_p = c * rows + p * t;
+                    let dst = part(maps, (h + c) * rows + p * t, t)?;
+                    let dm = part(dmsgs, at_p, t)?;
+                    for &q in nbrs {
+                        let src = part(maps, c * rows + q * t, t)?;
+                        // `dsrc_q` and `ddst_p` are different matrices, so both can be written here.
+                        let ds = part_mut(dsrc, c * rows + q * t, t)?;
+                        let dd = part_mut(ddst, at_p, t)?;
+                        for ((((ds, dd), &s), &d), &g) in
+                            ds.iter_mut().zip(dd.iter_mut()).zip(src).zip(dst).zip(dm)
+                        {
+                            let v = if s + (d + b) > 0.0 { g } else { 0.0 };
+                            *ds += v;
+                            *dd += v;
+                        }
+                    }
                 }
+                // Every message's gradient reached its destination once: the bias's is their sum.
+                dbias[c] += sum_f32(part(ddst, c * rows, rows)?);
             }
-        }
-        // Every message's gradient reached its destination once: the bias's is their sum.
-        dbias[c] += sum_f32(part(ddst, c * rows, rows)?);
-    }
-    Ok(())
+            Ok(())
+        },
+    )
 }
 
 /// The node rows of instances `j0..j0 + t` in position-major order (position `p` of every
@@ -877,17 +888,22 @@ fn scatter_columns(
     f: usize,
     dst: &mut [f32],
 ) {
-    for (s, d) in src
-        .chunks_exact(rows)
-        .zip(dst.chunks_exact_mut(f))
-        .take(width)
-    {
-        for (&v, &r) in s.iter().zip(node_rows) {
-            if let Some(x) = d.get_mut(r) {
-                *x += v;
+    vectorised(
+        #[inline(always)]
+        || {
+            for (s, d) in src
+                .chunks_exact(rows)
+                .zip(dst.chunks_exact_mut(f))
+                .take(width)
+            {
+                for (&v, &r) in s.iter().zip(node_rows) {
+                    if let Some(x) = d.get_mut(r) {
+                        *x += v;
+                    }
+                }
             }
-        }
-    }
+        },
+    )
 }
 
 #[cfg(test)]

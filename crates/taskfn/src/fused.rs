@@ -81,6 +81,13 @@ pub(crate) struct FusedWeights {
     /// `[b_ir + b_hr | b_iu + b_hu | b_in | b_hn]` (`[4h]`), added where the gates are formed.
     pub(crate) gate_bias: Vec<f32>,
     pub(crate) sel_hidden: Array2<f32>,
+    /// Column-major copies of `state_maps`, `gru_input` and `sel_hidden` for the forward's
+    /// `a W`: faer multiplies by a column-major right operand faster than by a row-major one
+    /// (`benches/gemm.rs`, hidden 512, the state maps: ~140 against ~80 GFLOP/s). The
+    /// backward's `d W^T` reads the row-major ones, whose transposes are column-major.
+    pub(crate) state_maps_cm: Array2<f32>,
+    pub(crate) gru_input_cm: Array2<f32>,
+    pub(crate) sel_hidden_cm: Array2<f32>,
     pub(crate) sel_hidden_bias: Vec<f32>,
     /// The selector's output weights (`[h]`) and bias.
     pub(crate) sel_out: Vec<f32>,
@@ -704,8 +711,16 @@ impl FusedWeights {
                 w_o.nrows(),
             ));
         }
+        let col_major = |w: &Array2<f32>| {
+            let mut c = Array2::zeros(w.dim().f());
+            c.assign(w);
+            c
+        };
         Ok(Self {
             deep: None,
+            state_maps_cm: col_major(&state_maps),
+            gru_input_cm: col_major(&w_i),
+            sel_hidden_cm: col_major(&sel_hidden),
             state_maps,
             msg_bias,
             gru_input: w_i,
@@ -795,7 +810,7 @@ impl FusedWeights {
         gemm(
             &scratch.codes_t,
             f,
-            &self.state_maps,
+            &self.state_maps_cm,
             &mut scratch.node_maps,
         )?;
         let t_max = (BLOCK_ROWS / p_count).max(1);
@@ -832,16 +847,16 @@ impl FusedWeights {
             gather_columns(node_maps, f, node_rows, maps);
             for layer in 0..self.layers {
                 if layer > 0 {
-                    gemm(state, rows, &self.state_maps, maps)?;
+                    gemm(state, rows, &self.state_maps_cm, maps)?;
                 }
                 messages(maps, &neighbours, t, &self.msg_bias, msgs)?;
-                gemm(msgs, rows, &self.gru_input, gates)?;
+                gemm(msgs, rows, &self.gru_input_cm, gates)?;
                 gru(state, gates, maps, rows, &self.gate_bias, ru)?;
             }
             // Sum readout over positions (into `msgs`, `[h, t]`), then the selector.
             let z_t = &mut msgs[..h * t];
             readout(state, p_count, t, z_t);
-            gemm(z_t, t, &self.sel_hidden, selector)?;
+            gemm(z_t, t, &self.sel_hidden_cm, selector)?;
             self.select(&mut selector[..h * t], &mut b_out[j0..j0 + t]);
             // z row-major out.
             for (k, z_row) in z_out[j0 * h..(j0 + t) * h].chunks_exact_mut(h).enumerate() {

@@ -344,7 +344,7 @@ impl GraphStep {
         let p_count = tape.positions.len();
         let sc = &mut self.scratch;
         ensure(&mut sc.node_maps, f * 5 * h);
-        gemm(&tape.codes_t, f, &w.state_maps, &mut sc.node_maps)?;
+        gemm(&tape.codes_t, f, &w.state_maps_cm, &mut sc.node_maps)?;
         let t_max = (BLOCK_ROWS / p_count).max(1);
         let rows_max = p_count * t_max;
         ensure(&mut sc.state, rows_max * h);
@@ -368,16 +368,16 @@ impl GraphStep {
                 if k == 0 {
                     gather_columns(&sc.node_maps, f, &sc.node_rows, maps);
                 } else {
-                    gemm(&sc.state, rows, &w.state_maps, maps)?;
+                    gemm(&sc.state, rows, &w.state_maps_cm, maps)?;
                 }
                 messages(maps, &tape.neighbours, t, &w.msg_bias, msgs)?;
-                gemm(msgs, rows, &w.gru_input, &mut sc.gates)?;
+                gemm(msgs, rows, &w.gru_input_cm, &mut sc.gates)?;
                 gru_kept(&mut sc.state, &sc.gates, maps, rows, &w.gate_bias, kept)?;
             }
             let heads = part_mut(&mut tape.heads, j0 * 2 * h, 2 * h * t)?;
             let (z, sel) = heads.split_at_mut(h * t);
             readout(&sc.state, p_count, t, z);
-            gemm(z, t, &w.sel_hidden, sel)?;
+            gemm(z, t, &w.sel_hidden_cm, sel)?;
             w.select(sel, &mut tape.b_val[j0..j0 + t]);
         }
         Ok(())

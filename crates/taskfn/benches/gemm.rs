@@ -220,6 +220,27 @@ fn bench(c: &mut Criterion) {
                 v("var_one_map", 512, h, false),
                 v("var_two_maps", 512, 2 * h, false),
                 v("var_gru_input_rows2048", 2048, 3 * h, false),
+                // The weight gradient into a column-major `G`, and over 4 blocks at once.
+                Shape {
+                    name: "var_wgrad_state_maps_g_colmajor",
+                    m: h,
+                    k: 512,
+                    n: 5 * h,
+                    a_cm: false,
+                    b_cm: true,
+                    c_cm: true,
+                    accumulate: true,
+                },
+                Shape {
+                    name: "var_wgrad_state_maps_rows2048",
+                    m: h,
+                    k: 2048,
+                    n: 5 * h,
+                    a_cm: false,
+                    b_cm: true,
+                    c_cm: false,
+                    accumulate: true,
+                },
             ] {
                 bench_shape(c, &format!("gemm_h{h}"), s);
             }

@@ -40,7 +40,7 @@
 use burn::module::Param;
 use burn::optim::GradientsParams;
 use burn::tensor::{Device, Gradients, Tensor, TensorData};
-use ndarray::{Array2, s};
+use ndarray::{Array2, ShapeBuilder, s};
 
 use crate::error::{Error, Result};
 use crate::function::to_vec;
@@ -92,8 +92,9 @@ impl Tape {
     }
 }
 
-/// Gradients of the graph encoder's and the selector's weights, in the layouts of
-/// [`FusedWeights`].
+/// Gradients of the graph encoder's and the selector's weights, in the shapes of
+/// [`FusedWeights`]; the three block weights' gradients are column-major (faer's `A^T B`
+/// into a column-major output: ~112 against ~102 GFLOP/s at hidden 512, `benches/gemm.rs`).
 #[derive(Debug, Clone)]
 struct GraphGrads {
     state_maps: Array2<f32>,
@@ -125,12 +126,12 @@ impl GraphGrads {
             convs,
             proj,
             proj_bias: vec![0.0; h],
-            state_maps: Array2::zeros((h, 5 * h)),
+            state_maps: Array2::zeros((h, 5 * h).f()),
             msg_bias: vec![0.0; h],
-            gru_input: Array2::zeros((h, 3 * h)),
+            gru_input: Array2::zeros((h, 3 * h).f()),
             input_bias: vec![0.0; 3 * h],
             state_bias: vec![0.0; 3 * h],
-            sel_hidden: Array2::zeros((h, h)),
+            sel_hidden: Array2::zeros((h, h).f()),
             sel_hidden_bias: vec![0.0; h],
             sel_out: vec![0.0; h],
             sel_out_bias: 0.0,

@@ -1,6 +1,6 @@
 //! The inference path of the task function, fused on the CPU: the same network as
 //! [`crate::TaskFnModel::forward`] (thesis 5.4; DECISIONS §11) computed with plain matrices,
-//! one GEMM per weight and layer (ndarray / matrixmultiply, single-threaded) and the GRU's
+//! one GEMM per weight and layer (faer, single-threaded: [`crate::gemm`]) and the GRU's
 //! gates, messages and readout in single passes with a vectorisable `exp`.
 //!
 //! Why: the control loop ranks a 60-keypoint frame (1770 PP instances) at 30 Hz. burn's CPU
@@ -20,16 +20,16 @@
 //! Shapes: `F` node rows, `P` prior positions, `N` instances, `T` instances of a block, `h`
 //! hidden. A block's matrices are feature-major (column-major): states `[h, P T]`, element
 //! `(c, i)` at `c P T + i`, with position `p`'s instances in columns `[p T, (p + 1) T)`, so
-//! the elementwise loops run along contiguous instances and matrixmultiply packs its left
-//! operand a kernel row at a time (see [`gemm`]).
+//! the elementwise loops run along contiguous instances (and matrixmultiply, before faer,
+//! packed its left operand a kernel row at a time).
 
 use std::sync::{Mutex, TryLockError};
 
-use ndarray::linalg::general_mat_mul;
-use ndarray::{Array2, ArrayView2, ArrayViewMut2, ShapeBuilder};
+use ndarray::{Array2, ShapeBuilder};
 
 use crate::error::{Error, Result};
 use crate::function::to_vec;
+use crate::gemm::gemm;
 use crate::model::{FrameTensors, NodeTensor, TaskFnModel};
 
 /// State rows (`P T`) per block: a block's maps, gates, messages and states are `rows x 10h`
@@ -64,27 +64,6 @@ pub(crate) fn shape_err(what: &'static str, expected: usize, actual: usize) -> E
     }
 }
 
-/// `c = a w` with `a` `[rows, d_in]` and `c` `[rows, d_out]` both stored feature-major
-/// (column-major: element `(i, c)` at `c * rows + i`); matrixmultiply through ndarray, `c`
-/// overwritten, not read. Feature-major because matrixmultiply packs a column-major `a` a
-/// kernel row at a time but a row-major one element by element, and with the test profile's
-/// debug assertions (the profile `cargo xtask` runs in) each element copy is checked: that
-/// packing was 15% of inference at hidden 32 (perf).
-pub(crate) fn gemm(a: &[f32], rows: usize, w: &Array2<f32>, c: &mut [f32]) -> Result<()> {
-    let (d_in, d_out) = w.dim();
-    let a = a
-        .get(..rows * d_in)
-        .and_then(|a| ArrayView2::from_shape((rows, d_in).f(), a).ok())
-        .ok_or(shape_err("GEMM input rows", rows * d_in, a.len()))?;
-    let c_len = c.len();
-    let mut c = c
-        .get_mut(..rows * d_out)
-        .and_then(|c| ArrayViewMut2::from_shape((rows, d_out).f(), c).ok())
-        .ok_or(shape_err("GEMM output rows", rows * d_out, c_len))?;
-    general_mat_mul(1.0, &a, w, 0.0, &mut c);
-    Ok(())
-}
-
 /// The graph encoder's and selector's weights as plain matrices.
 #[derive(Debug, Clone)]
 pub(crate) struct FusedWeights {
@@ -102,6 +81,13 @@ pub(crate) struct FusedWeights {
     /// `[b_ir + b_hr | b_iu + b_hu | b_in | b_hn]` (`[4h]`), added where the gates are formed.
     pub(crate) gate_bias: Vec<f32>,
     pub(crate) sel_hidden: Array2<f32>,
+    /// Column-major copies of `state_maps`, `gru_input` and `sel_hidden` for the forward's
+    /// `a W`: faer multiplies by a column-major right operand faster than by a row-major one
+    /// (`benches/gemm.rs`, hidden 512, the state maps: ~140 against ~80 GFLOP/s). The
+    /// backward's `d W^T` reads the row-major ones, whose transposes are column-major.
+    pub(crate) state_maps_cm: Array2<f32>,
+    pub(crate) gru_input_cm: Array2<f32>,
+    pub(crate) sel_hidden_cm: Array2<f32>,
     pub(crate) sel_hidden_bias: Vec<f32>,
     /// The selector's output weights (`[h]`) and bias.
     pub(crate) sel_out: Vec<f32>,
@@ -159,6 +145,27 @@ impl ScratchCell {
     }
 }
 
+/// Runs `op` compiled for the best instruction set the CPU has (pulp's run-time dispatch:
+/// AVX2 and FMA on x86-64 where present, the baseline otherwise), so the plain loops it
+/// inlines vectorise eight wide instead of SSE's four; no `unsafe`. The elementwise passes
+/// (GRU, messages, selector, gathers) run under it.
+#[inline(always)]
+pub(crate) fn vectorised<R>(op: impl FnOnce() -> R) -> R {
+    pulp::Arch::new().dispatch(Vectorised(op))
+}
+
+/// [`vectorised`]'s operation.
+struct Vectorised<F>(F);
+
+impl<R, F: FnOnce() -> R> pulp::WithSimd for Vectorised<F> {
+    type Output = R;
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) -> R {
+        (self.0)()
+    }
+}
+
 /// `exp(x)` in single precision (relative error ~2e-7 on the clamped range), written so the
 /// loops that call it vectorise: Cody-Waite reduction by `ln 2`, a degree-6 polynomial, and
 /// the exponent set through the bit pattern. The polynomial is evaluated in Estrin's scheme
@@ -212,23 +219,28 @@ pub(crate) fn messages(
     bias: &[f32],
     out: &mut [f32],
 ) -> Result<()> {
-    let h = bias.len();
-    let rows = neighbours.len() * t;
-    let part = |feature: usize, p: usize| span(maps, feature * rows + p * t, t);
-    for (c, (m_c, &b)) in out.chunks_exact_mut(rows).zip(bias).enumerate() {
-        for (p, (m, nbrs)) in m_c.chunks_exact_mut(t).zip(neighbours).enumerate() {
-            let dst = part(h + c, p)?;
-            m.fill(0.0);
-            for &q in nbrs {
-                let src = part(c, q)?;
-                for ((m, &s), &d) in m.iter_mut().zip(src).zip(dst) {
-                    let v = s + (d + b);
-                    *m += if v > 0.0 { v } else { 0.0 };
+    vectorised(
+        #[inline(always)]
+        || {
+            let h = bias.len();
+            let rows = neighbours.len() * t;
+            let part = |feature: usize, p: usize| span(maps, feature * rows + p * t, t);
+            for (c, (m_c, &b)) in out.chunks_exact_mut(rows).zip(bias).enumerate() {
+                for (p, (m, nbrs)) in m_c.chunks_exact_mut(t).zip(neighbours).enumerate() {
+                    let dst = part(h + c, p)?;
+                    m.fill(0.0);
+                    for &q in nbrs {
+                        let src = part(c, q)?;
+                        for ((m, &s), &d) in m.iter_mut().zip(src).zip(dst) {
+                            let v = s + (d + b);
+                            *m += if v > 0.0 { v } else { 0.0 };
+                        }
+                    }
                 }
             }
-        }
-    }
-    Ok(())
+            Ok(())
+        },
+    )
 }
 
 /// `m[at..at + len]`, or the shape error.
@@ -249,16 +261,21 @@ pub(crate) fn gru(
     bias: &[f32],
     ru: &mut [f32],
 ) -> Result<()> {
-    if ru.len() < 3 * rows {
-        return Err(shape_err("GRU gate buffer", 3 * rows, ru.len()));
-    }
-    let h = bias.len() / 4;
-    for (c, st) in state.chunks_exact_mut(rows).take(h).enumerate() {
-        let (r, rest) = ru.split_at_mut(rows);
-        let (u, n) = rest.split_at_mut(rows);
-        gru_feature(st, c, gates, maps, rows, bias, [r, u, &mut n[..rows]])?;
-    }
-    Ok(())
+    vectorised(
+        #[inline(always)]
+        || {
+            if ru.len() < 3 * rows {
+                return Err(shape_err("GRU gate buffer", 3 * rows, ru.len()));
+            }
+            let h = bias.len() / 4;
+            for (c, st) in state.chunks_exact_mut(rows).take(h).enumerate() {
+                let (r, rest) = ru.split_at_mut(rows);
+                let (u, n) = rest.split_at_mut(rows);
+                gru_feature(st, c, gates, maps, rows, bias, [r, u, &mut n[..rows]])?;
+            }
+            Ok(())
+        },
+    )
 }
 
 /// [`gru`] that keeps every feature's gates for the backward: `kept` `[3h, rows]` gets `r`
@@ -271,26 +288,31 @@ pub(crate) fn gru_kept(
     bias: &[f32],
     kept: &mut [f32],
 ) -> Result<()> {
-    let h = bias.len() / 4;
-    if kept.len() < 3 * h * rows {
-        return Err(shape_err("kept GRU gates", 3 * h * rows, kept.len()));
-    }
-    let (r_all, rest) = kept.split_at_mut(h * rows);
-    let (u_all, n_all) = rest.split_at_mut(h * rows);
-    for (c, (st, ((r, u), n))) in state
-        .chunks_exact_mut(rows)
-        .zip(
-            r_all
+    vectorised(
+        #[inline(always)]
+        || {
+            let h = bias.len() / 4;
+            if kept.len() < 3 * h * rows {
+                return Err(shape_err("kept GRU gates", 3 * h * rows, kept.len()));
+            }
+            let (r_all, rest) = kept.split_at_mut(h * rows);
+            let (u_all, n_all) = rest.split_at_mut(h * rows);
+            for (c, (st, ((r, u), n))) in state
                 .chunks_exact_mut(rows)
-                .zip(u_all.chunks_exact_mut(rows))
-                .zip(n_all.chunks_exact_mut(rows)),
-        )
-        .take(h)
-        .enumerate()
-    {
-        gru_feature(st, c, gates, maps, rows, bias, [r, u, n])?;
-    }
-    Ok(())
+                .zip(
+                    r_all
+                        .chunks_exact_mut(rows)
+                        .zip(u_all.chunks_exact_mut(rows))
+                        .zip(n_all.chunks_exact_mut(rows)),
+                )
+                .take(h)
+                .enumerate()
+            {
+                gru_feature(st, c, gates, maps, rows, bias, [r, u, n])?;
+            }
+            Ok(())
+        },
+    )
 }
 
 /// Feature `c` of the GRU update ([`gru`]): `st` (`[rows]`) updated in place, its `r`, `u`,
@@ -376,16 +398,21 @@ pub(crate) fn checked_neighbours(
 /// The sum readout of a block: `z` (`[h, t]`) = the sum over the `p_count` positions of
 /// `state` (`[h, p_count t]`), both feature-major.
 pub(crate) fn readout(state: &[f32], p_count: usize, t: usize, z: &mut [f32]) {
-    let rows = p_count * t;
-    for (z_c, s_c) in z.chunks_exact_mut(t).zip(state.chunks_exact(rows)) {
-        let (first, rest) = s_c.split_at(t);
-        z_c.copy_from_slice(first);
-        for s_p in rest.chunks_exact(t) {
-            for (z, &s) in z_c.iter_mut().zip(s_p) {
-                *z += s;
+    vectorised(
+        #[inline(always)]
+        || {
+            let rows = p_count * t;
+            for (z_c, s_c) in z.chunks_exact_mut(t).zip(state.chunks_exact(rows)) {
+                let (first, rest) = s_c.split_at(t);
+                z_c.copy_from_slice(first);
+                for s_p in rest.chunks_exact(t) {
+                    for (z, &s) in z_c.iter_mut().zip(s_p) {
+                        *z += s;
+                    }
+                }
             }
-        }
-    }
+        },
+    )
 }
 
 /// As the burn forward: raw logits centred on the frame's mean, then bounded,
@@ -402,12 +429,17 @@ pub(crate) fn bound_logits(b: &mut [f32], bound: f32) {
 /// Columns `node_rows` of a feature-major `[width, f]` matrix into a feature-major
 /// `[width, node_rows.len()]` one (a block's layer-0 states and maps from the node rows').
 pub(crate) fn gather_columns(src: &[f32], f: usize, node_rows: &[usize], dst: &mut [f32]) {
-    let rows = node_rows.len();
-    for (s, d) in src.chunks_exact(f).zip(dst.chunks_exact_mut(rows)) {
-        for (d, &r) in d.iter_mut().zip(node_rows) {
-            *d = s.get(r).copied().unwrap_or(0.0);
-        }
-    }
+    vectorised(
+        #[inline(always)]
+        || {
+            let rows = node_rows.len();
+            for (s, d) in src.chunks_exact(f).zip(dst.chunks_exact_mut(rows)) {
+                for (d, &r) in d.iter_mut().zip(node_rows) {
+                    *d = s.get(r).copied().unwrap_or(0.0);
+                }
+            }
+        },
+    )
 }
 
 /// `v` resized to `len` (contents unspecified: every user overwrites what it reads).
@@ -616,20 +648,25 @@ impl FusedWeights {
     /// is `z W_sh` on entry and `z W_sh + b_sh` on exit (the backward reads it), `raw` (`[t]`)
     /// gets `w_o . leaky(sel) + b_o`.
     pub(crate) fn select(&self, sel: &mut [f32], raw: &mut [f32]) {
-        let t = raw.len();
-        let leak = crate::model::LEAK as f32;
-        raw.fill(self.sel_out_bias);
-        for ((s_c, &b), &w) in sel
-            .chunks_exact_mut(t)
-            .zip(&self.sel_hidden_bias)
-            .zip(&self.sel_out)
-        {
-            for (raw, v) in raw.iter_mut().zip(s_c.iter_mut()) {
-                *v += b;
-                let v = *v;
-                *raw += if v > 0.0 { v } else { leak * v } * w;
-            }
-        }
+        vectorised(
+            #[inline(always)]
+            || {
+                let t = raw.len();
+                let leak = crate::model::LEAK as f32;
+                raw.fill(self.sel_out_bias);
+                for ((s_c, &b), &w) in sel
+                    .chunks_exact_mut(t)
+                    .zip(&self.sel_hidden_bias)
+                    .zip(&self.sel_out)
+                {
+                    for (raw, v) in raw.iter_mut().zip(s_c.iter_mut()) {
+                        *v += b;
+                        let v = *v;
+                        *raw += if v > 0.0 { v } else { leak * v } * w;
+                    }
+                }
+            },
+        )
     }
 
     pub(crate) fn from_model(model: &TaskFnModel) -> Result<Self> {
@@ -674,8 +711,16 @@ impl FusedWeights {
                 w_o.nrows(),
             ));
         }
+        let col_major = |w: &Array2<f32>| {
+            let mut c = Array2::zeros(w.dim().f());
+            c.assign(w);
+            c
+        };
         Ok(Self {
             deep: None,
+            state_maps_cm: col_major(&state_maps),
+            gru_input_cm: col_major(&w_i),
+            sel_hidden_cm: col_major(&sel_hidden),
             state_maps,
             msg_bias,
             gru_input: w_i,
@@ -765,7 +810,7 @@ impl FusedWeights {
         gemm(
             &scratch.codes_t,
             f,
-            &self.state_maps,
+            &self.state_maps_cm,
             &mut scratch.node_maps,
         )?;
         let t_max = (BLOCK_ROWS / p_count).max(1);
@@ -802,16 +847,16 @@ impl FusedWeights {
             gather_columns(node_maps, f, node_rows, maps);
             for layer in 0..self.layers {
                 if layer > 0 {
-                    gemm(state, rows, &self.state_maps, maps)?;
+                    gemm(state, rows, &self.state_maps_cm, maps)?;
                 }
                 messages(maps, &neighbours, t, &self.msg_bias, msgs)?;
-                gemm(msgs, rows, &self.gru_input, gates)?;
+                gemm(msgs, rows, &self.gru_input_cm, gates)?;
                 gru(state, gates, maps, rows, &self.gate_bias, ru)?;
             }
             // Sum readout over positions (into `msgs`, `[h, t]`), then the selector.
             let z_t = &mut msgs[..h * t];
             readout(state, p_count, t, z_t);
-            gemm(z_t, t, &self.sel_hidden, selector)?;
+            gemm(z_t, t, &self.sel_hidden_cm, selector)?;
             self.select(&mut selector[..h * t], &mut b_out[j0..j0 + t]);
             // z row-major out.
             for (k, z_row) in z_out[j0 * h..(j0 + t) * h].chunks_exact_mut(h).enumerate() {

@@ -40,15 +40,15 @@
 use burn::module::Param;
 use burn::optim::GradientsParams;
 use burn::tensor::{Device, Gradients, Tensor, TensorData};
-use ndarray::linalg::general_mat_mul;
-use ndarray::{Array2, ArrayView2, ArrayViewMut2, ShapeBuilder, s};
+use ndarray::{Array2, ShapeBuilder, s};
 
 use crate::error::{Error, Result};
 use crate::function::to_vec;
 use crate::fused::{
     BLOCK_ROWS, EncoderScratch, FusedWeights, bound_logits, checked_neighbours, dense, ensure,
-    gather_columns, gemm, gru_kept, messages, readout, shape_err,
+    gather_columns, gru_kept, messages, readout, shape_err, vectorised,
 };
+use crate::gemm::{add_weight_grad, gemm, input_grad};
 use crate::model::{FrameTensors, LEAK, NodeTensor, TaskFnModel};
 
 /// One frame's forward pass, kept for the backward. [`GraphStep::forward`] fills it and
@@ -92,8 +92,9 @@ impl Tape {
     }
 }
 
-/// Gradients of the graph encoder's and the selector's weights, in the layouts of
-/// [`FusedWeights`].
+/// Gradients of the graph encoder's and the selector's weights, in the shapes of
+/// [`FusedWeights`]; the three block weights' gradients are column-major (faer's `A^T B`
+/// into a column-major output: ~112 against ~102 GFLOP/s at hidden 512, `benches/gemm.rs`).
 #[derive(Debug, Clone)]
 struct GraphGrads {
     state_maps: Array2<f32>,
@@ -125,12 +126,12 @@ impl GraphGrads {
             convs,
             proj,
             proj_bias: vec![0.0; h],
-            state_maps: Array2::zeros((h, 5 * h)),
+            state_maps: Array2::zeros((h, 5 * h).f()),
             msg_bias: vec![0.0; h],
-            gru_input: Array2::zeros((h, 3 * h)),
+            gru_input: Array2::zeros((h, 3 * h).f()),
             input_bias: vec![0.0; 3 * h],
             state_bias: vec![0.0; 3 * h],
-            sel_hidden: Array2::zeros((h, h)),
+            sel_hidden: Array2::zeros((h, h).f()),
             sel_hidden_bias: vec![0.0; h],
             sel_out: vec![0.0; h],
             sel_out_bias: 0.0,
@@ -201,52 +202,6 @@ pub struct GraphStep {
     encoder: EncoderWeights,
     grads: GraphGrads,
     scratch: StepScratch,
-}
-
-/// `c = alpha a b + beta c` on views of any layout (matrixmultiply through ndarray).
-fn mm(a: ArrayView2<f32>, b: ArrayView2<f32>, beta: f32, c: &mut ArrayViewMut2<f32>) {
-    general_mat_mul(1.0, &a, &b, beta, c);
-}
-
-/// A feature-major `[rows, d]` view of `v`'s first `rows d` values.
-fn fm(v: &[f32], rows: usize, d: usize) -> Result<ArrayView2<'_, f32>> {
-    v.get(..rows * d)
-        .and_then(|v| ArrayView2::from_shape((rows, d).f(), v).ok())
-        .ok_or(shape_err("feature-major block matrix", rows * d, v.len()))
-}
-
-/// The mutable [`fm`].
-fn fm_mut(v: &mut [f32], rows: usize, d: usize) -> Result<ArrayViewMut2<'_, f32>> {
-    let len = v.len();
-    v.get_mut(..rows * d)
-        .and_then(|v| ArrayViewMut2::from_shape((rows, d).f(), v).ok())
-        .ok_or(shape_err("feature-major block matrix", rows * d, len))
-}
-
-/// `grad += a^T b` for feature-major `a` `[rows, d_a]` and `b` `[rows, d_b]`: a weight's
-/// gradient from its inputs and its outputs' gradients.
-fn add_weight_grad(a: &[f32], b: &[f32], rows: usize, grad: &mut Array2<f32>) -> Result<()> {
-    let (d_a, d_b) = grad.dim();
-    mm(
-        fm(a, rows, d_a)?.t(),
-        fm(b, rows, d_b)?,
-        1.0,
-        &mut grad.view_mut(),
-    );
-    Ok(())
-}
-
-/// `out (+)= d w^T` for feature-major `d` `[rows, d_out]` and `out` `[rows, d_in]`, `w`
-/// `[d_in, d_out]`: the gradient of a GEMM's input (`beta` 1 adds, 0 overwrites).
-fn input_grad(d: &[f32], rows: usize, w: &Array2<f32>, beta: f32, out: &mut [f32]) -> Result<()> {
-    let (d_in, d_out) = w.dim();
-    mm(
-        fm(d, rows, d_out)?,
-        w.t(),
-        beta,
-        &mut fm_mut(out, rows, d_in)?,
-    );
-    Ok(())
 }
 
 /// `src[..len]`, or the shape error.
@@ -390,7 +345,7 @@ impl GraphStep {
         let p_count = tape.positions.len();
         let sc = &mut self.scratch;
         ensure(&mut sc.node_maps, f * 5 * h);
-        gemm(&tape.codes_t, f, &w.state_maps, &mut sc.node_maps)?;
+        gemm(&tape.codes_t, f, &w.state_maps_cm, &mut sc.node_maps)?;
         let t_max = (BLOCK_ROWS / p_count).max(1);
         let rows_max = p_count * t_max;
         ensure(&mut sc.state, rows_max * h);
@@ -414,16 +369,16 @@ impl GraphStep {
                 if k == 0 {
                     gather_columns(&sc.node_maps, f, &sc.node_rows, maps);
                 } else {
-                    gemm(&sc.state, rows, &w.state_maps, maps)?;
+                    gemm(&sc.state, rows, &w.state_maps_cm, maps)?;
                 }
                 messages(maps, &tape.neighbours, t, &w.msg_bias, msgs)?;
-                gemm(msgs, rows, &w.gru_input, &mut sc.gates)?;
+                gemm(msgs, rows, &w.gru_input_cm, &mut sc.gates)?;
                 gru_kept(&mut sc.state, &sc.gates, maps, rows, &w.gate_bias, kept)?;
             }
             let heads = part_mut(&mut tape.heads, j0 * 2 * h, 2 * h * t)?;
             let (z, sel) = heads.split_at_mut(h * t);
             readout(&sc.state, p_count, t, z);
-            gemm(z, t, &w.sel_hidden, sel)?;
+            gemm(z, t, &w.sel_hidden_cm, sel)?;
             w.select(sel, &mut tape.b_val[j0..j0 + t]);
         }
         Ok(())
@@ -583,7 +538,7 @@ impl GraphStep {
                 g.sel_hidden_bias[c] += dbias;
             }
             add_weight_grad(z, &sc.dsel, t, &mut g.sel_hidden)?;
-            input_grad(&sc.dsel, t, &w.sel_hidden, 0.0, &mut sc.dz)?;
+            input_grad(&sc.dsel, t, &w.sel_hidden, false, &mut sc.dz)?;
             // The readout: every position's final state gets dz.
             for (dz_c, ds_c) in sc
                 .dz
@@ -616,7 +571,7 @@ impl GraphStep {
                     g,
                 )?;
                 add_weight_grad(msgs, &sc.dgates, rows, &mut g.gru_input)?;
-                input_grad(&sc.dgates, rows, &w.gru_input, 0.0, &mut sc.dmsgs)?;
+                input_grad(&sc.dgates, rows, &w.gru_input, false, &mut sc.dmsgs)?;
                 messages_backward(
                     maps,
                     &tape.neighbours,
@@ -628,7 +583,7 @@ impl GraphStep {
                 )?;
                 if k > 0 {
                     add_weight_grad(state_in, &sc.dmaps, rows, &mut g.state_maps)?;
-                    input_grad(&sc.dmaps, rows, &w.state_maps, 1.0, &mut sc.dstate)?;
+                    input_grad(&sc.dmaps, rows, &w.state_maps, true, &mut sc.dstate)?;
                 } else {
                     // Layer 0: states and maps were gathered from the node rows.
                     scatter_columns(&sc.dmaps, rows, 5 * h, &sc.node_rows, f, &mut sc.dnode_maps);
@@ -637,7 +592,7 @@ impl GraphStep {
             }
         }
         add_weight_grad(&tape.codes_t, &sc.dnode_maps, f, &mut g.state_maps)?;
-        input_grad(&sc.dnode_maps, f, &w.state_maps, 1.0, &mut sc.dcodes_t)?;
+        input_grad(&sc.dnode_maps, f, &w.state_maps, true, &mut sc.dcodes_t)?;
         Ok(())
     }
 
@@ -662,7 +617,7 @@ impl GraphStep {
         };
         let c_last = deep.proj.nrows();
         ensure(&mut sc.dx, c_last * f);
-        input_grad(&sc.dcodes_t, f, &deep.proj, 0.0, &mut sc.dx)?;
+        input_grad(&sc.dcodes_t, f, &deep.proj, false, &mut sc.dx)?;
         // The pooling: every pixel of a map gets its mean's gradient over the area.
         let [_, _, ho, wo] = tape.encoder.sizes[2];
         let area = ho * wo;
@@ -695,7 +650,7 @@ impl GraphStep {
                 break;
             }
             ensure(&mut sc.dcols, k_rows * m);
-            input_grad(&sc.dout, m, &conv.kernel, 0.0, &mut sc.dcols)?;
+            input_grad(&sc.dout, m, &conv.kernel, false, &mut sc.dcols)?;
             let c_in = k_rows / 9;
             sc.dx.clear();
             sc.dx.resize(c_in * f * hi * wi, 0.0);
@@ -798,67 +753,73 @@ fn gru_backward(
     dmaps: &mut [f32],
     g: &mut GraphGrads,
 ) -> Result<()> {
-    let GruTape {
-        state_in,
-        maps,
-        kept,
-        rows,
-    } = tape;
-    let h = gate_bias.len() / 4;
-    let (dg_r, rest) = dgates.split_at_mut(h * rows);
-    let (dg_u, dg_n) = rest.split_at_mut(h * rows);
-    let dmaps = part_mut(dmaps, 0, 5 * h * rows)?;
-    let (_, dgh) = dmaps.split_at_mut(2 * h * rows);
-    let (dgh_r, rest) = dgh.split_at_mut(h * rows);
-    let (dgh_u, dgh_n) = rest.split_at_mut(h * rows);
-    for c in 0..h {
-        let at = c * rows;
-        let r = part(kept, at, rows)?;
-        let u = part(kept, (h + c) * rows, rows)?;
-        let nn = part(kept, (2 * h + c) * rows, rows)?;
-        let hp = part(state_in, at, rows)?;
-        let gh_n = part(maps, (4 * h + c) * rows, rows)?;
-        let b_hn = gate_bias[3 * h + c];
-        let dh = part_mut(dstate, at, rows)?;
-        let (dgr, dgu, dgn) = (
-            part_mut(dg_r, at, rows)?,
-            part_mut(dg_u, at, rows)?,
-            part_mut(dg_n, at, rows)?,
-        );
-        let (dhr, dhu, dhn) = (
-            part_mut(dgh_r, at, rows)?,
-            part_mut(dgh_u, at, rows)?,
-            part_mut(dgh_n, at, rows)?,
-        );
-        // Zipped slices (no bounds checks) so the loop vectorises; the gate-bias sums after.
-        for ((((dgr, dgu), (dgn, dhn)), (dh, &hp)), (((&r, &u), &n), &ghn)) in dgr
-            .iter_mut()
-            .zip(dgu.iter_mut())
-            .zip(dgn.iter_mut().zip(dhn.iter_mut()))
-            .zip(dh.iter_mut().zip(hp))
-            .zip(r.iter().zip(u).zip(nn).zip(gh_n))
-        {
-            let d = *dh;
-            let dn = d * (1.0 - u);
-            let du = d * (hp - n);
-            let a_n = dn * (1.0 - n * n);
-            *dgr = a_n * (ghn + b_hn) * r * (1.0 - r);
-            *dgu = du * u * (1.0 - u);
-            *dgn = a_n;
-            *dhn = a_n * r;
-            *dh = d * u;
-        }
-        dhr.copy_from_slice(dgr);
-        dhu.copy_from_slice(dgu);
-        let (s_r, s_u, s_n, s_hn) = (sum_f32(dgr), sum_f32(dgu), sum_f32(dgn), sum_f32(dhn));
-        g.input_bias[c] += s_r;
-        g.input_bias[h + c] += s_u;
-        g.input_bias[2 * h + c] += s_n;
-        g.state_bias[c] += s_r;
-        g.state_bias[h + c] += s_u;
-        g.state_bias[2 * h + c] += s_hn;
-    }
-    Ok(())
+    vectorised(
+        #[inline(always)]
+        || {
+            let GruTape {
+                state_in,
+                maps,
+                kept,
+                rows,
+            } = tape;
+            let h = gate_bias.len() / 4;
+            let (dg_r, rest) = dgates.split_at_mut(h * rows);
+            let (dg_u, dg_n) = rest.split_at_mut(h * rows);
+            let dmaps = part_mut(dmaps, 0, 5 * h * rows)?;
+            let (_, dgh) = dmaps.split_at_mut(2 * h * rows);
+            let (dgh_r, rest) = dgh.split_at_mut(h * rows);
+            let (dgh_u, dgh_n) = rest.split_at_mut(h * rows);
+            for c in 0..h {
+                let at = c * rows;
+                let r = part(kept, at, rows)?;
+                let u = part(kept, (h + c) * rows, rows)?;
+                let nn = part(kept, (2 * h + c) * rows, rows)?;
+                let hp = part(state_in, at, rows)?;
+                let gh_n = part(maps, (4 * h + c) * rows, rows)?;
+                let b_hn = gate_bias[3 * h + c];
+                let dh = part_mut(dstate, at, rows)?;
+                let (dgr, dgu, dgn) = (
+                    part_mut(dg_r, at, rows)?,
+                    part_mut(dg_u, at, rows)?,
+                    part_mut(dg_n, at, rows)?,
+                );
+                let (dhr, dhu, dhn) = (
+                    part_mut(dgh_r, at, rows)?,
+                    part_mut(dgh_u, at, rows)?,
+                    part_mut(dgh_n, at, rows)?,
+                );
+                // Zipped slices (no bounds checks) so the loop vectorises; the gate-bias sums after.
+                for ((((dgr, dgu), (dgn, dhn)), (dh, &hp)), (((&r, &u), &n), &ghn)) in dgr
+                    .iter_mut()
+                    .zip(dgu.iter_mut())
+                    .zip(dgn.iter_mut().zip(dhn.iter_mut()))
+                    .zip(dh.iter_mut().zip(hp))
+                    .zip(r.iter().zip(u).zip(nn).zip(gh_n))
+                {
+                    let d = *dh;
+                    let dn = d * (1.0 - u);
+                    let du = d * (hp - n);
+                    let a_n = dn * (1.0 - n * n);
+                    *dgr = a_n * (ghn + b_hn) * r * (1.0 - r);
+                    *dgu = du * u * (1.0 - u);
+                    *dgn = a_n;
+                    *dhn = a_n * r;
+                    *dh = d * u;
+                }
+                dhr.copy_from_slice(dgr);
+                dhu.copy_from_slice(dgu);
+                let (s_r, s_u, s_n, s_hn) =
+                    (sum_f32(dgr), sum_f32(dgu), sum_f32(dgn), sum_f32(dhn));
+                g.input_bias[c] += s_r;
+                g.input_bias[h + c] += s_u;
+                g.input_bias[2 * h + c] += s_n;
+                g.state_bias[c] += s_r;
+                g.state_bias[h + c] += s_u;
+                g.state_bias[2 * h + c] += s_hn;
+            }
+            Ok(())
+        },
+    )
 }
 
 /// The messages' backward for a block of `t` instances (forward: `crate::fused::messages`):
@@ -873,35 +834,40 @@ fn messages_backward(
     dmaps: &mut [f32],
     dbias: &mut [f32],
 ) -> Result<()> {
-    let h = bias.len();
-    let rows = neighbours.len() * t;
-    let dmaps = part_mut(dmaps, 0, 2 * h * rows)?;
-    dmaps.fill(0.0);
-    let (dsrc, ddst) = dmaps.split_at_mut(h * rows);
-    for c in 0..h {
-        let b = bias[c];
-        for (p, nbrs) in neighbours.iter().enumerate() {
-            let at_p = c * rows + p * t;
-            let dst = part(maps, (h + c) * rows + p * t, t)?;
-            let dm = part(dmsgs, at_p, t)?;
-            for &q in nbrs {
-                let src = part(maps, c * rows + q * t, t)?;
-                // `dsrc_q` and `ddst_p` are different matrices, so both can be written here.
-                let ds = part_mut(dsrc, c * rows + q * t, t)?;
-                let dd = part_mut(ddst, at_p, t)?;
-                for ((((ds, dd), &s), &d), &g) in
-                    ds.iter_mut().zip(dd.iter_mut()).zip(src).zip(dst).zip(dm)
-                {
-                    let v = if s + (d + b) > 0.0 { g } else { 0.0 };
-                    *ds += v;
-                    *dd += v;
+    vectorised(
+        #[inline(always)]
+        || {
+            let h = bias.len();
+            let rows = neighbours.len() * t;
+            let dmaps = part_mut(dmaps, 0, 2 * h * rows)?;
+            dmaps.fill(0.0);
+            let (dsrc, ddst) = dmaps.split_at_mut(h * rows);
+            for c in 0..h {
+                let b = bias[c];
+                for (p, nbrs) in neighbours.iter().enumerate() {
+                    let at_p = c * rows + p * t;
+                    let dst = part(maps, (h + c) * rows + p * t, t)?;
+                    let dm = part(dmsgs, at_p, t)?;
+                    for &q in nbrs {
+                        let src = part(maps, c * rows + q * t, t)?;
+                        // `dsrc_q` and `ddst_p` are different matrices, so both can be written here.
+                        let ds = part_mut(dsrc, c * rows + q * t, t)?;
+                        let dd = part_mut(ddst, at_p, t)?;
+                        for ((((ds, dd), &s), &d), &g) in
+                            ds.iter_mut().zip(dd.iter_mut()).zip(src).zip(dst).zip(dm)
+                        {
+                            let v = if s + (d + b) > 0.0 { g } else { 0.0 };
+                            *ds += v;
+                            *dd += v;
+                        }
+                    }
                 }
+                // Every message's gradient reached its destination once: the bias's is their sum.
+                dbias[c] += sum_f32(part(ddst, c * rows, rows)?);
             }
-        }
-        // Every message's gradient reached its destination once: the bias's is their sum.
-        dbias[c] += sum_f32(part(ddst, c * rows, rows)?);
-    }
-    Ok(())
+            Ok(())
+        },
+    )
 }
 
 /// The node rows of instances `j0..j0 + t` in position-major order (position `p` of every
@@ -923,17 +889,22 @@ fn scatter_columns(
     f: usize,
     dst: &mut [f32],
 ) {
-    for (s, d) in src
-        .chunks_exact(rows)
-        .zip(dst.chunks_exact_mut(f))
-        .take(width)
-    {
-        for (&v, &r) in s.iter().zip(node_rows) {
-            if let Some(x) = d.get_mut(r) {
-                *x += v;
+    vectorised(
+        #[inline(always)]
+        || {
+            for (s, d) in src
+                .chunks_exact(rows)
+                .zip(dst.chunks_exact_mut(f))
+                .take(width)
+            {
+                for (&v, &r) in s.iter().zip(node_rows) {
+                    if let Some(x) = d.get_mut(r) {
+                        *x += v;
+                    }
+                }
             }
-        }
-    }
+        },
+    )
 }
 
 #[cfg(test)]

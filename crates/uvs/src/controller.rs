@@ -190,6 +190,12 @@ pub const PROBE_WAIT_FRAMES: usize = 10;
 /// budget (hammers C and D, docs/UVS.md "Every hammer").
 pub const PROBE_LOST_FRAMES: usize = 10;
 
+/// A probe's joint speed (rad/s): `exploration_step_rad` in one period, within the joint's
+/// speed limit.
+fn probe_speed(params: &UvsParams, limits: &ArmLimits, joint: usize) -> f64 {
+    (params.exploration_step_rad / params.dt_secs).min(limits.speed(joint))
+}
+
 /// The uncalibrated visual-servoing controller. See the module documentation.
 #[derive(Debug, Clone)]
 pub struct UvsController {
@@ -293,9 +299,16 @@ impl UvsController {
     /// response to the last motion. The Jacobian, the progress record, the envelope and the
     /// re-estimation count are kept: a loop that keeps switching pairs still stops.
     pub fn restart_observation(&mut self) {
+        self.forget_error_history();
+        self.previous_norm = None;
+    }
+
+    /// Drops what the last observations left behind (Broyden's previous step, the filter,
+    /// the growth count, the convergence windows): a re-estimation and a jump of the
+    /// features both start them afresh.
+    fn forget_error_history(&mut self) {
         self.previous = None;
         self.smoothed = None;
-        self.previous_norm = None;
         self.growth = 0;
         self.converged = None;
         self.settle.clear();
@@ -451,7 +464,6 @@ impl UvsController {
     /// A frame without features while exploring: after [`PROBE_LOST_FRAMES`] in a row since
     /// an outward probe move, the move is undone (the probe then goes the other way).
     fn probe_lost(&mut self, commanded: &mut [f64], events: &mut Vec<Event>) {
-        let step = self.params.exploration_step_rad / self.params.dt_secs;
         let Some(ex) = self.exploration.as_mut() else {
             return;
         };
@@ -465,7 +477,7 @@ impl UvsController {
         if ex.lost < PROBE_LOST_FRAMES {
             return;
         }
-        commanded[joint] = -sign * step.min(self.limits.speed(joint));
+        commanded[joint] = -sign * probe_speed(&self.params, &self.limits, joint);
         ex.lost = 0;
         ex.waited = 0;
         ex.probe = Probe::Returned;
@@ -545,11 +557,7 @@ impl UvsController {
             }
         }
         self.mode = Mode::Exploring;
-        self.previous = None;
-        self.smoothed = None;
-        self.growth = 0;
-        self.converged = None;
-        self.settle.clear();
+        self.forget_error_history();
         self.exploration = Some(Exploration {
             k: 0,
             probe: Probe::Start,
@@ -582,7 +590,6 @@ impl UvsController {
         }
         let relevance = matches!(self.params.objective, Objective::Relevance { .. });
         let step = self.params.exploration_step_rad;
-        let dt = self.params.dt_secs;
         let min_dq = self.params.min_update_step_rad;
         let Some(ex) = self.exploration.as_mut() else {
             return;
@@ -601,7 +608,7 @@ impl UvsController {
             let change = |from: &DVector<f64>| if relevance { v.clone() } else { v - from };
             match ex.probe {
                 Probe::Start => {
-                    let speed = (step / dt).min(self.limits.speed(joint));
+                    let speed = probe_speed(&self.params, &self.limits, joint);
                     // Move away from a near position limit.
                     let sign = match self.limits.position(joint) {
                         Some([_, hi]) if q[joint] + 2.0 * step > hi => -1.0,
@@ -627,7 +634,7 @@ impl UvsController {
                     if dq.abs() >= min_dq {
                         ex.out_column = Some(change(&ex.from_value) / dq);
                     }
-                    commanded[joint] = -sign * (step / dt).min(self.limits.speed(joint));
+                    commanded[joint] = -sign * probe_speed(&self.params, &self.limits, joint);
                     ex.from_value = v.clone();
                     ex.from_q = q[joint];
                     ex.probe = Probe::Back { sign };
@@ -936,6 +943,29 @@ mod tests {
         .unwrap()
     }
 
+    /// Steps the controller `steps` times on the observation `observe(step, q)` gives
+    /// (`None`: features lost), integrating each command over one period.
+    fn drive(
+        ctl: &mut UvsController,
+        q: &mut [f64],
+        steps: usize,
+        mut observe: impl FnMut(usize, &[f64]) -> Option<Vec<f64>>,
+    ) {
+        let dt = ctl.params().dt_secs;
+        for step in 0..steps {
+            let e = observe(step, q);
+            let cmd = ctl
+                .step(Observation {
+                    q_rad: q,
+                    value: e.as_deref(),
+                })
+                .unwrap();
+            for (qj, v) in q.iter_mut().zip(&cmd.q_dot_rad_per_sec) {
+                *qj += v * dt;
+            }
+        }
+    }
+
     fn run(ctl: &mut UvsController, plant: &Plant, q: &mut [f64], steps: usize) -> Vec<Telemetry> {
         let dt = ctl.params().dt_secs;
         let mut out = Vec::new();
@@ -1046,19 +1076,11 @@ mod tests {
         };
         let mut ctl = UvsController::new(UvsParams::new(plant.joints.clone()), limits7()).unwrap();
         let mut q = vec![0.0; 7];
-        for step in 0..400 {
-            let mut e = plant.error(&q);
+        drive(&mut ctl, &mut q, 400, |step, q| {
+            let mut e = plant.error(q);
             e[2] += 0.012 + if step % 2 == 0 { 0.025 } else { -0.025 };
-            let cmd = ctl
-                .step(Observation {
-                    q_rad: &q,
-                    value: Some(&e),
-                })
-                .unwrap();
-            for (qj, v) in q.iter_mut().zip(&cmd.q_dot_rad_per_sec) {
-                *qj += v * ctl.params().dt_secs;
-            }
-        }
+            Some(e)
+        });
         assert_eq!(ctl.mode(), Mode::Stopped(StopReason::Converged));
         assert!(DVector::from_vec(plant.error(&q)).norm() < 0.02);
     }
@@ -1110,22 +1132,13 @@ mod tests {
             joints: vec![0, 1],
         };
         let mut ctl = UvsController::new(UvsParams::new(plant.joints.clone()), limits7()).unwrap();
-        let (mut q, dt) = (vec![0.0; 7], ctl.params().dt_secs);
+        let mut q = vec![0.0; 7];
         let mut lost = 0;
-        for _ in 0..400 {
-            let e = plant.error(&q);
+        drive(&mut ctl, &mut q, 400, |_, q| {
             let visible = q[0] <= 0.01;
             lost += usize::from(!visible);
-            let cmd = ctl
-                .step(Observation {
-                    q_rad: &q,
-                    value: visible.then_some(e.as_slice()),
-                })
-                .unwrap();
-            for (qj, v) in q.iter_mut().zip(&cmd.q_dot_rad_per_sec) {
-                *qj += v * dt;
-            }
-        }
+            visible.then(|| plant.error(q))
+        });
         assert!(
             lost >= PROBE_LOST_FRAMES,
             "the first probe lost the features ({lost})"

@@ -11,7 +11,8 @@
 //! - [`brief_bits_f32`] and [`sift_descriptor`]: hand-crafted node descriptors for the
 //!   ORB-graph and SIFT-graph baselines.
 //! - [`match_hamming`] / [`match_l2`]: brute-force matching with cross-check and ratio test.
-//! - [`KltTracker`]: pyramidal Lucas-Kanade point tracking with a forward-backward check.
+//! - [`KltTracker`]: pyramidal Lucas-Kanade point tracking with a forward-backward check;
+//!   [`track_line`]: moving-edge tracking of a straight edge (ViSP's `vpMeLine`).
 //! - [`correspond`]: frame-to-frame correspondence of a frame's features — the candidates'
 //!   choice ([`KeypointSelection`]), matching within a spatial gate ([`match_frames`]), KLT
 //!   flow of the features ([`correspond::flow()`]) and its re-association with the next
@@ -49,6 +50,7 @@ mod imgproc;
 mod klt;
 mod lsd;
 mod matching;
+mod moving_edge;
 mod orb;
 pub mod overlay;
 mod patch;
@@ -62,6 +64,7 @@ pub use gray::{MAX_IMAGE_PIXELS, MAX_IMAGE_SIDE, check_size, load_gray, rgb_to_g
 pub use klt::{KltParams, KltPyramid, KltTracker, OPENCV_EIGEN_SCALE, Track, TrackStatus};
 pub use lsd::{LineDetector, LsdParams, Segment};
 pub use matching::{Match, MatchParams, match_hamming, match_l2};
+pub use moving_edge::{LineTrack, MovingEdgeParams, track_line};
 pub use orb::{DESCRIPTOR_BITS, DESCRIPTOR_BYTES, Descriptor, Keypoint, Orb, OrbParams};
 pub use overlay::{draw_overlay, save_png_atomic};
 pub use patch::{

@@ -25,8 +25,12 @@ pub enum ProviderKind {
     /// Ground-truth projections of the task-relevant parts (with optional noise and dropouts).
     #[cfg_attr(feature = "clap", value(name = "oracle"))]
     Oracle,
-    /// Oracle clicks on visible alternatives at the first frame, then followed by KLT.
-    #[cfg_attr(feature = "clap", value(name = "tracked-oracle"))]
+    /// Oracle clicks on visible alternatives at the first frame, then followed by KLT and
+    /// moving edges: the thesis's hand-tracking baseline (also `hand-tracking`).
+    #[cfg_attr(
+        feature = "clap",
+        value(name = "tracked-oracle", alias = "hand-tracking")
+    )]
     TrackedOracle,
     /// Oracle points with the calibrated IBVS reference controller (true Jacobian).
     #[cfg_attr(feature = "clap", value(name = "calibrated-ibvs"))]

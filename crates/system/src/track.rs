@@ -27,7 +27,16 @@
 //! similarity with two or three, translation with one) is fitted to their tracks, tracks
 //! further than `drift_px` from it are dropped one by one (worst first), and a point whose
 //! own track is lost or dropped takes the model's prediction (its KLT window mixes the tool
-//! with the background behind the silhouette, whose texture drags the window). The target is
+//! with the background behind the silhouette, whose texture drags the window). A track that
+//! stayed put while the group's median track moved is held by the static background and
+//! does not enter the fit: a held cluster and a moving one are fitted by an affine motion
+//! nearly as well as one rigid group (a shear about the held points), and on hammering the
+//! head's top corners were held at the image's top while its face moved 100 px. The tool's
+//! edges of line constraints are then followed as edges by the moving-edge tracker
+//! ([`geotask_features::track_line`], ViSP's `vpMeLine`, which the thesis's hand-tracking
+//! baseline runs beside its KLT): the edge's direction and its position across itself come
+//! from every visible site of the edge, its motion along itself from the group's endpoints,
+//! so an endpoint hidden or held no longer turns the line. The target is
 //! static (the camera does not move with the arm, eye-to-hand): a target point's track is
 //! used while it stays within `static_gate_px` of its click, else (the tool passes in front
 //! of it and drags the window) the click is kept. A frame with no tracked tool point has no
@@ -36,9 +45,12 @@
 //!
 //! Tried and left out (docs/UVS.md): FAST corners near the tool admitted to the rigid group
 //! once they moved with it (the learned provider's *support*; the hammer's head has few, and
-//! those it had were soon lost: 35% against 45%), and points clicked along the tool's edges.
+//! those it had were soon lost: 35% against 45%), and points clicked along the tool's edges;
+//! with the edges and the held rule (docs/journal/hand-tracking.md): every visible tool edge
+//! followed as an edge and its endpoints kept on it, a face's centre clicked as the midpoint
+//! of two corners even when visible, and Lucas-Kanade weighted by the pixels that changed.
 
-use geotask_features::{KltParams, KltPyramid, KltTracker};
+use geotask_features::{KltParams, KltPyramid, KltTracker, MovingEdgeParams, track_line};
 use geotask_geometry::ImageSize;
 use geotask_sim::task::{Body, ConstraintSpec};
 use geotask_sim::truth::{FrameTruth, PointTruth, SegmentTruth};
@@ -72,6 +84,11 @@ pub struct TrackParams {
     /// Frames in a row without a tracked tool point before the features are lost for good
     /// (default 30: 1 s at 30 Hz).
     pub max_lost_frames: usize,
+    /// The tool's edges of line constraints followed by the moving-edge tracker
+    /// ([`geotask_features::track_line`], ViSP's `vpMeLine`, which the thesis's
+    /// hand-tracking baseline uses), their endpoints' motion along the edge from the rigid
+    /// group; `None`: the endpoints as points only. Default on ([`MovingEdgeParams::default`]).
+    pub edges: Option<MovingEdgeParams>,
 }
 
 impl Default for TrackParams {
@@ -86,6 +103,7 @@ impl Default for TrackParams {
             static_gate_px: 3.0,
             midpoint_tolerance_px: 2.0,
             max_lost_frames: 30,
+            edges: Some(MovingEdgeParams::default()),
         }
     }
 }
@@ -106,6 +124,9 @@ impl TrackParams {
             }
         }
         self.klt.validate()?;
+        if let Some(e) = &self.edges {
+            e.validate()?;
+        }
         Ok(())
     }
 }
@@ -227,6 +248,10 @@ fn fit_rigid(
     }
 }
 
+/// A track that moved less than this fraction of the drift gate while the group's median
+/// track moved more than the gate is held by the background ([`follow_rigid`]).
+const HELD_FRACTION: f64 = 0.25;
+
 /// One frame of a rigid group of points: `before` their positions in the previous frame,
 /// `tracked` their KLT tracks into this frame (`None`: lost). Returns each point's position
 /// in this frame and whether it is its own track (`false`: the group's prediction), or `None`
@@ -237,7 +262,28 @@ pub fn follow_rigid(
     tracked: &[Option<[f64; 2]>],
     drift_px: f64,
 ) -> Option<Vec<([f64; 2], bool)>> {
-    let all: Vec<usize> = (0..before.len()).collect();
+    // A track that stayed put while the group moved is held by the static background (the
+    // camera is fixed): it never enters the fit. Two clusters of points, one held and one
+    // moving, are fitted exactly by an affine or similarity motion (a scaling about the held
+    // cluster), so the fit alone cannot reject them (docs/UVS.md, "Tracked oracle").
+    let moved: Vec<(usize, f64)> = (0..before.len())
+        .filter_map(|i| {
+            tracked
+                .get(i)
+                .copied()
+                .flatten()
+                .map(|t| (i, dist(t, before[i])))
+        })
+        .collect();
+    let mut shifts: Vec<f64> = moved.iter().map(|m| m.1).collect();
+    shifts.sort_by(f64::total_cmp);
+    let median = shifts.get(shifts.len() / 2).copied().unwrap_or(0.0);
+    let held = drift_px * HELD_FRACTION;
+    let all: Vec<usize> = if median > drift_px {
+        moved.iter().filter(|m| m.1 > held).map(|m| m.0).collect()
+    } else {
+        (0..before.len()).collect()
+    };
     let (model, inliers) = fit_rigid(before, tracked, &all, drift_px)?;
     Some(
         before
@@ -274,6 +320,9 @@ struct Clicked {
 struct Plan {
     points: Vec<Clicked>,
     outputs: Vec<Vec<usize>>,
+    /// The tool's edges of line constraints (their two endpoints' indices in `points`),
+    /// followed as edges ([`geotask_features::track_line`]).
+    lines: Vec<[usize; 2]>,
 }
 
 impl Plan {
@@ -295,9 +344,10 @@ impl Plan {
         self.points.len() - 1
     }
 
-    fn output(&mut self, pixels: &[[f64; 2]], tool: bool) {
-        let ids = pixels.iter().map(|&p| self.add(p, tool)).collect();
-        self.outputs.push(ids);
+    fn output(&mut self, pixels: &[[f64; 2]], tool: bool) -> Vec<usize> {
+        let ids: Vec<usize> = pixels.iter().map(|&p| self.add(p, tool)).collect();
+        self.outputs.push(ids.clone());
+        ids
     }
 }
 
@@ -409,6 +459,7 @@ impl Clicker<'_> {
         let mut plan = Plan {
             points: Vec::new(),
             outputs: Vec::new(),
+            lines: Vec::new(),
         };
         let pv = |p: &PointTruth| p.visible && self.point_ok(p);
         let sv = |s: &SegmentTruth| s.visible && self.segment_ok(s);
@@ -447,8 +498,12 @@ impl Clicker<'_> {
                         },
                     };
                     for (s, body) in [(sa, a[0].body), (sb, b[0].body)] {
-                        plan.output(&[s[0]], tool_of(body));
-                        plan.output(&[s[1]], tool_of(body));
+                        let tool = tool_of(body);
+                        let i = plan.output(&[s[0]], tool);
+                        let j = plan.output(&[s[1]], tool);
+                        if tool {
+                            plan.lines.push([i[0], j[0]]);
+                        }
                     }
                 }
             }
@@ -493,6 +548,8 @@ pub struct TrackedOracle {
     /// Pixels per 640-wide pixel of the rendered image.
     scale: f64,
     previous: Option<KltPyramid>,
+    /// The previous frame itself (the moving-edge tracker compares the two frames).
+    previous_gray: Option<GrayImage>,
     plan: Option<Plan>,
     lost_frames: usize,
 }
@@ -512,6 +569,7 @@ impl TrackedOracle {
             params,
             scale: f64::from(width_px) / 640.0,
             previous: None,
+            previous_gray: None,
             plan: None,
             lost_frames: 0,
         })
@@ -547,6 +605,7 @@ impl TrackedOracle {
             self.plan = clicker.plan(specs)?;
             if self.plan.is_some() {
                 self.previous = Some(pyramid);
+                self.previous_gray = Some(gray.clone());
             }
             return Ok(self.plan.as_ref().map_or(none, |p| output(p, size)));
         };
@@ -561,6 +620,7 @@ impl TrackedOracle {
         let tool: Vec<usize> = (0..plan.points.len())
             .filter(|&i| plan.points[i].tool)
             .collect();
+        let prev_gray = self.previous_gray.replace(gray.clone());
         if !tool.is_empty() {
             let tool_before: Vec<[f64; 2]> = tool.iter().map(|&i| before[i]).collect();
             let tool_tracks: Vec<Option<[f64; 2]>> = tool.iter().map(|&i| own[i]).collect();
@@ -572,6 +632,21 @@ impl TrackedOracle {
             for (&i, (px, ok)) in tool.iter().zip(followed) {
                 plan.points[i].px = px;
                 plan.points[i].tracked = ok;
+            }
+            // The tool's edges: the moving-edge tracker fixes each one's direction and its
+            // position across itself from the whole visible edge; the rigid group's
+            // endpoints give its motion along itself.
+            if let (Some(me), Some(prev_gray)) = (&self.params.edges, &prev_gray) {
+                for &[i, j] in &plan.lines {
+                    let guess = [plan.points[i].px, plan.points[j].px];
+                    let t = track_line(prev_gray, gray, [before[i], before[j]], guess, me)?;
+                    if t.found {
+                        for (k, p) in [i, j].into_iter().zip(t.endpoints_px) {
+                            plan.points[k].px = p;
+                            plan.points[k].tracked = true;
+                        }
+                    }
+                }
             }
         }
         self.lost_frames = 0;
@@ -649,6 +724,45 @@ mod tests {
         // One track left: a translation.
         let one = follow_rigid(&before[..2], &[Some([12.0, 9.0]), None], 1.0).unwrap();
         assert_eq!(one[1], ([32.0, 9.0], false));
+    }
+
+    #[test]
+    fn tracks_held_by_the_background_do_not_bend_the_group() {
+        // Three points near the top are held where they were (their windows on the static
+        // background) while four at the bottom move by (2, 1.5): an affine motion fits both
+        // clusters exactly (a shear about the held ones), so only the held rule keeps the
+        // held tracks out.
+        let before = [
+            [30.0, 12.0],
+            [25.0, 13.0],
+            [46.0, 14.0],
+            [37.0, 67.0],
+            [31.0, 67.0],
+            [27.0, 66.0],
+            [47.0, 68.0],
+        ];
+        let shift = [2.0, 1.5];
+        let tracks: Vec<Option<[f64; 2]>> = before
+            .iter()
+            .enumerate()
+            .map(|(i, p)| {
+                Some(if i < 3 {
+                    *p
+                } else {
+                    [p[0] + shift[0], p[1] + shift[1]]
+                })
+            })
+            .collect();
+        let out = follow_rigid(&before, &tracks, 0.5).unwrap();
+        for (k, ((p, own), b)) in out.iter().zip(&before).enumerate() {
+            let want = [b[0] + shift[0], b[1] + shift[1]];
+            assert!(dist(*p, want) < 1e-6, "point {k}: {p:?} vs {want:?}");
+            assert_eq!(*own, k >= 3, "point {k}");
+        }
+        // At rest nothing is held: every track is its own.
+        let still: Vec<Option<[f64; 2]>> = before.iter().copied().map(Some).collect();
+        let out = follow_rigid(&before, &still, 0.5).unwrap();
+        assert!(out.iter().all(|(_, own)| *own));
     }
 
     #[test]

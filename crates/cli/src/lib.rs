@@ -28,6 +28,7 @@ mod servo;
 mod stats;
 mod table3;
 mod table51;
+mod table7;
 mod teach;
 mod train;
 // subcommand modules: add `mod <name>;` above this line
@@ -81,6 +82,9 @@ enum Command {
     Eval(eval::Args),
     /// Table 5.1 on the simulator: train and evaluate each graph encoder per task.
     Table51(table51::Args),
+    /// Table 7.4 on the simulator: hammering success of the baselines (replay, behaviour
+    /// cloning, hand-tracking), the references and the learned system, beside the thesis's.
+    Table7(table7::Args),
     /// Tables 3.1-3.3 on the simulator: the Chapter 3 pixel task function on adaptive UVS.
     Table3(table3::Args),
     /// How often the candidates of simulated frames contain a correct instance (Acc's ceiling).
@@ -133,6 +137,7 @@ pub fn main_as(name: &'static str) -> std::process::ExitCode {
         Command::Eval(args) => eval::run(args),
         Command::Table51(args) => table51::run(args),
         Command::Table3(args) => table3::run(args),
+        Command::Table7(args) => table7::run(args),
         Command::Candidates(args) => candidates::run(args),
         // Both describe the installed program, whichever name ran them: a shell completes
         // `geotask`, and `man geotask-servo` is the page a user looks for.

@@ -18,184 +18,25 @@
 //! references, replay, hand-tracking) run the same trials in the skill column as on object
 //! 1, so those share one trial store.
 
+mod cell;
+mod layout;
+
 use std::fmt::Write;
 use std::path::PathBuf;
 
 use anyhow::Context;
-use geotask_sim::generate::{GenRequest, ImageFormat};
+use geotask_sim::generate::ImageFormat;
 use geotask_sim::task::{ObjectVariant, TaskName};
-use geotask_sim::video::VideoKind;
-use geotask_system::provider::ProviderKind;
-use geotask_system::servo::{ServoConfig, StartProtocol, TrialStore};
+use geotask_system::servo::StartProtocol;
 use geotask_taskfn::DeviceChoice;
-use geotask_trainers::bc::{BcRunConfig, train_bc_run};
-use geotask_trainers::run::{RunDir, TrainOptions};
+use geotask_trainers::bc::BcRunConfig;
+use geotask_trainers::run::TrainOptions;
 use serde_json::json;
 
 use crate::output::Report;
-
-/// The provider the `hand-tracking` row runs. The thesis's hand-tracking baseline (features
-/// picked on the first frame by a person, then only tracked) has no provider of its own yet:
-/// `tracked-oracle` (the ground truth's visible alternatives clicked on the first frame,
-/// followed by KLT) stands in. The one place to change when a `hand-tracking` provider exists.
-pub const HAND_TRACKING_PROVIDER: ProviderKind = ProviderKind::TrackedOracle;
-
-/// The hammers the generalisation models are trained on (thesis 7.3.4: 10 demos each of
-/// hammers A, B and C; D is unseen).
-pub const GENERALISATION_OBJECTS: [ObjectVariant; 3] =
-    [ObjectVariant::A, ObjectVariant::B, ObjectVariant::C];
-
-/// A row of the table: a method.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum Row {
-    /// Reference: the ground truth's points, UVS (not in the thesis's table).
-    Oracle,
-    /// Reference: the ground truth's points, calibrated IBVS (not in the thesis's table).
-    CalibratedIbvs,
-    /// Trajectory replay of one kinesthetic demo per object (thesis 7.3).
-    Replay,
-    /// Behaviour cloning trained on kinesthetic demos (thesis 7.3).
-    Bc,
-    /// Hand-tracking: features picked on frame 0, then tracked ([`HAND_TRACKING_PROVIDER`]).
-    HandTracking,
-    /// The learned system: trained hammering PP and LL runs with the tracker (`--model-dir`).
-    Learned,
-}
-
-impl Row {
-    /// Every row, in the table's order.
-    pub const ALL: [Row; 6] = [
-        Row::Oracle,
-        Row::CalibratedIbvs,
-        Row::Replay,
-        Row::Bc,
-        Row::HandTracking,
-        Row::Learned,
-    ];
-
-    /// The name on the command line and in files.
-    pub fn name(self) -> &'static str {
-        match self {
-            Row::Oracle => "oracle",
-            Row::CalibratedIbvs => "calibrated-ibvs",
-            Row::Replay => "replay",
-            Row::Bc => "bc",
-            Row::HandTracking => "hand-tracking",
-            Row::Learned => "learned",
-        }
-    }
-
-    /// The `servo --features` provider the row runs.
-    pub fn provider(self) -> ProviderKind {
-        match self {
-            Row::Oracle => ProviderKind::Oracle,
-            Row::CalibratedIbvs => ProviderKind::CalibratedIbvs,
-            Row::Replay => ProviderKind::Replay,
-            Row::Bc => ProviderKind::Bc,
-            Row::HandTracking => HAND_TRACKING_PROVIDER,
-            Row::Learned => ProviderKind::Learned,
-        }
-    }
-
-    /// Whether the row's skill column runs other models than its object-1 column.
-    fn trains(self) -> bool {
-        matches!(self, Row::Bc | Row::Learned)
-    }
-
-    /// The thesis's Table 7.4 figures: skill transfer, objects 1-4 (`None`: not in it).
-    /// Read left to right from the thesis's table; behaviour cloning's row reads
-    /// "60% F 20% 20% F" in the text the table survives as.
-    fn thesis(self) -> Option<[Thesis; 5]> {
-        use Thesis::{Failed, Rate};
-        match self {
-            Row::Replay => Some([Rate(10); 5]),
-            Row::Bc => Some([Rate(60), Failed, Rate(20), Rate(20), Failed]),
-            Row::Learned => Some([Rate(100), Rate(100), Rate(90), Rate(100), Rate(70)]),
-            Row::Oracle | Row::CalibratedIbvs | Row::HandTracking => None,
-        }
-    }
-}
-
-/// A figure of the thesis's table.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Thesis {
-    /// A success rate, percent.
-    Rate(u32),
-    /// "F": the method failed (did not train or never succeeded).
-    Failed,
-}
-
-impl std::fmt::Display for Thesis {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        match self {
-            Thesis::Rate(p) => write!(f, "{p}%"),
-            Thesis::Failed => write!(f, "F"),
-        }
-    }
-}
-
-/// A column of the table.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Column {
-    /// Skill transfer: hammer A, models trained on hammer A.
-    Skill,
-    /// Object 1-4: hammer A-D, models trained on [`GENERALISATION_OBJECTS`].
-    Object(ObjectVariant),
-}
-
-impl Column {
-    /// The name in files and in `--model-dir`: `skill`, `A` ... `D`.
-    fn name(self) -> String {
-        match self {
-            Column::Skill => "skill".to_owned(),
-            Column::Object(o) => letter(o).to_owned(),
-        }
-    }
-
-    /// The column's header.
-    fn header(self) -> String {
-        match self {
-            Column::Skill => "skill transfer (A)".to_owned(),
-            Column::Object(o) => format!("object {} ({})", index(o), letter(o)),
-        }
-    }
-
-    /// The hammer the trials hold.
-    fn object(self) -> ObjectVariant {
-        match self {
-            Column::Skill => ObjectVariant::A,
-            Column::Object(o) => o,
-        }
-    }
-
-    /// Index into [`Row::thesis`].
-    fn thesis_index(self) -> usize {
-        match self {
-            Column::Skill => 0,
-            Column::Object(o) => index(o),
-        }
-    }
-}
-
-fn letter(o: ObjectVariant) -> &'static str {
-    match o {
-        ObjectVariant::A => "A",
-        ObjectVariant::B => "B",
-        ObjectVariant::C => "C",
-        ObjectVariant::D => "D",
-    }
-}
-
-/// The thesis's object number of a hammer (A-D are objects 1-4).
-fn index(o: ObjectVariant) -> usize {
-    match o {
-        ObjectVariant::A => 1,
-        ObjectVariant::B => 2,
-        ObjectVariant::C => 3,
-        ObjectVariant::D => 4,
-    }
-}
+use cell::{CellOut, Table};
+use layout::HAND_TRACKING_PROVIDER;
+use layout::{Column, Row};
 
 /// Arguments of `table7`.
 #[derive(clap::Args)]
@@ -260,240 +101,6 @@ pub struct Args {
     pub shards: crate::output::ShardArgs,
 }
 
-/// What a cell produced.
-#[derive(serde::Serialize)]
-struct CellOut {
-    row: Row,
-    column: String,
-    object: ObjectVariant,
-    provider: &'static str,
-    /// `measured` or `not trained`.
-    status: &'static str,
-    trials: usize,
-    successes: usize,
-    success_rate: Option<f64>,
-    median_steps_success: Option<f64>,
-    thesis: Option<String>,
-    models: Vec<PathBuf>,
-    demo: Option<PathBuf>,
-    store: Option<PathBuf>,
-    reused_trials: usize,
-    speed_violations: usize,
-    limit_violations: usize,
-}
-
-impl CellOut {
-    /// The cell as printed: `k/N p%`, or `not trained`.
-    fn figure(&self) -> String {
-        match self.success_rate {
-            Some(r) => format!("{}/{} {:.0}%", self.successes, self.trials, 100.0 * r),
-            None => self.status.to_owned(),
-        }
-    }
-}
-
-/// The table's context: the arguments and what the stages made.
-struct Table<'a> {
-    args: &'a Args,
-    threads: usize,
-    /// Training records of the behaviour-cloning runs used.
-    bc_runs: Vec<serde_json::Value>,
-}
-
-impl Table<'_> {
-    /// The kinesthetic demo set of hammer `o`: generated unless there (refused under
-    /// `--merge`, which makes nothing).
-    fn demos(&self, o: ObjectVariant) -> anyhow::Result<PathBuf> {
-        let request = GenRequest {
-            task: TaskName::Hammering,
-            variant: o,
-            kind: VideoKind::Kinesthetic,
-            videos: self.args.demos,
-            frames: self.args.demo_frames,
-            variation: None,
-            clutter: 1,
-            seed: self.args.seed,
-            out_dir: self.args.out.join("demos").join(letter(o)),
-            threads: self.threads,
-            image_format: self.args.image_format,
-        };
-        anyhow::ensure!(
-            !self.args.shards.merge || crate::table51::has_mcap(&request.out_dir),
-            "--merge: {} holds no demos; run the shards first (`--plan` lists them)",
-            request.out_dir.display()
-        );
-        crate::table51::ensure_videos(&request)?;
-        Ok(request.out_dir)
-    }
-
-    /// The behaviour-cloning run of a column: trained (or resumed) unless a finished run of
-    /// these settings is there; another run's settings are refused.
-    fn bc_run(&mut self, column: Column) -> anyhow::Result<PathBuf> {
-        let (name, objects): (String, Vec<ObjectVariant>) = match column {
-            Column::Skill => ("skill".to_owned(), vec![ObjectVariant::A]),
-            Column::Object(_) => (
-                format!(
-                    "objects-{}",
-                    GENERALISATION_OBJECTS.map(letter).concat()
-                ),
-                GENERALISATION_OBJECTS.to_vec(),
-            ),
-        };
-        let dir = self.args.out.join("bc").join(name);
-        let config = self
-            .args
-            .bc
-            .config(self.args.epochs, self.args.lr, self.args.batch, self.args.seed);
-        let run = RunDir::new(&dir);
-        if run.has_model() {
-            let saved = run
-                .load_bc_config()
-                .with_context(|| format!("reading {}", dir.display()))?;
-            anyhow::ensure!(
-                saved == config,
-                "{} holds a behaviour-cloning run trained with other settings than this \
-                 table's (compare its run.json): remove it or choose another --out",
-                dir.display()
-            );
-            eprintln!("table7: reusing the behaviour-cloning run {}", dir.display());
-            let report: Option<serde_json::Value> = std::fs::read(dir.join("report.json"))
-                .ok()
-                .and_then(|b| serde_json::from_slice(&b).ok());
-            self.bc_runs.push(json!({
-                "run": dir, "objects": objects, "reused": true,
-                "train_secs": report.as_ref().map(|r| r["train"]["wall_secs"].clone()),
-                "report": report,
-            }));
-            return Ok(dir);
-        }
-        anyhow::ensure!(
-            !self.args.shards.merge,
-            "--merge: {} holds no trained run; run its shard first (`--plan` lists them)",
-            dir.display()
-        );
-        let data = objects
-            .iter()
-            .map(|&o| self.demos(o))
-            .collect::<anyhow::Result<Vec<_>>>()?;
-        eprintln!("table7: training behaviour cloning -> {}", dir.display());
-        let report = train_bc_run(&config, &data, &run, true, true, self.args.device)
-            .with_context(|| format!("training {}", dir.display()))?;
-        self.bc_runs.push(json!({
-            "run": dir, "objects": objects, "reused": false,
-            "train_secs": report.train.wall_secs,
-            "report": crate::train::bc_report_json(&dir, &report),
-        }));
-        Ok(dir)
-    }
-
-    /// The servo settings of a cell, or `None` for a learned cell without runs.
-    fn config(&mut self, row: Row, column: Column) -> anyhow::Result<Option<ServoConfig>> {
-        let mut config = ServoConfig::new(TaskName::Hammering, row.provider());
-        config.trials = self.args.trials;
-        config.seed = self.args.seed;
-        config.object = column.object();
-        // The thesis's protocol (7.3): a random start pose; the grasp offset is drawn for
-        // every trial whatever the start protocol.
-        config.start = StartProtocol::RandomPose;
-        match row {
-            Row::Replay => {
-                let dir = self.demos(column.object())?;
-                let first = geotask_trainers::video::list_videos(&dir)?
-                    .into_iter()
-                    .next()
-                    .with_context(|| format!("{}: no video in it", dir.display()))?;
-                config.demo = Some(first);
-            }
-            Row::Bc => {
-                config.models = vec![self.bc_run(column)?];
-                // The width the demos were recorded at (`servo --features bc`'s default).
-                config.image_width_px = 640;
-            }
-            Row::Learned => {
-                let Some(root) = &self.args.model_dir else {
-                    return Ok(None);
-                };
-                let runs: Vec<PathBuf> = ["pp", "ll"]
-                    .iter()
-                    .map(|c| root.join(column.name()).join(c))
-                    .collect();
-                if !runs.iter().all(|r| RunDir::new(r).has_model()) {
-                    return Ok(None);
-                }
-                config.models = runs;
-                config.image_width_px = 640;
-            }
-            Row::Oracle | Row::CalibratedIbvs | Row::HandTracking => {}
-        }
-        config.validate()?;
-        Ok(Some(config))
-    }
-
-    /// Runs (or reads back) a cell's trials.
-    fn cell(&mut self, row: Row, column: Column) -> anyhow::Result<CellOut> {
-        let thesis = row.thesis().map(|t| t[column.thesis_index()].to_string());
-        let mut out = CellOut {
-            row,
-            column: column.name(),
-            object: column.object(),
-            provider: row.provider().as_str(),
-            status: "not trained",
-            trials: 0,
-            successes: 0,
-            success_rate: None,
-            median_steps_success: None,
-            thesis,
-            models: Vec::new(),
-            demo: None,
-            store: None,
-            reused_trials: 0,
-            speed_violations: 0,
-            limit_violations: 0,
-        };
-        let Some(config) = self.config(row, column)? else {
-            return Ok(out);
-        };
-        // Rows that train nothing run the same trials in the skill column as on hammer A.
-        let key = if row.trains() {
-            column.name()
-        } else {
-            letter(column.object()).to_owned()
-        };
-        let dir = self
-            .args
-            .out
-            .join("trials")
-            .join(format!("{}-{key}", row.name()));
-        let store = TrialStore::open(&dir, &config)?;
-        if self.args.shards.merge
-            && let Some(t) = (0..config.trials).find(|&t| store.load(t).is_none())
-        {
-            anyhow::bail!(
-                "--merge: trial {t} of {} {} is not in {}; run its shard first (`--plan` lists \
-                 them)",
-                row.name(),
-                column.name(),
-                dir.display()
-            );
-        }
-        eprintln!("table7: {} {}", row.name(), column.header());
-        let outcome = crate::servo::execute(&config, None, None, None, Some(&store), self.threads)?;
-        let trials = &outcome.report.trials;
-        out.status = "measured";
-        out.trials = trials.len();
-        out.successes = trials.iter().filter(|t| t.success).count();
-        out.success_rate = Some(outcome.report.success_rate);
-        out.median_steps_success = outcome.report.median_steps_success;
-        out.models = config.models;
-        out.demo = config.demo;
-        out.store = Some(dir);
-        out.reused_trials = outcome.reused_trials;
-        out.speed_violations = trials.iter().map(|t| t.speed_violations).sum();
-        out.limit_violations = trials.iter().map(|t| t.limit_violations).sum();
-        Ok(out)
-    }
-}
-
 /// The protocol, as printed under the table.
 fn protocol(args: &Args) -> String {
     format!(
@@ -529,7 +136,10 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
             columns.push(Column::Object(o));
         }
     }
-    anyhow::ensure!(!columns.is_empty(), "no column: give --objects or drop --no-skill");
+    anyhow::ensure!(
+        !columns.is_empty(),
+        "no column: give --objects or drop --no-skill"
+    );
     // Plan units: each cell, except behaviour cloning's object columns, which share one
     // model and so are one unit (two shards never train one run).
     let mut units: Vec<Vec<(Row, Column)>> = Vec::new();
@@ -608,13 +218,24 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
     let protocol = protocol(&args);
     writeln!(human, "protocol: {protocol}")?;
     writeln!(md, "\nProtocol: {protocol}")?;
+    if rows.contains(&Row::HandTracking) {
+        let note = format!(
+            "hand-tracking: no hand-tracking provider exists yet; the row runs `{}` \
+             (`HAND_TRACKING_PROVIDER` in crates/cli/src/table7/layout.rs)",
+            HAND_TRACKING_PROVIDER.as_str()
+        );
+        writeln!(human, "{note}")?;
+        writeln!(md, "\n{note}")?;
+    }
     for r in &bc_runs {
         writeln!(
             human,
             "behaviour cloning {} on hammers {}: {} s of training{}",
             r["run"].as_str().unwrap_or("-"),
             r["objects"],
-            r["train_secs"].as_f64().map_or("-".into(), |s| format!("{s:.0}")),
+            r["train_secs"]
+                .as_f64()
+                .map_or("-".into(), |s| format!("{s:.0}")),
             if r["reused"].as_bool() == Some(true) {
                 " (reused)"
             } else {

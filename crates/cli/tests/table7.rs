@@ -87,7 +87,10 @@ fn table7_tabulates_resumes_and_merges_its_shards() {
     for shard in ["0/2", "1/2"] {
         let doc = json(&table7(&shared, &["--no-skill", "--shard", shard]));
         assert_eq!(doc["cells"].as_array().unwrap().len(), 1);
-        assert!(!shared.join("table7.json").exists(), "a shard writes no table");
+        assert!(
+            !shared.join("table7.json").exists(),
+            "a shard writes no table"
+        );
     }
     let merged = json(&table7(&shared, &["--no-skill", "--merge"]));
     assert_eq!(merged["reused_trials"], 2);

@@ -27,7 +27,8 @@ pub enum Row {
     Replay,
     /// Behaviour cloning trained on kinesthetic demos (thesis 7.3).
     Bc,
-    /// Hand-tracking: features picked on frame 0, then tracked ([`HAND_TRACKING_PROVIDER`]).
+    /// Hand-tracking (thesis 5.5, 7.3): features picked on frame 0, then only tracked (runs
+    /// `tracked-oracle` until a hand-tracking provider exists: `HAND_TRACKING_PROVIDER`).
     HandTracking,
     /// The learned system: trained hammering PP and LL runs with the tracker (`--model-dir`).
     Learned,

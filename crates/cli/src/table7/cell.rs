@@ -98,6 +98,10 @@ impl Table<'_> {
             self.args.batch,
             self.args.seed,
         );
+        // One record per run: the object columns share theirs.
+        if self.bc_runs.iter().any(|r| r["run"] == json!(dir)) {
+            return Ok(dir);
+        }
         let run = RunDir::new(&dir);
         if run.has_model() {
             let saved = run

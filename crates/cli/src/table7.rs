@@ -101,19 +101,27 @@ pub struct Args {
     pub shards: crate::output::ShardArgs,
 }
 
-/// The protocol, as printed under the table.
+/// The protocol, as printed under the table (the success bounds and the step budget are
+/// the closed loop's defaults, which every cell runs).
 fn protocol(args: &Args) -> String {
+    let defaults = geotask_system::servo::ServoConfig::new(
+        TaskName::Hammering,
+        geotask_system::provider::ProviderKind::Oracle,
+    );
     format!(
         "hammering (PP + LL), {} trials a cell, seed {}; start: random pose (`servo --start \
          random-pose`: every controlled joint displaced uniformly in +-0.45 rad, at least \
          0.12 rad in all, every part visible); grasp: a random offset per trial (up to 1 cm \
          per axis and 5 degrees, drawn by the trial setup); success: the 3D goal and under \
-         20 px at 580 held 10 frames, within 450 steps (15 s). Skill transfer: hammer A, \
-         models trained on A; objects 1-4: hammers A-D, one model trained on A, B, C (D \
-         unseen). Demos: {} kinesthetic demos of {} frames per hammer (replay plays the \
-         first). hand-tracking runs `{}` (no hand-tracking provider yet).",
+         {} px at 580 held {} frames, within {} steps. Skill transfer: hammer A, models \
+         trained on A; objects 1-4: hammers A-D, one model trained on A, B, C (D unseen). \
+         Demos: {} kinesthetic demos of {} frames per hammer (replay plays the first). \
+         hand-tracking runs `{}` (no hand-tracking provider yet).",
         args.trials,
         args.seed,
+        geotask_system::servo::SUCCESS_PX_AT_580,
+        defaults.success_hold_frames,
+        defaults.max_steps,
         args.demos,
         args.demo_frames,
         HAND_TRACKING_PROVIDER.as_str()

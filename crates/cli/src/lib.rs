@@ -30,6 +30,7 @@ mod table3;
 mod table51;
 mod teach;
 mod train;
+mod train_covgs;
 // subcommand modules: add `mod <name>;` above this line
 
 use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};

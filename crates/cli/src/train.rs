@@ -30,7 +30,8 @@ fn preset() -> RunConfig {
 /// Arguments of `train`.
 #[derive(clap::Args)]
 pub struct Args {
-    /// Demo directories (every `.mcap` inside) or files.
+    /// Demo directories (every `.mcap` inside) or files; with --algo covgs-il, one directory
+    /// per object.
     #[arg(long, num_args = 1.., required = true)]
     pub data: Vec<PathBuf>,
     /// Constraint type: pp, pl or ll (required with --algo vgs-il).
@@ -40,8 +41,10 @@ pub struct Args {
     #[arg(long, value_enum, default_value_t = preset().features.encoder)]
     pub encoder: EncoderKind,
     /// Training algorithm: `vgs-il` (the graph task function, thesis Ch. 5),
-    /// `inmaxent-pixel` (the pixel task function, thesis Ch. 3, Algorithm 1) or `bc`
-    /// (behaviour cloning, thesis 7.3's baseline: image -> joints from kinesthetic demos).
+    /// `inmaxent-pixel` (the pixel task function, thesis Ch. 3, Algorithm 1), `bc`
+    /// (behaviour cloning, thesis 7.3's baseline: image -> joints from kinesthetic demos) or
+    /// `covgs-il` (one graph task function for a category: thesis Ch. 6, Algorithm 4; one
+    /// --data directory per object, at least two).
     #[arg(long, value_enum, default_value_t = Algo::default())]
     pub algo: Algo,
     /// The pixel task function's settings (--algo inmaxent-pixel).
@@ -50,6 +53,9 @@ pub struct Args {
     /// Behaviour cloning's settings (--algo bc).
     #[command(flatten)]
     pub bc: BcArgs,
+    /// CoVGS-IL's settings (--algo covgs-il; every --data argument is one object).
+    #[command(flatten)]
+    pub covgs: crate::train_covgs::CovgsArgs,
     /// Seed of weights, shuffling and Monte-Carlo draws.
     #[arg(long, default_value_t = preset().training.seed)]
     pub seed: u64,
@@ -396,6 +402,9 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
     }
     if args.algo == Algo::InMaxEntPixel {
         return run_pixel(&args, &dir);
+    }
+    if args.algo == Algo::CovgsIl {
+        return crate::train_covgs::run(&args, &dir);
     }
     let constraint = args
         .constraint

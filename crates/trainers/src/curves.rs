@@ -1,4 +1,4 @@
-//! Training curves: `curves.csv` (one row per epoch) and, with the `io` feature,
+//! Training curves (VGS-IL, CoVGS-IL, pixel, behaviour cloning): `curves.csv` (one row per epoch) and, with the `io` feature,
 //! `curves.png` (plotters), both written atomically into the run directory.
 //!
 //! The PNG has two titled panels over the epochs, with labelled axes: top, the mean InMaxEnt
@@ -36,6 +36,73 @@ pub fn write_curves(out: &Path, history: &[EpochStats]) -> Result<()> {
         write_png(out, history)?;
     }
     Ok(())
+}
+
+/// Writes CoVGS-IL's `curves.csv` (VGS-IL's columns, then the similarity phase's) and
+/// `curves.png` for `history` into `out`: on top the mean InMaxEnt objective of the VGS-IL
+/// steps; below, on `[0, 1]`, the similarity loss `1 - cos` of the similarity steps (blue),
+/// the probe pairs' cosine similarity under the trained weights (green), and RSW (red).
+pub fn write_covgs_curves(out: &Path, history: &[crate::covgs::CovgsEpochStats]) -> Result<()> {
+    let mut csv = String::from(
+        "epoch,objective,loss,score,rsw,top1_weight,gcr,sim_loss,similarity,sim_steps\n",
+    );
+    for c in history {
+        let s = &c.vgsil;
+        csv.push_str(&format!(
+            "{},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{}\n",
+            s.epoch,
+            s.objective,
+            s.loss,
+            s.score,
+            s.rsw,
+            s.top1_weight,
+            s.gcr,
+            c.sim_loss,
+            c.similarity,
+            c.sim_steps
+        ));
+    }
+    geotask_taskfn::write_atomic(&out.join(CURVES_CSV), csv.as_bytes())?;
+    #[cfg(feature = "io")]
+    if !history.is_empty() {
+        let png = out.join(CURVES_PNG);
+        geotask_atomic::write_via_path(&png, |tmp| {
+            draw_with(tmp, |pixels, size| draw_covgs_into(pixels, size, history))
+                .map_err(std::io::Error::other)
+        })
+        .map_err(|e| io_err(&png, e))?;
+    }
+    Ok(())
+}
+
+#[cfg(feature = "io")]
+fn draw_covgs_into(
+    pixels: &mut [u8],
+    size: (u32, u32),
+    history: &[crate::covgs::CovgsEpochStats],
+) -> std::result::Result<(), String> {
+    use crate::covgs::CovgsEpochStats;
+    let series = |f: fn(&CovgsEpochStats) -> f64| -> Vec<(f64, f64)> {
+        history
+            .iter()
+            .map(|s| (s.vgsil.epoch as f64, f(s)))
+            .collect()
+    };
+    two_panels(
+        pixels,
+        size,
+        (
+            "Mean InMaxEnt objective (VGS-IL steps)",
+            "objective",
+            series(|s| s.vgsil.objective),
+        ),
+        ("Similarity phase", "value", (0.0, 1.0)),
+        vec![
+            (series(|s| s.sim_loss), BLUE, "similarity loss 1 - cos"),
+            (series(|s| s.similarity), GREEN, "probe similarity cos"),
+            (series(|s| s.vgsil.rsw), RED, "RSW"),
+        ],
+    )
 }
 
 /// Writes the pixel trainer's `curves.csv` and `curves.png` for `history` into `out`: the

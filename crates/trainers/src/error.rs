@@ -50,6 +50,34 @@ pub enum Error {
     #[cfg(feature = "io")]
     #[error(transparent)]
     Features(#[from] geotask_features::Error),
+    /// CoVGS-IL given demos of fewer than two objects (it pairs frames of different ones).
+    #[error("CoVGS-IL needs the demos of at least two objects of the category, got {found}")]
+    TooFewObjects {
+        /// Objects given.
+        found: usize,
+    },
+    /// A CoVGS-IL object without demos (an empty or video-less directory).
+    #[error("object {object} ({source_name}): no demo videos")]
+    EmptyObject {
+        /// The object's index (0-based, in the order given).
+        object: usize,
+        /// Its directory or name.
+        source_name: String,
+    },
+    /// A CoVGS-IL object's demos extracted with other feature settings than the run's.
+    #[error(
+        "object {object}, demo {demo}: feature settings {found:#x}, the run's are {expected:#x} (every object's demos must be extracted alike)"
+    )]
+    ObjectFeatures {
+        /// The object's index (0-based).
+        object: usize,
+        /// The demo's name.
+        demo: String,
+        /// Its frames' feature-settings hash.
+        found: u64,
+        /// The run's.
+        expected: u64,
+    },
     /// A run directory's `run.json` of a version this build does not read.
     #[error(
         "{path}: run file version {found}, this build reads versions up to {supported}; retrain the run or use the build that wrote it"

@@ -4,6 +4,9 @@
 //! - [`inmaxent`]: the InMaxEnt-IRL objective `r_t - log Z_t` with a Monte-Carlo partition
 //!   function (corrected eq. 3.9 gradient) and the exact closed form; `sigma0` or a
 //!   confidence level `alpha`.
+//! - [`covgs`]: CoVGS-IL (Ch. 6, Algorithm 4): one task function for a category of objects,
+//!   VGS-IL steps alternating with steps raising the cross-object similarity of the task
+//!   embeddings, joined by a momentum update.
 //! - [`vgsil`]: the VGS-IL score (weighted error *norms*, corrected sign), RSW and GCR, and the
 //!   training loop with checkpoints, `--resume`, early stopping and curves.
 //! - [`data`]: demos with frame-to-frame matches and the instance correspondences of GCR.
@@ -36,6 +39,7 @@
 pub mod bc;
 #[cfg(feature = "io")]
 pub mod cache;
+pub mod covgs;
 pub mod curves;
 pub mod data;
 #[cfg(feature = "io")]

@@ -289,7 +289,7 @@ impl RunDir {
                     detail: format!("{}: no version field", path.display()),
                 })?;
             let algo = algo_of(&path, &value)?;
-            if algo != Algo::VgsIl {
+            if !algo.is_graph() {
                 return Err(Error::RunAlgo {
                     path,
                     found: algo.name(),
@@ -339,8 +339,12 @@ impl RunDir {
         })
     }
 
-    /// Loads the trained task function onto `device`. A pixel run is [`Error::RunAlgo`].
+    /// Loads the trained task function (of a VGS-IL or CoVGS-IL run) onto `device`. A pixel
+    /// run is [`Error::RunAlgo`].
     pub fn load_function(&self, device: DeviceChoice) -> Result<TaskFunction> {
+        if self.config_path().exists() && self.algo()? == Algo::CovgsIl {
+            return Ok(TaskFunction::load(&self.path, device)?);
+        }
         self.expect_algo(Algo::VgsIl)?;
         Ok(TaskFunction::load(&self.path, device)?)
     }
@@ -352,7 +356,7 @@ impl RunDir {
     /// As [`RunDir::algo`].
     pub fn trained_weights_path(&self) -> Result<PathBuf> {
         Ok(match self.algo()? {
-            Algo::VgsIl => self.weights_path(),
+            Algo::VgsIl | Algo::CovgsIl => self.weights_path(),
             Algo::InMaxEntPixel => self.path.join(PIXEL_WEIGHTS_FILE),
             Algo::Bc => self.path.join(BC_WEIGHTS_FILE),
         })
@@ -389,6 +393,25 @@ impl RunDir {
             });
         }
         Ok(())
+    }
+
+    /// Writes a CoVGS-IL run's `run.json` atomically.
+    pub fn save_covgs_config(&self, config: &crate::covgs::CovgsRunConfig) -> Result<()> {
+        write_json(&self.config_path(), config)
+    }
+
+    /// Reads a CoVGS-IL run's `run.json` (its CoVGS-IL parameters with the graph run's):
+    /// another algorithm's run is [`Error::RunAlgo`], another version [`Error::RunVersion`].
+    pub fn load_covgs_config(&self) -> Result<crate::covgs::CovgsRunConfig> {
+        let config: crate::covgs::CovgsRunConfig =
+            self.load_algo_config(Algo::CovgsIl, crate::covgs::COVGS_RUN_VERSION)?;
+        config.covgs.validate()?;
+        Ok(config)
+    }
+
+    /// Writes a CoVGS-IL run's `report.json` atomically.
+    pub fn save_covgs_report(&self, report: &crate::covgs::CovgsRunReport) -> Result<()> {
+        write_json(&self.report_path(), report)
     }
 
     /// Writes a pixel run's `run.json` atomically.

@@ -29,6 +29,12 @@ pub enum Algo {
     #[serde(rename = "bc")]
     #[cfg_attr(feature = "clap", value(name = "bc"))]
     Bc,
+    /// CoVGS-IL on the graph task function: one task function for a category of objects,
+    /// trained on one directory of demos per object (thesis Ch. 6, Algorithm 4,
+    /// [`crate::covgs`]). Its run is a graph run: every loader of VGS-IL runs reads it.
+    #[serde(rename = "covgs-il")]
+    #[cfg_attr(feature = "clap", value(name = "covgs-il"))]
+    CovgsIl,
 }
 
 impl Algo {
@@ -38,7 +44,14 @@ impl Algo {
             Self::VgsIl => "vgs-il",
             Self::InMaxEntPixel => "inmaxent-pixel",
             Self::Bc => "bc",
+            Self::CovgsIl => "covgs-il",
         }
+    }
+
+    /// Whether the run is a graph task function's (`config.json` + `model.bpk`): VGS-IL's or
+    /// CoVGS-IL's.
+    pub fn is_graph(self) -> bool {
+        matches!(self, Self::VgsIl | Self::CovgsIl)
     }
 }
 

@@ -13,20 +13,20 @@ use crate::error::{Error, Result, io_err};
 
 /// What a checkpoint records besides the weights and the optimiser (`state.json`).
 #[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
-pub(super) struct CheckpointState {
-    pub(super) epochs_done: usize,
-    pub(super) steps: usize,
-    pub(super) best_objective: f64,
-    pub(super) since_best: usize,
-    pub(super) history: Vec<EpochStats>,
-    pub(super) params: VgsIlParams,
-    pub(super) config: TaskFnConfig,
+pub(crate) struct CheckpointState {
+    pub(crate) epochs_done: usize,
+    pub(crate) steps: usize,
+    pub(crate) best_objective: f64,
+    pub(crate) since_best: usize,
+    pub(crate) history: Vec<EpochStats>,
+    pub(crate) params: VgsIlParams,
+    pub(crate) config: TaskFnConfig,
 }
 
 impl CheckpointState {
     /// Records a finished epoch: its statistics, whether it improved on the best objective
     /// by more than `min_delta` (early stopping counts the epochs since), one more epoch done.
-    pub(super) fn record(&mut self, stats: &EpochStats, min_delta: f64) {
+    pub(crate) fn record(&mut self, stats: &EpochStats, min_delta: f64) {
         if stats.objective > self.best_objective + min_delta {
             self.best_objective = stats.objective;
             self.since_best = 0;
@@ -102,14 +102,12 @@ pub(crate) fn write_checkpoint(
     Ok(())
 }
 
-/// Loads a checkpoint, refusing one of another model config or other training parameters
-/// (only the epochs may change on resume).
 /// The optimizer's state as burnpack bytes with its tensors in name order. burn writes them
 /// in the iteration order of a randomly seeded hash map, so two identical trainings wrote
 /// different `optim.bpk` bytes (same content); the parameter ids are the network's numbered
 /// ones (`geotask_taskfn`'s `NumberParams`), and scalars and metadata are already sorted.
 /// `ModuleOptimizer::load` reads the result as it reads burn's own.
-fn canonical_optimizer_bytes(optim: &ModuleOptimizer) -> std::io::Result<Vec<u8>> {
+pub(crate) fn canonical_optimizer_bytes(optim: &ModuleOptimizer) -> std::io::Result<Vec<u8>> {
     let other = |e: &dyn std::fmt::Display| std::io::Error::other(e.to_string());
     let bytes = optim.into_bytes().map_err(|e| other(&e))?;
     let reader = burn_pack::Reader::from_bytes(bytes).map_err(|e| other(&e))?;
@@ -131,6 +129,8 @@ fn canonical_optimizer_bytes(optim: &ModuleOptimizer) -> std::io::Result<Vec<u8>
     Ok(writer.into_bytes().map_err(|e| other(&e))?.to_vec())
 }
 
+/// Loads a checkpoint, refusing one of another model config or other training parameters
+/// (only the epochs may change on resume).
 pub(super) fn load_checkpoint(
     dir: &Path,
     config: &TaskFnConfig,
@@ -138,9 +138,43 @@ pub(super) fn load_checkpoint(
     device: &Device,
     optim: ModuleOptimizer,
 ) -> Result<(TaskFnModel, ModuleOptimizer, CheckpointState)> {
+    let (model, optim, state): (_, _, CheckpointState) =
+        load_checkpoint_parts(dir, config, device, optim)?;
+    check_resumable(dir, &state, config, params)?;
+    Ok((model, optim, state))
+}
+
+/// A checkpoint's `state.json` (as `S`: VGS-IL's [`CheckpointState`] or a trainer's state
+/// that embeds it), its weights and its `optim.bpk`, loaded into `optim`.
+pub(crate) fn load_checkpoint_parts<S: serde::de::DeserializeOwned>(
+    dir: &Path,
+    config: &TaskFnConfig,
+    device: &Device,
+    optim: ModuleOptimizer,
+) -> Result<(TaskFnModel, ModuleOptimizer, S)> {
     let state_path = dir.join("state.json");
     let text = std::fs::read_to_string(&state_path).map_err(|e| io_err(&state_path, e))?;
-    let state: CheckpointState = serde_json::from_str(&text).map_err(|e| io_err(&state_path, e))?;
+    let state: S = serde_json::from_str(&text).map_err(|e| io_err(&state_path, e))?;
+    let model = load_weights(config, &dir.join("model.bpk"), device)?;
+    let optim = load_optimizer(optim, &dir.join("optim.bpk"))?;
+    Ok((model, optim, state))
+}
+
+/// `optim` with the state saved at `path` (by [`canonical_optimizer_bytes`]).
+pub(crate) fn load_optimizer(optim: ModuleOptimizer, path: &Path) -> Result<ModuleOptimizer> {
+    optim
+        .load(path)
+        .map_err(|e| io_err(path, std::io::Error::other(e.to_string())))
+}
+
+/// Refuses to resume from the checkpoint `dir` (state `state`) with another model config or
+/// other training parameters (only the epochs may change on resume).
+pub(crate) fn check_resumable(
+    dir: &Path,
+    state: &CheckpointState,
+    config: &TaskFnConfig,
+    params: &VgsIlParams,
+) -> Result<()> {
     if &state.config != config {
         return Err(Error::Invalid {
             what: "resume",
@@ -161,10 +195,5 @@ pub(super) fn load_checkpoint(
             ),
         });
     }
-    let model = load_weights(config, &dir.join("model.bpk"), device)?;
-    let optim_path = dir.join("optim.bpk");
-    let optim = optim
-        .load(&optim_path)
-        .map_err(|e| io_err(&optim_path, std::io::Error::other(e.to_string())))?;
-    Ok((model, optim, state))
+    Ok(())
 }

@@ -35,12 +35,18 @@ mod terms;
 mod tests;
 mod train;
 
-pub(crate) use checkpoint::write_checkpoint;
 pub use checkpoint::{CHECKPOINT_PREFIX, LATEST, latest_checkpoint};
+pub(crate) use checkpoint::{
+    CheckpointState, canonical_optimizer_bytes, check_resumable, load_checkpoint_parts,
+    load_optimizer, write_checkpoint,
+};
 pub use objective::{
     Objectives, demo_objectives, matched_selection_objective, selection_objective,
 };
 pub use params::{ErrorScale, ScoreForm, VgsIlParams};
 pub(crate) use prepare::epoch_rng;
+pub(crate) use prepare::{Prepared, prepare_demos};
+pub(crate) use probe::ProbeSums;
 pub use terms::{gcr, matched_score, rsw, score, top_indices, warm_admits, weighted_error};
 pub use train::{EpochStats, RunOptions, TrainReport, train};
+pub(crate) use train::{EpochSums, StepAt, StepRngs, epoch_order, start, train_step};

@@ -16,8 +16,8 @@ use crate::error::{Error, Result};
 /// and the instances' index tensor.
 pub(super) type Flowed = (Vec<(usize, f64)>, Tensor<1, Int>);
 
-pub(super) struct Prepared {
-    pub(super) frames: Vec<PreparedFrame>,
+pub(crate) struct Prepared {
+    pub(crate) frames: Vec<PreparedFrame>,
     /// The compared errors (after the error scale) per frame.
     pub(super) errors: Vec<Vec<f64>>,
     /// Per transition t: the corresponding instances `(j in t, j' in t+1)`.
@@ -36,7 +36,7 @@ pub(super) struct Prepared {
     pub(super) to_goal: Vec<Option<Vec<f64>>>,
 }
 
-pub(super) fn prepare_demos(
+pub(crate) fn prepare_demos(
     config: &TaskFnConfig,
     params: &VgsIlParams,
     demos: &[Demo],

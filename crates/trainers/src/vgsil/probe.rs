@@ -51,7 +51,7 @@ pub(super) struct Corresponded {
 
 /// The probe's sums over an epoch's transitions.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
-pub(super) struct ProbeSums {
+pub(crate) struct ProbeSums {
     /// Transitions probed.
     transitions: f64,
     /// Field by field sums of [`ProbeTransition`].

@@ -83,16 +83,16 @@ pub struct TrainReport {
 
 /// Where a training starts: the weights (the seed's, `init`'s or the last checkpoint's),
 /// the optimiser and the bookkeeping, and the epoch a resumed run continues after.
-struct Start {
-    model: TaskFnModel,
-    optim: ModuleOptimizer,
-    state: CheckpointState,
-    resumed_after: Option<usize>,
+pub(crate) struct Start {
+    pub(crate) model: TaskFnModel,
+    pub(crate) optim: ModuleOptimizer,
+    pub(crate) state: CheckpointState,
+    pub(crate) resumed_after: Option<usize>,
 }
 
 /// The starting point of [`train`]: `options.init`'s weights or the seed's, then, with
 /// `options.resume`, the latest checkpoint in `options.out` if there is one.
-fn start(
+pub(crate) fn start(
     config: &TaskFnConfig,
     params: &VgsIlParams,
     options: &RunOptions,
@@ -140,7 +140,11 @@ fn start(
 /// frame's forward pass serves both transitions it belongs to: batch + 1 forwards instead of
 /// 2 x batch), their phase drawn per epoch, kept within each demo's last `tail_share` of
 /// frames, and shuffled, all seeded by `(seed, epoch)`.
-fn epoch_order(data: &[Prepared], params: &VgsIlParams, epoch: usize) -> Vec<(usize, Vec<usize>)> {
+pub(crate) fn epoch_order(
+    data: &[Prepared],
+    params: &VgsIlParams,
+    epoch: usize,
+) -> Vec<(usize, Vec<usize>)> {
     let mut order_rng = epoch_rng(params.seed, epoch, 1);
     let mut order = windows(data, params.batch, params.span, &mut order_rng);
     if params.tail_share < 1.0 {
@@ -195,11 +199,7 @@ pub fn train(
     let mut stopped_early = false;
     for epoch in state.epochs_done..params.epochs {
         let order = epoch_order(&data, params, epoch);
-        let mut rngs = StepRngs {
-            mc: epoch_rng(params.seed, epoch, 2),
-            goal: epoch_rng(params.seed, epoch, 3),
-            aug: epoch_rng(params.seed, epoch, 4),
-        };
+        let mut rngs = StepRngs::of_epoch(params.seed, epoch);
         let mut sums = EpochSums::default();
         let mut probe = ProbeSums::default();
         for (step, (d, frames)) in order.iter().enumerate() {
@@ -276,14 +276,14 @@ pub fn train(
 
 /// Where in the run a step is (for [`Error::NonFiniteLoss`]).
 #[derive(Debug, Clone, Copy)]
-struct StepAt {
-    epoch: usize,
-    step: usize,
-    global_step: usize,
+pub(crate) struct StepAt {
+    pub(crate) epoch: usize,
+    pub(crate) step: usize,
+    pub(crate) global_step: usize,
 }
 
 impl StepAt {
-    fn non_finite(self) -> Error {
+    pub(crate) fn non_finite(self) -> Error {
         Error::NonFiniteLoss {
             epoch: self.epoch,
             step: self.step,
@@ -293,18 +293,29 @@ impl StepAt {
 }
 
 /// The epoch's seeded streams drawn by the steps.
-struct StepRngs {
+pub(crate) struct StepRngs {
     /// Monte-Carlo draws of `Z_t`.
-    mc: ChaCha8Rng,
+    pub(crate) mc: ChaCha8Rng,
     /// The goal term's frame.
-    goal: ChaCha8Rng,
+    pub(crate) goal: ChaCha8Rng,
     /// The augmentation's dihedral element.
-    aug: ChaCha8Rng,
+    pub(crate) aug: ChaCha8Rng,
+}
+
+impl StepRngs {
+    /// The streams of `epoch` (salts 2-4 of [`epoch_rng`]; 1 is the order's).
+    pub(crate) fn of_epoch(seed: u64, epoch: usize) -> Self {
+        Self {
+            mc: epoch_rng(seed, epoch, 2),
+            goal: epoch_rng(seed, epoch, 3),
+            aug: epoch_rng(seed, epoch, 4),
+        }
+    }
 }
 
 /// The epoch's sums of the reported values, per transition.
 #[derive(Debug, Clone, Copy, Default)]
-struct EpochSums {
+pub(crate) struct EpochSums {
     objective: f64,
     loss: f64,
     score: f64,
@@ -316,7 +327,7 @@ struct EpochSums {
 
 impl EpochSums {
     /// The epoch's means.
-    fn stats(&self, epoch: usize) -> EpochStats {
+    pub(crate) fn stats(&self, epoch: usize) -> EpochStats {
         let n = self.transitions.max(1) as f64;
         EpochStats {
             epoch,
@@ -334,7 +345,7 @@ impl EpochSums {
 /// every transition (score term, RSW, GCR), the goal term, backward and Adam. Returns the
 /// updated model and optimiser and the step's loss.
 #[allow(clippy::too_many_arguments)]
-fn train_step(
+pub(crate) fn train_step(
     model: TaskFnModel,
     mut optim: ModuleOptimizer,
     params: &VgsIlParams,

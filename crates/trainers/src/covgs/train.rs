@@ -13,7 +13,7 @@ use geotask_taskfn::{
 use rand_chacha::ChaCha8Rng;
 
 use super::CovgsParams;
-use super::similarity::{cosine, momentum_update, phase_pairs, weighted_embedding};
+use super::similarity::{FrameAt, cosine, momentum_update, phase_pairs, weighted_embedding};
 use crate::data::Demo;
 use crate::error::{Error, Result, io_err};
 use crate::vgsil::{
@@ -22,6 +22,9 @@ use crate::vgsil::{
     load_checkpoint_parts, load_optimizer, prepare_demos, start, train_step, write_checkpoint,
 };
 use crate::vgsil::{ProbeSums, VgsIlParams};
+
+/// One object's demos as `(index into the pooled demos, frames)`.
+type ObjectDemos = Vec<(usize, usize)>;
 
 /// The similarity optimiser's state in a checkpoint.
 const SIM_OPTIM_FILE: &str = "optim-sim.bpk";
@@ -345,7 +348,7 @@ fn similarity_round(
     theta: TaskFnModel,
     params: &VgsIlParams,
     covgs: &CovgsParams,
-    (data, by_object): (&[Prepared], &[Vec<(usize, usize)>]),
+    (data, by_object): (&[Prepared], &[ObjectDemos]),
     sim: &mut Sim,
     rng: &mut ChaCha8Rng,
     at: StepAt,
@@ -376,7 +379,7 @@ fn similarity_round(
 fn similarity_loss(
     model: &TaskFnModel,
     data: &[Prepared],
-    pairs: &[((usize, usize), (usize, usize))],
+    pairs: &[(FrameAt, FrameAt)],
 ) -> Result<Tensor<1>> {
     let mut sims = Vec::with_capacity(pairs.len());
     for &((da, ta), (db, tb)) in pairs {
@@ -397,7 +400,7 @@ fn similarity_loss(
 fn mean_similarity(
     model: &TaskFnModel,
     data: &[Prepared],
-    pairs: &[((usize, usize), (usize, usize))],
+    pairs: &[(FrameAt, FrameAt)],
 ) -> Result<f64> {
     if pairs.is_empty() {
         return Ok(0.0);

@@ -20,8 +20,17 @@ fn trains_a_category_and_refuses_bad_ones() {
     std::fs::create_dir_all(&empty).unwrap();
     for (object, out) in [("A", &a), ("B", &b)] {
         let made = geotask(&[
-            "gen", "--task", "hammering", "--object", object, "--kind", "human", "--frames", "6",
-            "--out", out,
+            "gen",
+            "--task",
+            "hammering",
+            "--object",
+            object,
+            "--kind",
+            "human",
+            "--frames",
+            "6",
+            "--out",
+            out,
         ]);
         assert!(made.status.success(), "{made:?}");
     }
@@ -61,7 +70,10 @@ fn trains_a_category_and_refuses_bad_ones() {
     );
     let bad = train(&[&a, &b], &["--momentum", "1"]);
     assert!(!bad.status.success());
-    assert!(String::from_utf8_lossy(&bad.stderr).contains("momentum"), "{bad:?}");
+    assert!(
+        String::from_utf8_lossy(&bad.stderr).contains("momentum"),
+        "{bad:?}"
+    );
     let ok = train(&[&a, &b], &["--n1", "2", "--n2", "1"]);
     assert!(ok.status.success(), "{ok:?}");
     let json: serde_json::Value = serde_json::from_slice(&ok.stdout).unwrap();
@@ -73,7 +85,13 @@ fn trains_a_category_and_refuses_bad_ones() {
         serde_json::from_slice(&std::fs::read(dir.path().join("run/run.json")).unwrap()).unwrap();
     assert_eq!(run_json["algo"], "covgs-il");
     assert_eq!(run_json["covgs"]["n1"], 2);
-    for f in ["config.json", "model.bpk", "curves.csv", "curves.png", "report.json"] {
+    for f in [
+        "config.json",
+        "model.bpk",
+        "curves.csv",
+        "curves.png",
+        "report.json",
+    ] {
         assert!(dir.path().join("run").join(f).exists(), "{f}");
     }
     // A graph run: eval reads it.

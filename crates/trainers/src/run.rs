@@ -15,6 +15,10 @@
 //! `run.json` is a [`PixelRunConfig`] with `"algo": "inmaxent-pixel"`, the model is
 //! `pixel.json` + `pixel.bpk`; [`RunDir::algo`] tells the two apart (a `run.json` without
 //! `algo` is a graph run), and each loader refuses the other's run ([`Error::RunAlgo`]).
+//! **CoVGS-IL runs** ([`crate::covgs`]) are graph runs: their `run.json` is the graph run's
+//! fields with `"algo": "covgs-il"` and the CoVGS-IL parameters beside them
+//! ([`crate::covgs::CovgsRunConfig`]), so [`RunDir::load_config`] and
+//! [`RunDir::load_function`] read them as VGS-IL runs ([`Algo::is_graph`]).
 //! **Behaviour-cloning runs** ([`crate::bc`]) likewise: a [`BcRunConfig`] with `"algo": "bc"`,
 //! the model `bc.json` + `bc.bpk` ([`RunDir::load_bc_config`], [`RunDir::load_bc_regressor`]).
 //!
@@ -274,8 +278,8 @@ impl RunDir {
         write_json(&self.config_path(), config)
     }
 
-    /// Reads the run's configuration: `run.json` (refused if of a newer version than
-    /// [`RUN_VERSION`]), or, in a version-0 directory, `features.json` + `train.json`
+    /// Reads the run's configuration (a VGS-IL or CoVGS-IL run's graph settings): `run.json`
+    /// (refused if of a newer version than [`RUN_VERSION`]), or, in a version-0 directory, `features.json` + `train.json`
     /// migrated (see the module's documentation).
     pub fn load_config(&self) -> Result<RunConfig> {
         let path = self.config_path();

@@ -254,3 +254,37 @@ fn a_run_refuses_one_object_and_an_empty_directory() {
     );
     std::fs::remove_dir_all(&root).unwrap();
 }
+
+#[cfg(feature = "io")]
+#[test]
+fn a_covgs_run_json_is_a_graph_run_with_its_parameters() {
+    use geotask_trainers::covgs::CovgsRunConfig;
+    use geotask_trainers::run::{Algo, RunConfig, RunDir};
+    let dir = RunDir::create(tmp("covgs-run-json")).unwrap();
+    let graph = RunConfig::new(
+        geotask_geometry::ConstraintKind::PointToPoint,
+        geotask_taskfn::EncoderKind::Deep,
+    )
+    .resolved(400)
+    .unwrap();
+    let config = CovgsRunConfig::new(
+        graph.clone(),
+        CovgsParams {
+            n1: 7,
+            ..CovgsParams::default()
+        },
+    );
+    dir.save_covgs_config(&config).unwrap();
+    assert_eq!(dir.algo().unwrap(), Algo::CovgsIl);
+    assert_eq!(dir.load_covgs_config().unwrap(), config);
+    // Every VGS-IL loader reads its graph part; the pixel loader refuses it.
+    assert_eq!(dir.load_config().unwrap(), graph);
+    assert!(matches!(
+        dir.load_pixel_config(),
+        Err(Error::RunAlgo {
+            found: "covgs-il",
+            ..
+        })
+    ));
+    std::fs::remove_dir_all(dir.path()).unwrap();
+}

@@ -31,6 +31,7 @@ mod table51;
 mod table7;
 mod teach;
 mod train;
+mod train_covgs;
 // subcommand modules: add `mod <name>;` above this line
 
 use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};

@@ -15,6 +15,10 @@
 //! `run.json` is a [`PixelRunConfig`] with `"algo": "inmaxent-pixel"`, the model is
 //! `pixel.json` + `pixel.bpk`; [`RunDir::algo`] tells the two apart (a `run.json` without
 //! `algo` is a graph run), and each loader refuses the other's run ([`Error::RunAlgo`]).
+//! **CoVGS-IL runs** ([`crate::covgs`]) are graph runs: their `run.json` is the graph run's
+//! fields with `"algo": "covgs-il"` and the CoVGS-IL parameters beside them
+//! ([`crate::covgs::CovgsRunConfig`]), so [`RunDir::load_config`] and
+//! [`RunDir::load_function`] read them as VGS-IL runs ([`Algo::is_graph`]).
 //! **Behaviour-cloning runs** ([`crate::bc`]) likewise: a [`BcRunConfig`] with `"algo": "bc"`,
 //! the model `bc.json` + `bc.bpk` ([`RunDir::load_bc_config`], [`RunDir::load_bc_regressor`]).
 //!
@@ -274,8 +278,8 @@ impl RunDir {
         write_json(&self.config_path(), config)
     }
 
-    /// Reads the run's configuration: `run.json` (refused if of a newer version than
-    /// [`RUN_VERSION`]), or, in a version-0 directory, `features.json` + `train.json`
+    /// Reads the run's configuration (a VGS-IL or CoVGS-IL run's graph settings): `run.json`
+    /// (refused if of a newer version than [`RUN_VERSION`]), or, in a version-0 directory, `features.json` + `train.json`
     /// migrated (see the module's documentation).
     pub fn load_config(&self) -> Result<RunConfig> {
         let path = self.config_path();
@@ -289,7 +293,7 @@ impl RunDir {
                     detail: format!("{}: no version field", path.display()),
                 })?;
             let algo = algo_of(&path, &value)?;
-            if algo != Algo::VgsIl {
+            if !algo.is_graph() {
                 return Err(Error::RunAlgo {
                     path,
                     found: algo.name(),
@@ -339,8 +343,12 @@ impl RunDir {
         })
     }
 
-    /// Loads the trained task function onto `device`. A pixel run is [`Error::RunAlgo`].
+    /// Loads the trained task function (of a VGS-IL or CoVGS-IL run) onto `device`. A pixel
+    /// run is [`Error::RunAlgo`].
     pub fn load_function(&self, device: DeviceChoice) -> Result<TaskFunction> {
+        if self.config_path().exists() && self.algo()? == Algo::CovgsIl {
+            return Ok(TaskFunction::load(&self.path, device)?);
+        }
         self.expect_algo(Algo::VgsIl)?;
         Ok(TaskFunction::load(&self.path, device)?)
     }
@@ -352,7 +360,7 @@ impl RunDir {
     /// As [`RunDir::algo`].
     pub fn trained_weights_path(&self) -> Result<PathBuf> {
         Ok(match self.algo()? {
-            Algo::VgsIl => self.weights_path(),
+            Algo::VgsIl | Algo::CovgsIl => self.weights_path(),
             Algo::InMaxEntPixel => self.path.join(PIXEL_WEIGHTS_FILE),
             Algo::Bc => self.path.join(BC_WEIGHTS_FILE),
         })
@@ -389,6 +397,25 @@ impl RunDir {
             });
         }
         Ok(())
+    }
+
+    /// Writes a CoVGS-IL run's `run.json` atomically.
+    pub fn save_covgs_config(&self, config: &crate::covgs::CovgsRunConfig) -> Result<()> {
+        write_json(&self.config_path(), config)
+    }
+
+    /// Reads a CoVGS-IL run's `run.json` (its CoVGS-IL parameters with the graph run's):
+    /// another algorithm's run is [`Error::RunAlgo`], another version [`Error::RunVersion`].
+    pub fn load_covgs_config(&self) -> Result<crate::covgs::CovgsRunConfig> {
+        let config: crate::covgs::CovgsRunConfig =
+            self.load_algo_config(Algo::CovgsIl, crate::covgs::COVGS_RUN_VERSION)?;
+        config.covgs.validate()?;
+        Ok(config)
+    }
+
+    /// Writes a CoVGS-IL run's `report.json` atomically.
+    pub fn save_covgs_report(&self, report: &crate::covgs::CovgsRunReport) -> Result<()> {
+        write_json(&self.report_path(), report)
     }
 
     /// Writes a pixel run's `run.json` atomically.

@@ -116,7 +116,7 @@ fn protocol(args: &Args) -> String {
          {} px at 580 held {} frames, within {} steps. Skill transfer: hammer A, models \
          trained on A; objects 1-4: hammers A-D, one model trained on A, B, C (D unseen). \
          Demos: {} kinesthetic demos of {} frames per hammer (replay plays the first). \
-         hand-tracking runs `{}` (no hand-tracking provider yet).",
+         hand-tracking is the `{}` provider (clicks on frame 0, KLT and moving edges).",
         args.trials,
         args.seed,
         geotask_system::servo::SUCCESS_PX_AT_580,
@@ -226,15 +226,6 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
     let protocol = protocol(&args);
     writeln!(human, "protocol: {protocol}")?;
     writeln!(md, "\nProtocol: {protocol}")?;
-    if rows.contains(&Row::HandTracking) {
-        let note = format!(
-            "hand-tracking: no hand-tracking provider exists yet; the row runs `{}` \
-             (`HAND_TRACKING_PROVIDER` in crates/cli/src/table7/layout.rs)",
-            HAND_TRACKING_PROVIDER.as_str()
-        );
-        writeln!(human, "{note}")?;
-        writeln!(md, "\n{note}")?;
-    }
     for r in &bc_runs {
         writeln!(
             human,

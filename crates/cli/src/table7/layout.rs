@@ -28,7 +28,7 @@ pub enum Row {
     /// Behaviour cloning trained on kinesthetic demos (thesis 7.3).
     Bc,
     /// Hand-tracking (thesis 5.5, 7.3): features picked on frame 0, then only tracked (runs
-    /// `tracked-oracle` until a hand-tracking provider exists: `HAND_TRACKING_PROVIDER`).
+    /// the `tracked-oracle` provider, `servo --features hand-tracking`: `HAND_TRACKING_PROVIDER`).
     HandTracking,
     /// The learned system: trained hammering PP and LL runs with the tracker (`--model-dir`).
     Learned,

@@ -386,7 +386,11 @@ impl TaskScene {
                             base: [222, 180, 30],
                             ink: [25, 25, 25],
                         }),
-                        bank.add(TextureKind::BrushedMetal { base: [80, 84, 92] }),
+                        // Brass: a dark steel head was the grey of the poster and the
+                        // floor behind it on the features' grey frames (DECISIONS §40).
+                        bank.add(TextureKind::BrushedMetal {
+                            base: [186, 150, 88],
+                        }),
                     ),
                 };
                 // Tool frame: centre of the striking face, head axis +z, handle along +x.

@@ -4,8 +4,9 @@
 //! the Acc a perfect selector would reach on these features (a diagnostic beside Table 5.1).
 //!
 //! `--hand-tracking` evaluates no model: it runs Table 5.1's hand-tracking baseline
-//! (`geotask_eval::hand_track_videos`: N ground-truth pairs chosen on frame 0 and followed by
-//! KLT) on the videos, for `--constraint`, with frame 0's candidates extracted under the
+//! (`geotask_eval::hand_track_videos`: N ground-truth pairs chosen on frame 0, keypoints followed
+//! by KLT and segments by the moving-edge tracker, `--klt-segments` for their endpoints by KLT)
+//! on the videos, for `--constraint`, with frame 0's candidates extracted under the
 //! feature options.
 //!
 //! The evaluation is `geotask_eval::evaluate_run`'s (or `hand_track_videos`'s); this command
@@ -47,7 +48,8 @@ pub struct Args {
     #[arg(long)]
     pub force: bool,
     /// Run the hand-tracking baseline of Table 5.1 instead of a model: the ground truth's
-    /// correct instances on frame 0 (at most `--pairs`), followed through the video by KLT.
+    /// correct instances on frame 0 (at most `--pairs`), followed through the video by KLT (keypoints)
+    /// and the moving-edge tracker (segments).
     #[arg(long, conflicts_with_all = ["overlay"])]
     pub hand_tracking: bool,
     /// With `--hand-tracking`: the constraint type (pp, pl or ll).
@@ -56,6 +58,10 @@ pub struct Args {
     /// With `--hand-tracking`: N, the most pairs chosen on frame 0.
     #[arg(long, default_value_t = geotask_eval::DEFAULT_PAIRS, requires = "hand_tracking")]
     pub pairs: usize,
+    /// With `--hand-tracking`: follow each segment's two endpoints as KLT points instead of
+    /// the segment as an edge with the moving-edge tracker (the baseline before it existed).
+    #[arg(long, requires = "hand_tracking")]
+    pub klt_segments: bool,
     /// With `--hand-tracking`: which candidates frame 0 offers (a model's come from its run).
     #[command(flatten)]
     pub features: crate::train::FeatureArgs,
@@ -66,6 +72,7 @@ fn hand_tracking(args: &Args) -> anyhow::Result<Report> {
     let settings = crate::train::settings(geotask_taskfn::EncoderKind::Deep, &args.features);
     let options = geotask_eval::HandTrackingOptions {
         pairs: args.pairs,
+        edges: (!args.klt_segments).then(geotask_features::MovingEdgeParams::default),
         ..geotask_eval::HandTrackingOptions::new(args.constraint)
     };
     let report =

@@ -12,7 +12,7 @@
 //!
 //! Each row also gets the thesis's hand-tracking baseline (5.5, "Baselines (1)";
 //! `geotask_eval::hand_track_videos`: N ground-truth pairs chosen on frame 0, followed by
-//! KLT), printed as the graph `hand` and written as `"hand_tracking": {row: {"random",
+//! KLT and, for segments, the moving-edge tracker), printed as the graph `hand` and written as `"hand_tracking": {row: {"random",
 //! "human", "robot"}}` beside `"rows"`. It trains nothing, so `--merge` computes it and
 //! `--shard` does not.
 

@@ -11,14 +11,19 @@
 //!   that coincide at the goal ([`coincident_pp`]) come first; then instances sharing no
 //!   feature with one already taken, so the N trackers are as redundant as the candidates
 //!   allow; then the rest, in the admissible space's order.
-//! - **The trackers** are the project's pyramidal KLT ([`KltTracker`], forward-backward
-//!   checked) on every distinct feature point of the chosen pairs: keypoints as points, and
-//!   for PL / LL each segment's two endpoints as points — the stand-in for ViSP's
-//!   moving-edge tracker, which this project does not have.
-//! - **Per frame**, a pair counts as correct when all its points are still tracked and the
-//!   tracked positions, put into a frame of features of their own, are correct by [`judge`]
-//!   against that frame's ground truth (the sim crate's [`Tolerances`], as for Acc). A lost
-//!   point stays lost ([`KltTracker::update`]), so its pair is wrong from then on.
+//! - **The trackers** are the thesis's two (5.5.1: "a KLT point tracker and a moving edge
+//!   tracker from the ViSP toolkit"): the project's pyramidal KLT ([`KltTracker`],
+//!   forward-backward checked) on every distinct keypoint of the chosen pairs, and for PL /
+//!   LL each segment followed as an edge by the moving-edge tracker ([`track_line`], ViSP's
+//!   `vpMeLine`): its direction and its position across itself from the edge's sites, its
+//!   motion along itself from its two endpoints' KLT tracks (an endpoint KLT lost keeps its
+//!   last position on the line). [`HandTrackingOptions::edges`] `None` tracks the segment
+//!   endpoints as points instead (the baseline before the moving-edge tracker existed).
+//! - **Per frame**, a pair counts as correct when all its features are still tracked and
+//!   the tracked positions, put into a frame of features of their own, are correct by
+//!   [`judge`] against that frame's ground truth (the sim crate's [`Tolerances`], as for
+//!   Acc). A lost keypoint stays lost ([`KltTracker::update`]), as does a segment whose edge
+//!   the moving-edge tracker no longer finds, so its pair is wrong from then on.
 //!
 //! Per video: `acc`, the share of frames in which at least one pair is correct; `success`,
 //! whether one is in every frame; `con_acc` 1 on success, else `None` (undefined, as in the
@@ -27,7 +32,7 @@
 use std::path::{Path, PathBuf};
 
 use geotask_dataset::{Video, VideoOptions};
-use geotask_features::{KltParams, KltTracker, Track};
+use geotask_features::{KltParams, KltTracker, MovingEdgeParams, Track, TrackStatus, track_line};
 use geotask_geometry::{AdmissibleParams, AdmissibleSpace, ConstraintKind, ImageSize, Point};
 use geotask_sim::truth::{FrameTruth, Tolerances};
 use geotask_taskfn::{FrameInput, NodeRows};
@@ -52,6 +57,9 @@ pub struct HandTrackingOptions {
     pub pairs: usize,
     /// The KLT tracker's settings (default: the features crate's, forward-backward 1 px).
     pub klt: KltParams,
+    /// The moving-edge tracker of the segments (default [`MovingEdgeParams::default`]);
+    /// `None`: each segment's endpoints tracked as KLT points.
+    pub edges: Option<MovingEdgeParams>,
 }
 
 impl HandTrackingOptions {
@@ -61,6 +69,7 @@ impl HandTrackingOptions {
             kind,
             pairs: DEFAULT_PAIRS,
             klt: KltParams::default(),
+            edges: Some(MovingEdgeParams::default()),
         }
     }
 }
@@ -284,18 +293,69 @@ pub fn hand_track(
         .collect();
     let mut lost = vec![false; pairs.len()];
     let (mut frames, mut hits) = (0usize, 0usize);
+    // The moving-edge state: the previous frame, each segment's endpoints (pixels) in it,
+    // and whether its edge is still found.
+    let mut previous: Option<GrayImage> = None;
+    let mut ends: Vec<[[f64; 2]; 2]> = (0..segments.len())
+        .map(|k| {
+            let at = |i: usize| start.get(i).map_or([0.0; 2], |p| p.map(f64::from));
+            [at(n_points + 2 * k), at(n_points + 2 * k + 1)]
+        })
+        .collect();
+    let mut edge_found = vec![true; segments.len()];
     for (t, image) in images.into_iter().enumerate() {
         let image = image?;
         let truth = truths
             .get(t)
             .and_then(Option::as_ref)
             .ok_or_else(|| missing("hand tracking needs the ground truth of every frame"))?;
-        let tracks: Vec<Track> = if t == 0 {
+        let mut tracks: Vec<Track> = if t == 0 {
             tracker.start(&image, &start)?;
             tracker.tracks().to_vec()
         } else {
             tracker.update(&image)?.to_vec()
         };
+        if let (Some(me), Some(prev)) = (&options.edges, &previous) {
+            for (k, (seg, found)) in ends.iter_mut().zip(&mut edge_found).enumerate() {
+                if !*found {
+                    continue;
+                }
+                // The guess along the edge: each endpoint's KLT track, else where it was.
+                let mut guess = *seg;
+                for (e, g) in guess.iter_mut().enumerate() {
+                    if let Some(tr) = tracks
+                        .get(n_points + 2 * k + e)
+                        .filter(|tr| tr.is_tracked())
+                    {
+                        *g = [f64::from(tr.x), f64::from(tr.y)];
+                    }
+                }
+                let followed = track_line(prev, &image, *seg, guess, me)?;
+                *found = followed.found;
+                *seg = followed.endpoints_px;
+            }
+        }
+        if options.edges.is_some() {
+            // The segments' endpoints and status are the moving edges' (the judge reads the
+            // positions; `needs` reads the status).
+            for (k, (seg, &found)) in ends.iter().zip(&edge_found).enumerate() {
+                for (e, p) in seg.iter().enumerate() {
+                    if let Some(tr) = tracks.get_mut(n_points + 2 * k + e) {
+                        *tr = Track {
+                            x: p[0] as f32,
+                            y: p[1] as f32,
+                            status: if found {
+                                TrackStatus::Tracked
+                            } else {
+                                TrackStatus::LowTexture
+                            },
+                            ..*tr
+                        };
+                    }
+                }
+            }
+            previous = Some(image);
+        }
         // The tracked positions as a frame of features of their own (the judge reads only
         // the points and segments): the keypoints, then the segments' endpoint pairs.
         let positions = tracks
@@ -500,6 +560,62 @@ mod tests {
         assert_eq!(v.pairs.len(), 1, "segments 0 and 1, in either order once");
         assert_eq!(v.pairs[0].pair, [0, 1]);
         assert!(v.success && v.acc > 0.99, "{v:?}");
+    }
+
+    /// The wave field with the fixture's segments 0 and 1 as the top edges of two bright
+    /// bars, everything moved by `dx` pixels; `occluded`: a flat square over segment 0's
+    /// right end.
+    fn bars(dx: f64, occluded: bool) -> GrayImage {
+        let mut img = field(dx, 0.0);
+        let tops = [
+            ([105.0, 302.0], [195.0, 301.0]),
+            ([310.0, 349.0], [440.0, 352.0]),
+        ];
+        for (x, y, px) in img.enumerate_pixels_mut() {
+            let (x, y) = (f64::from(x), f64::from(y));
+            for (a, b) in tops {
+                let (a0, b0) = (a[0] + dx, b[0] + dx);
+                let top = a[1] + (b[1] - a[1]) * (x - a0) / (b0 - a0);
+                if (a0..=b0).contains(&x) && y >= top && y <= top + 18.0 {
+                    px.0[0] = 235;
+                }
+            }
+            if occluded && (170.0..=230.0).contains(&(x - dx)) && (280.0..=330.0).contains(&y) {
+                px.0[0] = 128;
+            }
+        }
+        img
+    }
+
+    #[test]
+    fn a_segment_whose_end_is_hidden_is_still_followed_as_an_edge() {
+        // The bars move 1 px a frame for four frames, then stand while a flat square hides
+        // segment 0's right end: its KLT endpoint is lost, its edge is not.
+        let n = 8;
+        let shift = |t: usize| t.min(3) as f64;
+        let images: Vec<GrayImage> = (0..n).map(|t| bars(shift(t), t >= 4)).collect();
+        let truths: Vec<_> = (0..n)
+            .map(|t| Some(moved(truth(vec![ll()]), shift(t), 0.0)))
+            .collect();
+        let v = run(ConstraintKind::LineToLine, images.clone(), &truths);
+        assert!(v.success && v.acc > 0.99, "{v:?}");
+        // The same pair with the endpoints tracked as points is lost with the hidden end.
+        let options = HandTrackingOptions {
+            edges: None,
+            ..HandTrackingOptions::new(ConstraintKind::LineToLine)
+        };
+        let tol = Tolerances::default();
+        let points = hand_track(
+            "v",
+            &frame(),
+            images.into_iter().map(Ok),
+            &truths,
+            size(),
+            &tol,
+            &options,
+        )
+        .unwrap();
+        assert!(!points.success && points.acc < 0.6, "{points:?}");
     }
 
     #[test]

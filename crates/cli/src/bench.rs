@@ -6,7 +6,7 @@
 //! temporary folder.
 
 mod criterion;
-mod machine;
+pub(crate) mod machine;
 mod reference;
 mod rows;
 mod table;

@@ -24,6 +24,7 @@ mod inspect;
 mod output;
 mod priors;
 mod render;
+mod reproduce;
 mod servo;
 mod stats;
 mod table3;
@@ -88,6 +89,10 @@ enum Command {
     Table7(table7::Args),
     /// Tables 3.1-3.3 on the simulator: the Chapter 3 pixel task function on adaptive UVS.
     Table3(table3::Args),
+    /// Every table command in one resumable, shardable run that writes the results page
+    /// (docs/RESULTS.md): each thesis table beside ours, with its command, the machine, the
+    /// date and the revision.
+    Reproduce(reproduce::Args),
     /// How often the candidates of simulated frames contain a correct instance (Acc's ceiling).
     Candidates(candidates::Args),
     /// An MCAP demo set as a rosbag2 sqlite3 (`.db3`) bag folder.
@@ -139,6 +144,7 @@ pub fn main_as(name: &'static str) -> std::process::ExitCode {
         Command::Table51(args) => table51::run(args),
         Command::Table3(args) => table3::run(args),
         Command::Table7(args) => table7::run(args),
+        Command::Reproduce(args) => reproduce::run(args),
         Command::Candidates(args) => candidates::run(args),
         // Both describe the installed program, whichever name ran them: a shell completes
         // `geotask`, and `man geotask-servo` is the page a user looks for.

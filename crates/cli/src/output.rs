@@ -55,7 +55,7 @@ pub fn all_cores() -> usize {
 
 /// How a table command or the campaign spreads its independent cells over machines
 /// (`#[command(flatten)]` into the command's arguments; docs/UVS.md "The campaign").
-#[derive(clap::Args, Debug, Clone)]
+#[derive(clap::Args, Debug, Clone, Default)]
 pub struct ShardArgs {
     /// Run only this share of the cells, `I/N`: cell k (in plan order) when k % N == I, into
     /// the shared `--out` (a Slurm array: `--shard $SLURM_ARRAY_TASK_ID/N`).
@@ -103,31 +103,36 @@ impl ShardArgs {
 /// The command line of this invocation without `--plan`, as a shell line, with `--shard`
 /// appended (the `--plan` of the table commands and the campaign).
 fn shard_command(shard: Shard) -> String {
-    let mut args = std::env::args();
-    let program = args.next().unwrap_or_default();
-    let prog = if std::path::Path::new(&program)
+    let mut line = program();
+    for a in std::env::args().skip(1).filter(|a| a != "--plan") {
+        line.push(' ');
+        line.push_str(&shell_quote(&a));
+    }
+    line.push_str(&format!(" --shard {shard}"));
+    line
+}
+
+/// The program as the user typed it: `cargo xtask` inside a checkout, else `geotask`.
+pub fn program() -> String {
+    let program = std::env::args().next().unwrap_or_default();
+    if std::path::Path::new(&program)
         .file_stem()
         .is_some_and(|s| s == "xtask")
     {
         "cargo xtask".to_owned()
     } else {
         crate::BIN_NAME.to_owned()
-    };
-    let quote = |a: &str| {
-        if !a.is_empty()
-            && a.chars()
-                .all(|c| c.is_ascii_alphanumeric() || "-_./,=:+@%".contains(c))
-        {
-            a.to_owned()
-        } else {
-            format!("'{}'", a.replace('\'', r"'\''"))
-        }
-    };
-    let mut line = prog;
-    for a in args.filter(|a| a != "--plan") {
-        line.push(' ');
-        line.push_str(&quote(&a));
     }
-    line.push_str(&format!(" --shard {shard}"));
-    line
+}
+
+/// One argument as a shell word: as is when it is plain, else single-quoted.
+pub fn shell_quote(a: &str) -> String {
+    if !a.is_empty()
+        && a.chars()
+            .all(|c| c.is_ascii_alphanumeric() || "-_./,=:+@%".contains(c))
+    {
+        a.to_owned()
+    } else {
+        format!("'{}'", a.replace('\'', r"'\''"))
+    }
 }

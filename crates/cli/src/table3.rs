@@ -7,6 +7,11 @@
 //! `ensure_videos`), training by the pixel trainer (`trainers::pixel`), trials by
 //! [`crate::servo::execute`] with a [`TrialStore`] per cell, so an interrupted table resumes:
 //! demo sets, trained runs (from their last checkpoint) and finished trials are reused.
+//!
+//! Its cells spread over machines like `table7`'s (`--plan`, `--shard I/N`, `--merge`): the
+//! plan's units are the cells, except that the pixel cells sharing one trained run (a task
+//! and a demo count: Table 3.2's seven variations and 3.1's stack-blocks, 3.1's and 3.3's
+//! 11-demo plug-in) are one unit, so two shards never train one run.
 
 use std::path::{Path, PathBuf};
 
@@ -72,6 +77,12 @@ pub struct Args {
     /// Worker threads for the trials (default all cores).
     #[arg(long)]
     pub threads: Option<usize>,
+    /// Cells over machines: `--plan`, `--shard I/N` (plan order: the tables, each table's
+    /// providers, each provider's cells, the pixel cells of one run one unit; a shard writes
+    /// no table), `--merge` (trains and runs nothing: assembles the table from the stored
+    /// trials).
+    #[command(flatten)]
+    pub shards: crate::output::ShardArgs,
 }
 
 /// One cell: a task, a provider, the demos its run learned from, a variation.
@@ -186,12 +197,22 @@ fn demo_set(args: &Args, task: TaskName, demos: u32) -> anyhow::Result<PathBuf> 
     Ok(dir)
 }
 
-/// The pixel run of `task` learned from `demos` demos (trained once, resumed if cut).
+/// The folder of the pixel run of `task` learned from `demos` demos.
+fn pixel_run_dir(args: &Args, task: TaskName, demos: u32) -> PathBuf {
+    args.out
+        .join(format!("runs/{task}-{demos}demos-seed{}", args.seed))
+}
+
+/// The pixel run of `task` learned from `demos` demos (trained once, resumed if cut; under
+/// `--merge`, which trains nothing, a finished run or an error naming its folder).
 fn pixel_run(args: &Args, task: TaskName, demos: u32) -> anyhow::Result<PathBuf> {
+    let run = pixel_run_dir(args, task, demos);
+    anyhow::ensure!(
+        !args.shards.merge || RunDir::new(&run).has_model(),
+        "--merge: {} holds no trained run; run its shard first (`--plan` lists them)",
+        run.display()
+    );
     let data = demo_set(args, task, demos)?;
-    let run = args
-        .out
-        .join(format!("runs/{task}-{demos}demos-seed{}", args.seed));
     let config = pixel_config(task, args.seed, args.epochs)?;
     train_pixel(&config, &[data], &run).with_context(|| format!("training {}", run.display()))?;
     Ok(run)
@@ -273,12 +294,27 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
     }
     anyhow::ensure!(args.trials > 0, "--trials must be at least 1");
     anyhow::ensure!(args.demos > 0, "--demos must be at least 1");
+    let cells = cells(&args);
+    let unit_of = units(&cells);
+    if let Some(plan) = args
+        .shards
+        .plan(unit_of.iter().max().map_or(0, |u| u + 1))?
+    {
+        return Ok(plan);
+    }
+    let shard = args.shards.shard();
+    let sharded = shard != geotask_system::campaign::Shard::ALL;
     let threads = args.threads.unwrap_or_else(crate::output::all_cores);
     let mut rows = Vec::new();
     let mut human = String::from(
         "table  task          provider      demos variation          success  final px (mean +- sd)  thesis\n",
     );
-    for cell in cells(&args) {
+    let mine = cells
+        .into_iter()
+        .zip(unit_of)
+        .filter(|(_, unit)| shard.contains(*unit))
+        .map(|(cell, _)| cell);
+    for cell in mine {
         let mut config = ServoConfig::new(cell.task, cell.provider);
         config.trials = args.trials;
         config.seed = args.seed;
@@ -289,7 +325,17 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
         }
         config.validate()?;
         let name = cell_name(&cell);
-        let store = TrialStore::open(args.out.join("trials").join(&name), &config)?;
+        let dir = args.out.join("trials").join(&name);
+        let store = TrialStore::open(&dir, &config)?;
+        if args.shards.merge
+            && let Some(t) = (0..config.trials).find(|&t| store.load(t).is_none())
+        {
+            anyhow::bail!(
+                "--merge: trial {t} of {name} is not in {}; run its shard first (`--plan` \
+                 lists them)",
+                dir.display()
+            );
+        }
         eprintln!("table3: {name}");
         let outcome = crate::servo::execute(&config, None, None, Some(0), Some(&store), threads)
             .with_context(|| format!("cell {name}"))?;
@@ -329,6 +375,14 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
         }));
     }
     let table = json!({ "seed": args.seed, "trials": args.trials, "rows": rows });
+    if sharded {
+        human.push_str(&format!(
+            "shard {shard}: its cells ran into {}; `--merge` (or the command without --shard) \
+             writes the table",
+            args.out.display()
+        ));
+        return Report::new(&table, human);
+    }
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
     let path = args.out.join("table.json");
@@ -336,6 +390,29 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
         .with_context(|| format!("writing {}", path.display()))?;
     human.push_str(&format!("table -> {}", path.display()));
     Report::new(&table, human)
+}
+
+/// Each cell's unit of the plan, numbered in order of first appearance: each cell is a unit
+/// of its own, except that the pixel cells of one trained run (one task and demo count) share
+/// the unit of the first of them.
+fn units(cells: &[Cell]) -> Vec<usize> {
+    let mut next = 0;
+    let mut unit_of: Vec<usize> = Vec::with_capacity(cells.len());
+    for (i, cell) in cells.iter().enumerate() {
+        let shared = (0..i).find(|&j| {
+            cell.provider == ProviderKind::Pixel
+                && cells[j].provider == ProviderKind::Pixel
+                && (cells[j].task, cells[j].demos) == (cell.task, cell.demos)
+        });
+        unit_of.push(match shared {
+            Some(j) => unit_of[j],
+            None => {
+                next += 1;
+                next - 1
+            }
+        });
+    }
+    unit_of
 }
 
 /// Mean and sample standard deviation (0 for fewer than two values; NaN-free).
@@ -369,6 +446,7 @@ mod tests {
             seed: 0,
             out: Path::new("unused").to_path_buf(),
             threads: None,
+            shards: crate::output::ShardArgs::default(),
         };
         let c = cells(&args);
         assert_eq!(c.len(), 4 + 7 + 3);
@@ -382,5 +460,14 @@ mod tests {
             "3.2-stack-blocks-pixel-oracle-11demos-change-target-1"
         );
         assert_eq!(mean_sd(&[1.0, 3.0]), (2.0, 2f64.sqrt()));
+        // The oracle cells are one unit each; the pixel cells of one run share one.
+        assert_eq!(units(&c), (0..14).collect::<Vec<_>>());
+        let pixel = cells(&Args {
+            providers: vec![ProviderKind::Pixel],
+            ..args
+        });
+        // 3.1: four runs; 3.2 joins 3.1's stack-blocks run; 3.3: 1 and 5 demos new, 11
+        // joins 3.1's plug-in.
+        assert_eq!(units(&pixel), [0, 1, 2, 3, 0, 0, 0, 0, 0, 0, 0, 4, 5, 1]);
     }
 }

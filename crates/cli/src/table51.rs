@@ -192,11 +192,13 @@ pub(crate) fn ensure_videos(request: &GenRequest) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn pct(v: Option<f64>) -> String {
+/// A share as a percentage with one decimal, `n/a` when absent.
+pub(crate) fn pct(v: Option<f64>) -> String {
     v.map_or_else(|| "n/a".to_owned(), |a| format!("{:.1}%", 100.0 * a))
 }
 
-fn num(v: Option<f64>) -> String {
+/// A figure with two decimals, `n/a` when absent.
+pub(crate) fn num(v: Option<f64>) -> String {
     v.map_or_else(|| "n/a".to_owned(), |c| format!("{c:.2}"))
 }
 

@@ -136,6 +136,8 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
         ));
         return Report::new(&json!({ "shard": shard.to_string(), "cells": ran }), human);
     }
+    // The revision and machine of the code that runs, before anything runs.
+    let header = page::Header::now(&args);
     let merge = args.shards.merge;
     let mut done = Vec::with_capacity(jobs.len());
     for job in &jobs {
@@ -154,7 +156,7 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
             report,
         });
     }
-    let text = page::page(&page::Header::now(&args), &done, &args.page)?;
+    let text = page::page(&header, &done, &args.page)?;
     if let Some(parent) = args.page.parent().filter(|p| !p.as_os_str().is_empty()) {
         std::fs::create_dir_all(parent)
             .with_context(|| format!("creating {}", parent.display()))?;

@@ -111,7 +111,7 @@ pub(super) fn page(header: &Header, done: &[Done], page: &Path) -> anyhow::Resul
         "| machine | `{}`, {} cores ({}) |",
         header.uname, header.cores, header.cpu
     )?;
-    writeln!(s, "| date | {} UTC |", header.date)?;
+    writeln!(s, "| date | {} UTC (the run's start) |", header.date)?;
     writeln!(s, "| revision | {} |", header.revision)?;
     let base = page.parent().unwrap_or(Path::new("."));
     for d in done {

@@ -28,35 +28,44 @@ pub(super) fn table51(report: &Report, _dir: &Path) -> anyhow::Result<String> {
          | demos Acc / ConAcc | robot Acc / ConAcc |\n|---|---|---|---|---|---|---|---|\n",
     );
     let f = |v: &Value| v.as_f64();
-    for r in rows(report, "table51", "rows")? {
-        let graph = if r["oracle"] == Value::Bool(true) {
-            "oracle"
-        } else {
-            r["encoder"].as_str().unwrap_or("?")
-        };
-        writeln!(
-            s,
-            "| {} | {graph} | {} | {} | {} | {} | {} / {} | {} / {} |",
-            r["row"].as_str().unwrap_or("?"),
-            pct(f(&r["random_acc"])),
-            r["thesis_acc"]
-                .as_f64()
-                .map_or("-".to_owned(), |t| pct(Some(t))),
-            num(f(&r["random_con_acc"])),
-            r["thesis_con_acc"]
-                .as_f64()
-                .map_or("-".to_owned(), |t| num(Some(t))),
-            pct(f(&r["acc"])),
-            num(f(&r["con_acc"])),
-            pct(f(&r["robot_acc"])),
-            num(f(&r["robot_con_acc"])),
-        )?;
+    let all = rows(report, "table51", "rows")?;
+    // Each task's graphs in the table's order, then its hand-tracking row.
+    let mut names: Vec<&str> = Vec::new();
+    for r in all {
+        let name = r["row"].as_str().unwrap_or("?");
+        if !names.contains(&name) {
+            names.push(name);
+        }
     }
-    if let Some(hand) = report.json["hand_tracking"].as_object() {
-        for (row, h) in hand {
+    for name in names {
+        for r in all.iter().filter(|r| r["row"].as_str() == Some(name)) {
+            let graph = if r["oracle"] == Value::Bool(true) {
+                "oracle"
+            } else {
+                r["encoder"].as_str().unwrap_or("?")
+            };
             writeln!(
                 s,
-                "| {row} | hand | {} | - | {} | - | {} / {} | {} / {} |",
+                "| {name} | {graph} | {} | {} | {} | {} | {} / {} | {} / {} |",
+                pct(f(&r["random_acc"])),
+                r["thesis_acc"]
+                    .as_f64()
+                    .map_or("-".to_owned(), |t| pct(Some(t))),
+                num(f(&r["random_con_acc"])),
+                r["thesis_con_acc"]
+                    .as_f64()
+                    .map_or("-".to_owned(), |t| num(Some(t))),
+                pct(f(&r["acc"])),
+                num(f(&r["con_acc"])),
+                pct(f(&r["robot_acc"])),
+                num(f(&r["robot_con_acc"])),
+            )?;
+        }
+        let h = &report.json["hand_tracking"][name];
+        if h.is_object() {
+            writeln!(
+                s,
+                "| {name} | hand | {} | - | {} | - | {} / {} | {} / {} |",
                 pct(f(&h["random"]["acc"])),
                 num(f(&h["random"]["con_acc"])),
                 pct(f(&h["human"]["acc"])),

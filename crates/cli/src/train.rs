@@ -376,6 +376,21 @@ pub fn report_json(out: &Path, report: &RunReport) -> serde_json::Value {
     serde_json::json!({ "out": out, "videos": report.videos, "report": report.train })
 }
 
+impl Args {
+    /// How the graph trainers (VGS-IL, CoVGS-IL) run: the cache, `--resume`, `--init`,
+    /// `--device`, `--probe`, with a progress bar.
+    pub(crate) fn train_options(&self) -> TrainOptions {
+        TrainOptions {
+            cache: self.cache.clone(),
+            resume: self.resume,
+            init: self.init.clone(),
+            progress: true,
+            device: self.device,
+            probe: self.probe,
+        }
+    }
+}
+
 /// Trains and reports.
 pub fn run(args: Args) -> anyhow::Result<Report> {
     let dir = RunDir::new(&args.out);
@@ -412,19 +427,7 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
     let config = args
         .run
         .apply(RunConfig::new(constraint, args.encoder), args.seed);
-    let report = train(
-        &config,
-        &args.data,
-        &args.out,
-        &TrainOptions {
-            cache: args.cache.clone(),
-            resume: args.resume,
-            init: args.init.clone(),
-            progress: true,
-            device: args.device,
-            probe: args.probe,
-        },
-    )?;
+    let report = train(&config, &args.data, &args.out, &args.train_options())?;
     let last = report.train.history.last();
     let human = format!(
         "trained {} on {} videos ({} from the features cache): {} epochs, {} steps, {:.1} s{}\n\

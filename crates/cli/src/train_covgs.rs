@@ -5,7 +5,7 @@
 //! [`CovgsArgs`], each default [`CovgsParams::default`]'s.
 
 use geotask_trainers::covgs::{CovgsParams, CovgsRunConfig, CovgsRunReport, train_covgs_run};
-use geotask_trainers::run::{Algo, RunConfig, RunDir, TrainOptions};
+use geotask_trainers::run::{Algo, RunConfig, RunDir};
 
 use crate::output::Report;
 use crate::train::Args;
@@ -68,19 +68,7 @@ pub fn run(args: &Args, dir: &RunDir) -> anyhow::Result<Report> {
         .run
         .apply(RunConfig::new(constraint, args.encoder), args.seed);
     let config = CovgsRunConfig::new(run, args.covgs.params()?);
-    let report = train_covgs_run(
-        &config,
-        &args.data,
-        dir,
-        &TrainOptions {
-            cache: args.cache.clone(),
-            resume: args.resume,
-            init: args.init.clone(),
-            progress: true,
-            device: args.device,
-            probe: args.probe,
-        },
-    )?;
+    let report = train_covgs_run(&config, &args.data, dir, &args.train_options())?;
     let t = &report.train;
     let last = t.history.last();
     let human = format!(

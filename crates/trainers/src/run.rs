@@ -589,6 +589,20 @@ pub struct TrainOptions {
     pub probe: bool,
 }
 
+impl TrainOptions {
+    /// The training loop's options of a run into `out` (every trainer over graph runs:
+    /// VGS-IL's and CoVGS-IL's).
+    pub fn run_options(&self, out: &Path) -> RunOptions {
+        RunOptions {
+            out: out.to_owned(),
+            resume: self.resume,
+            init: self.init.clone(),
+            progress: self.progress,
+            device: self.device,
+        }
+    }
+}
+
 impl Default for TrainOptions {
     fn default() -> Self {
         Self {
@@ -657,13 +671,7 @@ pub fn train_run(
         &demos,
         resolved.model.clone(),
         &resolved.training,
-        &RunOptions {
-            out: run.path().to_owned(),
-            resume: options.resume,
-            init: options.init.clone(),
-            progress: options.progress,
-            device: options.device,
-        },
+        &options.run_options(run.path()),
     )?;
     let report = RunReport {
         videos: demos.len(),

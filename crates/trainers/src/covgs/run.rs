@@ -9,7 +9,6 @@ use std::path::{Path, PathBuf};
 use super::{CovgsParams, CovgsTrainReport, train_covgs};
 use crate::error::{Error, Result};
 use crate::run::{Algo, RunConfig, RunDir, TrainOptions};
-use crate::vgsil::RunOptions;
 use crate::video::{load_video, video_sources};
 
 /// The version of a CoVGS-IL `run.json` this build writes and reads (that of its graph run
@@ -153,13 +152,7 @@ pub fn train_covgs_run(
         resolved.run.model.clone(),
         &resolved.run.training,
         &resolved.covgs,
-        &RunOptions {
-            out: run.path().to_owned(),
-            resume: options.resume,
-            init: options.init.clone(),
-            progress: options.progress,
-            device: options.device,
-        },
+        &options.run_options(run.path()),
     )?;
     let report = CovgsRunReport {
         objects: objects.to_vec(),

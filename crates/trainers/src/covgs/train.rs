@@ -4,24 +4,21 @@
 //! weights) takes `N2` similarity steps and `theta` moves by the momentum update.
 
 use burn::grad_clipping::GradientClippingConfig;
-use burn::module::Module;
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::tensor::Tensor;
-use geotask_taskfn::{
-    Tape, TaskFnConfig, TaskFnModel, burn, save_model, save_weights, write_atomic,
-};
+use geotask_taskfn::{TaskFnConfig, TaskFnModel, burn, save_weights, write_atomic};
 use rand_chacha::ChaCha8Rng;
 
 use super::CovgsParams;
 use super::similarity::{FrameAt, cosine, momentum_update, phase_pairs, weighted_embedding};
 use crate::data::Demo;
 use crate::error::{Error, Result, io_err};
+use crate::vgsil::VgsIlParams;
 use crate::vgsil::{
-    CheckpointState, EpochStats, EpochSums, Prepared, RunOptions, StepAt, StepRngs,
-    canonical_optimizer_bytes, check_resumable, epoch_order, epoch_rng, latest_checkpoint,
-    load_checkpoint_parts, load_optimizer, prepare_demos, start, train_step, write_checkpoint,
+    CheckpointState, EpochHook, EpochStats, Epochs, Prepared, RunOptions, StepAt,
+    canonical_optimizer_bytes, check_resumable, epoch_rng, latest_checkpoint,
+    load_checkpoint_parts, load_optimizer, prepare_demos, run_epochs, start, write_checkpoint,
 };
-use crate::vgsil::{ProbeSums, VgsIlParams};
 
 /// One object's demos as `(index into the pooled demos, frames)`.
 type ObjectDemos = Vec<(usize, usize)>;
@@ -84,6 +81,16 @@ struct CovgsState {
     vgsil: CheckpointState,
     covgs: CovgsParams,
     history: Vec<CovgsEpochStats>,
+    sim_steps: usize,
+    rounds: usize,
+}
+
+/// [`CovgsState`] as written, borrowing the running parts (the same JSON).
+#[derive(serde::Serialize)]
+struct CovgsStateRef<'a> {
+    vgsil: &'a CheckpointState,
+    covgs: &'a CovgsParams,
+    history: &'a [CovgsEpochStats],
     sim_steps: usize,
     rounds: usize,
 }
@@ -237,106 +244,32 @@ pub fn train_covgs(
         state = s;
     }
 
-    let bar = crate::progress::bar(options.progress, params.epochs, state.vgsil.epochs_done);
-    let mut tapes: Vec<Tape> = Vec::new();
-    let mut stopped_early = false;
-    for epoch in state.vgsil.epochs_done..params.epochs {
-        let order = epoch_order(&data, params, epoch);
-        let mut rngs = StepRngs::of_epoch(params.seed, epoch);
-        let mut sim_rng = epoch_rng(params.seed, epoch, SIM_SALT);
-        let mut sums = EpochSums::default();
-        let mut probe = ProbeSums::default();
-        let (mut sim_loss_sum, mut sim_steps) = (0.0, 0usize);
-        for (step, (d, frames)) in order.iter().enumerate() {
-            let at = StepAt {
-                epoch,
-                step,
-                global_step: state.vgsil.steps,
-            };
-            let (stepped, stepped_optim, loss_val) = train_step(
-                model,
-                optim,
-                params,
-                &config,
-                (&data[*d], frames),
-                at,
-                &mut tapes,
-                &mut rngs,
-                (&mut sums, &mut probe),
-                &device,
-            )?;
-            (model, optim) = (stepped, stepped_optim);
-            state.vgsil.steps += 1;
-            let round_ends = (step + 1) % covgs.n1 == 0 || step + 1 == order.len();
-            if round_ends && covgs.n2 > 0 {
-                let (blended, losses) = similarity_round(
-                    model,
-                    params,
-                    covgs,
-                    (&data, &by_object),
-                    &mut sim,
-                    &mut sim_rng,
-                    at,
-                )?;
-                model = blended;
-                sim_loss_sum += losses.iter().sum::<f64>();
-                sim_steps += losses.len();
-            }
-            if let Some(bar) = &bar {
-                bar.set_message(format!(
-                    "step {}/{} loss {loss_val:.4}",
-                    step + 1,
-                    order.len()
-                ));
-            }
-        }
-        let similarity = mean_similarity(&model, &data, &probe_pairs)?;
-        let stats = CovgsEpochStats {
-            vgsil: sums.stats(epoch),
-            sim_loss: if sim_steps > 0 {
-                sim_loss_sum / sim_steps as f64
-            } else {
-                0.0
-            },
-            similarity,
-            sim_steps,
-        };
-        state.vgsil.record(&stats.vgsil, params.min_delta);
-        state.history.push(stats.clone());
-        state.sim_steps = sim.steps;
-        state.rounds = sim.rounds;
-        if let Some(bar) = &bar {
-            bar.inc(1);
-            bar.set_message(format!(
-                "objective {:.4} sim loss {:.4} similarity {:.3} top1 {:.3}",
-                stats.vgsil.objective, stats.sim_loss, stats.similarity, stats.vgsil.top1_weight
-            ));
-        }
-        let stop = params.patience > 0 && state.vgsil.since_best >= params.patience;
-        let done = state.vgsil.epochs_done;
-        if done.is_multiple_of(params.checkpoint_every) || stop || done == params.epochs {
-            save_covgs_checkpoint(out, &model, &optim, &sim, &state)?;
-        }
-        crate::curves::write_covgs_curves(out, &state.history)?;
-        if stop {
-            stopped_early = true;
-            break;
-        }
-    }
-    if let Some(bar) = bar {
-        bar.finish();
-    }
-    save_model(&config, &model.valid(), out)?;
+    let epochs = Epochs::new(&data, &config, params, &device, options);
+    let mut hook = Rounds {
+        params,
+        covgs,
+        data: &data,
+        by_object: &by_object,
+        probe_pairs: &probe_pairs,
+        sim,
+        history: state.history,
+        sim_rng: None,
+        sim_loss_sum: 0.0,
+        sim_steps: 0,
+    };
+    let mut vgsil = state.vgsil;
+    let (_, _, stopped_early) = run_epochs(&epochs, (model, optim), &mut vgsil, &mut hook)?;
+    let sim = hook.sim;
     Ok(CovgsTrainReport {
         objects: objects.len(),
         demos: objects.iter().map(Vec::len).collect(),
-        epochs: state.vgsil.epochs_done,
-        steps: state.vgsil.steps,
+        epochs: vgsil.epochs_done,
+        steps: vgsil.steps,
         sim_steps: sim.steps,
         rounds: sim.rounds,
         stopped_early,
         resumed_after,
-        history: state.history,
+        history: hook.history,
         wall_secs: started.elapsed().as_secs_f64(),
     })
 }
@@ -415,7 +348,7 @@ fn save_covgs_checkpoint(
     model: &TaskFnModel,
     optim: &ModuleOptimizer,
     sim: &Sim,
-    state: &CovgsState,
+    state: &CovgsStateRef<'_>,
 ) -> Result<()> {
     write_checkpoint(
         out,
@@ -432,4 +365,101 @@ fn save_covgs_checkpoint(
         optim,
         state,
     )
+}
+
+/// CoVGS-IL's part of [`run_epochs`]: a similarity round after every `n1` VGS-IL steps and
+/// after an epoch's last, the similarity statistics of each epoch, its checkpoint and curves.
+struct Rounds<'a> {
+    params: &'a VgsIlParams,
+    covgs: &'a CovgsParams,
+    data: &'a [Prepared],
+    by_object: &'a [ObjectDemos],
+    probe_pairs: &'a [(FrameAt, FrameAt)],
+    sim: Sim,
+    history: Vec<CovgsEpochStats>,
+    /// The epoch's similarity stream (salt [`SIM_SALT`]).
+    sim_rng: Option<ChaCha8Rng>,
+    sim_loss_sum: f64,
+    sim_steps: usize,
+}
+
+impl EpochHook for Rounds<'_> {
+    fn begin_epoch(&mut self, epoch: usize) {
+        self.sim_rng = Some(epoch_rng(self.params.seed, epoch, SIM_SALT));
+        (self.sim_loss_sum, self.sim_steps) = (0.0, 0);
+    }
+
+    fn after_step(
+        &mut self,
+        model: TaskFnModel,
+        step: usize,
+        steps: usize,
+        at: StepAt,
+    ) -> Result<TaskFnModel> {
+        let round_ends = (step + 1) % self.covgs.n1 == 0 || step + 1 == steps;
+        if !(round_ends && self.covgs.n2 > 0) {
+            return Ok(model);
+        }
+        let rng = self
+            .sim_rng
+            .get_or_insert_with(|| epoch_rng(self.params.seed, at.epoch, SIM_SALT));
+        let (blended, losses) = similarity_round(
+            model,
+            self.params,
+            self.covgs,
+            (self.data, self.by_object),
+            &mut self.sim,
+            rng,
+            at,
+        )?;
+        self.sim_loss_sum += losses.iter().sum::<f64>();
+        self.sim_steps += losses.len();
+        Ok(blended)
+    }
+
+    fn end_epoch(
+        &mut self,
+        model: &TaskFnModel,
+        stats: &EpochStats,
+        _state: &CheckpointState,
+    ) -> Result<String> {
+        let similarity = mean_similarity(model, self.data, self.probe_pairs)?;
+        let stats = CovgsEpochStats {
+            vgsil: stats.clone(),
+            sim_loss: if self.sim_steps > 0 {
+                self.sim_loss_sum / self.sim_steps as f64
+            } else {
+                0.0
+            },
+            similarity,
+            sim_steps: self.sim_steps,
+        };
+        let message = format!(
+            "objective {:.4} sim loss {:.4} similarity {:.3} top1 {:.3}",
+            stats.vgsil.objective, stats.sim_loss, stats.similarity, stats.vgsil.top1_weight
+        );
+        self.history.push(stats);
+        Ok(message)
+    }
+
+    fn save(
+        &self,
+        out: &std::path::Path,
+        model: &TaskFnModel,
+        optim: &ModuleOptimizer,
+        state: &CheckpointState,
+    ) -> Result<()> {
+        let state = CovgsStateRef {
+            vgsil: state,
+            covgs: self.covgs,
+            history: &self.history,
+            sim_steps: self.sim.steps,
+            rounds: self.sim.rounds,
+        };
+        save_covgs_checkpoint(out, model, optim, &self.sim, &state)
+    }
+
+    fn curves(&self, out: &std::path::Path, _state: &CheckpointState) -> Result<()> {
+        crate::curves::write_covgs_curves(out, &self.history)
+    }
 }

@@ -22,9 +22,10 @@
 //! as tensors), `score` (one function per [`ScoreForm`]), `probe` (the ground-truth
 //! diagnostic of `train --probe`), `checkpoint` (checkpoints and `--resume`), `objective`
 //! (what the objective pays a *given* selection: the diagnostics of `eval`), `train` (the
-//! loop).
+//! step and the run), `driver` (the epoch loop VGS-IL and CoVGS-IL share).
 
 mod checkpoint;
+mod driver;
 mod objective;
 mod params;
 mod prepare;
@@ -40,13 +41,13 @@ pub(crate) use checkpoint::{
     CheckpointState, canonical_optimizer_bytes, check_resumable, load_checkpoint_parts,
     load_optimizer, write_checkpoint,
 };
+pub(crate) use driver::{EpochHook, Epochs, run_epochs};
 pub use objective::{
     Objectives, demo_objectives, matched_selection_objective, selection_objective,
 };
 pub use params::{ErrorScale, ScoreForm, VgsIlParams};
 pub(crate) use prepare::epoch_rng;
 pub(crate) use prepare::{Prepared, prepare_demos};
-pub(crate) use probe::ProbeSums;
 pub use terms::{gcr, matched_score, rsw, score, top_indices, warm_admits, weighted_error};
 pub use train::{EpochStats, RunOptions, TrainReport, train};
-pub(crate) use train::{EpochSums, StepAt, StepRngs, epoch_order, start, train_step};
+pub(crate) use train::{StepAt, start};

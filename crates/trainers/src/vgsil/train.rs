@@ -1,23 +1,24 @@
 //! The VGS-IL training loop (thesis 5.4.4-5.4.5): Adam over seeded windows of transitions,
 //! gradient clipping, checkpoints and `--resume`, early stopping, non-finite-loss handling
-//! and curves. The loss terms are [`super::terms`]', the score forms [`super::score`]'s.
+//! and curves (the epochs driven by [`super::driver`]). The loss terms are
+//! [`super::terms`]', the score forms [`super::score`]'s.
 
 use std::path::PathBuf;
 
 use burn::grad_clipping::GradientClippingConfig;
-use burn::module::Module;
 use burn::optim::{AdamConfig, ModuleOptimizer};
 use burn::tensor::activation::softmax;
 use burn::tensor::{Device, Tensor};
 use geotask_taskfn::{
     DeviceChoice, GraphStep, Tape, TaskFnConfig, TaskFnModel, WEIGHTS_FILE, burn, load_weights,
-    save_model, to_vec,
+    to_vec,
 };
 use rand::Rng;
 use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
 
-use super::checkpoint::{CheckpointState, latest_checkpoint, load_checkpoint, save_checkpoint};
+use super::checkpoint::{CheckpointState, latest_checkpoint, load_checkpoint};
+use super::driver::{Epochs, Plain, run_epochs};
 use super::prepare::{Prepared, epoch_rng, prepare_demos, windows};
 use super::probe::{ProbeSums, probe_transition};
 use super::score::{Transition, score_term};
@@ -187,83 +188,14 @@ pub fn train(
     let data = prepare_demos(&config, params, demos, &device)?;
 
     let Start {
-        mut model,
-        mut optim,
+        model,
+        optim,
         mut state,
         resumed_after,
     } = start(&config, params, options, &device)?;
 
-    let bar = crate::progress::bar(options.progress, params.epochs, state.epochs_done);
-    // One tape per frame of a step (the window and the goal frame), reused.
-    let mut tapes: Vec<Tape> = Vec::new();
-    let mut stopped_early = false;
-    for epoch in state.epochs_done..params.epochs {
-        let order = epoch_order(&data, params, epoch);
-        let mut rngs = StepRngs::of_epoch(params.seed, epoch);
-        let mut sums = EpochSums::default();
-        let mut probe = ProbeSums::default();
-        for (step, (d, frames)) in order.iter().enumerate() {
-            let at = StepAt {
-                epoch,
-                step,
-                global_step: state.steps,
-            };
-            let (stepped, stepped_optim, loss_val) = train_step(
-                model,
-                optim,
-                params,
-                &config,
-                (&data[*d], frames),
-                at,
-                &mut tapes,
-                &mut rngs,
-                (&mut sums, &mut probe),
-                &device,
-            )?;
-            model = stepped;
-            optim = stepped_optim;
-            state.steps += 1;
-            if let Some(bar) = &bar {
-                bar.set_message(format!(
-                    "step {}/{} loss {loss_val:.4}",
-                    step + 1,
-                    order.len()
-                ));
-            }
-        }
-        let stats = sums.stats(epoch);
-        if let Some(line) = probe.line(epoch) {
-            // On stderr, above the progress bar when there is one.
-            match &bar {
-                Some(bar) => bar.println(line),
-                None => eprintln!("{line}"),
-            }
-        }
-        state.record(&stats, params.min_delta);
-        if let Some(bar) = &bar {
-            bar.inc(1);
-            bar.set_message(format!(
-                "objective {:.4} rsw {:.4} top1 {:.3}",
-                stats.objective, stats.rsw, stats.top1_weight
-            ));
-        }
-        let stop = params.patience > 0 && state.since_best >= params.patience;
-        if state.epochs_done.is_multiple_of(params.checkpoint_every)
-            || stop
-            || state.epochs_done == params.epochs
-        {
-            save_checkpoint(out, &model, &optim, &state)?;
-        }
-        crate::curves::write_curves(out, &state.history)?;
-        if stop {
-            stopped_early = true;
-            break;
-        }
-    }
-    if let Some(bar) = bar {
-        bar.finish();
-    }
-    save_model(&config, &model.valid(), out)?;
+    let epochs = Epochs::new(&data, &config, params, &device, options);
+    let (_, _, stopped_early) = run_epochs(&epochs, (model, optim), &mut state, &mut Plain)?;
     Ok(TrainReport {
         epochs: state.epochs_done,
         steps: state.steps,

@@ -29,6 +29,7 @@ mod servo;
 mod stats;
 mod table3;
 mod table51;
+mod table6;
 mod table7;
 mod teach;
 mod train;
@@ -84,6 +85,9 @@ enum Command {
     Eval(eval::Args),
     /// Table 5.1 on the simulator: train and evaluate each graph encoder per task.
     Table51(table51::Args),
+    /// Tables 6.2-6.5 on the simulator: CoVGS-IL, VGS-IL and hand-tracking on hammering
+    /// (PP, LL) per hammer, beside the thesis's; `--fig66` draws Fig. 6.6's analogue.
+    Table6(table6::Args),
     /// Table 7.4 on the simulator: hammering success of the baselines (replay, behaviour
     /// cloning, hand-tracking), the references and the learned system, beside the thesis's.
     Table7(table7::Args),
@@ -143,6 +147,7 @@ pub fn main_as(name: &'static str) -> std::process::ExitCode {
         Command::Eval(args) => eval::run(args),
         Command::Table51(args) => table51::run(args),
         Command::Table3(args) => table3::run(args),
+        Command::Table6(args) => table6::run(args),
         Command::Table7(args) => table7::run(args),
         Command::Reproduce(args) => reproduce::run(args),
         Command::Candidates(args) => candidates::run(args),

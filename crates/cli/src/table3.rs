@@ -416,7 +416,7 @@ fn units(cells: &[Cell]) -> Vec<usize> {
 }
 
 /// Mean and sample standard deviation (0 for fewer than two values; NaN-free).
-fn mean_sd(values: &[f64]) -> (f64, f64) {
+pub(crate) fn mean_sd(values: &[f64]) -> (f64, f64) {
     if values.is_empty() {
         return (0.0, 0.0);
     }

@@ -4,6 +4,8 @@
 //! one `geotask_features::plot` ships, so no system font is needed). The value ranges drawn
 //! are also returned by [`write_curves`], for the caption printed beside the plot.
 //!
+//! [`write_panels`] draws any stacked panels of named series the same way (Fig. 6.6).
+//!
 //! [`draw_constraint`] burns a frame's constraint into its pixels, with the workspace's
 //! drawing primitives (`geotask_features::overlay`), for PNG overlays; the MCAP run log keeps
 //! the raw frame and carries the constraint as Foxglove annotations instead ([`crate::log`]).
@@ -37,21 +39,51 @@ pub struct PanelRange {
     pub max: f64,
 }
 
-/// One panel's series (each a sequence of optional values per step) and its texts.
-struct Panel<'a> {
-    title: &'a str,
-    y_label: &'a str,
-    /// The name of series `i` is `format!("{series_name} {}", i + 1)`.
-    series_name: &'a str,
-    series: Vec<Vec<Option<f64>>>,
+/// One panel of a stacked plot: its title, axis labels and named series (each a sequence of
+/// optional values per x step: a missing or non-finite value breaks the line).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Panel {
+    /// The panel's title.
+    pub title: String,
+    /// The x axis' label.
+    pub x_label: String,
+    /// The y axis' label.
+    pub y_label: String,
+    /// `(name in the legend, values)` per series (no legend for a single series).
+    pub series: Vec<(String, Vec<Option<f64>>)>,
+    /// Whether the y range includes 0 and a grey zero line is drawn (else the y range is
+    /// the values' own, padded by 5%).
+    pub zero: bool,
 }
 
-/// The y range of a panel: the finite values' range widened to include 0, or `[0, 1]`
-/// when there is none (or it is flat).
-fn range_of(series: &[Vec<Option<f64>>]) -> PanelRange {
+impl Panel {
+    /// A panel over steps whose series `i` is named `"{series_name} {i + 1}"`.
+    fn numbered(
+        title: &str,
+        y_label: &str,
+        series_name: &str,
+        series: Vec<Vec<Option<f64>>>,
+    ) -> Self {
+        Self {
+            title: title.to_owned(),
+            x_label: "step".to_owned(),
+            y_label: y_label.to_owned(),
+            series: series
+                .into_iter()
+                .enumerate()
+                .map(|(i, s)| (format!("{series_name} {}", i + 1), s))
+                .collect(),
+            zero: true,
+        }
+    }
+}
+
+/// The y range of a panel: the finite values' range widened to include 0 (with `zero`; else
+/// padded by 5% of its span), or `[0, 1]` when there is none (or it is flat).
+fn range_of(series: &[(String, Vec<Option<f64>>)], zero: bool) -> PanelRange {
     let values = series
         .iter()
-        .flatten()
+        .flat_map(|(_, s)| s)
         .flatten()
         .copied()
         .filter(|v| v.is_finite());
@@ -61,8 +93,13 @@ fn range_of(series: &[Vec<Option<f64>>]) -> PanelRange {
     if !min.is_finite() {
         (min, max) = (0.0, 1.0);
     }
-    min = min.min(0.0);
-    max = max.max(0.0);
+    if zero {
+        min = min.min(0.0);
+        max = max.max(0.0);
+    } else {
+        let pad = 0.05 * (max - min).max(1e-9);
+        (min, max) = (min - pad, max + pad);
+    }
     if max - min < 1e-12 {
         max = min + 1.0;
     }
@@ -72,13 +109,13 @@ fn range_of(series: &[Vec<Option<f64>>]) -> PanelRange {
 /// Draws one panel into `area` over steps `0..steps` with the y range `range`.
 fn draw_panel<DB: DrawingBackend>(
     area: &DrawingArea<DB, plotters::coord::Shift>,
-    panel: &Panel<'_>,
+    panel: &Panel,
     steps: usize,
     range: PanelRange,
 ) -> std::result::Result<(), String> {
     let last = (steps.max(2) - 1) as f64;
     let mut chart = ChartBuilder::on(area)
-        .caption(panel.title, (FONT_FAMILY, 18))
+        .caption(&panel.title, (FONT_FAMILY, 18))
         .margin(8)
         .x_label_area_size(36)
         .y_label_area_size(64)
@@ -86,20 +123,22 @@ fn draw_panel<DB: DrawingBackend>(
         .map_err(|e| e.to_string())?;
     chart
         .configure_mesh()
-        .x_desc("step")
-        .y_desc(panel.y_label)
+        .x_desc(&panel.x_label)
+        .y_desc(&panel.y_label)
         .label_style((FONT_FAMILY, 13))
         .axis_desc_style((FONT_FAMILY, 14))
         .light_line_style(RGBColor(235, 235, 235))
         .draw()
         .map_err(|e| e.to_string())?;
-    chart
-        .draw_series(LineSeries::new(
-            [(0.0, 0.0), (last, 0.0)],
-            RGBColor(150, 150, 150),
-        ))
-        .map_err(|e| e.to_string())?;
-    for (s, values) in panel.series.iter().enumerate() {
+    if panel.zero {
+        chart
+            .draw_series(LineSeries::new(
+                [(0.0, 0.0), (last, 0.0)],
+                RGBColor(150, 150, 150),
+            ))
+            .map_err(|e| e.to_string())?;
+    }
+    for (s, (name, values)) in panel.series.iter().enumerate() {
         let [r, g, b] = COLOURS[s % COLOURS.len()];
         let style = RGBColor(r, g, b).stroke_width(2);
         // A missing or non-finite value breaks the line: one series per unbroken run.
@@ -118,7 +157,7 @@ fn draw_panel<DB: DrawingBackend>(
             if !labelled && panel.series.len() > 1 {
                 labelled = true;
                 drawn
-                    .label(format!("{} {}", panel.series_name, s + 1))
+                    .label(name)
                     .legend(move |(x, y)| PathElement::new([(x, y), (x + 16, y)], style));
             }
         }
@@ -130,14 +169,11 @@ fn draw_panel<DB: DrawingBackend>(
 }
 
 /// Draws the panels, stacked, into an RGB image.
-fn draw_panels(
-    panels: &[Panel<'_>],
-    ranges: &[PanelRange],
-) -> std::result::Result<RgbImage, String> {
+fn draw_panels(panels: &[Panel], ranges: &[PanelRange]) -> std::result::Result<RgbImage, String> {
     register_font().map_err(|e| e.to_string())?;
     let steps = panels
         .iter()
-        .flat_map(|p| p.series.iter().map(Vec::len))
+        .flat_map(|p| p.series.iter().map(|(_, s)| s.len()))
         .max()
         .unwrap_or(1)
         .max(2);
@@ -193,37 +229,40 @@ pub fn write_curves(records: &[StepRecord], path: &Path) -> Result<[PanelRange; 
             .collect(),
     ];
     let panels = [
-        Panel {
-            title: "Image error",
-            y_label: "px (at 580x580)",
-            series_name: "error",
-            series: errors,
-        },
-        Panel {
-            title: "Applied joint velocity",
-            y_label: "rad/s",
-            series_name: "joint",
-            series: speeds,
-        },
-        Panel {
-            title: "Jacobian condition number",
-            y_label: "log10 condition",
-            series_name: "condition",
-            series: cond,
-        },
+        Panel::numbered("Image error", "px (at 580x580)", "error", errors),
+        Panel::numbered("Applied joint velocity", "rad/s", "joint", speeds),
+        Panel::numbered(
+            "Jacobian condition number",
+            "log10 condition",
+            "condition",
+            cond,
+        ),
     ];
-    let ranges = panels.each_ref().map(|p| range_of(&p.series));
+    let ranges = panels.each_ref().map(|p| range_of(&p.series, p.zero));
+    write_png(&panels, &ranges, path)?;
+    Ok(ranges)
+}
+
+/// Writes `panels`, stacked, to `path` (atomically) and returns their value ranges: the plot of any per-step series (Fig. 7.7's curves, Fig. 6.6's
+/// task embeddings).
+pub fn write_panels(panels: &[Panel], path: &Path) -> Result<Vec<PanelRange>> {
+    let ranges: Vec<PanelRange> = panels.iter().map(|p| range_of(&p.series, p.zero)).collect();
+    write_png(panels, &ranges, path)?;
+    Ok(ranges)
+}
+
+/// Draws and writes the panels.
+fn write_png(panels: &[Panel], ranges: &[PanelRange], path: &Path) -> Result<()> {
     let fail = |e: &dyn std::fmt::Display| Error::Plot {
         path: path.display().to_string(),
         reason: e.to_string(),
     };
-    let img = draw_panels(&panels, &ranges).map_err(|e| fail(&e))?;
+    let img = draw_panels(panels, ranges).map_err(|e| fail(&e))?;
     geotask_atomic::write_via_path(path, |tmp| {
         img.save_with_format(tmp, image::ImageFormat::Png)
             .map_err(std::io::Error::other)
     })
-    .map_err(|e| fail(&e))?;
-    Ok(ranges)
+    .map_err(|e| fail(&e))
 }
 
 /// Draws the constraint of a frame onto it: each PP as a line between its points with the
@@ -269,9 +308,15 @@ mod tests {
 
     #[test]
     fn ranges_include_zero_and_ignore_gaps_and_non_finite_values() {
-        let r = range_of(&[vec![Some(2.0), None, Some(5.0)], vec![Some(f64::NAN)]]);
+        let named = |s: Vec<Vec<Option<f64>>>| -> Vec<(String, Vec<Option<f64>>)> {
+            s.into_iter().map(|v| (String::new(), v)).collect()
+        };
+        let r = range_of(
+            &named(vec![vec![Some(2.0), None, Some(5.0)], vec![Some(f64::NAN)]]),
+            true,
+        );
         assert_eq!(r, PanelRange { min: 0.0, max: 5.0 });
-        let r = range_of(&[vec![Some(-3.0), Some(-1.0)]]);
+        let r = range_of(&named(vec![vec![Some(-3.0), Some(-1.0)]]), true);
         assert_eq!(
             r,
             PanelRange {
@@ -279,9 +324,14 @@ mod tests {
                 max: 0.0
             }
         );
-        assert_eq!(range_of(&[]), PanelRange { min: 0.0, max: 1.0 });
+        assert_eq!(range_of(&[], true), PanelRange { min: 0.0, max: 1.0 });
+        let r = range_of(&named(vec![vec![Some(2.0), Some(4.0)]]), false);
+        assert!(
+            (r.min - 1.9).abs() < 1e-12 && (r.max - 4.1).abs() < 1e-12,
+            "{r:?}"
+        );
         assert_eq!(
-            range_of(&[vec![Some(0.0)]]),
+            range_of(&named(vec![vec![Some(0.0)]]), true),
             PanelRange { min: 0.0, max: 1.0 }
         );
     }
@@ -289,25 +339,25 @@ mod tests {
     #[test]
     fn panels_are_drawn_with_their_series_and_text() {
         let panels = [
-            Panel {
-                title: "Image error",
-                y_label: "px",
-                series_name: "error",
-                series: vec![(0..40).map(|k| Some(40.0 - f64::from(k))).collect()],
-            },
-            Panel {
-                title: "Joint velocity",
-                y_label: "rad/s",
-                series_name: "joint",
-                series: vec![
+            Panel::numbered(
+                "Image error",
+                "px",
+                "error",
+                vec![(0..40).map(|k| Some(40.0 - f64::from(k))).collect()],
+            ),
+            Panel::numbered(
+                "Joint velocity",
+                "rad/s",
+                "joint",
+                vec![
                     (0..40).map(|k| Some(f64::from(k).sin())).collect(),
                     (0..40)
                         .map(|k| (k != 20).then(|| f64::from(k).cos()))
                         .collect(),
                 ],
-            },
+            ),
         ];
-        let ranges = panels.each_ref().map(|p| range_of(&p.series));
+        let ranges = panels.each_ref().map(|p| range_of(&p.series, p.zero));
         let img = draw_panels(&panels, &ranges).unwrap();
         assert_eq!(img.dimensions(), (WIDTH, 2 * PANEL_H));
         let has = |c: [u8; 3]| img.pixels().any(|p| p.0 == c);

@@ -288,3 +288,23 @@ fn a_covgs_run_json_is_a_graph_run_with_its_parameters() {
     ));
     std::fs::remove_dir_all(dir.path()).unwrap();
 }
+
+#[test]
+fn the_task_embedding_of_a_ranking_is_the_weighted_embedding() {
+    let objects = category(1, 1, 3);
+    let config = small_config(SyntheticParams::default().dim);
+    let device = DeviceChoice::Ndarray.device();
+    let function = TaskFunction::new(config.clone(), 5, device.clone()).unwrap();
+    for frame in &objects[0][0].frames {
+        let ranking = function.rank(frame).unwrap();
+        let z = geotask_trainers::covgs::task_embedding(&ranking);
+        let prepared = geotask_taskfn::prepare(&config, frame, &device).unwrap();
+        let tensor =
+            geotask_trainers::covgs::weighted_embedding(function.model(), &prepared).unwrap();
+        let expected = geotask_taskfn::to_vec(tensor).unwrap();
+        assert_eq!(z.len(), expected.len());
+        for (a, b) in z.iter().zip(&expected) {
+            assert!((a - f64::from(*b)).abs() < 1e-4, "{a} vs {b}");
+        }
+    }
+}

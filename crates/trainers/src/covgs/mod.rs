@@ -29,5 +29,7 @@ mod train;
 pub use params::CovgsParams;
 #[cfg(feature = "io")]
 pub use run::{COVGS_RUN_VERSION, CovgsRunConfig, CovgsRunReport, train_covgs_run};
-pub use similarity::{FrameAt, cosine, momentum_update, phase_pairs, weighted_embedding};
+pub use similarity::{
+    FrameAt, cosine, momentum_update, phase_pairs, task_embedding, weighted_embedding,
+};
 pub use train::{CovgsEpochStats, CovgsTrainReport, PROBE_PAIRS, train_covgs};

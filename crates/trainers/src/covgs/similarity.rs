@@ -63,6 +63,20 @@ pub fn weighted_embedding(model: &TaskFnModel, frame: &PreparedFrame) -> Result<
     Ok((out.z * g).sum_dim(0).reshape([hidden]))
 }
 
+/// A ranked frame's task embedding `z~ = sum_j g_j z_j` (eq. 6.6) from its instances' softmax
+/// weights and embeddings (the inference path's twin of [`weighted_embedding`]; what Fig. 6.6
+/// plots the first component of). Empty for a frame without instances.
+pub fn task_embedding(ranking: &geotask_taskfn::Ranking) -> Vec<f64> {
+    let hidden = ranking.instances.first().map_or(0, |i| i.z.len());
+    let mut z = vec![0.0; hidden];
+    for inst in &ranking.instances {
+        for (acc, &v) in z.iter_mut().zip(&inst.z) {
+            *acc += f64::from(inst.g) * f64::from(v);
+        }
+    }
+    z
+}
+
 /// Cosine similarity of two vectors (eq. 6.4), `[1]`; the norms' product floored at 1e-12.
 pub fn cosine(a: Tensor<1>, b: Tensor<1>) -> Tensor<1> {
     let dot = (a.clone() * b.clone()).sum();

@@ -396,7 +396,7 @@ impl EpochHook for Rounds<'_> {
         steps: usize,
         at: StepAt,
     ) -> Result<TaskFnModel> {
-        let round_ends = (step + 1) % self.covgs.n1 == 0 || step + 1 == steps;
+        let round_ends = (step + 1).is_multiple_of(self.covgs.n1) || step + 1 == steps;
         if !(round_ends && self.covgs.n2 > 0) {
             return Ok(model);
         }

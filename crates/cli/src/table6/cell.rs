@@ -179,11 +179,7 @@ impl Stages<'_> {
             threads: self.threads,
             image_format: self.args.image_format,
         };
-        anyhow::ensure!(
-            !self.args.shards.merge || crate::table51::has_mcap(&request.out_dir),
-            "--merge: {} holds no videos; run the shards first (`--plan` lists them)",
-            request.out_dir.display()
-        );
+        // `--merge` too generates what it evaluates on (the shards only train).
         crate::table51::ensure_videos(&request)?;
         Ok(request.out_dir)
     }

@@ -199,35 +199,52 @@ impl Stages<'_> {
     }
 
     /// A model's run: trained (or resumed from its last checkpoint) unless a finished run of
-    /// these settings is there; another run's settings are refused; `--merge` trains nothing.
-    /// Returns the folder and the training's wall time (`None`: reused).
+    /// these settings is there; a finished run of these settings but fewer epochs continues
+    /// from its last checkpoint (the epochs' draws and the keypoint warm-up depend on the
+    /// epoch's index only, so it ends as a run of this many epochs from the start would);
+    /// other settings are refused; `--merge` trains nothing. Returns the folder and the
+    /// training's wall time (`None`: reused).
     pub(super) fn train(&self, row: Row, model: Model) -> anyhow::Result<(PathBuf, Option<f64>)> {
         let dir = self.run_dir(row, model);
         let run = RunDir::new(&dir);
         let config = self.run_config(row);
         let covgs = CovgsRunConfig::new(config.clone(), CovgsParams::default());
         if run.has_model() {
-            let same = match model {
+            // The saved run's settings, and this table's with the saved run's epochs.
+            let (saved_epochs, same, same_but_epochs) = match model {
                 Model::Covgs => {
                     let saved = run.load_covgs_config()?;
-                    CovgsRunConfig {
+                    let mine = CovgsRunConfig {
                         run: config.resolved(saved.run.model.input_dim)?,
-                        ..covgs
-                    } == saved
+                        ..covgs.clone()
+                    };
+                    let mut shorter = mine.clone();
+                    shorter.run.training.epochs = saved.run.training.epochs;
+                    (saved.run.training.epochs, mine == saved, shorter == saved)
                 }
                 _ => {
                     let saved = run.load_config()?;
-                    config.resolved(saved.model.input_dim)? == saved
+                    let mine = config.resolved(saved.model.input_dim)?;
+                    let mut shorter = mine.clone();
+                    shorter.training.epochs = saved.training.epochs;
+                    (saved.training.epochs, mine == saved, shorter == saved)
                 }
             };
+            if same {
+                eprintln!("table6: reusing the model in {}", dir.display());
+                return Ok((dir, None));
+            }
             anyhow::ensure!(
-                same,
+                same_but_epochs && saved_epochs < self.args.epochs,
                 "{} holds a run trained with other settings than this table's (compare its \
                  run.json): remove it or choose another --out",
                 dir.display()
             );
-            eprintln!("table6: reusing the model in {}", dir.display());
-            return Ok((dir, None));
+            eprintln!(
+                "table6: continuing {} from {saved_epochs} to {} epochs",
+                dir.display(),
+                self.args.epochs
+            );
         }
         anyhow::ensure!(
             !self.args.shards.merge,

@@ -127,9 +127,16 @@ impl CellOut {
         let acc = self.acc.map_or("n/a".to_owned(), |a| {
             format!("{:.1}±{:.1}%", 100.0 * a.mean, 100.0 * a.sd)
         });
-        let con = self
-            .con_acc
-            .map_or("n/a".to_owned(), |c| format!("{:.2}±{:.2}", c.mean, c.sd));
+        // ConAcc is undefined on some videos (hand-tracking: none of its pairs kept): the
+        // share it stands for is said.
+        let con = self.con_acc.map_or("n/a".to_owned(), |c| {
+            let of = if c.n < self.videos.len() {
+                format!(" ({}/{} videos)", c.n, self.videos.len())
+            } else {
+                String::new()
+            };
+            format!("{:.2}±{:.2}{of}", c.mean, c.sd)
+        });
         format!("{acc} {con}")
     }
 }

@@ -53,6 +53,31 @@ pub fn all_cores() -> usize {
     std::thread::available_parallelism().map_or(1, usize::from)
 }
 
+/// Writes a table command's `<stem>.json` (`doc`, pretty) and `<stem>.md` (`md`) into `out`
+/// (created if missing), each atomically; returns the line that names them.
+///
+/// # Errors
+/// When the folder or a file cannot be written.
+pub fn write_table(
+    out: &std::path::Path,
+    stem: &str,
+    doc: &serde_json::Value,
+    md: String,
+) -> anyhow::Result<String> {
+    use anyhow::Context;
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let json = out.join(format!("{stem}.json"));
+    let markdown = out.join(format!("{stem}.md"));
+    for (path, bytes) in [
+        (&json, serde_json::to_vec_pretty(doc)?),
+        (&markdown, md.into_bytes()),
+    ] {
+        geotask_atomic::write(path, &bytes)
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+    Ok(format!("{} and {}", json.display(), markdown.display()))
+}
+
 /// How a table command or the campaign spreads its independent cells over machines
 /// (`#[command(flatten)]` into the command's arguments; docs/UVS.md "The campaign").
 #[derive(clap::Args, Debug, Clone, Default)]

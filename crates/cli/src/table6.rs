@@ -27,7 +27,6 @@ mod layout;
 use std::fmt::Write;
 use std::path::PathBuf;
 
-use anyhow::Context;
 use geotask_sim::generate::ImageFormat;
 use geotask_sim::task::ObjectVariant;
 use geotask_taskfn::DeviceChoice;
@@ -313,22 +312,8 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
         "fig66": figures,
         "reused_cells": reused,
     });
-    std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("creating {}", args.out.display()))?;
-    for (name, bytes) in [
-        ("table6.json", serde_json::to_vec_pretty(&doc)?),
-        ("table6.md", md.into_bytes()),
-    ] {
-        let path = args.out.join(name);
-        geotask_atomic::write(&path, &bytes)
-            .with_context(|| format!("writing {}", path.display()))?;
-    }
-    writeln!(
-        human,
-        "tables: {} and {}",
-        args.out.join("table6.json").display(),
-        args.out.join("table6.md").display()
-    )?;
+    let written = crate::output::write_table(&args.out, "table6", &doc, md)?;
+    writeln!(human, "tables: {written}")?;
     Report::new(&doc, human)
 }
 

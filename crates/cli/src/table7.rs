@@ -24,7 +24,6 @@ mod layout;
 use std::fmt::Write;
 use std::path::PathBuf;
 
-use anyhow::Context;
 use geotask_sim::generate::ImageFormat;
 use geotask_sim::task::{ObjectVariant, TaskName};
 use geotask_system::servo::StartProtocol;
@@ -274,21 +273,7 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
         )?;
         return Report::new(&doc, human);
     }
-    std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("creating {}", args.out.display()))?;
-    for (name, bytes) in [
-        ("table7.json", serde_json::to_vec_pretty(&doc)?),
-        ("table7.md", md.into_bytes()),
-    ] {
-        let path = args.out.join(name);
-        geotask_atomic::write(&path, &bytes)
-            .with_context(|| format!("writing {}", path.display()))?;
-    }
-    writeln!(
-        human,
-        "table: {} and {}",
-        args.out.join("table7.json").display(),
-        args.out.join("table7.md").display()
-    )?;
+    let written = crate::output::write_table(&args.out, "table7", &doc, md)?;
+    writeln!(human, "table: {written}")?;
     Report::new(&doc, human)
 }

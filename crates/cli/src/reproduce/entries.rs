@@ -81,7 +81,7 @@ impl<A: clap::Args + FromArgMatches> Entry for Table<A> {
 }
 
 /// Every table, in the page's order (add a line to add a table).
-pub(super) static ENTRIES: [&dyn Entry; 5] = [&TABLE51, &TABLE3, &TABLE7, &FAULTS, &BENCH];
+pub(super) static ENTRIES: [&dyn Entry; 6] = [&TABLE51, &TABLE3, &TABLE6, &TABLE7, &FAULTS, &BENCH];
 
 static TABLE51: Table<crate::table51::Args> = Table {
     id: "51",
@@ -125,6 +125,30 @@ static TABLE3: Table<crate::table3::Args> = Table {
     shards: true,
     run: crate::table3::run,
     section: sections::table3,
+};
+
+static TABLE6: Table<crate::table6::Args> = Table {
+    id: "6",
+    subcommand: "table6",
+    title: "Tables 6.2-6.5: CoVGS-IL on the hammers, beside VGS-IL and hand-tracking (Ch. 6)",
+    full: &[],
+    quick: &[
+        "--rows",
+        "pp",
+        "--demos",
+        "1",
+        "--demo-frames",
+        "40",
+        "--eval-videos",
+        "1",
+        "--eval-frames",
+        "20",
+        "--epochs",
+        "2",
+    ],
+    shards: true,
+    run: crate::table6::run,
+    section: sections::table6,
 };
 
 static TABLE7: Table<crate::table7::Args> = Table {

@@ -120,6 +120,17 @@ pub(super) fn table3(report: &Report, _dir: &Path) -> anyhow::Result<String> {
     Ok(s)
 }
 
+/// Tables 6.2-6.5: the Markdown table the command wrote (`table6.md`, each cell `ours
+/// [thesis]`).
+pub(super) fn table6(_report: &Report, dir: &Path) -> anyhow::Result<String> {
+    let path = dir.join("table6.md");
+    let md =
+        std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
+    Ok(format!(
+        "Each cell: our Acc (mean +/- sd over the evaluation videos) [the thesis's].\n\n{md}"
+    ))
+}
+
 /// Table 7.4: the Markdown table the command wrote (`table7.md`, each cell `ours [thesis]`).
 pub(super) fn table7(_report: &Report, dir: &Path) -> anyhow::Result<String> {
     let path = dir.join("table7.md");

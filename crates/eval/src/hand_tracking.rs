@@ -507,7 +507,14 @@ mod tests {
         images: Vec<GrayImage>,
         truths: &[Option<FrameTruth>],
     ) -> HandTrackingVideo {
-        let options = HandTrackingOptions::new(kind);
+        run_with(&HandTrackingOptions::new(kind), images, truths)
+    }
+
+    fn run_with(
+        options: &HandTrackingOptions,
+        images: Vec<GrayImage>,
+        truths: &[Option<FrameTruth>],
+    ) -> HandTrackingVideo {
         let tol = Tolerances::default();
         hand_track(
             "v",
@@ -516,7 +523,7 @@ mod tests {
             truths,
             size(),
             &tol,
-            &options,
+            options,
         )
         .unwrap()
     }
@@ -550,7 +557,7 @@ mod tests {
     }
 
     #[test]
-    fn segments_are_tracked_by_their_endpoints() {
+    fn segments_sliding_with_the_scene_are_tracked() {
         let n = 8;
         let images = (0..n).map(|t| field(t as f64, 0.0)).collect();
         let truths: Vec<_> = (0..n)
@@ -604,17 +611,7 @@ mod tests {
             edges: None,
             ..HandTrackingOptions::new(ConstraintKind::LineToLine)
         };
-        let tol = Tolerances::default();
-        let points = hand_track(
-            "v",
-            &frame(),
-            images.into_iter().map(Ok),
-            &truths,
-            size(),
-            &tol,
-            &options,
-        )
-        .unwrap();
+        let points = run_with(&options, images, &truths);
         assert!(!points.success && points.acc < 0.6, "{points:?}");
     }
 

@@ -67,6 +67,11 @@ pub struct Args {
     /// Training epochs of every run (VGS-IL's default).
     #[arg(long, default_value_t = VgsIlParams::default().epochs)]
     pub epochs: usize,
+    /// Segments kept per frame (the runs' and hand-tracking's candidates). The library's 64
+    /// leave hammering-LL without a correct candidate in any frame; its rows need 128
+    /// (docs/LEARNING.md, "The segment cap").
+    #[arg(long, default_value_t = geotask_trainers::run::RUN_MAX_SEGMENTS)]
+    pub max_segments: usize,
     /// Ranking overlays of each learned cell's first evaluation video: every n-th frame (0:
     /// none).
     #[arg(long, default_value_t = 10)]
@@ -304,7 +309,7 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
             "demos": args.demos, "demo_frames": args.demo_frames, "eval_videos": args.eval_videos,
             "eval_frames": args.eval_frames, "epochs": args.epochs, "seed": args.seed,
             "device": args.device.name(), "overlay_every": args.overlay_every,
-            "covgs": CovgsParams::default(),
+            "max_segments": args.max_segments, "covgs": CovgsParams::default(),
         },
         "protocol": protocol,
         "cells": done,

@@ -154,6 +154,8 @@ impl Stages<'_> {
         let mut run = RunConfig::new(row.constraint(), EncoderKind::Deep);
         run.training.epochs = self.args.epochs;
         run.training.seed = self.args.seed;
+        run.features.max_segments = self.args.max_segments;
+        run.model = run.model.with_max_segments(self.args.max_segments);
         run
     }
 
@@ -294,7 +296,7 @@ impl Stages<'_> {
             "demos": a.demos, "demo_frames": a.demo_frames, "eval_videos": a.eval_videos,
             "eval_frames": a.eval_frames, "epochs": a.epochs, "seed": a.seed,
             "device": a.device.name(), "overlay_every": a.overlay_every,
-            "image_format": a.image_format,
+            "image_format": a.image_format, "max_segments": a.max_segments,
         })
     }
 

@@ -109,7 +109,7 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
         let exe = &exes[hot.bench()];
         let mut ours = Vec::new();
         for r in hot.runs(&inputs)? {
-            let e = criterion::run_one(exe, &r.id, &r.label, &r.env, settings, &home)?;
+            let e = criterion::run_one(exe, &r.id, &r.label, &r.env, &r.args, settings, &home)?;
             ours.push((r.label, e.median_ms / hot.iterations_per_sample()));
         }
         let reference = match hot {
@@ -121,12 +121,21 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
                 cv.run(&workspace, "lsd_opencv.py", &a)
                     .and_then(|out| per_image(&out))
             })),
-            HotPath::TaskfnTrain => Some(
+            HotPath::TaskfnTrain | HotPath::TaskfnTrain512 => Some(
                 torch
                     .run(
                         &workspace,
                         "torch_taskfn.py",
-                        &words(&["60", "64", "5", "1"]),
+                        &words(&[
+                            "60",
+                            if hot == HotPath::TaskfnTrain {
+                                "64"
+                            } else {
+                                "512"
+                            },
+                            "5",
+                            "1",
+                        ]),
                     )
                     .and_then(|out| reference::parse_torch(&out).map_err(|e| format!("{e:#}")))
                     .map(table::RefTimes::aggregate),

@@ -53,6 +53,57 @@ pub fn all_cores() -> usize {
     std::thread::available_parallelism().map_or(1, usize::from)
 }
 
+/// `work` on every item, on up to `threads` worker threads (each takes the next item not yet
+/// started), the results in the items' order. A table's cells are independent and each is
+/// seeded, so the results do not depend on `threads`. After an error no new item starts; the
+/// first error in item order is returned.
+///
+/// # Errors
+/// The first item's error, or a worker that panicked.
+pub fn par_map<T: Sync, R: Send>(
+    items: &[T],
+    threads: usize,
+    work: impl Fn(&T) -> anyhow::Result<R> + Sync,
+) -> anyhow::Result<Vec<R>> {
+    use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+    if threads <= 1 || items.len() <= 1 {
+        return items.iter().map(&work).collect();
+    }
+    let next = AtomicUsize::new(0);
+    let failed = AtomicBool::new(false);
+    let slots: std::sync::Mutex<Vec<Option<anyhow::Result<R>>>> =
+        std::sync::Mutex::new(items.iter().map(|_| None).collect());
+    std::thread::scope(|scope| {
+        for _ in 0..threads.min(items.len()) {
+            scope.spawn(|| {
+                while !failed.load(Ordering::SeqCst) {
+                    let i = next.fetch_add(1, Ordering::SeqCst);
+                    let Some(item) = items.get(i) else { break };
+                    let r = work(item);
+                    if r.is_err() {
+                        failed.store(true, Ordering::SeqCst);
+                    }
+                    if let Ok(mut s) = slots.lock() {
+                        s[i] = Some(r);
+                    }
+                }
+            });
+        }
+    });
+    let slots = slots
+        .into_inner()
+        .map_err(|_| anyhow::anyhow!("a worker thread panicked"))?;
+    let mut out = Vec::with_capacity(items.len());
+    for slot in slots {
+        match slot {
+            Some(r) => out.push(r?),
+            // Not started after an earlier item's error, or its worker panicked.
+            None => anyhow::bail!("a worker thread stopped before finishing its item"),
+        }
+    }
+    Ok(out)
+}
+
 /// Writes a table command's `<stem>.json` (`doc`, pretty) and `<stem>.md` (`md`) into `out`
 /// (created if missing), each atomically; returns the line that names them.
 ///
@@ -159,5 +210,30 @@ pub fn shell_quote(a: &str) -> String {
         a.to_owned()
     } else {
         format!("'{}'", a.replace('\'', r"'\''"))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::par_map;
+
+    #[test]
+    fn par_map_keeps_the_items_order_whatever_the_threads() {
+        let items: Vec<u64> = (0..40).collect();
+        let square = |x: &u64| -> anyhow::Result<u64> { Ok(x * x) };
+        let one = par_map(&items, 1, square).unwrap();
+        assert_eq!(par_map(&items, 3, square).unwrap(), one);
+        assert_eq!(one[7], 49);
+    }
+
+    #[test]
+    fn par_map_returns_the_first_error_in_item_order() {
+        let items: Vec<u64> = (0..20).collect();
+        let err = par_map(&items, 2, |&x| {
+            anyhow::ensure!(x != 5 && x != 6, "item {x}");
+            Ok(x)
+        })
+        .unwrap_err();
+        assert_eq!(err.to_string(), "item 5");
     }
 }

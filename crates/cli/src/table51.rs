@@ -6,7 +6,7 @@
 //! simulator's ground truth instead of trained from temporal order.
 //!
 //! Orchestration only (sim `generate`, then the `train` and `eval` subcommands' code; each
-//! cell's run is [`RunConfig::table51`] with the command line's
+//! cell's run is [`geotask_trainers::run::RunConfig::table51`] with the command line's
 //! settings, whose defaults are the library's). Every
 //! stage is skipped when its output already exists, so an interrupted run continues.
 //!
@@ -22,14 +22,16 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 use geotask_geometry::ConstraintKind;
 use geotask_sim::generate::{GenRequest, ImageFormat, generate};
-use geotask_sim::task::{ObjectVariant, TaskName};
-use geotask_sim::video::VideoKind;
+use geotask_sim::task::TaskName;
 use geotask_system::campaign::Shard;
 use geotask_taskfn::{DeviceChoice, EncoderKind};
-use geotask_trainers::run::{RunConfig, RunDir, TrainOptions};
+use geotask_trainers::run::{RunDir, TrainOptions};
 use serde_json::json;
 
 use crate::output::Report;
+
+mod cells;
+use cells::{Cell, Hand, RowVideos};
 
 /// Arguments of `table51`.
 #[derive(clap::Args)]
@@ -64,6 +66,10 @@ pub struct Args {
     /// docs/LEARNING.md).
     #[command(flatten)]
     pub run: crate::train::RunArgs,
+    /// Cells trained and evaluated at once (each on one core; default: available cores).
+    /// Every cell is seeded and independent, so the table does not depend on it.
+    #[arg(long)]
+    pub threads: Option<usize>,
     /// Backend (training and evaluation).
     #[arg(long, value_enum, default_value_t = TrainOptions::default().device)]
     pub device: DeviceChoice,
@@ -202,6 +208,9 @@ pub(crate) fn num(v: Option<f64>) -> String {
     v.map_or_else(|| "n/a".to_owned(), |c| format!("{c:.2}"))
 }
 
+/// A column of the table: the encoder, and whether it is the oracle diagnostic.
+type Column = (EncoderKind, bool);
+
 /// The run folder of a cell: `<out>/<row>-<encoder>[-oracle]`.
 fn cell_dir(out: &Path, row: &Row, encoder: EncoderKind, oracle: bool) -> PathBuf {
     out.join(format!(
@@ -243,9 +252,7 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
     }
     let shard = args.shards.shard();
     let sharded = shard != Shard::ALL;
-    let threads = crate::output::all_cores();
-    let mut results = Vec::new();
-    let mut hand_tracking = serde_json::Map::new();
+    let threads = args.threads.unwrap_or_else(crate::output::all_cores);
     let mut human = String::new();
     writeln!(
         human,
@@ -268,8 +275,11 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
             "thesis ConAcc"
         )?;
     }
+    // The videos first (each generation spreads its frames over the cores), then the cells
+    // and the hand-tracking rows on `threads` workers, printed in the table's order.
+    let mut prepared: Vec<(&Row, Vec<Column>, RowVideos)> = Vec::new();
     for (r, row) in rows.into_iter().enumerate() {
-        let mine: Vec<(EncoderKind, bool)> = columns
+        let mine: Vec<Column> = columns
             .iter()
             .enumerate()
             .filter(|(c, _)| shard.contains(r * columns.len() + c))
@@ -289,221 +299,56 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
                 dir.display()
             );
         }
-        let task_dir = args.out.join(row.task.to_string());
-        let demo = GenRequest {
-            task: row.task,
-            variant: ObjectVariant::A,
-            kind: VideoKind::Human,
-            videos: 1,
-            frames: args.demo_frames,
-            variation: None,
-            clutter: 1,
-            seed: args.seed,
-            out_dir: task_dir.join("demo"),
-            threads,
-            image_format: args.image_format,
-        };
-        ensure_videos(&demo)?;
-        // Folding has no robot video kind: its robot column is empty.
-        let robot = (row.task != TaskName::Folding).then(|| GenRequest {
-            kind: VideoKind::RobotRandom,
-            videos: args.eval_videos,
-            frames: args.eval_frames,
-            seed: args.seed + 1,
-            out_dir: task_dir.join("eval"),
-            ..demo.clone()
-        });
-        // Folding's `eval` held its human evaluation videos before the human column existed.
-        let human_eval = GenRequest {
-            kind: VideoKind::Human,
-            videos: args.eval_videos,
-            frames: args.eval_frames,
-            seed: args.seed + 1,
-            out_dir: task_dir.join(if robot.is_none() {
-                "eval"
-            } else {
-                "eval-human"
-            }),
-            ..demo.clone()
-        };
-        // The thesis's protocol (5.5.1): a person moving the tool at random, not doing the task.
-        let random_eval = GenRequest {
-            kind: VideoKind::HumanRandom,
-            out_dir: task_dir.join("eval-human-random"),
-            ..human_eval.clone()
-        };
+        let videos = RowVideos::new(&args, row, threads);
         // A shard only trains (the merge evaluates every run once).
-        if !sharded {
-            ensure_videos(&random_eval)?;
-            ensure_videos(&human_eval)?;
-            if let Some(r) = &robot {
-                ensure_videos(r)?;
-            }
+        videos.ensure(sharded)?;
+        prepared.push((row, mine, videos));
+    }
+    let cells: Vec<Cell<'_>> = prepared
+        .iter()
+        .flat_map(|(row, mine, videos)| {
+            mine.iter().map(move |&(encoder, oracle)| Cell {
+                row,
+                encoder,
+                oracle,
+                videos,
+            })
+        })
+        .collect();
+    // One bar over the cells when several train at once (their epoch bars would overwrite
+    // each other); each training's own bar otherwise.
+    let bar = (threads > 1 && cells.len() > 1).then(|| {
+        eprintln!("table51: {} cells on {threads} workers", cells.len());
+        indicatif::ProgressBar::new(cells.len() as u64)
+    });
+    let outcomes = crate::output::par_map(&cells, threads, |cell| {
+        let outcome = cell.run(&args, sharded, bar.is_none());
+        if let Some(b) = &bar {
+            b.inc(1);
         }
-        for &(encoder, oracle) in &mine {
-            let graph = if oracle {
-                "oracle".to_owned()
-            } else {
-                encoder.name().to_owned()
-            };
-            let run_dir = cell_dir(&args.out, row, encoder, oracle);
-            let mut config = args
-                .run
-                .apply(RunConfig::table51(row.constraint, encoder), args.seed);
-            if oracle {
-                config.training.score = geotask_trainers::vgsil::ScoreForm::Oracle;
-            }
-            let trained = if RunDir::new(&run_dir).has_model() {
-                // A finished run is reused only if it is this cell's run: same settings.
-                let saved = RunDir::new(&run_dir)
-                    .load_config()
-                    .with_context(|| format!("reading {}", run_dir.display()))?;
-                anyhow::ensure!(
-                    config.resolved(saved.model.input_dim)? == saved,
-                    "{} holds a run trained with other settings than this table's (compare its \
-                     run.json): remove it or choose another --out",
-                    run_dir.display()
-                );
-                eprintln!("table51: reusing the model in {}", run_dir.display());
-                // Its training report, where the run has one (older runs: none).
-                RunDir::new(&run_dir).load_report().ok()
-            } else {
-                Some(
-                    crate::train::train(
-                        &config,
-                        std::slice::from_ref(&demo.out_dir),
-                        &run_dir,
-                        &TrainOptions {
-                            resume: true,
-                            progress: true,
-                            device: args.device,
-                            ..TrainOptions::default()
-                        },
-                    )
-                    .with_context(|| format!("training {}", run_dir.display()))?,
-                )
-            };
-            if sharded {
-                writeln!(
-                    human,
-                    "{:<13} {:<6} trained -> {}",
-                    row.name,
-                    graph,
-                    run_dir.display()
-                )?;
-                results.push(json!({
-                    "row": row.name,
-                    "encoder": encoder.name(),
-                    "oracle": oracle,
-                    "run": run_dir,
-                    "train_secs": trained.as_ref().map(|t| t.train.wall_secs),
-                    "epochs": trained.as_ref().map(|t| t.train.epochs),
-                }));
-                continue;
-            }
-            let evaluate = |dir: &Path| -> anyhow::Result<geotask_eval::EvalReport> {
-                let options = geotask_eval::EvalOptions {
-                    device: args.device,
-                    cache: None,
-                    overlay: None,
-                };
-                geotask_eval::evaluate_run(&run_dir, &[dir.to_path_buf()], &options).with_context(
-                    || format!("evaluating {} on {}", run_dir.display(), dir.display()),
-                )
-            };
-            let on_random = evaluate(&random_eval.out_dir)?;
-            let on_human = evaluate(&human_eval.out_dir)?;
-            let on_robot = robot.as_ref().map(|r| evaluate(&r.out_dir)).transpose()?;
-            let (acc, con_acc) = (on_human.acc, on_human.con_acc);
-            let robot_acc = on_robot.as_ref().and_then(|e| e.acc);
-            let robot_con = on_robot.as_ref().and_then(|e| e.con_acc);
-            let (t_acc, t_con) = if oracle {
-                (f64::NAN, f64::NAN)
-            } else {
-                thesis_of(row, encoder)
-            };
-            let thesis = |v: f64, f: fn(Option<f64>) -> String| {
-                if v.is_nan() {
-                    "-".to_owned()
-                } else {
-                    f(Some(v))
-                }
-            };
-            writeln!(
-                human,
-                "{:<13} {:<6} {:>10} {:>8} {:>9} {:>8} {:>10} {:>8}   {:>11} {:>14}",
-                row.name,
-                graph,
-                pct(on_random.acc),
-                num(on_random.con_acc),
-                pct(acc),
-                num(con_acc),
-                pct(robot_acc),
-                num(robot_con),
-                thesis(t_acc, pct),
-                thesis(t_con, num)
-            )?;
-            results.push(json!({
-                "row": row.name,
-                "task": row.task.to_string(),
-                "constraint": row.constraint.short_name(),
-                "encoder": encoder.name(),
-                "oracle": oracle,
-                "acc": acc,
-                "con_acc": con_acc,
-                "robot_acc": robot_acc,
-                "robot_con_acc": robot_con,
-                "random_acc": on_random.acc,
-                "random_con_acc": on_random.con_acc,
-                "thesis_acc": (!oracle).then_some(t_acc),
-                "thesis_con_acc": (!oracle).then_some(t_con),
-                "train_secs": trained.as_ref().map(|t| t.train.wall_secs),
-                "epochs": trained.as_ref().map(|t| t.train.epochs),
-                "eval_human": on_human,
-                "eval_human_random": on_random,
-                "eval_robot": on_robot,
-            }));
+        outcome
+    })?;
+    if let Some(b) = &bar {
+        b.finish_and_clear();
+    }
+    let mut hands = if sharded {
+        Vec::new()
+    } else {
+        crate::output::par_map(&prepared, threads, |(row, _, videos)| {
+            Hand::track(&args, row, videos)
+        })?
+    }
+    .into_iter();
+    let mut results = Vec::new();
+    let mut hand_tracking = serde_json::Map::new();
+    let mut outcomes = outcomes.into_iter();
+    let mut cells = cells.iter();
+    for (row, mine, _) in &prepared {
+        for (cell, outcome) in cells.by_ref().zip(outcomes.by_ref()).take(mine.len()) {
+            results.push(cell.write(&args, outcome, &mut human)?);
         }
-        // The hand-tracking baseline: no training, so evaluated wherever the table is.
-        if !sharded {
-            let features = args
-                .run
-                .apply(
-                    RunConfig::table51(row.constraint, EncoderKind::Deep),
-                    args.seed,
-                )
-                .features;
-            let options = geotask_eval::HandTrackingOptions::new(row.constraint);
-            let track = |dir: &Path| -> anyhow::Result<geotask_eval::HandTrackingReport> {
-                geotask_eval::hand_track_videos(&[dir.to_path_buf()], &features, None, &options)
-                    .with_context(|| format!("hand tracking on {}", dir.display()))
-            };
-            let on_random = track(&random_eval.out_dir)?;
-            let on_human = track(&human_eval.out_dir)?;
-            let on_robot = robot.as_ref().map(|r| track(&r.out_dir)).transpose()?;
-            writeln!(
-                human,
-                "{:<13} {:<6} {:>10} {:>8} {:>9} {:>8} {:>10} {:>8}   {:>11} {:>14}",
-                row.name,
-                "hand",
-                pct(on_random.acc),
-                num(on_random.con_acc),
-                pct(on_human.acc),
-                num(on_human.con_acc),
-                pct(on_robot.as_ref().and_then(|e| e.acc)),
-                num(on_robot.as_ref().and_then(|e| e.con_acc)),
-                "-",
-                "-"
-            )?;
-            hand_tracking.insert(
-                row.name.to_owned(),
-                json!({
-                    "pairs": options.pairs,
-                    "random": on_random,
-                    "human": on_human,
-                    "robot": on_robot,
-                }),
-            );
+        if let Some(hand) = hands.next() {
+            hand_tracking.insert(row.name.to_owned(), hand.write(row, &mut human)?);
         }
     }
     let mut table = json!({
@@ -545,6 +390,8 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use geotask_sim::task::ObjectVariant;
+    use geotask_sim::video::VideoKind;
 
     fn request(dir: &Path) -> GenRequest {
         GenRequest {

@@ -1,5 +1,6 @@
 //! Experiments across machines (issue 23): a table command's cells run as shards into one
-//! folder and merged give the table of one run; `--plan` lists one command per cell.
+//! folder and merged give the table of one run; `--plan` lists one command per cell; cells
+//! on several worker threads give the table of one.
 #![allow(clippy::unwrap_used, clippy::expect_used, missing_docs)]
 
 use std::path::Path;
@@ -59,7 +60,10 @@ fn rows(out: &std::process::Output, dir: &Path) -> serde_json::Value {
 fn two_table51_shards_merged_give_the_one_run_table() {
     let tmp = tempfile::tempdir().unwrap();
     let (one, shared) = (tmp.path().join("one"), tmp.path().join("shared"));
-    let whole = rows(&table51(&one, &[]), &one);
+    let whole = rows(&table51(&one, &["--threads", "1"]), &one);
+    // Both cells trained and evaluated at once give the same table.
+    let two = tmp.path().join("two");
+    assert_eq!(rows(&table51(&two, &["--threads", "2"]), &two), whole);
     // The hand-tracking baseline is in the table, for the row, on its three video sets.
     let hand = &whole[1]["sorting"];
     assert_eq!(hand["pairs"], geotask_eval::DEFAULT_PAIRS);

@@ -130,13 +130,14 @@ pub fn parse_build_messages(stdout: &str) -> BTreeMap<String, BenchExe> {
     out
 }
 
-/// Runs exactly the benchmark `id` of `exe` with `env` (one thread for burn-flex's GEMM:
+/// Runs exactly the benchmark `id` of `exe` with `env` and the extra criterion `args` (one thread for burn-flex's GEMM:
 /// `RAYON_NUM_THREADS=1`), its output on stderr, and reads the estimates it wrote.
 pub fn run_one(
     exe: &BenchExe,
     id: &str,
     label: &str,
     env: &[(String, String)],
+    args: &[String],
     settings: Settings,
     home: &Path,
 ) -> anyhow::Result<Estimates> {
@@ -156,6 +157,7 @@ pub fn run_one(
         .args(["--bench", "--exact", id, "--noplot"])
         .args(["--warm-up-time", &settings.warm_up_s.to_string()])
         .args(["--measurement-time", &settings.measurement_s.to_string()])
+        .args(args)
         .stdout(std::io::stderr())
         .stderr(Stdio::inherit());
     let started = SystemTime::now();

@@ -21,6 +21,10 @@ pub enum HotPath {
     TaskfnInfer,
     /// One training step's taped forward + backward, m = 60, hidden 64, K = 5 (vs PyTorch).
     TaskfnTrain,
+    /// The same at the thesis's sizes: hidden 512, K = 5 (vs PyTorch).
+    #[value(name = "taskfn-train-512")]
+    #[serde(rename = "taskfn-train-512")]
+    TaskfnTrain512,
     /// The learned closed loop's average frame (re-ranking every 10th frame).
     LearnedLoop,
     /// One UVS controller step (3 error rows, 4 joints).
@@ -68,6 +72,9 @@ pub struct Run {
     pub id: String,
     /// Environment the bench reads.
     pub env: Vec<(String, String)>,
+    /// Criterion arguments of this run beside the shared settings (a step of seconds takes
+    /// `--sample-size 10`, criterion's least, or its 100 samples would take minutes).
+    pub args: Vec<String>,
 }
 
 /// The inputs the reference scripts prepared, or why there are none.
@@ -80,12 +87,13 @@ pub struct Inputs {
 
 impl HotPath {
     /// Every row, in the table's order.
-    pub const ALL: [Self; 7] = [
+    pub const ALL: [Self; 8] = [
         Self::Orb,
         Self::Klt,
         Self::Lsd,
         Self::TaskfnInfer,
         Self::TaskfnTrain,
+        Self::TaskfnTrain512,
         Self::LearnedLoop,
         Self::Controller,
     ];
@@ -96,7 +104,7 @@ impl HotPath {
             Self::Orb => "orb",
             Self::Klt => "klt",
             Self::Lsd => "lsd",
-            Self::TaskfnInfer | Self::TaskfnTrain => "taskfn",
+            Self::TaskfnInfer | Self::TaskfnTrain | Self::TaskfnTrain512 => "taskfn",
             Self::LearnedLoop => "learned_loop",
             Self::Controller => "controller",
         }
@@ -110,18 +118,21 @@ impl HotPath {
             Self::Lsd => "lsd: LSD detect, 640x480, default settings",
             Self::TaskfnInfer => "taskfn-infer: rank, 1770 PP instances, hidden 64, K 3",
             Self::TaskfnTrain => "taskfn-train: taped fwd+bwd, 1770 PP, hidden 64, K 5",
+            Self::TaskfnTrain512 => "taskfn-train-512: taped fwd+bwd, 1770 PP, hidden 512, K 5",
             Self::LearnedLoop => "learned-loop: per frame, 640x480, re-rank every 10th",
             Self::Controller => "controller: UVS step, 3 rows x 4 joints",
         }
     }
 
     /// The row's target (the docs' figures: on par with OpenCV; no slower than PyTorch;
-    /// inference within 15 ms; the loop at 30 Hz).
+    /// inference within 15 ms; the loop at 60 Hz, twice the camera's 30 Hz).
     pub fn target(self) -> Target {
         match self {
-            Self::Orb | Self::Klt | Self::Lsd | Self::TaskfnTrain => Target::RatioAtMost(1.0),
+            Self::Orb | Self::Klt | Self::Lsd | Self::TaskfnTrain | Self::TaskfnTrain512 => {
+                Target::RatioAtMost(1.0)
+            }
             Self::TaskfnInfer => Target::MsAtMost(15.0),
-            Self::LearnedLoop => Target::MsAtMost(33.3),
+            Self::LearnedLoop => Target::MsAtMost(16.7),
             Self::Controller => Target::None,
         }
     }
@@ -150,6 +161,7 @@ impl HotPath {
                 .iter()
                 .map(|(k, v)| ((*k).to_owned(), (*v).to_owned()))
                 .collect(),
+            args: Vec::new(),
         };
         Ok(match self {
             Self::Orb => match &inputs.photos {
@@ -205,6 +217,14 @@ impl HotPath {
                 "flex/taped_fwd_bwd_pp_m60_h64_k5",
                 &[("TASKFN_BENCH_K", "5"), ("TASKFN_BENCH_HIDDEN", "64")],
             )],
+            Self::TaskfnTrain512 => vec![Run {
+                args: vec!["--sample-size".to_owned(), "10".to_owned()],
+                ..one(
+                    "",
+                    "flex/taped_fwd_bwd_pp_m60_h512_k5",
+                    &[("TASKFN_BENCH_K", "5"), ("TASKFN_BENCH_HIDDEN", "512")],
+                )
+            }],
             Self::LearnedLoop => vec![one("", "learned_loop_10_frames_640", &[])],
             Self::Controller => vec![one("", "uvs_step_3x4", &[])],
         })

@@ -88,7 +88,8 @@ pub struct Args {
     /// Seed of the demos and the training (evaluation videos use seed + 1).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Worker threads of the video generation (default: available cores).
+    /// Worker threads: the video generation's, and the runs trained and the cells evaluated
+    /// at once (default: available cores; the tables do not depend on it).
     #[arg(long)]
     pub threads: Option<usize>,
     /// Output folder: videos, runs, cells, overlays, table6.json, table6.md.
@@ -190,20 +191,29 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
     }
     let shard = args.shards.shard();
     let sharded = shard != geotask_system::campaign::Shard::ALL;
+    let threads = args.threads.unwrap_or_else(crate::output::all_cores);
+    let mine: Vec<(Row, Model)> = units
+        .iter()
+        .enumerate()
+        .filter(|(k, _)| shard.contains(*k))
+        .map(|(_, &unit)| unit)
+        .collect();
     let stages = Stages {
         args: &args,
-        threads: args.threads.unwrap_or_else(crate::output::all_cores),
+        threads,
+        progress: threads <= 1 || mine.len() <= 1,
     };
-    let mut runs = Vec::new();
-    for (k, &(row, model)) in units.iter().enumerate() {
-        if !shard.contains(k) {
-            continue;
-        }
-        let (dir, secs) = stages.train(row, model)?;
-        runs.push(json!({
-            "row": row.name(), "run": dir, "train_secs": secs, "reused": secs.is_none(),
-        }));
+    // The demos first (a generation spreads over the cores), then the runs on `threads`
+    // workers; every run is seeded and independent, so the tables do not depend on it.
+    for &(_, model) in &mine {
+        stages.prepare(model)?;
     }
+    let runs = crate::output::par_map(&mine, threads, |&(row, model)| {
+        let (dir, secs) = stages.train(row, model)?;
+        Ok(json!({
+            "row": row.name(), "run": dir, "train_secs": secs, "reused": secs.is_none(),
+        }))
+    })?;
     let mut human = String::new();
     if sharded {
         writeln!(
@@ -220,18 +230,29 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
         indicatif::ProgressStyle::with_template("table6 {msg} [{bar:30}] {pos}/{len} cells")
             .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
-    let mut done: Vec<CellOut> = Vec::new();
-    for &(table, row, o, method) in &cells {
-        bar.set_message(format!(
-            "{} {} {} {}",
-            table.name(),
-            row.name(),
-            letter(o),
-            method.name()
-        ));
-        done.push(stages.cell(table, row, o, method)?);
-        bar.inc(1);
+    // The evaluation videos first, then the cells on the workers (each writes its own file).
+    let mut sets: Vec<(TableId, ObjectVariant)> = Vec::new();
+    for &(table, _, o, _) in &cells {
+        if !sets.iter().any(|&(t, p)| p == o && t.videos() == table.videos()) {
+            sets.push((table, o));
+        }
     }
+    for &(table, o) in &sets {
+        stages.eval_videos(table, o)?;
+    }
+    let done: Vec<CellOut> =
+        crate::output::par_map(&cells, threads, |&(table, row, o, method)| {
+            bar.set_message(format!(
+                "{} {} {} {}",
+                table.name(),
+                row.name(),
+                letter(o),
+                method.name()
+            ));
+            let cell = stages.cell(table, row, o, method);
+            bar.inc(1);
+            cell
+        })?;
     bar.finish_and_clear();
     let mut md = String::new();
     for &table in &tables {

@@ -1,7 +1,7 @@
 //! `table6` (Tables 6.2-6.5): the tables' structure on hammers A and D with tiny videos and
 //! one epoch (every table, every column, the thesis's figure beside each cell of the
-//! thesis), the Fig. 6.6 analogue, its plan of trainings, and its resume (a second run
-//! reads every cell back and gives the same tables).
+//! thesis), the Fig. 6.6 analogue, its plan of trainings, its resume (a second run
+//! reads every cell back and gives the same tables), and the same cells on two workers.
 #![allow(clippy::unwrap_used, clippy::expect_used, missing_docs)]
 
 use std::path::Path;
@@ -27,11 +27,12 @@ fn table6(out: &Path, extra: &[&str]) -> std::process::Output {
         "1",
         "--overlay-every",
         "4",
-        "--threads",
-        "1",
         "--out",
         out.to_str().unwrap(),
     ];
+    if !extra.contains(&"--threads") {
+        args.extend(["--threads", "1"]);
+    }
     args.extend_from_slice(extra);
     Command::new(env!("CARGO_BIN_EXE_geotask"))
         .args(&args)
@@ -109,4 +110,12 @@ fn table6_tabulates_every_table_draws_fig66_and_resumes() {
             .iter()
             .all(|r| r["reused"] == true)
     );
+    // On two workers (the runs, then the cells, at once): the same cells.
+    let two = tmp.path().join("t6-two");
+    let par = cells(&json(&table6(&two, &["--threads", "2"])));
+    let mine = |cells: &[serde_json::Value], dir: &Path| -> serde_json::Value {
+        let text = serde_json::to_string(cells).unwrap();
+        serde_json::from_str(&text.replace(dir.to_str().unwrap(), "DIR")).unwrap()
+    };
+    assert_eq!(mine(&par, &two), mine(&got, &out));
 }

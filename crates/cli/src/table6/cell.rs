@@ -145,6 +145,8 @@ impl CellOut {
 pub(super) struct Stages<'a> {
     pub(super) args: &'a Args,
     pub(super) threads: usize,
+    /// Whether a training draws its epoch bar (not when several train at once).
+    pub(super) progress: bool,
 }
 
 impl Stages<'_> {
@@ -191,6 +193,17 @@ impl Stages<'_> {
         // `--merge` too generates what it evaluates on (the shards only train).
         crate::table51::ensure_videos(&request)?;
         Ok(request.out_dir)
+    }
+
+    /// Generates the demos a model trains on (before the runs train on worker threads: two
+    /// workers must not generate one folder); `--merge` trains nothing and needs none.
+    pub(super) fn prepare(&self, model: Model) -> anyhow::Result<()> {
+        if !self.args.shards.merge {
+            for o in model.objects() {
+                self.videos_of(o, VideoKind::Human)?;
+            }
+        }
+        Ok(())
     }
 
     /// The evaluation videos of a table's hammer.
@@ -267,7 +280,7 @@ impl Stages<'_> {
             .collect::<anyhow::Result<Vec<_>>>()?;
         let options = TrainOptions {
             resume: true,
-            progress: true,
+            progress: self.progress,
             device: self.args.device,
             ..TrainOptions::default()
         };

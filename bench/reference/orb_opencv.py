@@ -17,7 +17,7 @@ with seed 11 (rotation within +-30 deg about the centre, scale 0.75-1.3, transla
 within 2.5 px after mapping, over the smaller count of keypoints inside both views; matching
 score = share of cross-checked Hamming matches landing within 2.5 px of the true position
 (same denominator). Time = median of 30 single-thread detect+compute calls at 500 features.
-Prints one JSON line: repeatability, matching_score, median_ms, images.
+Prints one JSON line: repeatability, matching_score, median_ms, per_image_ms (each image's median), images.
 """
 import json
 import os
@@ -132,6 +132,7 @@ def main():
                 "repeatability": float(np.mean([r[1] for r in rows])),
                 "matching_score": float(np.mean([r[2] for r in rows])),
                 "median_ms": float(np.median([r[3] for r in rows])),
+                "per_image_ms": {r[0]: r[3] for r in rows},
                 "images": sorted({r[0] for r in rows}),
             }
         )

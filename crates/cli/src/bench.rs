@@ -113,7 +113,7 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
             ours.push((r.label, e.median_ms / hot.iterations_per_sample()));
         }
         let reference = match hot {
-            HotPath::Orb => Some(orb_ref.clone().map(table::RefTimes::aggregate)),
+            HotPath::Orb => Some(orb_ref.clone()),
             HotPath::Klt => Some(klt_ref.clone()),
             HotPath::Lsd => Some(inputs.photos.clone().and_then(|p| {
                 let mut a = vec![p.to_string_lossy().into_owned()];
@@ -190,7 +190,7 @@ fn photographs(
     given: Option<&Path>,
     dir: &Path,
     time_orb: bool,
-) -> (Outcome<PathBuf>, Outcome<f64>) {
+) -> (Outcome<PathBuf>, Outcome<table::RefTimes>) {
     let orb = |out: Outcome<String>| {
         out.and_then(|o| reference::parse_orb(&o).map_err(|e| format!("{e:#}")))
     };

@@ -233,7 +233,10 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
     // The evaluation videos first, then the cells on the workers (each writes its own file).
     let mut sets: Vec<(TableId, ObjectVariant)> = Vec::new();
     for &(table, _, o, _) in &cells {
-        if !sets.iter().any(|&(t, p)| p == o && t.videos() == table.videos()) {
+        if !sets
+            .iter()
+            .any(|&(t, p)| p == o && t.videos() == table.videos())
+        {
             sets.push((table, o));
         }
     }

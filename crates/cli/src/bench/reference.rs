@@ -2,6 +2,7 @@
 //! PyTorch) run with a Python the user names, and their JSON lines read back. A Python that
 //! is absent or lacks the module is not an error: the row says why its reference was skipped.
 
+use super::table::RefTimes;
 use anyhow::Context;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
@@ -117,13 +118,26 @@ fn number(v: &serde_json::Value, key: &str) -> anyhow::Result<f64> {
 }
 
 /// `orb_opencv.py`'s one line: the median over the images of each one's median of 30
-/// detect+compute calls, in milliseconds.
-pub fn parse_orb(stdout: &str) -> anyhow::Result<f64> {
+/// detect+compute calls, in milliseconds, and each image's (`per_image_ms`; empty from an
+/// older script without it).
+pub fn parse_orb(stdout: &str) -> anyhow::Result<RefTimes> {
     let line = objects(stdout)
         .into_iter()
         .last()
         .context("orb_opencv.py printed no JSON line")?;
-    number(&line, "median_ms")
+    let mut per_image: Vec<(String, f64)> = line["per_image_ms"]
+        .as_object()
+        .map(|m| {
+            m.iter()
+                .filter_map(|(k, v)| Some((k.clone(), v.as_f64()?)))
+                .collect()
+        })
+        .unwrap_or_default();
+    per_image.sort_by(|a, b| a.0.cmp(&b.0));
+    Ok(RefTimes {
+        per_image,
+        ms: number(&line, "median_ms")?,
+    })
 }
 
 /// The per-image lines of `klt_opencv.py` and `lsd_opencv.py`: (image, median ms), in order.
@@ -160,7 +174,12 @@ mod tests {
     #[test]
     fn orb_output_gives_the_median() {
         let out = r#"{"repeatability": 0.805, "matching_score": 0.426, "median_ms": 23.1, "images": ["brick", "chelsea"]}"#;
-        assert_eq!(parse_orb(out).unwrap(), 23.1);
+        assert_eq!(parse_orb(out).unwrap().ms, 23.1);
+        let with_images = r#"{"median_ms": 9.0, "per_image_ms": {"grass": 12.5, "brick": 6.0}}"#;
+        assert_eq!(
+            parse_orb(with_images).unwrap().per_image,
+            vec![("brick".to_owned(), 6.0), ("grass".to_owned(), 12.5)]
+        );
         assert!(parse_orb("Traceback ...\n").is_err());
     }
 

@@ -243,6 +243,7 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
         variation: None,
         no_lstt: false,
         log_trials: 1,
+        image_format: Default::default(),
     })
     .context("teaching insertion")?;
     writeln!(

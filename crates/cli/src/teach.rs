@@ -12,7 +12,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
-use geotask_sim::generate::GenRequest;
+use geotask_sim::generate::{GenRequest, ImageFormat};
 use geotask_sim::task::{ObjectVariant, TaskName, TaskScene};
 use geotask_sim::video::VideoKind;
 use geotask_sim::world::Variation;
@@ -70,6 +70,9 @@ pub struct Args {
     /// Trials written to the MCAP run log (each 640x480 frame is about 1 MB).
     #[arg(long, default_value_t = 1)]
     pub log_trials: usize,
+    /// How the generated demos store their frames (`gen --image-format`).
+    #[arg(long, value_enum, default_value_t = ImageFormat::default())]
+    pub image_format: ImageFormat,
 }
 
 /// Generates the human demos into `dir` unless a set is already there.
@@ -85,7 +88,7 @@ fn demos(args: &Args, dir: &Path) -> anyhow::Result<()> {
         seed: args.seed,
         out_dir: dir.to_path_buf(),
         threads: crate::output::all_cores(),
-        image_format: Default::default(),
+        image_format: args.image_format,
     })
 }
 

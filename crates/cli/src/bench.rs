@@ -121,21 +121,12 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
                 cv.run(&workspace, "lsd_opencv.py", &a)
                     .and_then(|out| per_image(&out))
             })),
-            HotPath::TaskfnTrain | HotPath::TaskfnTrain512 => Some(
+            h if let Some(hidden) = h.torch_hidden() => Some(
                 torch
                     .run(
                         &workspace,
                         "torch_taskfn.py",
-                        &words(&[
-                            "60",
-                            if hot == HotPath::TaskfnTrain {
-                                "64"
-                            } else {
-                                "512"
-                            },
-                            "5",
-                            "1",
-                        ]),
+                        &words(&["60", hidden, "5", "1"]),
                     )
                     .and_then(|out| reference::parse_torch(&out).map_err(|e| format!("{e:#}")))
                     .map(table::RefTimes::aggregate),

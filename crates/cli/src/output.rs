@@ -59,7 +59,7 @@ pub fn all_cores() -> usize {
 /// first error in item order is returned.
 ///
 /// # Errors
-/// The first item's error, or a worker that panicked.
+/// The first item's error in item order (a worker's panic is re-raised by the scope).
 pub fn par_map<T: Sync, R: Send>(
     items: &[T],
     threads: usize,

@@ -29,6 +29,7 @@ use std::path::PathBuf;
 
 use geotask_sim::generate::ImageFormat;
 use geotask_sim::task::ObjectVariant;
+use geotask_sim::video::VideoKind;
 use geotask_taskfn::DeviceChoice;
 use geotask_trainers::covgs::CovgsParams;
 use geotask_trainers::run::TrainOptions;
@@ -231,17 +232,14 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
             .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
     // The evaluation videos first, then the cells on the workers (each writes its own file).
-    let mut sets: Vec<(TableId, ObjectVariant)> = Vec::new();
+    let mut sets: Vec<(ObjectVariant, VideoKind)> = Vec::new();
     for &(table, _, o, _) in &cells {
-        if !sets
-            .iter()
-            .any(|&(t, p)| p == o && t.videos() == table.videos())
-        {
-            sets.push((table, o));
+        if !sets.contains(&(o, table.videos())) {
+            sets.push((o, table.videos()));
         }
     }
-    for &(table, o) in &sets {
-        stages.eval_videos(table, o)?;
+    for &(o, kind) in &sets {
+        stages.videos_of(o, kind)?;
     }
     let done: Vec<CellOut> =
         crate::output::par_map(&cells, threads, |&(table, row, o, method)| {

@@ -130,8 +130,9 @@ pub fn parse_build_messages(stdout: &str) -> BTreeMap<String, BenchExe> {
     out
 }
 
-/// Runs exactly the benchmark `id` of `exe` with `env` and the extra criterion `args` (one thread for burn-flex's GEMM:
-/// `RAYON_NUM_THREADS=1`), its output on stderr, and reads the estimates it wrote.
+/// Runs exactly the benchmark `id` of `exe` with `env` and the extra criterion `args` (one
+/// thread for burn-flex's GEMM: `RAYON_NUM_THREADS=1`), its output on stderr, and reads the
+/// estimates it wrote.
 pub fn run_one(
     exe: &BenchExe,
     id: &str,

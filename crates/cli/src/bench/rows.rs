@@ -137,6 +137,16 @@ impl HotPath {
         }
     }
 
+    /// The hidden size of a training-step row, the one size `torch_taskfn.py` takes from the
+    /// row (m = 60, K = 5, one thread); `None` for the rows without a PyTorch reference.
+    pub fn torch_hidden(self) -> Option<&'static str> {
+        match self {
+            Self::TaskfnTrain => Some("64"),
+            Self::TaskfnTrain512 => Some("512"),
+            _ => None,
+        }
+    }
+
     /// Whether its reference is an OpenCV script (which needs the photographs).
     pub fn uses_opencv(self) -> bool {
         matches!(self, Self::Orb | Self::Klt | Self::Lsd)

@@ -119,7 +119,7 @@ pub fn row(
         Vec::new()
     };
     let tool = reference.as_ref().map(|_| {
-        let (name, py) = if matches!(hot, HotPath::TaskfnTrain | HotPath::TaskfnTrain512) {
+        let (name, py) = if hot.torch_hidden().is_some() {
             ("PyTorch", torch)
         } else {
             ("OpenCV", cv)

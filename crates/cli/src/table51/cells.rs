@@ -224,17 +224,10 @@ impl Cell<'_> {
         };
         let robot_acc = e.robot.as_ref().and_then(|r| r.acc);
         let robot_con = e.robot.as_ref().and_then(|r| r.con_acc);
-        let (t_acc, t_con) = if self.oracle {
-            (f64::NAN, f64::NAN)
-        } else {
-            thesis_of(self.row, self.encoder)
-        };
-        let thesis = |v: f64, f: fn(Option<f64>) -> String| {
-            if v.is_nan() {
-                "-".to_owned()
-            } else {
-                f(Some(v))
-            }
+        // The thesis reports no oracle column.
+        let thesis = (!self.oracle).then(|| thesis_of(self.row, self.encoder));
+        let thesis_text = |f: fn(Option<f64>) -> String, v: Option<f64>| {
+            v.map_or_else(|| "-".to_owned(), |v| f(Some(v)))
         };
         writeln!(
             human,
@@ -247,8 +240,8 @@ impl Cell<'_> {
             num(e.human.con_acc),
             pct(robot_acc),
             num(robot_con),
-            thesis(t_acc, pct),
-            thesis(t_con, num)
+            thesis_text(pct, thesis.map(|t| t.0)),
+            thesis_text(num, thesis.map(|t| t.1))
         )?;
         Ok(json!({
             "row": self.row.name,
@@ -262,8 +255,8 @@ impl Cell<'_> {
             "robot_con_acc": robot_con,
             "random_acc": e.random.acc,
             "random_con_acc": e.random.con_acc,
-            "thesis_acc": (!self.oracle).then_some(t_acc),
-            "thesis_con_acc": (!self.oracle).then_some(t_con),
+            "thesis_acc": thesis.map(|t| t.0),
+            "thesis_con_acc": thesis.map(|t| t.1),
             "train_secs": train_secs,
             "epochs": epochs,
             "eval_human": e.human,

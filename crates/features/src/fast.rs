@@ -61,21 +61,11 @@ pub fn fast9(img: &image::GrayImage, threshold: u8, nms: bool) -> crate::Result<
     Ok(out)
 }
 
-/// Whether a 16-bit circular mask holds 9 contiguous set bits.
-#[inline]
-fn has_arc9(mask: u16) -> bool {
-    let m = u32::from(mask) | (u32::from(mask) << 16);
-    let mut r = m & (m >> 1); // runs of 2
-    r &= r >> 2; // runs of 4
-    r &= r >> 4; // runs of 8
-    r &= m >> 8; // runs of 9
-    r != 0
-}
-
 /// The score of a corner: the largest threshold at which it is still a FAST-9 corner,
 /// `max over arcs of 9 of min |centre - ring|` (one polarity per arc), minus one.
-/// Sliding minima of 9 by doubling (2, 4, 8, then one more), branch-free.
-#[inline]
+/// Sliding minima of 9 by doubling (2, 4, 8, then one more), branch-free. The reference
+/// for [`block_scores`], which computes the same for [`LANES`] pixels at once.
+#[cfg(test)]
 fn score(centre: u8, ring: &[u8; 16]) -> u8 {
     let c = i16::from(centre);
     let mut d = [0i16; 32];
@@ -108,6 +98,102 @@ fn score(centre: u8, ring: &[u8; 16]) -> u8 {
     (best_dark.max(best_bright) - 1).clamp(0, 255) as u8
 }
 
+/// Pixels handled together by the segment test: one AVX2 register of bytes (two SSE2 ones).
+const LANES: usize = 32;
+/// One byte per pixel of a block of [`LANES`] neighbouring pixels of a row.
+type Block = [u8; LANES];
+
+/// `min(a, b)` lane by lane.
+#[inline(always)]
+fn vmin(a: &Block, b: &Block) -> Block {
+    let mut o = [0u8; LANES];
+    for ((o, &a), &b) in o.iter_mut().zip(a).zip(b) {
+        *o = a.min(b);
+    }
+    o
+}
+
+/// `max(a, b)` lane by lane.
+#[inline(always)]
+fn vmax(a: &Block, b: &Block) -> Block {
+    let mut o = [0u8; LANES];
+    for ((o, &a), &b) in o.iter_mut().zip(a).zip(b) {
+        *o = a.max(b);
+    }
+    o
+}
+
+/// `max over the 16 arcs of 9 of min(e[arc])` lane by lane, for the 16 circle values `e`
+/// (sliding minima of 2, 4, 8, then 9 over the circle unrolled to 24 entries).
+#[inline(always)]
+fn best_arc(e: &[Block; 16]) -> Block {
+    let at = |k: usize| &e[k % 16];
+    let mut m2 = [[0u8; LANES]; 23];
+    for (k, m) in m2.iter_mut().enumerate() {
+        *m = vmin(at(k), at(k + 1));
+    }
+    let mut m4 = [[0u8; LANES]; 21];
+    for (k, m) in m4.iter_mut().enumerate() {
+        *m = vmin(&m2[k], &m2[k + 2]);
+    }
+    let mut best = [0u8; LANES];
+    for k in 0..16 {
+        best = vmax(&best, &vmin(&vmin(&m4[k], &m4[k + 4]), at(k + 8)));
+    }
+    best
+}
+
+/// The segment test and score of a block of [`LANES`] pixels `c` with circle values `ring`:
+/// per lane 0 when the pixel is not a FAST-9 corner at threshold `t`, else its score
+/// (the largest threshold at which it still is one, at least 1). With the brighter and
+/// darker margins clamped at 0 (`ring - c` and `c - ring`, saturating), a 9-arc brighter
+/// than `c + t` exists exactly when the best arc's minimum bright margin exceeds `t`, and
+/// that minimum is the score plus one; likewise for darker.
+#[inline(always)]
+fn block_scores(c: &Block, ring: &[Block; 16], t: u8) -> Block {
+    let mut bright = [[0u8; LANES]; 16];
+    let mut dark = [[0u8; LANES]; 16];
+    for ((b, d), r) in bright.iter_mut().zip(dark.iter_mut()).zip(ring) {
+        for (((b, d), &r), &c) in b.iter_mut().zip(d.iter_mut()).zip(r).zip(c) {
+            *b = r.saturating_sub(c);
+            *d = c.saturating_sub(r);
+        }
+    }
+    let best = vmax(&best_arc(&bright), &best_arc(&dark));
+    let mut out = [0u8; LANES];
+    for (o, &b) in out.iter_mut().zip(&best) {
+        *o = if b > t { (b - 1).max(1) } else { 0 };
+    }
+    out
+}
+
+/// The pre-test of a block: per lane non-zero when two neighbouring compass pixels and two
+/// neighbouring diagonal pixels (circle indices 0, 4, 8, 12 and 2, 6, 10, 14) are all
+/// brighter than `c + t`, or all darker than `c - t` — necessary for a 9-arc of one
+/// polarity, which always contains such pairs.
+#[inline(always)]
+fn block_pretest(c: &Block, ring: &[Block; 16], t: u8) -> bool {
+    let mut any = 0u8;
+    for i in 0..LANES {
+        let v = c[i];
+        let hi = v.saturating_add(t);
+        let lo = v.saturating_sub(t);
+        let mut b = [0u8; 8];
+        let mut d = [0u8; 8];
+        for j in 0..8 {
+            let p = ring[2 * j][i];
+            b[j] = u8::from(p > hi);
+            d[j] = u8::from(p < lo);
+        }
+        // Compass pixels are b[0], b[2], b[4], b[6]; diagonal ones b[1], b[3], b[5], b[7].
+        let pairs = |m: &[u8; 8], a: usize| {
+            (m[a] & m[a + 2]) | (m[a + 2] & m[a + 4]) | (m[a + 4] & m[a + 6]) | (m[a + 6] & m[a])
+        };
+        any |= (pairs(&b, 0) & pairs(&b, 1)) | (pairs(&d, 0) & pairs(&d, 1));
+    }
+    any != 0
+}
+
 /// Detects FAST-9 corners of `img` with threshold `threshold`, keeping only corners whose
 /// `x` and `y` lie at least `margin` pixels from every border (`margin >= 3`), after 3x3
 /// non-maximum suppression (a corner survives only if its score is strictly greater than
@@ -116,7 +202,9 @@ pub(crate) fn detect(img: &Plane, threshold: u8, margin: usize, out: &mut Vec<Co
     detect_with(img, threshold, margin, true, out);
 }
 
-/// [`detect`] with suppression optional (`nms == false` returns every segment-test corner).
+/// [`detect`] with suppression optional (`nms == false` returns every segment-test corner),
+/// run under `pulp`'s instruction-set dispatch (AVX2 where the CPU has it), so the block
+/// loops compile to 32-byte vector instructions.
 pub(crate) fn detect_with(
     img: &Plane,
     threshold: u8,
@@ -124,6 +212,38 @@ pub(crate) fn detect_with(
     nms: bool,
     out: &mut Vec<Corner>,
 ) {
+    pulp::Arch::new().dispatch(Detect {
+        img,
+        threshold,
+        margin,
+        nms,
+        out,
+    });
+}
+
+/// [`detect_with`]'s arguments as a [`pulp::WithSimd`] operation.
+struct Detect<'a> {
+    img: &'a Plane,
+    threshold: u8,
+    margin: usize,
+    nms: bool,
+    out: &'a mut Vec<Corner>,
+}
+
+impl pulp::WithSimd for Detect<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) {
+        detect_impl(self.img, self.threshold, self.margin, self.nms, self.out);
+    }
+}
+
+/// The body of [`detect_with`]: per row, blocks of [`LANES`] pixels go through the
+/// pre-test, then those with a survivor through [`block_scores`]; a block past the row's
+/// end is zero-padded and its extra lanes ignored.
+#[inline(always)]
+fn detect_impl(img: &Plane, threshold: u8, margin: usize, nms: bool, out: &mut Vec<Corner>) {
     out.clear();
     let (w, h) = (img.width, img.height);
     let margin = margin.max(3);
@@ -136,86 +256,47 @@ pub(crate) fn detect_with(
     let y_hi = (h - margin + 1).min(h - 3); // exclusive
     let x_lo = (margin - 1).max(3);
     let x_hi = (w - margin + 1).min(w - 3);
-    let n = x_hi - x_lo;
     let t = threshold;
-    let ws = w as isize;
-    let offsets: [isize; 16] = CIRCLE.map(|(dx, dy)| dy as isize * ws + dx as isize);
+    let offsets: [isize; 16] = CIRCLE.map(|(dx, dy)| dy as isize * w as isize + dx as isize);
 
     let mut scores = vec![0u8; w * h];
-    let mut flags = vec![0u8; n];
     let mut candidates: Vec<Corner> = Vec::with_capacity(4096);
     let data = &img.data;
     for y in y_lo..y_hi {
-        let row = |dy: isize| {
-            let r = (y as isize + dy) as usize;
-            &data[r * w..(r + 1) * w]
-        };
-        let (up3, up2, cur, dn2, dn3) = (row(-3), row(-2), row(0), row(2), row(3));
-        let c = &cur[x_lo..x_lo + n];
-        let p0 = &up3[x_lo..x_lo + n];
-        let p8 = &dn3[x_lo..x_lo + n];
-        let p4 = &cur[x_lo + 3..x_lo + 3 + n];
-        let p12 = &cur[x_lo - 3..x_lo - 3 + n];
-        let p2 = &up2[x_lo + 2..x_lo + 2 + n];
-        let p10 = &dn2[x_lo - 2..x_lo - 2 + n];
-        let p6 = &dn2[x_lo + 2..x_lo + 2 + n];
-        let p14 = &up2[x_lo - 2..x_lo - 2 + n];
-        for i in 0..n {
-            let v = c[i];
-            let b = |p: u8| p.saturating_sub(v) > t;
-            let d = |p: u8| v.saturating_sub(p) > t;
-            // Necessary for a 9-arc of one polarity: two neighbouring compass pixels and
-            // two neighbouring diagonal pixels of that polarity.
-            let (b0, b2, b4, b6) = (b(p0[i]), b(p2[i]), b(p4[i]), b(p6[i]));
-            let (b8, b10, b12, b14) = (b(p8[i]), b(p10[i]), b(p12[i]), b(p14[i]));
-            let (d0, d2, d4, d6) = (d(p0[i]), d(p2[i]), d(p4[i]), d(p6[i]));
-            let (d8, d10, d12, d14) = (d(p8[i]), d(p10[i]), d(p12[i]), d(p14[i]));
-            let bright = ((b0 & b4) | (b4 & b8) | (b8 & b12) | (b12 & b0))
-                & ((b2 & b6) | (b6 & b10) | (b10 & b14) | (b14 & b2));
-            let dark = ((d0 & d4) | (d4 & d8) | (d8 & d12) | (d12 & d0))
-                & ((d2 & d6) | (d6 & d10) | (d10 & d14) | (d14 & d2));
-            flags[i] = u8::from(bright | dark);
-        }
-        let base = y * w;
-        let mut full_test = |x: usize| {
-            let idx = base + x;
-            let v = data[idx];
-            let mut ring = [0u8; 16];
-            for (r, &o) in ring.iter_mut().zip(&offsets) {
-                *r = data[(idx as isize + o) as usize];
+        let mut x0 = x_lo;
+        while x0 < x_hi {
+            let len = (x_hi - x0).min(LANES);
+            let idx = y * w + x0;
+            let mut c = [0u8; LANES];
+            let mut ring = [[0u8; LANES]; 16];
+            if len == LANES {
+                c.copy_from_slice(&data[idx..idx + LANES]);
+                for (r, &o) in ring.iter_mut().zip(&offsets) {
+                    let at = (idx as isize + o) as usize;
+                    r.copy_from_slice(&data[at..at + LANES]);
+                }
+            } else {
+                c[..len].copy_from_slice(&data[idx..idx + len]);
+                for (r, &o) in ring.iter_mut().zip(&offsets) {
+                    let at = (idx as isize + o) as usize;
+                    r[..len].copy_from_slice(&data[at..at + len]);
+                }
             }
-            let mut bright = 0u16;
-            let mut dark = 0u16;
-            for (k, &p) in ring.iter().enumerate() {
-                bright |= u16::from(p.saturating_sub(v) > t) << k;
-                dark |= u16::from(v.saturating_sub(p) > t) << k;
+            if block_pretest(&c, &ring, t) {
+                let s = block_scores(&c, &ring, t);
+                let row_scores = &mut scores[idx..idx + len];
+                row_scores.copy_from_slice(&s[..len]);
+                for (j, &s) in s[..len].iter().enumerate() {
+                    if s != 0 {
+                        candidates.push(Corner {
+                            x: (x0 + j) as u32,
+                            y: y as u32,
+                            score: s,
+                        });
+                    }
+                }
             }
-            if has_arc9(bright) || has_arc9(dark) {
-                let s = score(v, &ring).max(1);
-                scores[idx] = s;
-                candidates.push(Corner {
-                    x: x as u32,
-                    y: y as u32,
-                    score: s,
-                });
-            }
-        };
-        let chunks = flags.chunks_exact(8);
-        let tail_start = n - chunks.remainder().len();
-        for (c, chunk) in chunks.enumerate() {
-            let mut word = [0u8; 8];
-            word.copy_from_slice(chunk);
-            let mut bits = u64::from_le_bytes(word);
-            while bits != 0 {
-                let j = (bits.trailing_zeros() / 8) as usize;
-                bits &= !(0xffu64 << (8 * j));
-                full_test(x_lo + c * 8 + j);
-            }
-        }
-        for (j, &f) in flags.iter().enumerate().skip(tail_start) {
-            if f != 0 {
-                full_test(x_lo + j);
-            }
+            x0 += len;
         }
     }
     for c in candidates {
@@ -272,15 +353,6 @@ mod tests {
     }
 
     #[test]
-    fn arc_mask() {
-        assert!(has_arc9(0b0000_0001_1111_1111));
-        assert!(!has_arc9(0b0000_0000_1111_1111));
-        assert!(has_arc9(0b1111_0000_0001_1111)); // wraps around
-        assert!(!has_arc9(0b1111_0000_0000_1111));
-        assert!(has_arc9(0xffff));
-    }
-
-    #[test]
     fn pre_test_and_full_test_match_the_reference() {
         let img = noise_plane(64, 48, 7);
         let t = 20;
@@ -326,6 +398,53 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn block_scores_match_the_per_pixel_score_and_test() {
+        // Blocks of noisy pixels around extreme centres too, at thresholds 0..=255.
+        let img = noise_plane(LANES * 17 * 8, 1, 5);
+        let mut corners = 0;
+        for (n, chunk) in img.data.chunks_exact(LANES * 17).enumerate() {
+            let mut c: Block = [0; LANES];
+            c.copy_from_slice(&chunk[..LANES]);
+            c[0] = 0;
+            c[1] = 255;
+            let ring: [Block; 16] = std::array::from_fn(|k| {
+                let mut b = [0; LANES];
+                b.copy_from_slice(&chunk[LANES * (k + 1)..LANES * (k + 2)]);
+                b
+            });
+            for t in [0u8, 1, 7, 20, 60, 200, 255] {
+                let got = block_scores(&c, &ring, t);
+                let pre = block_pretest(&c, &ring, t);
+                for i in 0..LANES {
+                    let r: [u8; 16] = std::array::from_fn(|k| ring[k][i]);
+                    let plane = Plane::new(
+                        7,
+                        7,
+                        (0..49)
+                            .map(|j| {
+                                let (x, y) = (j % 7, j / 7);
+                                CIRCLE
+                                    .iter()
+                                    .position(|&(dx, dy)| (3 + dx, 3 + dy) == (x as i32, y as i32))
+                                    .map_or(c[i], |k| r[k])
+                            })
+                            .collect(),
+                    );
+                    let want = if is_corner_reference(&plane, 3, 3, t) {
+                        score(c[i], &r).max(1)
+                    } else {
+                        0
+                    };
+                    assert_eq!(got[i], want, "block {n} lane {i} t {t}");
+                    assert!(pre || want == 0, "pre-test rejected a corner");
+                    corners += usize::from(want != 0);
+                }
+            }
+        }
+        assert!(corners > 100, "{corners}");
     }
 
     #[test]

@@ -428,7 +428,7 @@ mod tests {
                                 let (x, y) = (j % 7, j / 7);
                                 CIRCLE
                                     .iter()
-                                    .position(|&(dx, dy)| (3 + dx, 3 + dy) == (x as i32, y as i32))
+                                    .position(|&(dx, dy)| (3 + dx, 3 + dy) == (x, y))
                                     .map_or(c[i], |k| r[k])
                             })
                             .collect(),

@@ -207,45 +207,71 @@ fn reflect101(i: isize, n: usize) -> usize {
 }
 
 /// 7x7 Gaussian blur with sigma 2 (separable, integer, reflect-101 border), the smoothing
-/// ORB applies before its binary tests (Rublee et al. 2011, section 4).
+/// ORB applies before its binary tests (Rublee et al. 2011, section 4). Runs under `pulp`'s
+/// instruction-set dispatch (AVX2 where the CPU has it).
 pub(crate) fn gaussian7(src: &Plane) -> Plane {
+    pulp::Arch::new().dispatch(Gauss7(src))
+}
+
+/// [`gaussian7`] as a [`pulp::WithSimd`] operation.
+struct Gauss7<'a>(&'a Plane);
+
+impl pulp::WithSimd for Gauss7<'_> {
+    type Output = Plane;
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) -> Plane {
+        gaussian7_impl(self.0)
+    }
+}
+
+/// One output row of a 7-tap pass: `out[x] = (128 + sum_t GAUSS7[t] * taps[t][x]) >> 8`
+/// over seven equally long input rows (the sum fits 16 bits: 255 * 256 + 128).
+#[inline(always)]
+fn taps7(out: &mut [u8], taps: [&[u8]; 7]) {
+    let n = out.len();
+    let [t0, t1, t2, t3, t4, t5, t6] = taps.map(|t| &t[..n]);
+    let g = GAUSS7;
+    for i in 0..n {
+        let acc = 128
+            + g[0] * u16::from(t0[i])
+            + g[1] * u16::from(t1[i])
+            + g[2] * u16::from(t2[i])
+            + g[3] * u16::from(t3[i])
+            + g[4] * u16::from(t4[i])
+            + g[5] * u16::from(t5[i])
+            + g[6] * u16::from(t6[i]);
+        out[i] = (acc >> 8) as u8;
+    }
+}
+
+/// The body of [`gaussian7`]: a horizontal pass into a rounded 8-bit buffer (each row
+/// padded by three reflected pixels a side), then a vertical pass.
+#[inline(always)]
+fn gaussian7_impl(src: &Plane) -> Plane {
     let (w, h) = (src.width, src.height);
-    // Horizontal pass into `tmp` (rounded to u8).
     let mut tmp = vec![0u8; w * h];
     let mut padded = vec![0u8; w + 6];
-    let mut acc = vec![0u16; w];
-    for y in 0..h {
+    for (y, dst) in tmp.chunks_exact_mut(w).enumerate() {
         let row = src.row(y);
         padded[3..3 + w].copy_from_slice(row);
         for k in 0..3 {
             padded[k] = row[reflect101(k as isize - 3, w)];
             padded[w + 3 + k] = row[reflect101((w + k) as isize, w)];
         }
-        acc.fill(128);
-        for (t, &g) in GAUSS7.iter().enumerate() {
-            let s = &padded[t..t + w];
-            for (a, &v) in acc.iter_mut().zip(s) {
-                *a += g * u16::from(v);
-            }
-        }
-        for (d, &a) in tmp[y * w..(y + 1) * w].iter_mut().zip(&acc) {
-            *d = (a >> 8) as u8;
-        }
+        let p = &padded[..];
+        taps7(dst, std::array::from_fn(|t| &p[t..t + w]));
     }
-    // Vertical pass.
     let mut out = vec![0u8; w * h];
-    for y in 0..h {
-        acc.fill(128);
-        for (t, &g) in GAUSS7.iter().enumerate() {
-            let sy = reflect101(y as isize + t as isize - 3, h);
-            let s = &tmp[sy * w..(sy + 1) * w];
-            for (a, &v) in acc.iter_mut().zip(s) {
-                *a += g * u16::from(v);
-            }
-        }
-        for (d, &a) in out[y * w..(y + 1) * w].iter_mut().zip(&acc) {
-            *d = (a >> 8) as u8;
-        }
+    for (y, dst) in out.chunks_exact_mut(w).enumerate() {
+        let tmp = &tmp[..];
+        taps7(
+            dst,
+            std::array::from_fn(|t| {
+                let sy = reflect101(y as isize + t as isize - 3, h);
+                &tmp[sy * w..(sy + 1) * w]
+            }),
+        );
     }
     Plane::new(w, h, out)
 }

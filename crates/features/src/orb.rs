@@ -185,14 +185,14 @@ impl Descriptor {
     }
 }
 
-/// One binary test: compare the smoothed intensity at `(x0, y0)` with `(x1, y1)`.
-type Test = [i8; 4];
-
 /// The ORB detector/descriptor; construct once, use for many images (it is `Sync`).
 #[derive(Debug, Clone)]
 pub struct Orb {
     params: OrbParams,
-    pattern: Vec<Test>,
+    /// The test points as columns: test `i` compares point `2 i` with point `2 i + 1`.
+    pattern_x: Vec<f32>,
+    /// The rows of the test points, as `pattern_x`.
+    pattern_y: Vec<f32>,
     /// Half-width of the circular orientation patch at each row offset `0..=r`.
     umax: Vec<usize>,
 }
@@ -223,7 +223,8 @@ impl Orb {
                 return v as i8;
             }
         };
-        let mut pattern = Vec::with_capacity(DESCRIPTOR_BITS);
+        // One binary test: compare the smoothed intensity at `(x0, y0)` with `(x1, y1)`.
+        let mut pattern: Vec<[i8; 4]> = Vec::with_capacity(DESCRIPTOR_BITS);
         while pattern.len() < DESCRIPTOR_BITS {
             let t = [gauss(), gauss(), gauss(), gauss()];
             if (t[0], t[1]) != (t[2], t[3]) && !pattern.contains(&t) {
@@ -234,9 +235,11 @@ impl Orb {
         let umax = (0..=r)
             .map(|v| (((r * r - v * v) as f64).sqrt()).floor() as usize)
             .collect();
+        let points = || pattern.iter().flat_map(|t| [(t[0], t[1]), (t[2], t[3])]);
         Ok(Self {
             params,
-            pattern,
+            pattern_x: points().map(|(x, _)| f32::from(x)).collect(),
+            pattern_y: points().map(|(_, y)| f32::from(y)).collect(),
             umax,
         })
     }
@@ -348,8 +351,21 @@ impl Orb {
         levels
     }
 
+    /// Detection (and description) under `pulp`'s instruction-set dispatch, so the
+    /// per-keypoint loops (Harris, orientation, the rotated pattern) are vectorised with
+    /// AVX2 where the CPU has it.
     fn run(&self, img: &GrayImage, describe: bool) -> Result<(Vec<Keypoint>, Vec<Descriptor>)> {
         check_size(img.width(), img.height())?;
+        Ok(pulp::Arch::new().dispatch(Run {
+            orb: self,
+            img,
+            describe,
+        }))
+    }
+
+    /// The body of [`Orb::run`] (sizes already checked).
+    #[inline(always)]
+    fn run_impl(&self, img: &GrayImage, describe: bool) -> (Vec<Keypoint>, Vec<Descriptor>) {
         let p = &self.params;
         let budgets = self.level_budgets();
         let levels = self.pyramid(img);
@@ -407,32 +423,34 @@ impl Orb {
                 }
             }
         }
-        Ok((keypoints, descriptors))
+        (keypoints, descriptors)
     }
 
     /// Intensity-centroid orientation `atan2(m01, m10)` over the circular patch (Rosin 1999;
-    /// ORB section 3.2). Precondition: the patch lies inside the image.
+    /// ORB section 3.2). Precondition: the patch lies inside the image. The moments fit
+    /// `i32`: at most 31 * 255 * 63^2 in magnitude for the largest patch.
+    #[inline(always)]
     fn ic_angle(&self, img: &Plane, x: usize, y: usize) -> f32 {
         let r = self.umax.len() - 1;
-        let mut m10: i64 = 0;
-        let mut m01: i64 = 0;
+        let mut m10: i32 = 0;
+        let mut m01: i32 = 0;
         // Centre row.
         let row = img.row(y);
         for u in 1..=r {
-            m10 += u as i64 * (i64::from(row[x + u]) - i64::from(row[x - u]));
+            m10 += u as i32 * (i32::from(row[x + u]) - i32::from(row[x - u]));
         }
         for v in 1..=r {
             let d = self.umax[v];
             let up = &img.row(y - v)[x - d..=x + d];
             let dn = &img.row(y + v)[x - d..=x + d];
-            let mut sum_v: i64 = 0;
+            let mut sum_v: i32 = 0;
             for (i, (&a, &b)) in up.iter().zip(dn).enumerate() {
-                let u = i as i64 - d as i64;
-                let (a, b) = (i64::from(a), i64::from(b));
+                let u = i as i32 - d as i32;
+                let (a, b) = (i32::from(a), i32::from(b));
                 sum_v += b - a;
                 m10 += u * (a + b);
             }
-            m01 += v as i64 * sum_v;
+            m01 += v as i32 * sum_v;
         }
         let a = (m01 as f64).atan2(m10 as f64);
         let a = if a < 0.0 {
@@ -445,26 +463,47 @@ impl Orb {
 
     /// The 256 rotated binary tests on the smoothed level. Precondition: the keypoint is at
     /// least `edge_threshold_px` from every border (so the rotated pattern stays inside).
+    /// The 512 rotated offsets are computed first in one loop over the pattern's columns
+    /// (vectorised), then read.
+    #[inline(always)]
     fn describe_one(&self, smoothed: &Plane, x: usize, y: usize, angle: f32) -> Descriptor {
         let (s, c) = angle.sin_cos();
-        let w = smoothed.width as isize;
-        let centre = (y * smoothed.width + x) as isize;
+        let w = smoothed.width as i32;
+        let centre = y * smoothed.width + x;
         let data = &smoothed.data;
         // Round half away from zero by truncation (`f32::round` is a libm call on
         // baseline x86-64).
-        let round = |v: f32| (v + 0.5f32.copysign(v)) as isize;
-        let at = |px: i8, py: i8| {
-            let (fx, fy) = (f32::from(px), f32::from(py));
-            let rx = round(fx * c - fy * s);
-            let ry = round(fx * s + fy * c);
-            data[(centre + ry * w + rx) as usize]
-        };
+        let round = |v: f32| (v + 0.5f32.copysign(v)) as i32;
+        let mut offsets = [0i32; 2 * DESCRIPTOR_BITS];
+        for ((o, &fx), &fy) in offsets.iter_mut().zip(&self.pattern_x).zip(&self.pattern_y) {
+            *o = round(fx * s + fy * c) * w + round(fx * c - fy * s);
+        }
+        let at = |o: i32| data[centre.wrapping_add_signed(o as isize)];
         let mut out = [0u8; DESCRIPTOR_BYTES];
-        for (i, t) in self.pattern.iter().enumerate() {
-            let bit = u8::from(at(t[0], t[1]) < at(t[2], t[3]));
-            out[i / 8] |= bit << (i % 8);
+        for (byte, offs) in out.iter_mut().zip(offsets.chunks_exact(16)) {
+            let mut b = 0u8;
+            for (k, pair) in offs.chunks_exact(2).enumerate() {
+                b |= u8::from(at(pair[0]) < at(pair[1])) << k;
+            }
+            *byte = b;
         }
         Descriptor(out)
+    }
+}
+
+/// [`Orb::run`] as a [`pulp::WithSimd`] operation.
+struct Run<'a> {
+    orb: &'a Orb,
+    img: &'a GrayImage,
+    describe: bool,
+}
+
+impl pulp::WithSimd for Run<'_> {
+    type Output = (Vec<Keypoint>, Vec<Descriptor>);
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) -> Self::Output {
+        self.orb.run_impl(self.img, self.describe)
     }
 }
 
@@ -480,6 +519,7 @@ fn retain_best<T, K: Ord>(v: &mut Vec<T>, n: usize, key: impl Fn(&T) -> K) {
 
 /// The Harris response `det M - k tr(M)^2` of the 7x7 block around `(x, y)`, with 3x3 Sobel
 /// gradients scaled as OpenCV's ORB does. Precondition: the block plus one pixel is inside.
+#[inline(always)]
 fn harris(img: &Plane, x: usize, y: usize, k: f32) -> f32 {
     let w = img.width;
     let d = &img.data;

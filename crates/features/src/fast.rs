@@ -260,64 +260,106 @@ fn detect_impl(img: &Plane, threshold: u8, margin: usize, nms: bool, out: &mut V
     let offsets: [isize; 16] = CIRCLE.map(|(dx, dy)| dy as isize * w as isize + dx as isize);
 
     let mut scores = vec![0u8; w * h];
-    let mut candidates: Vec<Corner> = Vec::with_capacity(4096);
     let data = &img.data;
     for y in y_lo..y_hi {
         let mut x0 = x_lo;
         while x0 < x_hi {
             let len = (x_hi - x0).min(LANES);
             let idx = y * w + x0;
+            // The pre-test reads only the even circle pixels; the odd ones are loaded for
+            // the blocks that pass it.
             let mut c = [0u8; LANES];
             let mut ring = [[0u8; LANES]; 16];
-            if len == LANES {
-                c.copy_from_slice(&data[idx..idx + LANES]);
-                for (r, &o) in ring.iter_mut().zip(&offsets) {
-                    let at = (idx as isize + o) as usize;
-                    r.copy_from_slice(&data[at..at + LANES]);
+            let load = |b: &mut Block, at: usize| {
+                if len == LANES {
+                    b.copy_from_slice(&data[at..at + LANES]);
+                } else {
+                    b[..len].copy_from_slice(&data[at..at + len]);
                 }
-            } else {
-                c[..len].copy_from_slice(&data[idx..idx + len]);
-                for (r, &o) in ring.iter_mut().zip(&offsets) {
-                    let at = (idx as isize + o) as usize;
-                    r[..len].copy_from_slice(&data[at..at + len]);
-                }
+            };
+            load(&mut c, idx);
+            for k in (0..16).step_by(2) {
+                load(&mut ring[k], idx.wrapping_add_signed(offsets[k]));
             }
             if block_pretest(&c, &ring, t) {
-                let s = block_scores(&c, &ring, t);
-                let row_scores = &mut scores[idx..idx + len];
-                row_scores.copy_from_slice(&s[..len]);
-                for (j, &s) in s[..len].iter().enumerate() {
-                    if s != 0 {
-                        candidates.push(Corner {
-                            x: (x0 + j) as u32,
-                            y: y as u32,
-                            score: s,
-                        });
-                    }
+                for k in (1..16).step_by(2) {
+                    load(&mut ring[k], idx.wrapping_add_signed(offsets[k]));
                 }
+                let s = block_scores(&c, &ring, t);
+                scores[idx..idx + len].copy_from_slice(&s[..len]);
             }
             x0 += len;
         }
     }
-    for c in candidates {
-        let (x, y) = (c.x as usize, c.y as usize);
-        if x < margin || y < margin || x >= w - margin || y >= h - margin {
-            continue;
-        }
-        let i = y * w + x;
-        let s = c.score;
-        let neighbours = [
-            i - w - 1,
-            i - w,
-            i - w + 1,
-            i - 1,
-            i + 1,
-            i + w - 1,
-            i + w,
-            i + w + 1,
-        ];
-        if !nms || neighbours.iter().all(|&j| scores[j] < s) {
-            out.push(c);
+    // Suppression row by row over the score map, 32 pixels at a time: a corner survives
+    // when its score is strictly above its 8 neighbours' (zero where no corner). Survivors
+    // come out as bits, so the loop visits only them.
+    for y in margin..h - margin {
+        let row = |dy: usize| &scores[(y + dy - 1) * w..(y + dy) * w];
+        let (up, mid, dn) = (row(0), row(1), row(2));
+        let mut x0 = margin;
+        while x0 < w - margin {
+            let len = (w - margin - x0).min(LANES);
+            let mut keep = [0u8; LANES];
+            if len == LANES {
+                let centre = &mid[x0..x0 + LANES];
+                if centre.iter().all(|&s| s == 0) {
+                    x0 += LANES;
+                    continue;
+                }
+                let at = |r: &'_ [u8], dx: usize| {
+                    let mut b = [0u8; LANES];
+                    b.copy_from_slice(&r[x0 + dx - 1..x0 + dx - 1 + LANES]);
+                    b
+                };
+                let mut c = [0u8; LANES];
+                c.copy_from_slice(centre);
+                let (n0, n1, n2, n3) = (at(up, 0), at(up, 1), at(up, 2), at(mid, 0));
+                let (n4, n5, n6, n7) = (at(mid, 2), at(dn, 0), at(dn, 1), at(dn, 2));
+                for i in 0..LANES {
+                    let top = n0[i].max(n1[i]).max(n2[i]).max(n3[i]);
+                    let top = top.max(n4[i]).max(n5[i]).max(n6[i]).max(n7[i]);
+                    let s = c[i];
+                    keep[i] = u8::from(s != 0 && (!nms || s > top));
+                }
+            } else {
+                for (j, k) in keep[..len].iter_mut().enumerate() {
+                    let x = x0 + j;
+                    let s = mid[x];
+                    let top = [
+                        up[x - 1],
+                        up[x],
+                        up[x + 1],
+                        mid[x - 1],
+                        mid[x + 1],
+                        dn[x - 1],
+                        dn[x],
+                        dn[x + 1],
+                    ]
+                    .into_iter()
+                    .fold(0, u8::max);
+                    *k = u8::from(s != 0 && (!nms || s > top));
+                }
+            }
+            // Eight 0/1 bytes to eight bits: each lands at its own bit of the product's top
+            // byte.
+            let mut bits = 0u32;
+            for (q, eight) in keep.chunks_exact(8).enumerate() {
+                let mut word = [0u8; 8];
+                word.copy_from_slice(eight);
+                let byte = u64::from_le_bytes(word).wrapping_mul(0x0102_0408_1020_4080) >> 56;
+                bits |= (byte as u32) << (8 * q);
+            }
+            while bits != 0 {
+                let j = bits.trailing_zeros() as usize;
+                bits &= bits - 1;
+                out.push(Corner {
+                    x: (x0 + j) as u32,
+                    y: y as u32,
+                    score: mid[x0 + j],
+                });
+            }
+            x0 += len;
         }
     }
 }

@@ -226,21 +226,20 @@ impl pulp::WithSimd for Gauss7<'_> {
 }
 
 /// One output row of a 7-tap pass: `out[x] = (128 + sum_t GAUSS7[t] * taps[t][x]) >> 8`
-/// over seven equally long input rows (the sum fits 16 bits: 255 * 256 + 128).
+/// over seven equally long input rows (the sum fits 16 bits: 255 * 256 + 128), the
+/// symmetric taps summed before their one multiplication.
 #[inline(always)]
 fn taps7(out: &mut [u8], taps: [&[u8]; 7]) {
     let n = out.len();
     let [t0, t1, t2, t3, t4, t5, t6] = taps.map(|t| &t[..n]);
     let g = GAUSS7;
+    let p = |a: u8, b: u8| u16::from(a) + u16::from(b);
     for i in 0..n {
         let acc = 128
-            + g[0] * u16::from(t0[i])
-            + g[1] * u16::from(t1[i])
-            + g[2] * u16::from(t2[i])
-            + g[3] * u16::from(t3[i])
-            + g[4] * u16::from(t4[i])
-            + g[5] * u16::from(t5[i])
-            + g[6] * u16::from(t6[i]);
+            + g[0] * p(t0[i], t6[i])
+            + g[1] * p(t1[i], t5[i])
+            + g[2] * p(t2[i], t4[i])
+            + g[3] * u16::from(t3[i]);
         out[i] = (acc >> 8) as u8;
     }
 }

@@ -479,13 +479,18 @@ impl Orb {
             *o = round(fx * s + fy * c) * w + round(fx * c - fy * s);
         }
         let at = |o: i32| data[centre.wrapping_add_signed(o as isize)];
+        // Test i's outcome as byte i (0 or 1), then eight bytes to one: in the product
+        // below every bit of the eight lands at its own position and bit k of the top
+        // byte is byte k.
+        let mut bits = [0u8; DESCRIPTOR_BITS];
+        for (b, pair) in bits.iter_mut().zip(offsets.chunks_exact(2)) {
+            *b = u8::from(at(pair[0]) < at(pair[1]));
+        }
         let mut out = [0u8; DESCRIPTOR_BYTES];
-        for (byte, offs) in out.iter_mut().zip(offsets.chunks_exact(16)) {
-            let mut b = 0u8;
-            for (k, pair) in offs.chunks_exact(2).enumerate() {
-                b |= u8::from(at(pair[0]) < at(pair[1])) << k;
-            }
-            *byte = b;
+        for (byte, eight) in out.iter_mut().zip(bits.chunks_exact(8)) {
+            let mut word = [0u8; 8];
+            word.copy_from_slice(eight);
+            *byte = (u64::from_le_bytes(word).wrapping_mul(0x0102_0408_1020_4080) >> 56) as u8;
         }
         Descriptor(out)
     }

@@ -4,10 +4,12 @@
 //! are all brighter than `centre + t` or all darker than `centre - t`. The score (used for
 //! non-maximum suppression) is the largest `t` for which the pixel is still a corner.
 //!
-//! Speed: each row first goes through a branch-free pre-test on the 8 compass and diagonal
-//! circle pixels (every 9-arc of one polarity contains two neighbouring compass pixels and
-//! two neighbouring diagonal pixels of that polarity), written over equal-length row slices
-//! so it vectorises; only survivors get the full 16-pixel test.
+//! Speed: rows go in blocks of 32 pixels, one byte lane each, under `pulp`'s instruction-set
+//! dispatch (AVX2 where the CPU has it; no `unsafe`). A branch-free pre-test on the 8 compass
+//! and diagonal circle pixels (every 9-arc of one polarity contains two neighbouring compass
+//! pixels and two neighbouring diagonal pixels of that polarity) skips blocks with no
+//! survivor; the others get the segment test and score of all 32 lanes at once
+//! (`block_scores`), and suppression is a second vectorised pass over the score map.
 
 use crate::imgproc::Plane;
 

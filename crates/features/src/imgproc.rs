@@ -1,6 +1,7 @@
 //! Low-level 8-bit image operations used by ORB: bilinear down-scaling for the scale
-//! pyramid and the 7x7 Gaussian (sigma 2) that BRIEF samples. Row-slice code written so the
-//! compiler vectorises the inner loops; no per-pixel allocation.
+//! pyramid and the 7x7 Gaussian (sigma 2) that BRIEF samples. Row-slice and fixed-block code
+//! written so the compiler vectorises the inner loops, run under `pulp`'s instruction-set
+//! dispatch (AVX2 where the CPU has it); no per-pixel allocation.
 
 /// A row-major 8-bit image plane (`data.len() == width * height`).
 #[derive(Debug, Clone, PartialEq, Eq)]

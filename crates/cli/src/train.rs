@@ -20,7 +20,7 @@ use geotask_trainers::cache::{FeatureSettings, KeypointSelection};
 use geotask_trainers::data::Correspondence;
 use geotask_trainers::pixel::{Negatives, PixelRunConfig, PixelRunReport, train_pixel_run};
 use geotask_trainers::run::{Algo, RunConfig, RunDir, RunReport, TrainOptions, train_run};
-use geotask_trainers::vgsil::{ErrorScale, ScoreForm};
+use geotask_trainers::vgsil::{ErrorScale, ExpectedFit, ScoreForm};
 
 /// The default run (the documented protocol) that every default below is read from.
 fn preset() -> RunConfig {
@@ -264,10 +264,21 @@ pub struct RunArgs {
     /// Train only on the transitions of each demo's last share of frames (1 = all).
     #[arg(long, default_value_t = preset().training.tail_share)]
     pub tail_share: f64,
+    /// Train only on the transitions of each demo's first share of frames (1 = all).
+    #[arg(long, default_value_t = preset().training.head_share)]
+    pub head_share: f64,
     /// Temperature of the log-sum-exp surrogate of the expected/tracked/to-goal objective (0 =
     /// the objective itself; the default measured: docs/LEARNING.md).
     #[arg(long, default_value_t = preset().training.tilt)]
     pub tilt: f64,
+    /// How the expected/tracked/to-goal objective trains the weights: `expectation` (maximise
+    /// the network's expected objective) or `posterior` (cross-entropy to each frame's
+    /// objective posterior at temperature `--tilt`; docs/LEARNING.md, "The posterior fit").
+    #[arg(long, value_enum, default_value_t = preset().training.fit)]
+    pub fit: ExpectedFit,
+    /// The set size of `--fit top-set`: each frame's N highest-earning instances.
+    #[arg(long, default_value_t = preset().training.fit_top)]
+    pub fit_top: usize,
     /// Keypoint warm-up: in the first `--warmup-epochs` epochs score only the instances among
     /// each frame's first N keypoints (the candidates of `--max-keypoints N`; a no-op at
     /// `--max-keypoints` <= N; the default measured: docs/LEARNING.md).
@@ -305,7 +316,10 @@ impl RunArgs {
         t.correspondence = self.correspondence;
         t.augment = self.augment;
         t.tail_share = self.tail_share;
+        t.head_share = self.head_share;
         t.tilt = self.tilt;
+        t.fit = self.fit;
+        t.fit_top = self.fit_top;
         t.warmup_keypoints = self.warmup_keypoints;
         t.warmup_epochs = self.warmup_epochs;
         t.goal_weight = self.goal_weight;

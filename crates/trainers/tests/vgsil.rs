@@ -177,16 +177,19 @@ fn the_log_error_prefers_the_pair_that_closes() {
 #[test]
 fn vgsil_learns_the_approaching_pair() {
     // Every score form must find it, and the goal term must not lose it.
-    for (form, goal_weight) in [
-        (ScoreForm::Matched, 0.0),
-        (ScoreForm::Thesis, 0.0),
-        (ScoreForm::Matched, 1.0),
-        (ScoreForm::Expected, 0.0),
-        (ScoreForm::Tracked, 0.0),
+    use geotask_trainers::vgsil::ExpectedFit::{Expectation, Posterior, TopSet};
+    for (form, goal_weight, fit) in [
+        (ScoreForm::Matched, 0.0, Expectation),
+        (ScoreForm::Thesis, 0.0, Expectation),
+        (ScoreForm::Matched, 1.0, Expectation),
+        (ScoreForm::Expected, 0.0, Expectation),
+        (ScoreForm::Tracked, 0.0, Expectation),
         // Marker for the library defaults (tracked, log error, beta 100, alpha_gcr 1, tilt
-        // 0.05, flow correspondences), and the to-goal form on them.
-        (ScoreForm::Tracked, -1.0),
-        (ScoreForm::ToGoal, -1.0),
+        // 0.05, flow correspondences), and the to-goal form on them, with each fit.
+        (ScoreForm::Tracked, -1.0, Expectation),
+        (ScoreForm::ToGoal, -1.0, Expectation),
+        (ScoreForm::ToGoal, -1.0, Posterior),
+        (ScoreForm::ToGoal, -1.0, TopSet),
     ] {
         let sp = SyntheticParams::default();
         let (demo, _) = approaching_pair(&sp).unwrap();
@@ -196,10 +199,11 @@ fn vgsil_learns_the_approaching_pair() {
             ..sp.clone()
         })
         .unwrap();
-        let out = tmp(&format!("learn-{form:?}-{goal_weight}"));
+        let out = tmp(&format!("learn-{form:?}-{goal_weight}-{fit:?}"));
         let params = if goal_weight < 0.0 {
             VgsIlParams {
                 score: form,
+                fit,
                 learning_rate: 1e-2,
                 epochs: 12,
                 patience: 0,
@@ -228,7 +232,7 @@ fn vgsil_learns_the_approaching_pair() {
         let acc = common::top1_accuracy(&f, &held_out.frames, &truth);
         assert!(
             acc >= 0.95,
-            "{form:?}, goal {goal_weight}: held-out top-1 accuracy {acc}; history {:?}",
+            "{form:?}, goal {goal_weight}, {fit:?}: held-out top-1 accuracy {acc}; history {:?}",
             report.history
         );
         std::fs::remove_dir_all(&out).unwrap();

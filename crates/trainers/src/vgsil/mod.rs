@@ -45,7 +45,7 @@ pub(crate) use driver::{EpochHook, Epochs, run_epochs};
 pub use objective::{
     Objectives, demo_objectives, matched_selection_objective, selection_objective,
 };
-pub use params::{ErrorScale, ScoreForm, VgsIlParams};
+pub use params::{ErrorScale, ExpectedFit, ScoreForm, VgsIlParams};
 pub(crate) use prepare::epoch_rng;
 pub(crate) use prepare::{Prepared, prepare_demos};
 pub use terms::{gcr, matched_score, rsw, score, top_indices, warm_admits, weighted_error};

@@ -65,6 +65,38 @@ pub enum ScoreForm {
     Oracle,
 }
 
+/// How the expected forms (`Expected`, `Tracked`, `ToGoal`) train the weights on a
+/// transition's per-instance objectives `L_k`.
+///
+/// `Expectation` maximises the network's own expected objective `sum_k g_k L_k` (or its
+/// tilted surrogate `tau ln sum_k g_k exp(L_k / tau)`), whose gradient `-(w_k - g_k)` has `w`
+/// proportional to `g exp(L / tau)`: the network's current weights are the target's prior, so
+/// whichever appearance its first steps favour keeps winning (measured chaotic over seeds:
+/// docs/LEARNING.md, "The posterior fit"). `Posterior` drops that prior: each frame's target is
+/// the objective's own tilted posterior `w = softmax(L / tau)` over the scored instances, a
+/// constant, and the weights are fitted to it by cross-entropy `-sum_k w_k ln g_k` — the
+/// network learns which appearance earns the objective across the demo's frames instead of
+/// reinforcing its own guess. Both have the same optimum when one instance out-earns the rest
+/// in every frame.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
+pub enum ExpectedFit {
+    /// Maximise the network's expected (tilted) objective (thesis 5.4.4's reading).
+    #[cfg_attr(feature = "clap", value(name = "expectation"))]
+    #[default]
+    Expectation,
+    /// Cross-entropy to each frame's tilted posterior of the objective (needs `tilt > 0`).
+    #[cfg_attr(feature = "clap", value(name = "posterior"))]
+    Posterior,
+    /// Multiple-instance fit: each frame's `fit_top` highest-earning instances form a set
+    /// the weights must cover, `-ln sum_{k in set} g_k` (the oracle's loss with the
+    /// objective's set in place of the truth's). A frame's set need not be all correct, only
+    /// hold a correct instance: the network concentrates on what its frames' sets share.
+    #[cfg_attr(feature = "clap", value(name = "top-set"))]
+    TopSet,
+}
+
 /// Which error the score compares between frames.
 ///
 /// `Linear` is the thesis's: the error norm `||E_j||`. `Log` compares `ln(||E_j|| + floor)`:
@@ -142,6 +174,13 @@ pub struct VgsIlParams {
     /// gradient does not vanish while the weights are spread. Default 0.05 (the insertion demo's
     /// Acc 3-10% -> 55-61%; docs/LEARNING.md, "Defaults and why").
     pub tilt: f64,
+    /// How the expected forms fit the weights (default expectation). A run file without the
+    /// field was trained before it existed, with the expectation.
+    #[serde(default)]
+    pub fit: ExpectedFit,
+    /// The set size of [`ExpectedFit::TopSet`] (default 5).
+    #[serde(default = "five")]
+    pub fit_top: usize,
     /// Keypoint warm-up of the expected forms (`Expected`, `Tracked`, `ToGoal`): in the first
     /// `warmup_epochs` epochs only the instances among each frame's first `warmup_keypoints`
     /// keypoints (the spread selection lists them best of every grid cell first, so these are
@@ -154,6 +193,11 @@ pub struct VgsIlParams {
     /// Share of each demo's frames, counted back from its end, whose transitions are trained
     /// on (default 1: all).
     pub tail_share: f64,
+    /// Share of each demo's frames, counted from its start, whose transitions are trained on
+    /// (default 1: all). With `tail_share` both bound the window. A run file without the field
+    /// was trained on every frame.
+    #[serde(default = "one")]
+    pub head_share: f64,
     /// How consecutive frames' features correspond (GCR, the matched and expected scores).
     /// Default flow.
     pub correspondence: Correspondence,
@@ -186,6 +230,16 @@ pub struct VgsIlParams {
     pub seed: u64,
 }
 
+/// The serde default of [`VgsIlParams::fit_top`].
+fn five() -> usize {
+    5
+}
+
+/// The serde default of [`VgsIlParams::head_share`].
+fn one() -> f64 {
+    1.0
+}
+
 impl Default for VgsIlParams {
     fn default() -> Self {
         Self {
@@ -199,7 +253,10 @@ impl Default for VgsIlParams {
             gcr_alpha: 1.0,
             augment: false,
             tail_share: 1.0,
+            head_share: 1.0,
             tilt: 0.05,
+            fit: ExpectedFit::Expectation,
+            fit_top: 5,
             warmup_keypoints: 40,
             warmup_epochs: 10,
             correspondence: Correspondence::Flow,
@@ -241,10 +298,24 @@ impl VgsIlParams {
         )?;
         check("log_floor", self.log_floor, self.log_floor > 0.0, "> 0")?;
         check("tilt", self.tilt, self.tilt >= 0.0, ">= 0")?;
+        if self.fit == ExpectedFit::Posterior {
+            check(
+                "tilt",
+                self.tilt,
+                self.tilt > 0.0,
+                "> 0 with the posterior fit",
+            )?;
+        }
         check(
             "tail_share",
             self.tail_share,
             self.tail_share > 0.0 && self.tail_share <= 1.0,
+            "(0, 1]",
+        )?;
+        check(
+            "head_share",
+            self.head_share,
+            self.head_share > 0.0 && self.head_share <= 1.0,
             "(0, 1]",
         )?;
         check("gcr_alpha", self.gcr_alpha, self.gcr_alpha >= 0.0, ">= 0")?;
@@ -268,6 +339,7 @@ impl VgsIlParams {
         )?;
         check("batch", self.batch as f64, self.batch >= 1, ">= 1")?;
         check("span", self.span as f64, self.span >= 1, ">= 1")?;
+        check("fit_top", self.fit_top as f64, self.fit_top >= 1, ">= 1")?;
         check(
             "grad_clip_norm",
             f64::from(self.grad_clip_norm),

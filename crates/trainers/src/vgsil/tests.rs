@@ -130,6 +130,52 @@ fn the_tilt_keeps_the_optimum_and_its_gradient_does_not_vanish() {
     }
 }
 
+#[test]
+fn the_posterior_and_top_set_fits_push_the_best_up_whatever_the_weights_favour() {
+    // 50 instances; instance 7 falls most, instance 3 next. The network's weights favour 3.
+    let n = 50;
+    let mut falls = vec![0.0; n];
+    falls[7] = 0.01;
+    falls[3] = 0.005;
+    let mut favour3 = vec![0.0f32; n];
+    favour3[3] = 6.0;
+    let grad_of = |fit: ExpectedFit, fit_top: usize, logits: &[f32]| {
+        let params = VgsIlParams {
+            fit,
+            fit_top,
+            ..VgsIlParams::default()
+        };
+        let b = t1(logits);
+        let (term, _, _) = expected_term(&params, &falls, b.clone(), &dev()).unwrap();
+        let loss = f64::from(term.clone().into_scalar::<f32>());
+        (loss, to_vec(b.grad(&term.backward()).unwrap()).unwrap())
+    };
+    // The expectation's tilted target carries the network's prior: with the weights on 3 it
+    // pushes 3 up too. The posterior's target is the objective's alone: it pushes 7 up and
+    // 3 down.
+    let (_, expectation) = grad_of(ExpectedFit::Expectation, 5, &favour3);
+    let (_, posterior) = grad_of(ExpectedFit::Posterior, 5, &favour3);
+    assert!(
+        expectation[7] < 0.0 && expectation[3] < 0.0,
+        "{expectation:?}"
+    );
+    assert!(posterior[7] < 0.0 && posterior[3] > 0.0, "{posterior:?}");
+    // The top set {7} pushes 7 up alone; the set {7, 3} is covered by the weight on 3
+    // already, so its loss is small and both members are pushed up.
+    let (_, top1) = grad_of(ExpectedFit::TopSet, 1, &favour3);
+    assert!(top1[7] < 0.0 && top1[3] > 0.0, "{top1:?}");
+    let (loss2, top2) = grad_of(ExpectedFit::TopSet, 2, &favour3);
+    let (loss1, _) = grad_of(ExpectedFit::TopSet, 1, &favour3);
+    assert!(loss2 < loss1 && top2[7] < 0.0 && top2[3] < 0.0, "{top2:?}");
+    // The posterior needs a temperature.
+    let bad = VgsIlParams {
+        fit: ExpectedFit::Posterior,
+        tilt: 0.0,
+        ..VgsIlParams::default()
+    };
+    assert!(bad.validate().is_err());
+}
+
 fn small_config(dim: usize) -> TaskFnConfig {
     TaskFnConfig::new(ConstraintKind::PointToPoint, EncoderKind::Sift, dim, 0)
         .with_hidden(16)

@@ -156,6 +156,14 @@ pub(crate) fn epoch_order(
             frames.first().is_some_and(|&t| t >= first)
         });
     }
+    if params.head_share < 1.0 {
+        // Only the windows within each demo's first `head_share` of frames.
+        order.retain(|(d, frames)| {
+            let n = data[*d].frames.len();
+            let end = ((n as f64) * params.head_share).ceil() as usize;
+            frames.last().is_some_and(|&t| t < end)
+        });
+    }
     order.shuffle(&mut order_rng);
     order
 }

@@ -165,6 +165,10 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
             "matched_objective_coincident": matched_coincident.map(|o| o.0),
             "to_goal_top1_correct": c.goal.top1_correct,
             "to_goal_best_correct_percentile": c.goal.best_correct_percentile,
+            "to_goal_top5_correct": c.goal.top5_correct,
+            "horizons_top1_correct": c.horizons.top1_correct,
+            "horizons_top5_correct": c.horizons.top5_correct,
+            "horizons_best_correct_percentile": c.horizons.best_correct_percentile,
         }));
         let show = |o: Option<(f64, f64, usize)>| {
             o.map_or("n/a".to_owned(), |(v, r, n)| {
@@ -182,11 +186,21 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
             show(matched_truth),
             show(matched_uniform)
         ));
-        human.push_str(&format!(
-            "    to-goal fall (carried by flow to the last frame): top instance correct in {}, best correct instance at percentile {} (mean over frames with one)\n",
-            c.goal.top1_correct.map_or("n/a".to_owned(), |a| format!("{:.1}%", 100.0 * a)),
-            c.goal.best_correct_percentile.map_or("n/a".to_owned(), |r| format!("{:.1}", 100.0 * r)),
-        ));
+        let pct = |a: Option<f64>| a.map_or("n/a".to_owned(), |a| format!("{:.1}%", 100.0 * a));
+        for (what, g) in [
+            ("to-goal fall (carried by flow to the last frame)", &c.goal),
+            (
+                "fall over the horizons (t+1, t+2, t+4, ..., the last frame)",
+                &c.horizons,
+            ),
+        ] {
+            human.push_str(&format!(
+                "    {what}: top instance correct in {}, a correct one in the top 5 in {}, best correct instance at percentile {} (mean over frames with one)\n",
+                pct(g.top1_correct),
+                pct(g.top5_correct),
+                g.best_correct_percentile.map_or("n/a".to_owned(), |r| format!("{:.1}", 100.0 * r)),
+            ));
+        }
         if let Some(t) = &c.tracked {
             human.push_str(&tracked_text(t));
         }

@@ -71,6 +71,8 @@ pub struct CandidatesVideo {
     pub coincident: Option<Objectives>,
     /// The to-goal ranking (under the scoring's error scale).
     pub goal: GoalRanking,
+    /// The same ranking by the fall over the horizons (the `horizons` score form).
+    pub horizons: GoalRanking,
     /// The tracked pairs, when asked for and PP.
     pub tracked: Option<TrackedPairs>,
 }
@@ -131,15 +133,20 @@ pub fn measure_candidates(v: &LoadedVideo, options: &CandidateOptions) -> Result
         falling_share: steps.iter().filter(|&&d| d < 0.0).count() as f64
             / steps.len().max(1) as f64,
     };
-    let goal = goal_ranking(
-        &v.demo,
-        &truths,
-        kind,
-        scoring.error,
-        size,
-        &tol,
-        admissible,
-    )?;
+    let ranking = |horizons| {
+        goal_ranking(
+            &v.demo,
+            &truths,
+            kind,
+            scoring.error,
+            size,
+            &tol,
+            admissible,
+            horizons,
+        )
+    };
+    let goal = ranking(false)?;
+    let horizons = ranking(true)?;
     let tracked = match options.tracked {
         Some(t) if kind == ConstraintKind::PointToPoint => Some(tracked_pairs(
             &v.demo,
@@ -160,6 +167,7 @@ pub fn measure_candidates(v: &LoadedVideo, options: &CandidateOptions) -> Result
         uniform,
         coincident,
         goal,
+        horizons,
         tracked,
     })
 }

@@ -16,13 +16,17 @@ pub struct GoalRanking {
     /// The share of judged frames whose highest-falling instance is correct (`None` when no
     /// frame could be judged).
     pub top1_correct: Option<f64>,
+    /// The share of judged frames with a correct instance among the five highest-falling
+    /// (what `--fit top-set` at its default set size can reach).
+    pub top5_correct: Option<f64>,
     /// The mean percentile (0 = top) of the best correct instance over the frames that have
     /// one (`None` when none has).
     pub best_correct_percentile: Option<f64>,
 }
 
 /// Ranks every frame's instances by their to-goal fall under `error` (with the default log
-/// floor): see [`GoalRanking`]. Frames without truth, and those `goal_falls` skips (the
+/// floor), or with `horizons` by their fall averaged over the horizons
+/// (`geotask_trainers::data::horizon_falls`): see [`GoalRanking`]. Frames without truth, and those `goal_falls` skips (the
 /// last), are not judged. Precondition: `truths[t]` belongs to frame `t`.
 ///
 /// # Errors
@@ -35,16 +39,22 @@ pub fn goal_ranking(
     size: ImageSize,
     tol: &Tolerances,
     admissible: &AdmissibleParams,
+    horizons: bool,
 ) -> Result<GoalRanking> {
     let floor = geotask_trainers::VgsIlParams::default().log_floor;
-    let (mut top, mut frames, mut pct_sum, mut with_correct) = (0usize, 0usize, 0.0, 0usize);
+    let (mut top, mut top5, mut frames, mut pct_sum, mut with_correct) =
+        (0usize, 0usize, 0usize, 0.0, 0usize);
     for (t, (frame, truth)) in demo.frames.iter().zip(truths).enumerate() {
         let Some(truth) = truth else { continue };
         let space =
             AdmissibleSpace::build(kind, frame.points.len(), frame.segments.len(), admissible);
-        let Some(falls) =
-            geotask_trainers::data::goal_falls(demo, t, &space, |n| error.apply(n, floor))?
-        else {
+        let scale = |n| error.apply(n, floor);
+        let falls = if horizons {
+            geotask_trainers::data::horizon_falls(demo, t, &space, scale)?
+        } else {
+            geotask_trainers::data::goal_falls(demo, t, &space, scale)?
+        };
+        let Some(falls) = falls else {
             continue;
         };
         let mut order: Vec<usize> = (0..falls.len()).collect();
@@ -58,12 +68,14 @@ pub fn goal_ranking(
         frames += 1;
         top += usize::from(order.first().is_some_and(|&j| correct(j)));
         if let Some(rank) = order.iter().position(|&j| correct(j)) {
+            top5 += usize::from(rank < 5);
             pct_sum += rank as f64 / order.len().max(1) as f64;
             with_correct += 1;
         }
     }
     Ok(GoalRanking {
         top1_correct: (frames > 0).then(|| top as f64 / frames as f64),
+        top5_correct: (frames > 0).then(|| top5 as f64 / frames as f64),
         best_correct_percentile: (with_correct > 0).then(|| pct_sum / with_correct as f64),
     })
 }
@@ -111,6 +123,7 @@ mod tests {
             size(),
             &Tolerances::default(),
             &admissible,
+            false,
         )
         .unwrap();
         assert_eq!(r, GoalRanking::default());
@@ -119,20 +132,24 @@ mod tests {
     #[test]
     fn a_still_demo_ranks_in_instance_order() {
         // Nothing falls, so the stable sort keeps instance 0 ([0, 1], correct) on top, in
-        // the two frames before the last.
+        // the two frames before the last, over the last frame and over the horizons alike.
         let t = Some(truth(vec![pp()]));
         let admissible = AdmissibleParams::new(10, 10).unwrap();
-        let r = goal_ranking(
-            &demo(true),
-            &[t.clone(), t, None],
-            ConstraintKind::PointToPoint,
-            ErrorScale::Linear,
-            size(),
-            &Tolerances::default(),
-            &admissible,
-        )
-        .unwrap();
-        assert_eq!(r.top1_correct, Some(1.0));
-        assert_eq!(r.best_correct_percentile, Some(0.0));
+        for horizons in [false, true] {
+            let r = goal_ranking(
+                &demo(true),
+                &[t.clone(), t.clone(), None],
+                ConstraintKind::PointToPoint,
+                ErrorScale::Linear,
+                size(),
+                &Tolerances::default(),
+                &admissible,
+                horizons,
+            )
+            .unwrap();
+            assert_eq!(r.top1_correct, Some(1.0));
+            assert_eq!(r.top5_correct, Some(1.0));
+            assert_eq!(r.best_correct_percentile, Some(0.0));
+        }
     }
 }

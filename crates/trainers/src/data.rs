@@ -174,14 +174,37 @@ impl Demo {
 /// corner is lost or occluded (a hole's corner under the peg). Returns `None` if the demo
 /// has no flow recorded or `to` is out of range.
 pub fn carry(demo: &Demo, from: usize, to: usize) -> Option<(Vec<Point>, Vec<Segment>)> {
+    carry_to(demo, from, &[to])?.pop()
+}
+
+/// [`carry`] from frame `from` to each of the frames `tos` (increasing, each `>= from`), in
+/// one pass: the carried features at each. `None` as for [`carry`].
+pub fn carry_to(
+    demo: &Demo,
+    from: usize,
+    tos: &[usize],
+) -> Option<Vec<(Vec<Point>, Vec<Segment>)>> {
     let start = demo.frames.get(from)?;
-    if to >= demo.frames.len() || to < from {
+    let last = *tos.last()?;
+    if last >= demo.frames.len() || tos.first().is_some_and(|&t| t < from) || !tos.is_sorted() {
         return None;
     }
     let m = start.points.len();
     let mut pos: Vec<Point> = start.points.clone();
     pos.extend(start.segments.iter().flat_map(|s| [s[0], s[1]]));
-    for u in from..to {
+    let split = |pos: &[Point]| {
+        let segments = pos[m..].chunks_exact(2).map(|c| [c[0], c[1]]).collect();
+        (pos[..m].to_vec(), segments)
+    };
+    let mut out = Vec::with_capacity(tos.len());
+    let mut next = tos.iter().peekable();
+    for u in from..=last {
+        while next.next_if(|&&t| t == u).is_some() {
+            out.push(split(&pos));
+        }
+        if u == last {
+            break;
+        }
         let (frame, flow) = (&demo.frames[u], &demo.matches[u]);
         // Err: this transition has no flow recorded.
         let moves = correspond::displacements(
@@ -193,9 +216,64 @@ pub fn carry(demo: &Demo, from: usize, to: usize) -> Option<(Vec<Point>, Vec<Seg
         .ok()?;
         correspond::carry_step(&mut pos, &moves);
     }
-    let segments = pos[m..].chunks_exact(2).map(|c| [c[0], c[1]]).collect();
-    pos.truncate(m);
-    Some((pos, segments))
+    Some(out)
+}
+
+/// The horizons of [`horizon_falls`] from frame `t` of a demo whose last frame is `last`:
+/// `t + 1, t + 2, t + 4, ...` while below `last`, then `last` itself.
+pub fn horizons(t: usize, last: usize) -> Vec<usize> {
+    let mut out = Vec::new();
+    let mut h = 1usize;
+    while t + h < last {
+        out.push(t + h);
+        h = h.saturating_mul(2);
+    }
+    if t < last {
+        out.push(last);
+    }
+    out
+}
+
+/// Per instance of frame `t`'s admissible `space`, the mean over the [`horizons`] `t'` of
+/// its compared error's mean fall per frame from `t` to `t'`, `(scale(E_j(t)) - scale(E_j(t
+/// -> t'))) / (t' - t)`, the features carried by [`carry_to`]. Temporal order holds between
+/// any two frames of a demonstration, so the task's error falls over every horizon: over
+/// the short ones the constraint whose error is falling *now* earns (a pair of points on
+/// one rigid part, whose carried points only meet where the part slides under an occluding
+/// edge near the goal, earns nothing there), over the last one the constraint that closes
+/// at the goal does ([`goal_falls`] alone). `None` for the last frame or a demo without
+/// flow.
+///
+/// # Errors
+/// A geometry error if the frame's features do not fit the space.
+pub fn horizon_falls(
+    demo: &Demo,
+    t: usize,
+    space: &AdmissibleSpace,
+    scale: impl Fn(f64) -> f64,
+) -> crate::Result<Option<Vec<f64>>> {
+    let last = demo.frames.len().saturating_sub(1);
+    let Some(frame) = demo.frames.get(t).filter(|_| t < last) else {
+        return Ok(None);
+    };
+    let tos = horizons(t, last);
+    let Some(carried) = carry_to(demo, t, &tos) else {
+        return Ok(None);
+    };
+    let mut now = vec![0.0; space.len()];
+    space.error_norms(&frame.points, &frame.segments, &mut now)?;
+    let now: Vec<f64> = now.into_iter().map(&scale).collect();
+    let mut mean = vec![0.0; space.len()];
+    let mut there = vec![0.0; space.len()];
+    for (&to, (points, segments)) in tos.iter().zip(&carried) {
+        space.error_norms(points, segments, &mut there)?;
+        let span = (to - t) as f64;
+        for ((m, e), n) in mean.iter_mut().zip(&there).zip(&now) {
+            *m += (n - scale(*e)) / span;
+        }
+    }
+    let k = tos.len() as f64;
+    Ok(Some(mean.into_iter().map(|m| m / k).collect()))
 }
 
 /// Per instance of frame `t`'s admissible `space`, the mean fall per frame of its compared
@@ -487,6 +565,24 @@ mod tests {
             goal_falls(&demo, 2, &space, |n| n).unwrap().is_none(),
             "the last frame"
         );
+        // Horizons from frame 0 of a 3-frame demo: t + 1 and the last. The pair falls 0.1 a
+        // frame over both; carry_to gives carry's positions at each.
+        assert_eq!(horizons(0, 2), vec![1, 2]);
+        assert_eq!(horizons(0, 9), vec![1, 2, 4, 8, 9]);
+        assert_eq!(horizons(3, 4), vec![4]);
+        assert!(horizons(4, 4).is_empty());
+        let both = carry_to(&demo, 0, &[1, 2]).unwrap();
+        assert_eq!(both[1], carry(&demo, 0, 2).unwrap());
+        assert_eq!(both[0], carry(&demo, 0, 1).unwrap());
+        assert!(carry_to(&demo, 0, &[2, 1]).is_none(), "unsorted horizons");
+        let h = horizon_falls(&demo, 0, &space, |n| n).unwrap().unwrap();
+        assert!(
+            (h[j] - 0.1).abs() < 1e-9 && h[k].abs() < 1e-9,
+            "{} {}",
+            h[j],
+            h[k]
+        );
+        assert!(horizon_falls(&demo, 2, &space, |n| n).unwrap().is_none());
     }
 
     #[test]

@@ -55,6 +55,14 @@ pub enum ScoreForm {
     /// transition earns `sum_j g_j L(r_j)` over all of frame `t`'s instances.
     #[cfg_attr(feature = "clap", value(name = "to-goal"))]
     ToGoal,
+    /// [`ScoreForm::ToGoal`] over every scale: each instance's mean fall per frame averaged
+    /// over the horizons `t + 1, t + 2, t + 4, ...` and the last frame
+    /// ([`crate::data::horizon_falls`]), all carried by chained flow. The task's error falls
+    /// over every horizon; a pair whose carried points meet only at the goal (two points of
+    /// the peg stopped at the hole's rim) or that merely shares the hand's motion for a while
+    /// earns over some horizons only.
+    #[cfg_attr(feature = "clap", value(name = "horizons"))]
+    Horizons,
     /// A diagnostic, not a learning method: each frame's weights supervised by the
     /// simulator's ground truth (`Demo::truth`), the loss `-ln sum_{j correct} g_j` in place
     /// of the score (RSW and GCR as for the others). What the network can learn from a demo's

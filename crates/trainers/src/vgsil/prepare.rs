@@ -31,8 +31,9 @@ pub(crate) struct Prepared {
     pub(super) truth: Vec<Option<Tensor<1, Int>>>,
     /// Per frame: the same instances as indices (empty: unknown); the probe's only.
     pub(super) truth_ids: Vec<Vec<usize>>,
-    /// Per frame t before the last (to-goal only): every instance's mean fall per frame of
-    /// the compared error from t to the last frame, if the demo carries flow.
+    /// Per frame t before the last (to-goal and horizons only): every instance's mean fall
+    /// per frame of the compared error from t to the last frame (or over the horizons), if
+    /// the demo carries flow.
     pub(super) to_goal: Vec<Option<Vec<f64>>>,
 }
 
@@ -121,12 +122,17 @@ pub(crate) fn prepare_demos(
             let last = frames.len() - 1;
             let to_goal = (0..frames.len())
                 .map(|t| {
-                    if params.score != ScoreForm::ToGoal || t == last {
-                        return Ok(None);
+                    let scale = |n| params.error.apply(n, params.log_floor);
+                    match params.score {
+                        _ if t == last => Ok(None),
+                        ScoreForm::ToGoal => {
+                            crate::data::goal_falls(demo, t, &frames[t].space, scale)
+                        }
+                        ScoreForm::Horizons => {
+                            crate::data::horizon_falls(demo, t, &frames[t].space, scale)
+                        }
+                        _ => Ok(None),
                     }
-                    crate::data::goal_falls(demo, t, &frames[t].space, |n| {
-                        params.error.apply(n, params.log_floor)
-                    })
                 })
                 .collect::<Result<Vec<_>>>()?;
             let truth_ids = (0..frames.len())

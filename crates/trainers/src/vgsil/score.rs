@@ -69,7 +69,9 @@ pub(super) fn score_term(
     match params.score {
         ScoreForm::Expected => expected_form_term(params, tr, expected(tr), device),
         ScoreForm::Tracked => expected_form_term(params, tr, tracked(tr), device),
-        ScoreForm::ToGoal => expected_form_term(params, tr, to_goal(tr), device),
+        ScoreForm::ToGoal | ScoreForm::Horizons => {
+            expected_form_term(params, tr, to_goal(tr), device)
+        }
         ScoreForm::Oracle => Ok(oracle(tr, device)),
         ScoreForm::Thesis => inmaxent_term(params, thesis(tr, device), mc_rng),
         ScoreForm::Matched => inmaxent_term(params, matched(params, tr, device), mc_rng),

@@ -190,7 +190,7 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
         for (what, g) in [
             ("to-goal fall (carried by flow to the last frame)", &c.goal),
             (
-                "fall over the horizons (t+1, t+2, t+4, ..., the last frame)",
+                "fall over the horizons (1/8, 1/4, 1/2 and all of the way to the last frame)",
                 &c.horizons,
             ),
         ] {

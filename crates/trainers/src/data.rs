@@ -220,28 +220,33 @@ pub fn carry_to(
 }
 
 /// The horizons of [`horizon_falls`] from frame `t` of a demo whose last frame is `last`:
-/// `t + 1, t + 2, t + 4, ...` while below `last`, then `last` itself.
+/// an eighth, a quarter, a half and all of the way to the last frame (`t + ceil((last - t) /
+/// 2^k)`, `k = 3, 2, 1, 0`, repeats dropped).
 pub fn horizons(t: usize, last: usize) -> Vec<usize> {
-    let mut out = Vec::new();
-    let mut h = 1usize;
-    while t + h < last {
-        out.push(t + h);
-        h = h.saturating_mul(2);
+    let mut out: Vec<usize> = Vec::with_capacity(HORIZON_HALVINGS + 1);
+    if t >= last {
+        return out;
     }
-    if t < last {
-        out.push(last);
+    for k in (0..=HORIZON_HALVINGS).rev() {
+        let to = t + (last - t).div_ceil(1 << k);
+        if out.last() != Some(&to) {
+            out.push(to);
+        }
     }
     out
 }
+
+/// How many times [`horizons`] halves the way to the last frame.
+pub const HORIZON_HALVINGS: usize = 3;
 
 /// Per instance of frame `t`'s admissible `space`, the mean over the [`horizons`] `t'` of
 /// its compared error's mean fall per frame from `t` to `t'`, `(scale(E_j(t)) - scale(E_j(t
 /// -> t'))) / (t' - t)`, the features carried by [`carry_to`]. Temporal order holds between
 /// any two frames of a demonstration, so the task's error falls over every horizon: over
-/// the short ones the constraint whose error is falling *now* earns (a pair of points on
-/// one rigid part, whose carried points only meet where the part slides under an occluding
-/// edge near the goal, earns nothing there), over the last one the constraint that closes
-/// at the goal does ([`goal_falls`] alone). `None` for the last frame or a demo without
+/// the shorter ones the constraint whose error is falling on the way earns (a pair of points
+/// on one rigid part, whose carried points only meet where the part slides under an
+/// occluding edge near the goal, earns nothing there), over the last one the constraint that
+/// closes at the goal does ([`goal_falls`] alone). `None` for the last frame or a demo without
 /// flow.
 ///
 /// # Errors
@@ -568,7 +573,8 @@ mod tests {
         // Horizons from frame 0 of a 3-frame demo: t + 1 and the last. The pair falls 0.1 a
         // frame over both; carry_to gives carry's positions at each.
         assert_eq!(horizons(0, 2), vec![1, 2]);
-        assert_eq!(horizons(0, 9), vec![1, 2, 4, 8, 9]);
+        assert_eq!(horizons(0, 16), vec![2, 4, 8, 16]);
+        assert_eq!(horizons(10, 19), vec![12, 13, 15, 19]);
         assert_eq!(horizons(3, 4), vec![4]);
         assert!(horizons(4, 4).is_empty());
         let both = carry_to(&demo, 0, &[1, 2]).unwrap();

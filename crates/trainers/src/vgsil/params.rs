@@ -55,8 +55,8 @@ pub enum ScoreForm {
     /// transition earns `sum_j g_j L(r_j)` over all of frame `t`'s instances.
     #[cfg_attr(feature = "clap", value(name = "to-goal"))]
     ToGoal,
-    /// [`ScoreForm::ToGoal`] over every scale: each instance's mean fall per frame averaged
-    /// over the horizons `t + 1, t + 2, t + 4, ...` and the last frame
+    /// [`ScoreForm::ToGoal`] over several spans: each instance's mean fall per frame averaged
+    /// over the horizons an eighth, a quarter, a half and all of the way to the last frame
     /// ([`crate::data::horizon_falls`]), all carried by chained flow. The task's error falls
     /// over every horizon; a pair whose carried points meet only at the goal (two points of
     /// the peg stopped at the hole's rim) or that merely shares the hand's motion for a while

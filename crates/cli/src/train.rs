@@ -273,7 +273,7 @@ pub struct RunArgs {
     pub tilt: f64,
     /// How the expected/tracked/to-goal objective trains the weights: `expectation` (maximise
     /// the network's expected objective) or `posterior` (cross-entropy to each frame's
-    /// objective posterior at temperature `--tilt`; docs/LEARNING.md, "The posterior fit").
+    /// objective posterior at temperature `--tilt`; docs/LEARNING.md, "The fit of the expected forms").
     #[arg(long, value_enum, default_value_t = preset().training.fit)]
     pub fit: ExpectedFit,
     /// The set size of `--fit top-set`: each frame's N highest-earning instances.

@@ -80,7 +80,7 @@ pub enum ScoreForm {
 /// tilted surrogate `tau ln sum_k g_k exp(L_k / tau)`), whose gradient `-(w_k - g_k)` has `w`
 /// proportional to `g exp(L / tau)`: the network's current weights are the target's prior, so
 /// whichever appearance its first steps favour keeps winning (measured chaotic over seeds:
-/// docs/LEARNING.md, "The posterior fit"). `Posterior` drops that prior: each frame's target is
+/// docs/LEARNING.md, "The fit of the expected forms"). `Posterior` drops that prior: each frame's target is
 /// the objective's own tilted posterior `w = softmax(L / tau)` over the scored instances, a
 /// constant, and the weights are fitted to it by cross-entropy `-sum_k w_k ln g_k` — the
 /// network learns which appearance earns the objective across the demo's frames instead of

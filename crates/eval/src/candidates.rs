@@ -13,7 +13,7 @@ use geotask_trainers::vgsil::{Objectives, demo_objectives};
 use geotask_trainers::video::LoadedVideo;
 
 use crate::error::{Error, Result};
-use crate::goal::{GoalRanking, goal_ranking};
+use crate::goal::{FallMeasure, GoalRanking, goal_ranking};
 use crate::judge::truths_of;
 use crate::selection::{reachable_share, truth_weights};
 use crate::tracks::{TrackedPairs, tracked_pairs};
@@ -138,11 +138,13 @@ pub fn measure_candidates(v: &LoadedVideo, options: &CandidateOptions) -> Result
             &v.demo,
             &truths,
             kind,
-            scoring.error,
+            FallMeasure {
+                error: scoring.error,
+                horizons,
+            },
             size,
             &tol,
             admissible,
-            horizons,
         )
     };
     let goal = ranking(false)?;

@@ -24,9 +24,17 @@ pub struct GoalRanking {
     pub best_correct_percentile: Option<f64>,
 }
 
-/// Ranks every frame's instances by their to-goal fall under `error` (with the default log
-/// floor), or with `horizons` by their fall averaged over the horizons
-/// (`geotask_trainers::data::horizon_falls`): see [`GoalRanking`]. Frames without truth, and those `goal_falls` skips (the
+/// How [`goal_ranking`] measures an instance's fall.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct FallMeasure {
+    /// The compared error (with the default log floor).
+    pub error: ErrorScale,
+    /// Averaged over the horizons (`geotask_trainers::data::horizon_falls`, the `horizons`
+    /// score form) instead of to the last frame alone (`goal_falls`, `to-goal`).
+    pub horizons: bool,
+}
+
+/// Ranks every frame's instances by their fall as `measure` says: see [`GoalRanking`]. Frames without truth, and those `goal_falls` skips (the
 /// last), are not judged. Precondition: `truths[t]` belongs to frame `t`.
 ///
 /// # Errors
@@ -35,12 +43,12 @@ pub fn goal_ranking(
     demo: &Demo,
     truths: &[Option<FrameTruth>],
     kind: ConstraintKind,
-    error: ErrorScale,
+    measure: FallMeasure,
     size: ImageSize,
     tol: &Tolerances,
     admissible: &AdmissibleParams,
-    horizons: bool,
 ) -> Result<GoalRanking> {
+    let FallMeasure { error, horizons } = measure;
     let floor = geotask_trainers::VgsIlParams::default().log_floor;
     let (mut top, mut top5, mut frames, mut pct_sum, mut with_correct) =
         (0usize, 0usize, 0usize, 0.0, 0usize);
@@ -119,11 +127,13 @@ mod tests {
             &demo(false),
             &[t.clone(), t.clone(), t],
             ConstraintKind::PointToPoint,
-            ErrorScale::Log,
+            FallMeasure {
+                error: ErrorScale::Log,
+                horizons: false,
+            },
             size(),
             &Tolerances::default(),
             &admissible,
-            false,
         )
         .unwrap();
         assert_eq!(r, GoalRanking::default());
@@ -140,11 +150,13 @@ mod tests {
                 &demo(true),
                 &[t.clone(), t.clone(), None],
                 ConstraintKind::PointToPoint,
-                ErrorScale::Linear,
+                FallMeasure {
+                    error: ErrorScale::Linear,
+                    horizons,
+                },
                 size(),
                 &Tolerances::default(),
                 &admissible,
-                horizons,
             )
             .unwrap();
             assert_eq!(r.top1_correct, Some(1.0));

@@ -13,7 +13,7 @@ use geotask_trainers::vgsil::{Objectives, demo_objectives};
 use geotask_trainers::video::LoadedVideo;
 
 use crate::error::{Error, Result};
-use crate::goal::{GoalRanking, goal_ranking};
+use crate::goal::{FallMeasure, GoalRanking, goal_ranking};
 use crate::judge::truths_of;
 use crate::selection::{reachable_share, truth_weights};
 use crate::tracks::{TrackedPairs, tracked_pairs};
@@ -71,6 +71,8 @@ pub struct CandidatesVideo {
     pub coincident: Option<Objectives>,
     /// The to-goal ranking (under the scoring's error scale).
     pub goal: GoalRanking,
+    /// The same ranking by the fall over the horizons (the `horizons` score form).
+    pub horizons: GoalRanking,
     /// The tracked pairs, when asked for and PP.
     pub tracked: Option<TrackedPairs>,
 }
@@ -131,15 +133,22 @@ pub fn measure_candidates(v: &LoadedVideo, options: &CandidateOptions) -> Result
         falling_share: steps.iter().filter(|&&d| d < 0.0).count() as f64
             / steps.len().max(1) as f64,
     };
-    let goal = goal_ranking(
-        &v.demo,
-        &truths,
-        kind,
-        scoring.error,
-        size,
-        &tol,
-        admissible,
-    )?;
+    let ranking = |horizons| {
+        goal_ranking(
+            &v.demo,
+            &truths,
+            kind,
+            FallMeasure {
+                error: scoring.error,
+                horizons,
+            },
+            size,
+            &tol,
+            admissible,
+        )
+    };
+    let goal = ranking(false)?;
+    let horizons = ranking(true)?;
     let tracked = match options.tracked {
         Some(t) if kind == ConstraintKind::PointToPoint => Some(tracked_pairs(
             &v.demo,
@@ -160,6 +169,7 @@ pub fn measure_candidates(v: &LoadedVideo, options: &CandidateOptions) -> Result
         uniform,
         coincident,
         goal,
+        horizons,
         tracked,
     })
 }

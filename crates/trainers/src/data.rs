@@ -257,28 +257,7 @@ pub fn horizon_falls(
     space: &AdmissibleSpace,
     scale: impl Fn(f64) -> f64,
 ) -> crate::Result<Option<Vec<f64>>> {
-    let last = demo.frames.len().saturating_sub(1);
-    let Some(frame) = demo.frames.get(t).filter(|_| t < last) else {
-        return Ok(None);
-    };
-    let tos = horizons(t, last);
-    let Some(carried) = carry_to(demo, t, &tos) else {
-        return Ok(None);
-    };
-    let mut now = vec![0.0; space.len()];
-    space.error_norms(&frame.points, &frame.segments, &mut now)?;
-    let now: Vec<f64> = now.into_iter().map(&scale).collect();
-    let mut mean = vec![0.0; space.len()];
-    let mut there = vec![0.0; space.len()];
-    for (&to, (points, segments)) in tos.iter().zip(&carried) {
-        space.error_norms(points, segments, &mut there)?;
-        let span = (to - t) as f64;
-        for ((m, e), n) in mean.iter_mut().zip(&there).zip(&now) {
-            *m += (n - scale(*e)) / span;
-        }
-    }
-    let k = tos.len() as f64;
-    Ok(Some(mean.into_iter().map(|m| m / k).collect()))
+    mean_falls(demo, t, space, scale, horizons)
 }
 
 /// Per instance of frame `t`'s admissible `space`, the mean fall per frame of its compared
@@ -296,24 +275,40 @@ pub fn goal_falls(
     space: &AdmissibleSpace,
     scale: impl Fn(f64) -> f64,
 ) -> crate::Result<Option<Vec<f64>>> {
+    mean_falls(demo, t, space, scale, |_, last| vec![last])
+}
+
+/// The mean over the frames `tos(t, last)` of every instance's mean fall per frame from `t`
+/// to each (the one body of [`goal_falls`] and [`horizon_falls`]).
+fn mean_falls(
+    demo: &Demo,
+    t: usize,
+    space: &AdmissibleSpace,
+    scale: impl Fn(f64) -> f64,
+    tos: impl FnOnce(usize, usize) -> Vec<usize>,
+) -> crate::Result<Option<Vec<f64>>> {
     let last = demo.frames.len().saturating_sub(1);
     let Some(frame) = demo.frames.get(t).filter(|_| t < last) else {
         return Ok(None);
     };
-    let Some((points, segments)) = carry(demo, t, last) else {
+    let tos = tos(t, last);
+    let Some(carried) = carry_to(demo, t, &tos) else {
         return Ok(None);
     };
     let mut now = vec![0.0; space.len()];
     space.error_norms(&frame.points, &frame.segments, &mut now)?;
-    let mut at_goal = vec![0.0; space.len()];
-    space.error_norms(&points, &segments, &mut at_goal)?;
-    let span = (last - t) as f64;
-    Ok(Some(
-        now.into_iter()
-            .zip(at_goal)
-            .map(|(e, g)| (scale(e) - scale(g)) / span)
-            .collect(),
-    ))
+    let now: Vec<f64> = now.into_iter().map(&scale).collect();
+    let mut mean = vec![0.0; space.len()];
+    let mut there = vec![0.0; space.len()];
+    for (&to, (points, segments)) in tos.iter().zip(&carried) {
+        space.error_norms(points, segments, &mut there)?;
+        let span = (to - t) as f64;
+        for ((m, e), n) in mean.iter_mut().zip(&there).zip(&now) {
+            *m += (n - scale(*e)) / span;
+        }
+    }
+    let k = tos.len() as f64;
+    Ok(Some(mean.into_iter().map(|m| m / k).collect()))
 }
 
 /// One demonstration video: frames in temporal order and the matches between consecutive

@@ -104,25 +104,27 @@ pub(super) fn expected_term(
     let gv = to_vec(g.clone().detach())?;
     let obj = gv.iter().zip(&objs).map(|(g, o)| f64::from(*g) * o).sum();
     let r = gv.iter().zip(&rs).map(|(g, r)| f64::from(*g) * r).sum();
-    let term = if params.fit == ExpectedFit::Posterior {
-        // The objective's own tilted posterior, a constant target (ExpectedFit::Posterior).
-        let tau = params.tilt;
-        let top = objs.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-        let w: Vec<f64> = objs.iter().map(|o| ((o - top) / tau).exp()).collect();
-        let total: f64 = w.iter().sum();
-        let w: Vec<f64> = w.iter().map(|x| x / total).collect();
-        (log_softmax(b, 0) * float_tensor(&w, device)).sum().neg()
-    } else if params.fit == ExpectedFit::TopSet {
-        // The frame's highest-earning instances as the set to cover (ExpectedFit::TopSet).
-        let objs32: Vec<f32> = objs.iter().map(|&o| o as f32).collect();
-        let set = top_indices(&objs32, params.fit_top);
-        log_sum_exp(log_softmax(b, 0).select(0, int_tensor(&set, device))).neg()
-    } else if params.tilt > 0.0 {
-        let tau = params.tilt;
-        let scaled: Vec<f64> = objs.iter().map(|o| o / tau).collect();
-        log_sum_exp(log_softmax(b, 0) + float_tensor(&scaled, device)).neg() * tau
-    } else {
-        (g * float_tensor(&objs, device)).sum().neg()
+    // `L / tau`: the posterior's and the tilted surrogate's exponent (unused at tilt 0).
+    let scaled = || {
+        let v: Vec<f64> = objs.iter().map(|o| o / params.tilt).collect();
+        float_tensor(&v, device)
+    };
+    let term = match params.fit {
+        // The objective's own tilted posterior, a constant target.
+        ExpectedFit::Posterior => {
+            let w = log_softmax(scaled(), 0).exp().detach();
+            (log_softmax(b, 0) * w).sum().neg()
+        }
+        // The frame's highest-earning instances as the set to cover.
+        ExpectedFit::TopSet => {
+            let objs32: Vec<f32> = objs.iter().map(|&o| o as f32).collect();
+            let set = top_indices(&objs32, params.fit_top);
+            log_sum_exp(log_softmax(b, 0).select(0, int_tensor(&set, device))).neg()
+        }
+        ExpectedFit::Expectation if params.tilt > 0.0 => {
+            log_sum_exp(log_softmax(b, 0) + scaled()).neg() * params.tilt
+        }
+        ExpectedFit::Expectation => (g * float_tensor(&objs, device)).sum().neg(),
     };
     Ok((term, obj, r))
 }

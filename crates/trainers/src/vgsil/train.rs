@@ -139,8 +139,8 @@ pub(crate) fn start(
 
 /// The steps of one epoch, in order: windows of `batch` consecutive transitions (each
 /// frame's forward pass serves both transitions it belongs to: batch + 1 forwards instead of
-/// 2 x batch), their phase drawn per epoch, kept within each demo's last `tail_share` of
-/// frames, and shuffled, all seeded by `(seed, epoch)`.
+/// 2 x batch), their phase drawn per epoch, kept within each demo's last `tail_share` and
+/// first `head_share` of frames, and shuffled, all seeded by `(seed, epoch)`.
 pub(crate) fn epoch_order(
     data: &[Prepared],
     params: &VgsIlParams,
@@ -148,20 +148,14 @@ pub(crate) fn epoch_order(
 ) -> Vec<(usize, Vec<usize>)> {
     let mut order_rng = epoch_rng(params.seed, epoch, 1);
     let mut order = windows(data, params.batch, params.span, &mut order_rng);
-    if params.tail_share < 1.0 {
-        // Only the windows within each demo's last `tail_share` of frames.
+    if params.tail_share < 1.0 || params.head_share < 1.0 {
+        // Only the windows within each demo's last `tail_share` and first `head_share` of
+        // frames.
         order.retain(|(d, frames)| {
-            let n = data[*d].frames.len();
-            let first = ((n as f64) * (1.0 - params.tail_share)).floor() as usize;
-            frames.first().is_some_and(|&t| t >= first)
-        });
-    }
-    if params.head_share < 1.0 {
-        // Only the windows within each demo's first `head_share` of frames.
-        order.retain(|(d, frames)| {
-            let n = data[*d].frames.len();
-            let end = ((n as f64) * params.head_share).ceil() as usize;
-            frames.last().is_some_and(|&t| t < end)
+            let n = data[*d].frames.len() as f64;
+            let first = (n * (1.0 - params.tail_share)).floor() as usize;
+            let end = (n * params.head_share).ceil() as usize;
+            frames.first().is_some_and(|&t| t >= first) && frames.last().is_some_and(|&t| t < end)
         });
     }
     order.shuffle(&mut order_rng);

@@ -200,6 +200,17 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
                 pct(g.top5_correct),
                 g.best_correct_percentile.map_or("n/a".to_owned(), |r| format!("{:.1}", 100.0 * r)),
             ));
+            let tenths = |v: &[Option<f64>]| {
+                v.iter()
+                    .map(|a| a.map_or("-".to_owned(), |a| format!("{:.0}", 100.0 * a)))
+                    .collect::<Vec<_>>()
+                    .join(" ")
+            };
+            human.push_str(&format!(
+                "      by tenth of the video, top 1 % [{}], top 5 % [{}]\n",
+                tenths(&g.top1_by_tenth),
+                tenths(&g.top5_by_tenth),
+            ));
         }
         if let Some(t) = &c.tracked {
             human.push_str(&tracked_text(t));

@@ -13,7 +13,7 @@ use geotask_trainers::vgsil::{Objectives, demo_objectives};
 use geotask_trainers::video::LoadedVideo;
 
 use crate::error::{Error, Result};
-use crate::goal::{FallMeasure, GoalRanking, goal_ranking};
+use crate::goal::{GoalRanking, goal_rankings};
 use crate::judge::truths_of;
 use crate::selection::{reachable_share, truth_weights};
 use crate::tracks::{TrackedPairs, tracked_pairs};
@@ -133,22 +133,16 @@ pub fn measure_candidates(v: &LoadedVideo, options: &CandidateOptions) -> Result
         falling_share: steps.iter().filter(|&&d| d < 0.0).count() as f64
             / steps.len().max(1) as f64,
     };
-    let ranking = |horizons| {
-        goal_ranking(
-            &v.demo,
-            &truths,
-            kind,
-            FallMeasure {
-                error: scoring.error,
-                horizons,
-            },
-            size,
-            &tol,
-            admissible,
-        )
-    };
-    let goal = ranking(false)?;
-    let horizons = ranking(true)?;
+    let rankings = goal_rankings(
+        &v.demo,
+        &truths,
+        kind,
+        scoring.error,
+        size,
+        &tol,
+        admissible,
+    )?;
+    let (goal, horizons) = (rankings.goal, rankings.horizons);
     let tracked = match options.tracked {
         Some(t) if kind == ConstraintKind::PointToPoint => Some(tracked_pairs(
             &v.demo,

@@ -41,7 +41,7 @@ pub mod tracks;
 
 pub use candidates::{CandidateOptions, CandidatesVideo, TrackOptions, measure_candidates};
 pub use error::{Error, Result};
-pub use goal::{FallMeasure, GoalRanking, goal_ranking};
+pub use goal::{GoalRanking, GoalRankings, TENTHS, goal_rankings};
 pub use hand_tracking::{
     DEFAULT_PAIRS, HandTrackingOptions, HandTrackingReport, HandTrackingVideo, hand_track,
     hand_track_videos,

@@ -165,13 +165,13 @@ impl Demo {
 }
 
 /// Where frame `from`'s keypoints and segments are in frame `to` (`from <= to`), carried by
-/// the recorded optical flow chained frame by frame ([`correspond::carry_step`] per
+/// the recorded optical flow chained frame by frame ([`correspond::Carried`] stepped per
 /// transition, a thin adapter over the demo's frames and flow): a position moves by the flow
 /// displacement of a tracked feature of the current frame within [`CARRY_SNAP`] of it (its
-/// own, in the first step), else by the median displacement of the [`CARRY_NEIGHBOURS`]
-/// nearest tracked features within [`CARRY_RADIUS`]; with none near it stays put.
-/// Detections need not persist: a point keeps moving with its neighbourhood while its own
-/// corner is lost or occluded (a hole's corner under the peg). Returns `None` if the demo
+/// own), else by the median displacement of the [`CARRY_NEIGHBOURS`] nearest tracked
+/// features within [`CARRY_RADIUS`], preferring those that moved with it in the previous
+/// step; with none near it stays put. Detections need not persist: a point keeps moving
+/// with its part while its own corner is lost or occluded (a peg's tip in the hole). Returns `None` if the demo
 /// has no flow recorded or `to` is out of range.
 pub fn carry(demo: &Demo, from: usize, to: usize) -> Option<(Vec<Point>, Vec<Segment>)> {
     carry_to(demo, from, &[to])?.pop()
@@ -192,6 +192,7 @@ pub fn carry_to(
     let m = start.points.len();
     let mut pos: Vec<Point> = start.points.clone();
     pos.extend(start.segments.iter().flat_map(|s| [s[0], s[1]]));
+    let mut pos = correspond::Carried::new(pos);
     let split = |pos: &[Point]| {
         let segments = pos[m..].chunks_exact(2).map(|c| [c[0], c[1]]).collect();
         (pos[..m].to_vec(), segments)
@@ -200,7 +201,7 @@ pub fn carry_to(
     let mut next = tos.iter().peekable();
     for u in from..=last {
         while next.next_if(|&&t| t == u).is_some() {
-            out.push(split(&pos));
+            out.push(split(pos.positions()));
         }
         if u == last {
             break;
@@ -214,7 +215,7 @@ pub fn carry_to(
             &flow.flow_segments,
         )
         .ok()?;
-        correspond::carry_step(&mut pos, &moves);
+        pos.step(&moves);
     }
     Some(out)
 }
@@ -288,27 +289,61 @@ fn mean_falls(
     tos: impl FnOnce(usize, usize) -> Vec<usize>,
 ) -> crate::Result<Option<Vec<f64>>> {
     let last = demo.frames.len().saturating_sub(1);
+    let Some(per_horizon) = falls_to(demo, t, space, scale, &tos(t, last))? else {
+        return Ok(None);
+    };
+    let k = per_horizon.len() as f64;
+    let mut sum = vec![0.0; space.len()];
+    for falls in &per_horizon {
+        for (m, f) in sum.iter_mut().zip(falls) {
+            *m += f;
+        }
+    }
+    Ok(Some(sum.into_iter().map(|m| m / k).collect()))
+}
+
+/// Per frame `to` of `tos` (increasing, each after `t`), per instance of frame `t`'s
+/// admissible `space`, the compared error's mean fall per frame from `t` to `to`,
+/// `(scale(E_j(t)) - scale(E_j(t -> to))) / (to - t)`, the features carried by one
+/// [`carry_to`] pass. `None` for the last frame, an empty or out-of-range `tos`, or a demo
+/// without flow.
+///
+/// # Errors
+/// A geometry error if the frame's features do not fit the space.
+pub fn falls_to(
+    demo: &Demo,
+    t: usize,
+    space: &AdmissibleSpace,
+    scale: impl Fn(f64) -> f64,
+    tos: &[usize],
+) -> crate::Result<Option<Vec<Vec<f64>>>> {
+    let last = demo.frames.len().saturating_sub(1);
     let Some(frame) = demo.frames.get(t).filter(|_| t < last) else {
         return Ok(None);
     };
-    let tos = tos(t, last);
-    let Some(carried) = carry_to(demo, t, &tos) else {
+    if tos.first().is_none_or(|&to| to <= t) {
+        return Ok(None);
+    }
+    let Some(carried) = carry_to(demo, t, tos) else {
         return Ok(None);
     };
     let mut now = vec![0.0; space.len()];
     space.error_norms(&frame.points, &frame.segments, &mut now)?;
     let now: Vec<f64> = now.into_iter().map(&scale).collect();
-    let mut mean = vec![0.0; space.len()];
     let mut there = vec![0.0; space.len()];
+    let mut out = Vec::with_capacity(tos.len());
     for (&to, (points, segments)) in tos.iter().zip(&carried) {
         space.error_norms(points, segments, &mut there)?;
         let span = (to - t) as f64;
-        for ((m, e), n) in mean.iter_mut().zip(&there).zip(&now) {
-            *m += (n - scale(*e)) / span;
-        }
+        out.push(
+            there
+                .iter()
+                .zip(&now)
+                .map(|(e, n)| (n - scale(*e)) / span)
+                .collect(),
+        );
     }
-    let k = tos.len() as f64;
-    Ok(Some(mean.into_iter().map(|m| m / k).collect()))
+    Ok(Some(out))
 }
 
 /// One demonstration video: frames in temporal order and the matches between consecutive
@@ -542,9 +577,10 @@ mod tests {
         // The static cluster follows its own (zero) flow although point 0 passes by.
         assert!(near(points[2], pt(-0.2, 0.05)), "{:?}", points[2]);
         // Point 6's own flow is lost: in the first step only point 0 is within the radius and
-        // it moves with it; in the second the static cluster is near too and out-votes point 0.
+        // it moves with it; in the second the static cluster is near too, but point 6 is
+        // moving and only point 0 moves with it, so it goes on with point 0 (its part).
         assert_eq!(points.len(), 7);
-        assert!(near(points[6], pt(-0.2, 0.02)), "{:?}", points[6]);
+        assert!(near(points[6], pt(-0.1, 0.02)), "{:?}", points[6]);
         // Identity span, bad ranges and missing flow.
         assert_eq!(carry(&demo, 1, 1).unwrap().0, demo.frames[1].points);
         assert!(carry(&demo, 2, 1).is_none() && carry(&demo, 0, 3).is_none());

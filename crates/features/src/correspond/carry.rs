@@ -77,7 +77,7 @@ pub fn displacements(
 }
 
 /// Component-wise median of the displacements (lower median for an even count).
-fn median_displacement(near: &[(f64, [f64; 2])]) -> [f64; 2] {
+fn median_displacement(near: &[&(f64, [f64; 2])]) -> [f64; 2] {
     let mut out = [0.0; 2];
     for (axis, slot) in out.iter_mut().enumerate() {
         let mut v: Vec<f64> = near.iter().map(|(_, d)| d[axis]).collect();
@@ -87,37 +87,100 @@ fn median_displacement(near: &[(f64, [f64; 2])]) -> [f64; 2] {
     out
 }
 
-/// Moves each position one frame on by `moves` (one transition's [`displacements`]): by the
-/// displacement of a tracked feature within [`CARRY_SNAP`] of it (its own), else by the
-/// component-wise median displacement of the [`CARRY_NEIGHBOURS`] nearest tracked features
-/// within [`CARRY_RADIUS`] (so a static point beside a passing object stays put); with none
-/// near it stays put.
-pub fn carry_step(positions: &mut [Point], moves: &[Displacement]) {
-    for p in positions {
-        let mut near: Vec<(f64, [f64; 2])> = moves
-            .iter()
-            .map(|m| (point_distance(&m.at, p), m.by))
-            .filter(|(dist, _)| *dist <= CARRY_RADIUS)
-            .collect();
-        near.sort_by(|a, b| a.0.total_cmp(&b.0));
-        let d = match near.first() {
-            // Its own feature (or one re-detected at the same spot): that feature's flow.
-            Some(&(dist, d)) if dist <= CARRY_SNAP => d,
-            // Otherwise its neighbourhood's: the median displacement of the nearest few.
-            Some(_) => median_displacement(&near[..near.len().min(CARRY_NEIGHBOURS)]),
-            None => [0.0, 0.0],
-        };
-        p.x += d[0];
-        p.y += d[1];
+/// A carried position is moving when its last displacement is longer than this (normalised,
+/// half a pixel at 640 wide, five times the flow's noise).
+pub const CARRY_MOVING: f64 = 0.5 / 320.0;
+
+/// A moving position's neighbour moves with it when their displacements differ by at most
+/// this share of the position's last displacement (so a static feature never does).
+pub const CARRY_AGREE_SHARE: f64 = 0.5;
+
+/// Positions carried frame by frame through the recorded flow, each remembering its last
+/// displacement (its body's motion), docs/LEARNING.md "The carry".
+///
+/// One step moves a position by the displacement of the nearest tracked feature within
+/// [`CARRY_SNAP`] of it (its own), else by the component-wise median of the
+/// [`CARRY_NEIGHBOURS`] nearest tracked features within [`CARRY_RADIUS`]. A *moving*
+/// position (its last displacement longer than [`CARRY_MOVING`]) only considers the features
+/// that move with it (within [`CARRY_AGREE_SHARE`] of its last displacement), unless none
+/// does (its part stopped or turned), when all are eligible again. With none near it stays
+/// put and keeps its last displacement.
+///
+/// So a point whose own corner slides under an occluding edge (a peg's tip entering the
+/// hole) goes on with the rest of its part instead of stopping with the edge's static
+/// corners, which the point-wise rule of earlier versions did. A static position keeps that
+/// rule: a part starting to move takes its points along by their own features, at the
+/// price that a moving feature passing within [`CARRY_SNAP`] of a static point drags it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Carried {
+    positions: Vec<Point>,
+    last: Vec<Option<[f64; 2]>>,
+}
+
+impl Carried {
+    /// Positions with no motion remembered yet.
+    pub fn new(positions: Vec<Point>) -> Self {
+        let last = vec![None; positions.len()];
+        Self { positions, last }
+    }
+
+    /// The current positions.
+    pub fn positions(&self) -> &[Point] {
+        &self.positions
+    }
+
+    /// The current positions, consumed.
+    pub fn into_positions(self) -> Vec<Point> {
+        self.positions
+    }
+
+    /// Moves every position one frame on by `moves` (one transition's [`displacements`]).
+    pub fn step(&mut self, moves: &[Displacement]) {
+        for (p, last) in self.positions.iter_mut().zip(&mut self.last) {
+            let mut near: Vec<(f64, [f64; 2])> = moves
+                .iter()
+                .map(|m| (point_distance(&m.at, p), m.by))
+                .filter(|(dist, _)| *dist <= CARRY_RADIUS)
+                .collect();
+            if near.is_empty() {
+                continue;
+            }
+            near.sort_by(|a, b| a.0.total_cmp(&b.0));
+            let agreeing: Vec<&(f64, [f64; 2])> = match *last {
+                Some(v) if v[0].hypot(v[1]) > CARRY_MOVING => {
+                    let tol = CARRY_AGREE_SHARE * v[0].hypot(v[1]);
+                    near.iter()
+                        .filter(|(_, d)| (d[0] - v[0]).hypot(d[1] - v[1]) <= tol)
+                        .collect()
+                }
+                _ => Vec::new(),
+            };
+            let eligible: Vec<&(f64, [f64; 2])> = if agreeing.is_empty() {
+                near.iter().collect()
+            } else {
+                agreeing
+            };
+            let d = match eligible.first() {
+                // Its own feature (or one re-detected at the same spot): that feature's flow.
+                Some(&&(dist, d)) if dist <= CARRY_SNAP => d,
+                // Otherwise its body's: the median displacement of the nearest few.
+                _ => median_displacement(&eligible[..eligible.len().min(CARRY_NEIGHBOURS)]),
+            };
+            p.x += d[0];
+            p.y += d[1];
+            *last = Some(d);
+        }
     }
 }
 
-/// [`carry_step`] through every transition of `steps` in order: where the positions of frame
-/// `u` are in frame `u + n` after `n` steps.
+/// [`Carried::step`] through every transition of `steps` in order, starting with no motion
+/// remembered: where the positions of frame `u` are in frame `u + n` after `n` steps.
 pub fn carry<'a>(positions: &mut [Point], steps: impl IntoIterator<Item = &'a [Displacement]>) {
+    let mut carried = Carried::new(positions.to_vec());
     for moves in steps {
-        carry_step(positions, moves);
+        carried.step(moves);
     }
+    positions.copy_from_slice(carried.positions());
 }
 
 #[cfg(test)]
@@ -166,8 +229,9 @@ mod tests {
                 by: [0.0, 0.0],
             },
         ];
-        let mut pos = [pt(0.005, 0.0), pt(0.035, 0.0), pt(0.9, 0.9)];
-        carry_step(&mut pos, &moves);
+        let mut carried = Carried::new(vec![pt(0.005, 0.0), pt(0.035, 0.0), pt(0.9, 0.9)]);
+        carried.step(&moves);
+        let pos = carried.positions();
         // Snapped to feature 0: its flow.
         assert!((pos[0].x - 0.105).abs() < 1e-12);
         // Between them: the median of (0.1, 0, 0) is 0.
@@ -190,11 +254,11 @@ mod tests {
         let start = [pt(-0.5, 0.0), pt(-0.25, 0.05), pt(0.3, 0.1), pt(0.95, -0.9)];
         let mut chained = start;
         carry(&mut chained, steps.iter().map(Vec::as_slice));
-        let mut composed = start;
+        let mut composed = Carried::new(start.to_vec());
         for s in &steps {
-            carry_step(&mut composed, s);
+            composed.step(s);
         }
-        assert_eq!(chained, composed);
+        assert_eq!(chained.as_slice(), composed.positions());
         // No steps: identity.
         let mut same = start;
         carry(&mut same, std::iter::empty());
@@ -203,5 +267,78 @@ mod tests {
         let mut alone = [pt(0.95, -0.9)];
         carry(&mut alone, steps.iter().map(Vec::as_slice));
         assert_eq!(alone, [pt(0.95, -0.9)]);
+    }
+
+    /// A part moving right by `v` per frame beside a static edge: its features at
+    /// `x <= edge`, the edge's static corners at `x = edge + 0.02` (6 px on).
+    fn part_beside_edge(part_xs: &[f64], edge: f64, v: f64) -> Vec<Displacement> {
+        let mut moves: Vec<Displacement> = part_xs
+            .iter()
+            .filter(|&&x| x <= edge)
+            .map(|&x| Displacement {
+                at: pt(x, 0.0),
+                by: [v, 0.0],
+            })
+            .collect();
+        for y in [-0.02, 0.0, 0.02] {
+            moves.push(Displacement {
+                at: pt(edge + 0.02, y),
+                by: [0.0, 0.0],
+            });
+        }
+        moves
+    }
+
+    #[test]
+    fn a_point_sliding_under_an_edge_goes_on_with_its_part() {
+        // The part's tip at x = 0 and two body features behind it move right at 2 px a
+        // frame toward a static occluding edge at x = 0.012; its features vanish past it.
+        let v = 2.0 / 320.0;
+        let mut tip = Carried::new(vec![pt(0.0, 0.0)]);
+        for u in 0..8 {
+            let shift = v * f64::from(u);
+            let xs = [shift, shift - 0.03, shift - 0.05];
+            tip.step(&part_beside_edge(&xs, 0.012, v));
+        }
+        // Eight frames of 2 px: 16 px = 0.05, though the tip's own corner was lost after
+        // about two frames and the edge's static corners were nearer than the body.
+        assert!(
+            (tip.positions()[0].x - 8.0 * v).abs() < 1e-9,
+            "{:?}",
+            tip.positions()
+        );
+    }
+
+    #[test]
+    fn a_moving_point_passes_a_static_corner_and_stops_with_its_part() {
+        // A part moving right at 2 px a frame (its features 0.03 behind and above the
+        // point) past a static corner at x = 0.02 beside the point's path, then stopping.
+        let v = 2.0 / 320.0;
+        let mut point = Carried::new(vec![pt(0.0, 0.0)]);
+        let moves_at = |u: usize, by: f64| -> Vec<Displacement> {
+            let shift = v * u as f64;
+            vec![
+                Displacement {
+                    at: pt(shift - 0.03, 0.0),
+                    by: [by, 0.0],
+                },
+                Displacement {
+                    at: pt(shift, -0.03),
+                    by: [by, 0.0],
+                },
+                Displacement {
+                    at: pt(0.02, 0.002),
+                    by: [0.0, 0.0],
+                },
+            ]
+        };
+        for u in 0..8 {
+            point.step(&moves_at(u, v));
+        }
+        assert!((point.positions()[0].x - 8.0 * v).abs() < 1e-9);
+        for _ in 0..3 {
+            point.step(&moves_at(8, 0.0));
+        }
+        assert!((point.positions()[0].x - 8.0 * v).abs() < 1e-9);
     }
 }

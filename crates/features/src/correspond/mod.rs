@@ -11,7 +11,7 @@
 //!   features with the next frame's detections ([`reassociate_points`],
 //!   [`reassociate_segments`], [`mutual_nearest`]).
 //! - [`carry`](mod@carry): positions chained through the flow of many frames
-//!   ([`displacements`], [`carry_step`], [`carry()`]).
+//!   ([`displacements`], [`Carried`], [`carry()`]).
 //!
 //! Every position is in normalised image coordinates (eq. 7.1: the image spans `[-1, 1]` on
 //! both axes); every index is a record index of its frame, as a `u16` (features past index
@@ -24,7 +24,8 @@ pub mod gate;
 pub mod select;
 
 pub use carry::{
-    CARRY_NEIGHBOURS, CARRY_RADIUS, CARRY_SNAP, Displacement, carry, carry_step, displacements,
+    CARRY_AGREE_SHARE, CARRY_MOVING, CARRY_NEIGHBOURS, CARRY_RADIUS, CARRY_SNAP, Carried,
+    Displacement, carry, displacements,
 };
 pub use flow::{
     FLOW_POINT_RADIUS, FLOW_SEGMENT_RADIUS, Flow, flow, keep_matches_where_lost, mutual_nearest,

@@ -103,6 +103,7 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
         out_dir: demo_dir.clone(),
         threads: crate::output::all_cores(),
         image_format: Default::default(),
+        jpeg_quality: None,
     };
     let bar = indicatif::ProgressBar::new(u64::from(args.frames));
     let videos =
@@ -243,7 +244,7 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
         variation: None,
         no_lstt: false,
         log_trials: 1,
-        image_format: Default::default(),
+        image: Default::default(),
     })
     .context("teaching insertion")?;
     writeln!(

@@ -3,12 +3,36 @@
 
 use std::path::PathBuf;
 
-use geotask_sim::generate::{GenRequest, ImageFormat, generate};
+use geotask_sim::generate::{GenRequest, ImageFormat, JPEG_QUALITY, generate};
 use geotask_sim::task::{ObjectVariant, TaskName};
 use geotask_sim::video::VideoKind;
 use geotask_sim::world::Variation;
 
 use crate::output::Report;
+
+/// `--image-format` and `--jpeg-quality`: how generated videos store their frames, taken by
+/// every command that generates videos (docs/DATASET.md "Image formats").
+#[derive(clap::Args, Debug, Clone, Copy, Default)]
+pub struct ImageArgs {
+    /// How frames are stored: raw `rgb8` (zstd chunks), PNG or JPEG `CompressedImage`.
+    #[arg(long, value_enum, default_value_t = ImageFormat::default())]
+    pub image_format: ImageFormat,
+    /// JPEG quality 1..=100, with `--image-format jpeg` only [default: 90].
+    #[arg(long)]
+    pub jpeg_quality: Option<u8>,
+}
+
+impl ImageArgs {
+    /// The request's `jpeg_quality`: the default made explicit with JPEG (so the stamp of a
+    /// folder of JPEG videos names its quality), the given one otherwise (which
+    /// `GenRequest::validate` refuses with raw or PNG).
+    pub fn jpeg_quality(&self) -> Option<u8> {
+        match self.image_format {
+            ImageFormat::Jpeg => Some(self.jpeg_quality.unwrap_or(JPEG_QUALITY)),
+            ImageFormat::Raw | ImageFormat::Png => self.jpeg_quality,
+        }
+    }
+}
 
 /// Arguments of `gen`.
 #[derive(clap::Args)]
@@ -46,9 +70,9 @@ pub struct Args {
     /// Also write a contact sheet of the first video with its ground truth drawn.
     #[arg(long)]
     preview: Option<PathBuf>,
-    /// How frames are stored: raw `rgb8` (zstd chunks), PNG or JPEG `CompressedImage`.
-    #[arg(long, value_enum, default_value_t = ImageFormat::default())]
-    image_format: ImageFormat,
+    /// How frames are stored.
+    #[command(flatten)]
+    image: ImageArgs,
     /// Replace videos (and the preview) that already exist in --out.
     #[arg(long)]
     force: bool,
@@ -67,7 +91,8 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
         seed: args.seed,
         out_dir: args.out.clone(),
         threads: args.threads.unwrap_or_else(crate::output::all_cores),
-        image_format: args.image_format,
+        image_format: args.image.image_format,
+        jpeg_quality: args.image.jpeg_quality(),
     };
     if !args.force {
         for i in 0..req.videos {

@@ -16,7 +16,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
-use geotask_sim::generate::{GenRequest, ImageFormat};
+use geotask_sim::generate::GenRequest;
 use geotask_sim::task::{ObjectVariant, TaskName, TaskScene};
 use geotask_sim::video::VideoKind;
 use geotask_sim::world::Variation;
@@ -77,9 +77,9 @@ pub struct Args {
     /// Worker threads for the trials (default all cores).
     #[arg(long)]
     pub threads: Option<usize>,
-    /// How the generated demos store their frames (`gen --image-format`).
-    #[arg(long, value_enum, default_value_t = ImageFormat::default())]
-    pub image_format: ImageFormat,
+    /// How the generated demos store their frames (`gen --image-format`, `--jpeg-quality`).
+    #[command(flatten)]
+    pub image: crate::r#gen::ImageArgs,
     /// Cells over machines: `--plan`, `--shard I/N` (plan order: the tables, each table's
     /// providers, each provider's cells, the pixel cells of one run one unit; a shard writes
     /// no table), `--merge` (trains and runs nothing: assembles the table from the stored
@@ -195,7 +195,8 @@ fn demo_set(args: &Args, task: TaskName, demos: u32) -> anyhow::Result<PathBuf> 
         seed: args.seed,
         out_dir: dir.clone(),
         threads: crate::output::all_cores(),
-        image_format: args.image_format,
+        image_format: args.image.image_format,
+        jpeg_quality: args.image.jpeg_quality(),
     })?;
     Ok(dir)
 }
@@ -449,7 +450,7 @@ mod tests {
             seed: 0,
             out: Path::new("unused").to_path_buf(),
             threads: None,
-            image_format: ImageFormat::default(),
+            image: crate::r#gen::ImageArgs::default(),
             shards: crate::output::ShardArgs::default(),
         };
         let c = cells(&args);

@@ -21,7 +21,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use geotask_geometry::ConstraintKind;
-use geotask_sim::generate::{GenRequest, ImageFormat, generate};
+use geotask_sim::generate::{GenRequest, generate};
 use geotask_sim::task::TaskName;
 use geotask_system::campaign::Shard;
 use geotask_taskfn::{DeviceChoice, EncoderKind};
@@ -48,9 +48,9 @@ pub struct Args {
     /// Frames of the human demonstration (thesis: about 13 s at 30 fps).
     #[arg(long, default_value_t = 400)]
     pub demo_frames: u32,
-    /// How the generated videos store their frames (`gen --image-format`).
-    #[arg(long, value_enum, default_value_t = ImageFormat::default())]
-    pub image_format: ImageFormat,
+    /// How the generated videos store their frames (`gen --image-format`, `--jpeg-quality`).
+    #[command(flatten)]
+    pub image: crate::r#gen::ImageArgs,
     /// Evaluation videos per task and kind: human videos of other worlds (seed + 1; the
     /// thesis's Table 5.1) and robot-random ones (the transfer; folding has no robot kind).
     #[arg(long, default_value_t = 2)]
@@ -390,6 +390,7 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use geotask_sim::generate::ImageFormat;
     use geotask_sim::task::ObjectVariant;
     use geotask_sim::video::VideoKind;
 
@@ -406,6 +407,7 @@ mod tests {
             out_dir: dir.to_path_buf(),
             threads: 1,
             image_format: ImageFormat::default(),
+            jpeg_quality: None,
         }
     }
 

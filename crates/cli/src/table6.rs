@@ -27,7 +27,6 @@ mod layout;
 use std::fmt::Write;
 use std::path::PathBuf;
 
-use geotask_sim::generate::ImageFormat;
 use geotask_sim::task::ObjectVariant;
 use geotask_sim::video::VideoKind;
 use geotask_taskfn::DeviceChoice;
@@ -80,9 +79,9 @@ pub struct Args {
     /// Also draw Fig. 6.6's analogue (PP; Fig. 6.7's for LL) per row: `fig66-<row>.png`.
     #[arg(long)]
     pub fig66: bool,
-    /// How the generated videos store their frames (`gen --image-format`).
-    #[arg(long, value_enum, default_value_t = ImageFormat::default())]
-    pub image_format: ImageFormat,
+    /// How the generated videos store their frames (`gen --image-format`, `--jpeg-quality`).
+    #[command(flatten)]
+    pub image: crate::r#gen::ImageArgs,
     /// Backend (training and evaluation).
     #[arg(long, value_enum, default_value_t = TrainOptions::default().device)]
     pub device: DeviceChoice,

@@ -24,7 +24,6 @@ mod layout;
 use std::fmt::Write;
 use std::path::PathBuf;
 
-use geotask_sim::generate::ImageFormat;
 use geotask_sim::task::{ObjectVariant, TaskName};
 use geotask_system::servo::StartProtocol;
 use geotask_taskfn::DeviceChoice;
@@ -70,9 +69,9 @@ pub struct Args {
     /// Frames per kinesthetic demo (thesis: about 3,400 pairs from 10 demos).
     #[arg(long, default_value_t = 340)]
     pub demo_frames: u32,
-    /// How the generated demos store their frames (`gen --image-format`).
-    #[arg(long, value_enum, default_value_t = ImageFormat::default())]
-    pub image_format: ImageFormat,
+    /// How the generated demos store their frames (`gen --image-format`, `--jpeg-quality`).
+    #[command(flatten)]
+    pub image: crate::r#gen::ImageArgs,
     /// Behaviour cloning's epochs.
     #[arg(long, default_value_t = BcRunConfig::default().training.epochs)]
     pub epochs: usize,

@@ -12,7 +12,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
-use geotask_sim::generate::{GenRequest, ImageFormat};
+use geotask_sim::generate::GenRequest;
 use geotask_sim::task::{ObjectVariant, TaskName, TaskScene};
 use geotask_sim::video::VideoKind;
 use geotask_sim::world::Variation;
@@ -70,9 +70,9 @@ pub struct Args {
     /// Trials written to the MCAP run log (each 640x480 frame is about 1 MB).
     #[arg(long, default_value_t = 1)]
     pub log_trials: usize,
-    /// How the generated demos store their frames (`gen --image-format`).
-    #[arg(long, value_enum, default_value_t = ImageFormat::default())]
-    pub image_format: ImageFormat,
+    /// How the generated demos store their frames (`gen --image-format`, `--jpeg-quality`).
+    #[command(flatten)]
+    pub image: crate::r#gen::ImageArgs,
 }
 
 /// Generates the human demos into `dir` unless a set is already there.
@@ -88,7 +88,8 @@ fn demos(args: &Args, dir: &Path) -> anyhow::Result<()> {
         seed: args.seed,
         out_dir: dir.to_path_buf(),
         threads: crate::output::all_cores(),
-        image_format: args.image_format,
+        image_format: args.image.image_format,
+        jpeg_quality: args.image.jpeg_quality(),
     })
 }
 

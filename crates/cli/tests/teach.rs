@@ -1,5 +1,6 @@
 //! `teach` end to end on a tiny insertion (12-frame demo, one epoch, one trial): the demos it
-//! generates take `--image-format` (JPEG frames as `sensor_msgs/msg/CompressedImage`), and
+//! generates take `--image-format` and `--jpeg-quality` (JPEG frames as
+//! `sensor_msgs/msg/CompressedImage`, the quality in the folder's stamp), and
 //! the run writes its report.
 #![allow(clippy::unwrap_used, clippy::expect_used, missing_docs)]
 
@@ -25,6 +26,8 @@ fn teach_generates_its_demos_in_the_format_asked() {
             "1",
             "--image-format",
             "jpeg",
+            "--jpeg-quality",
+            "95",
             "--out",
             out.to_str().unwrap(),
         ])
@@ -35,6 +38,7 @@ fn teach_generates_its_demos_in_the_format_asked() {
     let stamp: serde_json::Value =
         serde_json::from_slice(&std::fs::read(demos.join(".request.json")).unwrap()).unwrap();
     assert_eq!(stamp["image_format"], "jpeg");
+    assert_eq!(stamp["jpeg_quality"], 95);
     let video = std::fs::read(demos.join("insertion-A-human-000.mcap")).unwrap();
     let has = |needle: &[u8]| video.windows(needle.len()).any(|w| w == needle);
     // A raw video's only image schema is `sensor_msgs/msg/Image`.

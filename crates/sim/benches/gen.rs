@@ -25,14 +25,7 @@ fn bench_gen(c: &mut Criterion) {
     group.bench_function("hammering_human_20_frames_640x480_mcap", |b| {
         b.iter(|| {
             let path = dir.join("video.mcap");
-            write_video(
-                spec.clone(),
-                &path,
-                geotask_sim::generate::ImageFormat::Raw,
-                &[],
-                &|| {},
-            )
-            .unwrap()
+            write_video(spec.clone(), &path, None, &[], &|| {}).unwrap()
         })
     });
     // A video's fixed cost: its world (textures, meshes) and planned path.
@@ -56,6 +49,7 @@ fn bench_gen(c: &mut Criterion) {
         out_dir: dir.join("set"),
         threads: 2,
         image_format: Default::default(),
+        jpeg_quality: None,
     };
     group.bench_function("generate_2x20_frames_640x480_2_threads", |b| {
         b.iter(|| generate(&request, None, &|| {}).unwrap())

@@ -31,11 +31,15 @@ pub enum ImageFormat {
     Raw,
     /// `sensor_msgs/msg/CompressedImage`, lossless PNG.
     Png,
-    /// `sensor_msgs/msg/CompressedImage`, JPEG at [`JPEG_QUALITY`].
+    /// `sensor_msgs/msg/CompressedImage`, JPEG at the request's quality (`--jpeg-quality`,
+    /// default 90).
     Jpeg,
 }
 
-/// JPEG quality of [`ImageFormat::Jpeg`].
+/// The default JPEG quality of [`ImageFormat::Jpeg`] (`gen --jpeg-quality`). The `image`
+/// crate's baseline encoder keeps chroma at full resolution (4:4:4, no subsampling) and uses
+/// the standard Huffman tables; docs/DATASET.md "Image formats" has sizes and learning figures
+/// per quality.
 pub const JPEG_QUALITY: u8 = 90;
 
 /// What to generate.
@@ -63,6 +67,11 @@ pub struct GenRequest {
     pub threads: usize,
     /// How frames are stored.
     pub image_format: ImageFormat,
+    /// JPEG quality 1..=100 with [`ImageFormat::Jpeg`] (`None`: [`JPEG_QUALITY`]); refused
+    /// with the other formats. Absent from the serialised request when `None`, so the stamps
+    /// of raw and PNG folders do not change.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub jpeg_quality: Option<u8>,
 }
 
 /// A worker's result: the video and its kept (annotated) frames.
@@ -96,7 +105,33 @@ impl GenRequest {
                 format!("{} not in 1..=64", self.threads),
             ));
         }
+        if let Some(q) = self.jpeg_quality {
+            if self.image_format != ImageFormat::Jpeg {
+                return Err(invalid(
+                    "jpeg_quality",
+                    format!(
+                        "{q} given for image format {:?} (only jpeg takes it)",
+                        self.image_format
+                    ),
+                ));
+            }
+            if !(1..=100).contains(&q) {
+                return Err(invalid("jpeg_quality", format!("{q} not in 1..=100")));
+            }
+        }
         self.spec(0).validate()
+    }
+
+    /// How frames are written: `None` for raw `rgb8`, else the compressed format (JPEG at
+    /// [`Self::jpeg_quality`], default [`JPEG_QUALITY`]).
+    pub fn compressed_format(&self) -> Option<CompressedFormat> {
+        match self.image_format {
+            ImageFormat::Raw => None,
+            ImageFormat::Png => Some(CompressedFormat::Png),
+            ImageFormat::Jpeg => Some(CompressedFormat::Jpeg {
+                quality: self.jpeg_quality.unwrap_or(JPEG_QUALITY),
+            }),
+        }
     }
 
     /// The spec of video `index`.
@@ -147,12 +182,13 @@ fn dataset_error(path: &Path, e: geotask_dataset::Error) -> Error {
     }
 }
 
-/// Renders one video into an MCAP file; `tick` is called once per frame; frames whose index
+/// Renders one video into an MCAP file, its frames raw `rgb8` (`format` `None`) or compressed
+/// ([`GenRequest::compressed_format`]); `tick` is called once per frame; frames whose index
 /// is in `keep` come back annotated (for a preview).
 pub fn write_video(
     spec: VideoSpec,
     path: &Path,
-    format: ImageFormat,
+    format: Option<CompressedFormat>,
     keep: &[usize],
     tick: &(dyn Fn() + Sync),
 ) -> Result<(GeneratedVideo, Vec<image::RgbImage>)> {
@@ -184,15 +220,8 @@ pub fn write_video(
                 .ok_or_else(|| invalid("frame", "buffer size"))?,
         );
         match format {
-            ImageFormat::Raw => writer.write_image(t, &img),
-            ImageFormat::Png => writer.write_compressed_image(t, &img, CompressedFormat::Png),
-            ImageFormat::Jpeg => writer.write_compressed_image(
-                t,
-                &img,
-                CompressedFormat::Jpeg {
-                    quality: JPEG_QUALITY,
-                },
-            ),
+            None => writer.write_image(t, &img),
+            Some(f) => writer.write_compressed_image(t, &img, f),
         }
         .map_err(|e| dataset_error(path, e))?;
         writer
@@ -246,7 +275,7 @@ pub fn generate(
                     let r = write_video(
                         req.spec(i as u32),
                         &path,
-                        req.image_format,
+                        req.compressed_format(),
                         if i == 0 { &keep } else { &[] },
                         tick,
                     );
@@ -291,6 +320,7 @@ mod tests {
             out_dir: dir.to_path_buf(),
             threads: 2,
             image_format: Default::default(),
+            jpeg_quality: None,
         }
     }
 
@@ -404,6 +434,35 @@ mod tests {
                 / r.as_raw().len() as f64;
             assert!(diff > 0.0 && diff < 4.0, "mean |raw - jpeg| = {diff}");
         }
+        std::fs::remove_dir_all(&base).unwrap();
+    }
+
+    #[test]
+    fn jpeg_quality_changes_the_bytes_and_is_validated() {
+        let base = std::env::temp_dir().join(format!("geotask-sim-q-{}", std::process::id()));
+        let written = |quality: Option<u8>| {
+            let dir = base.join(format!("{quality:?}"));
+            let mut req = request(&dir, 3);
+            (req.videos, req.frames) = (1, 2);
+            req.image_format = ImageFormat::Jpeg;
+            req.jpeg_quality = quality;
+            generate(&req, None, &|| {}).unwrap()[0].bytes
+        };
+        let (default, q90, q98) = (written(None), written(Some(90)), written(Some(98)));
+        assert_eq!(default, q90, "the default quality is JPEG_QUALITY");
+        assert!(q98 > q90, "q 98 ({q98} B) not larger than q 90 ({q90} B)");
+        let refused = |format: ImageFormat, quality: u8| {
+            let mut req = request(&base, 3);
+            req.image_format = format;
+            req.jpeg_quality = Some(quality);
+            match req.validate() {
+                Err(Error::InvalidParameter { field, .. }) => field,
+                other => panic!("q {quality} with {format:?}: {other:?}"),
+            }
+        };
+        assert_eq!(refused(ImageFormat::Jpeg, 0), "jpeg_quality");
+        assert_eq!(refused(ImageFormat::Jpeg, 101), "jpeg_quality");
+        assert_eq!(refused(ImageFormat::Raw, 95), "jpeg_quality");
         std::fs::remove_dir_all(&base).unwrap();
     }
 }

@@ -40,7 +40,8 @@ impl RowVideos {
             seed: args.seed,
             out_dir: task_dir.join("demo"),
             threads,
-            image_format: args.image_format,
+            image_format: args.image.image_format,
+            jpeg_quality: args.image.jpeg_quality(),
         };
         let robot = (row.task != TaskName::Folding).then(|| GenRequest {
             kind: VideoKind::RobotRandom,

@@ -188,7 +188,8 @@ impl Stages<'_> {
             seed,
             out_dir: self.args.out.join("videos").join(letter(o)).join(name),
             threads: self.threads,
-            image_format: self.args.image_format,
+            image_format: self.args.image.image_format,
+            jpeg_quality: self.args.image.jpeg_quality(),
         };
         // `--merge` too generates what it evaluates on (the shards only train).
         crate::table51::ensure_videos(&request)?;
@@ -305,12 +306,17 @@ impl Stages<'_> {
     /// What decides a cell's figures: the table's settings.
     fn key(&self) -> serde_json::Value {
         let a = self.args;
-        json!({
+        let mut key = json!({
             "demos": a.demos, "demo_frames": a.demo_frames, "eval_videos": a.eval_videos,
             "eval_frames": a.eval_frames, "epochs": a.epochs, "seed": a.seed,
             "device": a.device.name(), "overlay_every": a.overlay_every,
-            "image_format": a.image_format, "max_segments": a.max_segments,
-        })
+            "image_format": a.image.image_format, "max_segments": a.max_segments,
+        });
+        // Only JPEG names a quality, so the keys of raw and PNG cells stay as they were.
+        if let (Some(q), Some(map)) = (a.image.jpeg_quality(), key.as_object_mut()) {
+            map.insert("jpeg_quality".to_owned(), json!(q));
+        }
+        key
     }
 
     /// A cell: read back from `<out>/cells/<id>.json` when it holds this key, else

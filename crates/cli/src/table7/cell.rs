@@ -70,7 +70,8 @@ impl Table<'_> {
             seed: self.args.seed,
             out_dir: self.args.out.join("demos").join(letter(o)),
             threads: self.threads,
-            image_format: self.args.image_format,
+            image_format: self.args.image.image_format,
+            jpeg_quality: self.args.image.jpeg_quality(),
         };
         anyhow::ensure!(
             !self.args.shards.merge || crate::table51::has_mcap(&request.out_dir),

@@ -5,7 +5,7 @@
 use super::replay::{Recording, ReplayMode, ReplayPolicy};
 use super::*;
 use crate::servo::{ServoConfig, StartProtocol, run_trial};
-use geotask_sim::generate::{ImageFormat, write_video};
+use geotask_sim::generate::write_video;
 use geotask_sim::task::TaskName;
 use geotask_sim::video::{VideoKind, VideoSpec};
 use geotask_sim::world::WorldConfig;
@@ -30,7 +30,7 @@ fn demo() -> &'static PathBuf {
             ..VideoSpec::new(world, VideoKind::Kinesthetic)
         };
         let path = dir.join("kinesthetic.mcap");
-        write_video(spec, &path, ImageFormat::Raw, &[], &|| {}).unwrap();
+        write_video(spec, &path, None, &[], &|| {}).unwrap();
         path
     })
 }

@@ -359,7 +359,7 @@ pub fn run(args: Args) -> anyhow::Result<Report> {
             "hidden": args.run.hidden, "layers": args.run.layers, "lr": args.run.lr, "beta": args.run.beta,
             "device": args.device.name(), "seed": args.seed,
             "gcr_alpha": args.run.gcr_alpha, "correspondence": args.run.correspondence, "augment": args.run.augment, "tilt": args.run.tilt, "oracle": args.oracle, "patience": args.run.patience,
-            "goal_weight": args.run.goal_weight, "score": args.run.score, "selection": args.run.features.selection, "patch_colour": args.run.features.patch_colour, "patch_norm": args.run.patch_norm,
+            "goal_weight": args.run.goal_weight, "score": args.run.score, "selection": args.run.features.selection, "patch_colour": args.run.features.patch_colour, "patch_side": args.run.features.patch_side, "patch_norm": args.run.patch_norm,
         },
         "rows": results,
     });

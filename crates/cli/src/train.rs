@@ -344,6 +344,10 @@ pub struct FeatureArgs {
     /// 7.2.2); detection runs on grey either way.
     #[arg(long, value_enum, default_value_t = preset().features.patch_colour)]
     pub patch_colour: PatchColour,
+    /// The deep encoder's patch side in pixels at 640x480, scaled with the frame (the
+    /// thesis's 20; docs/LEARNING.md, "The patch side").
+    #[arg(long, default_value_t = preset().features.patch_side_px)]
+    pub patch_side: usize,
 }
 
 /// The feature settings a run uses (saved in the run's `run.json`).
@@ -356,6 +360,7 @@ pub fn settings(encoder: EncoderKind, args: &FeatureArgs) -> FeatureSettings {
         max_segments: args.max_segments,
         selection: args.selection,
         patch_colour: args.patch_colour,
+        patch_side_px: args.patch_side,
     }
 }
 

@@ -69,5 +69,5 @@ pub use orb::{DESCRIPTOR_BITS, DESCRIPTOR_BYTES, Descriptor, Keypoint, Orb, OrbP
 pub use overlay::{draw_overlay, save_png_atomic};
 pub use patch::{
     FeatureExtractor, FrameFeatures, KeypointRecord, Patch, PatchColour, PatchExtractor,
-    SIFT_DESCRIPTOR_LEN, SegmentRecord, brief_bits_f32, sift_descriptor,
+    REFERENCE_PATCH_SIDE_PX, SIFT_DESCRIPTOR_LEN, SegmentRecord, brief_bits_f32, sift_descriptor,
 };

@@ -112,9 +112,16 @@ impl PatchExtractor {
     /// The side scaled with the frame: `round(20 * sqrt(w h / (640 * 480)))`, at least 4
     /// (20 at 640x480, 40 at 1280x960, 10 at 320x240).
     pub fn for_image_size(width: u32, height: u32) -> Result<Self> {
+        Self::scaled(REFERENCE_PATCH_SIDE_PX, width, height)
+    }
+
+    /// [`PatchExtractor::for_image_size`] with `reference_side_px` (in `2..=256`) at 640x480
+    /// in place of the thesis's 20.
+    pub fn scaled(reference_side_px: usize, width: u32, height: u32) -> Result<Self> {
         check_size(width, height)?;
+        Self::with_side(reference_side_px)?;
         let ratio = (f64::from(width) * f64::from(height) / (640.0 * 480.0)).sqrt();
-        let side = (REFERENCE_PATCH_SIDE_PX as f64 * ratio).round() as usize;
+        let side = (reference_side_px as f64 * ratio).round() as usize;
         Self::with_side(side.clamp(4, 256))
     }
 
@@ -348,6 +355,7 @@ impl FrameFeatures {
 pub struct FeatureExtractor {
     orb: Orb,
     lines: LineDetector,
+    patch_side_px: usize,
 }
 
 impl FeatureExtractor {
@@ -356,7 +364,20 @@ impl FeatureExtractor {
         Ok(Self {
             orb: Orb::new(orb)?,
             lines: LineDetector::new(lines)?,
+            patch_side_px: REFERENCE_PATCH_SIDE_PX,
         })
+    }
+
+    /// The same detectors with patches of `reference_side_px` (in `2..=256`) at 640x480,
+    /// scaled with the frame ([`PatchExtractor::scaled`]); [`REFERENCE_PATCH_SIDE_PX`] unless
+    /// set.
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] for a side out of range.
+    pub fn with_patch_side(mut self, reference_side_px: usize) -> Result<Self> {
+        PatchExtractor::with_side(reference_side_px)?;
+        self.patch_side_px = reference_side_px;
+        Ok(self)
     }
 
     /// The ORB detector in use.
@@ -370,7 +391,7 @@ impl FeatureExtractor {
     }
 
     /// Detects, describes and cuts patches for one frame, with the patch side scaled to
-    /// the frame ([`PatchExtractor::for_image_size`]).
+    /// the frame ([`PatchExtractor::scaled`]).
     ///
     /// # Errors
     /// Size limits as [`Orb::detect`]; [`Error::ImageTooSmall`] if the frame is smaller
@@ -402,7 +423,7 @@ impl FeatureExtractor {
                 second_height: c.height(),
             });
         }
-        let patches = PatchExtractor::for_image_size(w, h)?;
+        let patches = PatchExtractor::scaled(self.patch_side_px, w, h)?;
         let cut = |u: f32, v: f32| match colour {
             Some(c) => patches.extract_rgb(c, u, v),
             None => patches.extract(img, u, v),
@@ -461,6 +482,23 @@ impl FeatureExtractor {
 mod tests {
     use super::*;
     use crate::synthetic;
+
+    #[test]
+    fn a_reference_side_scales_with_the_frame_and_is_checked() {
+        let side = |r, w, h| PatchExtractor::scaled(r, w, h).unwrap().side_px();
+        assert_eq!(side(32, 640, 480), 32);
+        assert_eq!(side(32, 320, 240), 16);
+        assert_eq!(side(20, 1280, 960), 40);
+        assert!(PatchExtractor::scaled(1, 640, 480).is_err());
+        assert!(PatchExtractor::scaled(257, 640, 480).is_err());
+        let fx = FeatureExtractor::new(OrbParams::default(), LsdParams::default()).unwrap();
+        assert!(fx.clone().with_patch_side(0).is_err());
+        let img = synthetic::texture(160, 120, 7);
+        let f = fx.with_patch_side(32).unwrap().extract(&img).unwrap();
+        // 32 at 640x480 is 8 at 160x120.
+        assert_eq!(f.patch_side_px, 8);
+        assert!(f.keypoints.iter().all(|k| k.patch.side == 8));
+    }
 
     #[test]
     fn patch_side_scales_with_the_frame() {

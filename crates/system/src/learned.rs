@@ -88,7 +88,8 @@ impl LearnedConstraint {
                 source,
             })?;
         let extractor =
-            FeatureExtractor::new(config.features.orb.clone(), config.features.lines.clone())?;
+            FeatureExtractor::new(config.features.orb.clone(), config.features.lines.clone())?
+                .with_patch_side(config.features.patch_side_px)?;
         Ok(Self {
             run: run.to_path_buf(),
             constraint,

@@ -38,6 +38,23 @@ pub struct FeatureSettings {
     /// left out of the JSON, so settings from before colour keep their hash.
     #[serde(default, skip_serializing_if = "PatchColour::is_grey")]
     pub patch_colour: PatchColour,
+    /// The deep encoder's patch side at 640x480 in pixels, scaled with the frame
+    /// (`FeatureExtractor::with_patch_side`). The thesis's 20 is left out of the JSON, so
+    /// settings from before the option keep their hash.
+    #[serde(
+        default = "default_patch_side_px",
+        skip_serializing_if = "is_default_patch_side_px"
+    )]
+    pub patch_side_px: usize,
+}
+
+/// The thesis's patch side at 640x480 (7.2.2: `w0 = h0 = 20`).
+pub fn default_patch_side_px() -> usize {
+    geotask_features::REFERENCE_PATCH_SIDE_PX
+}
+
+fn is_default_patch_side_px(side: &usize) -> bool {
+    *side == default_patch_side_px()
 }
 
 pub use geotask_features::correspond::{KeypointSelection, SPREAD_GRID, SPREAD_MIN_SEPARATION};
@@ -431,6 +448,7 @@ mod tests {
             max_segments: 64,
             selection: KeypointSelection::Spread,
             patch_colour: Default::default(),
+            patch_side_px: default_patch_side_px(),
         };
         let mut b = a.clone();
         b.orb.max_features = 400;
@@ -449,6 +467,14 @@ mod tests {
         let back: FeatureSettings =
             serde_json::from_str(&serde_json::to_string(&d).unwrap()).unwrap();
         assert_eq!(back, d);
+        // Likewise the thesis's patch side; another side is part of the hash and read back.
+        assert!(!json.contains("patch_side_px"), "{json}");
+        let mut e = a.clone();
+        e.patch_side_px = 32;
+        assert_ne!(a.hash().unwrap(), e.hash().unwrap());
+        let back: FeatureSettings =
+            serde_json::from_str(&serde_json::to_string(&e).unwrap()).unwrap();
+        assert_eq!(back, e);
     }
 
     #[test]
@@ -493,6 +519,7 @@ mod tests {
             max_segments: 4,
             selection: KeypointSelection::Spread,
             patch_colour: Default::default(),
+            patch_side_px: default_patch_side_px(),
         };
         let ex =
             geotask_features::FeatureExtractor::new(OrbParams::default(), LsdParams::default())

@@ -85,6 +85,7 @@ impl FeatureSettings {
             max_segments: RUN_MAX_SEGMENTS,
             selection: KeypointSelection::default(),
             patch_colour: PatchColour::default(),
+            patch_side_px: crate::cache::default_patch_side_px(),
         }
     }
 }

@@ -187,7 +187,8 @@ pub fn load_video(
         }
         (f, m, true)
     } else {
-        let extractor = FeatureExtractor::new(settings.orb.clone(), settings.lines.clone())?;
+        let extractor = FeatureExtractor::new(settings.orb.clone(), settings.lines.clone())?
+            .with_patch_side(settings.patch_side_px)?;
         let mut frames: Vec<FrameInput> = Vec::with_capacity(video.len());
         let mut matches: Vec<FrameMatches> = Vec::new();
         let mut times_nanos = Vec::with_capacity(video.len());
@@ -287,6 +288,7 @@ mod tests {
             max_segments: 8,
             selection: crate::cache::KeypointSelection::Spread,
             patch_colour: Default::default(),
+            patch_side_px: crate::cache::default_patch_side_px(),
         }
     }
 

@@ -345,7 +345,7 @@ pub struct FeatureArgs {
     #[arg(long, value_enum, default_value_t = preset().features.patch_colour)]
     pub patch_colour: PatchColour,
     /// The deep encoder's patch side in pixels at 640x480, scaled with the frame (the
-    /// thesis's 20; docs/LEARNING.md, "The patch side").
+    /// thesis's 20; docs/LEARNING.md, "The carry and the patch side").
     #[arg(long, default_value_t = preset().features.patch_side_px)]
     pub patch_side: usize,
 }

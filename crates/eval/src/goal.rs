@@ -5,7 +5,7 @@
 
 use geotask_geometry::{AdmissibleParams, AdmissibleSpace, ConstraintKind, ImageSize};
 use geotask_sim::truth::{FrameTruth, Tolerances};
-use geotask_trainers::data::{Demo, falls_to, horizons};
+use geotask_trainers::data::{Demo, falls_to, horizons, mean_over_horizons};
 use geotask_trainers::vgsil::ErrorScale;
 
 use crate::error::Result;
@@ -109,14 +109,7 @@ pub fn goal_rankings(
         let Some(per_horizon) = falls_to(demo, t, &space, scale, &horizons(t, last))? else {
             continue;
         };
-        let k = per_horizon.len() as f64;
-        let mut mean = vec![0.0; space.len()];
-        for falls in &per_horizon {
-            for (m, f) in mean.iter_mut().zip(falls) {
-                *m += f;
-            }
-        }
-        let mean: Vec<f64> = mean.into_iter().map(|m| m / k).collect();
+        let mean = mean_over_horizons(&per_horizon, space.len());
         let correct = |j: usize| {
             space
                 .pairs()

@@ -292,14 +292,19 @@ fn mean_falls(
     let Some(per_horizon) = falls_to(demo, t, space, scale, &tos(t, last))? else {
         return Ok(None);
     };
-    let k = per_horizon.len() as f64;
-    let mut sum = vec![0.0; space.len()];
-    for falls in &per_horizon {
+    Ok(Some(mean_over_horizons(&per_horizon, space.len())))
+}
+
+/// Per instance, the mean of [`falls_to`]'s falls over its horizons (`n` instances each).
+pub fn mean_over_horizons(per_horizon: &[Vec<f64>], n: usize) -> Vec<f64> {
+    let k = per_horizon.len().max(1) as f64;
+    let mut sum = vec![0.0; n];
+    for falls in per_horizon {
         for (m, f) in sum.iter_mut().zip(falls) {
             *m += f;
         }
     }
-    Ok(Some(sum.into_iter().map(|m| m / k).collect()))
+    sum.into_iter().map(|m| m / k).collect()
 }
 
 /// Per frame `to` of `tos` (increasing, each after `t`), per instance of frame `t`'s
